@@ -1,0 +1,28 @@
+# The README's two commands. Both create .venv with the project's own files.
+PY ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+
+.PHONY: setup reproduce test test-all clean
+
+$(BIN)/ehaarm: pyproject.toml
+	$(PY) -m venv $(VENV)
+	$(BIN)/pip install --quiet --upgrade pip
+	$(BIN)/pip install --quiet -e ".[dev]"
+	touch $(BIN)/ehaarm
+
+setup: $(BIN)/ehaarm
+
+# The main job: the paper reproduction into out/.
+reproduce: setup
+	$(BIN)/ehaarm reproduce --out out
+
+# The test suite (slow tests excluded; `make test-all` runs them too).
+test: setup
+	$(BIN)/python -m pytest -q -n 2 -m "not slow"
+
+test-all: setup
+	$(BIN)/python -m pytest -q -n 2
+
+clean:
+	rm -rf $(VENV) out .pytest_cache

@@ -1,0 +1,97 @@
+"""The adaptive neural network controller (ANNC): RBF model term (28), adaptive law (29),
+virtual control (30) through the shared :class:`~ehaarm._backstepping.Backstepping` law.
+
+The ANNC uses no arm parameter. Two things in (24) need care:
+
+- alpha2dot needs qddot. The TBC takes it from its nominal model; the ANNC must not. It uses
+  a first-order "dirty derivative" of the measured velocity instead: a filter state y with
+  y' = (qdot - y) / tau, qddot_hat = (qdot - y) / tau. tau defaults to 2 ms: fast against
+  the 0.5-1 Hz demands, slow enough not to add a time scale faster than the pressure loop's
+  (C3 = 2000 1/s). The remaining terms of alpha2dot (through t, x1 and the weights) are exact.
+- F_hat = [W1' S1(X), W2' S2(X)]: one network per joint (SPEC errata (30)).
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax.numpy as jnp
+from jaxtyping import Array, Float
+
+from ._backstepping import AbstractModelTerm, Backstepping
+from ._plant import ActuatorParams
+from ._rbf import DEFAULT_NODES, RBFNet, default_net, rbf_input
+
+
+def _arr(x):
+    return jnp.asarray(x, dtype=float)
+
+
+class NeuralModel(AbstractModelTerm):
+    """ANNC model term: two RBF networks, their initial weights W(0), the law (29).
+
+    Attributes:
+        net1, net2: the networks of joints 1 and 2 (68 and 57 nodes in the paper).
+        w1_0, w2_0: pretrained initial weights W_i(0) [N m].
+        gamma: adaptation gain Gamma_i = gamma I (paper: 20).
+        eta: leakage eta_i (paper: 0.02).
+        accel_tau: time constant [s] of the dirty derivative that estimates qddot.
+    """
+
+    net1: RBFNet
+    net2: RBFNet
+    w1_0: Float[Array, " k1"] = eqx.field(converter=_arr)
+    w2_0: Float[Array, " k2"] = eqx.field(converter=_arr)
+    gamma: Float[Array, ""] = eqx.field(converter=_arr, default=20.0)
+    eta: Float[Array, ""] = eqx.field(converter=_arr, default=0.02)
+    accel_tau: Float[Array, ""] = eqx.field(converter=_arr, default=2e-3)
+
+    def __check_init__(self):
+        if self.w1_0.shape != (self.net1.nodes,) or self.w2_0.shape != (self.net2.nodes,):
+            raise ValueError(
+                f"W(0) shapes {self.w1_0.shape}, {self.w2_0.shape} do not match the networks' "
+                f"{self.net1.nodes}, {self.net2.nodes} nodes"
+            )
+
+    def init_state(self, q, qdot):
+        return {"W1": self.w1_0, "W2": self.w2_0, "qdot_filter": qdot}
+
+    def features(self, q, qdot, alpha1, alpha1dot):
+        x = rbf_input(q, qdot, alpha1, alpha1dot)
+        return self.net1.features(x), self.net2.features(x)
+
+    def estimate(self, q, qdot, alpha1, alpha1dot, state):
+        s1, s2 = self.features(q, qdot, alpha1, alpha1dot)
+        return jnp.stack([state["W1"] @ s1, state["W2"] @ s2])
+
+    def state_rate(self, q, qdot, alpha1, alpha1dot, z2, state):
+        s1, s2 = self.features(q, qdot, alpha1, alpha1dot)
+        return {
+            "W1": -self.gamma * (s1 * z2[0] + self.eta * state["W1"]),  # (29)
+            "W2": -self.gamma * (s2 * z2[1] + self.eta * state["W2"]),
+            "qdot_filter": (qdot - state["qdot_filter"]) / self.accel_tau,
+        }
+
+    def acceleration_estimate(self, q, qdot, p_L, state):
+        return (qdot - state["qdot_filter"]) / self.accel_tau
+
+
+def annc(
+    net1: RBFNet | None = None,
+    net2: RBFNet | None = None,
+    w1_0=None,
+    w2_0=None,
+    actuator: ActuatorParams | None = None,
+    *,
+    gamma=20.0,
+    eta=0.02,
+    accel_tau=2e-3,
+    **gains,
+) -> Backstepping:
+    """The ANNC. Without networks, untrained ones with zero weights (68 and 57 nodes)."""
+    net1 = default_net(DEFAULT_NODES[0], seed=1) if net1 is None else net1
+    net2 = default_net(DEFAULT_NODES[1], seed=2) if net2 is None else net2
+    w1_0 = jnp.zeros(net1.nodes) if w1_0 is None else w1_0
+    w2_0 = jnp.zeros(net2.nodes) if w2_0 is None else w2_0
+    model = NeuralModel(net1, net2, w1_0, w2_0, gamma=gamma, eta=eta, accel_tau=accel_tau)
+    actuator = ActuatorParams() if actuator is None else actuator
+    return Backstepping(actuator=actuator, model=model, **gains)

@@ -1,0 +1,160 @@
+"""Backstepping with the prescribed performance constraint, eqs. (15)-(25) and (30).
+
+One :class:`Backstepping` controller serves both the TBC and the ANNC; they differ only in
+the model term F of (21)/(30), supplied as an :class:`AbstractModelTerm`:
+
+- :class:`NominalModel` (TBC, (21)): F = H alpha1dot + C alpha1 + G + f_v l from the nominal
+  arm parameters;
+- ``NeuralModel`` (ANNC, (28)-(30), in ``_annc.py``): F_hat = [W1' S1(X), W2' S2(X)] with the
+  adaptive law (29) in the controller state.
+
+alpha1dot and alpha2dot are computed exactly by forward-mode autodiff (jax.jvp / linearize)
+of the pure virtual-control functions along the closed-loop vector field; the only
+quantity a controller cannot differentiate for itself is qddot, which it takes from the
+model term's own estimate (the nominal model for the TBC).
+"""
+
+from __future__ import annotations
+
+import abc
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, Float, PyTree
+
+from ._controller import AbstractController, ControlOutput
+from ._demand import demand_and_rate
+from ._plant import ActuatorParams, ArmParams, acceleration, current_for_drive, force_arm, model_torque
+from ._ppc import PPC, error_state, rho
+
+
+def _arr(x):
+    return jnp.asarray(x, dtype=float)
+
+
+class AbstractModelTerm(eqx.Module):
+    """The model term F(X) of (21)/(30), with any state of its own (adaptive weights,
+    filters) and its estimate of qddot for alpha2dot."""
+
+    @abc.abstractmethod
+    def init_state(self, q, qdot) -> PyTree: ...
+
+    @abc.abstractmethod
+    def estimate(self, q, qdot, alpha1, alpha1dot, state) -> Float[Array, "2"]:
+        """F [N m] for the backstepping step (21)/(30)."""
+
+    @abc.abstractmethod
+    def state_rate(self, q, qdot, alpha1, alpha1dot, z2, state) -> PyTree:
+        """d(state)/dt."""
+
+    @abc.abstractmethod
+    def acceleration_estimate(self, q, qdot, p_L, state) -> Float[Array, "2"]:
+        """The controller's estimate of qddot [rad/s^2], used only inside alpha2dot."""
+
+
+class NominalModel(AbstractModelTerm):
+    """TBC's model term: the nominal arm, (21). Model-based by design."""
+
+    arm: ArmParams
+    actuator: ActuatorParams
+
+    def init_state(self, q, qdot):
+        # an empty array rather than (): diffrax's save buffers need array leaves
+        return jnp.zeros((0,), dtype=q.dtype)
+
+    def estimate(self, q, qdot, alpha1, alpha1dot, state):
+        return model_torque(self.arm, self.actuator, q, qdot, alpha1dot, alpha1)
+
+    def state_rate(self, q, qdot, alpha1, alpha1dot, z2, state):
+        return jnp.zeros_like(state)
+
+    def acceleration_estimate(self, q, qdot, p_L, state):
+        return acceleration(self.arm, self.actuator, q, qdot, p_L)
+
+
+class Backstepping(AbstractController):
+    """The PPC backstepping law: alpha1 (18), alpha2 (21)/(30), v (24), u = v/(K_sv a0) (41).
+
+    Attributes:
+        actuator: the (known) actuator geometry and hydraulics.
+        model: the model term (TBC: nominal model; ANNC: adaptive RBF networks).
+        ppc: the prescribed performance envelope (12).
+        c1, c2, c3: diagonals of C1 [1/s], C2 [1/s] and C3 [1/s] (the paper's 1, 10, 2000).
+    """
+
+    actuator: ActuatorParams
+    model: AbstractModelTerm
+    ppc: PPC = eqx.field(default_factory=PPC)
+    c1: Float[Array, "2"] = eqx.field(converter=_arr, default=(1.0, 1.0))
+    c2: Float[Array, "2"] = eqx.field(converter=_arr, default=(10.0, 10.0))
+    c3: Float[Array, "2"] = eqx.field(converter=_arr, default=(2000.0, 2000.0))
+
+    @property
+    def uses_ppc(self) -> bool:
+        return True
+
+    def init_state(self, t0, q, qdot, p_L):
+        return self.model.init_state(q, qdot)
+
+    # -- step 1 -------------------------------------------------------------------
+    def alpha1(self, t, q, demand):
+        """alpha1 of (18) and (z1, r) of (12), (17); a function of (t, x1) only."""
+        qd, qd_dot = demand_and_rate(demand, t)
+        e = q - qd
+        rho_t, rho_dot = jax.jvp(lambda s: rho(self.ppc, s), (t,), (jnp.ones_like(t),))
+        z1, r = error_state(self.ppc, t, e)
+        a1 = qd_dot + e * rho_dot / rho_t - self.c1 * z1 / r
+        return a1, (z1, r)
+
+    def alpha1_and_rate(self, t, q, qdot, demand):
+        """(alpha1, alpha1dot, z1, r): alpha1dot = d alpha1/dt along xdot1 = x2, exactly."""
+        t = jnp.asarray(t, dtype=q.dtype)
+        (a1, (z1, r)), (a1dot, _) = jax.jvp(
+            lambda s, x: self.alpha1(s, x, demand), (t, q), (jnp.ones_like(t), qdot)
+        )
+        return a1, a1dot, z1, r
+
+    # -- step 2 -------------------------------------------------------------------
+    def alpha2(self, t, q, qdot, mstate, demand):
+        """alpha2 of (21) (TBC) or (30) (ANNC), as a function of (t, x1, x2, model state)."""
+        a1, a1dot, z1, r = self.alpha1_and_rate(t, q, qdot, demand)
+        z2 = qdot - a1
+        f = self.model.estimate(q, qdot, a1, a1dot, mstate)
+        l = force_arm(self.actuator, q)
+        a2 = (-r * z1 + f - self.c2 * z2) / (self.actuator.A_p * l)
+        return a2, {"alpha1": a1, "alpha1dot": a1dot, "z1": z1, "z2": z2, "F_hat": f, "l": l}
+
+    # -- step 3 -------------------------------------------------------------------
+    def __call__(self, t, q, qdot, p_L, state, demand) -> ControlOutput:
+        t = jnp.asarray(t, dtype=q.dtype)
+        (a2, aux), a2_jvp = jax.linearize(
+            lambda s, x1, x2, m: self.alpha2(s, x1, x2, m, demand), t, q, qdot, state
+        )
+        state_dot = self.model.state_rate(
+            q, qdot, aux["alpha1"], aux["alpha1dot"], aux["z2"], state
+        )
+        qddot_hat = self.model.acceleration_estimate(q, qdot, p_L, state)
+        a2dot, _ = a2_jvp(jnp.ones_like(t), qdot, qddot_hat, state_dot)
+        z3 = p_L - a2
+        act = self.actuator
+        v = -self.c3 * z3 - act.A_p * aux["l"] * aux["z2"] + act.b0 * p_L + a2dot  # (24)
+        out = {k: aux[k] for k in ("alpha1", "alpha1dot", "z1", "z2", "F_hat")}
+        out["z3"] = z3
+        return ControlOutput(u=current_for_drive(act, v), state_dot=state_dot, aux=out)
+
+
+def lyapunov_v3(ctrl: Backstepping, arm_true: ArmParams, t, q, qdot, p_L, state, demand):
+    """V3 of (16): z1'z1/2 + z2' H z2/2 + z3'z3/2 (H of the given arm)."""
+    from ._plant import inertia
+
+    a2, aux = ctrl.alpha2(t, q, qdot, state, demand)
+    z1, z2, z3 = aux["z1"], aux["z2"], p_L - a2
+    return 0.5 * (z1 @ z1 + z2 @ inertia(arm_true, q) @ z2 + z3 @ z3)
+
+
+def tbc(arm: ArmParams | None = None, actuator: ActuatorParams | None = None, **gains) -> Backstepping:
+    """The traditional backstepping controller of (18), (21), (24), (41) on a nominal model."""
+    arm = ArmParams() if arm is None else arm
+    actuator = ActuatorParams() if actuator is None else actuator
+    return Backstepping(actuator=actuator, model=NominalModel(arm=arm, actuator=actuator), **gains)

@@ -1,0 +1,69 @@
+"""The ``ehaarm`` command line. Each sub-command lives in ``_cmd_<name>.py`` with
+``add_parser(subparsers)`` and ``run(args) -> int``.
+
+Bad input exits with code 2 and one line on stderr; ``--debug`` shows the traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import importlib.util
+import os
+import sys
+
+from ._errors import EhaarmError
+
+COMMANDS = ("simulate", "pretrain", "reproduce", "sweep", "tune")
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, exit code 2
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def setup_jax() -> None:
+    """64-bit floats, and a persistent compilation cache so that repeated runs skip XLA."""
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    cache = os.environ.get("EHAARM_JAX_CACHE", os.path.join(os.path.expanduser("~"), ".cache", "ehaarm", "jax"))
+    if cache and cache != "0":
+        try:
+            jax.config.update("jax_compilation_cache_dir", cache)
+            jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+        except Exception:  # an older jax without these options: run uncached
+            pass
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="ehaarm", description=__doc__.splitlines()[0])
+    parser.add_argument("--debug", action="store_true", help="show tracebacks")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    for name in COMMANDS:
+        modname = f"ehaarm._cmd_{name}"
+        if importlib.util.find_spec(modname) is None:
+            continue
+        importlib.import_module(modname).add_parser(sub)
+    return parser
+
+
+def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        setup_jax()
+        return int(args.func(args) or 0)
+    except EhaarmError as err:
+        if args.debug:
+            raise
+        print(f"ehaarm {args.command}: error: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"ehaarm {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

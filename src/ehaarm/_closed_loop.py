@@ -1,0 +1,337 @@
+"""The closed loop: one pure function that simulates one rollout with diffrax.
+
+``simulate(plant, controller, demand, q0, ...)`` is jit-, vmap- and grad-able (wrap it in
+``eqx.filter_jit`` / ``eqx.filter_vmap``). Two modes:
+
+- continuous-time control (default): the controller's law is part of the ODE's vector
+  field; its states (PID integral, ANNC weights, filters) are ODE states;
+- sampled control (``sample_period=T``): the law runs at t = kT on the sampled state, its
+  current is held (zero-order hold) while the plant is integrated over [kT, (k+1)T], and
+  its own state advances by a forward-Euler step of length T, as a digital controller does.
+
+The solve never returns a failure as plausible numbers: ``Rollout.status`` says OK, SOLVER
+(the solver gave up: step limit, step size collapse), NONFINITE, or ENVELOPE (the error left
+the PPC envelope, for controllers whose law needs it). Saved values after the stop time are
+masked by ``Rollout.valid``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import diffrax
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, Bool, Float, Int, PyTree
+
+from ._controller import AbstractController
+from ._plant import Plant, vector_field
+from ._ppc import envelope_margin
+
+# Status codes of a rollout.
+OK, SOLVER, NONFINITE, ENVELOPE = 0, 1, 2, 3
+STATUS_NAMES = {OK: "ok", SOLVER: "solver failure", NONFINITE: "non-finite state",
+                ENVELOPE: "PPC envelope violated"}
+
+# The ODE state carries p_L in MPa: the step-size controller's tolerance atol + rtol |y| is
+# one scalar pair for all components, and p_L [Pa] is 1e6 times larger than the angles.
+_P_SCALE = 1e6
+
+
+class SolverOptions(eqx.Module):
+    """How to integrate.
+
+    Attributes:
+        method: "tsit5" (default; explicit Runge-Kutta 5(4)), "dopri5", "dopri8" or
+            "kvaerno5" (implicit, for very stiff gain sets).
+        fixed: take constant steps of ``dt`` instead of adaptive ones.
+        rtol, atol: tolerances of the adaptive step-size controller, on the ODE state with
+            p_L in MPa.
+        dt: initial step (adaptive), the fixed step, and the largest plant sub-step of a
+            sampled controller [s].
+        max_steps: the step budget; exceeding it is reported as a solver failure.
+    """
+
+    method: str = eqx.field(static=True, default="tsit5")
+    fixed: bool = eqx.field(static=True, default=False)
+    rtol: float = eqx.field(static=True, default=1e-6)
+    atol: float = eqx.field(static=True, default=1e-6)
+    dt: float = eqx.field(static=True, default=2.5e-4)
+    max_steps: int = eqx.field(static=True, default=400_000)
+
+    def __check_init__(self):
+        if self.method not in _METHODS:
+            raise ValueError(f"unknown solver method {self.method!r}; use one of {', '.join(_METHODS)}")
+        if not (self.rtol > 0 and self.atol > 0 and self.dt > 0 and self.max_steps > 0):
+            raise ValueError("solver tolerances, dt and max_steps must be positive")
+
+    def solver(self):
+        return _METHODS[self.method]()
+
+    def step_controller(self):
+        if self.fixed:
+            return diffrax.ConstantStepSize()
+        return diffrax.PIDController(rtol=self.rtol, atol=self.atol)
+
+
+_METHODS = {"tsit5": diffrax.Tsit5, "dopri5": diffrax.Dopri5, "dopri8": diffrax.Dopri8,
+            "kvaerno5": diffrax.Kvaerno5}
+
+
+class Rollout(eqx.Module):
+    """One simulated run on a uniform save grid.
+
+    ts (T,) [s]; q, qdot (T, 2) [rad, rad/s]; p_L (T, 2) [Pa]; ctrl: the controller state
+    with a leading time axis; valid (T,): saved times up to the stop; status, t_stop,
+    num_steps: as described in the module docstring.
+    """
+
+    ts: Float[Array, " T"]
+    q: Float[Array, "T 2"]
+    qdot: Float[Array, "T 2"]
+    p_L: Float[Array, "T 2"]
+    ctrl: PyTree
+    valid: Bool[Array, " T"]
+    status: Int[Array, ""]
+    t_stop: Float[Array, ""]
+    num_steps: Int[Array, ""]
+
+
+def _grid(t1: float, save_dt: float) -> tuple[int, float]:
+    n = int(round(t1 / save_dt))
+    if n < 1 or abs(n * save_dt - t1) > 1e-9 * max(1.0, t1):
+        raise ValueError(f"t1 = {t1} s must be a positive multiple of the save step {save_dt} s")
+    return n, save_dt
+
+
+def _margin(controller, t, q, demand):
+    return envelope_margin(controller.ppc, t, q - demand(t))
+
+
+def _finite(tree) -> Bool[Array, ""]:
+    leaves = jax.tree_util.tree_leaves(tree)
+    return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in leaves]))
+
+
+def closed_loop_rhs(t, y, args):
+    """Vector field of the continuous-time closed loop on the solver's state
+    (q, qdot, p_L / 1e6, controller state)."""
+    plant, controller, demand, umax = args
+    q, qdot, p_mpa, c = y
+    p_L = p_mpa * _P_SCALE
+    out = controller(t, q, qdot, p_L, c, demand)
+    u = jnp.clip(out.u, -umax, umax)
+    dq, dqdot, dp = vector_field(plant, q, qdot, p_L, u)
+    return dq, dqdot, dp / _P_SCALE, out.state_dot
+
+
+def simulate(
+    plant: Plant,
+    controller: AbstractController,
+    demand,
+    q0: Float[Array, "2"],
+    *,
+    t1: float = 20.0,
+    umax=jnp.inf,
+    qdot0=None,
+    p0=None,
+    sample_period: float | None = None,
+    save_dt: float = 0.01,
+    solver: SolverOptions = SolverOptions(),
+    stop_on_violation: bool | None = None,
+    adjoint=None,
+) -> Rollout:
+    """Simulate one closed-loop rollout from rest (by default) at q0 [rad].
+
+    Args:
+        plant: the simulated plant (possibly perturbed); the controller never reads it.
+        controller: PID, TBC or ANNC (its nominal parameters are its own).
+        demand: a callable t -> q_d(t) [rad], differentiable in t.
+        q0: initial joint angles [rad]; qdot0 [rad/s] and p0 [Pa] default to zero.
+        t1: horizon [s]; save_dt: spacing of the saved grid [s] (a multiple of the sample
+            period for sampled control).
+        umax: saturation of the applied current [mA] (inf: none).
+        sample_period: None for continuous control, else the controller period T [s].
+        solver: integration settings.
+        stop_on_violation: stop when the error leaves the envelope; default: for
+            controllers whose law needs the envelope (TBC, ANNC).
+        adjoint: a diffrax adjoint for gradients (default RecursiveCheckpointAdjoint).
+    """
+    q0 = jnp.asarray(q0, dtype=float)
+    qdot0 = jnp.zeros_like(q0) if qdot0 is None else jnp.asarray(qdot0, dtype=float)
+    p0 = jnp.zeros_like(q0) if p0 is None else jnp.asarray(p0, dtype=float)
+    umax = jnp.asarray(umax, dtype=q0.dtype)
+    stop = controller.uses_ppc if stop_on_violation is None else stop_on_violation
+    adjoint = diffrax.RecursiveCheckpointAdjoint() if adjoint is None else adjoint
+    c0 = controller.init_state(0.0, q0, qdot0, p0)
+    if sample_period is None:
+        return _simulate_continuous(plant, controller, demand, (q0, qdot0, p0 / _P_SCALE, c0),
+                                    t1, umax, save_dt, solver, stop, adjoint)
+    return _simulate_sampled(plant, controller, demand, (q0, qdot0, p0, c0), t1, umax,
+                             float(sample_period), save_dt, solver, stop, adjoint)
+
+
+def _simulate_continuous(plant, controller, demand, y0, t1, umax, save_dt, solver, stop, adjoint):
+    n, _ = _grid(t1, save_dt)
+    ts = jnp.linspace(0.0, t1, n + 1)
+    args = (plant, controller, demand, umax)
+
+    def violated(t, y, args, **kw):
+        bad = ~_finite(y)
+        if stop:
+            bad = bad | (_margin(controller, t, y[0], demand) <= 0)
+        return bad
+
+    sol = diffrax.diffeqsolve(
+        diffrax.ODETerm(closed_loop_rhs),
+        solver.solver(),
+        t0=0.0,
+        t1=t1,
+        dt0=solver.dt,
+        y0=y0,
+        args=args,
+        saveat=diffrax.SaveAt(ts=ts),
+        stepsize_controller=solver.step_controller(),
+        event=diffrax.Event(violated),
+        max_steps=solver.max_steps,
+        adjoint=adjoint,
+        throw=False,
+    )
+    q, qdot, p_mpa, c = sol.ys
+    event = sol.result == diffrax.RESULTS.event_occurred
+    ok = sol.result == diffrax.RESULTS.successful
+    t_stop = _t_stop(sol, ts, t1)
+    valid = jnp.isfinite(sol.ts) & (ts <= t_stop)
+    # classify the stop
+    last = jnp.maximum(jnp.sum(valid) - 1, 0)
+    y_last = jax.tree_util.tree_map(lambda a: a[last], sol.ys)
+    finite_run = _finite(jax.tree_util.tree_map(lambda a: jnp.where(
+        valid.reshape((-1,) + (1,) * (a.ndim - 1)), a, 0.0), sol.ys))
+    status = jnp.where(
+        ok & finite_run, OK,
+        jnp.where(event & finite_run & _finite(y_last), ENVELOPE,
+                  jnp.where(event | ~finite_run, NONFINITE, SOLVER)),
+    )
+    return Rollout(ts=ts, q=q, qdot=qdot, p_L=p_mpa * _P_SCALE, ctrl=c, valid=valid,
+                   status=status.astype(jnp.int32), t_stop=t_stop,
+                   num_steps=sol.stats["num_steps"])
+
+
+def _t_stop(sol, ts, t1):
+    # diffrax fills saved times after an early stop with inf; the stop is at the last
+    # finite one (to within the save spacing; the exact time is not needed).
+    finite = jnp.isfinite(sol.ts)
+    last = jnp.maximum(jnp.sum(finite) - 1, 0)
+    return jnp.where(jnp.all(finite), t1, ts[last])
+
+
+def _simulate_sampled(plant, controller, demand, y0, t1, umax, period, save_dt, solver, stop, adjoint):
+    per_save = int(round(save_dt / period))
+    if per_save < 1 or abs(per_save * period - save_dt) > 1e-9:
+        raise ValueError(f"save step {save_dt} s must be a multiple of the sample period {period} s")
+    n_save, _ = _grid(t1, save_dt)
+    n_sub = max(1, int(math.ceil(period / solver.dt - 1e-9)))
+    ts = jnp.linspace(0.0, t1, n_save + 1)
+
+    def plant_rhs(t, x, u):
+        q, qdot, p_mpa = x
+        dq, dqd, dp = vector_field(plant, q, qdot, p_mpa * _P_SCALE, u)
+        return dq, dqd, dp / _P_SCALE
+
+    def hold(t0, x, u):
+        sol = diffrax.diffeqsolve(
+            diffrax.ODETerm(plant_rhs), solver.solver(),
+            t0=t0, t1=t0 + period, dt0=period / n_sub, y0=x, args=u,
+            stepsize_controller=solver.step_controller(),
+            saveat=diffrax.SaveAt(t1=True), max_steps=max(16, 64 * n_sub), adjoint=adjoint,
+            throw=False,
+        )
+        good = sol.result == diffrax.RESULTS.successful
+        return jax.tree_util.tree_map(lambda a: a[-1], sol.ys), good, sol.stats["num_steps"]
+
+    def sample_step(carry, k):
+        x, c, status, t_stop, steps = carry
+        t = k * period
+        q, qdot, p_mpa = x
+        running = status == OK
+        bad_env = stop & (_margin(controller, t, q, demand) <= 0)
+        out = controller(t, q, qdot, p_mpa * _P_SCALE, c, demand)
+        u = jnp.clip(out.u, -umax, umax)
+        x_new, good, nst = hold(t, x, u)
+        c_new = jax.tree_util.tree_map(lambda a, da: a + period * da, c, out.state_dot)
+        fin = _finite((x_new, c_new))
+        new_status = jnp.where(bad_env, ENVELOPE, jnp.where(~fin, NONFINITE,
+                                                              jnp.where(~good, SOLVER, OK)))
+        new_status = jnp.where(running, new_status, status)
+        newly_stopped = running & (new_status != OK)
+        t_stop = jnp.where(newly_stopped, t, t_stop)
+        advance = running & (new_status == OK)
+        x = jax.tree_util.tree_map(lambda a, b: jnp.where(advance, b, a), x, x_new)
+        c = jax.tree_util.tree_map(lambda a, b: jnp.where(advance, b, a), c, c_new)
+        return (x, c, new_status, t_stop, steps + nst), None
+
+    def save_step(carry, j):
+        saved = (carry[0], carry[1], carry[2])
+        carry, _ = jax.lax.scan(sample_step, carry, j * per_save + jnp.arange(per_save))
+        return carry, saved
+
+    q0, qdot0, p0, c0 = y0
+    carry0 = ((q0, qdot0, p0 / _P_SCALE), c0, jnp.asarray(OK, jnp.int32), jnp.asarray(t1, q0.dtype),
+              jnp.asarray(0, jnp.int32))
+    carry, (xs, cs, sts) = jax.lax.scan(save_step, carry0, jnp.arange(n_save))
+    # the state at t1 itself
+    xs = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a, b[None]]), xs, carry[0])
+    cs = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a, b[None]]), cs, carry[1])
+    sts = jnp.concatenate([sts, carry[2][None]])
+    status, t_stop = carry[2], carry[3]
+    valid = ts <= t_stop
+    q, qdot, p_mpa = xs
+    return Rollout(ts=ts, q=q, qdot=qdot, p_L=p_mpa * _P_SCALE, ctrl=cs, valid=valid,
+                   status=status, t_stop=t_stop, num_steps=carry[4])
+
+
+class Signals(eqx.Module):
+    """Controller-side signals on the save grid, from re-evaluating the law there.
+
+    u_cmd, u (applied, saturated) [mA]; q_d, e [rad]; bound_lo, bound_hi [rad];
+    margin (T,): distance to the envelope as a fraction of its half-width; F_hat, F_true
+    [N m] for the backstepping controllers (NaN otherwise), with F_true the model term (28)
+    of the simulated plant.
+    """
+
+    q_d: Float[Array, "T 2"]
+    e: Float[Array, "T 2"]
+    u_cmd: Float[Array, "T 2"]
+    u: Float[Array, "T 2"]
+    bound_lo: Float[Array, "T 2"]
+    bound_hi: Float[Array, "T 2"]
+    margin: Float[Array, " T"]
+    F_hat: Float[Array, "T 2"]
+    F_true: Float[Array, "T 2"]
+
+
+def signals(rollout: Rollout, plant: Plant, controller: AbstractController, demand, umax=jnp.inf) -> Signals:
+    """Evaluate the law and the envelope on the rollout's save grid (jit/vmap-able).
+
+    For a sampled controller the grid is made of sample instants, so these are exactly
+    the held currents."""
+    from ._plant import model_torque
+    from ._ppc import envelope
+
+    umax = jnp.asarray(umax, dtype=rollout.q.dtype)
+
+    def at(t, q, qdot, p_L, c):
+        out = controller(t, q, qdot, p_L, c, demand)
+        qd = demand(t)
+        lo, hi = envelope(controller.ppc, t)
+        if "F_hat" in out.aux:
+            f_hat = out.aux["F_hat"]
+            f_true = model_torque(plant.arm, plant.actuator, q, qdot, out.aux["alpha1dot"], out.aux["alpha1"])
+        else:
+            f_hat = f_true = jnp.full((2,), jnp.nan)
+        return Signals(q_d=qd, e=q - qd, u_cmd=out.u, u=jnp.clip(out.u, -umax, umax),
+                       bound_lo=lo, bound_hi=hi, margin=envelope_margin(controller.ppc, t, q - qd),
+                       F_hat=f_hat, F_true=f_true)
+
+    return jax.vmap(at)(rollout.ts, rollout.q, rollout.qdot, rollout.p_L, rollout.ctrl)

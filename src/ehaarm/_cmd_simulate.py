@@ -1,0 +1,143 @@
+"""``ehaarm simulate``: one scenario, one controller, a trajectory file and a plot."""
+
+from __future__ import annotations
+
+import math
+
+from ._errors import EhaarmError
+
+HELP = "simulate one scenario with one controller"
+
+
+def parse_scale(text: str) -> tuple[str, float]:
+    from ._plant import check_scale
+
+    name, sep, value = text.partition("=")
+    if not sep or not name:
+        raise EhaarmError(f"--scale expects NAME=FACTOR (e.g. m1=1.5), got {text!r}")
+    try:
+        factor = float(value)
+    except ValueError:
+        raise EhaarmError(f"--scale {name}: factor {value!r} is not a number") from None
+    check_scale(name, factor)
+    return name, factor
+
+
+def parse_umax(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise EhaarmError(f"--umax expects a current in mA or 'inf', got {text!r}") from None
+    if math.isnan(v) or v < 0:
+        raise EhaarmError(f"--umax must be >= 0 mA or 'inf', got {text!r}")
+    return v
+
+
+def parse_pair(text: str, what: str) -> tuple[float, float]:
+    parts = text.split(",")
+    try:
+        vals = tuple(float(p) for p in parts)
+    except ValueError:
+        vals = ()
+    if len(vals) != 2 or not all(math.isfinite(v) for v in vals):
+        raise EhaarmError(f"{what} expects two numbers DEG,DEG (e.g. 29.84,47.85), got {text!r}")
+    return vals
+
+
+def parse_period(text: str) -> float | None:
+    if text.lower() in ("none", "0", "continuous"):
+        return None
+    try:
+        v = float(text)
+    except ValueError:
+        raise EhaarmError(f"--sample-period expects seconds or 'none', got {text!r}") from None
+    if not (v > 0 and math.isfinite(v)):
+        raise EhaarmError(f"--sample-period must be a positive number of seconds, got {text!r}")
+    return v
+
+
+def add_common_run_options(p) -> None:
+    p.add_argument("--scenario", required=True, help="sim-pid, sim-tbc, sim-uncertain, bench-a, bench-b")
+    p.add_argument("--scale", action="append", default=[], metavar="NAME=FACTOR",
+                   help="scale a plant parameter of the simulated plant (repeatable); the "
+                        "controller keeps the nominal values")
+    p.add_argument("--umax", default=None, help="current saturation in mA, or 'inf' (default: the scenario's)")
+    p.add_argument("--t1", type=float, default=None, help="horizon in seconds (default 20)")
+    p.add_argument("--q0", default=None, metavar="DEG,DEG", help="initial joint angles (default: lower joint limits)")
+    p.add_argument("--w0", default=None, metavar="FILE", help="ANNC initial weights W(0) (.npz; default: the shipped data/w0.npz)")
+    p.add_argument("--gains", default=None, metavar="FILE", help="controller gains JSON file (from ehaarm tune)")
+    p.add_argument("--sample-period", default=None, metavar="SECONDS",
+                   help="zero-order-hold controller period, or 'none' for continuous (default: the scenario's)")
+    p.add_argument("--save-dt", type=float, default=0.01, help="spacing of the saved time grid in s (default 0.01)")
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("simulate", help=HELP, description=HELP)
+    add_common_run_options(p)
+    p.add_argument("--controller", required=True, help="pid, tbc or annc")
+    p.add_argument("--out", required=True, metavar="FILE.npz", help="trajectory file to write")
+    p.add_argument("--plot", default=None, metavar="FILE.png", help="also write a figure")
+    p.set_defaults(func=run)
+
+
+def resolve_common(args) -> dict:
+    """Validate the shared options; raises EhaarmError on the first problem."""
+    from pathlib import Path
+
+    from ._gains import load_gains_file
+    from ._run import CONTROLLERS
+    from ._scenarios import get_scenario
+
+    scenario = get_scenario(args.scenario)
+    ctrl = getattr(args, "controller", None)
+    if ctrl is not None and ctrl not in CONTROLLERS:
+        raise EhaarmError(f"unknown controller {ctrl!r}; choose one of {', '.join(CONTROLLERS)}")
+    scales = dict(parse_scale(s) for s in args.scale)
+    if args.w0 is not None and not Path(args.w0).is_file():
+        raise EhaarmError(f"W(0) file {args.w0!r} does not exist")
+    if args.t1 is not None and not (args.t1 > 0 and math.isfinite(args.t1)):
+        raise EhaarmError(f"--t1 must be a positive number of seconds, got {args.t1}")
+    if not (args.save_dt > 0 and math.isfinite(args.save_dt)):
+        raise EhaarmError(f"--save-dt must be a positive number of seconds, got {args.save_dt}")
+    return {
+        "scenario": scenario,
+        "scales": scales,
+        "umax": None if args.umax is None else parse_umax(args.umax),
+        "t1": args.t1,
+        "q0_deg": None if args.q0 is None else parse_pair(args.q0, "--q0"),
+        "w0": args.w0,
+        "gains": None if args.gains is None else load_gains_file(args.gains),
+        "sample_period": "scenario" if args.sample_period is None else parse_period(args.sample_period),
+        "save_dt": args.save_dt,
+    }
+
+
+def run(args) -> int:
+    from ._io import save_trajectory
+    from ._plots import plot_estimates, plot_tracking, save_figure
+    from ._run import format_summary, run as run_scenario, summary_dict, trajectory_arrays
+
+    if not args.out.endswith(".npz"):
+        raise EhaarmError(f"--out must name a .npz file, got {args.out!r}")
+    opts = resolve_common(args)
+    scenario = opts.pop("scenario")
+    res = run_scenario(scenario, args.controller, **opts)
+    arrays = trajectory_arrays(res)
+    meta = dict(res.meta)
+    from . import __version__
+
+    meta["package_version"] = __version__
+    meta["summary"] = summary_dict(res)
+    save_trajectory(args.out, arrays, meta)
+    print(format_summary(res))
+    print(f"  wrote {args.out}")
+    if args.plot:
+        title = f"{scenario.name} ({scenario.paper}), {args.controller.upper()}: {scenario.demand_text()}"
+        save_figure(plot_tracking({args.controller.upper(): arrays}, title=title,
+                                  umax=res.meta["umax_mA"]), args.plot)
+        print(f"  wrote {args.plot}")
+        if "F_hat" in arrays:
+            est = args.plot[:-4] + "_estimates.png" if args.plot.endswith(".png") else args.plot + "_estimates.png"
+            save_figure(plot_estimates(arrays, title=f"{scenario.name}: ANNC model estimate"), est)
+            print(f"  wrote {est}")
+    return 0

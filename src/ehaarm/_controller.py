@@ -1,0 +1,47 @@
+"""The controller interface shared by PID, TBC and ANNC."""
+
+from __future__ import annotations
+
+import abc
+from typing import Any, NamedTuple
+
+import equinox as eqx
+from jaxtyping import Array, Float, PyTree
+
+
+
+class ControlOutput(NamedTuple):
+    """What a controller returns at one instant.
+
+    u: commanded valve current [mA] (before saturation), (2,).
+    state_dot: time derivative of the controller's own state (same PyTree as its state).
+    aux: named signals for outputs and plots (alpha1, alpha1dot, F_hat, z1, z2, z3 where
+        they exist); the same keys at every call of one controller.
+    """
+
+    u: Float[Array, "2"]
+    state_dot: PyTree
+    aux: dict[str, Any]
+
+
+class AbstractController(eqx.Module):
+    """A controller maps (t, plant measurement, its own state, demand) to a current.
+
+    It only ever reads its own (nominal) parameters, never the simulated plant's.
+    Every controller has a field ``ppc``: the envelope it is scored against; the backstepping
+    controllers also design with it.
+    """
+
+    @abc.abstractmethod
+    def init_state(self, t0, q, qdot, p_L) -> PyTree:
+        """The controller's initial state (an empty tuple if it has none)."""
+
+    @abc.abstractmethod
+    def __call__(self, t, q, qdot, p_L, state, demand) -> ControlOutput:
+        """The control law at time t."""
+
+    @property
+    def uses_ppc(self) -> bool:
+        """Whether the law itself is defined only inside the envelope (the backstepping
+        laws are; PID is not)."""
+        return False

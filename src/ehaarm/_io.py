@@ -1,0 +1,184 @@
+"""Files: trajectories and RBF weights W(0) (SPEC section 5), written atomically.
+
+Both are ``.npz`` archives loaded with ``allow_pickle=False``; ``meta`` is a JSON string.
+Loading validates the schema version, keys, shapes, node counts and finiteness and raises
+:class:`EhaarmError` with one line that says what is wrong.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import tempfile
+import zipfile
+from pathlib import Path
+
+import numpy as np
+
+from ._errors import EhaarmError
+
+SCHEMA_VERSION = 1
+
+TRAJECTORY_KEYS = ("t", "q", "qdot", "p_L", "q_d", "u", "u_cmd", "e", "bound_lo", "bound_hi")
+ANNC_KEYS = ("F_hat", "F_true", "W1", "W2")
+
+
+def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
+    """Write ``data`` to ``path`` through a temporary file in the same folder and a rename,
+    so a reader never sees a half-written file and a crash leaves the old file intact."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+
+
+def atomic_write_text(path, text: str) -> None:
+    atomic_write_bytes(path, text.encode())
+
+
+def save_npz(path, arrays: dict, meta: dict) -> None:
+    """Atomically write ``arrays`` and ``meta`` (as JSON) to an ``.npz`` file."""
+    buf = io.BytesIO()
+    payload = {k: np.asarray(v) for k, v in arrays.items()}
+    payload["meta"] = np.asarray(json.dumps(meta, sort_keys=True, default=_json_default))
+    np.savez(buf, **payload)
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def _json_default(x):
+    if isinstance(x, np.generic):
+        return x.item()
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    if hasattr(x, "__array__"):
+        return np.asarray(x).tolist()
+    raise TypeError(f"not JSON serialisable: {type(x)}")
+
+
+def load_npz(path, what: str) -> tuple[dict, dict]:
+    """Read an ``.npz`` written by :func:`save_npz`; refuse anything else with one line."""
+    path = Path(path)
+    if not path.is_file():
+        raise EhaarmError(f"{what} file {str(path)!r} does not exist")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            arrays = {k: z[k] for k in z.files}
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as err:
+        raise EhaarmError(f"{what} file {str(path)!r} is not a valid .npz archive ({err})") from None
+    if "meta" not in arrays:
+        raise EhaarmError(f"{what} file {str(path)!r} has no 'meta' entry")
+    try:
+        meta = json.loads(str(arrays.pop("meta")))
+    except json.JSONDecodeError:
+        raise EhaarmError(f"{what} file {str(path)!r}: 'meta' is not valid JSON") from None
+    if not isinstance(meta, dict):
+        raise EhaarmError(f"{what} file {str(path)!r}: 'meta' must be a JSON object")
+    version = meta.get("schema_version")
+    if version != SCHEMA_VERSION:
+        raise EhaarmError(
+            f"{what} file {str(path)!r} has schema_version {version!r}; this ehaarm reads "
+            f"version {SCHEMA_VERSION} (regenerate the file)"
+        )
+    return arrays, meta
+
+
+# ----------------------------------------------------------------------------- trajectory
+def save_trajectory(path, arrays: dict, meta: dict) -> None:
+    """Write a trajectory file with exactly the keys of SPEC section 5."""
+    keys = set(TRAJECTORY_KEYS)
+    if "F_hat" in arrays:
+        keys |= set(ANNC_KEYS)
+    missing = keys - set(arrays)
+    extra = set(arrays) - keys
+    if missing or extra:
+        raise ValueError(f"trajectory keys wrong: missing {sorted(missing)}, extra {sorted(extra)}")
+    save_npz(path, arrays, {"schema_version": SCHEMA_VERSION, **meta})
+
+
+def load_trajectory(path) -> tuple[dict, dict]:
+    arrays, meta = load_npz(path, "trajectory")
+    missing = [k for k in TRAJECTORY_KEYS if k not in arrays]
+    if missing:
+        raise EhaarmError(f"trajectory file {str(path)!r} lacks keys {missing}")
+    n = arrays["t"].shape[0]
+    for k in TRAJECTORY_KEYS[1:] + tuple(k for k in ("F_hat", "F_true") if k in arrays):
+        if arrays[k].shape != (n, 2):
+            raise EhaarmError(f"trajectory file {str(path)!r}: {k} has shape {arrays[k].shape}, expected ({n}, 2)")
+    return arrays, meta
+
+
+# ----------------------------------------------------------------------------- weights
+WEIGHT_KEYS = ("centres", "sigma2", "in_lo", "in_hi", "weights")
+
+
+def save_weights(path, nets, weights, meta: dict) -> None:
+    """Write W(0): for each joint i = 1, 2 the arrays ``centres_i`` (k_i, 8), ``sigma2_i``
+    (k_i,), ``in_lo_i``/``in_hi_i`` (8,) (the input normalisation) and ``weights_i``
+    (k_i,); ``meta`` carries the training data's provenance and the achieved MSE."""
+    arrays = {}
+    for i, (net, w) in enumerate(zip(nets, weights), start=1):
+        arrays[f"centres_{i}"] = np.asarray(net.centres)
+        arrays[f"sigma2_{i}"] = np.asarray(net.sigma2)
+        arrays[f"in_lo_{i}"] = np.asarray(net.in_lo)
+        arrays[f"in_hi_{i}"] = np.asarray(net.in_hi)
+        arrays[f"weights_{i}"] = np.asarray(w)
+    save_npz(path, arrays, {"schema_version": SCHEMA_VERSION, **meta})
+
+
+def load_weights(path, nodes: tuple[int, int] | None = None):
+    """Load W(0): returns ((net1, net2), (w1, w2), meta). ``nodes``, if given, is the node
+    count each network must have."""
+    from ._rbf import INPUT_DIM, RBFNet
+
+    arrays, meta = load_npz(path, "weights")
+    nets, ws = [], []
+    for i in (1, 2):
+        missing = [f"{k}_{i}" for k in WEIGHT_KEYS if f"{k}_{i}" not in arrays]
+        if missing:
+            raise EhaarmError(f"weights file {str(path)!r} lacks keys {missing}")
+        c, s2, lo, hi, w = (arrays[f"{k}_{i}"] for k in WEIGHT_KEYS)
+        if c.ndim != 2 or c.shape[1] != INPUT_DIM:
+            raise EhaarmError(
+                f"weights file {str(path)!r}: centres_{i} has shape {c.shape}; centres must be "
+                f"(nodes, {INPUT_DIM})"
+            )
+        k = c.shape[0]
+        if nodes is not None and k != nodes[i - 1]:
+            raise EhaarmError(
+                f"weights file {str(path)!r}: network {i} has {k} nodes, expected {nodes[i - 1]}"
+            )
+        for name, a, shape in ((f"sigma2_{i}", s2, (k,)), (f"weights_{i}", w, (k,)),
+                               (f"in_lo_{i}", lo, (INPUT_DIM,)), (f"in_hi_{i}", hi, (INPUT_DIM,))):
+            if a.shape != shape:
+                raise EhaarmError(
+                    f"weights file {str(path)!r}: {name} has shape {a.shape}, expected {shape} "
+                    f"(node count of network {i} is {k})"
+                )
+        for name, a in ((f"centres_{i}", c), (f"sigma2_{i}", s2), (f"in_lo_{i}", lo),
+                        (f"in_hi_{i}", hi), (f"weights_{i}", w)):
+            if not np.all(np.isfinite(a)):
+                raise EhaarmError(f"weights file {str(path)!r}: {name} has non-finite values")
+        if np.any(s2 <= 0):
+            raise EhaarmError(f"weights file {str(path)!r}: sigma2_{i} must be positive")
+        if np.any(hi <= lo):
+            raise EhaarmError(f"weights file {str(path)!r}: in_hi_{i} must exceed in_lo_{i}")
+        nets.append(RBFNet(centres=c, sigma2=s2, in_lo=lo, in_hi=hi))
+        ws.append(w)
+    return tuple(nets), tuple(ws), meta
+
+
+def shipped_weights_path() -> Path:
+    """``data/w0.npz`` shipped inside the package."""
+    return Path(__file__).parent / "data" / "w0.npz"

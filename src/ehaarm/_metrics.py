@@ -1,0 +1,67 @@
+"""Scalar metrics of one rollout, as pure jnp functions (jit- and vmap-able), shared by the
+CLI summary, the reproduction report, the sweep and the tuner.
+
+Angles come out in deg, currents in mA, times in s. Only saved times marked valid count;
+a rollout that stopped early has its metrics computed over what it ran, and its status says
+that it stopped.
+"""
+
+from __future__ import annotations
+
+import math
+
+import equinox as eqx
+import jax.numpy as jnp
+from jaxtyping import Array, Bool, Float
+
+from ._closed_loop import Rollout, Signals
+from ._scenarios import STEADY_FROM_S
+
+_DEG = 180.0 / math.pi
+
+
+class Metrics(eqx.Module):
+    """steady_max_e (2,) [deg]: max |e_i| for t >= 10 s (NaN if the run stopped early); rms_e (2,) [deg] over the run;
+    peak_u (2,) [mA] applied; peak_u_cmd (2,) [mA] commanded; sat_frac [-]: fraction of
+    saved times with either current saturated; u2_int (2,) [mA^2 s]: integral of u^2;
+    min_margin [-]: smallest distance to the PPC envelope as a fraction of its half-width;
+    envelope_held: the error stayed inside the envelope at every valid saved time;
+    t_violation [s]: first saved time outside the envelope (inf if none)."""
+
+    steady_max_e: Float[Array, "2"]
+    rms_e: Float[Array, "2"]
+    peak_u: Float[Array, "2"]
+    peak_u_cmd: Float[Array, "2"]
+    sat_frac: Float[Array, ""]
+    u2_int: Float[Array, "2"]
+    min_margin: Float[Array, ""]
+    envelope_held: Bool[Array, ""]
+    t_violation: Float[Array, ""]
+
+
+def metrics(rollout: Rollout, sig: Signals, umax=jnp.inf, steady_from: float = STEADY_FROM_S) -> Metrics:
+    valid = rollout.valid
+    ts = rollout.ts
+    v2 = valid[:, None]
+    absE = jnp.where(v2, jnp.abs(sig.e), 0.0)
+    steady = v2 & (ts[:, None] >= steady_from)
+    n_valid = jnp.maximum(jnp.sum(valid), 1)
+    dt = ts[1] - ts[0]
+    u = jnp.where(v2, sig.u, 0.0)
+    umax = jnp.asarray(umax, dtype=u.dtype)
+    saturated = jnp.any(jnp.abs(sig.u_cmd) > umax * (1 + 1e-12), axis=1) & valid
+    margin = jnp.where(valid, sig.margin, jnp.inf)
+    outside = valid & (sig.margin <= 0)
+    # a run that stopped early has no steady state to speak of
+    ran = rollout.status == 0
+    return Metrics(
+        steady_max_e=jnp.where(ran, jnp.max(jnp.where(steady, absE, 0.0), axis=0) * _DEG, jnp.nan),
+        rms_e=jnp.sqrt(jnp.sum(absE**2, axis=0) / n_valid) * _DEG,
+        peak_u=jnp.max(jnp.abs(u), axis=0),
+        peak_u_cmd=jnp.max(jnp.where(v2, jnp.abs(sig.u_cmd), 0.0), axis=0),
+        sat_frac=jnp.sum(saturated) / n_valid,
+        u2_int=jnp.sum(u**2, axis=0) * dt,
+        min_margin=jnp.min(margin),
+        envelope_held=~jnp.any(outside),
+        t_violation=jnp.min(jnp.where(outside, ts, jnp.inf)),
+    )

@@ -1,0 +1,274 @@
+"""The EHA-driven two-joint arm: parameters (Table I), force arm (4), H, C, G (6)-(7),
+friction (5), and the state-space vector field (8).
+
+Units, decided once for the whole package:
+
+- angles in rad, angular velocities in rad/s (scenario demands are written in degrees and
+  converted when a scenario is built);
+- load pressure p_L in Pa, torques in N m, forces in N, lengths in m, masses in kg,
+  inertias in kg m^2;
+- valve current u in mA and spool position x_v in mm, so K_sv is in mm/mA and
+  a0 in Pa/(mm s). The steady load pressure per mA is K_sv a0 / b0 = 2.2e5 Pa (2.2 bar).
+
+The parameters are split in two: :class:`ArmParams` holds what a user would not know exactly
+(masses, lengths, inertias, gravity, cylinder friction); :class:`ActuatorParams` holds the
+installation geometry and hydraulic constants that every controller may use. The ANNC only
+ever sees an ``ActuatorParams``; the TBC additionally holds a nominal ``ArmParams``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, Float
+
+from ._errors import EhaarmError
+
+_DEG = math.pi / 180.0
+
+
+def _arr(x):
+    return jnp.asarray(x, dtype=float)
+
+
+def _field(default):
+    return eqx.field(converter=_arr, default=default)
+
+
+class ArmParams(eqx.Module):
+    """Mechanical parameters of the arm (paper Table I, with the errata of SPEC section 1).
+
+    Attributes (SI units):
+        m1, m2, mf: upper arm (with its cylinder), forearm and disc load masses [kg]. The
+            payload mf is a point mass at the end of link 2.
+        I1, I2: moments of inertia of the links about their centres of mass [kg m^2].
+        Lc1, Lc2: joint-to-centre-of-mass distances [m].
+        L1, L2: link lengths [m].
+        g: gravitational acceleration [m/s^2] (Table I prints m^2/s).
+        mu: magnitude of the cylinder friction force [N] (Table I prints "500 s/m"; in (5)
+            it multiplies a sign and the force arm, so it is a force).
+        friction_speed: the joint speed [rad/s] of the tanh that smooths sgn(qdot) in the
+            friction of (5). 0.1 rad/s (5.7 deg/s) is small against the demands' peak
+            speeds (about 1.8 rad/s), so the tanh is above 98 % of its limit for most of a
+            cycle, and large enough that the friction's stiffness (mu l / (friction_speed
+            n2), about 1.7e3 1/s at the elbow) stays in the range of the pressure loop's.
+        exact_sign: use the discontinuous sgn instead of the tanh (fixed-step runs only:
+            adaptive solvers and gradients break on the jump).
+    """
+
+    m1: Float[Array, ""] = _field(6.012)
+    m2: Float[Array, ""] = _field(1.479)
+    mf: Float[Array, ""] = _field(1.068)
+    I1: Float[Array, ""] = _field(0.118)
+    I2: Float[Array, ""] = _field(0.017)
+    Lc1: Float[Array, ""] = _field(0.177)
+    Lc2: Float[Array, ""] = _field(0.114)
+    L1: Float[Array, ""] = _field(0.438)
+    L2: Float[Array, ""] = _field(0.345)
+    g: Float[Array, ""] = _field(9.81)
+    mu: Float[Array, ""] = _field(500.0)
+    friction_speed: Float[Array, ""] = _field(0.1)
+    exact_sign: bool = eqx.field(static=True, default=False)
+
+
+class ActuatorParams(eqx.Module):
+    """Installation geometry and hydraulics of the two EHAs (Table I), known to controllers.
+
+    Attributes:
+        kappa, varsigma: cylinder mounting distances from the joint [m], per joint (2,).
+        eps: cylinder bias angles [rad], per joint (2,): 6.1 deg and 13.8 deg.
+        A_p: ram area [m^2].
+        K_sv: servo-valve gain [mm/mA].
+        a0: pressure-flow gain of (2) [Pa/(mm s)].
+        a1: the zero of (2) [Pa/mm]; it only sets a lag of pole a0/a1 = 3.1e7 rad/s in (41),
+            far beyond every other time scale, so u = v / (K_sv a0) is exact to numerical
+            precision (SPEC errata (41)). Kept for reference.
+        b0: pressure-loop pole of (2) [1/s].
+    """
+
+    kappa: Float[Array, "2"] = _field((0.403, 0.403))
+    varsigma: Float[Array, "2"] = _field((0.055, 0.055))
+    eps: Float[Array, "2"] = _field((6.1 * _DEG, 13.8 * _DEG))
+    A_p: Float[Array, ""] = _field(4.91e-4)
+    K_sv: Float[Array, ""] = _field(0.125)
+    a0: Float[Array, ""] = _field(2.2e8)
+    a1: Float[Array, ""] = _field(7.0)
+    b0: Float[Array, ""] = _field(124.0)
+
+
+class Plant(eqx.Module):
+    """The simulated plant: an arm and its two actuators."""
+
+    arm: ArmParams = eqx.field(default_factory=ArmParams)
+    actuator: ActuatorParams = eqx.field(default_factory=ActuatorParams)
+
+
+# Names a user may scale, and which of them must stay strictly positive.
+_ARM_NAMES = ("m1", "m2", "mf", "I1", "I2", "Lc1", "Lc2", "L1", "L2", "g", "mu", "friction_speed")
+_ACT_NAMES = ("kappa", "varsigma", "eps", "A_p", "K_sv", "a0", "a1", "b0")
+SCALABLE = _ARM_NAMES + _ACT_NAMES
+_MAY_BE_ZERO = frozenset({"mf", "g", "mu", "eps", "a1"})
+
+
+def check_scale(name: str, factor: float) -> None:
+    """Raise :class:`EhaarmError` unless ``factor`` is a valid scale for parameter ``name``."""
+    if name not in SCALABLE:
+        raise EhaarmError(
+            f"unknown plant parameter {name!r}; choose one of {', '.join(SCALABLE)}"
+        )
+    if not math.isfinite(factor):
+        raise EhaarmError(f"scale factor for {name} must be finite, got {factor}")
+    if factor < 0:
+        raise EhaarmError(f"scale factor for {name} must be >= 0, got {factor}")
+    if factor == 0 and name not in _MAY_BE_ZERO:
+        raise EhaarmError(f"scale factor for {name} must be > 0: {name} must stay positive")
+
+
+def scale_plant(plant: Plant, factors: Mapping[str, float]) -> Plant:
+    """Return a copy of ``plant`` with each named parameter multiplied by its factor.
+
+    >>> p = scale_plant(Plant(), {"m1": 1.5, "L2": 0.7})
+    """
+    arm = {}
+    act = {}
+    for name, factor in factors.items():
+        check_scale(name, float(factor))
+        if name in _ARM_NAMES:
+            arm[name] = getattr(plant.arm, name) * factor
+        else:
+            act[name] = getattr(plant.actuator, name) * factor
+    return Plant(
+        arm=dataclasses.replace(plant.arm, **arm),
+        actuator=dataclasses.replace(plant.actuator, **act),
+    )
+
+
+def plant_to_dict(plant: Plant) -> dict:
+    """Plain-Python view of the parameters, for file metadata."""
+    out = {}
+    for part in (plant.arm, plant.actuator):
+        for f in dataclasses.fields(part):
+            v = getattr(part, f.name)
+            out[f.name] = v if isinstance(v, bool) else jax.device_get(v).tolist()
+    return out
+
+
+# ----------------------------------------------------------------------------- geometry
+def force_arm(act: ActuatorParams, q: Float[Array, "2"]) -> Float[Array, "2"]:
+    """Force arm l(q) of (4), in the law-of-sines form l = kappa varsigma sin(q+eps) / c.
+
+    Equal to kappa sin(arccos(...)) of (4) but smooth and NaN-safe: c >= kappa - varsigma
+    > 0, so the square root never sees zero.
+    """
+    theta = q + act.eps
+    c = jnp.sqrt(
+        act.kappa**2 + act.varsigma**2 - 2.0 * act.kappa * act.varsigma * jnp.cos(theta)
+    )
+    return act.kappa * act.varsigma * jnp.sin(theta) / c
+
+
+# ----------------------------------------------------------------------------- dynamics
+def inertia_coefficients(arm: ArmParams) -> tuple[Array, Array, Array, Array, Array]:
+    """n1..n5 of (7), corrected (SPEC errata)."""
+    n1 = arm.m1 * arm.Lc1**2 + (arm.m2 + arm.mf) * arm.L1**2 + arm.I1
+    n2 = arm.m2 * arm.Lc2**2 + arm.mf * arm.L2**2 + arm.I2
+    n3 = arm.m2 * arm.L1 * arm.Lc2 + arm.mf * arm.L1 * arm.L2
+    n4 = arm.m1 * arm.Lc1 + (arm.m2 + arm.mf) * arm.L1
+    n5 = arm.m2 * arm.Lc2 + arm.mf * arm.L2
+    return n1, n2, n3, n4, n5
+
+
+def inertia(arm: ArmParams, q: Float[Array, "2"]) -> Float[Array, "2 2"]:
+    """Inertia matrix H(q) of (6)."""
+    n1, n2, n3, _, _ = inertia_coefficients(arm)
+    c2 = jnp.cos(q[1])
+    h11 = n1 + n2 + 2.0 * n3 * c2
+    h12 = n2 + n3 * c2
+    return jnp.stack([jnp.stack([h11, h12]), jnp.stack([h12, jnp.broadcast_to(n2, h12.shape)])])
+
+
+def coriolis(arm: ArmParams, q: Float[Array, "2"], qdot: Float[Array, "2"]) -> Float[Array, "2 2"]:
+    """Coriolis matrix C(q, qdot) of (6), corrected so that Hdot - 2C is skew (Property 1)."""
+    _, _, n3, _, _ = inertia_coefficients(arm)
+    h = n3 * jnp.sin(q[1])
+    zero = jnp.zeros_like(h)
+    return jnp.stack(
+        [
+            jnp.stack([-h * qdot[1], -h * (qdot[0] + qdot[1])]),
+            jnp.stack([h * qdot[0], zero]),
+        ]
+    )
+
+
+def gravity(arm: ArmParams, q: Float[Array, "2"]) -> Float[Array, "2"]:
+    """Gravity torque G(q) of (7)."""
+    _, _, _, n4, n5 = inertia_coefficients(arm)
+    c12 = jnp.cos(q[0] + q[1])
+    return jnp.stack([n4 * arm.g * jnp.cos(q[0]) + n5 * arm.g * c12, n5 * arm.g * c12])
+
+
+def friction(arm: ArmParams, qdot: Float[Array, "2"]) -> Float[Array, "2"]:
+    """Cylinder friction force f_v of (5) [N]: mu sgn(cdot_i), smoothed by a tanh.
+
+    cdot_i = l_i qdot_i with l_i > 0 over the joint ranges, so sgn(cdot_i) = sgn(qdot_i).
+    """
+    if arm.exact_sign:
+        return arm.mu * jnp.sign(qdot)
+    return arm.mu * jnp.tanh(qdot / arm.friction_speed)
+
+
+def model_torque(
+    arm: ArmParams, act: ActuatorParams, q, qdot, qddot_ref, qdot_ref
+) -> Float[Array, "2"]:
+    """H qddot_ref + C(q, qdot) qdot_ref + G + f_v(qdot) l: the left side of (5) and, with
+    (qddot_ref, qdot_ref) = (alpha1dot, alpha1), the model term F of (28)."""
+    return (
+        inertia(arm, q) @ qddot_ref
+        + coriolis(arm, q, qdot) @ qdot_ref
+        + gravity(arm, q)
+        + friction(arm, qdot) * force_arm(act, q)
+    )
+
+
+def solve2(a: Float[Array, "2 2"], b: Float[Array, "2"]) -> Float[Array, "2"]:
+    """Closed-form 2x2 solve (Cramer); H is symmetric positive definite, so det > 0."""
+    det = a[0, 0] * a[1, 1] - a[0, 1] * a[1, 0]
+    return jnp.stack(
+        [a[1, 1] * b[0] - a[0, 1] * b[1], a[0, 0] * b[1] - a[1, 0] * b[0]]
+    ) / det
+
+
+def acceleration(
+    arm: ArmParams, act: ActuatorParams, q, qdot, p_L
+) -> Float[Array, "2"]:
+    """qddot from (5) / the second row of (8): H^{-1}(p_L l A_p - f_v l - C qdot - G)."""
+    l = force_arm(act, q)
+    rhs = p_L * l * act.A_p - friction(arm, qdot) * l - coriolis(arm, q, qdot) @ qdot - gravity(arm, q)
+    return solve2(inertia(arm, q), rhs)
+
+
+def valve_drive(act: ActuatorParams, u: Float[Array, "2"]) -> Float[Array, "2"]:
+    """v = K_sv a0 u [Pa/s] for u in mA: (8) with (41)'s negligible a1 zero dropped."""
+    return act.K_sv * act.a0 * u
+
+
+def current_for_drive(act: ActuatorParams, v: Float[Array, "2"]) -> Float[Array, "2"]:
+    """u = v / (K_sv a0) [mA]: (41), exact to numerical precision (pole a0/a1 = 3.1e7 rad/s)."""
+    return v / (act.K_sv * act.a0)
+
+
+def vector_field(plant: Plant, q, qdot, p_L, u) -> tuple[Array, Array, Array]:
+    """The state-space model (8): returns (qdot, qddot, p_L dot) for valve current u [mA]."""
+    qddot = acceleration(plant.arm, plant.actuator, q, qdot, p_L)
+    pdot = valve_drive(plant.actuator, u) - plant.actuator.b0 * p_L
+    return qdot, qddot, pdot
+
+
+def kinetic_energy(arm: ArmParams, q, qdot) -> Float[Array, ""]:
+    """qdot' H(q) qdot / 2 [J]."""
+    return 0.5 * qdot @ inertia(arm, q) @ qdot

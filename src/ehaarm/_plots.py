@@ -1,0 +1,97 @@
+"""Figures in the spirit of the paper's Figs. 3-14. Functions return matplotlib figures and
+never show them; the caller saves them (the CLI uses the Agg backend)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+_DEG = 180.0 / math.pi
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def plot_tracking(runs: dict, *, title: str = "", umax: float | None = None):
+    """Angles against demands, errors inside the PPC envelope, and currents, per joint.
+
+    ``runs`` maps a label (e.g. a controller name) to a trajectory dict (SPEC section 5
+    keys). The envelope drawn is the first run's.
+    """
+    plt = _plt()
+    fig, axes = plt.subplots(3, 2, figsize=(11, 8.5), sharex=True, constrained_layout=True)
+    first = next(iter(runs.values()))
+    t0 = first["t"]
+    for j in range(2):
+        ax = axes[0, j]
+        ax.plot(t0, first["q_d"][:, j] * _DEG, "k--", lw=1.2, label="demand")
+        for label, tr in runs.items():
+            ax.plot(tr["t"], tr["q"][:, j] * _DEG, lw=1.0, label=label)
+        ax.set_ylabel(f"q{j + 1} [deg]")
+        ax.set_title(f"{'shoulder' if j == 0 else 'elbow'} joint {j + 1}")
+        ax.legend(loc="upper right", fontsize=8)
+        ax = axes[1, j]
+        ax.fill_between(t0, first["bound_lo"][:, j] * _DEG, first["bound_hi"][:, j] * _DEG,
+                        color="0.9", label="PPC envelope")
+        ax.plot(t0, first["bound_lo"][:, j] * _DEG, "0.5", lw=0.8)
+        ax.plot(t0, first["bound_hi"][:, j] * _DEG, "0.5", lw=0.8)
+        for label, tr in runs.items():
+            ax.plot(tr["t"], tr["e"][:, j] * _DEG, lw=1.0, label=label)
+        ax.set_ylabel(f"e{j + 1} = q{j + 1} - q{j + 1}d [deg]")
+        ax.set_ylim(-15, 15)
+        ax.legend(loc="upper right", fontsize=8)
+        ax = axes[2, j]
+        for label, tr in runs.items():
+            (line,) = ax.plot(tr["t"], tr["u"][:, j], lw=1.0, label=f"{label} applied")
+            if np.any(np.abs(tr["u_cmd"][:, j] - tr["u"][:, j]) > 1e-9):
+                ax.plot(tr["t"], tr["u_cmd"][:, j], lw=0.6, ls=":", color=line.get_color(),
+                        label=f"{label} commanded")
+        if umax is not None and math.isfinite(umax):
+            for s in (-1, 1):
+                ax.axhline(s * umax, color="r", lw=0.8, ls="--")
+        ax.set_ylabel(f"u{j + 1} [mA]")
+        ax.set_xlabel("t [s]")
+        ax.legend(loc="upper right", fontsize=8)
+    if title:
+        fig.suptitle(title)
+    return fig
+
+
+def plot_estimates(tr: dict, *, title: str = ""):
+    """F_hat = W' S against the simulated plant's F (Figs. 9, 24) and the weights (Fig. 14)."""
+    plt = _plt()
+    fig, axes = plt.subplots(2, 2, figsize=(11, 6.5), sharex=True, constrained_layout=True)
+    t = tr["t"]
+    for j in range(2):
+        ax = axes[0, j]
+        ax.plot(t, tr["F_true"][:, j], "k", lw=1.2, label="F (simulated plant)")
+        ax.plot(t, tr["F_hat"][:, j], "C1", lw=1.0, label="W'S (ANNC)")
+        ax.set_ylabel(f"F{j + 1} [N m]")
+        ax.legend(loc="upper right", fontsize=8)
+        ax = axes[1, j]
+        w = tr[f"W{j + 1}"]
+        ax.plot(t, w, lw=0.5)
+        ax.set_ylabel(f"W{j + 1} ({w.shape[1]} nodes) [N m]")
+        ax.set_xlabel("t [s]")
+    if title:
+        fig.suptitle(title)
+    return fig
+
+
+def save_figure(fig, path) -> None:
+    """Save atomically (temporary file + rename) and close the figure."""
+    import io
+
+    from ._io import atomic_write_bytes
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    _plt().close(fig)
+    atomic_write_bytes(path, buf.getvalue())

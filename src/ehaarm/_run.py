@@ -1,0 +1,225 @@
+"""One scenario run, end to end: build the controller, simulate, evaluate the signals and
+metrics, and lay out the trajectory file. Shared by ``ehaarm simulate`` and ``reproduce``."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from pathlib import Path
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._annc import annc
+from ._backstepping import Backstepping, tbc
+from ._closed_loop import STATUS_NAMES, Rollout, Signals, SolverOptions, signals, simulate
+from ._errors import EhaarmError
+from ._gains import get_gains, set_gains
+from ._io import load_weights, shipped_weights_path
+from ._metrics import Metrics, metrics
+from ._pid import PID
+from ._plant import Plant, plant_to_dict
+from ._rbf import DEFAULT_NODES
+from ._scenarios import Scenario, check_initial_state
+
+CONTROLLERS = ("pid", "tbc", "annc")
+_DEG = math.pi / 180.0
+
+
+def make_controller(name: str, *, w0: str | Path | None = None, gains: dict | None = None):
+    """PID, TBC (nominal model) or ANNC (W(0) from ``w0``, else the shipped ``data/w0.npz``)."""
+    if name == "pid":
+        ctrl = PID()
+    elif name == "tbc":
+        ctrl = tbc()
+    elif name == "annc":
+        path = Path(w0) if w0 is not None else shipped_weights_path()
+        if w0 is None and not path.is_file():
+            ctrl = annc()  # untrained networks, W(0) = 0
+        else:
+            (n1, n2), (w1, w2), _ = load_weights(path, nodes=None)
+            ctrl = annc(n1, n2, w1, w2)
+    else:
+        raise EhaarmError(f"unknown controller {name!r}; choose one of {', '.join(CONTROLLERS)}")
+    if gains:
+        ctrl = set_gains(ctrl, gains)
+    if isinstance(ctrl, Backstepping):
+        ctrl.ppc.check()
+    return ctrl
+
+
+def w0_source(name: str, w0) -> str | None:
+    if name != "annc":
+        return None
+    if w0 is not None:
+        return str(w0)
+    p = shipped_weights_path()
+    return str(p) if p.is_file() else "zeros (no data/w0.npz shipped)"
+
+
+@dataclasses.dataclass
+class RunResult:
+    rollout: Rollout
+    signals: Signals
+    metrics: Metrics
+    wall_s: float
+    compile_s: float
+    meta: dict
+
+
+@eqx.filter_jit
+def _run_jit(plant, ctrl, demand, q0, umax, t1, sample_period, save_dt, solver):
+    r = simulate(plant, ctrl, demand, q0, t1=t1, umax=umax, sample_period=sample_period,
+                 save_dt=save_dt, solver=solver)
+    s = signals(r, plant, ctrl, demand, umax)
+    return r, s, metrics(r, s, umax)
+
+
+def run(
+    scenario: Scenario,
+    controller_name: str,
+    *,
+    controller=None,
+    scales: dict | None = None,
+    umax: float | None = None,
+    t1: float | None = None,
+    q0_deg=None,
+    w0=None,
+    sample_period: float | str | None = "scenario",
+    save_dt: float = 0.01,
+    solver: SolverOptions | None = None,
+    gains: dict | None = None,
+    seed: int = 0,
+) -> RunResult:
+    """Run one scenario with one controller. ``None`` options take the scenario's values;
+    ``sample_period=None`` forces continuous control."""
+    ctrl = controller if controller is not None else make_controller(controller_name, w0=w0, gains=gains)
+    plant = scenario.plant(scales)
+    demand = scenario.demand()
+    umax = scenario.umax if umax is None else umax
+    if umax < 0 or math.isnan(umax):
+        raise EhaarmError(f"umax must be >= 0 mA (or inf), got {umax}")
+    t1 = scenario.t1 if t1 is None else t1
+    if not (t1 > 0 and math.isfinite(t1)):
+        raise EhaarmError(f"t1 must be a positive number of seconds, got {t1}")
+    period = scenario.sample_period if sample_period == "scenario" else sample_period
+    if period is not None and not (period > 0 and math.isfinite(period)):
+        raise EhaarmError(f"sample period must be a positive number of seconds, got {period}")
+    if period is not None:
+        ratio = save_dt / period
+        if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+            save_dt = period * max(1, round(save_dt / period))
+    n = round(t1 / save_dt)
+    if n < 1 or abs(n * save_dt - t1) > 1e-9 * max(1.0, t1):
+        raise EhaarmError(f"t1 = {t1} s must be a positive multiple of the save step {save_dt} s")
+    q0 = scenario.q0() if q0_deg is None else jnp.asarray(np.multiply(q0_deg, _DEG))
+    check_initial_state(ctrl.ppc, demand, q0)
+    solver = SolverOptions() if solver is None else solver
+    args = (plant, ctrl, demand, q0, jnp.asarray(umax, dtype=float), float(t1), period,
+            float(save_dt), solver)
+    t0 = time.perf_counter()
+    compiled = _run_jit.lower(*args).compile() if hasattr(_run_jit, "lower") else None
+    compile_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    r, s, m = compiled(*args) if compiled is not None else _run_jit(*args)
+    jax.block_until_ready(m)
+    wall = time.perf_counter() - t0
+    meta = {
+        "scenario": scenario.name,
+        "paper_section": scenario.paper,
+        "demand": scenario.demand_text(),
+        "controller": controller_name,
+        "plant": plant_to_dict(plant),
+        "plant_scales": {**scenario.scales, **(scales or {})},
+        "controller_params": controller_params(ctrl),
+        "w0": w0_source(controller_name, w0),
+        "umax_mA": umax,
+        "t1_s": t1,
+        "q0_deg": (np.asarray(q0) / _DEG).tolist(),
+        "control": "continuous" if period is None else f"sampled, period {period} s (zero-order hold)",
+        "sample_period_s": period,
+        "save_dt_s": save_dt,
+        "solver": {"method": solver.method, "fixed": solver.fixed, "rtol": solver.rtol,
+                   "atol": solver.atol, "dt": solver.dt, "max_steps": solver.max_steps},
+        "seed": seed,
+        "status": STATUS_NAMES[int(r.status)],
+        "t_stop_s": float(r.t_stop),
+        "num_steps": int(r.num_steps),
+    }
+    return RunResult(rollout=r, signals=s, metrics=m, wall_s=wall, compile_s=compile_s, meta=meta)
+
+
+def controller_params(ctrl) -> dict:
+    out = {"type": type(ctrl).__name__, "gains": get_gains(ctrl)}
+    if isinstance(ctrl, Backstepping):
+        out["ppc"] = {"k_lo_deg": (np.asarray(ctrl.ppc.k_lo) / _DEG).tolist(),
+                      "k_hi_deg": (np.asarray(ctrl.ppc.k_hi) / _DEG).tolist()}
+        out["model_term"] = type(ctrl.model).__name__
+        if hasattr(ctrl.model, "accel_tau"):
+            out["accel_tau_s"] = float(ctrl.model.accel_tau)
+            out["nodes"] = [ctrl.model.net1.nodes, ctrl.model.net2.nodes]
+    return out
+
+
+def trajectory_arrays(res: RunResult) -> dict:
+    """The SPEC section 5 arrays, truncated to the valid part of the run."""
+    r, s = res.rollout, res.signals
+    keep = np.asarray(r.valid)
+    n = int(keep.sum())
+    out = {
+        "t": np.asarray(r.ts)[:n],
+        "q": np.asarray(r.q)[:n],
+        "qdot": np.asarray(r.qdot)[:n],
+        "p_L": np.asarray(r.p_L)[:n],
+        "q_d": np.asarray(s.q_d)[:n],
+        "u": np.asarray(s.u)[:n],
+        "u_cmd": np.asarray(s.u_cmd)[:n],
+        "e": np.asarray(s.e)[:n],
+        "bound_lo": np.asarray(s.bound_lo)[:n],
+        "bound_hi": np.asarray(s.bound_hi)[:n],
+    }
+    if isinstance(r.ctrl, dict) and "W1" in r.ctrl:
+        out["F_hat"] = np.asarray(s.F_hat)[:n]
+        out["F_true"] = np.asarray(s.F_true)[:n]
+        out["W1"] = np.asarray(r.ctrl["W1"])[:n]
+        out["W2"] = np.asarray(r.ctrl["W2"])[:n]
+    return out
+
+
+def summary_dict(res: RunResult) -> dict:
+    m = res.metrics
+    return {
+        "status": res.meta["status"],
+        "t_stop_s": res.meta["t_stop_s"],
+        "steady_max_abs_e_deg": np.asarray(m.steady_max_e).tolist(),
+        "rms_e_deg": np.asarray(m.rms_e).tolist(),
+        "peak_u_mA": np.asarray(m.peak_u).tolist(),
+        "peak_u_cmd_mA": np.asarray(m.peak_u_cmd).tolist(),
+        "saturated_fraction": float(m.sat_frac),
+        "envelope_held": bool(m.envelope_held) and res.meta["status"] == "ok",
+        "first_violation_s": float(m.t_violation),
+        "min_envelope_margin": float(m.min_margin),
+        "solver_steps": res.meta["num_steps"],
+        "wall_s": res.wall_s,
+        "compile_s": res.compile_s,
+    }
+
+
+def format_summary(res: RunResult) -> str:
+    d = summary_dict(res)
+    e, u, uc = d["steady_max_abs_e_deg"], d["peak_u_mA"], d["peak_u_cmd_mA"]
+    lines = [
+        f"{res.meta['scenario']} / {res.meta['controller']}: status {d['status']}"
+        + ("" if d["status"] == "ok" else f" at t = {d['t_stop_s']:.2f} s (data after that point discarded)"),
+        f"  steady max |e| (t >= 10 s): joint 1 {e[0]:.3f} deg, joint 2 {e[1]:.3f} deg",
+        f"  peak |u| applied: {u[0]:.1f}, {u[1]:.1f} mA; commanded: {uc[0]:.1f}, {uc[1]:.1f} mA; "
+        f"saturated {100 * d['saturated_fraction']:.1f} % of the time",
+        "  PPC envelope held: " + ("yes" if d["envelope_held"] else
+                                   f"NO (first outside at t = {d['first_violation_s']:.2f} s)"
+                                   if math.isfinite(d["first_violation_s"]) else "NO (run stopped)"),
+        f"  solver steps {d['solver_steps']}, wall {d['wall_s']:.2f} s (+ compile {d['compile_s']:.1f} s)",
+    ]
+    return "\n".join(lines)

@@ -1,0 +1,103 @@
+"""The paper's named scenarios (SPEC section 3) and the default initial state."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import jax.numpy as jnp
+import numpy as np
+
+from ._demand import SineDemand
+from ._errors import EhaarmError
+from ._plant import Plant, scale_plant
+from ._ppc import PPC, envelope_margin
+
+_DEG = math.pi / 180.0
+
+# Joint ranges of section IV [deg].
+JOINT_RANGE_DEG = ((29.84, 115.76), (47.85, 135.92))
+# The paper gives no initial state; default: at rest at the lower joint limits (SPEC 1).
+DEFAULT_Q0_DEG = (29.84, 47.85)
+# Steady state: t >= 10 s.
+STEADY_FROM_S = 10.0
+# The sampled bench's controller period [s].
+BENCH_PERIOD_S = 5e-3
+
+_UNCERTAIN = {"m1": 1.5, "m2": 1.5, "mf": 1.5, "L1": 1.3, "L2": 0.7, "I1": 0.7, "I2": 1.3, "mu": 1.5}
+
+
+@dataclasses.dataclass(frozen=True)
+class Scenario:
+    """A named scenario: demands q_id = A_i sin(f_i pi t) + offset_i [deg], plant scaling,
+    saturation and control mode."""
+
+    name: str
+    paper: str
+    amplitude_deg: tuple[float, float]
+    freq_pi: tuple[float, float]  # omega_i / pi [1/s]
+    offset_deg: tuple[float, float]
+    scales: dict = dataclasses.field(default_factory=dict)
+    umax: float = math.inf  # [mA]
+    sample_period: float | None = None  # [s]; None: continuous-time control
+    t1: float = 20.0
+    q0_deg: tuple[float, float] = DEFAULT_Q0_DEG
+
+    def demand(self) -> SineDemand:
+        return SineDemand(
+            amplitude=np.multiply(self.amplitude_deg, _DEG),
+            omega=np.multiply(self.freq_pi, math.pi),
+            offset=np.multiply(self.offset_deg, _DEG),
+        )
+
+    def plant(self, extra_scales: dict | None = None) -> Plant:
+        """The simulated plant: nominal, times the scenario's factors, times any extra
+        factors (which multiply, not replace, the scenario's)."""
+        factors = dict(self.scales)
+        for k, v in (extra_scales or {}).items():
+            factors[k] = factors.get(k, 1.0) * v
+        return scale_plant(Plant(), factors)
+
+    def q0(self) -> jnp.ndarray:
+        return jnp.asarray(np.multiply(self.q0_deg, _DEG))
+
+    def demand_text(self) -> str:
+        a, f, o = self.amplitude_deg, self.freq_pi, self.offset_deg
+        return (f"q1d = {a[0]:g} sin({f[0]:g} pi t) + {o[0]:g} deg, "
+                f"q2d = {a[1]:g} sin({f[1]:g} pi t) + {o[1]:g} deg")
+
+
+_A, _O = (33.0, 34.0), (72.8, 91.9)
+SCENARIOS: dict[str, Scenario] = {
+    s.name: s
+    for s in (
+        Scenario("sim-pid", "IV-A", _A, (1.0, 2.0), _O),
+        Scenario("sim-tbc", "IV-B", _A, (1.0, 2.0), _O),
+        Scenario("sim-uncertain", "IV-C", _A, (1.3, 1.5), _O, scales=_UNCERTAIN, umax=20.0),
+        Scenario("bench-a", "V-A", _A, (0.5, 1.0), _O, umax=20.0, sample_period=BENCH_PERIOD_S),
+        Scenario("bench-b", "V-B", _A, (0.8, 1.0), _O, umax=20.0, sample_period=BENCH_PERIOD_S),
+    )
+}
+
+
+def get_scenario(name: str) -> Scenario:
+    try:
+        return SCENARIOS[name]
+    except KeyError:
+        raise EhaarmError(
+            f"unknown scenario {name!r}; choose one of {', '.join(SCENARIOS)}"
+        ) from None
+
+
+def check_initial_state(ppc: PPC, demand, q0) -> None:
+    """Refuse an initial state whose error is not strictly inside the PPC envelope at t = 0."""
+    q0 = jnp.asarray(q0, dtype=float)
+    e0 = q0 - demand(0.0)
+    if float(envelope_margin(ppc, 0.0, e0)) <= 0:
+        lo = np.asarray(ppc.k_lo * ppc.rho0) / _DEG
+        hi = np.asarray(ppc.k_hi * ppc.rho0) / _DEG
+        raise EhaarmError(
+            f"initial state q0 = {np.round(np.asarray(q0) / _DEG, 2).tolist()} deg gives error "
+            f"{np.round(np.asarray(e0) / _DEG, 2).tolist()} deg, outside the PPC envelope at t = 0 "
+            f"({lo.round(1).tolist()} .. {hi.round(1).tolist()} deg); choose q0 closer to the demand"
+        )
