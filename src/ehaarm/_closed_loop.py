@@ -58,7 +58,7 @@ class SolverOptions(eqx.Module):
     rtol: float = eqx.field(static=True, default=1e-6)
     atol: float = eqx.field(static=True, default=1e-6)
     dt: float = eqx.field(static=True, default=2.5e-4)
-    max_steps: int = eqx.field(static=True, default=400_000)
+    max_steps: int = eqx.field(static=True, default=100_000)
 
     def __check_init__(self):
         if self.method not in _METHODS:

@@ -47,7 +47,7 @@ class RBFNet(eqx.Module):
 
     def features(self, x: Float[Array, "8"]) -> Float[Array, " k"]:
         """S(X), (27): exp(-|Xn - mu_j|^2 / sigma_j^2) on the normalised input Xn."""
-        d = self.normalise(x) - self.centres
+        d = self.normalise(x)[None, :] - self.centres
         return jnp.exp(-jnp.sum(d * d, axis=-1) / self.sigma2)
 
 
