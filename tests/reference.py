@@ -1,0 +1,50 @@
+"""An independent NumPy implementation of the plant, written from the paper's equations
+(4)-(8) with the SPEC errata, for the tests. It deliberately uses the paper's arccos form of
+the force arm (4) and numpy.linalg.solve, not the package's law-of-sines form and Cramer."""
+
+import numpy as np
+
+DEG = np.pi / 180
+
+NOMINAL = dict(m1=6.012, m2=1.479, mf=1.068, I1=0.118, I2=0.017, Lc1=0.177, Lc2=0.114,
+               L1=0.438, L2=0.345, g=9.81, mu=500.0, friction_speed=0.1,
+               kappa=0.403, varsigma=0.055, eps=(6.1 * DEG, 13.8 * DEG), A_p=4.91e-4,
+               K_sv=0.125, a0=2.2e8, b0=124.0)
+
+
+def force_arm(p, q):
+    k, s = p["kappa"], p["varsigma"]
+    th = np.asarray(q) + np.asarray(p["eps"])
+    c = np.sqrt(k**2 + s**2 - 2 * k * s * np.cos(th))
+    return k * np.sin(np.arccos((k**2 + c**2 - s**2) / (2 * k * c)))
+
+
+def matrices(p, q, qd):
+    m1, m2, mf = p["m1"], p["m2"], p["mf"]
+    L1, L2, Lc1, Lc2 = p["L1"], p["L2"], p["Lc1"], p["Lc2"]
+    n1 = m1 * Lc1**2 + m2 * L1**2 + mf * L1**2 + p["I1"]
+    n2 = m2 * Lc2**2 + mf * L2**2 + p["I2"]
+    n3 = m2 * L1 * Lc2 + mf * L1 * L2
+    n4 = m1 * Lc1 + m2 * L1 + mf * L1
+    n5 = m2 * Lc2 + mf * L2
+    c2, s2 = np.cos(q[1]), np.sin(q[1])
+    H = np.array([[n1 + n2 + 2 * n3 * c2, n2 + n3 * c2], [n2 + n3 * c2, n2]])
+    C = np.array([[-n3 * qd[1] * s2, -n3 * (qd[0] + qd[1]) * s2], [n3 * qd[0] * s2, 0.0]])
+    g = p["g"]
+    G = np.array([n4 * g * np.cos(q[0]) + n5 * g * np.cos(q[0] + q[1]), n5 * g * np.cos(q[0] + q[1])])
+    return H, C, G
+
+
+def friction(p, qd):
+    return p["mu"] * np.tanh(np.asarray(qd) / p["friction_speed"])
+
+
+def plant_rhs(p, q, qd, pL, u):
+    """(qdot, qddot, pLdot) of (8) with v = K_sv a0 u."""
+    q, qd, pL, u = map(np.asarray, (q, qd, pL, u))
+    H, C, G = matrices(p, q, qd)
+    l = force_arm(p, q)
+    tau = pL * l * p["A_p"]
+    qdd = np.linalg.solve(H, tau - friction(p, qd) * l - C @ qd - G)
+    pdot = p["K_sv"] * p["a0"] * u - p["b0"] * pL
+    return qd, qdd, pdot

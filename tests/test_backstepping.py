@@ -1,0 +1,106 @@
+"""The backstepping identity (25), the adaptive law (29), and the ANNC's ignorance of the plant."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import ehaarm as ea
+
+DEG = np.pi / 180
+DEMAND = ea.SineDemand(amplitude=np.array([33, 34]) * DEG, omega=np.array([1.0, 2.0]) * np.pi,
+                       offset=np.array([72.8, 91.9]) * DEG)
+
+
+def _random_state(rng, ctrl, t):
+    # an error strictly inside the envelope (outside it the transform is clamped)
+    _, hi = ea.envelope(ctrl.ppc, t)
+    q = DEMAND(t) + jnp.asarray(rng.uniform(-0.8, 0.8, 2)) * hi
+    qd = jnp.asarray(rng.normal(0, 1.0, 2))
+    a2, _ = ctrl.alpha2(t, q, qd, ctrl.init_state(t, q, qd, None), DEMAND)
+    # z3 of the order of a few bar, so that every term of (25) matters
+    p = a2 + jnp.asarray(rng.normal(0, 1e4, 2))
+    return q, qd, p
+
+
+def _v3dot_and_bound(plant, ctrl):
+    """(dV3/dt by autodiff along the closed loop, -(z1'C1z1 + z2'C2z2 + z3'C3z3)), jitted."""
+    args = (plant, ctrl, DEMAND, jnp.inf)
+
+    def v3(t, y):
+        q, qd, p_mpa, c = y
+        return ea.lyapunov_v3(ctrl, plant.arm, t, q, qd, p_mpa * 1e6, c, DEMAND)
+
+    @jax.jit
+    def check(t, q, qd, p):
+        y = (q, qd, p / 1e6, ctrl.init_state(t, q, qd, p))
+        f = ea.closed_loop_rhs(t, y, args)
+        _, v3dot = jax.jvp(v3, (t, y), (jnp.ones_like(t), f))
+        aux = ctrl(t, q, qd, p, y[3], DEMAND).aux
+        z1, z2, z3 = aux["z1"], aux["z2"], aux["z3"]
+        return v3dot, -(z1 @ (ctrl.c1 * z1) + z2 @ (ctrl.c2 * z2) + z3 @ (ctrl.c3 * z3))
+
+    return check
+
+
+def test_tbc_lyapunov_identity_eq25():
+    """On the exact model, dV3/dt along the closed loop = -(z1'C1z1 + z2'C2z2 + z3'C3z3)."""
+    plant = ea.Plant()
+    ctrl = ea.tbc(plant.arm, plant.actuator)
+    check = _v3dot_and_bound(plant, ctrl)
+    rng = np.random.default_rng(1)
+    for _ in range(25):
+        t = float(rng.uniform(0, 10))
+        q, qd, p = _random_state(rng, ctrl, t)
+        v3dot, want = check(jnp.asarray(t), q, qd, p)
+        np.testing.assert_allclose(float(v3dot), float(want), rtol=1e-6)
+
+
+def test_identity_fails_on_a_wrong_model():
+    """The same check detects a model mismatch (so the test above can fail)."""
+    plant = ea.scale_plant(ea.Plant(), {"m2": 1.5})
+    ctrl = ea.tbc()  # nominal model
+    check = _v3dot_and_bound(plant, ctrl)
+    q, qd, p = _random_state(np.random.default_rng(2), ctrl, 2.0)
+    v3dot, want = check(jnp.asarray(2.0), q, qd, p)
+    assert abs(float(v3dot) - float(want)) > 1e-4 * abs(float(want))
+
+
+def test_alpha1dot_matches_finite_difference():
+    ctrl = ea.tbc()
+    t, h = 1.3, 1e-6
+    q = DEMAND(t) + jnp.array([0.05, -0.03])
+    qd = jnp.array([0.4, -1.1])
+    a1, a1dot, _, _ = ctrl.alpha1_and_rate(t, q, qd, DEMAND)
+    ap = ctrl.alpha1(t + h, q + h * qd, DEMAND)[0]
+    am = ctrl.alpha1(t - h, q - h * qd, DEMAND)[0]
+    np.testing.assert_allclose(np.asarray(a1dot), np.asarray((ap - am) / (2 * h)), rtol=1e-6)
+
+
+def test_annc_adaptive_law_eq29():
+    ctrl = ea.annc()
+    m = ctrl.model
+    rng = np.random.default_rng(3)
+    w1 = jnp.asarray(rng.normal(0, 1, m.net1.nodes))
+    w2 = jnp.asarray(rng.normal(0, 1, m.net2.nodes))
+    t = 0.7
+    q = DEMAND(t) + jnp.array([0.02, 0.04])
+    qd = jnp.array([0.3, 0.9])
+    state = {"W1": w1, "W2": w2, "qdot_filter": qd - 0.01}
+    out = ctrl(t, q, qd, jnp.array([1e6, 2e5]), state, DEMAND)
+    a1, a1dot, z2 = out.aux["alpha1"], out.aux["alpha1dot"], out.aux["z2"]
+    x = np.concatenate([q, qd, a1, a1dot])
+    for net, w, j, key in ((m.net1, w1, 0, "W1"), (m.net2, w2, 1, "W2")):
+        xn = 2 * (x - np.asarray(net.in_lo)) / (np.asarray(net.in_hi) - np.asarray(net.in_lo)) - 1
+        s = np.exp(-np.sum((xn[None, :] - np.asarray(net.centres)) ** 2, 1) / np.asarray(net.sigma2))
+        want = -20.0 * (s * float(z2[j]) + 0.02 * np.asarray(w))
+        np.testing.assert_allclose(np.asarray(out.state_dot[key]), want, rtol=1e-10, atol=1e-14)
+        np.testing.assert_allclose(float(out.aux["F_hat"][j]), float(np.asarray(w) @ s), rtol=1e-10)
+
+
+def test_annc_law_is_independent_of_arm_parameters():
+    """The ANNC holds no ArmParams: none of its leaves is a mass, length or inertia."""
+    ctrl = ea.annc()
+    names = [jax.tree_util.keystr(p) for p, _ in jax.tree_util.tree_flatten_with_path(ctrl)[0]]
+    assert not any(k in n for n in names for k in (".m1", ".m2", ".mf", ".I1", ".L1", ".Lc1", ".mu"))
+    tbc_names = [jax.tree_util.keystr(p) for p, _ in jax.tree_util.tree_flatten_with_path(ea.tbc())[0]]
+    assert any(".m1" in n for n in tbc_names)
