@@ -132,12 +132,18 @@ def check_scale(name: str, factor: float) -> None:
 def scale_plant(plant: Plant, factors: Mapping[str, float]) -> Plant:
     """Return a copy of ``plant`` with each named parameter multiplied by its factor.
 
+    Works on traced factors too (vmap over a batch of factor vectors); their values are
+    then not validated.
+
     >>> p = scale_plant(Plant(), {"m1": 1.5, "L2": 0.7})
     """
     arm = {}
     act = {}
     for name, factor in factors.items():
-        check_scale(name, float(factor))
+        if isinstance(factor, jax.core.Tracer):  # inside vmap/jit: the name, not the value
+            check_scale(name, 1.0)
+        else:
+            check_scale(name, float(factor))
         if name in _ARM_NAMES:
             arm[name] = getattr(plant.arm, name) * factor
         else:

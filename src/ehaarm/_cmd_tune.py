@@ -1,0 +1,240 @@
+"""``ehaarm tune``: Adam on log-gains through the differentiable closed loop (see ``_tune.py``),
+a gains file, a plot of loss against step, and a held-out table."""
+
+from __future__ import annotations
+
+import json
+import math
+import shlex
+import sys
+import time
+
+from ._errors import EhaarmError
+
+HELP = "tune controller gains by gradient descent through the closed loop"
+
+
+def add_parser(sub) -> None:
+    from ._tune import DEFAULT_TUNE, LossWeights
+
+    d = LossWeights()
+    p = sub.add_parser("tune", help=HELP, description=HELP)
+    p.add_argument("--scenario", required=True, help="sim-pid, sim-tbc, sim-uncertain, bench-a, bench-b")
+    p.add_argument("--controller", required=True, help="pid, tbc or annc")
+    p.add_argument("--batch", type=int, default=8, help="perturbed plants per step (default 8)")
+    p.add_argument("--steps", type=int, default=20, help="Adam steps (default 20)")
+    p.add_argument("--seed", type=int, default=1, help="seed of the training plants (default 1)")
+    p.add_argument("--tune", default=None, metavar="NAME,...",
+                   help="gains to tune, from C1, C2, C3, rho0, rho_inf, lambda, Gamma, eta, kp, ki, kd "
+                        "(default: " + "; ".join(k + ": " + ",".join(v) for k, v in DEFAULT_TUNE.items()) + ")")
+    p.add_argument("--gains", default=None, metavar="FILE", help="starting gains JSON (default: the paper's)")
+    p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                   help="a starting gain, after --gains (repeatable; e.g. --set C3=150)")
+    p.add_argument("--sample-period", default=None, metavar="SECONDS",
+                   help="zero-order-hold controller period, or 'none' (default: the scenario's)")
+    p.add_argument("--umax", default=None, help="current saturation in mA or 'inf' (default: the scenario's)")
+    p.add_argument("--t1", type=float, default=None, help="horizon in s (default: the scenario's, 20)")
+    p.add_argument("--save-dt", type=float, default=0.01, help="cost integration grid in s (default 0.01)")
+    p.add_argument("--lr", type=float, default=0.05, help="Adam learning rate on log-gains (default 0.05)")
+    p.add_argument("--w-u", type=float, default=d.w_u, help=f"weight of int u^2 [deg^2/mA^2] (default {d.w_u:g})")
+    p.add_argument("--w-sat", type=float, default=d.w_sat,
+                   help=f"weight of int (|u_cmd| - umax)_+^2 [deg^2/mA^2] (default {d.w_sat:g})")
+    p.add_argument("--w-env", type=float, default=d.w_env,
+                   help=f"weight of the PPC envelope barrier [deg^2] (default {d.w_env:g})")
+    p.add_argument("--delta", type=float, default=d.delta,
+                   help=f"barrier margin, fraction of the envelope half-width (default {d.delta:g})")
+    p.add_argument("--error-from", type=float, default=d.error_from,
+                   help="start of the error integral in s (default 0: include the transient)")
+    p.add_argument("--perturb", default=None, metavar="NAME,...",
+                   help="plant parameters drawn per plant (default m1,m2,mf,I1,I2,L1,L2,mu)")
+    p.add_argument("--range", default="0.5,1.5", metavar="LO,HI", help="uniform factor range (default 0.5,1.5)")
+    p.add_argument("--w0", default=None, metavar="FILE", help="ANNC W(0) (.npz; default: the shipped data/w0.npz)")
+    p.add_argument("--accel-tau", type=float, default=None, metavar="SECONDS",
+                   help="ANNC velocity-filter time constant (default: the controller's 2 ms; with "
+                        "sampled control it must be >= half the period, see the error message)")
+    p.add_argument("--fixed-dt", type=float, default=None, metavar="SECONDS",
+                   help="fixed-step Tsit5 of this step instead of the adaptive default")
+    p.add_argument("--heldout", type=int, default=256, help="held-out plants (default 256; 0 skips)")
+    p.add_argument("--heldout-seed", type=int, default=0, help="seed of the held-out plants (default 0)")
+    p.add_argument("--out", required=True, metavar="GAINS.json", help="gains file to write")
+    p.add_argument("--plot", default=None, metavar="FILE.png",
+                   help="loss-against-step figure (default: next to --out, _loss.png)")
+    p.set_defaults(func=run)
+
+
+def _names(text, what):
+    names = [s.strip() for s in text.split(",") if s.strip()]
+    if not names:
+        raise EhaarmError(f"{what} expects NAME,NAME,..., got {text!r}")
+    return names
+
+
+def _parse_set(text):
+    name, sep, value = text.partition("=")
+    try:
+        v = float(value)
+    except ValueError:
+        v = math.nan
+    if not sep or not name or not (v > 0 and math.isfinite(v)):
+        raise EhaarmError(f"--set expects NAME=VALUE with a positive VALUE (e.g. C3=150), got {text!r}")
+    return name, v
+
+
+def _pair(text, what):
+    try:
+        lo, hi = (float(x) for x in text.split(","))
+    except ValueError:
+        raise EhaarmError(f"{what} expects LO,HI, got {text!r}") from None
+    return lo, hi
+
+
+def setup(args):
+    """Validate the options and build (controller, problem, names, settings)."""
+    import equinox as eqx
+    import jax.numpy as jnp
+
+    from ._closed_loop import SolverOptions
+    from ._cmd_simulate import parse_period, parse_umax
+    from ._gains import load_gains_file
+    from ._plant import check_scale
+    from ._run import CONTROLLERS, make_controller
+    from ._scenarios import check_initial_state, get_scenario
+    from ._tune import DEFAULT_PERTURB, DEFAULT_TUNE, LossWeights, make_param, make_problem
+
+    scenario = get_scenario(args.scenario)
+    if args.controller not in CONTROLLERS:
+        raise EhaarmError(f"unknown controller {args.controller!r}; choose one of {', '.join(CONTROLLERS)}")
+    if args.batch < 1:
+        raise EhaarmError(f"--batch must be a positive number of plants, got {args.batch}")
+    if args.steps < 0:
+        raise EhaarmError(f"--steps must be >= 0, got {args.steps}")
+    if args.heldout < 0:
+        raise EhaarmError(f"--heldout must be >= 0, got {args.heldout}")
+    if args.heldout and args.heldout_seed == args.seed:
+        raise EhaarmError("--heldout-seed must differ from --seed (held-out plants must be new)")
+    if not (args.lr > 0 and math.isfinite(args.lr)):
+        raise EhaarmError(f"--lr must be a positive number, got {args.lr}")
+    if not args.out.endswith(".json"):
+        raise EhaarmError(f"--out must name a .json file, got {args.out!r}")
+    start = load_gains_file(args.gains) if args.gains else {}
+    start.update(dict(_parse_set(t) for t in args.set))
+    ctrl = make_controller(args.controller, w0=args.w0, gains=start)
+    names = _names(args.tune, "--tune") if args.tune else list(DEFAULT_TUNE[args.controller])
+    make_param(ctrl, names)  # checks the names against the controller
+    perturb = _names(args.perturb, "--perturb") if args.perturb else list(DEFAULT_PERTURB)
+    for n in perturb:
+        check_scale(n, 1.0)
+    lo, hi = _pair(args.range, "--range")
+    if not (0 < lo <= hi and math.isfinite(hi)):
+        raise EhaarmError(f"--range needs 0 < LO <= HI, got {args.range!r}")
+    period = scenario.sample_period if args.sample_period is None else parse_period(args.sample_period)
+    if args.accel_tau is not None:
+        if args.controller != "annc":
+            raise EhaarmError("--accel-tau applies to the ANNC only")
+        if not (args.accel_tau > 0 and math.isfinite(args.accel_tau)):
+            raise EhaarmError(f"--accel-tau must be a positive number of seconds, got {args.accel_tau}")
+        ctrl = eqx.tree_at(lambda c: c.model.accel_tau, ctrl, jnp.asarray(args.accel_tau))
+    if args.controller == "annc" and period is not None:
+        tau = float(ctrl.model.accel_tau)
+        if tau < period / 2:
+            # the sampled controller advances its filter by forward Euler: factor 1 - T/tau
+            raise EhaarmError(
+                f"ANNC velocity filter tau = {tau * 1e3:g} ms is unstable at a {period * 1e3:g} ms "
+                f"sample period (forward-Euler factor 1 - T/tau = {1 - period / tau:.2f}); pass "
+                f"--accel-tau {period:g} (a backward difference of the sampled velocity)")
+    solver = (SolverOptions() if args.fixed_dt is None else
+              SolverOptions(fixed=True, dt=float(args.fixed_dt), max_steps=10**7))
+    weights = LossWeights(w_u=args.w_u, w_sat=args.w_sat, w_env=args.w_env, delta=args.delta,
+                          error_from=args.error_from).check()
+    umax = None if args.umax is None else parse_umax(args.umax)
+    if args.t1 is not None and not (args.t1 > 0 and math.isfinite(args.t1)):
+        raise EhaarmError(f"--t1 must be a positive number of seconds, got {args.t1}")
+    try:
+        problem = make_problem(scenario, t1=args.t1, umax=umax, sample_period=period,
+                               save_dt=args.save_dt, solver=solver, weights=weights, perturb=perturb)
+    except ValueError as err:
+        raise EhaarmError(str(err)) from None
+    check_initial_state(ctrl.ppc, problem.demand, problem.q0)
+    settings = {
+        "scenario": scenario.name, "controller": args.controller, "tuned": names,
+        "batch": args.batch, "steps": args.steps, "seed": args.seed, "learning_rate": args.lr,
+        "t1_s": problem.t1, "save_dt_s": problem.save_dt, "sample_period_s": period,
+        "umax_mA": float(problem.umax),
+        "loss_weights": {"w_u_deg2_per_mA2": weights.w_u, "w_sat_deg2_per_mA2": weights.w_sat,
+                         "w_env_deg2": weights.w_env, "delta": weights.delta,
+                         "error_from_s": weights.error_from},
+        "perturb": perturb, "factor_range": [lo, hi],
+        "solver": {"method": solver.method, "fixed": solver.fixed, "rtol": solver.rtol,
+                   "atol": solver.atol, "dt": solver.dt},
+        "adjoint": "diffrax.RecursiveCheckpointAdjoint",
+        "accel_tau_s": float(ctrl.model.accel_tau) if args.controller == "annc" else None,
+        "start_gains_file": args.gains,
+    }
+    return ctrl, problem, names, settings, start, (lo, hi)
+
+
+def run(args) -> int:
+    from . import __version__
+    from ._gains import get_gains, set_gains
+    from ._io import atomic_write_text
+    from ._plots import save_figure
+    from ._run import make_controller, w0_source
+    from ._tune import evaluate, format_table, plot_history, summarise, tune
+
+    ctrl, problem, names, settings, start, frange = setup(args)
+    t0 = time.perf_counter()
+    res = tune(ctrl, problem, names, batch=args.batch, steps=args.steps, seed=args.seed,
+               learning_rate=args.lr, factor_range=frange, progress=lambda s: print(s, flush=True))
+    tune_s = time.perf_counter() - t0
+    gains = {**{k: v for k, v in start.items()}, **res.gains}
+    print(f"tuned in {tune_s:.0f} s: loss {res.loss_before:.4f} -> {res.loss_after:.4f} deg^2 "
+          f"(step {res.best_step})")
+    doc = {
+        "gains": gains,
+        "loss_before": res.loss_before,
+        "loss_after": res.loss_after,
+        "start_gains": res.start_gains,
+        "best_step": res.best_step,
+        "settings": settings,
+        "history": res.history,
+        "meta": {
+            "package_version": __version__,
+            "command": "ehaarm " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+            if sys.argv and sys.argv[0].endswith("ehaarm") else None,
+            "w0": w0_source(args.controller, args.w0),
+            "tune_wall_s": tune_s,
+            "loss_units": "deg^2 (time average over the horizon)",
+        },
+    }
+    if args.heldout:
+        tuned_ctrl = set_gains(ctrl, res.gains)
+        rows = {"start": ctrl, "tuned": tuned_ctrl}
+        paper = make_controller(args.controller, w0=args.w0)
+        if hasattr(ctrl, "model") and hasattr(ctrl.model, "accel_tau"):
+            import equinox as eqx
+
+            paper = eqx.tree_at(lambda c: c.model.accel_tau, paper, ctrl.model.accel_tau)
+        if get_gains(paper) != get_gains(ctrl):
+            rows = {"paper": paper, **rows}
+        table = {}
+        for label, c in rows.items():
+            t0 = time.perf_counter()
+            table[label] = summarise(evaluate(c, problem, n=args.heldout, seed=args.heldout_seed))
+            print(f"held-out {label}: {args.heldout} plants in {time.perf_counter() - t0:.0f} s", flush=True)
+        doc["heldout"] = {"seed": args.heldout_seed, "table": table}
+        print(format_table(table))
+    atomic_write_text(args.out, json.dumps(doc, indent=1, default=_json) + "\n")
+    print(f"wrote {args.out}")
+    plot = args.plot or (args.out[:-5] + "_loss.png")
+    save_figure(plot_history(res.history, title=f"ehaarm tune {args.scenario} / {args.controller}: "
+                             f"{','.join(names)}"), plot)
+    print(f"wrote {plot}")
+    return 0
+
+
+def _json(x):
+    import numpy as np
+
+    if isinstance(x, np.generic | np.ndarray):
+        return np.asarray(x).tolist()
+    raise TypeError(type(x).__name__)

@@ -1,0 +1,505 @@
+"""Gradient-based gain tuning through the differentiable closed loop.
+
+The tuner minimises a closed-loop cost averaged over a batch of perturbed plants with Adam
+(optax) on a parametrisation of the gains that keeps them admissible by construction:
+
+- C1, C2, C3 (eqs. (18), (21)/(30), (24)), lambda (Definition 2), Gamma, eta (29) and the PID
+  gains kp, ki, kd are optimised as log-gains: g = exp(theta) > 0.
+- rho(0), rho(inf) of Definition 2 must satisfy 0 < rho_inf < rho0 <= 1 (the check in
+  ``PPC.check``). They are optimised through sigmoids: rho0 = rho_inf_lo + (1 - rho_inf_lo)
+  sigmoid(theta) when only rho0 is tuned (rho_inf_lo: the fixed rho_inf), rho_inf = rho0
+  sigmoid(theta) when only rho_inf is tuned, and when both are, rho0 = sigmoid(theta0),
+  rho_inf = rho0 sigmoid(theta1). Clipping would leave a zero gradient on the bound; the
+  sigmoid never reaches it. Tuning the rho's changes the prescribed envelope itself (the spec
+  that the barrier term measures), so they are not in the default set.
+
+The cost of one rollout (all integrals by the rectangle rule on the save grid, divided by the
+horizon t1, so the loss is a time average in deg^2):
+
+    L = (1/t1) [ int_{t >= error_from} |e|^2 dt                      (e in deg)
+               + w_u   int |u|^2 dt                                  (u applied, mA)
+               + w_sat int sum_i relu(|u_cmd,i| - umax)^2 dt         (mA)
+               + w_env int (relu(delta - m) / delta)^2 dt ]          (m: envelope margin)
+
+with m the distance of e to the PPC envelope as a fraction of its half-width
+(:func:`~ehaarm._ppc.envelope_margin`); the last term is a smooth (C^1) barrier that starts
+at m = delta and keeps growing outside the envelope (m < 0), where a log barrier would be
+undefined. Rollouts run with ``stop_on_violation=False``: an early stop is a discontinuity
+in t1 that gradients cannot see, so the barrier carries that information instead.
+
+Gradients: reverse mode through diffrax with ``RecursiveCheckpointAdjoint``, i.e. the exact
+gradient of the discretised solve (discretise-then-optimise), which is what a finite
+difference of the same code measures; memory is bounded by checkpointing the solver steps
+(about log2(max_steps) checkpoints per solve) instead of storing every stage. The
+continuous adjoint (BacksolveAdjoint) would only approximate the discrete gradient, and a
+backward solve of this stiff loop (C3 = 2000 1/s, friction tanh) is itself fragile. For
+sampled control the solve is a ``lax.scan`` of one diffrax solve per sample period; the scan
+stores each period's carry, and each inner solve checkpoints its own steps.
+
+Plant batches are drawn like the sweep: independent uniform factors in [lo, hi] on the named
+parameters, per-sample keys ``fold_in(PRNGKey(seed), i)``, so sample i does not depend on
+the batch size.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Callable, Sequence
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+from jaxtyping import Array, Float
+
+from ._closed_loop import SolverOptions, signals, simulate
+from ._errors import EhaarmError
+from ._gains import gain_table, get_gains, set_gains
+from ._metrics import metrics
+from ._plant import Plant, check_scale
+from ._ppc import envelope_margin
+
+_DEG = 180.0 / math.pi
+
+# The sweep's default uncertain parameters and factor range.
+DEFAULT_PERTURB = ("m1", "m2", "mf", "I1", "I2", "L1", "L2", "mu")
+DEFAULT_RANGE = (0.5, 1.5)
+LOG_GAINS = ("C1", "C2", "C3", "lambda", "Gamma", "eta", "kp", "ki", "kd")
+RHO_GAINS = ("rho0", "rho_inf")
+# Caps of the per-time cost terms (see rollout_cost): the PPC bound k [deg], and a current
+# excess [mA] five times the bench's saturation.
+E_CAP_DEG = 100.0
+U_CAP_MA = 100.0
+# A rollout whose margin went below this (the error beyond the envelope by this many
+# half-widths) has run away: its cost counts, its gradient (through a clamped law, often
+# astronomically large) does not.
+DIVERGED_MARGIN = -1.0
+DEFAULT_TUNE = {"pid": ("kp", "ki", "kd"), "tbc": ("C1", "C2", "C3"),
+                "annc": ("C1", "C2", "C3", "Gamma")}
+
+
+# ----------------------------------------------------------------------------- loss
+@dataclasses.dataclass(frozen=True)
+class LossWeights:
+    """Weights of the tuning cost (module docstring).
+
+    Attributes:
+        w_u: weight of the integral of u^2 [deg^2/mA^2]: 1e-3 makes a steady 10 mA on both
+            joints cost as much as a 0.45 deg RMS error.
+        w_sat: weight of the squared excess of the commanded current over umax
+            [deg^2/mA^2]; ignored when umax is infinite.
+        w_env: weight of the envelope barrier [deg^2]: the cost per second of sitting on
+            the envelope (m = 0), relative to 1 deg^2 of squared error.
+        delta: margin [-] (fraction of the envelope's half-width) below which the barrier
+            acts; in (0, 1].
+        error_from: start of the error integral [s]; 0 counts the initial transient.
+    """
+
+    w_u: float = 1e-3
+    w_sat: float = 1.0
+    w_env: float = 100.0
+    delta: float = 0.2
+    error_from: float = 0.0
+
+    def check(self) -> "LossWeights":
+        for k in ("w_u", "w_sat", "w_env"):
+            v = getattr(self, k)
+            if not (v >= 0 and math.isfinite(v)):
+                raise EhaarmError(f"loss weight {k} must be a finite number >= 0, got {v}")
+        if not (0 < self.delta <= 1):
+            raise EhaarmError(f"envelope margin delta must be in (0, 1], got {self.delta}")
+        if not (self.error_from >= 0 and math.isfinite(self.error_from)):
+            raise EhaarmError(f"error_from must be >= 0 s, got {self.error_from}")
+        return self
+
+
+def rollout_cost(rollout, sig, controller, weights: LossWeights, umax) -> dict:
+    """The four terms of the cost of one rollout (time averages, deg^2), and their sum."""
+    ts = rollout.ts
+    dt = ts[1] - ts[0]
+    t1 = ts[-1] - ts[0]
+    valid = rollout.valid
+    w = jnp.where(valid, dt, 0.0)
+    # Caps keep the cost of a rollout that ran away (left the envelope, where the law's
+    # transform is clamped) large but finite; inside the caps the cost is the plain one.
+    e_deg = jnp.clip(sig.e * _DEG, -E_CAP_DEG, E_CAP_DEG)
+    err = jnp.sum(jnp.where(ts >= weights.error_from, w, 0.0) * jnp.sum(e_deg**2, axis=1))
+    energy = jnp.sum(w * jnp.sum(sig.u**2, axis=1))
+    umax = jnp.asarray(umax, dtype=ts.dtype)
+    finite_umax = jnp.isfinite(umax)
+    excess = jnp.clip(jnp.abs(sig.u_cmd) - jnp.where(finite_umax, umax, 0.0), 0.0, U_CAP_MA)
+    sat = jnp.where(finite_umax, jnp.sum(w * jnp.sum(excess**2, axis=1)), 0.0)
+    m = jax.vmap(lambda t, e: envelope_margin(controller.ppc, t, e))(ts, sig.e)
+    m_valid = jnp.where(valid, m, jnp.inf)
+    env = jnp.sum(w * (jax.nn.relu(weights.delta - jnp.maximum(m, -1.0)) / weights.delta) ** 2)
+    parts = {"error": err / t1, "effort": weights.w_u * energy / t1,
+             "saturation": weights.w_sat * sat / t1, "envelope": weights.w_env * env / t1}
+    parts["total"] = parts["error"] + parts["effort"] + parts["saturation"] + parts["envelope"]
+    parts["min_margin"] = jnp.min(m_valid)
+    return parts
+
+
+# ----------------------------------------------------------------------------- gains
+class GainParam(eqx.Module):
+    """The unconstrained parametrisation theta of the tuned gains (module docstring).
+
+    ``names`` is static; ``fixed`` holds the untuned rho's that the sigmoid maps need."""
+
+    names: tuple[str, ...] = eqx.field(static=True)
+    fixed_rho0: Float[Array, "2"]
+    fixed_rho_inf: Float[Array, "2"]
+
+    def to_gains(self, theta: dict) -> dict:
+        g = {k: jnp.exp(theta[k]) for k in self.names if k in LOG_GAINS}
+        both = "rho0" in self.names and "rho_inf" in self.names
+        if both:
+            g["rho0"] = jax.nn.sigmoid(theta["rho0"])
+            g["rho_inf"] = g["rho0"] * jax.nn.sigmoid(theta["rho_inf"])
+        elif "rho0" in self.names:
+            lo = self.fixed_rho_inf
+            g["rho0"] = lo + (1.0 - lo) * jax.nn.sigmoid(theta["rho0"])
+        elif "rho_inf" in self.names:
+            g["rho_inf"] = self.fixed_rho0 * jax.nn.sigmoid(theta["rho_inf"])
+        return g
+
+    def from_gains(self, gains: dict) -> dict:
+        """theta for the given gain values (the inverse of :meth:`to_gains`)."""
+        th = {k: jnp.log(jnp.asarray(gains[k], dtype=float)) for k in self.names if k in LOG_GAINS}
+        logit = lambda p: jnp.log(p) - jnp.log1p(-p)  # noqa: E731
+        r0 = jnp.asarray(gains.get("rho0", self.fixed_rho0), dtype=float)
+        ri = jnp.asarray(gains.get("rho_inf", self.fixed_rho_inf), dtype=float)
+        if "rho0" in self.names and "rho_inf" in self.names:
+            th["rho0"], th["rho_inf"] = logit(r0), logit(ri / r0)
+        elif "rho0" in self.names:
+            lo = self.fixed_rho_inf
+            # rho0 = 1 exactly (allowed by Definition 2) maps to theta = +inf: back off
+            th["rho0"] = logit(jnp.clip((r0 - lo) / (1.0 - lo), 1e-6, 1 - 1e-6))
+        elif "rho_inf" in self.names:
+            th["rho_inf"] = logit(ri / self.fixed_rho0)
+        return th
+
+
+def make_param(controller, names: Sequence[str]) -> GainParam:
+    """Check the gain names against the controller and build the parametrisation."""
+    table = gain_table(controller)
+    names = tuple(names)
+    if not names:
+        raise EhaarmError("choose at least one gain to tune")
+    for n in names:
+        if n not in table:
+            raise EhaarmError(f"unknown gain {n!r} for {type(controller).__name__}; choose from {', '.join(table)}")
+    if len(set(names)) != len(names):
+        raise EhaarmError(f"gain names repeat in {','.join(names)}")
+    return GainParam(names=names, fixed_rho0=jnp.asarray(controller.ppc.rho0),
+                     fixed_rho_inf=jnp.asarray(controller.ppc.rho_inf))
+
+
+def initial_theta(controller, param: GainParam) -> dict:
+    cur = {k: gain_table(controller)[k](controller) for k in param.names}
+    if "rho0" in cur or "rho_inf" in cur:
+        r0, ri = np.asarray(controller.ppc.rho0), np.asarray(controller.ppc.rho_inf)
+        if not (np.all(0 < ri) and np.all(ri < r0) and np.all(r0 <= 1)):
+            raise EhaarmError("the starting gains need 0 < rho_inf < rho0 <= 1")
+    return param.from_gains(cur)
+
+
+def apply_theta(controller, param: GainParam, theta: dict):
+    return set_gains(controller, param.to_gains(theta))
+
+
+# ----------------------------------------------------------------------------- plants
+def draw_factors(seed: int, n: int, names: Sequence[str] = DEFAULT_PERTURB,
+                 lo: float = DEFAULT_RANGE[0], hi: float = DEFAULT_RANGE[1]) -> Float[Array, "n p"]:
+    """Uniform factors in [lo, hi], one row per plant; row i from fold_in(PRNGKey(seed), i)."""
+    if n < 1:
+        raise EhaarmError(f"the batch needs at least one plant, got {n}")
+    if not (0 < lo <= hi and math.isfinite(hi)):
+        raise EhaarmError(f"factor range needs 0 < lo <= hi, got {lo}, {hi}")
+    for name in names:
+        check_scale(name, 1.0)
+    key = jax.random.PRNGKey(seed)
+    keys = jax.vmap(lambda i: jax.random.fold_in(key, i))(jnp.arange(n))
+    return jax.vmap(lambda k: jax.random.uniform(k, (len(names),), minval=lo, maxval=hi))(keys)
+
+
+def perturbed_plant(base: Plant, names: Sequence[str], factors: Float[Array, " p"]) -> Plant:
+    """``base`` with parameter names[j] multiplied by factors[j]; traceable (scale_plant's
+    float checks would not be)."""
+    arm_names = {f.name for f in dataclasses.fields(base.arm)}
+    arm, act = {}, {}
+    for j, name in enumerate(names):
+        part, out = (base.arm, arm) if name in arm_names else (base.actuator, act)
+        out[name] = getattr(part, name) * factors[j]
+    return Plant(arm=dataclasses.replace(base.arm, **arm),
+                 actuator=dataclasses.replace(base.actuator, **act))
+
+
+# ----------------------------------------------------------------------------- problem
+class Problem(eqx.Module):
+    """One tuning problem: scenario data, the base (scenario) plant, the loss weights and
+    the simulation settings. Everything a rollout needs except the gains and the plant
+    factors."""
+
+    plant: Plant
+    demand: Callable
+    q0: Float[Array, "2"]
+    umax: Float[Array, ""]
+    perturb: tuple[str, ...] = eqx.field(static=True)
+    weights: LossWeights = eqx.field(static=True)
+    t1: float = eqx.field(static=True)
+    sample_period: float | None = eqx.field(static=True)
+    save_dt: float = eqx.field(static=True)
+    solver: SolverOptions = eqx.field(static=True)
+
+    def rollout(self, controller, factors):
+        plant = perturbed_plant(self.plant, self.perturb, factors)
+        r = simulate(plant, controller, self.demand, self.q0, t1=self.t1, umax=self.umax,
+                     sample_period=self.sample_period, save_dt=self.save_dt,
+                     solver=self.solver, stop_on_violation=False)
+        return plant, r, signals(r, plant, controller, self.demand, self.umax)
+
+    def cost(self, controller, factors) -> dict:
+        _, r, s = self.rollout(controller, factors)
+        parts = rollout_cost(r, s, controller, self.weights, self.umax)
+        parts["ok"] = (r.status == 0) & jnp.isfinite(parts["total"])
+        return parts
+
+
+def make_problem(scenario, *, t1=None, umax=None, sample_period="scenario", save_dt=0.01,
+                 solver: SolverOptions | None = None, weights: LossWeights | None = None,
+                 perturb: Sequence[str] = DEFAULT_PERTURB) -> Problem:
+    period = scenario.sample_period if sample_period == "scenario" else sample_period
+    t1 = scenario.t1 if t1 is None else float(t1)
+    if period is not None:
+        save_dt = period * max(1, round(save_dt / period))
+    n = round(t1 / save_dt)
+    if n < 1 or abs(n * save_dt - t1) > 1e-9 * max(1.0, t1):
+        raise EhaarmError(f"t1 = {t1} s must be a positive multiple of the save step {save_dt} s")
+    umax = scenario.umax if umax is None else umax
+    return Problem(plant=scenario.plant(), demand=scenario.demand(), q0=scenario.q0(),
+                   umax=jnp.asarray(umax, dtype=float), perturb=tuple(perturb),
+                   weights=(weights or LossWeights()).check(), t1=t1, sample_period=period,
+                   save_dt=float(save_dt), solver=solver or SolverOptions())
+
+
+def _batch_cost(theta, param, controller, problem, factors):
+    """Per-plant cost terms for gains theta: a dict of (B,) arrays."""
+    ctrl = apply_theta(controller, param, theta)
+    return jax.vmap(lambda f: problem.cost(ctrl, f))(factors)
+
+
+def _reduce(parts, ok, gmask=None):
+    """Batch mean of the cost terms over the rollouts that ran (``ok``), the smallest
+    margin, and the counts of failed and run-away rollouts."""
+    n_ok = jnp.maximum(jnp.sum(ok), 1)
+    out = {k: jnp.sum(jnp.where(ok, v, 0.0)) / n_ok for k, v in parts.items()
+           if k not in ("ok", "min_margin")}
+    out["min_margin"] = jnp.min(jnp.where(ok, parts["min_margin"], jnp.inf))
+    out["failed"] = jnp.sum(~ok)
+    out["diverged"] = jnp.sum(ok & (parts["min_margin"] < DIVERGED_MARGIN))
+    return out, n_ok
+
+
+@eqx.filter_jit
+def batch_loss(theta, param, controller, problem, factors) -> dict:
+    """Mean cost over the batch (failed rollouts excluded and counted)."""
+    parts = _batch_cost(theta, param, controller, problem, factors)
+    return _reduce(parts, parts["ok"])[0]
+
+
+@eqx.filter_jit
+def batch_value_and_grad(theta, param, controller, problem, factors):
+    """Mean loss (as :func:`batch_loss`) and its gradient in theta.
+
+    Per-plant gradients (vmap of grad), so that a rollout that failed or ran away
+    (margin below ``DIVERGED_MARGIN``), whose gradient is NaN or meaningless, is dropped
+    (its cost is held constant) instead of poisoning the mean."""
+    def one(th, f):
+        ctrl = apply_theta(controller, param, th)
+        parts = problem.cost(ctrl, f)
+        return parts["total"], parts
+
+    (_, parts), grads = jax.vmap(jax.value_and_grad(one, has_aux=True), in_axes=(None, 0))(theta, factors)
+    mean, n_ok = _reduce(parts, parts["ok"])
+    gfinite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(g.reshape(g.shape[0], -1)), axis=1)
+                                 for g in jax.tree_util.tree_leaves(grads)]), axis=0)
+    use = parts["ok"] & gfinite & (parts["min_margin"] >= DIVERGED_MARGIN)
+
+    def gmean(a):
+        return jnp.sum(jnp.where(use.reshape((-1,) + (1,) * (a.ndim - 1)), a, 0.0), axis=0) / n_ok
+
+    return mean, jax.tree_util.tree_map(gmean, grads)
+
+
+# ----------------------------------------------------------------------------- tuning
+@dataclasses.dataclass
+class TuneResult:
+    gains: dict  # tuned values, plain lists / floats
+    start_gains: dict
+    history: list  # per step: {"step", "loss", parts..., "failed", "wall_s"}
+    loss_before: float
+    loss_after: float
+    best_step: int
+
+
+def tune(controller, problem: Problem, names: Sequence[str], *, batch: int = 8, steps: int = 20,
+         seed: int = 1, learning_rate: float = 0.05, factor_range=DEFAULT_RANGE,
+         progress: Callable[[str], None] | None = None) -> TuneResult:
+    """Adam on theta over a fixed batch of ``batch`` perturbed plants.
+
+    Returns the best gains seen (lowest batch loss over the steps, the final evaluation
+    included), so a step that overshoots never makes the result worse than the start."""
+    if batch < 1:
+        raise EhaarmError(f"--batch must be a positive number of plants, got {batch}")
+    if steps < 0:
+        raise EhaarmError(f"--steps must be >= 0, got {steps}")
+    if not (learning_rate > 0 and math.isfinite(learning_rate)):
+        raise EhaarmError(f"learning rate must be > 0, got {learning_rate}")
+    param = make_param(controller, names)
+    theta = initial_theta(controller, param)
+    factors = draw_factors(seed, batch, problem.perturb, *factor_range)
+    opt = optax.adam(learning_rate)
+    state = opt.init(theta)
+
+    @eqx.filter_jit
+    def step(theta, state):
+        mean, grad = batch_value_and_grad(theta, param, controller, problem, factors)
+        updates, state = opt.update(grad, state, theta)
+        return optax.apply_updates(theta, updates), state, mean
+
+    history = []
+    best = ((math.inf, math.inf), theta, -1)
+    for k in range(steps + 1):
+        t0 = time.perf_counter()
+        if k < steps:
+            new_theta, state, mean = step(theta, state)
+        else:  # the loss of the last update, without taking another
+            mean = batch_loss(theta, param, controller, problem, factors)
+            new_theta = theta
+        loss = float(mean["total"])
+        wall = time.perf_counter() - t0
+        rec = {"step": k, "loss": loss, **{p: float(v) for p, v in mean.items() if p != "total"},
+               "wall_s": wall,
+               "gains": _plain(param.to_gains(theta))}
+        history.append(rec)
+        if progress is not None:
+            g = ", ".join(f"{n}={_fmt(v)}" for n, v in rec["gains"].items())
+            progress(f"step {k:3d}/{steps}: loss {loss:.4f} deg^2 (error {rec['error']:.4f}, "
+                     f"effort {rec['effort']:.4f}, saturation {rec['saturation']:.4f}, "
+                     f"envelope {rec['envelope']:.4f}; min margin {rec['min_margin']:.3f}, "
+                     f"{int(rec['failed'])} failed, {int(rec['diverged'])} ran away) [{wall:.1f} s]  {g}")
+        # fewer failed or run-away rollouts first (their costs are capped, so the loss
+        # alone could prefer a step that loses plants), then the lower loss
+        rank = (rec["failed"] + rec["diverged"], loss)
+        if rank < best[0]:
+            best = (rank, theta, k)
+        theta = new_theta
+    tuned = _plain(param.to_gains(best[1]))
+    return TuneResult(gains=tuned, start_gains=_plain(_gains_of(controller, param)),
+                      history=history, loss_before=history[0]["loss"],
+                      loss_after=history[best[2]]["loss"], best_step=best[2])
+
+
+def _gains_of(controller, param):
+    return {k: gain_table(controller)[k](controller) for k in param.names}
+
+
+def _plain(g: dict) -> dict:
+    return {k: np.asarray(v).tolist() for k, v in g.items()}
+
+
+def _fmt(v):
+    a = np.atleast_1d(np.asarray(v, dtype=float))
+    return "/".join(f"{x:.4g}" for x in a)
+
+
+# ----------------------------------------------------------------------------- held-out
+@eqx.filter_jit
+def _eval_chunk(controller, problem: Problem, factors):
+    def one(f):
+        plant, r, s = problem.rollout(controller, f)
+        cost = rollout_cost(r, s, controller, problem.weights, problem.umax)
+        m = metrics(r, s, problem.umax)
+        return cost, m, r.status
+
+    return eqx.filter_vmap(one)(factors)
+
+
+def evaluate(controller, problem: Problem, *, n: int = 256, seed: int = 0, chunk: int = 16,
+             factor_range=DEFAULT_RANGE) -> dict:
+    """Held-out check: cost and metrics of ``controller`` on ``n`` plants drawn with
+    ``seed`` (vmapped ``simulate`` + ``metrics``, in chunks of ``chunk`` plants).
+
+    Returns per-plant arrays (numpy): loss parts, steady_max_e (n, 2) [deg], rms_e,
+    peak_u [mA], sat_frac, envelope_held, status."""
+    factors = draw_factors(seed, n, problem.perturb, *factor_range)
+    out: dict = {}
+    for i in range(0, n, chunk):
+        f = factors[i:i + chunk]
+        if f.shape[0] < chunk:  # pad the last chunk so that one compilation serves all
+            f = jnp.concatenate([f, jnp.broadcast_to(f[-1:], (chunk - f.shape[0], f.shape[1]))])
+        cost, m, status = _eval_chunk(controller, problem, f)
+        k = min(chunk, n - i)
+        rows = {**{f"loss_{p}": v for p, v in cost.items()},
+                "steady_max_e": m.steady_max_e, "rms_e": m.rms_e, "peak_u": m.peak_u,
+                "sat_frac": m.sat_frac, "min_margin": m.min_margin, "envelope_held": m.envelope_held & (status == 0),
+                "status": status}
+        for key, v in rows.items():
+            out.setdefault(key, []).append(np.asarray(v)[:k])
+    return {k: np.concatenate(v) for k, v in out.items()}
+
+
+def summarise(ev: dict) -> dict:
+    """One row of the held-out table."""
+    tot = ev["loss_total"]
+    ok = ev["status"] == 0
+    e = ev["steady_max_e"]
+    return {
+        "plants": int(tot.size),
+        "loss_mean": float(np.mean(tot)), "loss_median": float(np.median(tot)),
+        "loss_p90": float(np.percentile(tot, 90)),
+        "envelope_held_frac": float(np.mean(ev["envelope_held"])),
+        "ok_frac": float(np.mean(ok)),
+        "steady_max_e_deg_median": np.nanmedian(e, axis=0).tolist() if ok.any() else [math.nan] * 2,
+        "steady_max_e_deg_p90": np.nanpercentile(e, 90, axis=0).tolist() if ok.any() else [math.nan] * 2,
+        "peak_u_mA_max": np.max(ev["peak_u"], axis=0).tolist(),
+        "sat_frac_mean": float(np.mean(ev["sat_frac"])),
+    }
+
+
+def format_table(rows: dict) -> str:
+    """Markdown table of held-out summaries, one row per label."""
+    head = ("| gains | plants | loss mean | median | p90 | envelope held | steady max e med (deg) "
+            "| p90 (deg) | peak u max (mA) | sat. frac |")
+    lines = [head, "|" + "---|" * 10]
+    for label, s in rows.items():
+        lines.append(
+            f"| {label} | {s['plants']} | {s['loss_mean']:.3f} | {s['loss_median']:.3f} | "
+            f"{s['loss_p90']:.3f} | {100 * s['envelope_held_frac']:.1f} % | "
+            f"{_fmt(s['steady_max_e_deg_median'])} | {_fmt(s['steady_max_e_deg_p90'])} | "
+            f"{_fmt(s['peak_u_mA_max'])} | {s['sat_frac_mean']:.3f} |")
+    return "\n".join(lines)
+
+
+def plot_history(history: list, *, title: str = ""):
+    """Loss against step (total and its terms), log scale."""
+    from ._plots import _plt
+
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(7, 4), constrained_layout=True)
+    steps = [h["step"] for h in history]
+    ax.semilogy(steps, [h["loss"] for h in history], "k-o", ms=3, label="total")
+    for p in ("error", "effort", "saturation", "envelope"):
+        vals = [max(h[p], 1e-12) for h in history]
+        if max(vals) > 1e-9:
+            ax.semilogy(steps, vals, lw=1, label=p)
+    ax.set_xlabel("Adam step")
+    ax.set_ylabel("batch loss [deg$^2$]")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    if title:
+        ax.set_title(title, fontsize=9)
+    return fig

@@ -1,0 +1,99 @@
+"""`ehaarm simulate`: bad input exits 2 with one line naming the problem and writes nothing;
+a good run writes the SPEC file."""
+
+import json
+
+import numpy as np
+import pytest
+
+from ehaarm._cli import main
+from ehaarm._io import SCHEMA_VERSION, TRAJECTORY_KEYS, load_trajectory
+
+BASE = ["simulate", "--scenario", "sim-tbc", "--controller", "tbc", "--t1", "0.2"]
+
+
+@pytest.mark.parametrize(
+    "extra,needle",
+    [
+        (["--scenario", "nope"], "unknown scenario"),
+        (["--controller", "lqr"], "unknown controller"),
+        (["--scale", "m9=1.5"], "unknown plant parameter"),
+        (["--scale", "m1=abc"], "not a number"),
+        (["--scale", "m1"], "NAME=FACTOR"),
+        (["--scale", "m1=-1"], ">= 0"),
+        (["--scale", "m1=nan"], "finite"),
+        (["--scale", "m1=inf"], "finite"),
+        (["--scale", "L1=0"], "must stay positive"),
+        (["--umax", "-5"], "umax"),
+        (["--umax", "lots"], "umax"),
+        (["--q0", "170,47.85"], "outside the PPC envelope"),
+        (["--q0", "1,2,3"], "two numbers"),
+        (["--w0", "/nonexistent/w0.npz"], "does not exist"),
+        (["--t1", "-1"], "t1"),
+        (["--sample-period", "-0.1"], "sample-period"),
+        (["--gains", "/nonexistent/g.json"], "does not exist"),
+    ],
+)
+def test_bad_input_exits_2(tmp_path, capsys, extra, needle):
+    out = tmp_path / "run.npz"
+    args = list(BASE)
+    for i in range(0, len(extra)):
+        if extra[i].startswith("--") and extra[i] in args:
+            j = args.index(extra[i])
+            del args[j : j + 2]
+    code = main(args + extra + ["--out", str(out)])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert needle in err
+    assert len(err.strip().splitlines()) == 1
+    assert "Traceback" not in err
+    assert not out.exists()
+
+
+def test_malformed_w0_file(tmp_path, capsys):
+    bad = tmp_path / "w0.npz"
+    bad.write_bytes(b"not a zip")
+    code = main(["simulate", "--scenario", "sim-tbc", "--controller", "annc", "--t1", "0.2",
+                 "--w0", str(bad), "--out", str(tmp_path / "r.npz")])
+    assert code == 2 and "not a valid .npz" in capsys.readouterr().err
+
+
+def test_missing_required_option_exits_2(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["simulate", "--scenario", "sim-tbc"])
+    assert exc.value.code == 2
+
+
+def test_good_run_writes_spec_file(tmp_path, capsys):
+    out = tmp_path / "run.npz"
+    png = tmp_path / "run.png"
+    code = main(["simulate", "--scenario", "sim-uncertain", "--controller", "annc", "--t1", "0.5",
+                 "--umax", "inf", "--scale", "mf=1.2", "--out", str(out), "--plot", str(png)])
+    text = capsys.readouterr().out
+    assert code == 0
+    assert "steady max |e|" in text and "PPC envelope held" in text and "solver steps" in text
+    arrays, meta = load_trajectory(out)
+    assert set(arrays) == set(TRAJECTORY_KEYS) | {"F_hat", "F_true", "W1", "W2"}
+    n = arrays["t"].shape[0]
+    assert arrays["W1"].shape == (n, 68) and arrays["W2"].shape == (n, 57)
+    np.testing.assert_allclose(np.diff(arrays["t"]), 0.01, rtol=1e-9)
+    for key in ("schema_version", "package_version", "scenario", "controller", "plant",
+                "controller_params", "solver", "seed"):
+        assert key in meta
+    assert meta["schema_version"] == SCHEMA_VERSION
+    # the scale applies to the simulated plant only: mf 1.5 (scenario) x 1.2 (extra)
+    assert meta["plant"]["mf"] == pytest.approx(1.068 * 1.5 * 1.2)
+    assert png.exists() and png.stat().st_size > 10_000
+    assert (tmp_path / "run_estimates.png").exists()
+    json.dumps(meta)
+
+
+def test_stopped_run_is_labelled(tmp_path, capsys):
+    out = tmp_path / "run.npz"
+    code = main(["simulate", "--scenario", "bench-a", "--controller", "tbc", "--umax", "inf",
+                 "--t1", "1", "--out", str(out)])
+    text = capsys.readouterr().out
+    assert code == 0
+    arrays, meta = load_trajectory(out)
+    assert meta["status"] != "ok" and "discarded" in text
+    assert arrays["t"][-1] <= meta["t_stop_s"] + 1e-12
