@@ -101,7 +101,7 @@ def test_adam_reaches_least_squares_optimum(small):
         _, loss_ls = lstsq_weights(net, Xt, y)
         assert loss_ls == pytest.approx(loss_opt, rel=1e-8)
         res = train(net, Xt, y, steps=4000, optimiser=default_optimiser(4000, 0.2), eval_every=1000)
-        assert loss_opt <= res.train_loss <= 1.01 * loss_opt, (j, res.train_loss, loss_opt)
+        assert loss_opt * (1 - 1e-9) <= res.train_loss <= 1.01 * loss_opt, (j, res.train_loss, loss_opt)
         assert np.mean((A @ res.weights - y) ** 2) == pytest.approx(res.train_loss, rel=1e-8)
 
 

@@ -21,7 +21,7 @@ _DEG = 180.0 / math.pi
 
 
 class Metrics(eqx.Module):
-    """steady_max_e (2,) [deg]: max |e_i| for t >= 10 s (NaN if the run stopped early); rms_e (2,) [deg] over the run;
+    """steady_max_e (2,) [deg]: max |e_i| for t >= 10 s (NaN if the run stopped early or ended before steady_from); rms_e (2,) [deg] over the run;
     peak_u (2,) [mA] applied; peak_u_cmd (2,) [mA] commanded; sat_frac [-]: fraction of
     saved times with either current saturated; u2_int (2,) [mA^2 s]: integral of u^2;
     min_margin [-]: smallest distance to the PPC envelope as a fraction of its half-width;
@@ -53,7 +53,7 @@ def metrics(rollout: Rollout, sig: Signals, umax=jnp.inf, steady_from: float = S
     margin = jnp.where(valid, sig.margin, jnp.inf)
     outside = valid & (sig.margin <= 0)
     # a run that stopped early has no steady state to speak of
-    ran = rollout.status == 0
+    ran = (rollout.status == 0) & jnp.any(steady)
     return Metrics(
         steady_max_e=jnp.where(ran, jnp.max(jnp.where(steady, absE, 0.0), axis=0) * _DEG, jnp.nan),
         rms_e=jnp.sqrt(jnp.sum(absE**2, axis=0) / n_valid) * _DEG,

@@ -85,6 +85,21 @@ def plot_estimates(tr: dict, *, title: str = ""):
     return fig
 
 
+def plot_pressures(runs: dict, *, title: str = ""):
+    """Load pressures p_L per joint [bar] (Fig. 20)."""
+    plt = _plt()
+    fig, axes = plt.subplots(1, 2, figsize=(11, 3.5), sharex=True, constrained_layout=True)
+    for j in range(2):
+        for label, tr in runs.items():
+            axes[j].plot(tr["t"], tr["p_L"][:, j] / 1e5, lw=1.0, label=label)
+        axes[j].set_ylabel(f"p_L{j + 1} [bar]")
+        axes[j].set_xlabel("t [s]")
+        axes[j].legend(loc="upper right", fontsize=8)
+    if title:
+        fig.suptitle(title)
+    return fig
+
+
 def save_figure(fig, path) -> None:
     """Save atomically (temporary file + rename) and close the figure."""
     import io

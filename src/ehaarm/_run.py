@@ -23,7 +23,7 @@ from ._metrics import Metrics, metrics
 from ._pid import PID
 from ._plant import Plant, plant_to_dict
 from ._rbf import DEFAULT_NODES
-from ._scenarios import Scenario, check_initial_state
+from ._scenarios import STEADY_FROM_S, Scenario, check_initial_state
 
 CONTROLLERS = ("pid", "tbc", "annc")
 _DEG = math.pi / 180.0
@@ -71,11 +71,28 @@ class RunResult:
 
 
 @eqx.filter_jit
-def _run_jit(plant, ctrl, demand, q0, umax, t1, sample_period, save_dt, solver):
+def _run_jit(plant, ctrl, demand, q0, umax, t1, sample_period, save_dt, solver, steady_from):
     r = simulate(plant, ctrl, demand, q0, t1=t1, umax=umax, sample_period=sample_period,
                  save_dt=save_dt, solver=solver)
     s = signals(r, plant, ctrl, demand, umax)
-    return r, s, metrics(r, s, umax)
+    return r, s, metrics(r, s, umax, steady_from)
+
+
+_COMPILED: dict = {}
+
+
+def _compiled(args):
+    """The compiled rollout for this argument signature (shapes, dtypes, static values),
+    compiled once per process; returns (compiled, seconds spent compiling now)."""
+    dyn, stat = eqx.partition(args, eqx.is_array)
+    leaves, tdef = jax.tree_util.tree_flatten(dyn)
+    sleaves, sdef = jax.tree_util.tree_flatten(stat)
+    key = (tdef, tuple((x.shape, str(x.dtype)) for x in leaves), sdef, tuple(sleaves))
+    if key in _COMPILED:
+        return _COMPILED[key], 0.0
+    t0 = time.perf_counter()
+    _COMPILED[key] = _run_jit.lower(*args).compile()
+    return _COMPILED[key], time.perf_counter() - t0
 
 
 def run(
@@ -93,6 +110,7 @@ def run(
     solver: SolverOptions | None = None,
     gains: dict | None = None,
     seed: int = 0,
+    steady_from: float = STEADY_FROM_S,
 ) -> RunResult:
     """Run one scenario with one controller. ``None`` options take the scenario's values;
     ``sample_period=None`` forces continuous control."""
@@ -119,12 +137,10 @@ def run(
     check_initial_state(ctrl.ppc, demand, q0)
     solver = SolverOptions() if solver is None else solver
     args = (plant, ctrl, demand, q0, jnp.asarray(umax, dtype=float), float(t1), period,
-            float(save_dt), solver)
+            float(save_dt), solver, float(steady_from))
+    compiled, compile_s = _compiled(args)
     t0 = time.perf_counter()
-    compiled = _run_jit.lower(*args).compile() if hasattr(_run_jit, "lower") else None
-    compile_s = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    r, s, m = compiled(*args) if compiled is not None else _run_jit(*args)
+    r, s, m = compiled(*args)
     jax.block_until_ready(m)
     wall = time.perf_counter() - t0
     meta = {
@@ -145,6 +161,7 @@ def run(
         "solver": {"method": solver.method, "fixed": solver.fixed, "rtol": solver.rtol,
                    "atol": solver.atol, "dt": solver.dt, "max_steps": solver.max_steps},
         "seed": seed,
+        "steady_from_s": steady_from,
         "status": STATUS_NAMES[int(r.status)],
         "t_stop_s": float(r.t_stop),
         "num_steps": int(r.num_steps),

@@ -262,22 +262,32 @@ def fast_rollout(plant, controller, demand, q0, umax, t1: float, solver: FastSol
     def rk4(t, y):
         h = jnp.asarray(dt, dtype)
         k1 = f(t, y)
-        k2 = f(t + h / 2, _axpy(h / 2, k1, y))
-        k3 = f(t + h / 2, _axpy(h / 2, k2, y))
-        k4 = f(t + h, _axpy(h, k3, y))
-        return jax.tree_util.tree_map(lambda y_, a, b, c, d: y_ + (h / 6) * (a + 2 * b + 2 * c + d),
-                                      y, k1, k2, k3, k4)
+        y2 = _axpy(h / 2, k1, y)
+        k2 = f(t + h / 2, y2)
+        y3 = _axpy(h / 2, k2, y)
+        k3 = f(t + h / 2, y3)
+        y4 = _axpy(h, k3, y)
+        k4 = f(t + h, y4)
+        y_new = jax.tree_util.tree_map(lambda y_, a, b, c, d: y_ + (h / 6) * (a + 2 * b + 2 * c + d),
+                                       y, k1, k2, k3, k4)
+        return y_new, ((t + h / 2, y2), (t + h / 2, y3), (t + h, y4), (t + h, y_new))
+
+    def outside(t, y):
+        # NaN-safe: a non-finite q gives a NaN margin, which is not "outside"
+        return envelope_margin(controller.ppc, t, jnp.stack(y[0]) - demand(t)) <= 0
 
     def step(carry, i):
         y, status, t_stop, t0 = carry
         t = t0 + i * jnp.asarray(dt, dtype)
-        y_new = rk4(t, y)
-        t_new = t + jnp.asarray(dt, dtype)
+        y_new, stages = rk4(t, y)
         bad = ~_tree_finite(y_new)
         new = jnp.where(bad, NONFINITE, OK)
         if stop:
-            outside = envelope_margin(controller.ppc, t_new, jnp.stack(y_new[0]) - demand(t_new)) <= 0
-            new = jnp.where(~bad & outside, ENVELOPE, new)
+            # A step whose stages leave the envelope is a violation even if it then
+            # overflows: the law is undefined outside (in float32 the clamped transform
+            # (12) reaches log(0) there), so the stage states are checked too.
+            out = jnp.any(jnp.stack([outside(ts_, ys_) for ts_, ys_ in stages]))
+            new = jnp.where(out, ENVELOPE, new)
         running = status == OK
         new = jnp.where(running, new, status)
         advance = running & (new == OK)
@@ -312,3 +322,475 @@ def fast_rollout(plant, controller, demand, q0, umax, t1: float, solver: FastSol
                    valid=valid, status=status, t_stop=t_stop,
                    num_steps=jnp.int32(n_save * n_sub))
     return metrics(roll, sig, umax), status, t_stop
+
+
+METRIC_FIELDS = ("steady_max_e", "rms_e", "peak_u", "peak_u_cmd", "sat_frac", "u2_int",
+                 "min_margin", "envelope_held", "t_violation")
+
+
+def _cast(tree, dtype):
+    return jax.tree_util.tree_map(
+        lambda a: jnp.asarray(np.asarray(a), dtype) if eqx.is_inexact_array(a) else a, tree)
+
+
+# ----------------------------------------------------------------------------- settings
+@dataclasses.dataclass(frozen=True)
+class SweepConfig:
+    """Everything that determines a sweep's numbers (recorded in ``sweep.json``)."""
+
+    scenario: str = "sim-uncertain"
+    controllers: tuple[str, ...] = ("pid", "tbc", "annc")
+    samples: int = 1000
+    seed: int = 0
+    vary: VarySpec = VarySpec()
+    umax: float | None = None  # [mA]; None: the scenario's
+    chunk: int = 256
+    t1: float | None = None  # [s]; None: the scenario's
+    solver: FastSolver = FastSolver()
+    w0: str | None = None
+
+    def __post_init__(self):
+        from ._run import CONTROLLERS
+        from ._scenarios import get_scenario
+
+        sc = get_scenario(self.scenario)
+        if sc.sample_period is not None:
+            raise EhaarmError(
+                f"scenario {self.scenario!r} uses a sampled controller; the sweep simulates "
+                "continuous-time control (choose sim-pid, sim-tbc or sim-uncertain)")
+        if not self.controllers:
+            raise EhaarmError("name at least one controller")
+        for c in self.controllers:
+            if c not in CONTROLLERS:
+                raise EhaarmError(f"unknown controller {c!r}; choose from {', '.join(CONTROLLERS)}")
+        if len(set(self.controllers)) != len(self.controllers):
+            raise EhaarmError(f"a controller is named twice: {','.join(self.controllers)}")
+        if not (isinstance(self.samples, int) and self.samples >= 1):
+            raise EhaarmError(f"--samples must be a positive integer, got {self.samples}")
+        if not (isinstance(self.chunk, int) and self.chunk >= 1):
+            raise EhaarmError(f"--chunk must be a positive integer, got {self.chunk}")
+        if not (isinstance(self.seed, int) and 0 <= self.seed < 2**32):
+            raise EhaarmError(f"--seed must be an integer in [0, 2^32), got {self.seed}")
+        if self.umax is not None and (math.isnan(self.umax) or self.umax < 0):
+            raise EhaarmError(f"--umax must be >= 0 mA or inf, got {self.umax}")
+        if self.t1 is not None and not (self.t1 > 0 and math.isfinite(self.t1)):
+            raise EhaarmError(f"--t1 must be a positive number of seconds, got {self.t1}")
+        if self.w0 is not None and not Path(self.w0).is_file():
+            raise EhaarmError(f"W(0) file {self.w0!r} does not exist")
+        n = round(self.horizon / self.solver.save_dt)
+        if n < 1 or abs(n * self.solver.save_dt - self.horizon) > 1e-9 * max(1.0, self.horizon):
+            raise EhaarmError(f"t1 = {self.horizon} s must be a multiple of the save step {self.solver.save_dt} s")
+
+    @property
+    def scenario_obj(self):
+        from ._scenarios import get_scenario
+
+        return get_scenario(self.scenario)
+
+    @property
+    def horizon(self) -> float:
+        return self.scenario_obj.t1 if self.t1 is None else float(self.t1)
+
+    @property
+    def saturation(self) -> float:
+        return self.scenario_obj.umax if self.umax is None else float(self.umax)
+
+    @property
+    def n_chunks(self) -> int:
+        return -(-self.samples // self.chunk)
+
+    def chunk_indices(self, k: int) -> np.ndarray:
+        return np.arange(k * self.chunk, min((k + 1) * self.chunk, self.samples))
+
+    def to_dict(self) -> dict:
+        return {"scenario": self.scenario, "controllers": list(self.controllers),
+                "samples": self.samples, "seed": self.seed, "vary": self.vary.to_dict(),
+                "umax_mA": self.saturation, "chunk": self.chunk, "t1_s": self.horizon,
+                "solver": {"method": "rk4", **dataclasses.asdict(self.solver)},
+                "w0": self.w0}
+
+
+# ----------------------------------------------------------------------------- batches
+class BatchRunner:
+    """The jitted, vmapped, sharded closed loop of one controller: factors -> metrics.
+
+    Compiled once per padded chunk size; the chunk is padded (by repeating its last row) to
+    a multiple of the local device count and sharded along the batch axis."""
+
+    def __init__(self, cfg: SweepConfig, controller_name: str, devices=None):
+        from ._run import make_controller
+
+        self.cfg = cfg
+        self.name = controller_name
+        self.devices = list(jax.local_devices() if devices is None else devices)
+        self.dtype = jnp.dtype(cfg.solver.dtype)
+        sc = cfg.scenario_obj
+        ctrl = make_controller(controller_name, w0=cfg.w0)
+        from ._scenarios import check_initial_state
+
+        check_initial_state(ctrl.ppc, sc.demand(), sc.q0())
+        self._x64 = cfg.solver.dtype == "float64"
+        with jax.enable_x64(self._x64):
+            self.ctrl = _cast(ctrl, self.dtype)
+            self.demand = _cast(sc.demand(), self.dtype)
+            self.q0 = _cast(sc.q0(), self.dtype)
+            self.umax = jnp.asarray(cfg.saturation, self.dtype)
+        from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+        self.mesh = Mesh(np.array(self.devices), ("batch",))
+        self.sharding = NamedSharding(self.mesh, PartitionSpec("batch"))
+        self._compiled = {}
+        names, t1, solver = cfg.vary.names, cfg.horizon, cfg.solver
+
+        def batch(ctrl, demand, q0, umax, factors):
+            def one(f):
+                m, status, t_stop = fast_rollout(perturbed_plant(names, f), ctrl, demand, q0, umax,
+                                                 t1, solver)
+                return {**{k: getattr(m, k) for k in METRIC_FIELDS}, "status": status, "t_stop": t_stop}
+
+            return jax.vmap(one)(factors)
+
+        self._batch = batch
+
+    def padded(self, n: int) -> int:
+        d = len(self.devices)
+        return -(-n // d) * d
+
+    def compile(self, n: int):
+        """Compile for a chunk of n samples; returns the compile time [s]."""
+        m = self.padded(n)
+        if m in self._compiled:
+            return 0.0
+        t0 = time.perf_counter()
+        with jax.enable_x64(self._x64):
+            spec = jax.ShapeDtypeStruct((m, len(self.cfg.vary.names)), self.dtype, sharding=self.sharding)
+            self._compiled[m] = (jax.jit(self._batch, out_shardings=self.sharding)
+                                 .lower(self.ctrl, self.demand, self.q0, self.umax, spec).compile())
+        return time.perf_counter() - t0
+
+    def __call__(self, factors: np.ndarray) -> dict:
+        n = factors.shape[0]
+        m = self.padded(n)
+        self.compile(n)
+        pad = np.concatenate([factors, np.repeat(factors[-1:], m - n, axis=0)]) if m > n else factors
+        with jax.enable_x64(self._x64):
+            x = jax.device_put(jnp.asarray(pad, self.dtype), self.sharding)
+            out = self._compiled[m](self.ctrl, self.demand, self.q0, self.umax, x)
+            out = jax.device_get(out)
+        return {k: np.asarray(v)[:n] for k, v in out.items()}
+
+
+# ----------------------------------------------------------------------------- files
+def _chunk_path(out: Path, ctrl: str, k: int) -> Path:
+    return out / "chunks" / f"{ctrl}_{k:06d}.npz"
+
+
+def _read_chunk(path: Path, cfg: SweepConfig, k: int) -> dict | None:
+    """A finished chunk's arrays, or None if the file is missing or not this chunk's."""
+    from ._io import load_npz
+
+    if not path.is_file():
+        return None
+    try:
+        arrays, meta = load_npz(path, "sweep chunk")
+    except EhaarmError:
+        return None
+    if meta.get("chunk") != k or not np.array_equal(arrays.get("index"), cfg.chunk_indices(k)):
+        return None
+    return arrays
+
+
+class _Progress:
+    """A progress bar over chunks on stderr, with rate and ETA (no dependency)."""
+
+    def __init__(self, total_chunks: int, total_samples: int, label: str, stream=None):
+        self.total, self.samples, self.label = total_chunks, total_samples, label
+        self.stream = sys.stderr if stream is None else stream
+        self.done = self.done_samples = 0
+        self.t0 = time.perf_counter()
+        self.tty = getattr(self.stream, "isatty", lambda: False)()
+
+    def update(self, chunks: int, samples: int, skipped: bool = False):
+        self.done += chunks
+        if not skipped:
+            self.done_samples += samples
+        else:
+            self.samples -= samples
+        el = time.perf_counter() - self.t0
+        rate = self.done_samples / el if el > 0 else 0.0
+        left = max(self.samples - self.done_samples, 0)
+        eta = left / rate if rate > 0 else float("nan")
+        width = 24
+        fill = int(width * self.done / max(self.total, 1))
+        line = (f"{self.label} [{'#' * fill}{'-' * (width - fill)}] {self.done}/{self.total} chunks, "
+                f"{rate:.1f} rollouts/s, ETA {_fmt_s(eta)}")
+        self.stream.write(("\r" + line) if self.tty else line + "\n")
+        if self.tty and self.done >= self.total:
+            self.stream.write("\n")
+        self.stream.flush()
+
+
+def _fmt_s(s: float) -> str:
+    if not math.isfinite(s):
+        return "--"
+    s = int(round(s))
+    return f"{s // 3600}h{s % 3600 // 60:02d}m" if s >= 3600 else f"{s // 60}m{s % 60:02d}s"
+
+
+def owned_chunks(n_chunks: int, process_index: int, process_count: int) -> list[int]:
+    """Chunks of one process: k % process_count == process_index."""
+    return [k for k in range(n_chunks) if k % process_count == process_index]
+
+
+def run_sweep(cfg: SweepConfig, out, *, resume: bool = False, process_index: int = 0,
+              process_count: int = 1, progress: bool = True, wait_s: float = 24 * 3600.0,
+              devices=None, log=None) -> dict | None:
+    """Run (or resume) a sweep into folder ``out``; returns the summary (process 0) or None.
+
+    Each chunk of each controller is computed as one sharded batch and written atomically to
+    its own file; with ``resume`` finished chunks are skipped. Memory is bounded by the chunk
+    size: a chunk's metrics go to disk before the next chunk starts."""
+    from ._io import atomic_write_text, save_npz
+
+    log = (lambda msg: print(msg, file=sys.stderr)) if log is None else log
+    out = Path(out)
+    settings = cfg.to_dict()
+    spath = out / "sweep.json"
+    if spath.is_file():
+        try:
+            old = json.loads(spath.read_text())
+        except json.JSONDecodeError:
+            old = None
+        if not resume:
+            raise EhaarmError(f"{str(out)!r} already holds a sweep; pass --resume to continue it "
+                              "or choose another --out")
+        if old is not None and old.get("settings") != json.loads(json.dumps(settings)):
+            raise EhaarmError(f"--resume: the settings differ from those of the sweep in {str(out)!r} "
+                              "(same scenario, controllers, samples, seed, ranges, chunk, t1, solver needed)")
+    elif process_index == 0:
+        atomic_write_text(spath, json.dumps({"schema_version": 1, "settings": settings}, indent=2))
+    mine = owned_chunks(cfg.n_chunks, process_index, process_count)
+    for name in cfg.controllers:
+        runner = None
+        bar = _Progress(len(mine), sum(len(cfg.chunk_indices(k)) for k in mine), name) if progress else None
+        for k in mine:
+            path = _chunk_path(out, name, k)
+            idx = cfg.chunk_indices(k)
+            if resume and _read_chunk(path, cfg, k) is not None:
+                if bar:
+                    bar.update(1, len(idx), skipped=True)
+                continue
+            if runner is None:
+                runner = BatchRunner(cfg, name, devices)
+                tc = runner.compile(len(idx))
+                if progress:
+                    log(f"{name}: compiled in {tc:.1f} s on {len(runner.devices)} device(s)")
+            factors = sample_factors(cfg.vary, cfg.seed, idx)
+            res = runner(factors)
+            save_npz(path, {"index": idx, "factors": factors, **res},
+                     {"schema_version": 1, "chunk": k, "controller": name})
+            if bar:
+                bar.update(1, len(idx))
+    if process_index != 0:
+        log(f"process {process_index}: my chunks are done; process 0 writes the summary")
+        return None
+    _wait_for_chunks(cfg, out, wait_s, log)
+    results = load_results(out, cfg)
+    summary = summarize(results, cfg.vary.names)
+    write_outputs(out, cfg, results, summary)
+    return summary
+
+
+def _wait_for_chunks(cfg: SweepConfig, out: Path, wait_s: float, log) -> None:
+    t0 = time.perf_counter()
+    told = False
+    while True:
+        missing = [(c, k) for c in cfg.controllers for k in range(cfg.n_chunks)
+                   if _read_chunk(_chunk_path(out, c, k), cfg, k) is None]
+        if not missing:
+            return
+        if time.perf_counter() - t0 > wait_s:
+            raise EhaarmError(f"{len(missing)} chunk files are missing in {str(out)!r} "
+                              f"(first: {missing[0][0]} chunk {missing[0][1]}); rerun with --resume")
+        if not told:
+            log(f"waiting for {len(missing)} chunk files from the other processes")
+            told = True
+        time.sleep(2.0)
+
+
+def load_results(out, cfg: SweepConfig) -> dict:
+    """{controller: {field: array over all samples in index order}} from the chunk files;
+    refuses gaps and duplicates."""
+    out = Path(out)
+    results = {}
+    for name in cfg.controllers:
+        parts = []
+        for k in range(cfg.n_chunks):
+            a = _read_chunk(_chunk_path(out, name, k), cfg, k)
+            if a is None:
+                raise EhaarmError(f"chunk {k} of {name} is missing or damaged in {str(out)!r}; rerun with --resume")
+            parts.append(a)
+        merged = {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
+        if not np.array_equal(merged["index"], np.arange(cfg.samples)):
+            raise EhaarmError(f"{name}: sample indices are not exactly 0..{cfg.samples - 1}")
+        results[name] = merged
+    return results
+
+
+# ----------------------------------------------------------------------------- summary
+# (label, function of the results dict -> per-sample scalar, unit)
+SUMMARY_METRICS = (
+    ("steady |e1|", lambda r: r["steady_max_e"][:, 0], "deg"),
+    ("steady |e2|", lambda r: r["steady_max_e"][:, 1], "deg"),
+    ("rms e1", lambda r: r["rms_e"][:, 0], "deg"),
+    ("rms e2", lambda r: r["rms_e"][:, 1], "deg"),
+    ("peak |u1|", lambda r: r["peak_u"][:, 0], "mA"),
+    ("peak |u2|", lambda r: r["peak_u"][:, 1], "mA"),
+    ("sat frac", lambda r: r["sat_frac"], "-"),
+    ("int u1^2", lambda r: r["u2_int"][:, 0], "mA^2 s"),
+    ("int u2^2", lambda r: r["u2_int"][:, 1], "mA^2 s"),
+    ("min margin", lambda r: r["min_margin"], "-"),
+)
+
+
+def summarize(results: dict, names) -> dict:
+    """Per controller: status counts; median and 95th percentile of each metric over the
+    samples that ran to the end (status ok) only; envelope-held rate and saturation rate over
+    the samples that did not fail (ok or envelope violated); and, per metric, the varied
+    parameter with the largest |Spearman rank correlation|."""
+    from scipy.stats import spearmanr
+
+    summary = {}
+    for ctrl, r in results.items():
+        st = r["status"]
+        ok = st == OK
+        failed = (st != OK) & (st != ENVELOPE)
+        judged = ~failed
+        held = ok & r["envelope_held"].astype(bool)
+        sat = ok & (r["sat_frac"] > 0)
+        entry = {
+            "samples": int(st.size),
+            "status": {STATUS_NAMES[c]: int(np.sum(st == c)) for c in STATUS_NAMES},
+            "failures": int(np.sum(failed)),
+            "envelope_held_rate": float(np.sum(held) / max(np.sum(judged), 1)),
+            "saturation_rate": float(np.sum(sat) / max(np.sum(judged), 1)),
+            "metrics": {},
+        }
+        for label, fn, unit in SUMMARY_METRICS:
+            v = np.asarray(fn(r), float)[ok]
+            v = v[np.isfinite(v)]
+            d = {"unit": unit, "n": int(v.size),
+                 "median": float(np.median(v)) if v.size else float("nan"),
+                 "p95": float(np.percentile(v, 95)) if v.size else float("nan")}
+            if v.size >= 3:
+                x = r["factors"][ok][np.isfinite(np.asarray(fn(r), float)[ok])]
+                rho = []
+                for j in range(x.shape[1]):
+                    if np.ptp(x[:, j]) == 0 or np.ptp(v) == 0:
+                        rho.append(0.0)
+                    else:
+                        rho.append(float(spearmanr(x[:, j], v).statistic))
+                j = int(np.argmax(np.abs(rho)))
+                d["driver"] = names[j]
+                d["driver_rank_corr"] = rho[j]
+            entry["metrics"][label] = d
+        summary[ctrl] = entry
+    return summary
+
+
+def format_summary(summary: dict) -> str:
+    lines = []
+    for ctrl, e in summary.items():
+        st = e["status"]
+        lines.append(
+            f"{ctrl.upper()}: {e['samples']} samples; ok {st['ok']}, envelope violated "
+            f"{st['PPC envelope violated']}, failures {e['failures']} (non-finite "
+            f"{st['non-finite state']}, solver {st['solver failure']}); envelope held "
+            f"{100 * e['envelope_held_rate']:.1f} %, saturated {100 * e['saturation_rate']:.1f} %")
+        lines.append(f"  {'metric (ok samples)':22s} {'median':>10s} {'p95':>10s}  driver (rank corr.)")
+        for label, d in e["metrics"].items():
+            drv = f"{d['driver']} ({d['driver_rank_corr']:+.2f})" if "driver" in d else ""
+            lines.append(f"  {label + ' [' + d['unit'] + ']':22s} {d['median']:10.4g} {d['p95']:10.4g}  {drv}")
+    return "\n".join(lines)
+
+
+def plot_distributions(results: dict):
+    """Histograms of each summary metric per controller (ok samples only)."""
+    from ._plots import _plt
+
+    plt = _plt()
+    n = len(SUMMARY_METRICS)
+    cols = 5
+    fig, axes = plt.subplots(-(-n // cols), cols, figsize=(3.2 * cols, 2.6 * -(-n // cols)),
+                             constrained_layout=True)
+    for ax, (label, fn, unit) in zip(np.ravel(axes), SUMMARY_METRICS):
+        for ctrl, r in results.items():
+            v = np.asarray(fn(r), float)[r["status"] == OK]
+            v = v[np.isfinite(v)]
+            if v.size:
+                ax.hist(v, bins=min(30, max(5, v.size // 4)), histtype="step", label=ctrl.upper())
+        ax.set_xlabel(f"{label} [{unit}]")
+        ax.legend(fontsize=7)
+    fig.suptitle("metric distributions (samples that ran to the end)")
+    return fig
+
+
+def plot_drivers(results: dict, summary: dict, names):
+    """Each metric against the varied parameter with the largest |rank correlation| (per
+    metric, taken from the first controller that has one)."""
+    from ._plots import _plt
+
+    plt = _plt()
+    n = len(SUMMARY_METRICS)
+    cols = 5
+    fig, axes = plt.subplots(-(-n // cols), cols, figsize=(3.2 * cols, 2.6 * -(-n // cols)),
+                             constrained_layout=True)
+    for ax, (label, fn, unit) in zip(np.ravel(axes), SUMMARY_METRICS):
+        driver = next((summary[c]["metrics"][label].get("driver") for c in summary
+                       if "driver" in summary[c]["metrics"][label]), None)
+        if driver is None:
+            ax.set_axis_off()
+            continue
+        j = list(names).index(driver)
+        for ctrl, r in results.items():
+            ok = r["status"] == OK
+            ax.plot(r["factors"][ok, j], np.asarray(fn(r), float)[ok], ".", ms=3, label=ctrl.upper())
+            bad = ~ok
+            if np.any(bad):
+                ax.plot(r["factors"][bad, j], np.zeros(np.sum(bad)), "x", ms=4, color="r")
+        ax.set_xlabel(f"{driver} factor")
+        ax.set_ylabel(f"{label} [{unit}]")
+        ax.legend(fontsize=7)
+    fig.suptitle("each metric against the parameter that matters most (x: stopped samples)")
+    return fig
+
+
+def write_outputs(out, cfg: SweepConfig, results: dict, summary: dict) -> None:
+    from ._io import atomic_write_text, save_npz
+    from ._plots import save_figure
+
+    out = Path(out)
+    for ctrl, r in results.items():
+        save_npz(out / f"results_{ctrl}.npz", {**r, "names": np.asarray(cfg.vary.names)},
+                 {"schema_version": 1, "controller": ctrl, "settings": cfg.to_dict()})
+    atomic_write_text(out / "summary.json", json.dumps(summary, indent=2))
+    atomic_write_text(out / "summary.txt", format_summary(summary) + "\n")
+    save_figure(plot_distributions(results), out / "dist.png")
+    save_figure(plot_drivers(results, summary, cfg.vary.names), out / "drivers.png")
+
+
+def init_distributed(coordinator: str | None, num_processes: int | None, process_id: int | None):
+    """(process_index, process_count). With a coordinator, through jax.distributed
+    (``auto``: let JAX detect the cluster); without one, an explicit manual slice."""
+    if coordinator:
+        if coordinator == "auto":
+            jax.distributed.initialize()
+        else:
+            jax.distributed.initialize(coordinator_address=coordinator, num_processes=num_processes,
+                                       process_id=process_id)
+        return jax.process_index(), jax.process_count()
+    count = 1 if num_processes is None else num_processes
+    index = 0 if process_id is None else process_id
+    if count < 1 or not 0 <= index < count:
+        raise EhaarmError(f"--process-id must be in [0, --num-processes), got {index} of {count}")
+    return index, count
