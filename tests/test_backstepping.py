@@ -104,3 +104,16 @@ def test_annc_law_is_independent_of_arm_parameters():
     assert not any(k in n for n in names for k in (".m1", ".m2", ".mf", ".I1", ".L1", ".Lc1", ".mu"))
     tbc_names = [jax.tree_util.keystr(p) for p, _ in jax.tree_util.tree_flatten_with_path(ea.tbc())[0]]
     assert any(".m1" in n for n in tbc_names)
+
+
+def test_sampled_annc_filter_is_stable_backward_difference():
+    """At T = 5 ms the 2 ms dirty derivative would be unstable under Euler steps
+    (|1 - T/tau| = 1.5); the sampled ANNC uses tau = T: the backward difference."""
+    ctrl = ea.annc().sampled(5e-3)
+    assert float(ctrl.model.accel_tau) == 5e-3
+    assert float(ea.annc(accel_tau=0.02).sampled(5e-3).model.accel_tau) == 0.02
+    m = ctrl.model
+    qd_prev, qd_now = jnp.array([0.3, -0.2]), jnp.array([0.31, -0.18])
+    state = {"W1": m.w1_0, "W2": m.w2_0, "qdot_filter": qd_prev}
+    est = m.acceleration_estimate(None, qd_now, None, state)
+    np.testing.assert_allclose(np.asarray(est), np.asarray((qd_now - qd_prev) / 5e-3), rtol=1e-12)

@@ -5,57 +5,54 @@ Importing the package changes no global JAX state; turn on 64-bit floats yoursel
 (``jax.config.update("jax_enable_x64", True)``) as the CLI and the tests do.
 """
 
-from ._annc import NeuralModel as NeuralModel, annc as annc
-from ._backstepping import (
-    AbstractModelTerm as AbstractModelTerm,
-    Backstepping as Backstepping,
-    NominalModel as NominalModel,
-    lyapunov_v3 as lyapunov_v3,
-    tbc as tbc,
-)
-from ._closed_loop import (
-    ENVELOPE as ENVELOPE,
-    NONFINITE as NONFINITE,
-    OK as OK,
-    SOLVER as SOLVER,
-    STATUS_NAMES as STATUS_NAMES,
-    Rollout as Rollout,
-    Signals as Signals,
-    SolverOptions as SolverOptions,
-    closed_loop_rhs as closed_loop_rhs,
-    signals as signals,
-    simulate as simulate,
-)
-from ._controller import AbstractController as AbstractController, ControlOutput as ControlOutput
-from ._demand import SineDemand as SineDemand, demand_and_rate as demand_and_rate
+from ._annc import NeuralModel as NeuralModel
+from ._annc import annc as annc
+from ._backstepping import AbstractModelTerm as AbstractModelTerm
+from ._backstepping import Backstepping as Backstepping
+from ._backstepping import NominalModel as NominalModel
+from ._backstepping import lyapunov_v3 as lyapunov_v3
+from ._backstepping import tbc as tbc
+from ._closed_loop import ENVELOPE as ENVELOPE
+from ._closed_loop import NONFINITE as NONFINITE
+from ._closed_loop import OK as OK
+from ._closed_loop import SOLVER as SOLVER
+from ._closed_loop import STATUS_NAMES as STATUS_NAMES
+from ._closed_loop import Rollout as Rollout
+from ._closed_loop import Signals as Signals
+from ._closed_loop import SolverOptions as SolverOptions
+from ._closed_loop import closed_loop_rhs as closed_loop_rhs
+from ._closed_loop import signals as signals
+from ._closed_loop import simulate as simulate
+from ._controller import AbstractController as AbstractController
+from ._controller import ControlOutput as ControlOutput
+from ._demand import SineDemand as SineDemand
+from ._demand import demand_and_rate as demand_and_rate
 from ._errors import EhaarmError as EhaarmError
 from ._pid import PID as PID
-from ._plant import (
-    SCALABLE as SCALABLE,
-    ActuatorParams as ActuatorParams,
-    ArmParams as ArmParams,
-    Plant as Plant,
-    acceleration as acceleration,
-    coriolis as coriolis,
-    force_arm as force_arm,
-    friction as friction,
-    gravity as gravity,
-    inertia as inertia,
-    kinetic_energy as kinetic_energy,
-    model_torque as model_torque,
-    scale_plant as scale_plant,
-    vector_field as vector_field,
-)
-from ._ppc import (
-    PPC as PPC,
-    envelope as envelope,
-    envelope_margin as envelope_margin,
-    r_gain as r_gain,
-    rho as rho,
-    transform as transform,
-    transform_inv as transform_inv,
-    transform_slope as transform_slope,
-)
-from ._rbf import RBFNet as RBFNet, default_net as default_net, halton_centres as halton_centres
+from ._plant import SCALABLE as SCALABLE
+from ._plant import ActuatorParams as ActuatorParams
+from ._plant import ArmParams as ArmParams
+from ._plant import Plant as Plant
+from ._plant import acceleration as acceleration
+from ._plant import coriolis as coriolis
+from ._plant import force_arm as force_arm
+from ._plant import friction as friction
+from ._plant import gravity as gravity
+from ._plant import inertia as inertia
+from ._plant import kinetic_energy as kinetic_energy
+from ._plant import model_torque as model_torque
+from ._plant import scale_plant as scale_plant
+from ._plant import vector_field as vector_field
+from ._ppc import PPC as PPC
+from ._ppc import envelope as envelope
+from ._ppc import envelope_margin as envelope_margin
+from ._ppc import r_gain as r_gain
+from ._ppc import rho as rho
+from ._ppc import transform as transform
+from ._ppc import transform_inv as transform_inv
+from ._ppc import transform_slope as transform_slope
+from ._rbf import RBFNet as RBFNet
+from ._rbf import default_net as default_net
+from ._rbf import halton_centres as halton_centres
 
 __version__ = "0.1.0"

@@ -8,6 +8,7 @@ The ANNC uses no arm parameter. Two things in (24) need care:
   y' = (qdot - y) / tau, qddot_hat = (qdot - y) / tau. tau defaults to 2 ms: fast against
   the 0.5-1 Hz demands, slow enough not to add a time scale faster than the pressure loop's
   (C3 = 2000 1/s). The remaining terms of alpha2dot (through t, x1 and the weights) are exact.
+  A sampled ANNC (period T) uses tau = max(tau, T), i.e. the backward difference at 5 ms.
 - F_hat = [W1' S1(X), W2' S2(X)]: one network per joint (SPEC errata (30)).
 """
 
@@ -73,6 +74,13 @@ class NeuralModel(AbstractModelTerm):
 
     def acceleration_estimate(self, q, qdot, p_L, state):
         return (qdot - state["qdot_filter"]) / self.accel_tau
+
+    def sampled(self, period: float) -> "NeuralModel":
+        """At period T the filter advances by Euler steps y += (T / tau)(qdot - y), unstable
+        for tau < T/2; with tau = max(tau, T) it is stable, and tau = T is exactly the
+        backward difference (qdot_k - qdot_{k-1}) / T."""
+        tau = jnp.maximum(self.accel_tau, period)
+        return eqx.tree_at(lambda m: m.accel_tau, self, tau)
 
 
 def annc(

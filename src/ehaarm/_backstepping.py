@@ -25,7 +25,14 @@ from jaxtyping import Array, Float, PyTree
 
 from ._controller import AbstractController, ControlOutput
 from ._demand import demand_and_rate
-from ._plant import ActuatorParams, ArmParams, acceleration, current_for_drive, force_arm, model_torque
+from ._plant import (
+    ActuatorParams,
+    ArmParams,
+    acceleration,
+    current_for_drive,
+    force_arm,
+    model_torque,
+)
 from ._ppc import PPC, error_state, rho
 
 
@@ -51,6 +58,9 @@ class AbstractModelTerm(eqx.Module):
     @abc.abstractmethod
     def acceleration_estimate(self, q, qdot, p_L, state) -> Float[Array, "2"]:
         """The controller's estimate of qddot [rad/s^2], used only inside alpha2dot."""
+
+    def sampled(self, period: float) -> "AbstractModelTerm":
+        return self
 
 
 class NominalModel(AbstractModelTerm):
@@ -96,6 +106,9 @@ class Backstepping(AbstractController):
 
     def init_state(self, t0, q, qdot, p_L):
         return self.model.init_state(q, qdot)
+
+    def sampled(self, period: float) -> "Backstepping":
+        return eqx.tree_at(lambda c: c.model, self, self.model.sampled(period))
 
     # -- step 1 -------------------------------------------------------------------
     def alpha1(self, t, q, demand):

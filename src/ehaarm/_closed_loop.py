@@ -96,6 +96,7 @@ class Rollout(eqx.Module):
     status: Int[Array, ""]
     t_stop: Float[Array, ""]
     num_steps: Int[Array, ""]
+    sample_period: float | None = eqx.field(static=True, default=None)
 
 
 def _grid(t1: float, save_dt: float) -> tuple[int, float]:
@@ -168,6 +169,7 @@ def simulate(
     if sample_period is None:
         return _simulate_continuous(plant, controller, demand, (q0, qdot0, p0 / _P_SCALE, c0),
                                     t1, umax, save_dt, solver, stop, adjoint)
+    controller = controller.sampled(float(sample_period))
     return _simulate_sampled(plant, controller, demand, (q0, qdot0, p0, c0), t1, umax,
                              float(sample_period), save_dt, solver, stop, adjoint)
 
@@ -288,7 +290,7 @@ def _simulate_sampled(plant, controller, demand, y0, t1, umax, period, save_dt, 
     valid = ts <= t_stop
     q, qdot, p_mpa = xs
     return Rollout(ts=ts, q=q, qdot=qdot, p_L=p_mpa * _P_SCALE, ctrl=cs, valid=valid,
-                   status=status, t_stop=t_stop, num_steps=carry[4])
+                   status=status, t_stop=t_stop, num_steps=carry[4], sample_period=period)
 
 
 class Signals(eqx.Module):
@@ -320,6 +322,8 @@ def signals(rollout: Rollout, plant: Plant, controller: AbstractController, dema
     from ._ppc import envelope
 
     umax = jnp.asarray(umax, dtype=rollout.q.dtype)
+    if rollout.sample_period is not None:
+        controller = controller.sampled(rollout.sample_period)
 
     def at(t, q, qdot, p_L, c):
         out = controller(t, q, qdot, p_L, c, demand)

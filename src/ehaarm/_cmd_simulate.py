@@ -115,7 +115,8 @@ def resolve_common(args) -> dict:
 def run(args) -> int:
     from ._io import save_trajectory
     from ._plots import plot_estimates, plot_tracking, save_figure
-    from ._run import format_summary, run as run_scenario, summary_dict, trajectory_arrays
+    from ._run import format_summary, summary_dict, trajectory_arrays
+    from ._run import run as run_scenario
 
     if not args.out.endswith(".npz"):
         raise EhaarmError(f"--out must name a .npz file, got {args.out!r}")

@@ -40,6 +40,11 @@ class AbstractController(eqx.Module):
     def __call__(self, t, q, qdot, p_L, state, demand) -> ControlOutput:
         """The control law at time t."""
 
+    def sampled(self, period: float) -> "AbstractController":
+        """This controller as run digitally at period T: its state then advances by forward
+        Euler steps of T, so any internal filter faster than T must be slowed to T."""
+        return self
+
     @property
     def uses_ppc(self) -> bool:
         """Whether the law itself is defined only inside the envelope (the backstepping

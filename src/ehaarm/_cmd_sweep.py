@@ -1,0 +1,130 @@
+"""``ehaarm sweep``: Monte Carlo robustness sweeps over parametric uncertainty."""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+from ._errors import EhaarmError
+
+HELP = "Monte Carlo robustness sweep over parametric uncertainty"
+
+EPILOG = """\
+Each sample i draws its factors from fold_in(PRNGKey(seed), i): the numbers do not depend
+on --chunk or on the number of devices or hosts. Sample 0 is the paper's IV-C case with the
+default ranges. --dist lognormal: median sqrt(LO*HI), LO and HI the 2.5 %% / 97.5 %% quantiles.
+
+Devices: the batch is sharded over all local devices. Use both CPU cores as two devices:
+  XLA_FLAGS=--xla_force_host_platform_device_count=2 ehaarm sweep ...
+Hosts (jax.distributed; each process owns the chunks k %% P == p and writes its own chunk
+files into the shared --out; process 0 waits for all of them and writes the summary):
+  host0$ ehaarm sweep --samples 100000 --out /shared/run --coordinator host0:8476 --num-processes 2 --process-id 0
+  host1$ ehaarm sweep --samples 100000 --out /shared/run --coordinator host0:8476 --num-processes 2 --process-id 1
+(--coordinator auto: let JAX detect SLURM / TPU pods; without --coordinator, --num-processes
+and --process-id split the chunks the same way without jax.distributed.) A killed sweep
+continues with the same command plus --resume.
+"""
+
+
+def _positive_int(text: str, what: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise EhaarmError(f"{what} expects a positive integer, got {text!r}") from None
+    if v < 1:
+        raise EhaarmError(f"{what} must be >= 1, got {v}")
+    return v
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("sweep", help=HELP, description=HELP, epilog=EPILOG,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--scenario", default="sim-uncertain",
+                   help="demands, initial state, horizon and saturation (default sim-uncertain); the "
+                        "plant is the nominal one times the sampled factors")
+    p.add_argument("--controller", default="pid,tbc,annc", help="comma-separated: pid,tbc,annc (default all)")
+    p.add_argument("--samples", default="1000", help="number of samples N (default 1000)")
+    p.add_argument("--seed", default="0", help="seed of the sample keys (default 0)")
+    p.add_argument("--vary", action="append", default=None, metavar="NAME=LO:HI",
+                   help="vary an arm parameter by a factor in [LO, HI] (repeatable; default: each of "
+                        "m1, m2, mf, I1, I2, L1, L2, mu in [0.5, 1.5])")
+    p.add_argument("--dist", default="uniform", help="uniform or lognormal (default uniform)")
+    p.add_argument("--no-paper-sample", action="store_true",
+                   help="draw sample 0 like the others instead of the paper's IV-C case")
+    p.add_argument("--umax", default=None, help="current saturation in mA or 'inf' (default: the scenario's, 20 mA)")
+    p.add_argument("--t1", default=None, help="horizon in s (default: the scenario's, 20 s)")
+    p.add_argument("--chunk", default="256", help="samples per chunk file and per compiled batch (default 256)")
+    p.add_argument("--dt", default="5e-4", help="fixed RK4 step in s (default 5e-4)")
+    p.add_argument("--dtype", default="float32", help="float32 (default, fast) or float64")
+    p.add_argument("--w0", default=None, metavar="FILE", help="ANNC initial weights (default: shipped data/w0.npz)")
+    p.add_argument("--out", required=True, metavar="DIR", help="folder for chunk files, results, summary and plots")
+    p.add_argument("--resume", action="store_true", help="continue the sweep in --out, skipping finished chunks")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--coordinator", default=None, metavar="HOST:PORT",
+                   help="jax.distributed coordinator address, or 'auto'")
+    p.add_argument("--num-processes", default=None, help="number of processes (hosts)")
+    p.add_argument("--process-id", default=None, help="this process's index")
+    p.add_argument("--wait", default="86400", help="process 0: seconds to wait for other processes' chunks")
+    p.set_defaults(func=run)
+
+
+def _float(text, what):
+    try:
+        v = float(text)
+    except ValueError:
+        raise EhaarmError(f"{what} expects a number, got {text!r}") from None
+    return v
+
+
+def config_from_args(args):
+    from ._cmd_simulate import parse_umax
+    from ._sweep import DEFAULT_RANGE, DEFAULT_VARY, FastSolver, SweepConfig, VarySpec, parse_vary
+
+    if args.vary:
+        names, lo, hi = parse_vary(args.vary)
+    else:
+        names = DEFAULT_VARY
+        lo, hi = (DEFAULT_RANGE[0],) * len(names), (DEFAULT_RANGE[1],) * len(names)
+    vary = VarySpec(names=names, lo=lo, hi=hi, dist=args.dist, paper_sample0=not args.no_paper_sample)
+    try:
+        seed = int(args.seed)
+    except ValueError:
+        raise EhaarmError(f"--seed expects an integer, got {args.seed!r}") from None
+    t1 = None if args.t1 is None else _float(args.t1, "--t1")
+    if t1 is not None and not (t1 > 0 and math.isfinite(t1)):
+        raise EhaarmError(f"--t1 must be a positive number of seconds, got {args.t1!r}")
+    solver = FastSolver(dt=_float(args.dt, "--dt"), dtype=args.dtype)
+    return SweepConfig(
+        scenario=args.scenario,
+        controllers=tuple(c.strip() for c in args.controller.split(",") if c.strip()),
+        samples=_positive_int(args.samples, "--samples"),
+        seed=seed,
+        vary=vary,
+        umax=None if args.umax is None else parse_umax(args.umax),
+        chunk=_positive_int(args.chunk, "--chunk"),
+        t1=t1,
+        solver=solver,
+        w0=args.w0,
+    )
+
+
+def run(args) -> int:
+    from ._sweep import format_summary, init_distributed, run_sweep
+
+    cfg = config_from_args(args)
+    nproc = None if args.num_processes is None else _positive_int(args.num_processes, "--num-processes")
+    if args.process_id is None:
+        pid = None
+    else:
+        try:
+            pid = int(args.process_id)
+        except ValueError:
+            raise EhaarmError(f"--process-id expects an integer, got {args.process_id!r}") from None
+    wait = _float(args.wait, "--wait")
+    index, count = init_distributed(args.coordinator, nproc, pid)
+    summary = run_sweep(cfg, args.out, resume=args.resume, process_index=index, process_count=count,
+                        progress=not args.no_progress, wait_s=wait)
+    if summary is not None:
+        print(format_summary(summary))
+        print(f"  wrote {args.out}/summary.txt, summary.json, results_*.npz, dist.png, drivers.png")
+    return 0
