@@ -138,13 +138,19 @@ def claim2(tbc, annc, t1, after_s=5.0) -> Claim:
     ])
 
 
-def claim3(tbc, annc, t1, umax) -> Claim:
+def claim3(tbc, annc, t1, umax, from_demand=None) -> Claim:
+    """``from_demand``: optional (tbc, annc) runs started on the demand, reported beside
+    the verdict as a diagnosis of the start-up (they do not change it)."""
     sat_t = saturated_fraction(tbc, umax)
     r_t, r_a = rms_u(tbc), rms_u(annc)
+    diag = {}
+    if from_demand is not None:
+        diag = {"TBC inside envelope when started on the demand": inside_envelope(from_demand[0], t1),
+                "ANNC inside envelope when started on the demand": inside_envelope(from_demand[1], t1)}
     return Claim(3, "IV-C: with uncertainty and 20 mA saturation, TBC and ANNC stay inside the PPC "
                     "envelope; TBC saturates at the shoulder; ANNC's currents are smaller than TBC's.", [
         Check("TBC inside envelope", inside_envelope(tbc, t1),
-              {"TBC run reached [s]": round(float(tbc["t"][-1]), 2)},
+              {"TBC run reached [s]": round(float(tbc["t"][-1]), 2), **diag},
               "from rest at the lower joint limits, the saturated current (20 mA, 44 bar) cannot "
               "supply the start-up effort that the shrinking envelope demands; the error leaves it"),
         Check("ANNC inside envelope", inside_envelope(annc, t1),

@@ -60,6 +60,8 @@ def main(argv=None) -> int:
             raise
         print(f"ehaarm {args.command}: error: {err}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # output piped into `head` and closed: not an error of ours
+        return 0
     except KeyboardInterrupt:
         print(f"ehaarm {args.command}: interrupted", file=sys.stderr)
         return 130

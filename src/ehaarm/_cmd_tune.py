@@ -182,6 +182,7 @@ def run(args) -> int:
     from ._tune import evaluate, format_table, plot_history, summarise, tune
 
     ctrl, problem, names, settings, start, frange = setup(args)
+    w0 = w0_source(args.controller, args.w0)  # now: the file may change during a long run
     t0 = time.perf_counter()
     res = tune(ctrl, problem, names, batch=args.batch, steps=args.steps, seed=args.seed,
                learning_rate=args.lr, factor_range=frange, progress=lambda s: print(s, flush=True))
@@ -201,7 +202,7 @@ def run(args) -> int:
             "package_version": __version__,
             "command": "ehaarm " + " ".join(shlex.quote(a) for a in sys.argv[1:])
             if sys.argv and sys.argv[0].endswith("ehaarm") else None,
-            "w0": w0_source(args.controller, args.w0),
+            "w0": w0,
             "tune_wall_s": tune_s,
             "loss_units": "deg^2 (time average over the horizon)",
         },
@@ -209,11 +210,8 @@ def run(args) -> int:
     if args.heldout:
         tuned_ctrl = set_gains(ctrl, res.gains)
         rows = {"start": ctrl, "tuned": tuned_ctrl}
-        paper = make_controller(args.controller, w0=args.w0)
-        if hasattr(ctrl, "model") and hasattr(ctrl.model, "accel_tau"):
-            import equinox as eqx
-
-            paper = eqx.tree_at(lambda c: c.model.accel_tau, paper, ctrl.model.accel_tau)
+        # the paper's gains on the very controller that was tuned (same W(0), same filter)
+        paper = set_gains(ctrl, get_gains(make_controller(args.controller)))
         if get_gains(paper) != get_gains(ctrl):
             rows = {"paper": paper, **rows}
         table = {}

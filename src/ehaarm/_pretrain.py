@@ -49,7 +49,7 @@ from ._closed_loop import OK, SolverOptions, simulate
 from ._demand import SineDemand
 from ._errors import EhaarmError
 from ._plant import Plant, model_torque
-from ._rbf import DEFAULT_NODES, INPUT_DIM, RBFNet, halton_centres, rbf_input
+from ._rbf import DEFAULT_NODES, RBFNet, halton_centres, rbf_input
 from ._scenarios import JOINT_RANGE_DEG, SCENARIOS
 
 _DEG = math.pi / 180.0

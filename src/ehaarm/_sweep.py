@@ -73,7 +73,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import os
 import sys
 import time
 from pathlib import Path
@@ -83,7 +82,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._closed_loop import ENVELOPE, NONFINITE, OK, STATUS_NAMES, Rollout, Signals, closed_loop_rhs, signals
+from ._closed_loop import (
+    ENVELOPE,
+    NONFINITE,
+    OK,
+    STATUS_NAMES,
+    Rollout,
+    closed_loop_rhs,
+    signals,
+)
 from ._errors import EhaarmError
 from ._metrics import metrics
 from ._plant import Plant, check_scale

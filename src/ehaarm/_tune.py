@@ -57,7 +57,7 @@ from jaxtyping import Array, Float
 
 from ._closed_loop import SolverOptions, signals, simulate
 from ._errors import EhaarmError
-from ._gains import gain_table, get_gains, set_gains
+from ._gains import gain_table, set_gains
 from ._metrics import metrics
 from ._plant import Plant, check_scale
 from ._ppc import envelope_margin
@@ -457,6 +457,8 @@ def summarise(ev: dict) -> dict:
     tot = ev["loss_total"]
     ok = ev["status"] == 0
     e = ev["steady_max_e"]
+    if np.all(np.isnan(e)):  # no steady window (t1 < 10 s) or no run that finished
+        ok = np.zeros_like(ok)
     return {
         "plants": int(tot.size),
         "loss_mean": float(np.mean(tot)), "loss_median": float(np.median(tot)),

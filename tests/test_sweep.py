@@ -1,0 +1,278 @@
+"""Tests of the Monte Carlo sweep (issue 5): sampling, the fixed-step batch against an
+independent NumPy/SciPy closed loop, independence of chunk size and device count, SIGKILL
+and resume, the summary, the CLI's refusals and the notebook."""
+
+import importlib.util
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ehaarm._cli import main
+from ehaarm._sweep import (
+    DEFAULT_VARY,
+    ENVELOPE,
+    NONFINITE,
+    OK,
+    PAPER_CASE,
+    FastSolver,
+    SweepConfig,
+    VarySpec,
+    load_results,
+    perturbed_plant,
+    run_sweep,
+    sample_factors,
+    summarize,
+)
+
+ROOT = Path(__file__).resolve().parents[1]
+# Small, fast settings: the PID loop compiles quickly; 1 s horizons.
+SMALL = dict(controllers=("pid",), samples=7, t1=1.0)
+
+
+def _env(cache):
+    env = dict(os.environ)
+    env["EHAARM_JAX_CACHE"] = str(cache)
+    env.pop("XLA_FLAGS", None)
+    env["PYTHONPATH"] = str(ROOT / "src") + os.pathsep + env.get("PYTHONPATH", "")
+    return env
+
+
+def _cli(args, env, **kw):
+    return subprocess.run([sys.executable, "-m", "ehaarm._cli", "sweep", *args], env=env,
+                          capture_output=True, text=True, **kw)
+
+
+def _same(a: dict, b: dict):
+    assert a.keys() == b.keys()
+    for ctrl in a:
+        assert a[ctrl].keys() == b[ctrl].keys()
+        for k in a[ctrl]:
+            np.testing.assert_array_equal(a[ctrl][k], b[ctrl][k], err_msg=f"{ctrl}/{k}")
+
+
+@pytest.fixture(autouse=True)
+def _no_cli_cache_switch(monkeypatch):
+    # the CLI's setup_jax would otherwise point this process's compilation cache elsewhere
+    monkeypatch.setenv("EHAARM_JAX_CACHE", "0")
+
+
+@pytest.fixture(scope="module")
+def cache(tmp_path_factory):
+    return tmp_path_factory.mktemp("jaxcache")
+
+
+@pytest.fixture(scope="module")
+def ref_run(tmp_path_factory):
+    """An uninterrupted in-process sweep with chunk 3 (the reference of several tests)."""
+    cfg = SweepConfig(chunk=3, **SMALL)
+    out = tmp_path_factory.mktemp("ref")
+    run_sweep(cfg, out, progress=False)
+    return cfg, out, load_results(out, cfg)
+
+
+# ----------------------------------------------------------------------------- sampling
+def test_factors_depend_only_on_index():
+    spec = VarySpec()
+    all8 = sample_factors(spec, 5, np.arange(8))
+    np.testing.assert_array_equal(sample_factors(spec, 5, [3, 4]), all8[3:5])
+    np.testing.assert_array_equal(sample_factors(spec, 5, [7, 1]), all8[[7, 1]])
+    assert not np.array_equal(sample_factors(spec, 6, [3]), all8[3:4])
+    assert np.all((all8 >= 0.5) & (all8 <= 1.5))
+
+
+def test_sample0_is_the_paper_case():
+    f = sample_factors(VarySpec(), 0, [0, 1])
+    assert dict(zip(DEFAULT_VARY, f[0])) == PAPER_CASE
+    assert not np.allclose(f[1], f[0])
+    # a range that excludes the IV-C factor: sample 0 is drawn like the others
+    spec = VarySpec(names=("m1", "L2"), lo=(0.9, 0.9), hi=(1.1, 1.1))
+    f = sample_factors(spec, 0, [0])
+    assert np.all((f >= 0.9) & (f <= 1.1)) and f[0, 0] != 1.5
+
+
+def test_uniform_and_lognormal_distributions():
+    n = 20000
+    u = sample_factors(VarySpec(names=("m1",), lo=(0.5,), hi=(1.5,), paper_sample0=False), 1, np.arange(n))
+    assert abs(np.mean(u) - 1.0) < 0.01 and abs(np.var(u) - 1 / 12) < 0.003
+    lo, hi = 0.5, 2.0
+    g = sample_factors(VarySpec(names=("mu",), lo=(lo,), hi=(hi,), dist="lognormal",
+                                paper_sample0=False), 1, np.arange(n))[:, 0]
+    q = np.quantile(g, [0.025, 0.5, 0.975])
+    np.testing.assert_allclose(q, [lo, np.sqrt(lo * hi), hi], rtol=0.03)
+
+
+def test_perturbed_plant_is_scale_plant():
+    import jax.numpy as jnp
+
+    from ehaarm._plant import Plant, plant_to_dict, scale_plant
+
+    f = np.array([1.2, 0.8, 1.1, 0.9, 1.3, 0.7, 1.05, 1.4])
+    a = plant_to_dict(perturbed_plant(DEFAULT_VARY, jnp.asarray(f)))
+    b = plant_to_dict(scale_plant(Plant(), dict(zip(DEFAULT_VARY, f))))
+    for k in a:
+        np.testing.assert_allclose(a[k], b[k], rtol=1e-15, err_msg=k)
+
+
+# ----------------------------------------------------------------------------- accuracy
+def _bench():
+    spec = importlib.util.spec_from_file_location("bench_sweep", ROOT / "scripts" / "bench_sweep.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_fast_loop_matches_independent_numpy_scipy_tbc():
+    """The batch's RK4 TBC loop against the independent NumPy closed loop of the benchmark
+    (arccos force arm, complex-step alpha1dot, finite-difference alpha2dot) by solve_ivp."""
+    from ehaarm._run import make_controller
+
+    bench = _bench()
+    cfg = SweepConfig(controllers=("tbc",), samples=2, chunk=2, t1=1.0,
+                      solver=FastSolver(dt=2.5e-4, dtype="float64"), vary=VarySpec(paper_sample0=False))
+    from ehaarm._sweep import BatchRunner
+
+    fac = sample_factors(cfg.vary, 3, [0, 1])
+    res = BatchRunner(cfg, "tbc")(fac)
+    assert np.all(res["status"] == OK)
+    sc = cfg.scenario_obj
+    for i in range(2):
+        loop, y0 = bench.numpy_loop_for("tbc", make_controller("tbc"),
+                                        perturbed_plant(DEFAULT_VARY, fac[i]), sc, 20.0)
+        e, _, _, status = bench.scipy_rollout(loop, y0, 1.0, 0.01, 1e-9, 1e-11)
+        assert status == 0
+        rms = np.sqrt(np.mean(e**2, axis=0)) * 180 / np.pi
+        np.testing.assert_allclose(res["rms_e"][i], rms, atol=2e-4)
+        assert np.max(np.abs(e)) * 180 / np.pi < 60  # the run is meaningful, not trivial
+
+
+# ----------------------------------------------------------------------------- batching
+def test_chunk_size_does_not_change_results(ref_run, tmp_path):
+    cfg, _, ref = ref_run
+    other = SweepConfig(chunk=7, **SMALL)
+    run_sweep(other, tmp_path, progress=False)
+    _same(ref, load_results(tmp_path, other))
+    r = ref["pid"]
+    np.testing.assert_array_equal(r["index"], np.arange(7))
+    np.testing.assert_array_equal(r["factors"], sample_factors(cfg.vary, cfg.seed, np.arange(7)))
+
+
+def test_two_devices_give_identical_results(ref_run, tmp_path, cache):
+    cfg, _, ref = ref_run
+    env = _env(cache)
+    env["XLA_FLAGS"] = "--xla_force_host_platform_device_count=2"
+    p = _cli(["--controller", "pid", "--samples", "7", "--t1", "1", "--chunk", "3",
+              "--out", str(tmp_path), "--no-progress"], env, timeout=300)
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert "2 device(s)" in p.stderr
+    _same(ref, load_results(tmp_path, cfg))
+
+
+def test_sigkill_and_resume_give_the_uninterrupted_results(tmp_path, cache):
+    cfg = SweepConfig(controllers=("pid",), samples=12, chunk=2, t1=2.0)
+    ref_dir = tmp_path / "ref"
+    run_sweep(cfg, ref_dir, progress=False)
+    ref = load_results(ref_dir, cfg)
+    out = tmp_path / "killed"
+    args = ["--controller", "pid", "--samples", "12", "--t1", "2", "--chunk", "2", "--out", str(out)]
+    env = _env(cache)
+    proc = subprocess.Popen([sys.executable, "-m", "ehaarm._cli", "sweep", *args], env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        t0 = time.time()
+        while not list((out / "chunks").glob("pid_*.npz")) and time.time() - t0 < 240:
+            time.sleep(0.02)
+        os.kill(proc.pid, signal.SIGKILL)
+    finally:
+        proc.wait()
+    done = sorted(p.name for p in (out / "chunks").glob("pid_*.npz"))
+    assert 1 <= len(done) < 6, done
+    assert not (out / "summary.json").exists()
+    p = _cli([*args, "--resume"], env, timeout=300)
+    assert p.returncode == 0, p.stderr[-2000:]
+    res = load_results(out, cfg)
+    _same(ref, res)
+    np.testing.assert_array_equal(res["pid"]["index"], np.arange(12))
+    assert json.loads((out / "summary.json").read_text())["pid"]["samples"] == 12
+
+
+def test_resume_refuses_other_settings_and_fresh_run_refuses_used_folder(ref_run, cache, capsys):
+    _, out, _ = ref_run
+    base = ["sweep", "--controller", "pid", "--samples", "7", "--t1", "1", "--out", str(out)]
+    assert main(base + ["--chunk", "3"]) == 2  # folder in use, no --resume
+    assert main(base + ["--chunk", "3", "--seed", "1", "--resume"]) == 2
+    assert "settings differ" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("extra", [
+    ["--vary", "m1=2:1"], ["--vary", "zz=0.5:1.5"], ["--vary", "m1=a:b"], ["--vary", "m1=0:1"],
+    ["--vary", "m1=0.5:1.5", "--vary", "m1=0.7:1.2"], ["--dist", "gauss"],
+    ["--dist", "lognormal", "--vary", "mf=0:1"], ["--samples", "0"], ["--chunk", "x"],
+    ["--controller", "lqr"], ["--dtype", "float16"], ["--dt", "3e-4"], ["--umax", "-1"],
+    ["--scenario", "bench-a"], ["--scenario", "nope"], ["--t1", "0.015"], ["--seed", "-1"],
+    ["--process-id", "2", "--num-processes", "2"],
+])
+def test_bad_options_exit_2(extra, tmp_path, capsys):
+    assert main(["sweep", "--out", str(tmp_path / "o"), *extra]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("ehaarm sweep: error:") and err.count("\n") == 1
+    assert not (tmp_path / "o" / "chunks").exists()
+
+
+# ----------------------------------------------------------------------------- summary
+def test_summary_excludes_failures_and_counts_them():
+    rng = np.random.default_rng(0)
+    n = 40
+    status = np.full(n, OK)
+    status[[3, 7]] = NONFINITE
+    status[[11]] = ENVELOPE
+    r = {
+        "index": np.arange(n), "factors": rng.uniform(0.5, 1.5, (n, 2)), "status": status,
+        "steady_max_e": rng.uniform(0, 1, (n, 2)), "rms_e": rng.uniform(0, 1, (n, 2)),
+        "peak_u": rng.uniform(0, 20, (n, 2)), "peak_u_cmd": rng.uniform(0, 40, (n, 2)),
+        "sat_frac": np.where(np.arange(n) % 4 == 0, 0.2, 0.0), "u2_int": rng.uniform(0, 9, (n, 2)),
+        "min_margin": rng.uniform(0, 1, n), "envelope_held": np.arange(n) % 5 != 0,
+        "t_violation": np.full(n, np.inf), "t_stop": np.full(n, 20.0),
+    }
+    r["steady_max_e"][3] = 1e9  # a failed sample's garbage must not reach the statistics
+    r["rms_e"][:, 0] = 3.0 * r["factors"][:, 1] + 0.01 * rng.normal(size=n)
+    s = summarize({"x": r}, ("a", "b"))["x"]
+    ok = status == OK
+    assert s["failures"] == 2 and s["status"]["PPC envelope violated"] == 1
+    m = s["metrics"]["steady |e1|"]
+    assert m["median"] == pytest.approx(np.median(r["steady_max_e"][ok, 0]))
+    assert m["p95"] == pytest.approx(np.percentile(r["steady_max_e"][ok, 0], 95))
+    judged = status != NONFINITE
+    assert s["envelope_held_rate"] == pytest.approx(np.sum(ok & r["envelope_held"]) / np.sum(judged))
+    assert s["saturation_rate"] == pytest.approx(np.sum(ok & (r["sat_frac"] > 0)) / np.sum(judged))
+    assert s["metrics"]["rms e1"]["driver"] == "b"
+
+
+def test_outputs_written(ref_run):
+    _, out, ref = ref_run
+    for f in ("summary.txt", "summary.json", "dist.png", "drivers.png", "results_pid.npz", "sweep.json"):
+        assert (out / f).is_file(), f
+    s = json.loads((out / "summary.json").read_text())["pid"]
+    assert s["samples"] == 7 and sum(s["status"].values()) == 7
+
+
+# ----------------------------------------------------------------------------- notebook
+def test_notebook_runs(tmp_path, cache):
+    import jupytext
+
+    nb_path = ROOT / "notebooks" / "robustness_sweep.py"
+    nb = jupytext.read(nb_path)
+    assert sum(c.cell_type == "code" for c in nb.cells) >= 4
+    env = _env(cache)
+    env.update(EHAARM_NB_SAMPLES="4", EHAARM_NB_T1="1", EHAARM_NB_CONTROLLERS="pid",
+               EHAARM_NB_OUT=str(tmp_path / "nb"), MPLBACKEND="Agg")
+    p = subprocess.run([sys.executable, str(nb_path)], env=env, capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert "sample 0 (paper IV-C case)" in p.stdout
+    assert (tmp_path / "nb" / "summary.json").is_file()
