@@ -63,7 +63,7 @@ def steady_max_e_deg(tr, t_from) -> list:
 
 
 def completed(tr, t1) -> bool:
-    return bool(tr["t"].size) and tr["t"][-1] >= t1 - 1e-9
+    return bool(tr["t"].size) and bool(tr["t"][-1] >= t1 - 1e-9)
 
 
 def inside_envelope(tr, t1) -> bool:
