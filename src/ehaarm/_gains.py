@@ -26,8 +26,10 @@ BACKSTEPPING_GAINS = {
 ANNC_GAINS = {
     "Gamma": lambda c: c.model.gamma,
     "eta": lambda c: c.model.eta,
+    "accel_tau": lambda c: c.model.accel_tau,
 }
 PID_GAINS = {"kp": lambda c: c.kp, "ki": lambda c: c.ki, "kd": lambda c: c.kd}
+ALL_GAINS = {**BACKSTEPPING_GAINS, **ANNC_GAINS, **PID_GAINS}
 
 
 def gain_table(controller) -> dict:
@@ -46,11 +48,14 @@ def get_gains(controller) -> dict:
     return {k: np.asarray(f(controller)).tolist() for k, f in gain_table(controller).items()}
 
 
-def set_gains(controller, gains: dict):
+def set_gains(controller, gains: dict, *, shared: bool = False):
     """Return ``controller`` with the named gains replaced (scalars broadcast to the field's
-    shape). Unknown names raise :class:`EhaarmError`."""
+    shape). Unknown names raise :class:`EhaarmError`; with ``shared=True`` (a gains file
+    meant for several controllers) names that belong to another controller are skipped."""
     table = gain_table(controller)
     for name, value in gains.items():
+        if shared and name not in table and name in ALL_GAINS:
+            continue
         if name not in table:
             raise EhaarmError(
                 f"unknown gain {name!r} for {type(controller).__name__}; choose from {', '.join(table)}"

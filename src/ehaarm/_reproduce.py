@@ -72,15 +72,19 @@ def _label(scenario, ctrl, gains, start="rest"):
             + ("_from-demand" if start == "demand" else ""))
 
 
-def reproduce(out: Path, *, quick: bool = False, log=print, w0=None) -> dict:
+def reproduce(out: Path, *, quick: bool = False, log=print, w0=None, gains=None) -> dict:
+    """Run :data:`RUNS` into ``out``. ``gains``: a gains file used by the TBC and ANNC in
+    every run that is not a 'paper gains' reference (default: the paper's gains on sim-*,
+    the shipped bench set on bench-*)."""
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     t_start = time.perf_counter()
     bench_file = bench_gains_path()
-    bench = load_gains_file(bench_file) if bench_file.is_file() else None
-    if bench is None:
+    if not bench_file.is_file():
         raise EhaarmError(f"bench gain set {bench_file} is missing; reinstall ehaarm")
+    bench = load_gains_file(bench_file)
     bench_doc = json.loads(bench_file.read_text())
+    user = load_gains_file(gains) if gains is not None else None
+    out.mkdir(parents=True, exist_ok=True)
     w0_path = Path(w0) if w0 else shipped_weights_path()
     w0_meta = load_npz(w0_path, "weights")[1] if w0_path.is_file() else None
     t1 = QUICK_T1 if quick else 20.0
@@ -92,7 +96,10 @@ def reproduce(out: Path, *, quick: bool = False, log=print, w0=None) -> dict:
         sc = SCENARIOS[sc_name]
         start = start[0] if start else "rest"
         label = _label(sc_name, ctrl, gset, start)
-        gains = bench if (gset == "bench" and ctrl != "pid") else None
+        paper_reference = label.endswith("_paper-gains")
+        if user is not None and not paper_reference:
+            gset = "user"
+        gains = {"bench": bench, "user": user}.get(gset)
         q0 = None if start == "rest" else (np.asarray(sc.demand()(0.0)) * 180 / math.pi).tolist()
         res = run(sc, ctrl, t1=t1, gains=gains, w0=w0, steady_from=steady_from, q0_deg=q0)
         arrays = trajectory_arrays(res)
@@ -202,7 +209,8 @@ def render_report(summaries, claims, figures, bench_doc, *, quick, t1, steady_fr
     return "\n".join(lines)
 
 
-def main_cli(out, quick, w0=None) -> int:
-    reproduce(Path(out), quick=quick, w0=w0, log=lambda s: print(s, flush=True, file=sys.stdout))
+def main_cli(out, quick, w0=None, gains=None) -> int:
+    reproduce(Path(out), quick=quick, w0=w0, gains=gains,
+              log=lambda s: print(s, flush=True, file=sys.stdout))
     return 0
 

@@ -44,7 +44,7 @@ def make_controller(name: str, *, w0: str | Path | None = None, gains: dict | No
     else:
         raise EhaarmError(f"unknown controller {name!r}; choose one of {', '.join(CONTROLLERS)}")
     if gains:
-        ctrl = set_gains(ctrl, gains)
+        ctrl = set_gains(ctrl, gains, shared=True)
     if isinstance(ctrl, Backstepping):
         ctrl.ppc.check()
     return ctrl
