@@ -117,3 +117,15 @@ def test_sampled_annc_filter_is_stable_backward_difference():
     state = {"W1": m.w1_0, "W2": m.w2_0, "qdot_filter": qd_prev}
     est = m.acceleration_estimate(None, qd_now, None, state)
     np.testing.assert_allclose(np.asarray(est), np.asarray((qd_now - qd_prev) / 5e-3), rtol=1e-12)
+
+
+def test_leak_to_prior_returns_to_w0():
+    """leak_to="prior": with z2 = 0 the law relaxes W towards W(0), not towards zero."""
+    base = ea.annc()
+    w0 = jnp.ones(base.model.net1.nodes)
+    prior = ea.annc(base.model.net1, base.model.net2, w0, jnp.zeros(base.model.net2.nodes), leak_to="prior")
+    zero = ea.annc(base.model.net1, base.model.net2, w0, jnp.zeros(base.model.net2.nodes))
+    state = prior.init_state(0.0, jnp.ones(2), jnp.zeros(2), None)
+    args = (jnp.ones(2), jnp.zeros(2), jnp.zeros(2), jnp.zeros(2), jnp.zeros(2), state)
+    np.testing.assert_allclose(np.asarray(prior.model.state_rate(*args)["W1"]), 0.0, atol=1e-15)
+    np.testing.assert_allclose(np.asarray(zero.model.state_rate(*args)["W1"]), -20 * 0.02 * np.ones(68))

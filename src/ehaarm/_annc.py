@@ -36,6 +36,11 @@ class NeuralModel(AbstractModelTerm):
         gamma: adaptation gain Gamma_i = gamma I (paper: 20).
         eta: leakage eta_i (paper: 0.02).
         accel_tau: time constant [s] of the dirty derivative that estimates qddot.
+        leak_to: "zero" (default): the leakage of (29) as printed, -Gamma eta W, which decays
+            W(0) with time constant 1/(Gamma eta) = 2.5 s at the paper's gains, so the
+            pretrained weights are forgotten within about 10 s; "prior": leak towards W(0)
+            instead, -Gamma eta (W - W(0)) (a sigma-modification that keeps the pretrained
+            model as the estimate the law returns to; not the paper's law).
     """
 
     net1: RBFNet
@@ -45,8 +50,11 @@ class NeuralModel(AbstractModelTerm):
     gamma: Float[Array, ""] = eqx.field(converter=_arr, default=20.0)
     eta: Float[Array, ""] = eqx.field(converter=_arr, default=0.02)
     accel_tau: Float[Array, ""] = eqx.field(converter=_arr, default=2e-3)
+    leak_to: str = eqx.field(static=True, default="zero")
 
     def __check_init__(self):
+        if self.leak_to not in ("zero", "prior"):
+            raise ValueError(f"leak_to must be 'zero' or 'prior', got {self.leak_to!r}")
         if self.w1_0.shape != (self.net1.nodes,) or self.w2_0.shape != (self.net2.nodes,):
             raise ValueError(
                 f"W(0) shapes {self.w1_0.shape}, {self.w2_0.shape} do not match the networks' "
@@ -66,9 +74,12 @@ class NeuralModel(AbstractModelTerm):
 
     def state_rate(self, q, qdot, alpha1, alpha1dot, z2, state):
         s1, s2 = self.features(q, qdot, alpha1, alpha1dot)
+        prior = self.leak_to == "prior"
+        leak1 = state["W1"] - self.w1_0 if prior else state["W1"]
+        leak2 = state["W2"] - self.w2_0 if prior else state["W2"]
         return {
-            "W1": -self.gamma * (s1 * z2[0] + self.eta * state["W1"]),  # (29)
-            "W2": -self.gamma * (s2 * z2[1] + self.eta * state["W2"]),
+            "W1": -self.gamma * (s1 * z2[0] + self.eta * leak1),  # (29)
+            "W2": -self.gamma * (s2 * z2[1] + self.eta * leak2),
             "qdot_filter": (qdot - state["qdot_filter"]) / self.accel_tau,
         }
 
@@ -93,6 +104,7 @@ def annc(
     gamma=20.0,
     eta=0.02,
     accel_tau=2e-3,
+    leak_to="zero",
     **gains,
 ) -> Backstepping:
     """The ANNC. Without networks, untrained ones with zero weights (68 and 57 nodes)."""
@@ -100,6 +112,7 @@ def annc(
     net2 = default_net(DEFAULT_NODES[1], seed=2) if net2 is None else net2
     w1_0 = jnp.zeros(net1.nodes) if w1_0 is None else w1_0
     w2_0 = jnp.zeros(net2.nodes) if w2_0 is None else w2_0
-    model = NeuralModel(net1, net2, w1_0, w2_0, gamma=gamma, eta=eta, accel_tau=accel_tau)
+    model = NeuralModel(net1, net2, w1_0, w2_0, gamma=gamma, eta=eta, accel_tau=accel_tau,
+                        leak_to=leak_to)
     actuator = ActuatorParams() if actuator is None else actuator
     return Backstepping(actuator=actuator, model=model, **gains)

@@ -173,21 +173,28 @@ def claim4(training: dict | None) -> Claim:
     mse, goal = training["mse_heldout"], training.get("goal", [0.1, 0.15])
     return Claim(4, "Fig. 6: training reaches MSE goals 0.1 (joint 1, 68 nodes) and 0.15 (joint 2, 57 nodes).", [
         Check("joint 1 held-out MSE <= 0.1", mse[0] <= goal[0],
-              {"held-out MSE joint 1": round(float(mse[0]), 4), "target normalisation": training.get("normalisation", "")},
-              "68 Gaussian nodes in an 8-D input space cannot fit F to that accuracy"),
+              {"held-out MSE joint 1": round(float(mse[0]), 4), "target normalisation": training.get("normalisation", ""),
+               "held-out MSE raw [N^2 m^2]": training.get("mse_heldout_raw_Nm2"),
+               "W(0) made by": training.get("command", "")},
+              "the tanh-smoothed Coulomb friction is most of F's variance; Gaussians of sigma^2 = 1 "
+              "on fixed centres cannot fit that step (training the centres and widths can)"),
         Check("joint 2 held-out MSE <= 0.15", mse[1] <= goal[1],
               {"held-out MSE joint 2": round(float(mse[1]), 4)},
-              "57 Gaussian nodes in an 8-D input space cannot fit F to that accuracy"),
+              "as for joint 1: the friction step dominates F2"),
     ])
 
 
-def claim5(annc, steady_from) -> Claim:
+def claim5(annc, steady_from, leak_prior=None) -> Claim:
+    """``leak_prior``: optional run of the ANNC leaking towards W(0), reported as a diagnosis."""
     rel = f_rel_rms(annc, steady_from)
+    diag = {} if leak_prior is None else {
+        "relative RMS with leakage towards W(0) (diagnosis)": _r(f_rel_rms(leak_prior, steady_from))}
     return Claim(5, "Fig. 9: the adapted estimate W'S tracks F closely.", [
         Check(f"relative RMS of W'S - F < {F_TRACK_REL_RMS} after {steady_from:g} s (sim-tbc)",
-              max(rel) < F_TRACK_REL_RMS, {"relative RMS per joint": _r(rel)},
-              "the adaptive law (29) only needs W'S to make z2 small, not to equal F: with the "
-              "C2 z2 feedback and the PPC the loop tracks while the estimate stays biased"),
+              max(rel) < F_TRACK_REL_RMS, {"relative RMS per joint": _r(rel), **diag},
+              "the leakage -Gamma eta W of (29) decays the pretrained W(0) with time constant "
+              "1/(Gamma eta) = 2.5 s, faster than the learning term Gamma S z2 (small once z2 is small) "
+              "rebuilds it: after 10 s W'S is near zero and the loop tracks on its C2 z2 feedback"),
     ])
 
 

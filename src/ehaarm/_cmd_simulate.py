@@ -69,6 +69,8 @@ def add_common_run_options(p) -> None:
     p.add_argument("--sample-period", default=None, metavar="SECONDS",
                    help="zero-order-hold controller period, or 'none' for continuous (default: the scenario's)")
     p.add_argument("--save-dt", type=float, default=0.01, help="spacing of the saved time grid in s (default 0.01)")
+    p.add_argument("--leak-to", choices=("zero", "prior"), default="zero",
+                   help="ANNC leakage in (29): towards zero as printed (default) or towards W(0)")
 
 
 def add_parser(sub) -> None:
@@ -109,6 +111,7 @@ def resolve_common(args) -> dict:
         "gains": None if args.gains is None else load_gains_file(args.gains),
         "sample_period": "scenario" if args.sample_period is None else parse_period(args.sample_period),
         "save_dt": args.save_dt,
+        "leak_to": args.leak_to,
     }
 
 

@@ -37,6 +37,8 @@ RUNS = (
     # diagnosis of claim 3: the same runs started on the demand, q(0) = q_d(0), at rest
     ("sim-uncertain", "tbc", "paper", "demand"),
     ("sim-uncertain", "annc", "paper", "demand"),
+    # diagnosis of claim 5: the ANNC with its weights leaking towards W(0) instead of zero
+    ("sim-tbc", "annc", "paper", "rest", "prior"),
 )
 QUICK_T1 = 4.0
 PAPER = {
@@ -57,19 +59,19 @@ def bench_gains_path() -> Path:
 
 def training_record(w0_meta: dict | None) -> dict | None:
     """The held-out MSE per joint, the goals and the target normalisation from W(0)'s meta."""
-    if not w0_meta:
+    mse = (w0_meta or {}).get("mse") or {}
+    if "val_norm" not in mse:
         return None
-    mse = w0_meta.get("mse_heldout") or (w0_meta.get("mse") or {}).get("heldout")
-    if mse is None:
-        return None
-    return {"mse_heldout": list(mse), "goal": w0_meta.get("mse_goal", [0.1, 0.15]),
-            "normalisation": w0_meta.get("target_normalisation", "")}
+    return {"mse_heldout": list(mse["val_norm"]), "goal": mse.get("goal_norm", [0.1, 0.15]),
+            "mse_heldout_raw_Nm2": mse.get("val_raw_Nm2"),
+            "normalisation": w0_meta.get("target_normalisation", ""),
+            "command": w0_meta.get("command", "")}
 
 
-def _label(scenario, ctrl, gains, start="rest"):
+def _label(scenario, ctrl, gains, start="rest", leak="zero"):
     paper_at_bench = gains == "paper" and scenario.startswith("bench") and ctrl != "pid"
     return (f"{scenario}_{ctrl}" + ("_paper-gains" if paper_at_bench else "")
-            + ("_from-demand" if start == "demand" else ""))
+            + ("_from-demand" if start == "demand" else "") + ("_leak-prior" if leak == "prior" else ""))
 
 
 def reproduce(out: Path, *, quick: bool = False, log=print, w0=None, gains=None) -> dict:
@@ -92,23 +94,24 @@ def reproduce(out: Path, *, quick: bool = False, log=print, w0=None, gains=None)
     from . import __version__
 
     trajs, summaries = {}, {}
-    for i, (sc_name, ctrl, gset, *start) in enumerate(RUNS, start=1):
+    for i, (sc_name, ctrl, gset, *variant) in enumerate(RUNS, start=1):
         sc = SCENARIOS[sc_name]
-        start = start[0] if start else "rest"
-        label = _label(sc_name, ctrl, gset, start)
+        start, leak = (list(variant) + ["rest", "zero"][len(variant):])[:2]
+        label = _label(sc_name, ctrl, gset, start, leak)
         paper_reference = label.endswith("_paper-gains")
         if user is not None and not paper_reference:
             gset = "user"
         gains = {"bench": bench, "user": user}.get(gset)
         q0 = None if start == "rest" else (np.asarray(sc.demand()(0.0)) * 180 / math.pi).tolist()
-        res = run(sc, ctrl, t1=t1, gains=gains, w0=w0, steady_from=steady_from, q0_deg=q0)
+        res = run(sc, ctrl, t1=t1, gains=gains, w0=w0, steady_from=steady_from, q0_deg=q0,
+                  leak_to=leak)
         arrays = trajectory_arrays(res)
         meta = dict(res.meta, package_version=__version__, gain_set=gset,
                     summary=summary_dict(res), command="ehaarm reproduce" + (" --quick" if quick else ""))
         save_trajectory(out / f"{label}.npz", arrays, meta)
         trajs[label] = arrays
         d = summary_dict(res)
-        summaries[label] = (res, d, gset, start)
+        summaries[label] = (res, d, gset, start if leak == "zero" else f"{start}, leak to W(0)")
         log(f"[{i:2d}/{len(RUNS)}] {label:28s} {d['status']:22s} steady |e| "
             f"{d['steady_max_abs_e_deg'][0]:7.3f} {d['steady_max_abs_e_deg'][1]:7.3f} deg, "
             f"peak u {d['peak_u_mA'][0]:7.1f} {d['peak_u_mA'][1]:7.1f} mA  "
@@ -121,7 +124,7 @@ def reproduce(out: Path, *, quick: bool = False, log=print, w0=None, gains=None)
         C.claim3(trajs["sim-uncertain_tbc"], trajs["sim-uncertain_annc"], t1, umax_unc,
                  from_demand=(trajs["sim-uncertain_tbc_from-demand"], trajs["sim-uncertain_annc_from-demand"])),
         C.claim4(training_record(w0_meta)),
-        C.claim5(trajs["sim-tbc_annc"], steady_from),
+        C.claim5(trajs["sim-tbc_annc"], steady_from, leak_prior=trajs["sim-tbc_annc_leak-prior"]),
         C.claim6({"bench-a": trajs["bench-a_annc"], "bench-b": trajs["bench-b_annc"]}, t1, steady_from),
     ]
     atomic_write_text(out / "claims.json", json.dumps([c.to_json() for c in claims], indent=2) + "\n")
@@ -186,7 +189,7 @@ def render_report(summaries, claims, figures, bench_doc, *, quick, t1, steady_fr
         sc, ctrl = res.meta["scenario"], res.meta["controller"]
         status = d["status"] + ("" if d["status"] == "ok" else f" at {d['t_stop_s']:.2f} s")
         lines.append(
-            f"| {sc} | {ctrl.upper()} | {gset} | {'lower limits' if start == 'rest' else 'on demand'} | {status} | {_fmt_pair(d['steady_max_abs_e_deg'], 3)} | "
+            f"| {sc} | {ctrl.upper()} | {gset} | {start.replace('rest', 'lower limits').replace('demand', 'on demand')} | {status} | {_fmt_pair(d['steady_max_abs_e_deg'], 3)} | "
             f"{_fmt_pair(d['rms_e_deg'], 3)} | {_fmt_pair(d['peak_u_mA'], 1)} | "
             f"{100 * d['saturated_fraction']:.1f} % | {'yes' if d['envelope_held'] else 'no'} |")
     lines += ["", "Steady values are '-' where a run stopped before the steady window. Statistics of a "

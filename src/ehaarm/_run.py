@@ -28,8 +28,10 @@ CONTROLLERS = ("pid", "tbc", "annc")
 _DEG = math.pi / 180.0
 
 
-def make_controller(name: str, *, w0: str | Path | None = None, gains: dict | None = None):
-    """PID, TBC (nominal model) or ANNC (W(0) from ``w0``, else the shipped ``data/w0.npz``)."""
+def make_controller(name: str, *, w0: str | Path | None = None, gains: dict | None = None,
+                    leak_to: str = "zero"):
+    """PID, TBC (nominal model) or ANNC (W(0) from ``w0``, else the shipped ``data/w0.npz``;
+    ``leak_to`` selects the ANNC's leakage, see :class:`~ehaarm.NeuralModel`)."""
     if name == "pid":
         ctrl = PID()
     elif name == "tbc":
@@ -37,10 +39,10 @@ def make_controller(name: str, *, w0: str | Path | None = None, gains: dict | No
     elif name == "annc":
         path = Path(w0) if w0 is not None else shipped_weights_path()
         if w0 is None and not path.is_file():
-            ctrl = annc()  # untrained networks, W(0) = 0
+            ctrl = annc(leak_to=leak_to)  # untrained networks, W(0) = 0
         else:
-            (n1, n2), (w1, w2), _ = load_weights(path, nodes=None)
-            ctrl = annc(n1, n2, w1, w2)
+            (n1, n2), (w1, w2), _ = load_weights(path, nodes=DEFAULT_NODES if w0 is None else None)
+            ctrl = annc(n1, n2, w1, w2, leak_to=leak_to)
     else:
         raise EhaarmError(f"unknown controller {name!r}; choose one of {', '.join(CONTROLLERS)}")
     if gains:
@@ -110,10 +112,12 @@ def run(
     gains: dict | None = None,
     seed: int = 0,
     steady_from: float = STEADY_FROM_S,
+    leak_to: str = "zero",
 ) -> RunResult:
     """Run one scenario with one controller. ``None`` options take the scenario's values;
     ``sample_period=None`` forces continuous control."""
-    ctrl = controller if controller is not None else make_controller(controller_name, w0=w0, gains=gains)
+    ctrl = controller if controller is not None else make_controller(
+        controller_name, w0=w0, gains=gains, leak_to=leak_to)
     plant = scenario.plant(scales)
     demand = scenario.demand()
     umax = scenario.umax if umax is None else umax
