@@ -45,7 +45,8 @@ samples = int(os.environ.get("EHAARM_NB_SAMPLES", "256"))
 t1 = float(os.environ.get("EHAARM_NB_T1", "20"))
 controllers = tuple(os.environ.get("EHAARM_NB_CONTROLLERS", "pid,tbc,annc").split(","))
 out = os.environ.get("EHAARM_NB_OUT") or tempfile.mkdtemp(prefix="ehaarm_sweep_")
-cfg = SweepConfig(controllers=controllers, samples=samples, chunk=min(samples, 256), t1=t1)
+cfg = SweepConfig(controllers=controllers, samples=samples, chunk=min(samples, 256),
+                  block=min(samples, 256), t1=t1)
 print(cfg.to_dict())
 
 # %% [markdown]

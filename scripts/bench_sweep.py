@@ -226,7 +226,7 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     print(f"devices: {jax.devices()}; batch {a.batch}, t1 {a.t1} s, RK4 dt {a.dt} s, {a.dtype}", flush=True)
     for name in a.controllers.split(","):
-        cfg = SweepConfig(controllers=(name,), samples=a.batch, chunk=a.batch, t1=a.t1,
+        cfg = SweepConfig(controllers=(name,), samples=a.batch, chunk=a.batch, block=a.batch, t1=a.t1,
                           solver=FastSolver(dt=a.dt, dtype=a.dtype))
         runner = BatchRunner(cfg, name)
         tc = runner.compile(a.batch)

@@ -10,13 +10,14 @@ from ._errors import EhaarmError
 HELP = "Monte Carlo robustness sweep over parametric uncertainty"
 
 EPILOG = """\
-Each sample i draws its factors from fold_in(PRNGKey(seed), i): the numbers do not depend
-on --chunk or on the number of devices or hosts. Sample 0 is the paper's IV-C case with the
-default ranges. --dist lognormal: median sqrt(LO*HI), LO and HI the 2.5 %% / 97.5 %% quantiles.
+Each sample i draws its factors from fold_in(PRNGKey(seed), i) and is computed in a vmapped
+block of exactly --block samples: the numbers do not depend on --chunk or on the number of
+devices or hosts (float32: up to the last bit across device counts). Sample 0 is the paper's IV-C case with the
+default ranges. --dist lognormal: median sqrt(LO*HI), LO and HI the 2.5 % / 97.5 % quantiles.
 
 Devices: the batch is sharded over all local devices. Use both CPU cores as two devices:
   XLA_FLAGS=--xla_force_host_platform_device_count=2 ehaarm sweep ...
-Hosts (jax.distributed; each process owns the chunks k %% P == p and writes its own chunk
+Hosts (jax.distributed; each process owns the chunks k % P == p and writes its own chunk
 files into the shared --out; process 0 waits for all of them and writes the summary):
   host0$ ehaarm sweep --samples 100000 --out /shared/run --coordinator host0:8476 --num-processes 2 --process-id 0
   host1$ ehaarm sweep --samples 100000 --out /shared/run --coordinator host0:8476 --num-processes 2 --process-id 1
@@ -54,6 +55,9 @@ def add_parser(sub) -> None:
     p.add_argument("--umax", default=None, help="current saturation in mA or 'inf' (default: the scenario's, 20 mA)")
     p.add_argument("--t1", default=None, help="horizon in s (default: the scenario's, 20 s)")
     p.add_argument("--chunk", default="256", help="samples per chunk file and per compiled batch (default 256)")
+    p.add_argument("--block", default="256",
+                   help="samples per vmapped block on a device; chunks are padded to a multiple of "
+                        "block x devices (default 256; part of the settings, like --dt)")
     p.add_argument("--dt", default="5e-4", help="fixed RK4 step in s (default 5e-4)")
     p.add_argument("--dtype", default="float32", help="float32 (default, fast) or float64")
     p.add_argument("--w0", default=None, metavar="FILE", help="ANNC initial weights (default: shipped data/w0.npz)")
@@ -102,6 +106,7 @@ def config_from_args(args):
         vary=vary,
         umax=None if args.umax is None else parse_umax(args.umax),
         chunk=_positive_int(args.chunk, "--chunk"),
+        block=_positive_int(args.block, "--block"),
         t1=t1,
         solver=solver,
         w0=args.w0,

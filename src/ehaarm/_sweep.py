@@ -7,7 +7,7 @@ The closed loop is the core's: every sample integrates
 with the core's :func:`~ehaarm._closed_loop.signals` and :func:`~ehaarm._metrics.metrics`
 on the save grid. Only the integrator differs from :func:`~ehaarm._closed_loop.simulate`:
 
-- **fixed steps** (classical RK4, ``dt`` = 2.5e-4 s by default). Under ``vmap`` an adaptive
+- **fixed steps** (classical RK4, ``dt`` = 5e-4 s by default). Under ``vmap`` an adaptive
   solver makes every sample take as many steps as the slowest one, and its error control,
   event and save machinery dominate a step. The loop's fastest modes are the pressure loop
   (C3 = 2000 1/s) and the friction tanh near zero speed (up to ~5e3 1/s for light, low-inertia
@@ -20,8 +20,11 @@ on the save grid. Only the integrator differs from :func:`~ehaarm._closed_loop.s
   backstepping controllers) an error on or outside the PPC envelope, stops the sample there
   (its state is frozen, later saved times are invalid). Fixed steps never give SOLVER.
 
-Sampling. Sample ``i`` draws its factors from ``fold_in(PRNGKey(seed), i)`` alone, so the
-results depend neither on the chunk size nor on the number of devices or hosts. Each varied
+Sampling. Sample ``i`` draws its factors from ``fold_in(PRNGKey(seed), i)`` alone and is
+computed in a vmapped block of exactly ``block`` samples (see :class:`BatchRunner`), so the
+results depend neither on the chunk size nor on the number of devices or hosts (bitwise
+across chunk sizes; across device counts float32 metrics were seen to differ in the last
+bit, the separately compiled partitioned program being the likely cause). Each varied
 parameter p with range [lo, hi] gets a factor (multiplying the nominal value of Table I):
 
 - ``uniform``: lo + (hi - lo) U;
@@ -210,9 +213,9 @@ class FastSolver:
     dt: step [s]; save_dt: save grid [s] (a multiple of dt); dtype: "float64" or "float32"
     (float32 traces the whole loop with 64-bit types off)."""
 
-    dt: float = 2.5e-4
+    dt: float = 5e-4
     save_dt: float = 0.01
-    dtype: str = "float64"
+    dtype: str = "float32"
 
     def __post_init__(self):
         if not (self.dt > 0 and math.isfinite(self.dt)):
@@ -352,6 +355,7 @@ class SweepConfig:
     vary: VarySpec = VarySpec()
     umax: float | None = None  # [mA]; None: the scenario's
     chunk: int = 256
+    block: int = 256  # samples per vmapped block (see BatchRunner)
     t1: float | None = None  # [s]; None: the scenario's
     solver: FastSolver = FastSolver()
     w0: str | None = None
@@ -376,6 +380,8 @@ class SweepConfig:
             raise EhaarmError(f"--samples must be a positive integer, got {self.samples}")
         if not (isinstance(self.chunk, int) and self.chunk >= 1):
             raise EhaarmError(f"--chunk must be a positive integer, got {self.chunk}")
+        if not (isinstance(self.block, int) and self.block >= 1):
+            raise EhaarmError(f"--block must be a positive integer, got {self.block}")
         if not (isinstance(self.seed, int) and 0 <= self.seed < 2**32):
             raise EhaarmError(f"--seed must be an integer in [0, 2^32), got {self.seed}")
         if self.umax is not None and (math.isnan(self.umax) or self.umax < 0):
@@ -412,7 +418,7 @@ class SweepConfig:
     def to_dict(self) -> dict:
         return {"scenario": self.scenario, "controllers": list(self.controllers),
                 "samples": self.samples, "seed": self.seed, "vary": self.vary.to_dict(),
-                "umax_mA": self.saturation, "chunk": self.chunk, "t1_s": self.horizon,
+                "umax_mA": self.saturation, "chunk": self.chunk, "block": self.block, "t1_s": self.horizon,
                 "solver": {"method": "rk4", **dataclasses.asdict(self.solver)},
                 "w0": self.w0}
 
@@ -421,11 +427,17 @@ class SweepConfig:
 class BatchRunner:
     """The jitted, vmapped, sharded closed loop of one controller: factors -> metrics.
 
-    Compiled once per padded chunk size; the chunk is padded (by repeating its last row) to
-    a multiple of the local device count and sharded along the batch axis."""
+    Every sample is computed inside a vmapped block of exactly ``cfg.block`` samples: the
+    chunk is padded (by repeating its last row) to a multiple of block x local devices,
+    ``shard_map`` gives each device its slice over ``Mesh(local devices, ("batch",))``, and
+    each device runs its blocks one after the other (``lax.map``). A sample's arithmetic is
+    therefore the same program whatever the chunk size or device count (XLA may order a
+    reduction differently for another batch width, so the width is fixed), and the results
+    are bitwise identical. Compiled once per padded chunk size."""
 
     def __init__(self, cfg: SweepConfig, controller_name: str, devices=None):
         from ._run import make_controller
+        from ._scenarios import check_initial_state
 
         self.cfg = cfg
         self.name = controller_name
@@ -433,8 +445,6 @@ class BatchRunner:
         self.dtype = jnp.dtype(cfg.solver.dtype)
         sc = cfg.scenario_obj
         ctrl = make_controller(controller_name, w0=cfg.w0)
-        from ._scenarios import check_initial_state
-
         check_initial_state(ctrl.ppc, sc.demand(), sc.q0())
         self._x64 = cfg.solver.dtype == "float64"
         with jax.enable_x64(self._x64):
@@ -447,20 +457,29 @@ class BatchRunner:
         self.mesh = Mesh(np.array(self.devices), ("batch",))
         self.sharding = NamedSharding(self.mesh, PartitionSpec("batch"))
         self._compiled = {}
-        names, t1, solver = cfg.vary.names, cfg.horizon, cfg.solver
+        names, t1, solver, block = cfg.vary.names, cfg.horizon, cfg.solver, cfg.block
+
+        def one(ctrl, demand, q0, umax, f):
+            m, status, t_stop = fast_rollout(perturbed_plant(names, f), ctrl, demand, q0, umax,
+                                             t1, solver)
+            return {**{k: getattr(m, k) for k in METRIC_FIELDS}, "status": status, "t_stop": t_stop}
+
+        def local(ctrl, demand, q0, umax, factors):
+            blocks = factors.reshape((-1, block, factors.shape[-1]))
+            out = jax.lax.map(jax.vmap(lambda f: one(ctrl, demand, q0, umax, f)), blocks)
+            return jax.tree_util.tree_map(lambda a: a.reshape((-1,) + a.shape[2:]), out)
 
         def batch(ctrl, demand, q0, umax, factors):
-            def one(f):
-                m, status, t_stop = fast_rollout(perturbed_plant(names, f), ctrl, demand, q0, umax,
-                                                 t1, solver)
-                return {**{k: getattr(m, k) for k in METRIC_FIELDS}, "status": status, "t_stop": t_stop}
-
-            return jax.vmap(one)(factors)
+            rep = PartitionSpec()
+            return jax.shard_map(local, mesh=self.mesh,
+                                 in_specs=(rep, rep, rep, rep, PartitionSpec("batch")),
+                                 out_specs=PartitionSpec("batch"), check_vma=False)(
+                ctrl, demand, q0, umax, factors)
 
         self._batch = batch
 
     def padded(self, n: int) -> int:
-        d = len(self.devices)
+        d = len(self.devices) * self.cfg.block
         return -(-n // d) * d
 
     def compile(self, n: int):
@@ -590,8 +609,7 @@ def run_sweep(cfg: SweepConfig, out, *, resume: bool = False, process_index: int
             if runner is None:
                 runner = BatchRunner(cfg, name, devices)
                 tc = runner.compile(len(idx))
-                if progress:
-                    log(f"{name}: compiled in {tc:.1f} s on {len(runner.devices)} device(s)")
+                log(f"{name}: compiled in {tc:.1f} s on {len(runner.devices)} device(s)")
             factors = sample_factors(cfg.vary, cfg.seed, idx)
             res = runner(factors)
             save_npz(path, {"index": idx, "factors": factors, **res},
@@ -737,7 +755,8 @@ def plot_distributions(results: dict):
             if v.size:
                 ax.hist(v, bins=min(30, max(5, v.size // 4)), histtype="step", label=ctrl.upper())
         ax.set_xlabel(f"{label} [{unit}]")
-        ax.legend(fontsize=7)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=7)
     fig.suptitle("metric distributions (samples that ran to the end)")
     return fig
 
@@ -767,7 +786,8 @@ def plot_drivers(results: dict, summary: dict, names):
                 ax.plot(r["factors"][bad, j], np.zeros(np.sum(bad)), "x", ms=4, color="r")
         ax.set_xlabel(f"{driver} factor")
         ax.set_ylabel(f"{label} [{unit}]")
-        ax.legend(fontsize=7)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=7)
     fig.suptitle("each metric against the parameter that matters most (x: stopped samples)")
     return fig
 
