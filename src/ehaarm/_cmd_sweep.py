@@ -6,6 +6,7 @@ import argparse
 import math
 
 from ._errors import EhaarmError
+from ._gains import load_gains_file
 
 HELP = "Monte Carlo robustness sweep over parametric uncertainty"
 
@@ -61,6 +62,7 @@ def add_parser(sub) -> None:
     p.add_argument("--dt", default="5e-4", help="fixed RK4 step in s (default 5e-4)")
     p.add_argument("--dtype", default="float32", help="float32 (default, fast) or float64")
     p.add_argument("--w0", default=None, metavar="FILE", help="ANNC initial weights (default: shipped data/w0.npz)")
+    p.add_argument("--gains", default=None, metavar="FILE", help="controller gains JSON (from ehaarm tune)")
     p.add_argument("--out", required=True, metavar="DIR", help="folder for chunk files, results, summary and plots")
     p.add_argument("--resume", action="store_true", help="continue the sweep in --out, skipping finished chunks")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -110,6 +112,7 @@ def config_from_args(args):
         t1=t1,
         solver=solver,
         w0=args.w0,
+        gains=None if args.gains is None else load_gains_file(args.gains),
     )
 
 

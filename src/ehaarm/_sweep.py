@@ -359,6 +359,7 @@ class SweepConfig:
     t1: float | None = None  # [s]; None: the scenario's
     solver: FastSolver = FastSolver()
     w0: str | None = None
+    gains: dict | None = None  # named gains (a gains file's "gains"), for every controller
 
     def __post_init__(self):
         from ._run import CONTROLLERS
@@ -420,7 +421,7 @@ class SweepConfig:
                 "samples": self.samples, "seed": self.seed, "vary": self.vary.to_dict(),
                 "umax_mA": self.saturation, "chunk": self.chunk, "block": self.block, "t1_s": self.horizon,
                 "solver": {"method": "rk4", **dataclasses.asdict(self.solver)},
-                "w0": self.w0}
+                "w0": self.w0, "gains": self.gains}
 
 
 # ----------------------------------------------------------------------------- batches
@@ -444,7 +445,7 @@ class BatchRunner:
         self.devices = list(jax.local_devices() if devices is None else devices)
         self.dtype = jnp.dtype(cfg.solver.dtype)
         sc = cfg.scenario_obj
-        ctrl = make_controller(controller_name, w0=cfg.w0)
+        ctrl = make_controller(controller_name, w0=cfg.w0, gains=cfg.gains)
         check_initial_state(ctrl.ppc, sc.demand(), sc.q0())
         self._x64 = cfg.solver.dtype == "float64"
         with jax.enable_x64(self._x64):
