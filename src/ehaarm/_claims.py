@@ -127,8 +127,8 @@ def claim2(tbc, annc, t1, after_s=5.0) -> Claim:
               {f"TBC max |e| for t >= {after_s:g} s [deg]": _r(e_t)}, "the TBC did not converge"),
         Check("ANNC |e| < 1 deg after 5 s", completed(annc, t1) and max(e_a) < 1.0,
               {f"ANNC max |e| for t >= {after_s:g} s [deg]": _r(e_a)},
-              "the ANNC's residual error is set by the network's approximation error and the "
-              "adaptive law's leakage eta; it is not driven to zero as the exact-model TBC's is"),
+              "without the exact model the ANNC's error shrinks only about as fast as the envelope "
+              "(k rho(5 s) = 9.6 deg, k rho(10 s) = 2.6 deg); the exact-model TBC's goes to zero"),
         Check("TBC current > 20 mA", max(up_t) > 20.0, {"TBC peak |u| [mA]": _r(up_t, 1)},
               "the TBC current stays below 20 mA"),
         Check("ANNC current < TBC's (RMS, both joints)", all(a < t for a, t in zip(r_a, r_t)),

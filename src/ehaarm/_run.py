@@ -22,6 +22,7 @@ from ._io import load_weights, shipped_weights_path
 from ._metrics import Metrics, metrics
 from ._pid import PID
 from ._plant import plant_to_dict
+from ._rbf import DEFAULT_NODES
 from ._scenarios import STEADY_FROM_S, Scenario, check_initial_state
 
 CONTROLLERS = ("pid", "tbc", "annc")
