@@ -150,7 +150,13 @@ def test_shipped_weights_load():
     assert n1.nodes == 68 and n2.nodes == 57
     assert meta["command"].startswith("ehaarm pretrain")
     assert np.all(np.isfinite(w1)) and np.all(np.isfinite(w2))
-    assert np.all(np.asarray(n1.sigma2) == 1.0) and np.all(np.abs(np.asarray(n1.centres)) <= 1.0)
+    for n in (n1, n2):
+        if meta["training"]["train_centres"]:
+            # trained from the Halton / sigma^2 = 1 start: widths stay positive and finite
+            assert np.all(np.asarray(n.sigma2) > 0) and np.all(np.isfinite(np.asarray(n.centres)))
+        else:
+            assert np.all(np.asarray(n.sigma2) == 1.0) and np.all(np.abs(np.asarray(n.centres)) <= 1.0)
+    assert len(meta["mse"]["val_norm"]) == 2
 
 
 @pytest.mark.parametrize("argv_tail", [["--nodes", "68"], ["--nodes", "0,5"], ["--nodes", "a,b"],

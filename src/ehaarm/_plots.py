@@ -56,6 +56,9 @@ def plot_tracking(runs: dict, *, title: str = "", umax: float | None = None):
         if umax is not None and math.isfinite(umax):
             for s in (-1, 1):
                 ax.axhline(s * umax, color="r", lw=0.8, ls="--")
+            # commanded spikes far beyond the rail would flatten the applied currents
+            peak = max(float(np.abs(tr["u"][:, j]).max()) for tr in runs.values())
+            ax.set_ylim(-1.3 * max(peak, umax), 1.3 * max(peak, umax))
         ax.set_ylabel(f"u{j + 1} [mA]")
         ax.set_xlabel("t [s]")
         ax.legend(loc="upper right", fontsize=8)
