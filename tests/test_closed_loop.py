@@ -50,8 +50,10 @@ def test_sim_uncertain_tbc_saturated_is_reported_honestly():
     else:
         # stopped: the file holds nothing after the stop, the meta says when and why
         assert res.meta["status"] == ea.STATUS_NAMES[status]
-        assert arrays["t"][-1] <= res.meta["t_stop_s"] + 1e-12
+        assert arrays["t"][-1] <= res.meta["t_stop_s"] < arrays["t"][-1] + 0.01 + 1e-12
         assert res.meta["t_stop_s"] < 20.0
+        # the stop is where the error met the envelope: the last saved error is near it
+        assert float(res.metrics.min_margin) < 0.2
         assert np.isnan(np.asarray(res.metrics.steady_max_e)).all()
     assert set(arrays) == set(TRAJECTORY_KEYS)
 

@@ -193,39 +193,34 @@ def _simulate_continuous(plant, controller, demand, y0, t1, umax, save_dt, solve
         dt0=solver.dt,
         y0=y0,
         args=args,
-        saveat=diffrax.SaveAt(ts=ts),
+        saveat=diffrax.SaveAt(ts=ts, t1=True),  # t1: the state where the solve stopped
         stepsize_controller=solver.step_controller(),
         event=diffrax.Event(violated),
         max_steps=solver.max_steps,
         adjoint=adjoint,
         throw=False,
     )
-    q, qdot, p_mpa, c = sol.ys
-    event = sol.result == diffrax.RESULTS.event_occurred
+    # diffrax fills the save slots in order and the unused ones with inf: after an early
+    # stop the t1 save (the state where it stopped) sits right after the last grid save
+    n_saved = jnp.sum(jnp.isfinite(sol.ts))
+    end = jnp.maximum(n_saved - 1, 0)
+    y_end = jax.tree_util.tree_map(lambda a: a[end], sol.ys)
+    grid = jax.tree_util.tree_map(lambda a: a[:-1], sol.ys)
     ok = sol.result == diffrax.RESULTS.successful
-    t_stop = _t_stop(sol, ts, t1)
-    valid = jnp.isfinite(sol.ts) & (ts <= t_stop)
-    # classify the stop
-    last = jnp.maximum(jnp.sum(valid) - 1, 0)
-    y_last = jax.tree_util.tree_map(lambda a: a[last], sol.ys)
-    finite_run = _finite(jax.tree_util.tree_map(lambda a: jnp.where(
-        valid.reshape((-1,) + (1,) * (a.ndim - 1)), a, 0.0), sol.ys))
+    event = sol.result == diffrax.RESULTS.event_occurred
+    t_stop = jnp.where(ok, t1, sol.ts[end])
+    valid = jnp.arange(ts.shape[0]) < end
     status = jnp.where(
-        ok & finite_run, OK,
-        jnp.where(event & finite_run & _finite(y_last), ENVELOPE,
-                  jnp.where(event | ~finite_run, NONFINITE, SOLVER)),
+        ok, OK,
+        jnp.where(event & _finite(y_end), ENVELOPE,
+                  jnp.where(event, NONFINITE, SOLVER)),
     )
+    # a solver failure on a non-finite state is reported as such
+    status = jnp.where((status == SOLVER) & ~_finite(y_end), NONFINITE, status)
+    q, qdot, p_mpa, c = grid
     return Rollout(ts=ts, q=q, qdot=qdot, p_L=p_mpa * _P_SCALE, ctrl=c, valid=valid,
                    status=status.astype(jnp.int32), t_stop=t_stop,
                    num_steps=sol.stats["num_steps"])
-
-
-def _t_stop(sol, ts, t1):
-    # diffrax fills saved times after an early stop with inf; the stop is at the last
-    # finite one (to within the save spacing; the exact time is not needed).
-    finite = jnp.isfinite(sol.ts)
-    last = jnp.maximum(jnp.sum(finite) - 1, 0)
-    return jnp.where(jnp.all(finite), t1, ts[last])
 
 
 def _simulate_sampled(plant, controller, demand, y0, t1, umax, period, save_dt, solver, stop, adjoint):

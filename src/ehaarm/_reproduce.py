@@ -187,7 +187,7 @@ def render_report(summaries, claims, figures, bench_doc, *, quick, t1, steady_fr
               "|---|---|---|---|---|---|---|---|---|---|"]
     for res, d, gset, start in summaries.values():
         sc, ctrl = res.meta["scenario"], res.meta["controller"]
-        status = d["status"] + ("" if d["status"] == "ok" else f" at {d['t_stop_s']:.2f} s")
+        status = d["status"] + ("" if d["status"] == "ok" else f" at {d['t_stop_s']:.3f} s")
         lines.append(
             f"| {sc} | {ctrl.upper()} | {gset} | {start.replace('rest', 'lower limits').replace('demand', 'on demand')} | {status} | {_fmt_pair(d['steady_max_abs_e_deg'], 3)} | "
             f"{_fmt_pair(d['rms_e_deg'], 3)} | {_fmt_pair(d['peak_u_mA'], 1)} | "

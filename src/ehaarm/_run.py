@@ -234,7 +234,7 @@ def format_summary(res: RunResult) -> str:
     e, u, uc = d["steady_max_abs_e_deg"], d["peak_u_mA"], d["peak_u_cmd_mA"]
     lines = [
         f"{res.meta['scenario']} / {res.meta['controller']}: status {d['status']}"
-        + ("" if d["status"] == "ok" else f" at t = {d['t_stop_s']:.2f} s (data after that point discarded)"),
+        + ("" if d["status"] == "ok" else f" at t = {d['t_stop_s']:.3f} s (data after that point discarded)"),
         f"  steady max |e| (t >= 10 s): joint 1 {e[0]:.3f} deg, joint 2 {e[1]:.3f} deg",
         f"  peak |u| applied: {u[0]:.1f}, {u[1]:.1f} mA; commanded: {uc[0]:.1f}, {uc[1]:.1f} mA; "
         f"saturated {100 * d['saturated_fraction']:.1f} % of the time",
