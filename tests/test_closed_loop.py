@@ -149,3 +149,10 @@ def test_jit_vmap_grad_and_no_recompile():
     h = 1e-4
     fd = (cost(jnp.array([1.0 + h, 1.0])) - cost(jnp.array([1.0 - h, 1.0]))) / (2 * h)
     assert float(g[0]) == pytest.approx(float(fd), rel=1e-3)
+
+
+def test_annc_with_shipped_w0_keeps_envelope_on_sim_tbc():
+    res = run(get_scenario("sim-tbc"), "annc")
+    assert res.meta["w0"].endswith("w0.npz")
+    assert int(res.rollout.status) == ea.OK and _inside(res)
+    assert np.all(np.asarray(res.metrics.steady_max_e) < 2.0)
