@@ -9,7 +9,6 @@ import equinox as eqx
 from jaxtyping import Array, Float, PyTree
 
 
-
 class ControlOutput(NamedTuple):
     """What a controller returns at one instant.
 
