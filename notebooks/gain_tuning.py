@@ -59,26 +59,38 @@ if CONTROLLER == "annc":  # the 2 ms velocity filter is unstable under a 5 ms fo
 
     ctrl = eqx.tree_at(lambda c: c.model.accel_tau, ctrl, jnp.asarray(scenario.sample_period))
 problem = T.make_problem(scenario, t1=T1)
-print(scenario.name, scenario.demand_text(), f"umax {scenario.umax} mA, T = {scenario.sample_period} s")
+print(
+    scenario.name,
+    scenario.demand_text(),
+    f"umax {scenario.umax} mA, T = {scenario.sample_period} s",
+)
 
 # %% [markdown]
 # ## Tune
 
 # %%
-res = T.tune(ctrl, problem, NAMES, batch=BATCH, steps=STEPS, seed=1,
-             learning_rate=0.05, progress=print)
+res = T.tune(
+    ctrl, problem, NAMES, batch=BATCH, steps=STEPS, seed=1, learning_rate=0.05, progress=print
+)
 print("tuned:", res.gains, f"loss {res.loss_before:.3f} -> {res.loss_after:.3f} deg^2")
-save_figure(T.plot_history(res.history, title=f"{scenario.name} / {CONTROLLER}"),
-            os.path.join(OUT, "gain_tuning_loss.png"))
+save_figure(
+    T.plot_history(res.history, title=f"{scenario.name} / {CONTROLLER}"),
+    os.path.join(OUT, "gain_tuning_loss.png"),
+)
 
 # %% [markdown]
 # ## Before and after, on held-out plants (seed 0; the training plants used seed 1)
 
 # %%
-tuned = T.apply_theta(ctrl, T.make_param(ctrl, list(res.gains)),
-                      T.make_param(ctrl, list(res.gains)).from_gains(res.gains))
-rows = {"hand-chosen": T.summarise(T.evaluate(ctrl, problem, n=HELDOUT, seed=0)),
-        "tuned": T.summarise(T.evaluate(tuned, problem, n=HELDOUT, seed=0))}
+tuned = T.apply_theta(
+    ctrl,
+    T.make_param(ctrl, list(res.gains)),
+    T.make_param(ctrl, list(res.gains)).from_gains(res.gains),
+)
+rows = {
+    "hand-chosen": T.summarise(T.evaluate(ctrl, problem, n=HELDOUT, seed=0)),
+    "tuned": T.summarise(T.evaluate(tuned, problem, n=HELDOUT, seed=0)),
+}
 print(T.format_table(rows))
 
 # %% [markdown]
@@ -91,8 +103,16 @@ plt = _plt()
 fig, axes = plt.subplots(2, 2, figsize=(10, 6), sharex=True, constrained_layout=True)
 for label, c in (("hand-chosen", ctrl), ("tuned", tuned)):
     plant = scenario.plant()
-    r = simulate(plant, c, problem.demand, problem.q0, t1=T1, umax=problem.umax,
-                 sample_period=problem.sample_period, save_dt=problem.save_dt)
+    r = simulate(
+        plant,
+        c,
+        problem.demand,
+        problem.q0,
+        t1=T1,
+        umax=problem.umax,
+        sample_period=problem.sample_period,
+        save_dt=problem.save_dt,
+    )
     s = signals(r, plant, c, problem.demand, problem.umax)
     for j in range(2):
         axes[0, j].plot(r.ts, np.degrees(np.asarray(s.e[:, j])), label=label)
@@ -106,5 +126,10 @@ for j in range(2):
     axes[1, j].set_xlabel("t [s]")
     axes[0, j].legend(fontsize=8)
 save_figure(fig, os.path.join(OUT, "gain_tuning_before_after.png"))
-print("peak |u| tuned:", np.max(np.abs(np.asarray(s.u)), axis=0), "mA;", "u_max",
-      float(jnp.asarray(problem.umax)))
+print(
+    "peak |u| tuned:",
+    np.max(np.abs(np.asarray(s.u)), axis=0),
+    "mA;",
+    "u_max",
+    float(jnp.asarray(problem.umax)),
+)

@@ -45,8 +45,13 @@ samples = int(os.environ.get("EHAARM_NB_SAMPLES", "256"))
 t1 = float(os.environ.get("EHAARM_NB_T1", "20"))
 controllers = tuple(os.environ.get("EHAARM_NB_CONTROLLERS", "pid,tbc,annc").split(","))
 out = os.environ.get("EHAARM_NB_OUT") or tempfile.mkdtemp(prefix="ehaarm_sweep_")
-cfg = SweepConfig(controllers=controllers, samples=samples, chunk=min(samples, 256),
-                  block=min(samples, 256), t1=t1)
+cfg = SweepConfig(
+    controllers=controllers,
+    samples=samples,
+    chunk=min(samples, 256),
+    block=min(samples, 256),
+    t1=t1,
+)
 print(cfg.to_dict())
 
 # %% [markdown]
@@ -64,9 +69,15 @@ print(format_summary(summary))
 results = load_results(out, cfg)
 for name, r in results.items():
     counts = np.bincount(r["status"], minlength=4)
-    print(f"{name}: ok {counts[0]}, solver {counts[1]}, non-finite {counts[2]}, envelope {counts[3]}")
-    print("  sample 0 (paper IV-C case): factors", np.round(r["factors"][0], 3).tolist(),
-          "status", int(r["status"][0]))
+    print(
+        f"{name}: ok {counts[0]}, solver {counts[1]}, non-finite {counts[2]}, envelope {counts[3]}"
+    )
+    print(
+        "  sample 0 (paper IV-C case): factors",
+        np.round(r["factors"][0], 3).tolist(),
+        "status",
+        int(r["status"][0]),
+    )
 
 # %%
 fig = plot_distributions(results)

@@ -13,16 +13,18 @@ jax.config.update("jax_enable_x64", True)
 
 import numpy as np  # noqa: E402
 
-from ehaarm._run import run, summary_dict, trajectory_arrays  # noqa: E402
 from ehaarm._claims import f_rel_rms  # noqa: E402
+from ehaarm._run import run, summary_dict, trajectory_arrays  # noqa: E402
 from ehaarm._scenarios import get_scenario  # noqa: E402
 
 CASES = (("sim-tbc", math.inf), ("sim-uncertain", math.inf), ("sim-uncertain", 20.0))
 
 
 def main():
-    print("| scenario | u_max | controller | status | envelope held | steady max abs e (deg) "
-          "| peak applied u (mA) | peak commanded u (mA) | rel. RMS F_hat - F after 10 s |")
+    print(
+        "| scenario | u_max | controller | status | envelope held | steady max abs e (deg) "
+        "| peak applied u (mA) | peak commanded u (mA) | rel. RMS F_hat - F after 10 s |"
+    )
     print("|---|---|---|---|---|---|---|---|---|")
     for name, umax in CASES:
         for ctrl in ("tbc", "annc"):
@@ -31,9 +33,11 @@ def main():
             tr = trajectory_arrays(res)
             rel = f_rel_rms(tr, 10.0) if ctrl == "annc" else None
             status = d["status"] + ("" if d["status"] == "ok" else f" at {d['t_stop_s']:.3f} s")
-            print(f"| {name} | {umax:g} | {ctrl.upper()} | {status} | {'yes' if d['envelope_held'] else 'no'} "
-                  f"| {np.round(d['steady_max_abs_e_deg'], 3).tolist()} | {np.round(d['peak_u_mA'], 1).tolist()} "
-                  f"| {np.round(d['peak_u_cmd_mA'], 1).tolist()} | {'' if rel is None else np.round(rel, 3).tolist()} |")
+            print(
+                f"| {name} | {umax:g} | {ctrl.upper()} | {status} | {'yes' if d['envelope_held'] else 'no'} "
+                f"| {np.round(d['steady_max_abs_e_deg'], 3).tolist()} | {np.round(d['peak_u_mA'], 1).tolist()} "
+                f"| {np.round(d['peak_u_cmd_mA'], 1).tolist()} | {'' if rel is None else np.round(rel, 3).tolist()} |"
+            )
 
 
 if __name__ == "__main__":

@@ -28,8 +28,18 @@ def main():
     rows = []
     for name in ("pid", "tbc", "annc"):
         ctrl = make_controller(name)
-        args = (sc.plant(), ctrl, sc.demand(), sc.q0(), jnp.asarray(sc.umax), 20.0, sc.sample_period,
-                0.01, SolverOptions(), 10.0)
+        args = (
+            sc.plant(),
+            ctrl,
+            sc.demand(),
+            sc.q0(),
+            jnp.asarray(sc.umax),
+            20.0,
+            sc.sample_period,
+            0.01,
+            SolverOptions(),
+            10.0,
+        )
         fn, compile_s = _compiled(args)
         best = float("inf")
         for _ in range(a.repeat):
@@ -39,7 +49,9 @@ def main():
             best = min(best, time.perf_counter() - t0)
         rows.append((name, compile_s, best, int(r.num_steps)))
     base = rows[0][2]
-    print(f"{'controller':10s} {'compile [s]':>12s} {'run [s]':>9s} {'steps':>7s} {'us/step':>8s} {'x PID':>7s}")
+    print(
+        f"{'controller':10s} {'compile [s]':>12s} {'run [s]':>9s} {'steps':>7s} {'us/step':>8s} {'x PID':>7s}"
+    )
     for name, c, w, n in rows:
         print(f"{name:10s} {c:12.2f} {w:9.3f} {n:7d} {1e6 * w / n:8.1f} {w / base:7.1f}")
 

@@ -59,13 +59,17 @@ class NumpyLoop:
         H = np.array([[n1 + n2 + 2 * n3 * c2, n2 + n3 * c2], [n2 + n3 * c2, n2 + 0 * c2]])
         C = np.array([[-n3 * qd[1] * s2, -n3 * (qd[0] + qd[1]) * s2], [n3 * qd[0] * s2, 0 * s2]])
         g = p["g"]
-        G = np.array([n4 * g * np.cos(q[0]) + n5 * g * np.cos(q[0] + q[1]), n5 * g * np.cos(q[0] + q[1])])
+        G = np.array(
+            [n4 * g * np.cos(q[0]) + n5 * g * np.cos(q[0] + q[1]), n5 * g * np.cos(q[0] + q[1])]
+        )
         return H, C, G
 
     def accel(self, p, q, qd, pL):
         H, C, G = self.hcg(p, q, qd)
         l = self.force_arm(p, q)
-        return np.linalg.solve(H, pL * l * p["A_p"] - p["mu"] * np.tanh(qd / p["fs"]) * l - C @ qd - G)
+        return np.linalg.solve(
+            H, pL * l * p["A_p"] - p["mu"] * np.tanh(qd / p["fs"]) * l - C @ qd - G
+        )
 
     def alpha1(self, t, q):
         qd_ = self.A * np.sin(self.w * t) + self.off
@@ -91,11 +95,18 @@ class NumpyLoop:
         h = 1e-30  # complex step: alpha1dot = d alpha1 / dt along qdot, exact to rounding
         a1c, _, _ = self.alpha1(t + 1j * h, q + 1j * h * qd)
         a1dot = a1c.imag / h
-        a1, z1, r = self.alpha1(t.real if np.iscomplexobj(t) else t, q.real if np.iscomplexobj(q) else q)
+        a1, z1, r = self.alpha1(
+            t.real if np.iscomplexobj(t) else t, q.real if np.iscomplexobj(q) else q
+        )
         z2 = qd - a1
         if self.kind == "tbc":
             H, C, G = self.hcg(self.nom, q, qd)
-            F = H @ a1dot + C @ a1 + G + self.nom["mu"] * np.tanh(qd / self.nom["fs"]) * self.force_arm(self.nom, q)
+            F = (
+                H @ a1dot
+                + C @ a1
+                + G
+                + self.nom["mu"] * np.tanh(qd / self.nom["fs"]) * self.force_arm(self.nom, q)
+            )
         else:
             S1, S2 = self.features(np.concatenate([q, qd, a1, a1dot]))
             F = np.array([W[0] @ S1, W[1] @ S2])
@@ -109,7 +120,7 @@ class NumpyLoop:
             qdd_hat = self.accel(self.nom, q, qd, pL)
         else:
             k1 = self.kind[1][0]["c"].shape[0]
-            W = (y[6:6 + k1], y[6 + k1:-2])
+            W = (y[6 : 6 + k1], y[6 + k1 : -2])
             filt = y[-2:]
             tau = self.kind[2]["tau"]
             qdd_hat = (qd - filt) / tau
@@ -120,9 +131,11 @@ class NumpyLoop:
             Wdot = (-gam * (S1 * z2[0] + eta * W[0]), -gam * (S2 * z2[1] + eta * W[1]))
         # alpha2dot: central difference along (1, qdot, qddot_hat, Wdot)
         eps = 1e-6
+
         def a2_at(s):
             Ws = None if W is None else (W[0] + s * Wdot[0], W[1] + s * Wdot[1])
             return self.alpha2(t + s, q + s * qd, qd + s * qdd_hat, Ws)[0]
+
         a2dot = (a2_at(eps) - a2_at(-eps)) / (2 * eps)
         z3 = pL - a2
         v = -self.c3 * z3 - self.nom["A_p"] * l * z2 + self.nom["b0"] * pL + a2dot
@@ -138,13 +151,31 @@ class NumpyLoop:
 
 def numpy_params(plant) -> dict:
     a, b = plant.arm, plant.actuator
+
     def g(x):
         return np.asarray(x, float)
 
-    return dict(m1=g(a.m1), m2=g(a.m2), mf=g(a.mf), I1=g(a.I1), I2=g(a.I2), Lc1=g(a.Lc1),
-                Lc2=g(a.Lc2), L1=g(a.L1), L2=g(a.L2), g=g(a.g), mu=g(a.mu), fs=g(a.friction_speed),
-                kappa=g(b.kappa), varsigma=g(b.varsigma), eps=g(b.eps), A_p=g(b.A_p), K_sv=g(b.K_sv),
-                a0=g(b.a0), b0=g(b.b0))
+    return dict(
+        m1=g(a.m1),
+        m2=g(a.m2),
+        mf=g(a.mf),
+        I1=g(a.I1),
+        I2=g(a.I2),
+        Lc1=g(a.Lc1),
+        Lc2=g(a.Lc2),
+        L1=g(a.L1),
+        L2=g(a.L2),
+        g=g(a.g),
+        mu=g(a.mu),
+        fs=g(a.friction_speed),
+        kappa=g(b.kappa),
+        varsigma=g(b.varsigma),
+        eps=g(b.eps),
+        A_p=g(b.A_p),
+        K_sv=g(b.K_sv),
+        a0=g(b.a0),
+        b0=g(b.b0),
+    )
 
 
 def numpy_loop_for(name, ctrl, plant, sc, umax):
@@ -156,14 +187,31 @@ def numpy_loop_for(name, ctrl, plant, sc, umax):
     y0 = np.concatenate([np.asarray(sc.q0()), np.zeros(4)])
     if name == "annc":
         m = ctrl.model
-        nets = [dict(c=np.asarray(n.centres), s2=np.asarray(n.sigma2), lo=np.asarray(n.in_lo),
-                     hi=np.asarray(n.in_hi)) for n in (m.net1, m.net2)]
+        nets = [
+            dict(
+                c=np.asarray(n.centres),
+                s2=np.asarray(n.sigma2),
+                lo=np.asarray(n.in_lo),
+                hi=np.asarray(n.in_hi),
+            )
+            for n in (m.net1, m.net2)
+        ]
         kind = ("annc", nets, dict(gamma=float(m.gamma), eta=float(m.eta), tau=float(m.accel_tau)))
         y0 = np.concatenate([y0, np.asarray(m.w1_0), np.asarray(m.w2_0), np.zeros(2)])
-    loop = NumpyLoop(kind, numpy_params(plant), numpy_params(Plant()),
-                     (np.asarray(d.amplitude), np.asarray(d.omega), np.asarray(d.offset)), umax,
-                     (np.asarray(ppc.k_lo), np.asarray(ppc.k_hi), np.asarray(ppc.rho0),
-                      np.asarray(ppc.rho_inf), float(ppc.lam)))
+    loop = NumpyLoop(
+        kind,
+        numpy_params(plant),
+        numpy_params(Plant()),
+        (np.asarray(d.amplitude), np.asarray(d.omega), np.asarray(d.offset)),
+        umax,
+        (
+            np.asarray(ppc.k_lo),
+            np.asarray(ppc.k_hi),
+            np.asarray(ppc.rho0),
+            np.asarray(ppc.rho_inf),
+            float(ppc.lam),
+        ),
+    )
     return loop, y0
 
 
@@ -192,10 +240,18 @@ def reference(name, ctrl, plant, sc, t1, umax):
 
     @eqx.filter_jit
     def go(plant):
-        r = simulate(plant, ctrl, sc.demand(), sc.q0(), t1=t1, umax=umax,
-                     solver=SolverOptions(rtol=1e-9, atol=1e-9, max_steps=2_000_000))
+        r = simulate(
+            plant,
+            ctrl,
+            sc.demand(),
+            sc.q0(),
+            t1=t1,
+            umax=umax,
+            solver=SolverOptions(rtol=1e-9, atol=1e-9, max_steps=2_000_000),
+        )
         m = metrics(r, signals(r, plant, ctrl, sc.demand(), umax), umax)
         return m.steady_max_e, m.rms_e, r.status
+
     return go(plant)
 
 
@@ -219,15 +275,26 @@ def main(argv=None) -> int:
     ap.add_argument("--controllers", default="tbc,annc")
     ap.add_argument("--dt", type=float, default=5e-4)
     ap.add_argument("--dtype", default="float32")
-    ap.add_argument("--ref-samples", type=int, default=4, help="samples checked against the tight reference")
+    ap.add_argument(
+        "--ref-samples", type=int, default=4, help="samples checked against the tight reference"
+    )
     ap.add_argument("--scipy-samples", type=int, default=1)
     ap.add_argument("--scipy-rtol", type=float, default=1e-6)
     ap.add_argument("--scipy-atol", type=float, default=1e-8)
     a = ap.parse_args(argv)
-    print(f"devices: {jax.devices()}; batch {a.batch}, t1 {a.t1} s, RK4 dt {a.dt} s, {a.dtype}", flush=True)
+    print(
+        f"devices: {jax.devices()}; batch {a.batch}, t1 {a.t1} s, RK4 dt {a.dt} s, {a.dtype}",
+        flush=True,
+    )
     for name in a.controllers.split(","):
-        cfg = SweepConfig(controllers=(name,), samples=a.batch, chunk=a.batch, block=a.batch, t1=a.t1,
-                          solver=FastSolver(dt=a.dt, dtype=a.dtype))
+        cfg = SweepConfig(
+            controllers=(name,),
+            samples=a.batch,
+            chunk=a.batch,
+            block=a.batch,
+            t1=a.t1,
+            solver=FastSolver(dt=a.dt, dtype=a.dtype),
+        )
         runner = BatchRunner(cfg, name)
         tc = runner.compile(a.batch)
         fac = sample_factors(cfg.vary, cfg.seed, np.arange(a.batch))
@@ -236,8 +303,11 @@ def main(argv=None) -> int:
         wall = time.perf_counter() - t0
         rate = a.batch / wall
         st = np.bincount(res["status"], minlength=4)
-        print(f"[{name}] {rate:.1f} rollouts/s ({wall:.1f} s for {a.batch}); compile {tc:.1f} s; "
-              f"peak RSS {peak_rss_mib():.0f} MiB; status ok/solver/nonfinite/envelope {st.tolist()}", flush=True)
+        print(
+            f"[{name}] {rate:.1f} rollouts/s ({wall:.1f} s for {a.batch}); compile {tc:.1f} s; "
+            f"peak RSS {peak_rss_mib():.0f} MiB; status ok/solver/nonfinite/envelope {st.tolist()}",
+            flush=True,
+        )
         # accuracy against the tight reference
         sc, umax = cfg.scenario_obj, cfg.saturation
         errs, rms_errs = [], []
@@ -253,25 +323,35 @@ def main(argv=None) -> int:
                 rms_errs.append(np.max(np.abs(np.asarray(rms_ref) - res["rms_e"][i])))
         if errs:
             worst = np.max(errs) if np.all(np.isfinite(errs)) else float("nan")
-            print(f"  accuracy vs tight reference ({len(errs)} ok samples): max |d steady max e| "
-                  f"{worst:.2e} deg (nan: t1 < 10 s), max |d rms e| {np.max(rms_errs):.2e} deg", flush=True)
+            print(
+                f"  accuracy vs tight reference ({len(errs)} ok samples): max |d steady max e| "
+                f"{worst:.2e} deg (nan: t1 < 10 s), max |d rms e| {np.max(rms_errs):.2e} deg",
+                flush=True,
+            )
         # serial SciPy baseline, same closed loop and accuracy
         walls, e_sp = [], []
         for i in ok_idx[: a.scipy_samples]:
             plant = perturbed_plant(DEFAULT_VARY, fac[i])
             loop, y0 = numpy_loop_for(name, runner_ctrl(name), plant, sc, umax)
-            e, w, nfev, status = scipy_rollout(loop, y0, a.t1, cfg.solver.save_dt, a.scipy_rtol, a.scipy_atol)
+            e, w, nfev, status = scipy_rollout(
+                loop, y0, a.t1, cfg.solver.save_dt, a.scipy_rtol, a.scipy_atol
+            )
             ts = np.linspace(0, a.t1, e.shape[0])
             walls.append(w)
             e_sp.append(steady_max(e, ts))
             rms = np.sqrt(np.mean(e**2, axis=0)) / DEG
-            print(f"  scipy RK45 sample {i}: {w:.1f} s, {nfev} RHS calls, status {status}; steady max|e| "
-                  f"{np.round(e_sp[-1], 4).tolist()} vs sweep {np.round(res['steady_max_e'][i], 4).tolist()} deg; "
-                  f"rms e {np.round(rms, 4).tolist()} vs sweep {np.round(res['rms_e'][i], 4).tolist()} deg",
-                  flush=True)
+            print(
+                f"  scipy RK45 sample {i}: {w:.1f} s, {nfev} RHS calls, status {status}; steady max|e| "
+                f"{np.round(e_sp[-1], 4).tolist()} vs sweep {np.round(res['steady_max_e'][i], 4).tolist()} deg; "
+                f"rms e {np.round(rms, 4).tolist()} vs sweep {np.round(res['rms_e'][i], 4).tolist()} deg",
+                flush=True,
+            )
         if walls:
             base = 1.0 / np.mean(walls)
-            print(f"  scipy baseline {base:.4f} rollouts/s -> sweep is {rate / base:.0f}x faster", flush=True)
+            print(
+                f"  scipy baseline {base:.4f} rollouts/s -> sweep is {rate / base:.0f}x faster",
+                flush=True,
+            )
     return 0
 
 

@@ -6,10 +6,27 @@ import numpy as np
 
 DEG = np.pi / 180
 
-NOMINAL = dict(m1=6.012, m2=1.479, mf=1.068, I1=0.118, I2=0.017, Lc1=0.177, Lc2=0.114,
-               L1=0.438, L2=0.345, g=9.81, mu=500.0, friction_speed=0.1,
-               kappa=0.403, varsigma=0.055, eps=(6.1 * DEG, 13.8 * DEG), A_p=4.91e-4,
-               K_sv=0.125, a0=2.2e8, b0=124.0)
+NOMINAL = dict(
+    m1=6.012,
+    m2=1.479,
+    mf=1.068,
+    I1=0.118,
+    I2=0.017,
+    Lc1=0.177,
+    Lc2=0.114,
+    L1=0.438,
+    L2=0.345,
+    g=9.81,
+    mu=500.0,
+    friction_speed=0.1,
+    kappa=0.403,
+    varsigma=0.055,
+    eps=(6.1 * DEG, 13.8 * DEG),
+    A_p=4.91e-4,
+    K_sv=0.125,
+    a0=2.2e8,
+    b0=124.0,
+)
 
 
 def force_arm(p, q):
@@ -31,7 +48,9 @@ def matrices(p, q, qd):
     H = np.array([[n1 + n2 + 2 * n3 * c2, n2 + n3 * c2], [n2 + n3 * c2, n2]])
     C = np.array([[-n3 * qd[1] * s2, -n3 * (qd[0] + qd[1]) * s2], [n3 * qd[0] * s2, 0.0]])
     g = p["g"]
-    G = np.array([n4 * g * np.cos(q[0]) + n5 * g * np.cos(q[0] + q[1]), n5 * g * np.cos(q[0] + q[1])])
+    G = np.array(
+        [n4 * g * np.cos(q[0]) + n5 * g * np.cos(q[0] + q[1]), n5 * g * np.cos(q[0] + q[1])]
+    )
     return H, C, G
 
 

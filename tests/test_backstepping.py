@@ -7,8 +7,11 @@ import numpy as np
 import ehaarm as ea
 
 DEG = np.pi / 180
-DEMAND = ea.SineDemand(amplitude=np.array([33, 34]) * DEG, omega=np.array([1.0, 2.0]) * np.pi,
-                       offset=np.array([72.8, 91.9]) * DEG)
+DEMAND = ea.SineDemand(
+    amplitude=np.array([33, 34]) * DEG,
+    omega=np.array([1.0, 2.0]) * np.pi,
+    offset=np.array([72.8, 91.9]) * DEG,
+)
 
 
 def _random_state(rng, ctrl, t):
@@ -91,7 +94,9 @@ def test_annc_adaptive_law_eq29():
     x = np.concatenate([q, qd, a1, a1dot])
     for net, w, j, key in ((m.net1, w1, 0, "W1"), (m.net2, w2, 1, "W2")):
         xn = 2 * (x - np.asarray(net.in_lo)) / (np.asarray(net.in_hi) - np.asarray(net.in_lo)) - 1
-        s = np.exp(-np.sum((xn[None, :] - np.asarray(net.centres)) ** 2, 1) / np.asarray(net.sigma2))
+        s = np.exp(
+            -np.sum((xn[None, :] - np.asarray(net.centres)) ** 2, 1) / np.asarray(net.sigma2)
+        )
         want = -20.0 * (s * float(z2[j]) + 0.02 * np.asarray(w))
         np.testing.assert_allclose(np.asarray(out.state_dot[key]), want, rtol=1e-10, atol=1e-14)
         np.testing.assert_allclose(float(out.aux["F_hat"][j]), float(np.asarray(w) @ s), rtol=1e-10)
@@ -101,8 +106,12 @@ def test_annc_law_is_independent_of_arm_parameters():
     """The ANNC holds no ArmParams: none of its leaves is a mass, length or inertia."""
     ctrl = ea.annc()
     names = [jax.tree_util.keystr(p) for p, _ in jax.tree_util.tree_flatten_with_path(ctrl)[0]]
-    assert not any(k in n for n in names for k in (".m1", ".m2", ".mf", ".I1", ".L1", ".Lc1", ".mu"))
-    tbc_names = [jax.tree_util.keystr(p) for p, _ in jax.tree_util.tree_flatten_with_path(ea.tbc())[0]]
+    assert not any(
+        k in n for n in names for k in (".m1", ".m2", ".mf", ".I1", ".L1", ".Lc1", ".mu")
+    )
+    tbc_names = [
+        jax.tree_util.keystr(p) for p, _ in jax.tree_util.tree_flatten_with_path(ea.tbc())[0]
+    ]
     assert any(".m1" in n for n in tbc_names)
 
 
@@ -123,9 +132,13 @@ def test_leak_to_prior_returns_to_w0():
     """leak_to="prior": with z2 = 0 the law relaxes W towards W(0), not towards zero."""
     base = ea.annc()
     w0 = jnp.ones(base.model.net1.nodes)
-    prior = ea.annc(base.model.net1, base.model.net2, w0, jnp.zeros(base.model.net2.nodes), leak_to="prior")
+    prior = ea.annc(
+        base.model.net1, base.model.net2, w0, jnp.zeros(base.model.net2.nodes), leak_to="prior"
+    )
     zero = ea.annc(base.model.net1, base.model.net2, w0, jnp.zeros(base.model.net2.nodes))
     state = prior.init_state(0.0, jnp.ones(2), jnp.zeros(2), None)
     args = (jnp.ones(2), jnp.zeros(2), jnp.zeros(2), jnp.zeros(2), jnp.zeros(2), state)
     np.testing.assert_allclose(np.asarray(prior.model.state_rate(*args)["W1"]), 0.0, atol=1e-15)
-    np.testing.assert_allclose(np.asarray(zero.model.state_rate(*args)["W1"]), -20 * 0.02 * np.ones(68))
+    np.testing.assert_allclose(
+        np.asarray(zero.model.state_rate(*args)["W1"]), -20 * 0.02 * np.ones(68)
+    )

@@ -53,8 +53,21 @@ def test_bad_input_exits_2(tmp_path, capsys, extra, needle):
 def test_malformed_w0_file(tmp_path, capsys):
     bad = tmp_path / "w0.npz"
     bad.write_bytes(b"not a zip")
-    code = main(["simulate", "--scenario", "sim-tbc", "--controller", "annc", "--t1", "0.2",
-                 "--w0", str(bad), "--out", str(tmp_path / "r.npz")])
+    code = main(
+        [
+            "simulate",
+            "--scenario",
+            "sim-tbc",
+            "--controller",
+            "annc",
+            "--t1",
+            "0.2",
+            "--w0",
+            str(bad),
+            "--out",
+            str(tmp_path / "r.npz"),
+        ]
+    )
     assert code == 2 and "not a valid .npz" in capsys.readouterr().err
 
 
@@ -67,8 +80,25 @@ def test_missing_required_option_exits_2(capsys):
 def test_good_run_writes_spec_file(tmp_path, capsys):
     out = tmp_path / "run.npz"
     png = tmp_path / "run.png"
-    code = main(["simulate", "--scenario", "sim-uncertain", "--controller", "annc", "--t1", "0.5",
-                 "--umax", "inf", "--scale", "mf=1.2", "--out", str(out), "--plot", str(png)])
+    code = main(
+        [
+            "simulate",
+            "--scenario",
+            "sim-uncertain",
+            "--controller",
+            "annc",
+            "--t1",
+            "0.5",
+            "--umax",
+            "inf",
+            "--scale",
+            "mf=1.2",
+            "--out",
+            str(out),
+            "--plot",
+            str(png),
+        ]
+    )
     text = capsys.readouterr().out
     assert code == 0
     assert "steady max |e|" in text and "PPC envelope held" in text and "solver steps" in text
@@ -77,8 +107,16 @@ def test_good_run_writes_spec_file(tmp_path, capsys):
     n = arrays["t"].shape[0]
     assert arrays["W1"].shape == (n, 68) and arrays["W2"].shape == (n, 57)
     np.testing.assert_allclose(np.diff(arrays["t"]), 0.01, rtol=1e-9)
-    for key in ("schema_version", "package_version", "scenario", "controller", "plant",
-                "controller_params", "solver", "seed"):
+    for key in (
+        "schema_version",
+        "package_version",
+        "scenario",
+        "controller",
+        "plant",
+        "controller_params",
+        "solver",
+        "seed",
+    ):
         assert key in meta
     assert meta["schema_version"] == SCHEMA_VERSION
     # the scale applies to the simulated plant only: mf 1.5 (scenario) x 1.2 (extra)
@@ -90,8 +128,21 @@ def test_good_run_writes_spec_file(tmp_path, capsys):
 
 def test_stopped_run_is_labelled(tmp_path, capsys):
     out = tmp_path / "run.npz"
-    code = main(["simulate", "--scenario", "bench-a", "--controller", "tbc", "--umax", "inf",
-                 "--t1", "1", "--out", str(out)])
+    code = main(
+        [
+            "simulate",
+            "--scenario",
+            "bench-a",
+            "--controller",
+            "tbc",
+            "--umax",
+            "inf",
+            "--t1",
+            "1",
+            "--out",
+            str(out),
+        ]
+    )
     text = capsys.readouterr().out
     assert code == 0
     arrays, meta = load_trajectory(out)

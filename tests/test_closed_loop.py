@@ -60,8 +60,9 @@ def test_sim_uncertain_tbc_saturated_is_reported_honestly():
 
 def test_step_budget_exhaustion_is_a_solver_failure():
     sc = get_scenario("sim-tbc")
-    r = ea.simulate(sc.plant(), ea.tbc(), sc.demand(), sc.q0(), t1=1.0,
-                    solver=ea.SolverOptions(max_steps=50))
+    r = ea.simulate(
+        sc.plant(), ea.tbc(), sc.demand(), sc.q0(), t1=1.0, solver=ea.SolverOptions(max_steps=50)
+    )
     assert int(r.status) == ea.SOLVER
     assert float(r.t_stop) < 1.0
     assert not bool(np.asarray(r.valid)[-1])
@@ -72,8 +73,17 @@ def test_pid_matches_scipy_with_numpy_reference():
     sc = get_scenario("sim-pid")
     dem = sc.demand()
     t1 = 2.0
-    r = eqx.filter_jit(lambda: ea.simulate(sc.plant(), ea.PID(), dem, sc.q0(), t1=t1, save_dt=0.1,
-                                           solver=ea.SolverOptions(rtol=1e-10, atol=1e-10)))()
+    r = eqx.filter_jit(
+        lambda: ea.simulate(
+            sc.plant(),
+            ea.PID(),
+            dem,
+            sc.q0(),
+            t1=t1,
+            save_dt=0.1,
+            solver=ea.SolverOptions(rtol=1e-10, atol=1e-10),
+        )
+    )()
     A, w, off = (np.asarray(x) for x in (dem.amplitude, dem.omega, dem.offset))
 
     def rhs(t, y):
@@ -85,8 +95,9 @@ def test_pid_matches_scipy_with_numpy_reference():
         return np.concatenate([dq, dqd, dp, err])
 
     y0 = np.concatenate([np.asarray(sc.q0()), np.zeros(6)])
-    ref = solve_ivp(rhs, (0, t1), y0, method="DOP853", rtol=1e-11, atol=1e-9,
-                    t_eval=np.asarray(r.ts))
+    ref = solve_ivp(
+        rhs, (0, t1), y0, method="DOP853", rtol=1e-11, atol=1e-9, t_eval=np.asarray(r.ts)
+    )
     np.testing.assert_allclose(np.asarray(r.q), ref.y[0:2].T, atol=2e-7)
     np.testing.assert_allclose(np.asarray(r.p_L), ref.y[4:6].T, rtol=1e-5, atol=10.0)
 
@@ -94,8 +105,9 @@ def test_pid_matches_scipy_with_numpy_reference():
 def test_sampled_control_holds_the_current_and_converges_to_continuous():
     sc = get_scenario("sim-pid")
     dem, plant, q0 = sc.demand(), sc.plant(), sc.q0()
-    f = eqx.filter_jit(lambda T, dt: ea.simulate(plant, ea.PID(), dem, q0, t1=1.0, sample_period=T,
-                                                 save_dt=dt))
+    f = eqx.filter_jit(
+        lambda T, dt: ea.simulate(plant, ea.PID(), dem, q0, t1=1.0, sample_period=T, save_dt=dt)
+    )
     cont = eqx.filter_jit(lambda: ea.simulate(plant, ea.PID(), dem, q0, t1=1.0, save_dt=0.01))()
     fine, mid, coarse = f(1e-4, 0.01), f(1e-3, 0.01), f(5e-3, 0.01)
     d = [np.abs(np.asarray(r.q) - np.asarray(cont.q)).max() for r in (fine, mid, coarse)]
@@ -124,7 +136,9 @@ def test_jit_vmap_grad_and_no_recompile():
     @eqx.filter_jit
     def batch(plants, ctrl):
         traces.append(1)
-        roll = eqx.filter_vmap(lambda p: ea.simulate(p, ctrl, dem, q0, t1=0.5, save_dt=0.05))(plants)
+        roll = eqx.filter_vmap(lambda p: ea.simulate(p, ctrl, dem, q0, t1=0.5, save_dt=0.05))(
+            plants
+        )
         return roll
 
     factors = jnp.array([1.0, 1.2, 0.8, 1.5])
@@ -134,7 +148,9 @@ def test_jit_vmap_grad_and_no_recompile():
     assert r1.q.shape == (4, 11, 2) and np.isfinite(np.asarray(r1.q)).all()
     assert np.all(np.asarray(r1.status) == ea.OK)
     # a different batch of the same shape does not recompile
-    r2 = batch(eqx.filter_vmap(lambda f: ea.scale_plant(ea.Plant(), {"m2": f}))(factors * 1.1), ctrl)
+    r2 = batch(
+        eqx.filter_vmap(lambda f: ea.scale_plant(ea.Plant(), {"m2": f}))(factors * 1.1), ctrl
+    )
     assert len(traces) == 1
     assert not np.allclose(np.asarray(r1.q), np.asarray(r2.q))
 

@@ -46,7 +46,16 @@ def test_vector_field_matches_numpy_reference():
 
 
 def test_vector_field_matches_reference_on_scaled_plant():
-    factors = {"m1": 1.5, "m2": 1.5, "mf": 1.5, "L1": 1.3, "L2": 0.7, "I1": 0.7, "I2": 1.3, "mu": 1.5}
+    factors = {
+        "m1": 1.5,
+        "m2": 1.5,
+        "mf": 1.5,
+        "L1": 1.3,
+        "L2": 0.7,
+        "I1": 0.7,
+        "I2": 1.3,
+        "mu": 1.5,
+    }
     plant = ea.scale_plant(ea.Plant(), factors)
     ref = dict(NOMINAL)
     for k, f in factors.items():
@@ -67,9 +76,16 @@ def _free_motion(arm, t1=2.0):
     y0 = (jnp.array([60.0, 90.0]) * DEG, jnp.array([1.5, -2.0]))
     ts = jnp.linspace(0, t1, 201)
     sol = diffrax.diffeqsolve(
-        diffrax.ODETerm(rhs), diffrax.Dopri8(), 0.0, t1, 1e-3, y0,
+        diffrax.ODETerm(rhs),
+        diffrax.Dopri8(),
+        0.0,
+        t1,
+        1e-3,
+        y0,
         saveat=diffrax.SaveAt(ts=ts),
-        stepsize_controller=diffrax.PIDController(rtol=1e-13, atol=1e-13), max_steps=100_000)
+        stepsize_controller=diffrax.PIDController(rtol=1e-13, atol=1e-13),
+        max_steps=100_000,
+    )
     q, qd = sol.ys
     return np.asarray(jax.vmap(lambda a, b: ea.kinetic_energy(arm, a, b))(q, qd))
 
@@ -107,8 +123,13 @@ def test_units_load_pressure_per_mA():
 
 @pytest.mark.parametrize(
     "name,factor,msg",
-    [("m9", 1.0, "unknown plant parameter"), ("m1", -1.0, ">= 0"), ("m1", float("nan"), "finite"),
-     ("L2", 0.0, "must stay positive"), ("I1", float("inf"), "finite")],
+    [
+        ("m9", 1.0, "unknown plant parameter"),
+        ("m1", -1.0, ">= 0"),
+        ("m1", float("nan"), "finite"),
+        ("L2", 0.0, "must stay positive"),
+        ("I1", float("inf"), "finite"),
+    ],
 )
 def test_bad_scale_refused(name, factor, msg):
     with pytest.raises(ea.EhaarmError, match=msg):

@@ -33,8 +33,12 @@ def test_slope_is_eq14():
     for zi in z:
         zz = jnp.array([zi, -zi])
         auto = jax.jacfwd(lambda x: ea.transform(PPC, x))(zz)
-        np.testing.assert_allclose(np.diag(np.asarray(auto)), np.asarray(ea.transform_slope(PPC, zz)),
-                                   rtol=1e-7, atol=1e-300)
+        np.testing.assert_allclose(
+            np.diag(np.asarray(auto)),
+            np.asarray(ea.transform_slope(PPC, zz)),
+            rtol=1e-7,
+            atol=1e-300,
+        )
     assert np.all(np.asarray(ea.transform_slope(PPC, z[:2])) > 0)
 
 
@@ -43,7 +47,9 @@ def test_r_gain_is_derivative_over_rho():
     for s in np.linspace(-1.6, 1.6, 11):
         ss = jnp.array([s, -0.5 * s])
         d = jnp.diag(jax.jacfwd(lambda x: ea.transform_inv(PPC, x))(ss))
-        np.testing.assert_allclose(np.asarray(ea.r_gain(PPC, ss, rho_t)), np.asarray(d / rho_t), rtol=1e-10)
+        np.testing.assert_allclose(
+            np.asarray(ea.r_gain(PPC, ss, rho_t)), np.asarray(d / rho_t), rtol=1e-10
+        )
 
 
 def test_finite_near_and_outside_envelope():

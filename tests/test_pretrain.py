@@ -101,7 +101,11 @@ def test_adam_reaches_least_squares_optimum(small):
         _, loss_ls = lstsq_weights(net, Xt, y)
         assert loss_ls == pytest.approx(loss_opt, rel=1e-8)
         res = train(net, Xt, y, steps=4000, optimiser=default_optimiser(4000, 0.2), eval_every=1000)
-        assert loss_opt * (1 - 1e-9) <= res.train_loss <= 1.01 * loss_opt, (j, res.train_loss, loss_opt)
+        assert loss_opt * (1 - 1e-9) <= res.train_loss <= 1.01 * loss_opt, (
+            j,
+            res.train_loss,
+            loss_opt,
+        )
         assert np.mean((A @ res.weights - y) ** 2) == pytest.approx(res.train_loss, rel=1e-8)
 
 
@@ -111,8 +115,16 @@ def test_training_step_compiles_once(small):
     net = make_nets((7, 7), lo, hi, seed=5)[0]  # a node count no other test uses: a fresh trace
     for centres in (False, True):
         before = dict(TRACE_COUNTS)
-        res = train(net, Xt, Ft[:, 0], X_val=Xt[:20], y_val=Ft[:20, 0], steps=25,
-                    train_centres=centres, eval_every=5)
+        res = train(
+            net,
+            Xt,
+            Ft[:, 0],
+            X_val=Xt[:20],
+            y_val=Ft[:20, 0],
+            steps=25,
+            train_centres=centres,
+            eval_every=5,
+        )
         assert TRACE_COUNTS["step"] - before["step"] == 1
         assert TRACE_COUNTS["eval"] - before["eval"] <= 2  # train set and held-out set shapes
         assert res.history[0] > res.train_loss
@@ -127,8 +139,24 @@ def test_training_step_compiles_once(small):
 def test_pretrain_cli_small_roundtrip(small, tmp_path):
     _, Xt, _, _, _ = small
     out, png = tmp_path / "w.npz", tmp_path / "w.png"
-    rc = main(["pretrain", "--nodes", "6,5", "--steps", "30", "--rollouts", "4", "--horizon", "1",
-               "--quiet", "--out", str(out), "--plot", str(png)])
+    rc = main(
+        [
+            "pretrain",
+            "--nodes",
+            "6,5",
+            "--steps",
+            "30",
+            "--rollouts",
+            "4",
+            "--horizon",
+            "1",
+            "--quiet",
+            "--out",
+            str(out),
+            "--plot",
+            str(png),
+        ]
+    )
     assert rc == 0 and png.stat().st_size > 1000
     (n1, n2), (w1, w2), meta = load_weights(out, nodes=(6, 5))
     assert meta["schema_version"] == SCHEMA_VERSION and meta["package_version"]
@@ -139,9 +167,19 @@ def test_pretrain_cli_small_roundtrip(small, tmp_path):
     X = jnp.asarray(Xt[17])
     f = ctrl.model.estimate(X[0:2], X[2:4], X[4:6], X[6:8], ctrl.model.init_state(X[0:2], X[2:4]))
     assert np.all(np.isfinite(np.asarray(f)))
-    ref = [(_numpy_features(Xt[17:18], np.asarray(n.centres), np.asarray(n.sigma2),
-                            np.asarray(n.in_lo), np.asarray(n.in_hi)) @ np.asarray(w))[0]
-           for n, w in ((n1, w1), (n2, w2))]
+    ref = [
+        (
+            _numpy_features(
+                Xt[17:18],
+                np.asarray(n.centres),
+                np.asarray(n.sigma2),
+                np.asarray(n.in_lo),
+                np.asarray(n.in_hi),
+            )
+            @ np.asarray(w)
+        )[0]
+        for n, w in ((n1, w1), (n2, w2))
+    ]
     np.testing.assert_allclose(np.asarray(f), ref, rtol=1e-10)
 
 
@@ -155,12 +193,23 @@ def test_shipped_weights_load():
             # trained from the Halton / sigma^2 = 1 start: widths stay positive and finite
             assert np.all(np.asarray(n.sigma2) > 0) and np.all(np.isfinite(np.asarray(n.centres)))
         else:
-            assert np.all(np.asarray(n.sigma2) == 1.0) and np.all(np.abs(np.asarray(n.centres)) <= 1.0)
+            assert np.all(np.asarray(n.sigma2) == 1.0) and np.all(
+                np.abs(np.asarray(n.centres)) <= 1.0
+            )
     assert len(meta["mse"]["val_norm"]) == 2
 
 
-@pytest.mark.parametrize("argv_tail", [["--nodes", "68"], ["--nodes", "0,5"], ["--nodes", "a,b"],
-                                       ["--steps", "0"], ["--steps", "-4"], ["--rollouts", "1"]])
+@pytest.mark.parametrize(
+    "argv_tail",
+    [
+        ["--nodes", "68"],
+        ["--nodes", "0,5"],
+        ["--nodes", "a,b"],
+        ["--steps", "0"],
+        ["--steps", "-4"],
+        ["--rollouts", "1"],
+    ],
+)
 def test_pretrain_cli_rejects_bad_input(argv_tail, tmp_path, capsys):
     rc = main(["pretrain", "--out", str(tmp_path / "w.npz"), *argv_tail])
     assert rc == 2
@@ -170,8 +219,15 @@ def test_pretrain_cli_rejects_bad_input(argv_tail, tmp_path, capsys):
 
 def _good_arrays():
     rng = np.random.default_rng(0)
-    nets = tuple(RBFNet(centres=rng.uniform(-1, 1, (k, 8)), sigma2=np.ones(k),
-                        in_lo=-np.ones(8), in_hi=np.ones(8)) for k in (4, 3))
+    nets = tuple(
+        RBFNet(
+            centres=rng.uniform(-1, 1, (k, 8)),
+            sigma2=np.ones(k),
+            in_lo=-np.ones(8),
+            in_hi=np.ones(8),
+        )
+        for k in (4, 3)
+    )
     ws = (rng.normal(size=4), rng.normal(size=3))
     return nets, ws
 
@@ -197,9 +253,16 @@ def _bad_file(tmp_path, kind):
     return path
 
 
-@pytest.mark.parametrize("kind,words", [("schema", "schema_version"), ("centre_dim", "centres_1"),
-                                        ("missing", "sigma2_2"), ("nonfinite", "weights_1"),
-                                        ("inf_range", "in_hi_2")])
+@pytest.mark.parametrize(
+    "kind,words",
+    [
+        ("schema", "schema_version"),
+        ("centre_dim", "centres_1"),
+        ("missing", "sigma2_2"),
+        ("nonfinite", "weights_1"),
+        ("inf_range", "in_hi_2"),
+    ],
+)
 def test_load_weights_refuses_bad_files(tmp_path, kind, words):
     path = _bad_file(tmp_path, kind)
     with pytest.raises(EhaarmError) as info:
@@ -219,8 +282,21 @@ def test_load_weights_refuses_wrong_node_count(tmp_path):
 @pytest.mark.parametrize("kind", ["schema", "centre_dim", "missing", "nonfinite"])
 def test_simulate_cli_refuses_bad_w0(tmp_path, kind, capsys):
     path = _bad_file(tmp_path, kind)
-    rc = main(["simulate", "--scenario", "sim-tbc", "--controller", "annc", "--w0", str(path),
-               "--t1", "0.1", "--out", str(tmp_path / "tr.npz")])
+    rc = main(
+        [
+            "simulate",
+            "--scenario",
+            "sim-tbc",
+            "--controller",
+            "annc",
+            "--w0",
+            str(path),
+            "--t1",
+            "0.1",
+            "--out",
+            str(tmp_path / "tr.npz"),
+        ]
+    )
     assert rc == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("ehaarm simulate: error:") and "\n" not in err

@@ -45,8 +45,13 @@ def _env(cache):
 
 
 def _cli(args, env, **kw):
-    return subprocess.run([sys.executable, "-m", "ehaarm._cli", "sweep", *args], env=env,
-                          capture_output=True, text=True, **kw)
+    return subprocess.run(
+        [sys.executable, "-m", "ehaarm._cli", "sweep", *args],
+        env=env,
+        capture_output=True,
+        text=True,
+        **kw,
+    )
 
 
 def _same(a: dict, b: dict, rtol: float = 0.0):
@@ -105,11 +110,16 @@ def test_sample0_is_the_paper_case():
 
 def test_uniform_and_lognormal_distributions():
     n = 20000
-    u = sample_factors(VarySpec(names=("m1",), lo=(0.5,), hi=(1.5,), paper_sample0=False), 1, np.arange(n))
+    u = sample_factors(
+        VarySpec(names=("m1",), lo=(0.5,), hi=(1.5,), paper_sample0=False), 1, np.arange(n)
+    )
     assert abs(np.mean(u) - 1.0) < 0.01 and abs(np.var(u) - 1 / 12) < 0.003
     lo, hi = 0.5, 2.0
-    g = sample_factors(VarySpec(names=("mu",), lo=(lo,), hi=(hi,), dist="lognormal",
-                                paper_sample0=False), 1, np.arange(n))[:, 0]
+    g = sample_factors(
+        VarySpec(names=("mu",), lo=(lo,), hi=(hi,), dist="lognormal", paper_sample0=False),
+        1,
+        np.arange(n),
+    )[:, 0]
     q = np.quantile(g, [0.025, 0.5, 0.975])
     np.testing.assert_allclose(q, [lo, np.sqrt(lo * hi), hi], rtol=0.03)
 
@@ -128,7 +138,9 @@ def test_perturbed_plant_is_scale_plant():
 
 # ----------------------------------------------------------------------------- accuracy
 def _bench():
-    spec = importlib.util.spec_from_file_location("bench_sweep", ROOT / "scripts" / "bench_sweep.py")
+    spec = importlib.util.spec_from_file_location(
+        "bench_sweep", ROOT / "scripts" / "bench_sweep.py"
+    )
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     return mod
@@ -140,8 +152,15 @@ def test_fast_loop_matches_independent_numpy_scipy_tbc():
     from ehaarm._run import make_controller
 
     bench = _bench()
-    cfg = SweepConfig(controllers=("tbc",), samples=1, chunk=1, block=1, t1=1.0,
-                      solver=FastSolver(dt=2.5e-4, dtype="float64"), vary=VarySpec(paper_sample0=False))
+    cfg = SweepConfig(
+        controllers=("tbc",),
+        samples=1,
+        chunk=1,
+        block=1,
+        t1=1.0,
+        solver=FastSolver(dt=2.5e-4, dtype="float64"),
+        vary=VarySpec(paper_sample0=False),
+    )
     from ehaarm._sweep import BatchRunner
 
     fac = sample_factors(cfg.vary, 3, [1])
@@ -149,8 +168,9 @@ def test_fast_loop_matches_independent_numpy_scipy_tbc():
     assert np.all(res["status"] == OK)
     sc = cfg.scenario_obj
     for i in range(1):
-        loop, y0 = bench.numpy_loop_for("tbc", make_controller("tbc"),
-                                        perturbed_plant(DEFAULT_VARY, fac[i]), sc, 20.0)
+        loop, y0 = bench.numpy_loop_for(
+            "tbc", make_controller("tbc"), perturbed_plant(DEFAULT_VARY, fac[i]), sc, 20.0
+        )
         e, _, _, status = bench.scipy_rollout(loop, y0, 1.0, 0.01, 1e-8, 1e-10)
         assert status == 0
         rms = np.sqrt(np.mean(e**2, axis=0)) * 180 / np.pi
@@ -173,8 +193,25 @@ def test_two_devices_give_identical_results(ref_run, tmp_path, cache):
     cfg, _, ref = ref_run
     env = _env(cache)
     env["XLA_FLAGS"] = "--xla_force_host_platform_device_count=2"
-    p = _cli(["--controller", "pid", "--samples", "7", "--t1", "1", "--chunk", "3", "--block", "2",
-              "--out", str(tmp_path), "--no-progress"], env, timeout=300)
+    p = _cli(
+        [
+            "--controller",
+            "pid",
+            "--samples",
+            "7",
+            "--t1",
+            "1",
+            "--chunk",
+            "3",
+            "--block",
+            "2",
+            "--out",
+            str(tmp_path),
+            "--no-progress",
+        ],
+        env,
+        timeout=300,
+    )
     assert p.returncode == 0, p.stderr[-2000:]
     assert "2 device(s)" in p.stderr
     # Seen here: float32 metrics of a few samples differ in the last bit between the one- and
@@ -189,11 +226,27 @@ def test_sigkill_and_resume_give_the_uninterrupted_results(tmp_path, cache):
     run_sweep(cfg, ref_dir, progress=False)
     ref = load_results(ref_dir, cfg)
     out = tmp_path / "killed"
-    args = ["--controller", "pid", "--samples", "12", "--t1", "2", "--chunk", "2", "--block", "2",
-            "--out", str(out)]
+    args = [
+        "--controller",
+        "pid",
+        "--samples",
+        "12",
+        "--t1",
+        "2",
+        "--chunk",
+        "2",
+        "--block",
+        "2",
+        "--out",
+        str(out),
+    ]
     env = _env(cache)
-    proc = subprocess.Popen([sys.executable, "-m", "ehaarm._cli", "sweep", *args], env=env,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "ehaarm._cli", "sweep", *args],
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     try:
         t0 = time.time()
         while not list((out / "chunks").glob("pid_*.npz")) and time.time() - t0 < 240:
@@ -214,20 +267,48 @@ def test_sigkill_and_resume_give_the_uninterrupted_results(tmp_path, cache):
 
 def test_resume_refuses_other_settings_and_fresh_run_refuses_used_folder(ref_run, cache, capsys):
     _, out, _ = ref_run
-    base = ["sweep", "--controller", "pid", "--samples", "7", "--t1", "1", "--block", "2", "--out", str(out)]
+    base = [
+        "sweep",
+        "--controller",
+        "pid",
+        "--samples",
+        "7",
+        "--t1",
+        "1",
+        "--block",
+        "2",
+        "--out",
+        str(out),
+    ]
     assert main(base + ["--chunk", "3"]) == 2  # folder in use, no --resume
     assert main(base + ["--chunk", "3", "--seed", "1", "--resume"]) == 2
     assert "settings differ" in capsys.readouterr().err
 
 
-@pytest.mark.parametrize("extra", [
-    ["--vary", "m1=2:1"], ["--vary", "zz=0.5:1.5"], ["--vary", "m1=a:b"], ["--vary", "m1=0:1"],
-    ["--vary", "m1=0.5:1.5", "--vary", "m1=0.7:1.2"], ["--dist", "gauss"],
-    ["--dist", "lognormal", "--vary", "mf=0:1"], ["--samples", "0"], ["--chunk", "x"], ["--block", "0"],
-    ["--controller", "lqr"], ["--dtype", "float16"], ["--dt", "3e-4"], ["--umax", "-1"],
-    ["--scenario", "bench-a"], ["--scenario", "nope"], ["--t1", "0.015"], ["--seed", "-1"],
-    ["--process-id", "2", "--num-processes", "2"],
-])
+@pytest.mark.parametrize(
+    "extra",
+    [
+        ["--vary", "m1=2:1"],
+        ["--vary", "zz=0.5:1.5"],
+        ["--vary", "m1=a:b"],
+        ["--vary", "m1=0:1"],
+        ["--vary", "m1=0.5:1.5", "--vary", "m1=0.7:1.2"],
+        ["--dist", "gauss"],
+        ["--dist", "lognormal", "--vary", "mf=0:1"],
+        ["--samples", "0"],
+        ["--chunk", "x"],
+        ["--block", "0"],
+        ["--controller", "lqr"],
+        ["--dtype", "float16"],
+        ["--dt", "3e-4"],
+        ["--umax", "-1"],
+        ["--scenario", "bench-a"],
+        ["--scenario", "nope"],
+        ["--t1", "0.015"],
+        ["--seed", "-1"],
+        ["--process-id", "2", "--num-processes", "2"],
+    ],
+)
 def test_bad_options_exit_2(extra, tmp_path, capsys):
     assert main(["sweep", "--out", str(tmp_path / "o"), *extra]) == 2
     err = capsys.readouterr().err
@@ -243,12 +324,19 @@ def test_summary_excludes_failures_and_counts_them():
     status[[3, 7]] = NONFINITE
     status[[11]] = ENVELOPE
     r = {
-        "index": np.arange(n), "factors": rng.uniform(0.5, 1.5, (n, 2)), "status": status,
-        "steady_max_e": rng.uniform(0, 1, (n, 2)), "rms_e": rng.uniform(0, 1, (n, 2)),
-        "peak_u": rng.uniform(0, 20, (n, 2)), "peak_u_cmd": rng.uniform(0, 40, (n, 2)),
-        "sat_frac": np.where(np.arange(n) % 4 == 0, 0.2, 0.0), "u2_int": rng.uniform(0, 9, (n, 2)),
-        "min_margin": rng.uniform(0, 1, n), "envelope_held": np.arange(n) % 5 != 0,
-        "t_violation": np.full(n, np.inf), "t_stop": np.full(n, 20.0),
+        "index": np.arange(n),
+        "factors": rng.uniform(0.5, 1.5, (n, 2)),
+        "status": status,
+        "steady_max_e": rng.uniform(0, 1, (n, 2)),
+        "rms_e": rng.uniform(0, 1, (n, 2)),
+        "peak_u": rng.uniform(0, 20, (n, 2)),
+        "peak_u_cmd": rng.uniform(0, 40, (n, 2)),
+        "sat_frac": np.where(np.arange(n) % 4 == 0, 0.2, 0.0),
+        "u2_int": rng.uniform(0, 9, (n, 2)),
+        "min_margin": rng.uniform(0, 1, n),
+        "envelope_held": np.arange(n) % 5 != 0,
+        "t_violation": np.full(n, np.inf),
+        "t_stop": np.full(n, 20.0),
     }
     r["steady_max_e"][3] = 1e9  # a failed sample's garbage must not reach the statistics
     r["rms_e"][:, 0] = 3.0 * r["factors"][:, 1] + 0.01 * rng.normal(size=n)
@@ -259,14 +347,23 @@ def test_summary_excludes_failures_and_counts_them():
     assert m["median"] == pytest.approx(np.median(r["steady_max_e"][ok, 0]))
     assert m["p95"] == pytest.approx(np.percentile(r["steady_max_e"][ok, 0], 95))
     judged = status != NONFINITE
-    assert s["envelope_held_rate"] == pytest.approx(np.sum(ok & r["envelope_held"]) / np.sum(judged))
+    assert s["envelope_held_rate"] == pytest.approx(
+        np.sum(ok & r["envelope_held"]) / np.sum(judged)
+    )
     assert s["saturation_rate"] == pytest.approx(np.sum(ok & (r["sat_frac"] > 0)) / np.sum(judged))
     assert s["metrics"]["rms e1"]["driver"] == "b"
 
 
 def test_outputs_written(ref_run):
     _, out, ref = ref_run
-    for f in ("summary.txt", "summary.json", "dist.png", "drivers.png", "results_pid.npz", "sweep.json"):
+    for f in (
+        "summary.txt",
+        "summary.json",
+        "dist.png",
+        "drivers.png",
+        "results_pid.npz",
+        "sweep.json",
+    ):
         assert (out / f).is_file(), f
     s = json.loads((out / "summary.json").read_text())["pid"]
     assert s["samples"] == 7 and sum(s["status"].values()) == 7
@@ -280,9 +377,16 @@ def test_notebook_runs(tmp_path, cache):
     nb = jupytext.read(nb_path)
     assert sum(c.cell_type == "code" for c in nb.cells) >= 4
     env = _env(cache)
-    env.update(EHAARM_NB_SAMPLES="4", EHAARM_NB_T1="1", EHAARM_NB_CONTROLLERS="pid",
-               EHAARM_NB_OUT=str(tmp_path / "nb"), MPLBACKEND="Agg")
-    p = subprocess.run([sys.executable, str(nb_path)], env=env, capture_output=True, text=True, timeout=300)
+    env.update(
+        EHAARM_NB_SAMPLES="4",
+        EHAARM_NB_T1="1",
+        EHAARM_NB_CONTROLLERS="pid",
+        EHAARM_NB_OUT=str(tmp_path / "nb"),
+        MPLBACKEND="Agg",
+    )
+    p = subprocess.run(
+        [sys.executable, str(nb_path)], env=env, capture_output=True, text=True, timeout=300
+    )
     assert p.returncode == 0, p.stderr[-2000:]
     assert "sample 0 (paper IV-C case)" in p.stdout
     assert (tmp_path / "nb" / "summary.json").is_file()

@@ -30,8 +30,15 @@ BENCH_START = {"C1": 1.0, "C2": 10.0, "C3": 150.0}
 def _smooth_problem(scenario="bench-b", **kw):
     # delta = 1: the barrier acts everywhere, so its gradient is tested too
     w = T.LossWeights(w_u=1e-2, w_sat=1.0, w_env=10.0, delta=1.0)
-    return T.make_problem(get_scenario(scenario), t1=0.4, umax=jnp.inf, solver=SMOOTH_SOLVER,
-                          weights=w, save_dt=0.01, **kw)
+    return T.make_problem(
+        get_scenario(scenario),
+        t1=0.4,
+        umax=jnp.inf,
+        solver=SMOOTH_SOLVER,
+        weights=w,
+        save_dt=0.01,
+        **kw,
+    )
 
 
 def _fd_check(ctrl, names, problem, factors, h=1e-5):
@@ -112,10 +119,28 @@ def test_cost_terms_against_numpy():
     umax = 10.0
     u = np.clip(u_cmd, -umax, umax)
     z = jnp.zeros((11, 2))
-    r = Rollout(ts=jnp.asarray(ts), q=z, qdot=z, p_L=z, ctrl=z, valid=jnp.ones(11, bool),
-                status=jnp.asarray(0), t_stop=jnp.asarray(1.0), num_steps=jnp.asarray(0))
-    s = Signals(q_d=z, e=jnp.asarray(e), u_cmd=jnp.asarray(u_cmd), u=jnp.asarray(u), bound_lo=z,
-                bound_hi=z, margin=z[:, 0], F_hat=z, F_true=z)
+    r = Rollout(
+        ts=jnp.asarray(ts),
+        q=z,
+        qdot=z,
+        p_L=z,
+        ctrl=z,
+        valid=jnp.ones(11, bool),
+        status=jnp.asarray(0),
+        t_stop=jnp.asarray(1.0),
+        num_steps=jnp.asarray(0),
+    )
+    s = Signals(
+        q_d=z,
+        e=jnp.asarray(e),
+        u_cmd=jnp.asarray(u_cmd),
+        u=jnp.asarray(u),
+        bound_lo=z,
+        bound_hi=z,
+        margin=z[:, 0],
+        F_hat=z,
+        F_true=z,
+    )
     w = T.LossWeights(w_u=0.01, w_sat=2.0, w_env=3.0, delta=0.6, error_from=0.3)
     got = T.rollout_cost(r, s, ctrl, w, umax)
     dt = 0.1
@@ -136,7 +161,9 @@ def test_cost_terms_against_numpy():
 
 def test_adam_steps_reduce_loss():
     ctrl = make_controller("pid", gains={"kp": 40.0, "ki": 5.0, "kd": 2.0})
-    problem = T.make_problem(get_scenario("sim-pid"), t1=1.0, solver=SolverOptions(fixed=True, dt=2e-3))
+    problem = T.make_problem(
+        get_scenario("sim-pid"), t1=1.0, solver=SolverOptions(fixed=True, dt=2e-3)
+    )
     res = T.tune(ctrl, problem, ["kp", "ki", "kd"], batch=2, steps=3, seed=1, learning_rate=0.1)
     assert len(res.history) == 4
     assert res.history[-1]["loss"] < res.history[0]["loss"]
@@ -167,8 +194,27 @@ def test_cli_bad_options_exit_2(extra, message, capsys, tmp_path):
 
 def test_cli_tune_writes_gains_file(tmp_path, capsys):
     out = tmp_path / "g.json"
-    rc = main(["tune", "--scenario", "sim-pid", "--controller", "pid", "--batch", "2", "--steps", "1",
-               "--t1", "0.5", "--fixed-dt", "0.002", "--heldout", "2", "--out", str(out)])
+    rc = main(
+        [
+            "tune",
+            "--scenario",
+            "sim-pid",
+            "--controller",
+            "pid",
+            "--batch",
+            "2",
+            "--steps",
+            "1",
+            "--t1",
+            "0.5",
+            "--fixed-dt",
+            "0.002",
+            "--heldout",
+            "2",
+            "--out",
+            str(out),
+        ]
+    )
     assert rc == 0
     text = capsys.readouterr().out
     assert "step   0/1: loss" in text and "| tuned |" in text
@@ -206,11 +252,24 @@ def test_shipped_bench_gains_file():
 def test_notebook_runs_small(tmp_path, controller):
     """The notebook end to end at small sizes (PID in the fast suite: the backstepping
     gradient's compilation alone takes about a minute on a 2-core machine)."""
-    env = {**os.environ, "EHAARM_NB_T1": "0.4", "EHAARM_NB_BATCH": "2", "EHAARM_NB_STEPS": "1",
-           "EHAARM_NB_HELDOUT": "2", "EHAARM_NB_OUT": str(tmp_path), "MPLBACKEND": "Agg",
-           "EHAARM_NB_CONTROLLER": controller}
-    r = subprocess.run([sys.executable, str(ROOT / "notebooks" / "gain_tuning.py")], env=env,
-                       capture_output=True, text=True, timeout=600, cwd=tmp_path)
+    env = {
+        **os.environ,
+        "EHAARM_NB_T1": "0.4",
+        "EHAARM_NB_BATCH": "2",
+        "EHAARM_NB_STEPS": "1",
+        "EHAARM_NB_HELDOUT": "2",
+        "EHAARM_NB_OUT": str(tmp_path),
+        "MPLBACKEND": "Agg",
+        "EHAARM_NB_CONTROLLER": controller,
+    }
+    r = subprocess.run(
+        [sys.executable, str(ROOT / "notebooks" / "gain_tuning.py")],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+        cwd=tmp_path,
+    )
     assert r.returncode == 0, r.stderr[-3000:]
     assert (tmp_path / "gain_tuning_loss.png").is_file()
     assert (tmp_path / "gain_tuning_before_after.png").is_file()

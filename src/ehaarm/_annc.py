@@ -112,7 +112,8 @@ def annc(
     net2 = default_net(DEFAULT_NODES[1], seed=2) if net2 is None else net2
     w1_0 = jnp.zeros(net1.nodes) if w1_0 is None else w1_0
     w2_0 = jnp.zeros(net2.nodes) if w2_0 is None else w2_0
-    model = NeuralModel(net1, net2, w1_0, w2_0, gamma=gamma, eta=eta, accel_tau=accel_tau,
-                        leak_to=leak_to)
+    model = NeuralModel(
+        net1, net2, w1_0, w2_0, gamma=gamma, eta=eta, accel_tau=accel_tau, leak_to=leak_to
+    )
     actuator = ActuatorParams() if actuator is None else actuator
     return Backstepping(actuator=actuator, model=model, **gains)

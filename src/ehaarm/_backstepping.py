@@ -166,7 +166,9 @@ def lyapunov_v3(ctrl: Backstepping, arm_true: ArmParams, t, q, qdot, p_L, state,
     return 0.5 * (z1 @ z1 + z2 @ inertia(arm_true, q) @ z2 + z3 @ z3)
 
 
-def tbc(arm: ArmParams | None = None, actuator: ActuatorParams | None = None, **gains) -> Backstepping:
+def tbc(
+    arm: ArmParams | None = None, actuator: ActuatorParams | None = None, **gains
+) -> Backstepping:
     """The traditional backstepping controller of (18), (21), (24), (41) on a nominal model."""
     arm = ArmParams() if arm is None else arm
     actuator = ActuatorParams() if actuator is None else actuator

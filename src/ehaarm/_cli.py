@@ -27,7 +27,9 @@ def setup_jax() -> None:
     import jax
 
     jax.config.update("jax_enable_x64", True)
-    cache = os.environ.get("EHAARM_JAX_CACHE", os.path.join(os.path.expanduser("~"), ".cache", "ehaarm", "jax"))
+    cache = os.environ.get(
+        "EHAARM_JAX_CACHE", os.path.join(os.path.expanduser("~"), ".cache", "ehaarm", "jax")
+    )
     if cache and cache != "0":
         try:
             jax.config.update("jax_compilation_cache_dir", cache)

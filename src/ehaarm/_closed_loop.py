@@ -31,8 +31,12 @@ from ._ppc import envelope_margin
 
 # Status codes of a rollout.
 OK, SOLVER, NONFINITE, ENVELOPE = 0, 1, 2, 3
-STATUS_NAMES = {OK: "ok", SOLVER: "solver failure", NONFINITE: "non-finite state",
-                ENVELOPE: "PPC envelope violated"}
+STATUS_NAMES = {
+    OK: "ok",
+    SOLVER: "solver failure",
+    NONFINITE: "non-finite state",
+    ENVELOPE: "PPC envelope violated",
+}
 
 # The ODE state carries p_L in MPa: the step-size controller's tolerance atol + rtol |y| is
 # one scalar pair for all components, and p_L [Pa] is 1e6 times larger than the angles.
@@ -62,7 +66,9 @@ class SolverOptions(eqx.Module):
 
     def __check_init__(self):
         if self.method not in _METHODS:
-            raise ValueError(f"unknown solver method {self.method!r}; use one of {', '.join(_METHODS)}")
+            raise ValueError(
+                f"unknown solver method {self.method!r}; use one of {', '.join(_METHODS)}"
+            )
         if not (self.rtol > 0 and self.atol > 0 and self.dt > 0 and self.max_steps > 0):
             raise ValueError("solver tolerances, dt and max_steps must be positive")
 
@@ -75,8 +81,12 @@ class SolverOptions(eqx.Module):
         return diffrax.PIDController(rtol=self.rtol, atol=self.atol)
 
 
-_METHODS = {"tsit5": diffrax.Tsit5, "dopri5": diffrax.Dopri5, "dopri8": diffrax.Dopri8,
-            "kvaerno5": diffrax.Kvaerno5}
+_METHODS = {
+    "tsit5": diffrax.Tsit5,
+    "dopri5": diffrax.Dopri5,
+    "dopri8": diffrax.Dopri8,
+    "kvaerno5": diffrax.Kvaerno5,
+}
 
 
 class Rollout(eqx.Module):
@@ -167,11 +177,32 @@ def simulate(
     adjoint = diffrax.RecursiveCheckpointAdjoint() if adjoint is None else adjoint
     c0 = controller.init_state(0.0, q0, qdot0, p0)
     if sample_period is None:
-        return _simulate_continuous(plant, controller, demand, (q0, qdot0, p0 / _P_SCALE, c0),
-                                    t1, umax, save_dt, solver, stop, adjoint)
+        return _simulate_continuous(
+            plant,
+            controller,
+            demand,
+            (q0, qdot0, p0 / _P_SCALE, c0),
+            t1,
+            umax,
+            save_dt,
+            solver,
+            stop,
+            adjoint,
+        )
     controller = controller.sampled(float(sample_period))
-    return _simulate_sampled(plant, controller, demand, (q0, qdot0, p0, c0), t1, umax,
-                             float(sample_period), save_dt, solver, stop, adjoint)
+    return _simulate_sampled(
+        plant,
+        controller,
+        demand,
+        (q0, qdot0, p0, c0),
+        t1,
+        umax,
+        float(sample_period),
+        save_dt,
+        solver,
+        stop,
+        adjoint,
+    )
 
 
 def _simulate_continuous(plant, controller, demand, y0, t1, umax, save_dt, solver, stop, adjoint):
@@ -211,22 +242,34 @@ def _simulate_continuous(plant, controller, demand, y0, t1, umax, save_dt, solve
     t_stop = jnp.where(ok, t1, sol.ts[end])
     valid = jnp.arange(ts.shape[0]) < end
     status = jnp.where(
-        ok, OK,
-        jnp.where(event & _finite(y_end), ENVELOPE,
-                  jnp.where(event, NONFINITE, SOLVER)),
+        ok,
+        OK,
+        jnp.where(event & _finite(y_end), ENVELOPE, jnp.where(event, NONFINITE, SOLVER)),
     )
     # a solver failure on a non-finite state is reported as such
     status = jnp.where((status == SOLVER) & ~_finite(y_end), NONFINITE, status)
     q, qdot, p_mpa, c = grid
-    return Rollout(ts=ts, q=q, qdot=qdot, p_L=p_mpa * _P_SCALE, ctrl=c, valid=valid,
-                   status=status.astype(jnp.int32), t_stop=t_stop,
-                   num_steps=sol.stats["num_steps"])
+    return Rollout(
+        ts=ts,
+        q=q,
+        qdot=qdot,
+        p_L=p_mpa * _P_SCALE,
+        ctrl=c,
+        valid=valid,
+        status=status.astype(jnp.int32),
+        t_stop=t_stop,
+        num_steps=sol.stats["num_steps"],
+    )
 
 
-def _simulate_sampled(plant, controller, demand, y0, t1, umax, period, save_dt, solver, stop, adjoint):
+def _simulate_sampled(
+    plant, controller, demand, y0, t1, umax, period, save_dt, solver, stop, adjoint
+):
     per_save = int(round(save_dt / period))
     if per_save < 1 or abs(per_save * period - save_dt) > 1e-9:
-        raise ValueError(f"save step {save_dt} s must be a multiple of the sample period {period} s")
+        raise ValueError(
+            f"save step {save_dt} s must be a multiple of the sample period {period} s"
+        )
     n_save, _ = _grid(t1, save_dt)
     n_sub = max(1, int(math.ceil(period / solver.dt - 1e-9)))
     ts = jnp.linspace(0.0, t1, n_save + 1)
@@ -238,10 +281,17 @@ def _simulate_sampled(plant, controller, demand, y0, t1, umax, period, save_dt, 
 
     def hold(t0, x, u):
         sol = diffrax.diffeqsolve(
-            diffrax.ODETerm(plant_rhs), solver.solver(),
-            t0=t0, t1=t0 + period, dt0=period / n_sub, y0=x, args=u,
+            diffrax.ODETerm(plant_rhs),
+            solver.solver(),
+            t0=t0,
+            t1=t0 + period,
+            dt0=period / n_sub,
+            y0=x,
+            args=u,
             stepsize_controller=solver.step_controller(),
-            saveat=diffrax.SaveAt(t1=True), max_steps=max(16, 64 * n_sub), adjoint=adjoint,
+            saveat=diffrax.SaveAt(t1=True),
+            max_steps=max(16, 64 * n_sub),
+            adjoint=adjoint,
             throw=False,
         )
         good = sol.result == diffrax.RESULTS.successful
@@ -258,8 +308,9 @@ def _simulate_sampled(plant, controller, demand, y0, t1, umax, period, save_dt, 
         x_new, good, nst = hold(t, x, u)
         c_new = jax.tree_util.tree_map(lambda a, da: a + period * da, c, out.state_dot)
         fin = _finite((x_new, c_new))
-        new_status = jnp.where(bad_env, ENVELOPE, jnp.where(~fin, NONFINITE,
-                                                              jnp.where(~good, SOLVER, OK)))
+        new_status = jnp.where(
+            bad_env, ENVELOPE, jnp.where(~fin, NONFINITE, jnp.where(~good, SOLVER, OK))
+        )
         new_status = jnp.where(running, new_status, status)
         newly_stopped = running & (new_status != OK)
         t_stop = jnp.where(newly_stopped, t, t_stop)
@@ -274,8 +325,13 @@ def _simulate_sampled(plant, controller, demand, y0, t1, umax, period, save_dt, 
         return carry, saved
 
     q0, qdot0, p0, c0 = y0
-    carry0 = ((q0, qdot0, p0 / _P_SCALE), c0, jnp.asarray(OK, jnp.int32), jnp.asarray(t1, q0.dtype),
-              jnp.asarray(0, jnp.int32))
+    carry0 = (
+        (q0, qdot0, p0 / _P_SCALE),
+        c0,
+        jnp.asarray(OK, jnp.int32),
+        jnp.asarray(t1, q0.dtype),
+        jnp.asarray(0, jnp.int32),
+    )
     carry, (xs, cs, sts) = jax.lax.scan(save_step, carry0, jnp.arange(n_save))
     # the state at t1 itself
     xs = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a, b[None]]), xs, carry[0])
@@ -284,8 +340,18 @@ def _simulate_sampled(plant, controller, demand, y0, t1, umax, period, save_dt, 
     status, t_stop = carry[2], carry[3]
     valid = ts <= t_stop
     q, qdot, p_mpa = xs
-    return Rollout(ts=ts, q=q, qdot=qdot, p_L=p_mpa * _P_SCALE, ctrl=cs, valid=valid,
-                   status=status, t_stop=t_stop, num_steps=carry[4], sample_period=period)
+    return Rollout(
+        ts=ts,
+        q=q,
+        qdot=qdot,
+        p_L=p_mpa * _P_SCALE,
+        ctrl=cs,
+        valid=valid,
+        status=status,
+        t_stop=t_stop,
+        num_steps=carry[4],
+        sample_period=period,
+    )
 
 
 class Signals(eqx.Module):
@@ -308,7 +374,9 @@ class Signals(eqx.Module):
     F_true: Float[Array, "T 2"]
 
 
-def signals(rollout: Rollout, plant: Plant, controller: AbstractController, demand, umax=jnp.inf) -> Signals:
+def signals(
+    rollout: Rollout, plant: Plant, controller: AbstractController, demand, umax=jnp.inf
+) -> Signals:
     """Evaluate the law and the envelope on the rollout's save grid (jit/vmap-able).
 
     For a sampled controller the grid is made of sample instants, so these are exactly
@@ -326,11 +394,21 @@ def signals(rollout: Rollout, plant: Plant, controller: AbstractController, dema
         lo, hi = envelope(controller.ppc, t)
         if "F_hat" in out.aux:
             f_hat = out.aux["F_hat"]
-            f_true = model_torque(plant.arm, plant.actuator, q, qdot, out.aux["alpha1dot"], out.aux["alpha1"])
+            f_true = model_torque(
+                plant.arm, plant.actuator, q, qdot, out.aux["alpha1dot"], out.aux["alpha1"]
+            )
         else:
             f_hat = f_true = jnp.full((2,), jnp.nan)
-        return Signals(q_d=qd, e=q - qd, u_cmd=out.u, u=jnp.clip(out.u, -umax, umax),
-                       bound_lo=lo, bound_hi=hi, margin=envelope_margin(controller.ppc, t, q - qd),
-                       F_hat=f_hat, F_true=f_true)
+        return Signals(
+            q_d=qd,
+            e=q - qd,
+            u_cmd=out.u,
+            u=jnp.clip(out.u, -umax, umax),
+            bound_lo=lo,
+            bound_hi=hi,
+            margin=envelope_margin(controller.ppc, t, q - qd),
+            F_hat=f_hat,
+            F_true=f_true,
+        )
 
     return jax.vmap(at)(rollout.ts, rollout.q, rollout.qdot, rollout.p_L, rollout.ctrl)

@@ -24,15 +24,38 @@ def parse_nodes(text: str) -> tuple[int, int]:
 
 def add_parser(sub) -> None:
     p = sub.add_parser("pretrain", help=HELP, description=HELP)
-    p.add_argument("--nodes", default="68,57", metavar="K1,K2", help="nodes of the two networks (default 68,57)")
-    p.add_argument("--steps", type=int, default=3000, help="full-batch Adam steps (epochs) per network (default 3000)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the demand draws and the Halton centres (default 0)")
-    p.add_argument("--train-centres", action="store_true", help="also train the centres and log-widths")
-    p.add_argument("--lr", type=float, default=0.2, help="Adam's initial learning rate (default 0.2)")
+    p.add_argument(
+        "--nodes",
+        default="68,57",
+        metavar="K1,K2",
+        help="nodes of the two networks (default 68,57)",
+    )
+    p.add_argument(
+        "--steps",
+        type=int,
+        default=3000,
+        help="full-batch Adam steps (epochs) per network (default 3000)",
+    )
+    p.add_argument(
+        "--seed",
+        type=int,
+        default=0,
+        help="seed of the demand draws and the Halton centres (default 0)",
+    )
+    p.add_argument(
+        "--train-centres", action="store_true", help="also train the centres and log-widths"
+    )
+    p.add_argument(
+        "--lr", type=float, default=0.2, help="Adam's initial learning rate (default 0.2)"
+    )
     p.add_argument("--rollouts", type=int, default=64, help="number of TBC rollouts (default 64)")
-    p.add_argument("--horizon", type=float, default=8.0, help="length of each rollout in s (default 8)")
+    p.add_argument(
+        "--horizon", type=float, default=8.0, help="length of each rollout in s (default 8)"
+    )
     p.add_argument("--out", required=True, metavar="FILE.npz", help="weights file to write")
-    p.add_argument("--plot", default=None, metavar="FILE.png", help="also write the training curve (Fig. 6)")
+    p.add_argument(
+        "--plot", default=None, metavar="FILE.png", help="also write the training curve (Fig. 6)"
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
@@ -49,8 +72,10 @@ class _Progress:
             return
         done = int(self.width * step / self.steps)
         bar = "#" * done + "." * (self.width - done)
-        sys.stderr.write(f"\r  joint {joint + 1} [{bar}] {step}/{self.steps}  MSE train {train:.4f} "
-                         f"held-out {val:.4f}  {time.perf_counter() - self.t0:.0f} s ")
+        sys.stderr.write(
+            f"\r  joint {joint + 1} [{bar}] {step}/{self.steps}  MSE train {train:.4f} "
+            f"held-out {val:.4f}  {time.perf_counter() - self.t0:.0f} s "
+        )
         if step >= self.steps:
             sys.stderr.write("\n")
         sys.stderr.flush()
@@ -79,36 +104,55 @@ def run(args) -> int:
     data = DataConfig(rollouts=args.rollouts, t1=args.horizon, seed=args.seed)
     data.check()
     t0 = time.perf_counter()
-    print(f"collecting {args.rollouts} TBC rollouts of {args.horizon:g} s ...", file=sys.stderr, flush=True)
-    res = pretrain(nodes, steps=args.steps, seed=args.seed, train_centres=args.train_centres,
-                   data=data, lr=args.lr, progress=_Progress(args.steps, not args.quiet))
+    print(
+        f"collecting {args.rollouts} TBC rollouts of {args.horizon:g} s ...",
+        file=sys.stderr,
+        flush=True,
+    )
+    res = pretrain(
+        nodes,
+        steps=args.steps,
+        seed=args.seed,
+        train_centres=args.train_centres,
+        data=data,
+        lr=args.lr,
+        progress=_Progress(args.steps, not args.quiet),
+    )
     total = time.perf_counter() - t0
     meta = dict(res.meta)
     meta["package_version"] = __version__
     # as typed when run from the shell; the full canonical form (every default spelled out)
     # reproduces the run whatever the defaults become
-    meta["command"] = ("ehaarm " + " ".join(shlex.quote(a) for a in sys.argv[1:])) if _from_cli() else _argv(args)
+    meta["command"] = (
+        ("ehaarm " + " ".join(shlex.quote(a) for a in sys.argv[1:])) if _from_cli() else _argv(args)
+    )
     meta["command_canonical"] = _argv(args)
     meta["training"]["total_wall_s"] = total
     save_weights(args.out, res.nets, res.weights, meta)
     m, ls = meta["mse"], meta["lstsq_weights_only"]
     prov = meta["provenance"]
-    print(f"data: {prov['rollouts']} rollouts ({prov['holdout']['count']} held out), "
-          f"{prov['samples']['train']} train / {prov['samples']['val']} held-out samples, "
-          f"{prov['failed_rollouts']} failed; collected in {meta['training']['collect_s']:.1f} s")
+    print(
+        f"data: {prov['rollouts']} rollouts ({prov['holdout']['count']} held out), "
+        f"{prov['samples']['train']} train / {prov['samples']['val']} held-out samples, "
+        f"{prov['failed_rollouts']} failed; collected in {meta['training']['collect_s']:.1f} s"
+    )
     for j in range(2):
-        print(f"joint {j + 1} ({nodes[j]} nodes): MSE of F/{res.target_scale[j]:.2f} N m: train "
-              f"{m['train_norm'][j]:.4f}, held-out {m['val_norm'][j]:.4f} (goal {m['goal_norm'][j]:g}: "
-              f"{'met' if m['goal_met_val'][j] else 'NOT met'}); raw held-out {m['val_raw_Nm2'][j]:.2f} N^2 m^2; "
-              f"least squares {ls[j]['train_mse_norm']:.4f} (Adam gap {100 * ls[j]['gap_rel']:+.2f} %); "
-              f"{res.results[j].step_s * 1e3:.2f} ms/step")
+        print(
+            f"joint {j + 1} ({nodes[j]} nodes): MSE of F/{res.target_scale[j]:.2f} N m: train "
+            f"{m['train_norm'][j]:.4f}, held-out {m['val_norm'][j]:.4f} (goal {m['goal_norm'][j]:g}: "
+            f"{'met' if m['goal_met_val'][j] else 'NOT met'}); raw held-out {m['val_raw_Nm2'][j]:.2f} N^2 m^2; "
+            f"least squares {ls[j]['train_mse_norm']:.4f} (Adam gap {100 * ls[j]['gap_rel']:+.2f} %); "
+            f"{res.results[j].step_s * 1e3:.2f} ms/step"
+        )
     print(f"  total {total:.1f} s; wrote {args.out}")
     if args.plot:
         from ._plots import save_figure
         from ._pretrain import plot_training
 
-        title = (f"W(0) pretraining on {prov['rollouts']} TBC rollouts (seed {args.seed}); "
-                 "MSE of F_i / std(F_i)")
+        title = (
+            f"W(0) pretraining on {prov['rollouts']} TBC rollouts (seed {args.seed}); "
+            "MSE of F_i / std(F_i)"
+        )
         save_figure(plot_training(res, title=title), args.plot)
         print(f"  wrote {args.plot}")
     return 0
@@ -120,8 +164,22 @@ def _from_cli() -> bool:
 
 def _argv(args) -> str:
     """The command line that reproduces this run, rebuilt from the parsed options."""
-    parts = ["ehaarm", "pretrain", "--nodes", args.nodes, "--steps", str(args.steps), "--seed", str(args.seed),
-             "--lr", repr(args.lr), "--rollouts", str(args.rollouts), "--horizon", repr(args.horizon)]
+    parts = [
+        "ehaarm",
+        "pretrain",
+        "--nodes",
+        args.nodes,
+        "--steps",
+        str(args.steps),
+        "--seed",
+        str(args.seed),
+        "--lr",
+        repr(args.lr),
+        "--rollouts",
+        str(args.rollouts),
+        "--horizon",
+        repr(args.horizon),
+    ]
     if args.train_centres:
         parts.append("--train-centres")
     parts += ["--out", args.out]

@@ -57,20 +57,57 @@ def parse_period(text: str) -> float | None:
 
 
 def add_common_run_options(p) -> None:
-    p.add_argument("--scenario", required=True, help="sim-pid, sim-tbc, sim-uncertain, bench-a, bench-b")
-    p.add_argument("--scale", action="append", default=[], metavar="NAME=FACTOR",
-                   help="scale a plant parameter of the simulated plant (repeatable); the "
-                        "controller keeps the nominal values")
-    p.add_argument("--umax", default=None, help="current saturation in mA, or 'inf' (default: the scenario's)")
+    p.add_argument(
+        "--scenario", required=True, help="sim-pid, sim-tbc, sim-uncertain, bench-a, bench-b"
+    )
+    p.add_argument(
+        "--scale",
+        action="append",
+        default=[],
+        metavar="NAME=FACTOR",
+        help="scale a plant parameter of the simulated plant (repeatable); the "
+        "controller keeps the nominal values",
+    )
+    p.add_argument(
+        "--umax", default=None, help="current saturation in mA, or 'inf' (default: the scenario's)"
+    )
     p.add_argument("--t1", type=float, default=None, help="horizon in seconds (default 20)")
-    p.add_argument("--q0", default=None, metavar="DEG,DEG", help="initial joint angles (default: lower joint limits)")
-    p.add_argument("--w0", default=None, metavar="FILE", help="ANNC initial weights W(0) (.npz; default: the shipped data/w0.npz)")
-    p.add_argument("--gains", default=None, metavar="FILE", help="controller gains JSON file (from ehaarm tune)")
-    p.add_argument("--sample-period", default=None, metavar="SECONDS",
-                   help="zero-order-hold controller period, or 'none' for continuous (default: the scenario's)")
-    p.add_argument("--save-dt", type=float, default=0.01, help="spacing of the saved time grid in s (default 0.01)")
-    p.add_argument("--leak-to", choices=("zero", "prior"), default="zero",
-                   help="ANNC leakage in (29): towards zero as printed (default) or towards W(0)")
+    p.add_argument(
+        "--q0",
+        default=None,
+        metavar="DEG,DEG",
+        help="initial joint angles (default: lower joint limits)",
+    )
+    p.add_argument(
+        "--w0",
+        default=None,
+        metavar="FILE",
+        help="ANNC initial weights W(0) (.npz; default: the shipped data/w0.npz)",
+    )
+    p.add_argument(
+        "--gains",
+        default=None,
+        metavar="FILE",
+        help="controller gains JSON file (from ehaarm tune)",
+    )
+    p.add_argument(
+        "--sample-period",
+        default=None,
+        metavar="SECONDS",
+        help="zero-order-hold controller period, or 'none' for continuous (default: the scenario's)",
+    )
+    p.add_argument(
+        "--save-dt",
+        type=float,
+        default=0.01,
+        help="spacing of the saved time grid in s (default 0.01)",
+    )
+    p.add_argument(
+        "--leak-to",
+        choices=("zero", "prior"),
+        default="zero",
+        help="ANNC leakage in (29): towards zero as printed (default) or towards W(0)",
+    )
 
 
 def add_parser(sub) -> None:
@@ -109,7 +146,9 @@ def resolve_common(args) -> dict:
         "q0_deg": None if args.q0 is None else parse_pair(args.q0, "--q0"),
         "w0": args.w0,
         "gains": None if args.gains is None else load_gains_file(args.gains),
-        "sample_period": "scenario" if args.sample_period is None else parse_period(args.sample_period),
+        "sample_period": "scenario"
+        if args.sample_period is None
+        else parse_period(args.sample_period),
         "save_dt": args.save_dt,
         "leak_to": args.leak_to,
     }
@@ -137,11 +176,17 @@ def run(args) -> int:
     print(f"  wrote {args.out}")
     if args.plot:
         title = f"{scenario.name} ({scenario.paper}), {args.controller.upper()}: {scenario.demand_text()}"
-        save_figure(plot_tracking({args.controller.upper(): arrays}, title=title,
-                                  umax=res.meta["umax_mA"]), args.plot)
+        save_figure(
+            plot_tracking({args.controller.upper(): arrays}, title=title, umax=res.meta["umax_mA"]),
+            args.plot,
+        )
         print(f"  wrote {args.plot}")
         if "F_hat" in arrays:
-            est = args.plot[:-4] + "_estimates.png" if args.plot.endswith(".png") else args.plot + "_estimates.png"
+            est = (
+                args.plot[:-4] + "_estimates.png"
+                if args.plot.endswith(".png")
+                else args.plot + "_estimates.png"
+            )
             save_figure(plot_estimates(arrays, title=f"{scenario.name}: ANNC model estimate"), est)
             print(f"  wrote {est}")
     return 0

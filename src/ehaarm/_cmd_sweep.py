@@ -39,38 +39,87 @@ def _positive_int(text: str, what: str) -> int:
 
 
 def add_parser(sub) -> None:
-    p = sub.add_parser("sweep", help=HELP, description=HELP, epilog=EPILOG,
-                       formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--scenario", default="sim-uncertain",
-                   help="demands, initial state, horizon and saturation (default sim-uncertain); the "
-                        "plant is the nominal one times the sampled factors")
-    p.add_argument("--controller", default="pid,tbc,annc", help="comma-separated: pid,tbc,annc (default all)")
+    p = sub.add_parser(
+        "sweep",
+        help=HELP,
+        description=HELP,
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument(
+        "--scenario",
+        default="sim-uncertain",
+        help="demands, initial state, horizon and saturation (default sim-uncertain); the "
+        "plant is the nominal one times the sampled factors",
+    )
+    p.add_argument(
+        "--controller", default="pid,tbc,annc", help="comma-separated: pid,tbc,annc (default all)"
+    )
     p.add_argument("--samples", default="1000", help="number of samples N (default 1000)")
     p.add_argument("--seed", default="0", help="seed of the sample keys (default 0)")
-    p.add_argument("--vary", action="append", default=None, metavar="NAME=LO:HI",
-                   help="vary an arm parameter by a factor in [LO, HI] (repeatable; default: each of "
-                        "m1, m2, mf, I1, I2, L1, L2, mu in [0.5, 1.5])")
+    p.add_argument(
+        "--vary",
+        action="append",
+        default=None,
+        metavar="NAME=LO:HI",
+        help="vary an arm parameter by a factor in [LO, HI] (repeatable; default: each of "
+        "m1, m2, mf, I1, I2, L1, L2, mu in [0.5, 1.5])",
+    )
     p.add_argument("--dist", default="uniform", help="uniform or lognormal (default uniform)")
-    p.add_argument("--no-paper-sample", action="store_true",
-                   help="draw sample 0 like the others instead of the paper's IV-C case")
-    p.add_argument("--umax", default=None, help="current saturation in mA or 'inf' (default: the scenario's, 20 mA)")
+    p.add_argument(
+        "--no-paper-sample",
+        action="store_true",
+        help="draw sample 0 like the others instead of the paper's IV-C case",
+    )
+    p.add_argument(
+        "--umax",
+        default=None,
+        help="current saturation in mA or 'inf' (default: the scenario's, 20 mA)",
+    )
     p.add_argument("--t1", default=None, help="horizon in s (default: the scenario's, 20 s)")
-    p.add_argument("--chunk", default="256", help="samples per chunk file and per compiled batch (default 256)")
-    p.add_argument("--block", default="256",
-                   help="samples per vmapped block on a device; chunks are padded to a multiple of "
-                        "block x devices (default 256; part of the settings, like --dt)")
+    p.add_argument(
+        "--chunk", default="256", help="samples per chunk file and per compiled batch (default 256)"
+    )
+    p.add_argument(
+        "--block",
+        default="256",
+        help="samples per vmapped block on a device; chunks are padded to a multiple of "
+        "block x devices (default 256; part of the settings, like --dt)",
+    )
     p.add_argument("--dt", default="5e-4", help="fixed RK4 step in s (default 5e-4)")
     p.add_argument("--dtype", default="float32", help="float32 (default, fast) or float64")
-    p.add_argument("--w0", default=None, metavar="FILE", help="ANNC initial weights (default: shipped data/w0.npz)")
-    p.add_argument("--gains", default=None, metavar="FILE", help="controller gains JSON (from ehaarm tune)")
-    p.add_argument("--out", required=True, metavar="DIR", help="folder for chunk files, results, summary and plots")
-    p.add_argument("--resume", action="store_true", help="continue the sweep in --out, skipping finished chunks")
+    p.add_argument(
+        "--w0",
+        default=None,
+        metavar="FILE",
+        help="ANNC initial weights (default: shipped data/w0.npz)",
+    )
+    p.add_argument(
+        "--gains", default=None, metavar="FILE", help="controller gains JSON (from ehaarm tune)"
+    )
+    p.add_argument(
+        "--out",
+        required=True,
+        metavar="DIR",
+        help="folder for chunk files, results, summary and plots",
+    )
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the sweep in --out, skipping finished chunks",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.add_argument("--coordinator", default=None, metavar="HOST:PORT",
-                   help="jax.distributed coordinator address, or 'auto'")
+    p.add_argument(
+        "--coordinator",
+        default=None,
+        metavar="HOST:PORT",
+        help="jax.distributed coordinator address, or 'auto'",
+    )
     p.add_argument("--num-processes", default=None, help="number of processes (hosts)")
     p.add_argument("--process-id", default=None, help="this process's index")
-    p.add_argument("--wait", default="86400", help="process 0: seconds to wait for other processes' chunks")
+    p.add_argument(
+        "--wait", default="86400", help="process 0: seconds to wait for other processes' chunks"
+    )
     p.set_defaults(func=run)
 
 
@@ -91,7 +140,9 @@ def config_from_args(args):
     else:
         names = DEFAULT_VARY
         lo, hi = (DEFAULT_RANGE[0],) * len(names), (DEFAULT_RANGE[1],) * len(names)
-    vary = VarySpec(names=names, lo=lo, hi=hi, dist=args.dist, paper_sample0=not args.no_paper_sample)
+    vary = VarySpec(
+        names=names, lo=lo, hi=hi, dist=args.dist, paper_sample0=not args.no_paper_sample
+    )
     try:
         seed = int(args.seed)
     except ValueError:
@@ -120,7 +171,9 @@ def run(args) -> int:
     from ._sweep import format_summary, init_distributed, run_sweep
 
     cfg = config_from_args(args)
-    nproc = None if args.num_processes is None else _positive_int(args.num_processes, "--num-processes")
+    nproc = (
+        None if args.num_processes is None else _positive_int(args.num_processes, "--num-processes")
+    )
     if args.process_id is None:
         pid = None
     else:
@@ -130,8 +183,15 @@ def run(args) -> int:
             raise EhaarmError(f"--process-id expects an integer, got {args.process_id!r}") from None
     wait = _float(args.wait, "--wait")
     index, count = init_distributed(args.coordinator, nproc, pid)
-    summary = run_sweep(cfg, args.out, resume=args.resume, process_index=index, process_count=count,
-                        progress=not args.no_progress, wait_s=wait)
+    summary = run_sweep(
+        cfg,
+        args.out,
+        resume=args.resume,
+        process_index=index,
+        process_count=count,
+        progress=not args.no_progress,
+        wait_s=wait,
+    )
     if summary is not None:
         print(format_summary(summary))
         print(f"  wrote {args.out}/summary.txt, summary.json, results_*.npz, dist.png, drivers.png")

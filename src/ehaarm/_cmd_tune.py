@@ -19,46 +19,121 @@ def add_parser(sub) -> None:
 
     d = LossWeights()
     p = sub.add_parser("tune", help=HELP, description=HELP)
-    p.add_argument("--scenario", required=True, help="sim-pid, sim-tbc, sim-uncertain, bench-a, bench-b")
+    p.add_argument(
+        "--scenario", required=True, help="sim-pid, sim-tbc, sim-uncertain, bench-a, bench-b"
+    )
     p.add_argument("--controller", required=True, help="pid, tbc or annc")
     p.add_argument("--batch", type=int, default=8, help="perturbed plants per step (default 8)")
     p.add_argument("--steps", type=int, default=20, help="Adam steps (default 20)")
     p.add_argument("--seed", type=int, default=1, help="seed of the training plants (default 1)")
-    p.add_argument("--tune", default=None, metavar="NAME,...",
-                   help="gains to tune, from C1, C2, C3, rho0, rho_inf, lambda, Gamma, eta, kp, ki, kd "
-                        "(default: " + "; ".join(k + ": " + ",".join(v) for k, v in DEFAULT_TUNE.items()) + ")")
-    p.add_argument("--gains", default=None, metavar="FILE", help="starting gains JSON (default: the paper's)")
-    p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
-                   help="a starting gain, after --gains (repeatable; e.g. --set C3=150)")
-    p.add_argument("--sample-period", default=None, metavar="SECONDS",
-                   help="zero-order-hold controller period, or 'none' (default: the scenario's)")
-    p.add_argument("--umax", default=None, help="current saturation in mA or 'inf' (default: the scenario's)")
-    p.add_argument("--t1", type=float, default=None, help="horizon in s (default: the scenario's, 20)")
-    p.add_argument("--save-dt", type=float, default=0.01, help="cost integration grid in s (default 0.01)")
-    p.add_argument("--lr", type=float, default=0.05, help="Adam learning rate on log-gains (default 0.05)")
-    p.add_argument("--w-u", type=float, default=d.w_u, help=f"weight of int u^2 [deg^2/mA^2] (default {d.w_u:g})")
-    p.add_argument("--w-sat", type=float, default=d.w_sat,
-                   help=f"weight of int (|u_cmd| - umax)_+^2 [deg^2/mA^2] (default {d.w_sat:g})")
-    p.add_argument("--w-env", type=float, default=d.w_env,
-                   help=f"weight of the PPC envelope barrier [deg^2] (default {d.w_env:g})")
-    p.add_argument("--delta", type=float, default=d.delta,
-                   help=f"barrier margin, fraction of the envelope half-width (default {d.delta:g})")
-    p.add_argument("--error-from", type=float, default=d.error_from,
-                   help="start of the error integral in s (default 0: include the transient)")
-    p.add_argument("--perturb", default=None, metavar="NAME,...",
-                   help="plant parameters drawn per plant (default m1,m2,mf,I1,I2,L1,L2,mu)")
-    p.add_argument("--range", default="0.5,1.5", metavar="LO,HI", help="uniform factor range (default 0.5,1.5)")
-    p.add_argument("--w0", default=None, metavar="FILE", help="ANNC W(0) (.npz; default: the shipped data/w0.npz)")
-    p.add_argument("--accel-tau", type=float, default=None, metavar="SECONDS",
-                   help="ANNC velocity-filter time constant (default: the controller's 2 ms; with "
-                        "sampled control it must be >= half the period, see the error message)")
-    p.add_argument("--fixed-dt", type=float, default=None, metavar="SECONDS",
-                   help="fixed-step Tsit5 of this step instead of the adaptive default")
-    p.add_argument("--heldout", type=int, default=256, help="held-out plants (default 256; 0 skips)")
-    p.add_argument("--heldout-seed", type=int, default=0, help="seed of the held-out plants (default 0)")
+    p.add_argument(
+        "--tune",
+        default=None,
+        metavar="NAME,...",
+        help="gains to tune, from C1, C2, C3, rho0, rho_inf, lambda, Gamma, eta, kp, ki, kd "
+        "(default: " + "; ".join(k + ": " + ",".join(v) for k, v in DEFAULT_TUNE.items()) + ")",
+    )
+    p.add_argument(
+        "--gains", default=None, metavar="FILE", help="starting gains JSON (default: the paper's)"
+    )
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="a starting gain, after --gains (repeatable; e.g. --set C3=150)",
+    )
+    p.add_argument(
+        "--sample-period",
+        default=None,
+        metavar="SECONDS",
+        help="zero-order-hold controller period, or 'none' (default: the scenario's)",
+    )
+    p.add_argument(
+        "--umax", default=None, help="current saturation in mA or 'inf' (default: the scenario's)"
+    )
+    p.add_argument(
+        "--t1", type=float, default=None, help="horizon in s (default: the scenario's, 20)"
+    )
+    p.add_argument(
+        "--save-dt", type=float, default=0.01, help="cost integration grid in s (default 0.01)"
+    )
+    p.add_argument(
+        "--lr", type=float, default=0.05, help="Adam learning rate on log-gains (default 0.05)"
+    )
+    p.add_argument(
+        "--w-u",
+        type=float,
+        default=d.w_u,
+        help=f"weight of int u^2 [deg^2/mA^2] (default {d.w_u:g})",
+    )
+    p.add_argument(
+        "--w-sat",
+        type=float,
+        default=d.w_sat,
+        help=f"weight of int (|u_cmd| - umax)_+^2 [deg^2/mA^2] (default {d.w_sat:g})",
+    )
+    p.add_argument(
+        "--w-env",
+        type=float,
+        default=d.w_env,
+        help=f"weight of the PPC envelope barrier [deg^2] (default {d.w_env:g})",
+    )
+    p.add_argument(
+        "--delta",
+        type=float,
+        default=d.delta,
+        help=f"barrier margin, fraction of the envelope half-width (default {d.delta:g})",
+    )
+    p.add_argument(
+        "--error-from",
+        type=float,
+        default=d.error_from,
+        help="start of the error integral in s (default 0: include the transient)",
+    )
+    p.add_argument(
+        "--perturb",
+        default=None,
+        metavar="NAME,...",
+        help="plant parameters drawn per plant (default m1,m2,mf,I1,I2,L1,L2,mu)",
+    )
+    p.add_argument(
+        "--range", default="0.5,1.5", metavar="LO,HI", help="uniform factor range (default 0.5,1.5)"
+    )
+    p.add_argument(
+        "--w0",
+        default=None,
+        metavar="FILE",
+        help="ANNC W(0) (.npz; default: the shipped data/w0.npz)",
+    )
+    p.add_argument(
+        "--accel-tau",
+        type=float,
+        default=None,
+        metavar="SECONDS",
+        help="ANNC velocity-filter time constant (default: the controller's 2 ms; with "
+        "sampled control it must be >= half the period, see the error message)",
+    )
+    p.add_argument(
+        "--fixed-dt",
+        type=float,
+        default=None,
+        metavar="SECONDS",
+        help="fixed-step Tsit5 of this step instead of the adaptive default",
+    )
+    p.add_argument(
+        "--heldout", type=int, default=256, help="held-out plants (default 256; 0 skips)"
+    )
+    p.add_argument(
+        "--heldout-seed", type=int, default=0, help="seed of the held-out plants (default 0)"
+    )
     p.add_argument("--out", required=True, metavar="GAINS.json", help="gains file to write")
-    p.add_argument("--plot", default=None, metavar="FILE.png",
-                   help="loss-against-step figure (default: next to --out, _loss.png)")
+    p.add_argument(
+        "--plot",
+        default=None,
+        metavar="FILE.png",
+        help="loss-against-step figure (default: next to --out, _loss.png)",
+    )
     p.set_defaults(func=run)
 
 
@@ -76,7 +151,9 @@ def _parse_set(text):
     except ValueError:
         v = math.nan
     if not sep or not name or not (v > 0 and math.isfinite(v)):
-        raise EhaarmError(f"--set expects NAME=VALUE with a positive VALUE (e.g. C3=150), got {text!r}")
+        raise EhaarmError(
+            f"--set expects NAME=VALUE with a positive VALUE (e.g. C3=150), got {text!r}"
+        )
     return name, v
 
 
@@ -103,7 +180,9 @@ def setup(args):
 
     scenario = get_scenario(args.scenario)
     if args.controller not in CONTROLLERS:
-        raise EhaarmError(f"unknown controller {args.controller!r}; choose one of {', '.join(CONTROLLERS)}")
+        raise EhaarmError(
+            f"unknown controller {args.controller!r}; choose one of {', '.join(CONTROLLERS)}"
+        )
     if args.batch < 1:
         raise EhaarmError(f"--batch must be a positive number of plants, got {args.batch}")
     if args.steps < 0:
@@ -127,12 +206,16 @@ def setup(args):
     lo, hi = _pair(args.range, "--range")
     if not (0 < lo <= hi and math.isfinite(hi)):
         raise EhaarmError(f"--range needs 0 < LO <= HI, got {args.range!r}")
-    period = scenario.sample_period if args.sample_period is None else parse_period(args.sample_period)
+    period = (
+        scenario.sample_period if args.sample_period is None else parse_period(args.sample_period)
+    )
     if args.accel_tau is not None:
         if args.controller != "annc":
             raise EhaarmError("--accel-tau applies to the ANNC only")
         if not (args.accel_tau > 0 and math.isfinite(args.accel_tau)):
-            raise EhaarmError(f"--accel-tau must be a positive number of seconds, got {args.accel_tau}")
+            raise EhaarmError(
+                f"--accel-tau must be a positive number of seconds, got {args.accel_tau}"
+            )
         ctrl = eqx.tree_at(lambda c: c.model.accel_tau, ctrl, jnp.asarray(args.accel_tau))
     if args.controller == "annc" and period is not None:
         tau = float(ctrl.model.accel_tau)
@@ -141,31 +224,65 @@ def setup(args):
             raise EhaarmError(
                 f"ANNC velocity filter tau = {tau * 1e3:g} ms is unstable at a {period * 1e3:g} ms "
                 f"sample period (forward-Euler factor 1 - T/tau = {1 - period / tau:.2f}); pass "
-                f"--accel-tau {period:g} (a backward difference of the sampled velocity)")
-    solver = (SolverOptions() if args.fixed_dt is None else
-              SolverOptions(fixed=True, dt=float(args.fixed_dt), max_steps=10**7))
-    weights = LossWeights(w_u=args.w_u, w_sat=args.w_sat, w_env=args.w_env, delta=args.delta,
-                          error_from=args.error_from).check()
+                f"--accel-tau {period:g} (a backward difference of the sampled velocity)"
+            )
+    solver = (
+        SolverOptions()
+        if args.fixed_dt is None
+        else SolverOptions(fixed=True, dt=float(args.fixed_dt), max_steps=10**7)
+    )
+    weights = LossWeights(
+        w_u=args.w_u,
+        w_sat=args.w_sat,
+        w_env=args.w_env,
+        delta=args.delta,
+        error_from=args.error_from,
+    ).check()
     umax = None if args.umax is None else parse_umax(args.umax)
     if args.t1 is not None and not (args.t1 > 0 and math.isfinite(args.t1)):
         raise EhaarmError(f"--t1 must be a positive number of seconds, got {args.t1}")
     try:
-        problem = make_problem(scenario, t1=args.t1, umax=umax, sample_period=period,
-                               save_dt=args.save_dt, solver=solver, weights=weights, perturb=perturb)
+        problem = make_problem(
+            scenario,
+            t1=args.t1,
+            umax=umax,
+            sample_period=period,
+            save_dt=args.save_dt,
+            solver=solver,
+            weights=weights,
+            perturb=perturb,
+        )
     except ValueError as err:
         raise EhaarmError(str(err)) from None
     check_initial_state(ctrl.ppc, problem.demand, problem.q0)
     settings = {
-        "scenario": scenario.name, "controller": args.controller, "tuned": names,
-        "batch": args.batch, "steps": args.steps, "seed": args.seed, "learning_rate": args.lr,
-        "t1_s": problem.t1, "save_dt_s": problem.save_dt, "sample_period_s": period,
+        "scenario": scenario.name,
+        "controller": args.controller,
+        "tuned": names,
+        "batch": args.batch,
+        "steps": args.steps,
+        "seed": args.seed,
+        "learning_rate": args.lr,
+        "t1_s": problem.t1,
+        "save_dt_s": problem.save_dt,
+        "sample_period_s": period,
         "umax_mA": float(problem.umax),
-        "loss_weights": {"w_u_deg2_per_mA2": weights.w_u, "w_sat_deg2_per_mA2": weights.w_sat,
-                         "w_env_deg2": weights.w_env, "delta": weights.delta,
-                         "error_from_s": weights.error_from},
-        "perturb": perturb, "factor_range": [lo, hi],
-        "solver": {"method": solver.method, "fixed": solver.fixed, "rtol": solver.rtol,
-                   "atol": solver.atol, "dt": solver.dt},
+        "loss_weights": {
+            "w_u_deg2_per_mA2": weights.w_u,
+            "w_sat_deg2_per_mA2": weights.w_sat,
+            "w_env_deg2": weights.w_env,
+            "delta": weights.delta,
+            "error_from_s": weights.error_from,
+        },
+        "perturb": perturb,
+        "factor_range": [lo, hi],
+        "solver": {
+            "method": solver.method,
+            "fixed": solver.fixed,
+            "rtol": solver.rtol,
+            "atol": solver.atol,
+            "dt": solver.dt,
+        },
         "adjoint": "diffrax.RecursiveCheckpointAdjoint",
         "accel_tau_s": float(ctrl.model.accel_tau) if args.controller == "annc" else None,
         "start_gains_file": args.gains,
@@ -184,12 +301,23 @@ def run(args) -> int:
     ctrl, problem, names, settings, start, frange = setup(args)
     w0 = w0_source(args.controller, args.w0)  # now: the file may change during a long run
     t0 = time.perf_counter()
-    res = tune(ctrl, problem, names, batch=args.batch, steps=args.steps, seed=args.seed,
-               learning_rate=args.lr, factor_range=frange, progress=lambda s: print(s, flush=True))
+    res = tune(
+        ctrl,
+        problem,
+        names,
+        batch=args.batch,
+        steps=args.steps,
+        seed=args.seed,
+        learning_rate=args.lr,
+        factor_range=frange,
+        progress=lambda s: print(s, flush=True),
+    )
     tune_s = time.perf_counter() - t0
     gains = {**{k: v for k, v in start.items()}, **res.gains}
-    print(f"tuned in {tune_s:.0f} s: loss {res.loss_before:.4f} -> {res.loss_after:.4f} deg^2 "
-          f"(step {res.best_step})")
+    print(
+        f"tuned in {tune_s:.0f} s: loss {res.loss_before:.4f} -> {res.loss_after:.4f} deg^2 "
+        f"(step {res.best_step})"
+    )
     doc = {
         "gains": gains,
         "loss_before": res.loss_before,
@@ -201,7 +329,8 @@ def run(args) -> int:
         "meta": {
             "package_version": __version__,
             "command": "ehaarm " + " ".join(shlex.quote(a) for a in sys.argv[1:])
-            if sys.argv and sys.argv[0].endswith("ehaarm") else None,
+            if sys.argv and sys.argv[0].endswith("ehaarm")
+            else None,
             "w0": w0,
             "tune_wall_s": tune_s,
             "loss_units": "deg^2 (time average over the horizon)",
@@ -218,14 +347,21 @@ def run(args) -> int:
         for label, c in rows.items():
             t0 = time.perf_counter()
             table[label] = summarise(evaluate(c, problem, n=args.heldout, seed=args.heldout_seed))
-            print(f"held-out {label}: {args.heldout} plants in {time.perf_counter() - t0:.0f} s", flush=True)
+            print(
+                f"held-out {label}: {args.heldout} plants in {time.perf_counter() - t0:.0f} s",
+                flush=True,
+            )
         doc["heldout"] = {"seed": args.heldout_seed, "table": table}
         print(format_table(table))
     atomic_write_text(args.out, json.dumps(doc, indent=1, default=_json) + "\n")
     print(f"wrote {args.out}")
     plot = args.plot or (args.out[:-5] + "_loss.png")
-    save_figure(plot_history(res.history, title=f"ehaarm tune {args.scenario} / {args.controller}: "
-                             f"{','.join(names)}"), plot)
+    save_figure(
+        plot_history(
+            res.history, title=f"ehaarm tune {args.scenario} / {args.controller}: {','.join(names)}"
+        ),
+        plot,
+    )
     print(f"wrote {plot}")
     return 0
 

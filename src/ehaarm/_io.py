@@ -79,7 +79,9 @@ def load_npz(path, what: str) -> tuple[dict, dict]:
         with np.load(path, allow_pickle=False) as z:
             arrays = {k: z[k] for k in z.files}
     except (OSError, ValueError, zipfile.BadZipFile, EOFError) as err:
-        raise EhaarmError(f"{what} file {str(path)!r} is not a valid .npz archive ({err})") from None
+        raise EhaarmError(
+            f"{what} file {str(path)!r} is not a valid .npz archive ({err})"
+        ) from None
     if "meta" not in arrays:
         raise EhaarmError(f"{what} file {str(path)!r} has no 'meta' entry")
     try:
@@ -118,7 +120,9 @@ def load_trajectory(path) -> tuple[dict, dict]:
     n = arrays["t"].shape[0]
     for k in TRAJECTORY_KEYS[1:] + tuple(k for k in ("F_hat", "F_true") if k in arrays):
         if arrays[k].shape != (n, 2):
-            raise EhaarmError(f"trajectory file {str(path)!r}: {k} has shape {arrays[k].shape}, expected ({n}, 2)")
+            raise EhaarmError(
+                f"trajectory file {str(path)!r}: {k} has shape {arrays[k].shape}, expected ({n}, 2)"
+            )
     return arrays, meta
 
 
@@ -162,15 +166,24 @@ def load_weights(path, nodes: tuple[int, int] | None = None):
             raise EhaarmError(
                 f"weights file {str(path)!r}: network {i} has {k} nodes, expected {nodes[i - 1]}"
             )
-        for name, a, shape in ((f"sigma2_{i}", s2, (k,)), (f"weights_{i}", w, (k,)),
-                               (f"in_lo_{i}", lo, (INPUT_DIM,)), (f"in_hi_{i}", hi, (INPUT_DIM,))):
+        for name, a, shape in (
+            (f"sigma2_{i}", s2, (k,)),
+            (f"weights_{i}", w, (k,)),
+            (f"in_lo_{i}", lo, (INPUT_DIM,)),
+            (f"in_hi_{i}", hi, (INPUT_DIM,)),
+        ):
             if a.shape != shape:
                 raise EhaarmError(
                     f"weights file {str(path)!r}: {name} has shape {a.shape}, expected {shape} "
                     f"(node count of network {i} is {k})"
                 )
-        for name, a in ((f"centres_{i}", c), (f"sigma2_{i}", s2), (f"in_lo_{i}", lo),
-                        (f"in_hi_{i}", hi), (f"weights_{i}", w)):
+        for name, a in (
+            (f"centres_{i}", c),
+            (f"sigma2_{i}", s2),
+            (f"in_lo_{i}", lo),
+            (f"in_hi_{i}", hi),
+            (f"weights_{i}", w),
+        ):
             if not np.all(np.isfinite(a)):
                 raise EhaarmError(f"weights file {str(path)!r}: {name} has non-finite values")
         if np.any(s2 <= 0):

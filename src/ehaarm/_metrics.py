@@ -39,7 +39,9 @@ class Metrics(eqx.Module):
     t_violation: Float[Array, ""]
 
 
-def metrics(rollout: Rollout, sig: Signals, umax=jnp.inf, steady_from: float = STEADY_FROM_S) -> Metrics:
+def metrics(
+    rollout: Rollout, sig: Signals, umax=jnp.inf, steady_from: float = STEADY_FROM_S
+) -> Metrics:
     valid = rollout.valid
     ts = rollout.ts
     v2 = valid[:, None]

@@ -118,9 +118,7 @@ _MAY_BE_ZERO = frozenset({"mf", "g", "mu", "eps", "a1"})
 def check_scale(name: str, factor: float) -> None:
     """Raise :class:`EhaarmError` unless ``factor`` is a valid scale for parameter ``name``."""
     if name not in SCALABLE:
-        raise EhaarmError(
-            f"unknown plant parameter {name!r}; choose one of {', '.join(SCALABLE)}"
-        )
+        raise EhaarmError(f"unknown plant parameter {name!r}; choose one of {', '.join(SCALABLE)}")
     if not math.isfinite(factor):
         raise EhaarmError(f"scale factor for {name} must be finite, got {factor}")
     if factor < 0:
@@ -172,9 +170,7 @@ def force_arm(act: ActuatorParams, q: Float[Array, "2"]) -> Float[Array, "2"]:
     > 0, so the square root never sees zero.
     """
     theta = q + act.eps
-    c = jnp.sqrt(
-        act.kappa**2 + act.varsigma**2 - 2.0 * act.kappa * act.varsigma * jnp.cos(theta)
-    )
+    c = jnp.sqrt(act.kappa**2 + act.varsigma**2 - 2.0 * act.kappa * act.varsigma * jnp.cos(theta))
     return act.kappa * act.varsigma * jnp.sin(theta) / c
 
 
@@ -244,17 +240,18 @@ def model_torque(
 def solve2(a: Float[Array, "2 2"], b: Float[Array, "2"]) -> Float[Array, "2"]:
     """Closed-form 2x2 solve (Cramer); H is symmetric positive definite, so det > 0."""
     det = a[0, 0] * a[1, 1] - a[0, 1] * a[1, 0]
-    return jnp.stack(
-        [a[1, 1] * b[0] - a[0, 1] * b[1], a[0, 0] * b[1] - a[1, 0] * b[0]]
-    ) / det
+    return jnp.stack([a[1, 1] * b[0] - a[0, 1] * b[1], a[0, 0] * b[1] - a[1, 0] * b[0]]) / det
 
 
-def acceleration(
-    arm: ArmParams, act: ActuatorParams, q, qdot, p_L
-) -> Float[Array, "2"]:
+def acceleration(arm: ArmParams, act: ActuatorParams, q, qdot, p_L) -> Float[Array, "2"]:
     """qddot from (5) / the second row of (8): H^{-1}(p_L l A_p - f_v l - C qdot - G)."""
     l = force_arm(act, q)
-    rhs = p_L * l * act.A_p - friction(arm, qdot) * l - coriolis(arm, q, qdot) @ qdot - gravity(arm, q)
+    rhs = (
+        p_L * l * act.A_p
+        - friction(arm, qdot) * l
+        - coriolis(arm, q, qdot) @ qdot
+        - gravity(arm, q)
+    )
     return solve2(inertia(arm, q), rhs)
 
 

@@ -38,8 +38,13 @@ def plot_tracking(runs: dict, *, title: str = "", umax: float | None = None):
         ax.set_title(f"{'shoulder' if j == 0 else 'elbow'} joint {j + 1}")
         ax.legend(loc="upper right", fontsize=8)
         ax = axes[1, j]
-        ax.fill_between(t0, first["bound_lo"][:, j] * _DEG, first["bound_hi"][:, j] * _DEG,
-                        color="0.9", label="PPC envelope")
+        ax.fill_between(
+            t0,
+            first["bound_lo"][:, j] * _DEG,
+            first["bound_hi"][:, j] * _DEG,
+            color="0.9",
+            label="PPC envelope",
+        )
         ax.plot(t0, first["bound_lo"][:, j] * _DEG, "0.5", lw=0.8)
         ax.plot(t0, first["bound_hi"][:, j] * _DEG, "0.5", lw=0.8)
         for label, tr in runs.items():
@@ -51,8 +56,14 @@ def plot_tracking(runs: dict, *, title: str = "", umax: float | None = None):
         for label, tr in runs.items():
             (line,) = ax.plot(tr["t"], tr["u"][:, j], lw=1.0, label=f"{label} applied")
             if np.any(np.abs(tr["u_cmd"][:, j] - tr["u"][:, j]) > 1e-9):
-                ax.plot(tr["t"], tr["u_cmd"][:, j], lw=0.6, ls=":", color=line.get_color(),
-                        label=f"{label} commanded")
+                ax.plot(
+                    tr["t"],
+                    tr["u_cmd"][:, j],
+                    lw=0.6,
+                    ls=":",
+                    color=line.get_color(),
+                    label=f"{label} commanded",
+                )
         if umax is not None and math.isfinite(umax):
             for s in (-1, 1):
                 ax.axhline(s * umax, color="r", lw=0.8, ls="--")

@@ -88,9 +88,13 @@ class DataConfig:
 
     def check(self) -> None:
         if self.rollouts < 2:
-            raise EhaarmError(f"need at least 2 rollouts (one to train, one to hold out), got {self.rollouts}")
+            raise EhaarmError(
+                f"need at least 2 rollouts (one to train, one to hold out), got {self.rollouts}"
+            )
         if not (self.t1 > 0 and math.isfinite(self.t1)):
-            raise EhaarmError(f"rollout horizon must be a positive number of seconds, got {self.t1}")
+            raise EhaarmError(
+                f"rollout horizon must be a positive number of seconds, got {self.t1}"
+            )
         if not (self.save_dt > 0 and self.save_dt <= self.t1):
             raise EhaarmError(f"sample spacing must be in (0, t1], got {self.save_dt}")
         if self.holdout_every < 2:
@@ -136,7 +140,10 @@ def demand_set(cfg: DataConfig) -> dict:
             hold.append(False)
             continue
         k = jax.random.split(jax.random.fold_in(key, i), 5)
-        a = np.asarray(jax.random.uniform(k[0], (2,), minval=AMP_FACTOR[0], maxval=AMP_FACTOR[1])) * BASE_AMP_DEG
+        a = (
+            np.asarray(jax.random.uniform(k[0], (2,), minval=AMP_FACTOR[0], maxval=AMP_FACTOR[1]))
+            * BASE_AMP_DEG
+        )
         f = np.asarray(jax.random.uniform(k[1], (2,), minval=FREQ_PI[0], maxval=FREQ_PI[1]))
         o_lo, o_hi = lo + a + EDGE_DEG, hi - a - EDGE_DEG
         o = o_lo + (o_hi - o_lo) * np.asarray(jax.random.uniform(k[2], (2,)))
@@ -181,20 +188,38 @@ _collect_batch = eqx.filter_jit(
 )
 
 
-def collect(cfg: DataConfig, plant: Plant | None = None, solver: SolverOptions | None = None) -> Dataset:
+def collect(
+    cfg: DataConfig, plant: Plant | None = None, solver: SolverOptions | None = None
+) -> Dataset:
     """Run the TBC rollouts of ``cfg`` (vmapped) and record (X, F) on the save grid."""
     cfg.check()
     plant = Plant() if plant is None else plant
     solver = SolverOptions() if solver is None else solver
     ds = demand_set(cfg)
     demand = SineDemand(ds["amplitude"], ds["omega"], ds["offset"])
-    X, F, valid, status = _collect_batch(plant, tbc(), demand, jnp.asarray(ds["q0"]),
-                                         jnp.asarray(ds["qdot0"]), float(cfg.t1),
-                                         float(cfg.save_dt), solver)
+    X, F, valid, status = _collect_batch(
+        plant,
+        tbc(),
+        demand,
+        jnp.asarray(ds["q0"]),
+        jnp.asarray(ds["qdot0"]),
+        float(cfg.t1),
+        float(cfg.save_dt),
+        solver,
+    )
     valid = valid & jnp.all(jnp.isfinite(X), axis=-1) & jnp.all(jnp.isfinite(F), axis=-1)
-    return Dataset(X=X, F=F, valid=valid, status=status, amplitude=ds["amplitude"],
-                   omega=ds["omega"], offset=ds["offset"], q0=ds["q0"], qdot0=ds["qdot0"],
-                   holdout=ds["holdout"])
+    return Dataset(
+        X=X,
+        F=F,
+        valid=valid,
+        status=status,
+        amplitude=ds["amplitude"],
+        omega=ds["omega"],
+        offset=ds["offset"],
+        q0=ds["q0"],
+        qdot0=ds["qdot0"],
+        holdout=ds["holdout"],
+    )
 
 
 def split(data: Dataset) -> tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]:
@@ -220,7 +245,9 @@ def make_nets(nodes: tuple[int, int], in_lo, in_hi, seed: int = 0) -> tuple[RBFN
     """The two untrained networks: Halton centres (seeds 2s+1, 2s+2), sigma^2 = 1, the given
     input normalisation."""
     return tuple(
-        RBFNet(centres=halton_centres(k, 2 * seed + 1 + j), sigma2=np.ones(k), in_lo=in_lo, in_hi=in_hi)
+        RBFNet(
+            centres=halton_centres(k, 2 * seed + 1 + j), sigma2=np.ones(k), in_lo=in_lo, in_hi=in_hi
+        )
         for j, k in enumerate(nodes)
     )
 
@@ -310,9 +337,12 @@ def default_optimiser(steps: int, lr: float = 0.2) -> optax.GradientTransformati
 
 def train(
     net: RBFNet,
-    X, y, *,
+    X,
+    y,
+    *,
     steps: int,
-    X_val=None, y_val=None,
+    X_val=None,
+    y_val=None,
     train_centres: bool = False,
     optimiser: optax.GradientTransformation | None = None,
     eval_every: int = 10,
@@ -362,12 +392,22 @@ def train(
     t_end = time.perf_counter()
     step_s = (t_end - t_first) / max(steps - 1, 1)
     if train_centres:
-        trained = RBFNet(centres=fit.centres, sigma2=jnp.exp(fit.log_sigma2), in_lo=net.in_lo, in_hi=net.in_hi)
+        trained = RBFNet(
+            centres=fit.centres, sigma2=jnp.exp(fit.log_sigma2), in_lo=net.in_lo, in_hi=net.in_hi
+        )
     else:
         trained = net
-    return TrainResult(net=trained, weights=np.asarray(fit.w), history=hist,
-                       val_steps=np.asarray(vsteps), val_history=np.asarray(vhist),
-                       train_loss=train_loss, val_loss=val_loss, wall_s=t_end - t_start, step_s=step_s)
+    return TrainResult(
+        net=trained,
+        weights=np.asarray(fit.w),
+        history=hist,
+        val_steps=np.asarray(vsteps),
+        val_history=np.asarray(vhist),
+        train_loss=train_loss,
+        val_loss=val_loss,
+        wall_s=t_end - t_start,
+        step_s=step_s,
+    )
 
 
 # ----------------------------------------------------------------------------- end to end
@@ -414,15 +454,33 @@ def pretrain(
     results, lsq, weights, nets = [], [], [], []
     for j in range(2):
         cb = None if progress is None else (lambda k, a, b, j=j: progress(j, k, a, b))
-        res = train(nets0[j], Xt, Ft[:, j] / scale[j], X_val=Xv, y_val=Fv[:, j] / scale[j],
-                    steps=steps, train_centres=train_centres,
-                    optimiser=default_optimiser(steps, lr), eval_every=eval_every, callback=cb)
+        res = train(
+            nets0[j],
+            Xt,
+            Ft[:, j] / scale[j],
+            X_val=Xv,
+            y_val=Fv[:, j] / scale[j],
+            steps=steps,
+            train_centres=train_centres,
+            optimiser=default_optimiser(steps, lr),
+            eval_every=eval_every,
+            callback=cb,
+        )
         w_ls, loss_ls = lstsq_weights(nets0[j], Xt, Ft[:, j] / scale[j])
         A_val = design_matrix(nets0[j], Xv) if len(Xv) else None
-        val_ls = float(np.mean((A_val @ w_ls - Fv[:, j] / scale[j]) ** 2)) if A_val is not None else math.nan
-        lsq.append({"train_mse_norm": loss_ls, "val_mse_norm": val_ls,
-                    "gap_rel": (res.train_loss - loss_ls) / loss_ls,
-                    "max_abs_weight_Nm": float(np.abs(w_ls).max() * scale[j])})
+        val_ls = (
+            float(np.mean((A_val @ w_ls - Fv[:, j] / scale[j]) ** 2))
+            if A_val is not None
+            else math.nan
+        )
+        lsq.append(
+            {
+                "train_mse_norm": loss_ls,
+                "val_mse_norm": val_ls,
+                "gap_rel": (res.train_loss - loss_ls) / loss_ls,
+                "max_abs_weight_Nm": float(np.abs(w_ls).max() * scale[j]),
+            }
+        )
         results.append(res)
         nets.append(res.net)
         weights.append(res.weights * scale[j])
@@ -443,30 +501,44 @@ def pretrain(
             "controller": "tbc (nominal model, paper gains)",
             "plant": "nominal",
             "rollouts": int(data.rollouts),
-            "scenario_rollouts": list(SCENARIO_DEMANDS[: min(len(SCENARIO_DEMANDS), data.rollouts - 1)]),
-            "random_demands": {"amplitude_deg": f"U({AMP_FACTOR[0]}, {AMP_FACTOR[1]}) x {list(BASE_AMP_DEG)}",
-                               "omega_over_pi": list(FREQ_PI),
-                               "offset": f"uniform, demand kept {EDGE_DEG} deg inside the joint ranges",
-                               "start": "even index: rest at the lower joint limits; odd: uniform q0 in "
-                                        f"the joint ranges, qdot0 in +-{QDOT0_MAX} rad/s"},
-            "demands": {"amplitude_deg": (np.asarray(ds.amplitude) / _DEG).round(4).tolist(),
-                        "omega_over_pi": (np.asarray(ds.omega) / math.pi).round(4).tolist(),
-                        "offset_deg": (np.asarray(ds.offset) / _DEG).round(4).tolist(),
-                        "q0_deg": (np.asarray(ds.q0) / _DEG).round(4).tolist(),
-                        "qdot0": np.asarray(ds.qdot0).round(4).tolist()},
+            "scenario_rollouts": list(
+                SCENARIO_DEMANDS[: min(len(SCENARIO_DEMANDS), data.rollouts - 1)]
+            ),
+            "random_demands": {
+                "amplitude_deg": f"U({AMP_FACTOR[0]}, {AMP_FACTOR[1]}) x {list(BASE_AMP_DEG)}",
+                "omega_over_pi": list(FREQ_PI),
+                "offset": f"uniform, demand kept {EDGE_DEG} deg inside the joint ranges",
+                "start": "even index: rest at the lower joint limits; odd: uniform q0 in "
+                f"the joint ranges, qdot0 in +-{QDOT0_MAX} rad/s",
+            },
+            "demands": {
+                "amplitude_deg": (np.asarray(ds.amplitude) / _DEG).round(4).tolist(),
+                "omega_over_pi": (np.asarray(ds.omega) / math.pi).round(4).tolist(),
+                "offset_deg": (np.asarray(ds.offset) / _DEG).round(4).tolist(),
+                "q0_deg": (np.asarray(ds.q0) / _DEG).round(4).tolist(),
+                "qdot0": np.asarray(ds.qdot0).round(4).tolist(),
+            },
             "horizon_s": data.t1,
             "save_dt_s": data.save_dt,
             "transients": "kept (start-up included)",
-            "holdout": {"rule": f"every {data.holdout_every}-th random rollout (whole rollouts)",
-                        "rollouts": np.flatnonzero(np.asarray(ds.holdout)).tolist(), "count": n_hold},
+            "holdout": {
+                "rule": f"every {data.holdout_every}-th random rollout (whole rollouts)",
+                "rollouts": np.flatnonzero(np.asarray(ds.holdout)).tolist(),
+                "count": n_hold,
+            },
             "samples": {"train": int(len(Xt)), "val": int(len(Xv))},
             "failed_rollouts": int(np.sum(status != OK)),
             "seed": seed,
         },
-        "training": {"optimiser": f"adam, cosine decay from lr {lr} to 1 %", "steps": steps,
-                     "full_batch": True, "train_centres": train_centres,
-                     "collect_s": collect_s,
-                     "wall_s": [r.wall_s for r in results], "step_s": [r.step_s for r in results]},
+        "training": {
+            "optimiser": f"adam, cosine decay from lr {lr} to 1 %",
+            "steps": steps,
+            "full_batch": True,
+            "train_centres": train_centres,
+            "collect_s": collect_s,
+            "wall_s": [r.wall_s for r in results],
+            "step_s": [r.step_s for r in results],
+        },
         "mse": {
             "goal_norm": list(MSE_GOALS),
             "train_norm": [r.train_loss for r in results],
@@ -477,8 +549,14 @@ def pretrain(
         },
         "lstsq_weights_only": lsq,
     }
-    return PretrainResult(nets=tuple(nets), weights=tuple(weights), results=tuple(results),
-                          lstsq=tuple(lsq), target_scale=scale, meta=meta)
+    return PretrainResult(
+        nets=tuple(nets),
+        weights=tuple(weights),
+        results=tuple(results),
+        lstsq=tuple(lsq),
+        target_scale=scale,
+        meta=meta,
+    )
 
 
 def plot_training(res: PretrainResult, *, title: str = ""):
@@ -496,7 +574,13 @@ def plot_training(res: PretrainResult, *, title: str = ""):
         if np.isfinite(r.val_history).any():
             ax.semilogy(r.val_steps + 1, r.val_history, "C1", lw=1.0, label="held-out")
         ax.axhline(MSE_GOALS[j], color="k", ls="--", lw=1.0, label=f"goal {MSE_GOALS[j]:g}")
-        ax.axhline(res.lstsq[j]["train_mse_norm"], color="C2", ls=":", lw=1.0, label="least-squares optimum (train)")
+        ax.axhline(
+            res.lstsq[j]["train_mse_norm"],
+            color="C2",
+            ls=":",
+            lw=1.0,
+            label="least-squares optimum (train)",
+        )
         ax.set_xlabel("epoch (full-batch Adam step)")
         ax.set_ylabel(f"MSE of F{j + 1} / {res.target_scale[j]:.1f} N m")
         ax.set_title(f"joint {j + 1}: {r.net.nodes} nodes")

@@ -29,8 +29,9 @@ CONTROLLERS = ("pid", "tbc", "annc")
 _DEG = math.pi / 180.0
 
 
-def make_controller(name: str, *, w0: str | Path | None = None, gains: dict | None = None,
-                    leak_to: str = "zero"):
+def make_controller(
+    name: str, *, w0: str | Path | None = None, gains: dict | None = None, leak_to: str = "zero"
+):
     """PID, TBC (nominal model) or ANNC (W(0) from ``w0``, else the shipped ``data/w0.npz``;
     ``leak_to`` selects the ANNC's leakage, see :class:`~ehaarm.NeuralModel`)."""
     if name == "pid":
@@ -74,8 +75,17 @@ class RunResult:
 
 @eqx.filter_jit
 def _run_jit(plant, ctrl, demand, q0, umax, t1, sample_period, save_dt, solver, steady_from):
-    r = simulate(plant, ctrl, demand, q0, t1=t1, umax=umax, sample_period=sample_period,
-                 save_dt=save_dt, solver=solver)
+    r = simulate(
+        plant,
+        ctrl,
+        demand,
+        q0,
+        t1=t1,
+        umax=umax,
+        sample_period=sample_period,
+        save_dt=save_dt,
+        solver=solver,
+    )
     s = signals(r, plant, ctrl, demand, umax)
     return r, s, metrics(r, s, umax, steady_from)
 
@@ -117,8 +127,11 @@ def run(
 ) -> RunResult:
     """Run one scenario with one controller. ``None`` options take the scenario's values;
     ``sample_period=None`` forces continuous control."""
-    ctrl = controller if controller is not None else make_controller(
-        controller_name, w0=w0, gains=gains, leak_to=leak_to)
+    ctrl = (
+        controller
+        if controller is not None
+        else make_controller(controller_name, w0=w0, gains=gains, leak_to=leak_to)
+    )
     plant = scenario.plant(scales)
     demand = scenario.demand()
     umax = scenario.umax if umax is None else umax
@@ -140,8 +153,18 @@ def run(
     q0 = scenario.q0() if q0_deg is None else jnp.asarray(np.multiply(q0_deg, _DEG))
     check_initial_state(ctrl.ppc, demand, q0)
     solver = SolverOptions() if solver is None else solver
-    args = (plant, ctrl, demand, q0, jnp.asarray(umax, dtype=float), float(t1), period,
-            float(save_dt), solver, float(steady_from))
+    args = (
+        plant,
+        ctrl,
+        demand,
+        q0,
+        jnp.asarray(umax, dtype=float),
+        float(t1),
+        period,
+        float(save_dt),
+        solver,
+        float(steady_from),
+    )
     compiled, compile_s = _compiled(args)
     t0 = time.perf_counter()
     r, s, m = compiled(*args)
@@ -159,11 +182,19 @@ def run(
         "umax_mA": umax,
         "t1_s": t1,
         "q0_deg": (np.asarray(q0) / _DEG).tolist(),
-        "control": "continuous" if period is None else f"sampled, period {period} s (zero-order hold)",
+        "control": "continuous"
+        if period is None
+        else f"sampled, period {period} s (zero-order hold)",
         "sample_period_s": period,
         "save_dt_s": save_dt,
-        "solver": {"method": solver.method, "fixed": solver.fixed, "rtol": solver.rtol,
-                   "atol": solver.atol, "dt": solver.dt, "max_steps": solver.max_steps},
+        "solver": {
+            "method": solver.method,
+            "fixed": solver.fixed,
+            "rtol": solver.rtol,
+            "atol": solver.atol,
+            "dt": solver.dt,
+            "max_steps": solver.max_steps,
+        },
         "seed": seed,
         "steady_from_s": steady_from,
         "status": STATUS_NAMES[int(r.status)],
@@ -176,8 +207,10 @@ def run(
 def controller_params(ctrl) -> dict:
     out = {"type": type(ctrl).__name__, "gains": get_gains(ctrl)}
     if isinstance(ctrl, Backstepping):
-        out["ppc"] = {"k_lo_deg": (np.asarray(ctrl.ppc.k_lo) / _DEG).tolist(),
-                      "k_hi_deg": (np.asarray(ctrl.ppc.k_hi) / _DEG).tolist()}
+        out["ppc"] = {
+            "k_lo_deg": (np.asarray(ctrl.ppc.k_lo) / _DEG).tolist(),
+            "k_hi_deg": (np.asarray(ctrl.ppc.k_hi) / _DEG).tolist(),
+        }
         out["model_term"] = type(ctrl.model).__name__
         if hasattr(ctrl.model, "accel_tau"):
             out["accel_tau_s"] = float(ctrl.model.accel_tau)
@@ -234,13 +267,22 @@ def format_summary(res: RunResult) -> str:
     e, u, uc = d["steady_max_abs_e_deg"], d["peak_u_mA"], d["peak_u_cmd_mA"]
     lines = [
         f"{res.meta['scenario']} / {res.meta['controller']}: status {d['status']}"
-        + ("" if d["status"] == "ok" else f" at t = {d['t_stop_s']:.3f} s (data after that point discarded)"),
+        + (
+            ""
+            if d["status"] == "ok"
+            else f" at t = {d['t_stop_s']:.3f} s (data after that point discarded)"
+        ),
         f"  steady max |e| (t >= 10 s): joint 1 {e[0]:.3f} deg, joint 2 {e[1]:.3f} deg",
         f"  peak |u| applied: {u[0]:.1f}, {u[1]:.1f} mA; commanded: {uc[0]:.1f}, {uc[1]:.1f} mA; "
         f"saturated {100 * d['saturated_fraction']:.1f} % of the time",
-        "  PPC envelope held: " + ("yes" if d["envelope_held"] else
-                                   f"NO (first outside at t = {d['first_violation_s']:.2f} s)"
-                                   if math.isfinite(d["first_violation_s"]) else "NO (run stopped)"),
+        "  PPC envelope held: "
+        + (
+            "yes"
+            if d["envelope_held"]
+            else f"NO (first outside at t = {d['first_violation_s']:.2f} s)"
+            if math.isfinite(d["first_violation_s"])
+            else "NO (run stopped)"
+        ),
         f"  solver steps {d['solver_steps']}, wall {d['wall_s']:.2f} s (+ compile {d['compile_s']:.1f} s)",
     ]
     return "\n".join(lines)

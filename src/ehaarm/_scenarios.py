@@ -24,7 +24,16 @@ STEADY_FROM_S = 10.0
 # The sampled bench's controller period [s].
 BENCH_PERIOD_S = 5e-3
 
-_UNCERTAIN = {"m1": 1.5, "m2": 1.5, "mf": 1.5, "L1": 1.3, "L2": 0.7, "I1": 0.7, "I2": 1.3, "mu": 1.5}
+_UNCERTAIN = {
+    "m1": 1.5,
+    "m2": 1.5,
+    "mf": 1.5,
+    "L1": 1.3,
+    "L2": 0.7,
+    "I1": 0.7,
+    "I2": 1.3,
+    "mu": 1.5,
+}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -63,8 +72,10 @@ class Scenario:
 
     def demand_text(self) -> str:
         a, f, o = self.amplitude_deg, self.freq_pi, self.offset_deg
-        return (f"q1d = {a[0]:g} sin({f[0]:g} pi t) + {o[0]:g} deg, "
-                f"q2d = {a[1]:g} sin({f[1]:g} pi t) + {o[1]:g} deg")
+        return (
+            f"q1d = {a[0]:g} sin({f[0]:g} pi t) + {o[0]:g} deg, "
+            f"q2d = {a[1]:g} sin({f[1]:g} pi t) + {o[1]:g} deg"
+        )
 
 
 _A, _O = (33.0, 34.0), (72.8, 91.9)

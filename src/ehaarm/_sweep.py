@@ -103,7 +103,16 @@ from ._ppc import envelope_margin
 DEFAULT_VARY = ("m1", "m2", "mf", "I1", "I2", "L1", "L2", "mu")
 DEFAULT_RANGE = (0.5, 1.5)
 # The paper's IV-C case (section IV-C, SPEC section 3): sample 0 of a default sweep.
-PAPER_CASE = {"m1": 1.5, "m2": 1.5, "mf": 1.5, "L1": 1.3, "L2": 0.7, "I1": 0.7, "I2": 1.3, "mu": 1.5}
+PAPER_CASE = {
+    "m1": 1.5,
+    "m2": 1.5,
+    "mf": 1.5,
+    "L1": 1.3,
+    "L2": 0.7,
+    "I1": 0.7,
+    "I2": 1.3,
+    "mu": 1.5,
+}
 DISTRIBUTIONS = ("uniform", "lognormal")
 # lo and hi are the 2.5 % and 97.5 % quantiles of the lognormal: z = 1.96.
 _Z975 = 1.959963984540054
@@ -133,7 +142,8 @@ class VarySpec:
             if n not in _ARM_FIELDS:
                 raise EhaarmError(
                     f"cannot vary {n!r}: the sweep varies the arm's uncertain parameters "
-                    f"({', '.join(_ARM_FIELDS)})")
+                    f"({', '.join(_ARM_FIELDS)})"
+                )
             check_scale(n, lo)
             check_scale(n, hi)
             if not lo <= hi:
@@ -142,8 +152,13 @@ class VarySpec:
                 raise EhaarmError(f"lognormal range of {n} needs LO > 0, got {lo}")
 
     def to_dict(self) -> dict:
-        return {"names": list(self.names), "lo": list(self.lo), "hi": list(self.hi),
-                "dist": self.dist, "paper_sample0": self.paper_sample0}
+        return {
+            "names": list(self.names),
+            "lo": list(self.lo),
+            "hi": list(self.hi),
+            "dist": self.dist,
+            "paper_sample0": self.paper_sample0,
+        }
 
 
 def parse_vary(items) -> tuple[tuple[str, ...], tuple[float, ...], tuple[float, ...]]:
@@ -157,7 +172,9 @@ def parse_vary(items) -> tuple[tuple[str, ...], tuple[float, ...], tuple[float, 
                 raise ValueError
             lo_v, hi_v = float(a), float(b)
         except ValueError:
-            raise EhaarmError(f"--vary expects NAME=LO:HI (e.g. m1=0.5:1.5), got {text!r}") from None
+            raise EhaarmError(
+                f"--vary expects NAME=LO:HI (e.g. m1=0.5:1.5), got {text!r}"
+            ) from None
         if not (math.isfinite(lo_v) and math.isfinite(hi_v)):
             raise EhaarmError(f"--vary {name}: LO and HI must be finite, got {text!r}")
         names.append(name)
@@ -179,8 +196,9 @@ def sample_factors(spec: VarySpec, seed: int, indices) -> np.ndarray:
     if idx.size == 0:
         return np.zeros((0, len(spec.names)))
     key = jax.random.PRNGKey(int(seed))
-    bits = jax.vmap(lambda i: jax.random.bits(jax.random.fold_in(key, i), (len(spec.names),),
-                                              jnp.uint32))(jnp.asarray(idx, dtype=jnp.uint32))
+    bits = jax.vmap(
+        lambda i: jax.random.bits(jax.random.fold_in(key, i), (len(spec.names),), jnp.uint32)
+    )(jnp.asarray(idx, dtype=jnp.uint32))
     u = (np.asarray(bits, dtype=np.float64) + 0.5) / 2.0**32
     lo, hi = np.asarray(spec.lo, float)[None, :], np.asarray(spec.hi, float)[None, :]
     if spec.dist == "uniform":
@@ -237,15 +255,18 @@ def _axpy(a, x, y):
     return jax.tree_util.tree_map(lambda xi, yi: yi + a * xi, x, y)
 
 
-def fast_rollout(plant, controller, demand, q0, umax, t1: float, solver: FastSolver,
-                 stop: bool | None = None):
+def fast_rollout(
+    plant, controller, demand, q0, umax, t1: float, solver: FastSolver, stop: bool | None = None
+):
     """One closed-loop rollout by fixed-step RK4 on the core's ``closed_loop_rhs``, returning
     (Metrics, status, t_stop); jit/vmap-able. Same state layout, saturation, signals and
     metrics as :func:`ehaarm._closed_loop.simulate` + ``signals`` + ``metrics``."""
     dt = solver.dt
     n_save = int(round(t1 / solver.save_dt))
     if n_save < 1 or abs(n_save * solver.save_dt - t1) > 1e-9 * max(1.0, t1):
-        raise EhaarmError(f"t1 = {t1} s must be a positive multiple of the save step {solver.save_dt} s")
+        raise EhaarmError(
+            f"t1 = {t1} s must be a positive multiple of the save step {solver.save_dt} s"
+        )
     n_sub = int(round(solver.save_dt / dt))
     stop = controller.uses_ppc if stop is None else stop
     args = (plant, controller, demand, umax)
@@ -262,9 +283,15 @@ def fast_rollout(plant, controller, demand, q0, umax, t1: float, solver: FastSol
         return jax.tree_util.tree_map(lambda a: (a[0], a[1]) if a.shape == (2,) else a, tree)
 
     def merge(tree):
-        return jax.tree_util.tree_map(lambda a: jnp.stack(a) if isinstance(a, tuple) else a, tree,
-                                      is_leaf=lambda a: isinstance(a, tuple) and len(a) == 2
-                                      and all(getattr(x, "shape", None) == () for x in a))
+        return jax.tree_util.tree_map(
+            lambda a: jnp.stack(a) if isinstance(a, tuple) else a,
+            tree,
+            is_leaf=lambda a: (
+                isinstance(a, tuple)
+                and len(a) == 2
+                and all(getattr(x, "shape", None) == () for x in a)
+            ),
+        )
 
     def f(t, y):
         return split(closed_loop_rhs(t, merge(y), args))
@@ -278,8 +305,9 @@ def fast_rollout(plant, controller, demand, q0, umax, t1: float, solver: FastSol
         k3 = f(t + h / 2, y3)
         y4 = _axpy(h, k3, y)
         k4 = f(t + h, y4)
-        y_new = jax.tree_util.tree_map(lambda y_, a, b, c, d: y_ + (h / 6) * (a + 2 * b + 2 * c + d),
-                                       y, k1, k2, k3, k4)
+        y_new = jax.tree_util.tree_map(
+            lambda y_, a, b, c, d: y_ + (h / 6) * (a + 2 * b + 2 * c + d), y, k1, k2, k3, k4
+        )
         return y_new, ((t + h / 2, y2), (t + h / 2, y3), (t + h, y4), (t + h, y_new))
 
     def outside(t, y):
@@ -306,41 +334,70 @@ def fast_rollout(plant, controller, demand, q0, umax, t1: float, solver: FastSol
         return (y, new.astype(jnp.int32), t_stop, t0), None
 
     def save(y, t):
-        one = Rollout(ts=t[None], q=y[0][None], qdot=y[1][None], p_L=(y[2] * p_scale)[None],
-                      ctrl=jax.tree_util.tree_map(lambda a: a[None], y[3]),
-                      valid=jnp.ones((1,), bool), status=jnp.int32(0), t_stop=t, num_steps=jnp.int32(0))
+        one = Rollout(
+            ts=t[None],
+            q=y[0][None],
+            qdot=y[1][None],
+            p_L=(y[2] * p_scale)[None],
+            ctrl=jax.tree_util.tree_map(lambda a: a[None], y[3]),
+            valid=jnp.ones((1,), bool),
+            status=jnp.int32(0),
+            t_stop=t,
+            num_steps=jnp.int32(0),
+        )
         s = signals(one, plant, controller, demand, umax)
         return (y[0], y[1], y[2] * p_scale), jax.tree_util.tree_map(lambda a: a[0], s)
 
     def interval(carry, j):
         y, status, t_stop = carry
         t0 = j * jnp.asarray(solver.save_dt, dtype)
-        (y, status, t_stop, _), _ = jax.lax.scan(step, (split(y), status, t_stop, t0),
-                                                 jnp.arange(n_sub, dtype=dtype))
+        (y, status, t_stop, _), _ = jax.lax.scan(
+            step, (split(y), status, t_stop, t0), jnp.arange(n_sub, dtype=dtype)
+        )
         y = merge(y)
         t_end = (j + 1) * jnp.asarray(solver.save_dt, dtype)
         return (y, status, t_stop), save(y, t_end)
 
     ts = jnp.arange(n_save + 1, dtype=dtype) * jnp.asarray(solver.save_dt, dtype)
     carry0 = (y0, jnp.int32(OK), jnp.asarray(t1, dtype))
-    (yT, status, t_stop), (xs, sig) = jax.lax.scan(interval, carry0, jnp.arange(n_save, dtype=dtype))
+    (yT, status, t_stop), (xs, sig) = jax.lax.scan(
+        interval, carry0, jnp.arange(n_save, dtype=dtype)
+    )
     x0, s0 = save(y0, jnp.asarray(0.0, dtype))
     xs = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a[None], b]), x0, xs)
     sig = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a[None], b]), s0, sig)
     valid = ts <= t_stop
-    roll = Rollout(ts=ts, q=xs[0], qdot=xs[1], p_L=xs[2], ctrl=jnp.zeros((n_save + 1, 0), dtype),
-                   valid=valid, status=status, t_stop=t_stop,
-                   num_steps=jnp.int32(n_save * n_sub))
+    roll = Rollout(
+        ts=ts,
+        q=xs[0],
+        qdot=xs[1],
+        p_L=xs[2],
+        ctrl=jnp.zeros((n_save + 1, 0), dtype),
+        valid=valid,
+        status=status,
+        t_stop=t_stop,
+        num_steps=jnp.int32(n_save * n_sub),
+    )
     return metrics(roll, sig, umax), status, t_stop
 
 
-METRIC_FIELDS = ("steady_max_e", "rms_e", "peak_u", "peak_u_cmd", "sat_frac", "u2_int",
-                 "min_margin", "envelope_held", "t_violation")
+METRIC_FIELDS = (
+    "steady_max_e",
+    "rms_e",
+    "peak_u",
+    "peak_u_cmd",
+    "sat_frac",
+    "u2_int",
+    "min_margin",
+    "envelope_held",
+    "t_violation",
+)
 
 
 def _cast(tree, dtype):
     return jax.tree_util.tree_map(
-        lambda a: jnp.asarray(np.asarray(a), dtype) if eqx.is_inexact_array(a) else a, tree)
+        lambda a: jnp.asarray(np.asarray(a), dtype) if eqx.is_inexact_array(a) else a, tree
+    )
 
 
 # ----------------------------------------------------------------------------- settings
@@ -369,7 +426,8 @@ class SweepConfig:
         if sc.sample_period is not None:
             raise EhaarmError(
                 f"scenario {self.scenario!r} uses a sampled controller; the sweep simulates "
-                "continuous-time control (choose sim-pid, sim-tbc or sim-uncertain)")
+                "continuous-time control (choose sim-pid, sim-tbc or sim-uncertain)"
+            )
         if not self.controllers:
             raise EhaarmError("name at least one controller")
         for c in self.controllers:
@@ -393,7 +451,9 @@ class SweepConfig:
             raise EhaarmError(f"W(0) file {self.w0!r} does not exist")
         n = round(self.horizon / self.solver.save_dt)
         if n < 1 or abs(n * self.solver.save_dt - self.horizon) > 1e-9 * max(1.0, self.horizon):
-            raise EhaarmError(f"t1 = {self.horizon} s must be a multiple of the save step {self.solver.save_dt} s")
+            raise EhaarmError(
+                f"t1 = {self.horizon} s must be a multiple of the save step {self.solver.save_dt} s"
+            )
 
     @property
     def scenario_obj(self):
@@ -417,11 +477,20 @@ class SweepConfig:
         return np.arange(k * self.chunk, min((k + 1) * self.chunk, self.samples))
 
     def to_dict(self) -> dict:
-        return {"scenario": self.scenario, "controllers": list(self.controllers),
-                "samples": self.samples, "seed": self.seed, "vary": self.vary.to_dict(),
-                "umax_mA": self.saturation, "chunk": self.chunk, "block": self.block, "t1_s": self.horizon,
-                "solver": {"method": "rk4", **dataclasses.asdict(self.solver)},
-                "w0": self.w0, "gains": self.gains}
+        return {
+            "scenario": self.scenario,
+            "controllers": list(self.controllers),
+            "samples": self.samples,
+            "seed": self.seed,
+            "vary": self.vary.to_dict(),
+            "umax_mA": self.saturation,
+            "chunk": self.chunk,
+            "block": self.block,
+            "t1_s": self.horizon,
+            "solver": {"method": "rk4", **dataclasses.asdict(self.solver)},
+            "w0": self.w0,
+            "gains": self.gains,
+        }
 
 
 # ----------------------------------------------------------------------------- batches
@@ -461,8 +530,9 @@ class BatchRunner:
         names, t1, solver, block = cfg.vary.names, cfg.horizon, cfg.solver, cfg.block
 
         def one(ctrl, demand, q0, umax, f):
-            m, status, t_stop = fast_rollout(perturbed_plant(names, f), ctrl, demand, q0, umax,
-                                             t1, solver)
+            m, status, t_stop = fast_rollout(
+                perturbed_plant(names, f), ctrl, demand, q0, umax, t1, solver
+            )
             return {**{k: getattr(m, k) for k in METRIC_FIELDS}, "status": status, "t_stop": t_stop}
 
         def local(ctrl, demand, q0, umax, factors):
@@ -472,10 +542,13 @@ class BatchRunner:
 
         def batch(ctrl, demand, q0, umax, factors):
             rep = PartitionSpec()
-            return jax.shard_map(local, mesh=self.mesh,
-                                 in_specs=(rep, rep, rep, rep, PartitionSpec("batch")),
-                                 out_specs=PartitionSpec("batch"), check_vma=False)(
-                ctrl, demand, q0, umax, factors)
+            return jax.shard_map(
+                local,
+                mesh=self.mesh,
+                in_specs=(rep, rep, rep, rep, PartitionSpec("batch")),
+                out_specs=PartitionSpec("batch"),
+                check_vma=False,
+            )(ctrl, demand, q0, umax, factors)
 
         self._batch = batch
 
@@ -490,16 +563,23 @@ class BatchRunner:
             return 0.0
         t0 = time.perf_counter()
         with jax.enable_x64(self._x64):
-            spec = jax.ShapeDtypeStruct((m, len(self.cfg.vary.names)), self.dtype, sharding=self.sharding)
-            self._compiled[m] = (jax.jit(self._batch, out_shardings=self.sharding)
-                                 .lower(self.ctrl, self.demand, self.q0, self.umax, spec).compile())
+            spec = jax.ShapeDtypeStruct(
+                (m, len(self.cfg.vary.names)), self.dtype, sharding=self.sharding
+            )
+            self._compiled[m] = (
+                jax.jit(self._batch, out_shardings=self.sharding)
+                .lower(self.ctrl, self.demand, self.q0, self.umax, spec)
+                .compile()
+            )
         return time.perf_counter() - t0
 
     def __call__(self, factors: np.ndarray) -> dict:
         n = factors.shape[0]
         m = self.padded(n)
         self.compile(n)
-        pad = np.concatenate([factors, np.repeat(factors[-1:], m - n, axis=0)]) if m > n else factors
+        pad = (
+            np.concatenate([factors, np.repeat(factors[-1:], m - n, axis=0)]) if m > n else factors
+        )
         with jax.enable_x64(self._x64):
             x = jax.device_put(jnp.asarray(pad, self.dtype), self.sharding)
             out = self._compiled[m](self.ctrl, self.demand, self.q0, self.umax, x)
@@ -549,8 +629,10 @@ class _Progress:
         eta = left / rate if rate > 0 else float("nan")
         width = 24
         fill = int(width * self.done / max(self.total, 1))
-        line = (f"{self.label} [{'#' * fill}{'-' * (width - fill)}] {self.done}/{self.total} chunks, "
-                f"{rate:.1f} rollouts/s, ETA {_fmt_s(eta)}")
+        line = (
+            f"{self.label} [{'#' * fill}{'-' * (width - fill)}] {self.done}/{self.total} chunks, "
+            f"{rate:.1f} rollouts/s, ETA {_fmt_s(eta)}"
+        )
         self.stream.write(("\r" + line) if self.tty else line + "\n")
         if self.tty and self.done >= self.total:
             self.stream.write("\n")
@@ -569,9 +651,18 @@ def owned_chunks(n_chunks: int, process_index: int, process_count: int) -> list[
     return [k for k in range(n_chunks) if k % process_count == process_index]
 
 
-def run_sweep(cfg: SweepConfig, out, *, resume: bool = False, process_index: int = 0,
-              process_count: int = 1, progress: bool = True, wait_s: float = 24 * 3600.0,
-              devices=None, log=None) -> dict | None:
+def run_sweep(
+    cfg: SweepConfig,
+    out,
+    *,
+    resume: bool = False,
+    process_index: int = 0,
+    process_count: int = 1,
+    progress: bool = True,
+    wait_s: float = 24 * 3600.0,
+    devices=None,
+    log=None,
+) -> dict | None:
     """Run (or resume) a sweep into folder ``out``; returns the summary (process 0) or None.
 
     Each chunk of each controller is computed as one sharded batch and written atomically to
@@ -589,17 +680,25 @@ def run_sweep(cfg: SweepConfig, out, *, resume: bool = False, process_index: int
         except json.JSONDecodeError:
             old = None
         if not resume:
-            raise EhaarmError(f"{str(out)!r} already holds a sweep; pass --resume to continue it "
-                              "or choose another --out")
+            raise EhaarmError(
+                f"{str(out)!r} already holds a sweep; pass --resume to continue it "
+                "or choose another --out"
+            )
         if old is not None and old.get("settings") != json.loads(json.dumps(settings)):
-            raise EhaarmError(f"--resume: the settings differ from those of the sweep in {str(out)!r} "
-                              "(same scenario, controllers, samples, seed, ranges, chunk, t1, solver needed)")
+            raise EhaarmError(
+                f"--resume: the settings differ from those of the sweep in {str(out)!r} "
+                "(same scenario, controllers, samples, seed, ranges, chunk, t1, solver needed)"
+            )
     elif process_index == 0:
         atomic_write_text(spath, json.dumps({"schema_version": 1, "settings": settings}, indent=2))
     mine = owned_chunks(cfg.n_chunks, process_index, process_count)
     for name in cfg.controllers:
         runner = None
-        bar = _Progress(len(mine), sum(len(cfg.chunk_indices(k)) for k in mine), name) if progress else None
+        bar = (
+            _Progress(len(mine), sum(len(cfg.chunk_indices(k)) for k in mine), name)
+            if progress
+            else None
+        )
         for k in mine:
             path = _chunk_path(out, name, k)
             idx = cfg.chunk_indices(k)
@@ -613,8 +712,11 @@ def run_sweep(cfg: SweepConfig, out, *, resume: bool = False, process_index: int
                 log(f"{name}: compiled in {tc:.1f} s on {len(runner.devices)} device(s)")
             factors = sample_factors(cfg.vary, cfg.seed, idx)
             res = runner(factors)
-            save_npz(path, {"index": idx, "factors": factors, **res},
-                     {"schema_version": 1, "chunk": k, "controller": name})
+            save_npz(
+                path,
+                {"index": idx, "factors": factors, **res},
+                {"schema_version": 1, "chunk": k, "controller": name},
+            )
             if bar:
                 bar.update(1, len(idx))
     if process_index != 0:
@@ -631,13 +733,19 @@ def _wait_for_chunks(cfg: SweepConfig, out: Path, wait_s: float, log) -> None:
     t0 = time.perf_counter()
     told = False
     while True:
-        missing = [(c, k) for c in cfg.controllers for k in range(cfg.n_chunks)
-                   if _read_chunk(_chunk_path(out, c, k), cfg, k) is None]
+        missing = [
+            (c, k)
+            for c in cfg.controllers
+            for k in range(cfg.n_chunks)
+            if _read_chunk(_chunk_path(out, c, k), cfg, k) is None
+        ]
         if not missing:
             return
         if time.perf_counter() - t0 > wait_s:
-            raise EhaarmError(f"{len(missing)} chunk files are missing in {str(out)!r} "
-                              f"(first: {missing[0][0]} chunk {missing[0][1]}); rerun with --resume")
+            raise EhaarmError(
+                f"{len(missing)} chunk files are missing in {str(out)!r} "
+                f"(first: {missing[0][0]} chunk {missing[0][1]}); rerun with --resume"
+            )
         if not told:
             log(f"waiting for {len(missing)} chunk files from the other processes")
             told = True
@@ -654,7 +762,9 @@ def load_results(out, cfg: SweepConfig) -> dict:
         for k in range(cfg.n_chunks):
             a = _read_chunk(_chunk_path(out, name, k), cfg, k)
             if a is None:
-                raise EhaarmError(f"chunk {k} of {name} is missing or damaged in {str(out)!r}; rerun with --resume")
+                raise EhaarmError(
+                    f"chunk {k} of {name} is missing or damaged in {str(out)!r}; rerun with --resume"
+                )
             parts.append(a)
         merged = {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
         if not np.array_equal(merged["index"], np.arange(cfg.samples)):
@@ -705,9 +815,12 @@ def summarize(results: dict, names) -> dict:
         for label, fn, unit in SUMMARY_METRICS:
             v = np.asarray(fn(r), float)[ok]
             v = v[np.isfinite(v)]
-            d = {"unit": unit, "n": int(v.size),
-                 "median": float(np.median(v)) if v.size else float("nan"),
-                 "p95": float(np.percentile(v, 95)) if v.size else float("nan")}
+            d = {
+                "unit": unit,
+                "n": int(v.size),
+                "median": float(np.median(v)) if v.size else float("nan"),
+                "p95": float(np.percentile(v, 95)) if v.size else float("nan"),
+            }
             if v.size >= 3:
                 x = r["factors"][ok][np.isfinite(np.asarray(fn(r), float)[ok])]
                 rho = []
@@ -732,11 +845,16 @@ def format_summary(summary: dict) -> str:
             f"{ctrl.upper()}: {e['samples']} samples; ok {st['ok']}, envelope violated "
             f"{st['PPC envelope violated']}, failures {e['failures']} (non-finite "
             f"{st['non-finite state']}, solver {st['solver failure']}); envelope held "
-            f"{100 * e['envelope_held_rate']:.1f} %, saturated {100 * e['saturation_rate']:.1f} %")
-        lines.append(f"  {'metric (ok samples)':22s} {'median':>10s} {'p95':>10s}  driver (rank corr.)")
+            f"{100 * e['envelope_held_rate']:.1f} %, saturated {100 * e['saturation_rate']:.1f} %"
+        )
+        lines.append(
+            f"  {'metric (ok samples)':22s} {'median':>10s} {'p95':>10s}  driver (rank corr.)"
+        )
         for label, d in e["metrics"].items():
             drv = f"{d['driver']} ({d['driver_rank_corr']:+.2f})" if "driver" in d else ""
-            lines.append(f"  {label + ' [' + d['unit'] + ']':22s} {d['median']:10.4g} {d['p95']:10.4g}  {drv}")
+            lines.append(
+                f"  {label + ' [' + d['unit'] + ']':22s} {d['median']:10.4g} {d['p95']:10.4g}  {drv}"
+            )
     return "\n".join(lines)
 
 
@@ -747,8 +865,9 @@ def plot_distributions(results: dict):
     plt = _plt()
     n = len(SUMMARY_METRICS)
     cols = 5
-    fig, axes = plt.subplots(-(-n // cols), cols, figsize=(3.2 * cols, 2.6 * -(-n // cols)),
-                             constrained_layout=True)
+    fig, axes = plt.subplots(
+        -(-n // cols), cols, figsize=(3.2 * cols, 2.6 * -(-n // cols)), constrained_layout=True
+    )
     for ax, (label, fn, unit) in zip(np.ravel(axes), SUMMARY_METRICS):
         for ctrl, r in results.items():
             v = np.asarray(fn(r), float)[r["status"] == OK]
@@ -770,18 +889,27 @@ def plot_drivers(results: dict, summary: dict, names):
     plt = _plt()
     n = len(SUMMARY_METRICS)
     cols = 5
-    fig, axes = plt.subplots(-(-n // cols), cols, figsize=(3.2 * cols, 2.6 * -(-n // cols)),
-                             constrained_layout=True)
+    fig, axes = plt.subplots(
+        -(-n // cols), cols, figsize=(3.2 * cols, 2.6 * -(-n // cols)), constrained_layout=True
+    )
     for ax, (label, fn, unit) in zip(np.ravel(axes), SUMMARY_METRICS):
-        driver = next((summary[c]["metrics"][label].get("driver") for c in summary
-                       if "driver" in summary[c]["metrics"][label]), None)
+        driver = next(
+            (
+                summary[c]["metrics"][label].get("driver")
+                for c in summary
+                if "driver" in summary[c]["metrics"][label]
+            ),
+            None,
+        )
         if driver is None:
             ax.set_axis_off()
             continue
         j = list(names).index(driver)
         for ctrl, r in results.items():
             ok = r["status"] == OK
-            ax.plot(r["factors"][ok, j], np.asarray(fn(r), float)[ok], ".", ms=3, label=ctrl.upper())
+            ax.plot(
+                r["factors"][ok, j], np.asarray(fn(r), float)[ok], ".", ms=3, label=ctrl.upper()
+            )
             bad = ~ok
             if np.any(bad):
                 ax.plot(r["factors"][bad, j], np.zeros(np.sum(bad)), "x", ms=4, color="r")
@@ -799,8 +927,11 @@ def write_outputs(out, cfg: SweepConfig, results: dict, summary: dict) -> None:
 
     out = Path(out)
     for ctrl, r in results.items():
-        save_npz(out / f"results_{ctrl}.npz", {**r, "names": np.asarray(cfg.vary.names)},
-                 {"schema_version": 1, "controller": ctrl, "settings": cfg.to_dict()})
+        save_npz(
+            out / f"results_{ctrl}.npz",
+            {**r, "names": np.asarray(cfg.vary.names)},
+            {"schema_version": 1, "controller": ctrl, "settings": cfg.to_dict()},
+        )
     atomic_write_text(out / "summary.json", json.dumps(summary, indent=2))
     atomic_write_text(out / "summary.txt", format_summary(summary) + "\n")
     save_figure(plot_distributions(results), out / "dist.png")
@@ -814,8 +945,9 @@ def init_distributed(coordinator: str | None, num_processes: int | None, process
         if coordinator == "auto":
             jax.distributed.initialize()
         else:
-            jax.distributed.initialize(coordinator_address=coordinator, num_processes=num_processes,
-                                       process_id=process_id)
+            jax.distributed.initialize(
+                coordinator_address=coordinator, num_processes=num_processes, process_id=process_id
+            )
         return jax.process_index(), jax.process_count()
     count = 1 if num_processes is None else num_processes
     index = 0 if process_id is None else process_id

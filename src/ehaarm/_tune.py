@@ -77,8 +77,11 @@ U_CAP_MA = 100.0
 # half-widths) has run away: its cost counts, its gradient (through a clamped law, often
 # astronomically large) does not.
 DIVERGED_MARGIN = -1.0
-DEFAULT_TUNE = {"pid": ("kp", "ki", "kd"), "tbc": ("C1", "C2", "C3"),
-                "annc": ("C1", "C2", "C3", "Gamma")}
+DEFAULT_TUNE = {
+    "pid": ("kp", "ki", "kd"),
+    "tbc": ("C1", "C2", "C3"),
+    "annc": ("C1", "C2", "C3", "Gamma"),
+}
 
 
 # ----------------------------------------------------------------------------- loss
@@ -135,8 +138,12 @@ def rollout_cost(rollout, sig, controller, weights: LossWeights, umax) -> dict:
     m = jax.vmap(lambda t, e: envelope_margin(controller.ppc, t, e))(ts, sig.e)
     m_valid = jnp.where(valid, m, jnp.inf)
     env = jnp.sum(w * (jax.nn.relu(weights.delta - jnp.maximum(m, -1.0)) / weights.delta) ** 2)
-    parts = {"error": err / t1, "effort": weights.w_u * energy / t1,
-             "saturation": weights.w_sat * sat / t1, "envelope": weights.w_env * env / t1}
+    parts = {
+        "error": err / t1,
+        "effort": weights.w_u * energy / t1,
+        "saturation": weights.w_sat * sat / t1,
+        "envelope": weights.w_env * env / t1,
+    }
     parts["total"] = parts["error"] + parts["effort"] + parts["saturation"] + parts["envelope"]
     parts["min_margin"] = jnp.min(m_valid)
     return parts
@@ -190,11 +197,16 @@ def make_param(controller, names: Sequence[str]) -> GainParam:
         raise EhaarmError("choose at least one gain to tune")
     for n in names:
         if n not in table:
-            raise EhaarmError(f"unknown gain {n!r} for {type(controller).__name__}; choose from {', '.join(table)}")
+            raise EhaarmError(
+                f"unknown gain {n!r} for {type(controller).__name__}; choose from {', '.join(table)}"
+            )
     if len(set(names)) != len(names):
         raise EhaarmError(f"gain names repeat in {','.join(names)}")
-    return GainParam(names=names, fixed_rho0=jnp.asarray(controller.ppc.rho0),
-                     fixed_rho_inf=jnp.asarray(controller.ppc.rho_inf))
+    return GainParam(
+        names=names,
+        fixed_rho0=jnp.asarray(controller.ppc.rho0),
+        fixed_rho_inf=jnp.asarray(controller.ppc.rho_inf),
+    )
 
 
 def initial_theta(controller, param: GainParam) -> dict:
@@ -211,8 +223,13 @@ def apply_theta(controller, param: GainParam, theta: dict):
 
 
 # ----------------------------------------------------------------------------- plants
-def draw_factors(seed: int, n: int, names: Sequence[str] = DEFAULT_PERTURB,
-                 lo: float = DEFAULT_RANGE[0], hi: float = DEFAULT_RANGE[1]) -> Float[Array, "n p"]:
+def draw_factors(
+    seed: int,
+    n: int,
+    names: Sequence[str] = DEFAULT_PERTURB,
+    lo: float = DEFAULT_RANGE[0],
+    hi: float = DEFAULT_RANGE[1],
+) -> Float[Array, "n p"]:
     """Uniform factors in [lo, hi], one row per plant; row i from fold_in(PRNGKey(seed), i)."""
     if n < 1:
         raise EhaarmError(f"the batch needs at least one plant, got {n}")
@@ -233,8 +250,9 @@ def perturbed_plant(base: Plant, names: Sequence[str], factors: Float[Array, " p
     for j, name in enumerate(names):
         part, out = (base.arm, arm) if name in arm_names else (base.actuator, act)
         out[name] = getattr(part, name) * factors[j]
-    return Plant(arm=dataclasses.replace(base.arm, **arm),
-                 actuator=dataclasses.replace(base.actuator, **act))
+    return Plant(
+        arm=dataclasses.replace(base.arm, **arm), actuator=dataclasses.replace(base.actuator, **act)
+    )
 
 
 # ----------------------------------------------------------------------------- problem
@@ -256,9 +274,18 @@ class Problem(eqx.Module):
 
     def rollout(self, controller, factors):
         plant = perturbed_plant(self.plant, self.perturb, factors)
-        r = simulate(plant, controller, self.demand, self.q0, t1=self.t1, umax=self.umax,
-                     sample_period=self.sample_period, save_dt=self.save_dt,
-                     solver=self.solver, stop_on_violation=False)
+        r = simulate(
+            plant,
+            controller,
+            self.demand,
+            self.q0,
+            t1=self.t1,
+            umax=self.umax,
+            sample_period=self.sample_period,
+            save_dt=self.save_dt,
+            solver=self.solver,
+            stop_on_violation=False,
+        )
         return plant, r, signals(r, plant, controller, self.demand, self.umax)
 
     def cost(self, controller, factors) -> dict:
@@ -268,9 +295,17 @@ class Problem(eqx.Module):
         return parts
 
 
-def make_problem(scenario, *, t1=None, umax=None, sample_period="scenario", save_dt=0.01,
-                 solver: SolverOptions | None = None, weights: LossWeights | None = None,
-                 perturb: Sequence[str] = DEFAULT_PERTURB) -> Problem:
+def make_problem(
+    scenario,
+    *,
+    t1=None,
+    umax=None,
+    sample_period="scenario",
+    save_dt=0.01,
+    solver: SolverOptions | None = None,
+    weights: LossWeights | None = None,
+    perturb: Sequence[str] = DEFAULT_PERTURB,
+) -> Problem:
     period = scenario.sample_period if sample_period == "scenario" else sample_period
     t1 = scenario.t1 if t1 is None else float(t1)
     if period is not None:
@@ -279,10 +314,18 @@ def make_problem(scenario, *, t1=None, umax=None, sample_period="scenario", save
     if n < 1 or abs(n * save_dt - t1) > 1e-9 * max(1.0, t1):
         raise EhaarmError(f"t1 = {t1} s must be a positive multiple of the save step {save_dt} s")
     umax = scenario.umax if umax is None else umax
-    return Problem(plant=scenario.plant(), demand=scenario.demand(), q0=scenario.q0(),
-                   umax=jnp.asarray(umax, dtype=float), perturb=tuple(perturb),
-                   weights=(weights or LossWeights()).check(), t1=t1, sample_period=period,
-                   save_dt=float(save_dt), solver=solver or SolverOptions())
+    return Problem(
+        plant=scenario.plant(),
+        demand=scenario.demand(),
+        q0=scenario.q0(),
+        umax=jnp.asarray(umax, dtype=float),
+        perturb=tuple(perturb),
+        weights=(weights or LossWeights()).check(),
+        t1=t1,
+        sample_period=period,
+        save_dt=float(save_dt),
+        solver=solver or SolverOptions(),
+    )
 
 
 def _batch_cost(theta, param, controller, problem, factors):
@@ -295,8 +338,11 @@ def _reduce(parts, ok, gmask=None):
     """Batch mean of the cost terms over the rollouts that ran (``ok``), the smallest
     margin, and the counts of failed and run-away rollouts."""
     n_ok = jnp.maximum(jnp.sum(ok), 1)
-    out = {k: jnp.sum(jnp.where(ok, v, 0.0)) / n_ok for k, v in parts.items()
-           if k not in ("ok", "min_margin")}
+    out = {
+        k: jnp.sum(jnp.where(ok, v, 0.0)) / n_ok
+        for k, v in parts.items()
+        if k not in ("ok", "min_margin")
+    }
     out["min_margin"] = jnp.min(jnp.where(ok, parts["min_margin"], jnp.inf))
     out["failed"] = jnp.sum(~ok)
     out["diverged"] = jnp.sum(ok & (parts["min_margin"] < DIVERGED_MARGIN))
@@ -317,15 +363,25 @@ def batch_value_and_grad(theta, param, controller, problem, factors):
     Per-plant gradients (vmap of grad), so that a rollout that failed or ran away
     (margin below ``DIVERGED_MARGIN``), whose gradient is NaN or meaningless, is dropped
     (its cost is held constant) instead of poisoning the mean."""
+
     def one(th, f):
         ctrl = apply_theta(controller, param, th)
         parts = problem.cost(ctrl, f)
         return parts["total"], parts
 
-    (_, parts), grads = jax.vmap(jax.value_and_grad(one, has_aux=True), in_axes=(None, 0))(theta, factors)
+    (_, parts), grads = jax.vmap(jax.value_and_grad(one, has_aux=True), in_axes=(None, 0))(
+        theta, factors
+    )
     mean, n_ok = _reduce(parts, parts["ok"])
-    gfinite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(g.reshape(g.shape[0], -1)), axis=1)
-                                 for g in jax.tree_util.tree_leaves(grads)]), axis=0)
+    gfinite = jnp.all(
+        jnp.stack(
+            [
+                jnp.all(jnp.isfinite(g.reshape(g.shape[0], -1)), axis=1)
+                for g in jax.tree_util.tree_leaves(grads)
+            ]
+        ),
+        axis=0,
+    )
     use = parts["ok"] & gfinite & (parts["min_margin"] >= DIVERGED_MARGIN)
 
     def gmean(a):
@@ -345,9 +401,18 @@ class TuneResult:
     best_step: int
 
 
-def tune(controller, problem: Problem, names: Sequence[str], *, batch: int = 8, steps: int = 20,
-         seed: int = 1, learning_rate: float = 0.05, factor_range=DEFAULT_RANGE,
-         progress: Callable[[str], None] | None = None) -> TuneResult:
+def tune(
+    controller,
+    problem: Problem,
+    names: Sequence[str],
+    *,
+    batch: int = 8,
+    steps: int = 20,
+    seed: int = 1,
+    learning_rate: float = 0.05,
+    factor_range=DEFAULT_RANGE,
+    progress: Callable[[str], None] | None = None,
+) -> TuneResult:
     """Adam on theta over a fixed batch of ``batch`` perturbed plants.
 
     Returns the best gains seen (lowest batch loss over the steps, the final evaluation
@@ -381,16 +446,22 @@ def tune(controller, problem: Problem, names: Sequence[str], *, batch: int = 8, 
             new_theta = theta
         loss = float(mean["total"])
         wall = time.perf_counter() - t0
-        rec = {"step": k, "loss": loss, **{p: float(v) for p, v in mean.items() if p != "total"},
-               "wall_s": wall,
-               "gains": _plain(param.to_gains(theta))}
+        rec = {
+            "step": k,
+            "loss": loss,
+            **{p: float(v) for p, v in mean.items() if p != "total"},
+            "wall_s": wall,
+            "gains": _plain(param.to_gains(theta)),
+        }
         history.append(rec)
         if progress is not None:
             g = ", ".join(f"{n}={_fmt(v)}" for n, v in rec["gains"].items())
-            progress(f"step {k:3d}/{steps}: loss {loss:.4f} deg^2 (error {rec['error']:.4f}, "
-                     f"effort {rec['effort']:.4f}, saturation {rec['saturation']:.4f}, "
-                     f"envelope {rec['envelope']:.4f}; min margin {rec['min_margin']:.3f}, "
-                     f"{int(rec['failed'])} failed, {int(rec['diverged'])} ran away) [{wall:.1f} s]  {g}")
+            progress(
+                f"step {k:3d}/{steps}: loss {loss:.4f} deg^2 (error {rec['error']:.4f}, "
+                f"effort {rec['effort']:.4f}, saturation {rec['saturation']:.4f}, "
+                f"envelope {rec['envelope']:.4f}; min margin {rec['min_margin']:.3f}, "
+                f"{int(rec['failed'])} failed, {int(rec['diverged'])} ran away) [{wall:.1f} s]  {g}"
+            )
         # fewer failed or run-away rollouts first (their costs are capped, so the loss
         # alone could prefer a step that loses plants), then the lower loss
         rank = (rec["failed"] + rec["diverged"], loss)
@@ -398,9 +469,14 @@ def tune(controller, problem: Problem, names: Sequence[str], *, batch: int = 8, 
             best = (rank, theta, k)
         theta = new_theta
     tuned = _plain(param.to_gains(best[1]))
-    return TuneResult(gains=tuned, start_gains=_plain(_gains_of(controller, param)),
-                      history=history, loss_before=history[0]["loss"],
-                      loss_after=history[best[2]]["loss"], best_step=best[2])
+    return TuneResult(
+        gains=tuned,
+        start_gains=_plain(_gains_of(controller, param)),
+        history=history,
+        loss_before=history[0]["loss"],
+        loss_after=history[best[2]]["loss"],
+        best_step=best[2],
+    )
 
 
 def _gains_of(controller, param):
@@ -428,8 +504,15 @@ def _eval_chunk(controller, problem: Problem, factors):
     return eqx.filter_vmap(one)(factors)
 
 
-def evaluate(controller, problem: Problem, *, n: int = 256, seed: int = 0, chunk: int = 16,
-             factor_range=DEFAULT_RANGE) -> dict:
+def evaluate(
+    controller,
+    problem: Problem,
+    *,
+    n: int = 256,
+    seed: int = 0,
+    chunk: int = 16,
+    factor_range=DEFAULT_RANGE,
+) -> dict:
     """Held-out check: cost and metrics of ``controller`` on ``n`` plants drawn with
     ``seed`` (vmapped ``simulate`` + ``metrics``, in chunks of ``chunk`` plants).
 
@@ -438,15 +521,21 @@ def evaluate(controller, problem: Problem, *, n: int = 256, seed: int = 0, chunk
     factors = draw_factors(seed, n, problem.perturb, *factor_range)
     out: dict = {}
     for i in range(0, n, chunk):
-        f = factors[i:i + chunk]
+        f = factors[i : i + chunk]
         if f.shape[0] < chunk:  # pad the last chunk so that one compilation serves all
             f = jnp.concatenate([f, jnp.broadcast_to(f[-1:], (chunk - f.shape[0], f.shape[1]))])
         cost, m, status = _eval_chunk(controller, problem, f)
         k = min(chunk, n - i)
-        rows = {**{f"loss_{p}": v for p, v in cost.items()},
-                "steady_max_e": m.steady_max_e, "rms_e": m.rms_e, "peak_u": m.peak_u,
-                "sat_frac": m.sat_frac, "min_margin": m.min_margin, "envelope_held": m.envelope_held & (status == 0),
-                "status": status}
+        rows = {
+            **{f"loss_{p}": v for p, v in cost.items()},
+            "steady_max_e": m.steady_max_e,
+            "rms_e": m.rms_e,
+            "peak_u": m.peak_u,
+            "sat_frac": m.sat_frac,
+            "min_margin": m.min_margin,
+            "envelope_held": m.envelope_held & (status == 0),
+            "status": status,
+        }
         for key, v in rows.items():
             out.setdefault(key, []).append(np.asarray(v)[:k])
     return {k: np.concatenate(v) for k, v in out.items()}
@@ -461,12 +550,15 @@ def summarise(ev: dict) -> dict:
         ok = np.zeros_like(ok)
     return {
         "plants": int(tot.size),
-        "loss_mean": float(np.mean(tot)), "loss_median": float(np.median(tot)),
+        "loss_mean": float(np.mean(tot)),
+        "loss_median": float(np.median(tot)),
         "loss_p90": float(np.percentile(tot, 90)),
         "envelope_held_frac": float(np.mean(ev["envelope_held"])),
         "ok_frac": float(np.mean(ok)),
         "steady_max_e_deg_median": np.nanmedian(e, axis=0).tolist() if ok.any() else [math.nan] * 2,
-        "steady_max_e_deg_p90": np.nanpercentile(e, 90, axis=0).tolist() if ok.any() else [math.nan] * 2,
+        "steady_max_e_deg_p90": np.nanpercentile(e, 90, axis=0).tolist()
+        if ok.any()
+        else [math.nan] * 2,
         "peak_u_mA_max": np.max(ev["peak_u"], axis=0).tolist(),
         "sat_frac_mean": float(np.mean(ev["sat_frac"])),
     }
@@ -474,15 +566,18 @@ def summarise(ev: dict) -> dict:
 
 def format_table(rows: dict) -> str:
     """Markdown table of held-out summaries, one row per label."""
-    head = ("| gains | plants | loss mean | median | p90 | envelope held | steady max e med (deg) "
-            "| p90 (deg) | peak u max (mA) | sat. frac |")
+    head = (
+        "| gains | plants | loss mean | median | p90 | envelope held | steady max e med (deg) "
+        "| p90 (deg) | peak u max (mA) | sat. frac |"
+    )
     lines = [head, "|" + "---|" * 10]
     for label, s in rows.items():
         lines.append(
             f"| {label} | {s['plants']} | {s['loss_mean']:.3f} | {s['loss_median']:.3f} | "
             f"{s['loss_p90']:.3f} | {100 * s['envelope_held_frac']:.1f} % | "
             f"{_fmt(s['steady_max_e_deg_median'])} | {_fmt(s['steady_max_e_deg_p90'])} | "
-            f"{_fmt(s['peak_u_mA_max'])} | {s['sat_frac_mean']:.3f} |")
+            f"{_fmt(s['peak_u_mA_max'])} | {s['sat_frac_mean']:.3f} |"
+        )
     return "\n".join(lines)
 
 
