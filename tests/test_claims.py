@@ -39,6 +39,8 @@ def test_claim1():
     assert not C.claim1(traj(3.0, u0=50), traj(0.5), T1, 10.0).reproduced  # PID start-up too small
     assert not C.claim1(traj(3.0, u0=150), traj(2.5), T1, 10.0).reproduced  # ANNC error too big
     assert not C.claim1(traj(0.3, u0=150), traj(0.5), T1, 10.0).reproduced  # PID better than ANNC
+    # a PID run that stopped early proves nothing about its steady error
+    assert not C.claim1(traj(3.0, u0=150, t_end=3.0), traj(0.5), T1, 10.0).reproduced
 
 
 def test_claim2():
@@ -46,6 +48,8 @@ def test_claim2():
     assert not C.claim2(traj(0.5, u_amp=30), traj(1.5, u_amp=5), T1).reproduced
     assert not C.claim2(traj(0.5, u_amp=15), traj(0.5, u_amp=5), T1).reproduced  # TBC below 20 mA
     assert not C.claim2(traj(0.5, u_amp=30), traj(0.5, u_amp=40), T1).reproduced  # ANNC larger
+    c = C.claim2(traj(0.5, u_amp=30), traj(0.5, u_amp=5, t_end=3.0), T1)
+    assert not c.reproduced and not c.checks[3].passed  # truncated ANNC run: no current verdict
 
 
 def test_claim3():

@@ -53,6 +53,7 @@ def test_bad_input_exits_2(tmp_path, capsys, extra, needle):
 def test_malformed_w0_file(tmp_path, capsys):
     bad = tmp_path / "w0.npz"
     bad.write_bytes(b"not a zip")
+    out = tmp_path / "r.npz"
     code = main(
         [
             "simulate",
@@ -65,10 +66,12 @@ def test_malformed_w0_file(tmp_path, capsys):
             "--w0",
             str(bad),
             "--out",
-            str(tmp_path / "r.npz"),
+            str(out),
         ]
     )
-    assert code == 2 and "not a valid .npz" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert code == 2 and "not a valid .npz" in err and len(err.strip().splitlines()) == 1
+    assert not out.exists()
 
 
 def test_missing_required_option_exits_2(capsys):
@@ -135,6 +138,8 @@ def test_stopped_run_is_labelled(tmp_path, capsys):
             "bench-a",
             "--controller",
             "tbc",
+            "--gains",
+            "paper",
             "--umax",
             "inf",
             "--t1",
@@ -148,3 +153,51 @@ def test_stopped_run_is_labelled(tmp_path, capsys):
     arrays, meta = load_trajectory(out)
     assert meta["status"] != "ok" and "discarded" in text
     assert arrays["t"][-1] <= meta["t_stop_s"] + 1e-12
+
+
+def test_bench_defaults_to_shipped_bench_gains(tmp_path, capsys):
+    out = tmp_path / "b.npz"
+    assert (
+        main(
+            [
+                "simulate",
+                "--scenario",
+                "bench-a",
+                "--controller",
+                "tbc",
+                "--t1",
+                "0.1",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
+    _, meta = load_trajectory(out)
+    assert meta["controller_params"]["gains"]["C3"] != [2000.0, 2000.0]
+    assert (
+        main(
+            [
+                "simulate",
+                "--scenario",
+                "bench-a",
+                "--controller",
+                "tbc",
+                "--t1",
+                "0.1",
+                "--gains",
+                "paper",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
+    _, meta = load_trajectory(out)
+    assert meta["controller_params"]["gains"]["C3"] == [2000.0, 2000.0]
+
+
+def test_output_folder_refused(tmp_path, capsys):
+    (tmp_path / "d.npz").mkdir()
+    assert main(BASE + ["--out", str(tmp_path / "d.npz")]) == 2
+    assert "is a folder" in capsys.readouterr().err

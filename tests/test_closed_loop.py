@@ -114,9 +114,21 @@ def test_sampled_control_holds_the_current_and_converges_to_continuous():
     # a hold of period T delays the loop by about T/2: the deviation is first order in T
     assert d[0] < d[1] < d[2]
     assert 5 < d[1] / d[0] < 20
-    # zero-order hold: integrating the plant alone with the held currents reproduces the run
-    sig = ea.signals(coarse, plant, ea.PID(), dem)
-    assert int(coarse.status) == ea.OK and np.isfinite(np.asarray(sig.u)).all()
+    # zero-order hold: the plant integrated alone (SciPy, NumPy reference plant) over one
+    # period with the current the law gave at its start reproduces the next sample
+    T = 5e-3
+    held = f(T, T)
+    sig = ea.signals(held, plant, ea.PID(), dem)
+    assert int(held.status) == ea.OK
+    for k in (0, 37, 150):
+        u = np.asarray(sig.u[k])
+        y0 = np.concatenate(
+            [np.asarray(held.q[k]), np.asarray(held.qdot[k]), np.asarray(held.p_L[k])]
+        )
+        rhs = lambda t, y: np.concatenate(plant_rhs(NOMINAL, y[0:2], y[2:4], y[4:6], u))  # noqa: E731
+        ref = solve_ivp(rhs, (0, T), y0, method="DOP853", rtol=1e-10, atol=1e-10).y[:, -1]
+        np.testing.assert_allclose(np.asarray(held.q[k + 1]), ref[0:2], atol=1e-8)
+        np.testing.assert_allclose(np.asarray(held.p_L[k + 1]), ref[4:6], rtol=1e-6, atol=1.0)
 
 
 def test_bench_with_paper_gains_is_unstable_at_5ms():

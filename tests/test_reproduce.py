@@ -23,3 +23,11 @@ def test_reproduce_quick(tmp_path, capsys):
         assert meta["scenario"] == sc and meta["controller"] == ctrl
     report = (out / "REPORT.md").read_text()
     assert "| sim-uncertain | TBC |" in report and "## Claims" in report
+
+
+def test_reproduce_refuses_bad_gains_before_writing(tmp_path, capsys):
+    bad = tmp_path / "g.json"
+    bad.write_text('{"gains": {"rho0": 1.5}}')
+    assert main(["reproduce", "--quick", "--gains", str(bad), "--out", str(tmp_path / "o")]) == 2
+    assert "rho0" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()

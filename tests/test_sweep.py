@@ -313,7 +313,7 @@ def test_bad_options_exit_2(extra, tmp_path, capsys):
     assert main(["sweep", "--out", str(tmp_path / "o"), *extra]) == 2
     err = capsys.readouterr().err
     assert err.startswith("ehaarm sweep: error:") and err.count("\n") == 1
-    assert not (tmp_path / "o" / "chunks").exists()
+    assert not (tmp_path / "o").exists()
 
 
 # ----------------------------------------------------------------------------- summary
@@ -322,7 +322,7 @@ def test_summary_excludes_failures_and_counts_them():
     n = 40
     status = np.full(n, OK)
     status[[3, 7]] = NONFINITE
-    status[[11]] = ENVELOPE
+    status[[12]] = ENVELOPE  # a violating sample that also saturated (12 % 4 == 0)
     r = {
         "index": np.arange(n),
         "factors": rng.uniform(0.5, 1.5, (n, 2)),
@@ -346,11 +346,11 @@ def test_summary_excludes_failures_and_counts_them():
     m = s["metrics"]["steady |e1|"]
     assert m["median"] == pytest.approx(np.median(r["steady_max_e"][ok, 0]))
     assert m["p95"] == pytest.approx(np.percentile(r["steady_max_e"][ok, 0], 95))
-    judged = status != NONFINITE
-    assert s["envelope_held_rate"] == pytest.approx(
-        np.sum(ok & r["envelope_held"]) / np.sum(judged)
-    )
-    assert s["saturation_rate"] == pytest.approx(np.sum(ok & (r["sat_frac"] > 0)) / np.sum(judged))
+    # worked out by hand: 38 judged samples (40 less 2 failures); saturated: the 10 multiples
+    # of 4, the violating sample 12 among them; held: the 32 indices not divisible by 5, less
+    # 3 and 7 (failed) and 12 (violated)
+    assert s["envelope_held_rate"] == pytest.approx(29 / 38)
+    assert s["saturation_rate"] == pytest.approx(10 / 38)
     assert s["metrics"]["rms e1"]["driver"] == "b"
 
 
@@ -390,3 +390,26 @@ def test_notebook_runs(tmp_path, cache):
     assert p.returncode == 0, p.stderr[-2000:]
     assert "sample 0 (paper IV-C case)" in p.stdout
     assert (tmp_path / "nb" / "summary.json").is_file()
+
+
+@pytest.mark.parametrize("what", ["w0", "gains"])
+def test_bad_w0_or_gains_writes_nothing(what, tmp_path, capsys):
+    bad = tmp_path / ("w0.npz" if what == "w0" else "g.json")
+    bad.write_bytes(b"junk" if what == "w0" else b'{"gains": {"C9": 1.0}}')
+    rc = main(
+        [
+            "sweep",
+            "--controller",
+            "annc",
+            "--samples",
+            "2",
+            "--t1",
+            "0.1",
+            f"--{what}",
+            str(bad),
+            "--out",
+            str(tmp_path / "o"),
+        ]
+    )
+    assert rc == 2 and capsys.readouterr().err.count("\n") == 1
+    assert not (tmp_path / "o").exists()

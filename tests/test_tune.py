@@ -179,7 +179,7 @@ def test_adam_steps_reduce_loss():
         (["--controller", "tbc", "--batch", "0"], "--batch must be a positive"),
         (["--controller", "tbc", "--batch", "-3"], "--batch must be a positive"),
         (["--controller", "lqr"], "unknown controller 'lqr'"),
-        (["--controller", "annc", "--accel-tau", "0.001"], "unstable"),
+        (["--controller", "tbc", "--fixed-dt", "-1"], "fixed-dt"),
         (["--controller", "tbc", "--set", "C3=-1"], "--set expects"),
         (["--controller", "tbc", "--heldout-seed", "1"], "--heldout-seed must differ"),
     ],

@@ -128,7 +128,7 @@ def claim1(pid, annc, t1, steady_from) -> Claim:
             ),
             Check(
                 "PID steady error > ANNC's",
-                completed(annc, t1) and all(p > a for p, a in zip(e_p, e_a)),
+                completed(annc, t1) and completed(pid, t1) and all(p > a for p, a in zip(e_p, e_a)),
                 {"PID steady max |e| [deg]": _r(e_p), "ANNC steady max |e| [deg]": _r(e_a)},
                 "on this plant PID's steady error is not larger than the ANNC's on every joint",
             ),
@@ -160,13 +160,13 @@ def claim2(tbc, annc, t1, after_s=5.0) -> Claim:
             ),
             Check(
                 "TBC current > 20 mA",
-                max(up_t) > 20.0,
+                completed(tbc, t1) and max(up_t) > 20.0,
                 {"TBC peak |u| [mA]": _r(up_t, 1)},
                 "the TBC current stays below 20 mA",
             ),
             Check(
                 "ANNC current < TBC's (RMS, both joints)",
-                all(a < t for a, t in zip(r_a, r_t)),
+                completed(tbc, t1) and completed(annc, t1) and all(a < t for a, t in zip(r_a, r_t)),
                 {"TBC RMS u [mA]": _r(r_t, 2), "ANNC RMS u [mA]": _r(r_a, 2)},
                 "on the nominal plant the TBC has the exact model; the ANNC needs no less current "
                 "to track the same demand, and its approximation error costs extra correction",

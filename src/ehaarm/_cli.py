@@ -64,6 +64,15 @@ def main(argv=None) -> int:
         return 2
     except BrokenPipeError:  # output piped into `head` and closed: not an error of ours
         return 0
+    except OSError as err:  # an output path that cannot be written
+        if args.debug:
+            raise
+        where = f" {err.filename!r}" if err.filename else ""
+        print(
+            f"ehaarm {args.command}: error: cannot write{where}: {err.strerror or err}",
+            file=sys.stderr,
+        )
+        return 2
     except KeyboardInterrupt:
         print(f"ehaarm {args.command}: interrupted", file=sys.stderr)
         return 130

@@ -338,7 +338,14 @@ def _simulate_sampled(
     cs = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a, b[None]]), cs, carry[1])
     sts = jnp.concatenate([sts, carry[2][None]])
     status, t_stop = carry[2], carry[3]
-    valid = ts <= t_stop
+    # the last sample's state (at t1) is checked like every other one
+    q_end = carry[0][0]
+    end_bad = stop & (_margin(controller, jnp.asarray(t1, q_end.dtype), q_end, demand) <= 0)
+    end_bad = (status == OK) & end_bad
+    status = jnp.where(end_bad, ENVELOPE, status)
+    t_stop = jnp.where(end_bad, t1, t_stop)
+    # as in the continuous solve, the state where the run stopped is not a valid result
+    valid = jnp.where(status == OK, ts <= t1, ts < t_stop)
     q, qdot, p_mpa = xs
     return Rollout(
         ts=ts,

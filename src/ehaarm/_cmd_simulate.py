@@ -56,6 +56,22 @@ def parse_period(text: str) -> float | None:
     return v
 
 
+def check_output_path(path: str, what: str) -> None:
+    """Refuse, before any work, an output path that is a folder or whose folder cannot be
+    made."""
+    import os
+    from pathlib import Path
+
+    p = Path(path)
+    if p.is_dir():
+        raise EhaarmError(f"{what} {path!r} is a folder; name a file")
+    parent = p.parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if not parent.is_dir() or not os.access(parent, os.W_OK):
+        raise EhaarmError(f"{what} {path!r}: folder {str(parent)!r} is not writable")
+
+
 def add_common_run_options(p) -> None:
     p.add_argument(
         "--scenario", required=True, help="sim-pid, sim-tbc, sim-uncertain, bench-a, bench-b"
@@ -123,7 +139,6 @@ def resolve_common(args) -> dict:
     """Validate the shared options; raises EhaarmError on the first problem."""
     from pathlib import Path
 
-    from ._gains import load_gains_file
     from ._run import CONTROLLERS
     from ._scenarios import get_scenario
 
@@ -145,13 +160,30 @@ def resolve_common(args) -> dict:
         "t1": args.t1,
         "q0_deg": None if args.q0 is None else parse_pair(args.q0, "--q0"),
         "w0": args.w0,
-        "gains": None if args.gains is None else load_gains_file(args.gains),
+        "gains": _gains_for(args, scenario),
         "sample_period": "scenario"
         if args.sample_period is None
         else parse_period(args.sample_period),
         "save_dt": args.save_dt,
         "leak_to": args.leak_to,
     }
+
+
+def _gains_for(args, scenario):
+    """The gains a run uses: a file, the paper's ('paper'), or by default the shipped bench
+    set for TBC/ANNC on a sampled scenario (the paper's C3 = 2000 is unstable at 5 ms)."""
+    from ._gains import load_gains_file
+
+    if args.gains == "paper":
+        return None
+    if args.gains is not None:
+        return load_gains_file(args.gains)
+    sampled = scenario.sample_period is not None and args.sample_period is None
+    if sampled and getattr(args, "controller", None) in ("tbc", "annc"):
+        from ._reproduce import bench_gains_path
+
+        return load_gains_file(bench_gains_path())
+    return None
 
 
 def run(args) -> int:
@@ -162,6 +194,9 @@ def run(args) -> int:
 
     if not args.out.endswith(".npz"):
         raise EhaarmError(f"--out must name a .npz file, got {args.out!r}")
+    check_output_path(args.out, "--out")
+    if args.plot:
+        check_output_path(args.plot, "--plot")
     opts = resolve_common(args)
     scenario = opts.pop("scenario")
     res = run_scenario(scenario, args.controller, **opts)

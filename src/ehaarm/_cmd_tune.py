@@ -217,15 +217,9 @@ def setup(args):
                 f"--accel-tau must be a positive number of seconds, got {args.accel_tau}"
             )
         ctrl = eqx.tree_at(lambda c: c.model.accel_tau, ctrl, jnp.asarray(args.accel_tau))
-    if args.controller == "annc" and period is not None:
-        tau = float(ctrl.model.accel_tau)
-        if tau < period / 2:
-            # the sampled controller advances its filter by forward Euler: factor 1 - T/tau
-            raise EhaarmError(
-                f"ANNC velocity filter tau = {tau * 1e3:g} ms is unstable at a {period * 1e3:g} ms "
-                f"sample period (forward-Euler factor 1 - T/tau = {1 - period / tau:.2f}); pass "
-                f"--accel-tau {period:g} (a backward difference of the sampled velocity)"
-            )
+    # (a sampled ANNC slows its velocity filter to the sample period itself: NeuralModel.sampled)
+    if args.fixed_dt is not None and not (args.fixed_dt > 0 and math.isfinite(args.fixed_dt)):
+        raise EhaarmError(f"--fixed-dt must be a positive number of seconds, got {args.fixed_dt}")
     solver = (
         SolverOptions()
         if args.fixed_dt is None

@@ -79,7 +79,12 @@ def load_gains_file(path) -> dict:
     if not isinstance(gains, dict):
         raise EhaarmError(f"gains file {str(path)!r} needs an object 'gains': {{name: value}}")
     for k, v in gains.items():
-        a = np.asarray(v, dtype=float)
+        try:
+            a = np.asarray(v, dtype=float)
+        except (TypeError, ValueError):
+            raise EhaarmError(
+                f"gains file {str(path)!r}: gain {k!r} must be a positive number or a pair, got {v!r}"
+            ) from None
         if a.shape not in ((), (2,)) or not np.all(np.isfinite(a)) or np.any(a <= 0):
             raise EhaarmError(
                 f"gains file {str(path)!r}: gain {k!r} must be a positive number or a pair, got {v!r}"

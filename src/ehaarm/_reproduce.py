@@ -16,7 +16,7 @@ from ._errors import EhaarmError
 from ._gains import load_gains_file
 from ._io import atomic_write_text, load_npz, save_trajectory, shipped_weights_path
 from ._plots import plot_estimates, plot_pressures, plot_tracking, save_figure
-from ._run import run, summary_dict, trajectory_arrays
+from ._run import make_controller, run, summary_dict, trajectory_arrays
 from ._scenarios import SCENARIOS, STEADY_FROM_S
 
 # (scenario, controller, gain set) in the paper's order; "bench" is the shipped 5 ms set.
@@ -93,22 +93,29 @@ def reproduce(out: Path, *, quick: bool = False, log=print, w0=None, gains=None)
     bench = load_gains_file(bench_file)
     bench_doc = json.loads(bench_file.read_text())
     user = load_gains_file(gains) if gains is not None else None
-    out.mkdir(parents=True, exist_ok=True)
     w0_path = Path(w0) if w0 else shipped_weights_path()
     w0_meta = load_npz(w0_path, "weights")[1] if w0_path.is_file() else None
     t1 = QUICK_T1 if quick else 20.0
     steady_from = t1 / 2 if quick else STEADY_FROM_S
     from . import __version__
 
-    trajs, summaries = {}, {}
-    for i, (sc_name, ctrl, gset, *variant) in enumerate(RUNS, start=1):
-        sc = SCENARIOS[sc_name]
+    plan = []
+    for sc_name, ctrl, gset, *variant in RUNS:
         start, leak = (list(variant) + ["rest", "zero"][len(variant) :])[:2]
         label = _label(sc_name, ctrl, gset, start, leak)
-        paper_reference = label.endswith("_paper-gains")
-        if user is not None and not paper_reference:
+        if user is not None and not label.endswith("_paper-gains"):
             gset = "user"
-        gains = {"bench": bench, "user": user}.get(gset)
+        plan.append(
+            (sc_name, ctrl, gset, start, leak, label, {"bench": bench, "user": user}.get(gset))
+        )
+    # refuse a bad W(0) or gains file before anything is written
+    for _, ctrl, _, _, leak, _, g in plan:
+        make_controller(ctrl, w0=w0, gains=g, leak_to=leak)
+    out.mkdir(parents=True, exist_ok=True)
+
+    trajs, summaries = {}, {}
+    for i, (sc_name, ctrl, gset, start, leak, label, gains) in enumerate(plan, start=1):
+        sc = SCENARIOS[sc_name]
         q0 = None if start == "rest" else (np.asarray(sc.demand()(0.0)) * 180 / math.pi).tolist()
         res = run(
             sc, ctrl, t1=t1, gains=gains, w0=w0, steady_from=steady_from, q0_deg=q0, leak_to=leak

@@ -672,6 +672,10 @@ def run_sweep(
 
     log = (lambda msg: print(msg, file=sys.stderr)) if log is None else log
     out = Path(out)
+    from ._run import make_controller
+
+    for name in cfg.controllers:  # bad W(0) or gains: refuse before anything is written
+        make_controller(name, w0=cfg.w0, gains=cfg.gains)
     settings = cfg.to_dict()
     spath = out / "sweep.json"
     if spath.is_file():
@@ -803,7 +807,8 @@ def summarize(results: dict, names) -> dict:
         failed = (st != OK) & (st != ENVELOPE)
         judged = ~failed
         held = ok & r["envelope_held"].astype(bool)
-        sat = ok & (r["sat_frac"] > 0)
+        # a run that left the envelope (usually on the rail) still counts as saturated
+        sat = judged & (r["sat_frac"] > 0)
         entry = {
             "samples": int(st.size),
             "status": {STATUS_NAMES[c]: int(np.sum(st == c)) for c in STATUS_NAMES},
