@@ -125,7 +125,7 @@ def test_sampled_control_holds_the_current_and_converges_to_continuous():
         y0 = np.concatenate(
             [np.asarray(held.q[k]), np.asarray(held.qdot[k]), np.asarray(held.p_L[k])]
         )
-        rhs = lambda t, y: np.concatenate(plant_rhs(NOMINAL, y[0:2], y[2:4], y[4:6], u))  # noqa: E731
+        rhs = lambda t, y, u=u: np.concatenate(plant_rhs(NOMINAL, y[0:2], y[2:4], y[4:6], u))  # noqa: E731
         ref = solve_ivp(rhs, (0, T), y0, method="DOP853", rtol=1e-10, atol=1e-10).y[:, -1]
         np.testing.assert_allclose(np.asarray(held.q[k + 1]), ref[0:2], atol=1e-8)
         np.testing.assert_allclose(np.asarray(held.p_L[k + 1]), ref[4:6], rtol=1e-6, atol=1.0)
