@@ -146,7 +146,10 @@ def run(
     if period is not None:
         ratio = save_dt / period
         if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
-            save_dt = period * max(1, round(save_dt / period))
+            raise EhaarmError(
+                f"save step {save_dt} s must be a multiple of the sample period {period} s "
+                f"(e.g. --save-dt {period * max(1, round(ratio)):g})"
+            )
     n = round(t1 / save_dt)
     if n < 1 or abs(n * save_dt - t1) > 1e-9 * max(1.0, t1):
         raise EhaarmError(f"t1 = {t1} s must be a positive multiple of the save step {save_dt} s")
