@@ -24,7 +24,8 @@ STEADY_FROM_S = 10.0
 # The sampled bench's controller period [s].
 BENCH_PERIOD_S = 5e-3
 
-_UNCERTAIN = {
+# The parametric uncertainty of section IV-C, as factors on Table I.
+IV_C_FACTORS = {
     "m1": 1.5,
     "m2": 1.5,
     "mf": 1.5,
@@ -84,7 +85,7 @@ SCENARIOS: dict[str, Scenario] = {
     for s in (
         Scenario("sim-pid", "IV-A", _A, (1.0, 2.0), _O),
         Scenario("sim-tbc", "IV-B", _A, (1.0, 2.0), _O),
-        Scenario("sim-uncertain", "IV-C", _A, (1.3, 1.5), _O, scales=_UNCERTAIN, umax=20.0),
+        Scenario("sim-uncertain", "IV-C", _A, (1.3, 1.5), _O, scales=IV_C_FACTORS, umax=20.0),
         Scenario("bench-a", "V-A", _A, (0.5, 1.0), _O, umax=20.0, sample_period=BENCH_PERIOD_S),
         Scenario("bench-b", "V-B", _A, (0.8, 1.0), _O, umax=20.0, sample_period=BENCH_PERIOD_S),
     )

@@ -98,21 +98,13 @@ from ._errors import EhaarmError
 from ._metrics import metrics
 from ._plant import Plant, check_scale
 from ._ppc import envelope_margin
+from ._scenarios import IV_C_FACTORS
 
 # ----------------------------------------------------------------------------- sampling
 DEFAULT_VARY = ("m1", "m2", "mf", "I1", "I2", "L1", "L2", "mu")
 DEFAULT_RANGE = (0.5, 1.5)
 # The paper's IV-C case (section IV-C, SPEC section 3): sample 0 of a default sweep.
-PAPER_CASE = {
-    "m1": 1.5,
-    "m2": 1.5,
-    "mf": 1.5,
-    "L1": 1.3,
-    "L2": 0.7,
-    "I1": 0.7,
-    "I2": 1.3,
-    "mu": 1.5,
-}
+PAPER_CASE = IV_C_FACTORS
 DISTRIBUTIONS = ("uniform", "lognormal")
 # lo and hi are the 2.5 % and 97.5 % quantiles of the lognormal: z = 1.96.
 _Z975 = 1.959963984540054
