@@ -184,3 +184,24 @@ def test_annc_with_shipped_w0_keeps_envelope_on_sim_tbc():
     assert res.meta["w0"].endswith("w0.npz")
     assert int(res.rollout.status) == ea.OK and _inside(res)
     assert np.all(np.asarray(res.metrics.steady_max_e) < 2.0)
+
+
+def test_metrics_match_a_numpy_recomputation():
+    """`_metrics.metrics` against NumPy on the same saved signals (saturated sim-pid, 3 s)."""
+    res = run(get_scenario("sim-pid"), "pid", t1=3.0, umax=20.0, steady_from=1.0)
+    r, s, m = res.rollout, res.signals, res.metrics
+    t = np.asarray(r.ts)
+    e, u, uc = (np.asarray(a) for a in (s.e, s.u, s.u_cmd))
+    deg = 180 / np.pi
+    np.testing.assert_allclose(
+        np.asarray(m.steady_max_e), np.abs(e[t >= 1.0]).max(0) * deg, rtol=1e-12
+    )
+    np.testing.assert_allclose(np.asarray(m.rms_e), np.sqrt((e**2).mean(0)) * deg, rtol=1e-12)
+    np.testing.assert_allclose(np.asarray(m.peak_u), np.abs(u).max(0), rtol=1e-12)
+    np.testing.assert_allclose(np.asarray(m.peak_u_cmd), np.abs(uc).max(0), rtol=1e-12)
+    assert float(m.sat_frac) == pytest.approx(np.mean(np.any(np.abs(uc) > 20.0, axis=1)))
+    np.testing.assert_allclose(np.asarray(m.u2_int), (u**2).sum(0) * 0.01, rtol=1e-12)
+    lo, hi = np.asarray(s.bound_lo), np.asarray(s.bound_hi)
+    inside = np.all((e > lo) & (e < hi), axis=1)
+    assert bool(m.envelope_held) == bool(inside.all())
+    assert 0 < float(m.sat_frac) < 1 and np.all(np.abs(u) <= 20.0)
