@@ -101,6 +101,12 @@ def run(args) -> int:
         raise EhaarmError(f"--rollouts must be at least 2 (one is held out), got {args.rollouts}")
     if not (args.horizon > 0 and math.isfinite(args.horizon)):
         raise EhaarmError(f"--horizon must be a positive number of seconds, got {args.horizon}")
+    # all rollouts are held in memory at once (samples every 10 ms, 8-D inputs)
+    if args.horizon * args.rollouts > 20_000:
+        raise EhaarmError(
+            f"--rollouts x --horizon = {args.rollouts * args.horizon:g} s of data is more than the "
+            "20000 s this command holds in memory; use fewer or shorter rollouts"
+        )
     data = DataConfig(rollouts=args.rollouts, t1=args.horizon, seed=args.seed)
     data.check()
     t0 = time.perf_counter()

@@ -182,6 +182,8 @@ def run(args) -> int:
         except ValueError:
             raise EhaarmError(f"--process-id expects an integer, got {args.process_id!r}") from None
     wait = _float(args.wait, "--wait")
+    if not (wait >= 0 and math.isfinite(wait)):
+        raise EhaarmError(f"--wait must be a finite number of seconds >= 0, got {args.wait!r}")
     index, count = init_distributed(args.coordinator, nproc, pid)
     summary = run_sweep(
         cfg,

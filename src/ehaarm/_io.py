@@ -118,6 +118,17 @@ def load_trajectory(path) -> tuple[dict, dict]:
     if missing:
         raise EhaarmError(f"trajectory file {str(path)!r} lacks keys {missing}")
     n = arrays["t"].shape[0]
+    present = [k for k in ANNC_KEYS if k in arrays]
+    if present and len(present) != len(ANNC_KEYS):
+        missing = [k for k in ANNC_KEYS if k not in arrays]
+        raise EhaarmError(
+            f"trajectory file {str(path)!r} has ANNC keys {present} but lacks {missing}"
+        )
+    for k in ("W1", "W2"):
+        if k in arrays and (arrays[k].ndim != 2 or arrays[k].shape[0] != n):
+            raise EhaarmError(
+                f"trajectory file {str(path)!r}: {k} has shape {arrays[k].shape}, expected ({n}, nodes)"
+            )
     for k in TRAJECTORY_KEYS[1:] + tuple(k for k in ("F_hat", "F_true") if k in arrays):
         if arrays[k].shape != (n, 2):
             raise EhaarmError(

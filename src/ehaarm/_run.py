@@ -26,6 +26,8 @@ from ._rbf import DEFAULT_NODES
 from ._scenarios import STEADY_FROM_S, Scenario, check_initial_state
 
 CONTROLLERS = ("pid", "tbc", "annc")
+# The saved grid lives in memory (the ANNC's 125 weights at every saved time among it).
+MAX_SAVED = 200_000
 _DEG = math.pi / 180.0
 
 
@@ -153,9 +155,14 @@ def run(
     n = round(t1 / save_dt)
     if n < 1 or abs(n * save_dt - t1) > 1e-9 * max(1.0, t1):
         raise EhaarmError(f"t1 = {t1} s must be a positive multiple of the save step {save_dt} s")
+    if n > MAX_SAVED:
+        raise EhaarmError(
+            f"t1 / save step = {n} saved times is more than {MAX_SAVED}; use a larger --save-dt"
+        )
     q0 = scenario.q0() if q0_deg is None else jnp.asarray(np.multiply(q0_deg, _DEG))
     check_initial_state(ctrl.ppc, demand, q0)
-    solver = SolverOptions() if solver is None else solver
+    # the step budget grows with the horizon (about 1.1e3 steps per simulated second are used)
+    solver = SolverOptions(max_steps=max(100_000, int(5_000 * t1))) if solver is None else solver
     args = (
         plant,
         ctrl,
