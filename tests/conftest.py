@@ -11,3 +11,9 @@ jax.config.update("jax_numpy_rank_promotion", "raise")
 _cache = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), ".jax_cache")
 jax.config.update("jax_compilation_cache_dir", _cache)
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 2.0)
+
+# Shapes in signatures (jaxtyping) are checked at run time in the tests (at trace time inside
+# jit): the hook must be installed before anything imports ehaarm.
+from jaxtyping import install_import_hook  # noqa: E402
+
+install_import_hook("ehaarm", "beartype.beartype")

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import equinox as eqx
 import jax.numpy as jnp
-from jaxtyping import Array, Float
+from jaxtyping import ArrayLike, Float
 
 from ._backstepping import AbstractModelTerm, Backstepping
 from ._plant import ActuatorParams
@@ -45,11 +45,11 @@ class NeuralModel(AbstractModelTerm):
 
     net1: RBFNet
     net2: RBFNet
-    w1_0: Float[Array, " k1"] = eqx.field(converter=_arr)
-    w2_0: Float[Array, " k2"] = eqx.field(converter=_arr)
-    gamma: Float[Array, ""] = eqx.field(converter=_arr, default=20.0)
-    eta: Float[Array, ""] = eqx.field(converter=_arr, default=0.02)
-    accel_tau: Float[Array, ""] = eqx.field(converter=_arr, default=2e-3)
+    w1_0: Float[ArrayLike, " k1"] = eqx.field(converter=_arr)
+    w2_0: Float[ArrayLike, " k2"] = eqx.field(converter=_arr)
+    gamma: Float[ArrayLike, ""] = eqx.field(converter=_arr, default=20.0)
+    eta: Float[ArrayLike, ""] = eqx.field(converter=_arr, default=0.02)
+    accel_tau: Float[ArrayLike, ""] = eqx.field(converter=_arr, default=2e-3)
     leak_to: str = eqx.field(static=True, default="zero")
 
     def __check_init__(self):

@@ -23,7 +23,7 @@ import diffrax
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-from jaxtyping import Array, Bool, Float, Int, PyTree
+from jaxtyping import ArrayLike, Bool, Float, Int, PyTree
 
 from ._controller import AbstractController
 from ._plant import Plant, vector_field
@@ -97,15 +97,15 @@ class Rollout(eqx.Module):
     num_steps: as described in the module docstring.
     """
 
-    ts: Float[Array, " T"]
-    q: Float[Array, "T 2"]
-    qdot: Float[Array, "T 2"]
-    p_L: Float[Array, "T 2"]
+    ts: Float[ArrayLike, " T"]
+    q: Float[ArrayLike, "T 2"]
+    qdot: Float[ArrayLike, "T 2"]
+    p_L: Float[ArrayLike, "T 2"]
     ctrl: PyTree
-    valid: Bool[Array, " T"]
-    status: Int[Array, ""]
-    t_stop: Float[Array, ""]
-    num_steps: Int[Array, ""]
+    valid: Bool[ArrayLike, " T"]
+    status: Int[ArrayLike, ""]
+    t_stop: Float[ArrayLike, ""]
+    num_steps: Int[ArrayLike, ""]
     sample_period: float | None = eqx.field(static=True, default=None)
 
 
@@ -120,7 +120,7 @@ def _margin(controller, t, q, demand):
     return envelope_margin(controller.ppc, t, q - demand(t))
 
 
-def _finite(tree) -> Bool[Array, ""]:
+def _finite(tree) -> Bool[ArrayLike, ""]:
     leaves = jax.tree_util.tree_leaves(tree)
     return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in leaves]))
 
@@ -141,7 +141,7 @@ def simulate(
     plant: Plant,
     controller: AbstractController,
     demand,
-    q0: Float[Array, "2"],
+    q0: Float[ArrayLike, "2"],
     *,
     t1: float = 20.0,
     umax=jnp.inf,
@@ -370,15 +370,15 @@ class Signals(eqx.Module):
     of the simulated plant.
     """
 
-    q_d: Float[Array, "T 2"]
-    e: Float[Array, "T 2"]
-    u_cmd: Float[Array, "T 2"]
-    u: Float[Array, "T 2"]
-    bound_lo: Float[Array, "T 2"]
-    bound_hi: Float[Array, "T 2"]
-    margin: Float[Array, " T"]
-    F_hat: Float[Array, "T 2"]
-    F_true: Float[Array, "T 2"]
+    q_d: Float[ArrayLike, "*T 2"]
+    e: Float[ArrayLike, "*T 2"]
+    u_cmd: Float[ArrayLike, "*T 2"]
+    u: Float[ArrayLike, "*T 2"]
+    bound_lo: Float[ArrayLike, "*T 2"]
+    bound_hi: Float[ArrayLike, "*T 2"]
+    margin: Float[ArrayLike, "*T"]
+    F_hat: Float[ArrayLike, "*T 2"]
+    F_true: Float[ArrayLike, "*T 2"]
 
 
 def signals(

@@ -6,7 +6,7 @@ import abc
 from typing import Any, NamedTuple
 
 import equinox as eqx
-from jaxtyping import Array, Float, PyTree
+from jaxtyping import ArrayLike, Float, PyTree
 
 
 class ControlOutput(NamedTuple):
@@ -18,7 +18,7 @@ class ControlOutput(NamedTuple):
         they exist); the same keys at every call of one controller.
     """
 
-    u: Float[Array, "2"]
+    u: Float[ArrayLike, "2"]
     state_dot: PyTree
     aux: dict[str, Any]
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-from jaxtyping import Array, Float
+from jaxtyping import ArrayLike, Float
 
 
 def _arr(x):
@@ -15,15 +15,15 @@ def _arr(x):
 class SineDemand(eqx.Module):
     """q_d(t) = amplitude sin(omega t) + offset, per joint (rad, rad/s, rad)."""
 
-    amplitude: Float[Array, "2"] = eqx.field(converter=_arr)
-    omega: Float[Array, "2"] = eqx.field(converter=_arr)
-    offset: Float[Array, "2"] = eqx.field(converter=_arr)
+    amplitude: Float[ArrayLike, "2"] = eqx.field(converter=_arr)
+    omega: Float[ArrayLike, "2"] = eqx.field(converter=_arr)
+    offset: Float[ArrayLike, "2"] = eqx.field(converter=_arr)
 
-    def __call__(self, t) -> Float[Array, "2"]:
+    def __call__(self, t) -> Float[ArrayLike, "2"]:
         return self.amplitude * jnp.sin(self.omega * t) + self.offset
 
 
-def demand_and_rate(demand, t) -> tuple[Float[Array, "2"], Float[Array, "2"]]:
+def demand_and_rate(demand, t) -> tuple[Float[ArrayLike, "2"], Float[ArrayLike, "2"]]:
     """(x1d(t), x1d'(t)); differentiable again in t, so alpha1dot gets x1d'' exactly."""
     t = jnp.asarray(t, dtype=float)
     return jax.jvp(demand, (t,), (jnp.ones_like(t),))

@@ -12,7 +12,7 @@ import math
 
 import equinox as eqx
 import jax.numpy as jnp
-from jaxtyping import Array, Bool, Float
+from jaxtyping import ArrayLike, Bool, Float
 
 from ._closed_loop import Rollout, Signals
 from ._scenarios import STEADY_FROM_S
@@ -28,15 +28,15 @@ class Metrics(eqx.Module):
     envelope_held: the error stayed inside the envelope at every valid saved time;
     t_violation [s]: first saved time outside the envelope (inf if none)."""
 
-    steady_max_e: Float[Array, "2"]
-    rms_e: Float[Array, "2"]
-    peak_u: Float[Array, "2"]
-    peak_u_cmd: Float[Array, "2"]
-    sat_frac: Float[Array, ""]
-    u2_int: Float[Array, "2"]
-    min_margin: Float[Array, ""]
-    envelope_held: Bool[Array, ""]
-    t_violation: Float[Array, ""]
+    steady_max_e: Float[ArrayLike, "2"]
+    rms_e: Float[ArrayLike, "2"]
+    peak_u: Float[ArrayLike, "2"]
+    peak_u_cmd: Float[ArrayLike, "2"]
+    sat_frac: Float[ArrayLike, ""]
+    u2_int: Float[ArrayLike, "2"]
+    min_margin: Float[ArrayLike, ""]
+    envelope_held: Bool[ArrayLike, ""]
+    t_violation: Float[ArrayLike, ""]
 
 
 def metrics(

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import equinox as eqx
 import jax.numpy as jnp
-from jaxtyping import Array, Float
+from jaxtyping import ArrayLike, Float
 
 from ._controller import AbstractController, ControlOutput
 from ._demand import demand_and_rate
@@ -23,9 +23,9 @@ class PID(AbstractController):
     is scored against; PID does not use it.
     """
 
-    kp: Float[Array, "2"] = eqx.field(converter=_arr, default=(140.0, 140.0))
-    ki: Float[Array, "2"] = eqx.field(converter=_arr, default=(17.0, 17.0))
-    kd: Float[Array, "2"] = eqx.field(converter=_arr, default=(7.0, 7.0))
+    kp: Float[ArrayLike, "2"] = eqx.field(converter=_arr, default=(140.0, 140.0))
+    ki: Float[ArrayLike, "2"] = eqx.field(converter=_arr, default=(17.0, 17.0))
+    kd: Float[ArrayLike, "2"] = eqx.field(converter=_arr, default=(7.0, 7.0))
     ppc: PPC = eqx.field(default_factory=PPC)
 
     def init_state(self, t0, q, qdot, p_L):

@@ -25,7 +25,7 @@ from collections.abc import Mapping
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-from jaxtyping import Array, Float
+from jaxtyping import ArrayLike, Float
 
 from ._errors import EhaarmError
 
@@ -61,18 +61,18 @@ class ArmParams(eqx.Module):
             adaptive solvers and gradients break on the jump).
     """
 
-    m1: Float[Array, ""] = _field(6.012)
-    m2: Float[Array, ""] = _field(1.479)
-    mf: Float[Array, ""] = _field(1.068)
-    I1: Float[Array, ""] = _field(0.118)
-    I2: Float[Array, ""] = _field(0.017)
-    Lc1: Float[Array, ""] = _field(0.177)
-    Lc2: Float[Array, ""] = _field(0.114)
-    L1: Float[Array, ""] = _field(0.438)
-    L2: Float[Array, ""] = _field(0.345)
-    g: Float[Array, ""] = _field(9.81)
-    mu: Float[Array, ""] = _field(500.0)
-    friction_speed: Float[Array, ""] = _field(0.1)
+    m1: Float[ArrayLike, ""] = _field(6.012)
+    m2: Float[ArrayLike, ""] = _field(1.479)
+    mf: Float[ArrayLike, ""] = _field(1.068)
+    I1: Float[ArrayLike, ""] = _field(0.118)
+    I2: Float[ArrayLike, ""] = _field(0.017)
+    Lc1: Float[ArrayLike, ""] = _field(0.177)
+    Lc2: Float[ArrayLike, ""] = _field(0.114)
+    L1: Float[ArrayLike, ""] = _field(0.438)
+    L2: Float[ArrayLike, ""] = _field(0.345)
+    g: Float[ArrayLike, ""] = _field(9.81)
+    mu: Float[ArrayLike, ""] = _field(500.0)
+    friction_speed: Float[ArrayLike, ""] = _field(0.1)
     exact_sign: bool = eqx.field(static=True, default=False)
 
 
@@ -91,14 +91,14 @@ class ActuatorParams(eqx.Module):
         b0: pressure-loop pole of (2) [1/s].
     """
 
-    kappa: Float[Array, "2"] = _field((0.403, 0.403))
-    varsigma: Float[Array, "2"] = _field((0.055, 0.055))
-    eps: Float[Array, "2"] = _field((6.1 * _DEG, 13.8 * _DEG))
-    A_p: Float[Array, ""] = _field(4.91e-4)
-    K_sv: Float[Array, ""] = _field(0.125)
-    a0: Float[Array, ""] = _field(2.2e8)
-    a1: Float[Array, ""] = _field(7.0)
-    b0: Float[Array, ""] = _field(124.0)
+    kappa: Float[ArrayLike, "2"] = _field((0.403, 0.403))
+    varsigma: Float[ArrayLike, "2"] = _field((0.055, 0.055))
+    eps: Float[ArrayLike, "2"] = _field((6.1 * _DEG, 13.8 * _DEG))
+    A_p: Float[ArrayLike, ""] = _field(4.91e-4)
+    K_sv: Float[ArrayLike, ""] = _field(0.125)
+    a0: Float[ArrayLike, ""] = _field(2.2e8)
+    a1: Float[ArrayLike, ""] = _field(7.0)
+    b0: Float[ArrayLike, ""] = _field(124.0)
 
 
 class Plant(eqx.Module):
@@ -127,7 +127,7 @@ def check_scale(name: str, factor: float) -> None:
         raise EhaarmError(f"scale factor for {name} must be > 0: {name} must stay positive")
 
 
-def scale_plant(plant: Plant, factors: Mapping[str, float]) -> Plant:
+def scale_plant(plant: Plant, factors: Mapping[str, float | ArrayLike]) -> Plant:
     """Return a copy of ``plant`` with each named parameter multiplied by its factor.
 
     Works on traced factors too (vmap over a batch of factor vectors); their values are
@@ -163,7 +163,7 @@ def plant_to_dict(plant: Plant) -> dict:
 
 
 # ----------------------------------------------------------------------------- geometry
-def force_arm(act: ActuatorParams, q: Float[Array, "2"]) -> Float[Array, "2"]:
+def force_arm(act: ActuatorParams, q: Float[ArrayLike, "2"]) -> Float[ArrayLike, "2"]:
     """Force arm l(q) of (4), in the law-of-sines form l = kappa varsigma sin(q+eps) / c.
 
     Equal to kappa sin(arccos(...)) of (4) but smooth and NaN-safe: c >= kappa - varsigma
@@ -175,7 +175,9 @@ def force_arm(act: ActuatorParams, q: Float[Array, "2"]) -> Float[Array, "2"]:
 
 
 # ----------------------------------------------------------------------------- dynamics
-def inertia_coefficients(arm: ArmParams) -> tuple[Array, Array, Array, Array, Array]:
+def inertia_coefficients(
+    arm: ArmParams,
+) -> tuple[ArrayLike, ArrayLike, ArrayLike, ArrayLike, ArrayLike]:
     """n1..n5 of (7), corrected (SPEC errata)."""
     n1 = arm.m1 * arm.Lc1**2 + (arm.m2 + arm.mf) * arm.L1**2 + arm.I1
     n2 = arm.m2 * arm.Lc2**2 + arm.mf * arm.L2**2 + arm.I2
@@ -185,7 +187,7 @@ def inertia_coefficients(arm: ArmParams) -> tuple[Array, Array, Array, Array, Ar
     return n1, n2, n3, n4, n5
 
 
-def inertia(arm: ArmParams, q: Float[Array, "2"]) -> Float[Array, "2 2"]:
+def inertia(arm: ArmParams, q: Float[ArrayLike, "2"]) -> Float[ArrayLike, "2 2"]:
     """Inertia matrix H(q) of (6)."""
     n1, n2, n3, _, _ = inertia_coefficients(arm)
     c2 = jnp.cos(q[1])
@@ -194,7 +196,9 @@ def inertia(arm: ArmParams, q: Float[Array, "2"]) -> Float[Array, "2 2"]:
     return jnp.stack([jnp.stack([h11, h12]), jnp.stack([h12, jnp.broadcast_to(n2, h12.shape)])])
 
 
-def coriolis(arm: ArmParams, q: Float[Array, "2"], qdot: Float[Array, "2"]) -> Float[Array, "2 2"]:
+def coriolis(
+    arm: ArmParams, q: Float[ArrayLike, "2"], qdot: Float[ArrayLike, "2"]
+) -> Float[ArrayLike, "2 2"]:
     """Coriolis matrix C(q, qdot) of (6), corrected so that Hdot - 2C is skew (Property 1)."""
     _, _, n3, _, _ = inertia_coefficients(arm)
     h = n3 * jnp.sin(q[1])
@@ -207,14 +211,14 @@ def coriolis(arm: ArmParams, q: Float[Array, "2"], qdot: Float[Array, "2"]) -> F
     )
 
 
-def gravity(arm: ArmParams, q: Float[Array, "2"]) -> Float[Array, "2"]:
+def gravity(arm: ArmParams, q: Float[ArrayLike, "2"]) -> Float[ArrayLike, "2"]:
     """Gravity torque G(q) of (7)."""
     _, _, _, n4, n5 = inertia_coefficients(arm)
     c12 = jnp.cos(q[0] + q[1])
     return jnp.stack([n4 * arm.g * jnp.cos(q[0]) + n5 * arm.g * c12, n5 * arm.g * c12])
 
 
-def friction(arm: ArmParams, qdot: Float[Array, "2"]) -> Float[Array, "2"]:
+def friction(arm: ArmParams, qdot: Float[ArrayLike, "2"]) -> Float[ArrayLike, "2"]:
     """Cylinder friction force f_v of (5) [N]: mu sgn(cdot_i), smoothed by a tanh.
 
     cdot_i = l_i qdot_i with l_i > 0 over the joint ranges, so sgn(cdot_i) = sgn(qdot_i).
@@ -226,7 +230,7 @@ def friction(arm: ArmParams, qdot: Float[Array, "2"]) -> Float[Array, "2"]:
 
 def model_torque(
     arm: ArmParams, act: ActuatorParams, q, qdot, qddot_ref, qdot_ref
-) -> Float[Array, "2"]:
+) -> Float[ArrayLike, "2"]:
     """H qddot_ref + C(q, qdot) qdot_ref + G + f_v(qdot) l: the left side of (5) and, with
     (qddot_ref, qdot_ref) = (alpha1dot, alpha1), the model term F of (28)."""
     return (
@@ -237,13 +241,13 @@ def model_torque(
     )
 
 
-def solve2(a: Float[Array, "2 2"], b: Float[Array, "2"]) -> Float[Array, "2"]:
+def solve2(a: Float[ArrayLike, "2 2"], b: Float[ArrayLike, "2"]) -> Float[ArrayLike, "2"]:
     """Closed-form 2x2 solve (Cramer); H is symmetric positive definite, so det > 0."""
     det = a[0, 0] * a[1, 1] - a[0, 1] * a[1, 0]
     return jnp.stack([a[1, 1] * b[0] - a[0, 1] * b[1], a[0, 0] * b[1] - a[1, 0] * b[0]]) / det
 
 
-def acceleration(arm: ArmParams, act: ActuatorParams, q, qdot, p_L) -> Float[Array, "2"]:
+def acceleration(arm: ArmParams, act: ActuatorParams, q, qdot, p_L) -> Float[ArrayLike, "2"]:
     """qddot from (5) / the second row of (8): H^{-1}(p_L l A_p - f_v l - C qdot - G)."""
     l = force_arm(act, q)
     rhs = (
@@ -255,23 +259,23 @@ def acceleration(arm: ArmParams, act: ActuatorParams, q, qdot, p_L) -> Float[Arr
     return solve2(inertia(arm, q), rhs)
 
 
-def valve_drive(act: ActuatorParams, u: Float[Array, "2"]) -> Float[Array, "2"]:
+def valve_drive(act: ActuatorParams, u: Float[ArrayLike, "2"]) -> Float[ArrayLike, "2"]:
     """v = K_sv a0 u [Pa/s] for u in mA: (8) with (41)'s negligible a1 zero dropped."""
     return act.K_sv * act.a0 * u
 
 
-def current_for_drive(act: ActuatorParams, v: Float[Array, "2"]) -> Float[Array, "2"]:
+def current_for_drive(act: ActuatorParams, v: Float[ArrayLike, "2"]) -> Float[ArrayLike, "2"]:
     """u = v / (K_sv a0) [mA]: (41), exact to numerical precision (pole a0/a1 = 3.1e7 rad/s)."""
     return v / (act.K_sv * act.a0)
 
 
-def vector_field(plant: Plant, q, qdot, p_L, u) -> tuple[Array, Array, Array]:
+def vector_field(plant: Plant, q, qdot, p_L, u) -> tuple[ArrayLike, ArrayLike, ArrayLike]:
     """The state-space model (8): returns (qdot, qddot, p_L dot) for valve current u [mA]."""
     qddot = acceleration(plant.arm, plant.actuator, q, qdot, p_L)
     pdot = valve_drive(plant.actuator, u) - plant.actuator.b0 * p_L
     return qdot, qddot, pdot
 
 
-def kinetic_energy(arm: ArmParams, q, qdot) -> Float[Array, ""]:
+def kinetic_energy(arm: ArmParams, q, qdot) -> Float[ArrayLike, ""]:
     """qdot' H(q) qdot / 2 [J]."""
     return 0.5 * qdot @ inertia(arm, q) @ qdot

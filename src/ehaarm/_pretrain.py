@@ -42,7 +42,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
-from jaxtyping import Array, Float
+from jaxtyping import Array, ArrayLike, Float
 
 from ._backstepping import tbc
 from ._closed_loop import OK, SolverOptions, simulate
@@ -110,16 +110,16 @@ class Dataset(eqx.Module):
     holdout (R,) bool.
     """
 
-    X: Float[Array, "R T 8"]
-    F: Float[Array, "R T 2"]
-    valid: Array
-    status: Array
-    amplitude: Array
-    omega: Array
-    offset: Array
-    q0: Array
-    qdot0: Array
-    holdout: Array
+    X: Float[ArrayLike, "R T 8"]
+    F: Float[ArrayLike, "R T 2"]
+    valid: ArrayLike
+    status: ArrayLike
+    amplitude: ArrayLike
+    omega: ArrayLike
+    offset: ArrayLike
+    q0: ArrayLike
+    qdot0: ArrayLike
+    holdout: ArrayLike
 
 
 def demand_set(cfg: DataConfig) -> dict:

@@ -7,7 +7,7 @@ from __future__ import annotations
 import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array, Float
+from jaxtyping import ArrayLike, Float
 
 INPUT_DIM = 8
 DEFAULT_NODES = (68, 57)
@@ -33,19 +33,19 @@ class RBFNet(eqx.Module):
         in_lo, in_hi: (8,) physical input values mapped to -1 and +1.
     """
 
-    centres: Float[Array, "k 8"] = eqx.field(converter=_arr)
-    sigma2: Float[Array, " k"] = eqx.field(converter=_arr)
-    in_lo: Float[Array, "8"] = eqx.field(converter=_arr)
-    in_hi: Float[Array, "8"] = eqx.field(converter=_arr)
+    centres: Float[ArrayLike, "k 8"] = eqx.field(converter=_arr)
+    sigma2: Float[ArrayLike, " k"] = eqx.field(converter=_arr)
+    in_lo: Float[ArrayLike, "8"] = eqx.field(converter=_arr)
+    in_hi: Float[ArrayLike, "8"] = eqx.field(converter=_arr)
 
     @property
     def nodes(self) -> int:
         return self.centres.shape[0]
 
-    def normalise(self, x: Float[Array, "8"]) -> Float[Array, "8"]:
+    def normalise(self, x: Float[ArrayLike, "8"]) -> Float[ArrayLike, "8"]:
         return 2.0 * (x - self.in_lo) / (self.in_hi - self.in_lo) - 1.0
 
-    def features(self, x: Float[Array, "8"]) -> Float[Array, " k"]:
+    def features(self, x: Float[ArrayLike, "8"]) -> Float[ArrayLike, " k"]:
         """S(X), (27): exp(-|Xn - mu_j|^2 / sigma_j^2) on the normalised input Xn."""
         d = self.normalise(x)[None, :] - self.centres
         return jnp.exp(-jnp.sum(d * d, axis=-1) / self.sigma2)
@@ -74,6 +74,6 @@ def default_net(nodes: int, seed: int = 0) -> RBFNet:
     )
 
 
-def rbf_input(q, qdot, alpha1, alpha1dot) -> Float[Array, "8"]:
+def rbf_input(q, qdot, alpha1, alpha1dot) -> Float[ArrayLike, "8"]:
     """X = [x1, x2, alpha1, alpha1dot] of section III-C."""
     return jnp.concatenate([q, qdot, alpha1, alpha1dot])

@@ -53,7 +53,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
-from jaxtyping import Array, Float
+from jaxtyping import ArrayLike, Float
 
 from ._closed_loop import SolverOptions, signals, simulate
 from ._errors import EhaarmError
@@ -156,8 +156,8 @@ class GainParam(eqx.Module):
     ``names`` is static; ``fixed`` holds the untuned rho's that the sigmoid maps need."""
 
     names: tuple[str, ...] = eqx.field(static=True)
-    fixed_rho0: Float[Array, "2"]
-    fixed_rho_inf: Float[Array, "2"]
+    fixed_rho0: Float[ArrayLike, "2"]
+    fixed_rho_inf: Float[ArrayLike, "2"]
 
     def to_gains(self, theta: dict) -> dict:
         g = {k: jnp.exp(theta[k]) for k in self.names if k in LOG_GAINS}
@@ -229,7 +229,7 @@ def draw_factors(
     names: Sequence[str] = DEFAULT_PERTURB,
     lo: float = DEFAULT_RANGE[0],
     hi: float = DEFAULT_RANGE[1],
-) -> Float[Array, "n p"]:
+) -> Float[ArrayLike, "n p"]:
     """Uniform factors in [lo, hi], one row per plant; row i from fold_in(PRNGKey(seed), i)."""
     if n < 1:
         raise EhaarmError(f"the batch needs at least one plant, got {n}")
@@ -242,7 +242,7 @@ def draw_factors(
     return jax.vmap(lambda k: jax.random.uniform(k, (len(names),), minval=lo, maxval=hi))(keys)
 
 
-def perturbed_plant(base: Plant, names: Sequence[str], factors: Float[Array, " p"]) -> Plant:
+def perturbed_plant(base: Plant, names: Sequence[str], factors: Float[ArrayLike, " p"]) -> Plant:
     """``base`` with parameter names[j] multiplied by factors[j]; traceable (scale_plant's
     float checks would not be)."""
     arm_names = {f.name for f in dataclasses.fields(base.arm)}
@@ -263,8 +263,8 @@ class Problem(eqx.Module):
 
     plant: Plant
     demand: Callable
-    q0: Float[Array, "2"]
-    umax: Float[Array, ""]
+    q0: Float[ArrayLike, "2"]
+    umax: Float[ArrayLike, ""]
     perturb: tuple[str, ...] = eqx.field(static=True)
     weights: LossWeights = eqx.field(static=True)
     t1: float = eqx.field(static=True)
