@@ -109,11 +109,11 @@ class Rollout(eqx.Module):
     sample_period: float | None = eqx.field(static=True, default=None)
 
 
-def _grid(t1: float, save_dt: float) -> tuple[int, float]:
+def _grid(t1: float, save_dt: float) -> int:
     n = int(round(t1 / save_dt))
     if n < 1 or abs(n * save_dt - t1) > 1e-9 * max(1.0, t1):
         raise ValueError(f"t1 = {t1} s must be a positive multiple of the save step {save_dt} s")
-    return n, save_dt
+    return n
 
 
 def _margin(controller, t, q, demand):
@@ -206,7 +206,7 @@ def simulate(
 
 
 def _simulate_continuous(plant, controller, demand, y0, t1, umax, save_dt, solver, stop, adjoint):
-    n, _ = _grid(t1, save_dt)
+    n = _grid(t1, save_dt)
     ts = jnp.linspace(0.0, t1, n + 1)
     args = (plant, controller, demand, umax)
 
@@ -270,7 +270,7 @@ def _simulate_sampled(
         raise ValueError(
             f"save step {save_dt} s must be a multiple of the sample period {period} s"
         )
-    n_save, _ = _grid(t1, save_dt)
+    n_save = _grid(t1, save_dt)
     n_sub = max(1, int(math.ceil(period / solver.dt - 1e-9)))
     ts = jnp.linspace(0.0, t1, n_save + 1)
 

@@ -172,7 +172,7 @@ def resolve_common(args) -> dict:
 def _gains_for(args, scenario):
     """The gains a run uses: a file, the paper's ('paper'), or by default the shipped bench
     set for TBC/ANNC on a sampled scenario (the paper's C3 = 2000 is unstable at 5 ms)."""
-    from ._gains import load_gains_file
+    from ._gains import bench_gains_path, load_gains_file
 
     if args.gains == "paper":
         return None
@@ -180,8 +180,6 @@ def _gains_for(args, scenario):
         return load_gains_file(args.gains)
     sampled = scenario.sample_period is not None and args.sample_period is None
     if sampled and getattr(args, "controller", None) in ("tbc", "annc"):
-        from ._reproduce import bench_gains_path
-
         return load_gains_file(bench_gains_path())
     return None
 

@@ -66,6 +66,11 @@ def set_gains(controller, gains: dict, *, shared: bool = False):
     return controller
 
 
+def bench_gains_path() -> Path:
+    """The shipped gain set for the 5 ms sampled bench scenarios (tuned by ``ehaarm tune``)."""
+    return Path(__file__).parent / "data" / "bench_gains.json"
+
+
 def load_gains_file(path) -> dict:
     """Read a gains JSON file: {"gains": {name: value, ...}, ...}. Returns the gains dict."""
     path = Path(path)

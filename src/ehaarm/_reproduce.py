@@ -13,7 +13,7 @@ import numpy as np
 
 from . import _claims as C
 from ._errors import EhaarmError
-from ._gains import load_gains_file
+from ._gains import bench_gains_path, load_gains_file
 from ._io import atomic_write_text, load_npz, save_trajectory, shipped_weights_path
 from ._plots import plot_estimates, plot_pressures, plot_tracking, save_figure
 from ._run import make_controller, run, summary_dict, trajectory_arrays
@@ -51,10 +51,6 @@ PAPER = {
     5: "Fig. 9: model estimation error constrained in a satisfactory neighbourhood.",
     6: "Sec. V, Figs. 17-24: steady errors of ANNC less than 4 deg on the bench.",
 }
-
-
-def bench_gains_path() -> Path:
-    return Path(__file__).parent / "data" / "bench_gains.json"
 
 
 def training_record(w0_meta: dict | None) -> dict | None:

@@ -96,7 +96,7 @@ from ._closed_loop import (
 )
 from ._errors import EhaarmError
 from ._metrics import metrics
-from ._plant import Plant, check_scale
+from ._plant import Plant, check_scale, scale_plant
 from ._ppc import envelope_margin
 from ._scenarios import IV_C_FACTORS
 
@@ -207,12 +207,10 @@ def sample_factors(spec: VarySpec, seed: int, indices) -> np.ndarray:
 
 
 def perturbed_plant(names: tuple[str, ...], factors, nominal: Plant | None = None) -> Plant:
-    """The nominal plant with arm parameter names[j] multiplied by factors[j] (traceable:
+    """The nominal plant with parameter names[j] multiplied by factors[j] (traceable:
     factors may be a traced vector inside jit/vmap)."""
     nominal = Plant() if nominal is None else nominal
-    arm = nominal.arm
-    new = {n: getattr(arm, n) * factors[j] for j, n in enumerate(names)}
-    return Plant(arm=dataclasses.replace(arm, **new), actuator=nominal.actuator)
+    return scale_plant(nominal, {n: factors[j] for j, n in enumerate(names)})
 
 
 # ----------------------------------------------------------------------------- fast loop

@@ -59,7 +59,7 @@ from ._closed_loop import SolverOptions, signals, simulate
 from ._errors import EhaarmError
 from ._gains import gain_table, set_gains
 from ._metrics import metrics
-from ._plant import Plant, check_scale
+from ._plant import Plant, check_scale, scale_plant
 from ._ppc import envelope_margin
 
 _DEG = 180.0 / math.pi
@@ -243,16 +243,8 @@ def draw_factors(
 
 
 def perturbed_plant(base: Plant, names: Sequence[str], factors: Float[ArrayLike, " p"]) -> Plant:
-    """``base`` with parameter names[j] multiplied by factors[j]; traceable (scale_plant's
-    float checks would not be)."""
-    arm_names = {f.name for f in dataclasses.fields(base.arm)}
-    arm, act = {}, {}
-    for j, name in enumerate(names):
-        part, out = (base.arm, arm) if name in arm_names else (base.actuator, act)
-        out[name] = getattr(part, name) * factors[j]
-    return Plant(
-        arm=dataclasses.replace(base.arm, **arm), actuator=dataclasses.replace(base.actuator, **act)
-    )
+    """``base`` with parameter names[j] multiplied by factors[j] (traceable)."""
+    return scale_plant(base, {name: factors[j] for j, name in enumerate(names)})
 
 
 # ----------------------------------------------------------------------------- problem
