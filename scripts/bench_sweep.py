@@ -291,7 +291,7 @@ def main(argv=None) -> int:
             controllers=(name,),
             samples=a.batch,
             chunk=a.batch,
-            block=a.batch,
+            block=max(1, a.batch // len(jax.local_devices())),
             t1=a.t1,
             solver=FastSolver(dt=a.dt, dtype=a.dtype),
         )

@@ -214,10 +214,8 @@ def test_two_devices_give_identical_results(ref_run, tmp_path, cache):
     )
     assert p.returncode == 0, p.stderr[-2000:]
     assert "2 device(s)" in p.stderr
-    # Seen here: float32 metrics of a few samples differ in the last bit between the one- and
-    # two-device programs (XLA compiles the partitioned program separately); everything
-    # else is identical.
-    _same(ref, load_results(tmp_path, cfg), rtol=1e-6)
+    # every sample is computed by the same per-device program: bitwise equal
+    _same(ref, load_results(tmp_path, cfg))
 
 
 def test_sigkill_and_resume_give_the_uninterrupted_results(tmp_path, cache):

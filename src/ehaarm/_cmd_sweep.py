@@ -12,12 +12,13 @@ HELP = "Monte Carlo robustness sweep over parametric uncertainty"
 
 EPILOG = """\
 Each sample i draws its factors from fold_in(PRNGKey(seed), i) and is computed in a vmapped
-block of exactly --block samples: the numbers do not depend on --chunk or on the number of
-devices or hosts (float32: up to the last bit across device counts). Sample 0 is the paper's IV-C case with the
+block of exactly --block samples by the same program: the numbers do not depend on --chunk
+or on the number of devices or hosts (bitwise). Sample 0 is the paper's IV-C case with the
 default ranges. --dist lognormal: median sqrt(LO*HI), LO and HI the 2.5 % / 97.5 % quantiles.
 
-Devices: the batch is sharded over all local devices. Use both CPU cores as two devices:
-  XLA_FLAGS=--xla_force_host_platform_device_count=2 ehaarm sweep ...
+Devices: the batch is sharded over all local devices (GPUs, or on a CPU host one JAX device
+per core: --cpu-devices, default all cores; an XLA_FLAGS=--xla_force_host_platform_device_count
+already set is respected).
 Hosts (jax.distributed; each process owns the chunks k % P == p and writes its own chunk
 files into the shared --out; process 0 waits for all of them and writes the summary):
   host0$ ehaarm sweep --samples 100000 --out /shared/run --coordinator host0:8476 --num-processes 2 --process-id 0
@@ -78,13 +79,19 @@ def add_parser(sub) -> None:
     )
     p.add_argument("--t1", default=None, help="horizon in s (default: the scenario's, 20 s)")
     p.add_argument(
-        "--chunk", default="256", help="samples per chunk file and per compiled batch (default 256)"
+        "--chunk", default="1024", help="samples per chunk file (default 1024)"
     )
     p.add_argument(
         "--block",
-        default="256",
+        default="128",
         help="samples per vmapped block on a device; chunks are padded to a multiple of "
-        "block x devices (default 256; part of the settings, like --dt)",
+        "block x devices (default 128; part of the settings, like --dt)",
+    )
+    p.add_argument(
+        "--cpu-devices",
+        default="auto",
+        help="JAX devices to make of a CPU host's cores (default auto: one per core); "
+        "no effect on GPUs",
     )
     p.add_argument("--dt", default="5e-4", help="fixed RK4 step in s (default 5e-4)")
     p.add_argument("--dtype", default="float32", help="float32 (default, fast) or float64")
@@ -167,9 +174,34 @@ def config_from_args(args):
     )
 
 
+def set_cpu_devices(text: str) -> None:
+    """One JAX CPU device per core ("auto") or N of them; before JAX starts its backends."""
+    import os
+
+    import jax
+
+    if text == "auto":
+        if "xla_force_host_platform_device_count" in os.environ.get("XLA_FLAGS", ""):
+            return
+        n = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+        n = max(1, n or 1)
+    else:
+        n = _positive_int(text, "--cpu-devices")
+    try:
+        jax.config.update("jax_num_cpu_devices", n)
+    except RuntimeError:  # JAX already started in this process (e.g. called from Python)
+        have = len(jax.devices("cpu"))
+        if text != "auto" and have != n:
+            raise EhaarmError(
+                f"--cpu-devices {n}: JAX already runs with {have} CPU device(s) in this "
+                "process; run ehaarm sweep in a fresh process"
+            ) from None
+
+
 def run(args) -> int:
     from ._sweep import format_summary, init_distributed, run_sweep
 
+    set_cpu_devices(args.cpu_devices)
     cfg = config_from_args(args)
     nproc = (
         None if args.num_processes is None else _positive_int(args.num_processes, "--num-processes")

@@ -234,11 +234,18 @@ def model_torque(
     """H qddot_ref + C(q, qdot) qdot_ref + G + f_v(qdot) l: the left side of (5) and, with
     (qddot_ref, qdot_ref) = (alpha1dot, alpha1), the model term F of (28)."""
     return (
-        inertia(arm, q) @ qddot_ref
-        + coriolis(arm, q, qdot) @ qdot_ref
+        matvec2(inertia(arm, q), qddot_ref)
+        + matvec2(coriolis(arm, q, qdot), qdot_ref)
         + gravity(arm, q)
         + friction(arm, qdot) * force_arm(act, q)
     )
+
+
+def matvec2(a: Float[ArrayLike, "2 2"], b: Float[ArrayLike, "2"]) -> Float[ArrayLike, "2"]:
+    """a @ b for a 2x2 matrix, written out: under vmap a (batch, 2, 2) x (batch, 2) dot
+    becomes a batched matrix call per product, where the written-out form fuses with the
+    elementwise code around it."""
+    return jnp.stack([a[0, 0] * b[0] + a[0, 1] * b[1], a[1, 0] * b[0] + a[1, 1] * b[1]])
 
 
 def solve2(a: Float[ArrayLike, "2 2"], b: Float[ArrayLike, "2"]) -> Float[ArrayLike, "2"]:
@@ -253,7 +260,7 @@ def acceleration(arm: ArmParams, act: ActuatorParams, q, qdot, p_L) -> Float[Arr
     rhs = (
         p_L * l * act.A_p
         - friction(arm, qdot) * l
-        - coriolis(arm, q, qdot) @ qdot
+        - matvec2(coriolis(arm, q, qdot), qdot)
         - gravity(arm, q)
     )
     return solve2(inertia(arm, q), rhs)

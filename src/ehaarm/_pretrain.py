@@ -49,7 +49,7 @@ from ._closed_loop import OK, SolverOptions, simulate
 from ._demand import SineDemand
 from ._errors import EhaarmError
 from ._plant import Plant, model_torque
-from ._rbf import DEFAULT_NODES, RBFNet, halton_centres, rbf_input
+from ._rbf import DEFAULT_NODES, RBFNet, gaussian_features, halton_centres, rbf_input
 from ._scenarios import JOINT_RANGE_DEG, SCENARIOS
 
 _DEG = math.pi / 180.0
@@ -273,8 +273,8 @@ class _Fit(eqx.Module):
     log_sigma2: Array
 
     def predict(self, Xn):
-        d = Xn[:, None, :] - self.centres[None, :, :]
-        s = jnp.exp(-jnp.sum(d * d, axis=-1) / jnp.exp(self.log_sigma2)[None, :])
+        sigma2 = jnp.exp(self.log_sigma2)
+        s = jax.vmap(lambda x: gaussian_features(x, self.centres, sigma2))(Xn)
         return s @ self.w
 
 

@@ -4,9 +4,13 @@ alpha1dot] (8-D) mapped to [-1, 1]^8 by a fixed affine normalisation stored with
 
 from __future__ import annotations
 
+import functools
+
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.custom_derivatives import SymbolicZero
 from jaxtyping import ArrayLike, Float
 
 INPUT_DIM = 8
@@ -47,8 +51,46 @@ class RBFNet(eqx.Module):
 
     def features(self, x: Float[ArrayLike, "8"]) -> Float[ArrayLike, " k"]:
         """S(X), (27): exp(-|Xn - mu_j|^2 / sigma_j^2) on the normalised input Xn."""
-        d = self.normalise(x)[None, :] - self.centres
-        return jnp.exp(-jnp.sum(d * d, axis=-1) / self.sigma2)
+        return gaussian_features(self.normalise(x), self.centres, self.sigma2)
+
+
+@jax.custom_jvp
+def gaussian_features(
+    xn: Float[ArrayLike, "8"], centres: Float[ArrayLike, "k 8"], sigma2: Float[ArrayLike, " k"]
+) -> Float[ArrayLike, " k"]:
+    """The Gaussian features of (27), S_j = exp(-|xn - mu_j|^2 / sigma_j^2), of a normalised
+    input xn: the one implementation used by the controller and by pretraining.
+
+    The squared distances are expanded as |xn|^2 - 2 mu_j . xn + |mu_j|^2 (terms of at most
+    8 in [-1, 1]^8, so the cancellation costs a few ulps of 16), and the derivative is given
+    in closed form, dS_j = S_j (-2 (xn - mu_j) . (dxn - dmu_j) + sq_j dsigma_j^2 / sigma_j^2)
+    / sigma_j^2: over a batch both are matrix products (batch, 8) x (8, k), where the
+    differentiated (batch, k, 8) difference array cost 3-4x more (``scripts/profile_rhs.py``).
+    """
+    return jnp.exp(-_squared_distances(xn, centres) / sigma2)
+
+
+def _squared_distances(xn, centres):
+    sq = jnp.sum(xn * xn) - 2.0 * (centres @ xn) + jnp.sum(centres * centres, axis=-1)
+    return jnp.maximum(sq, 0.0)
+
+
+@functools.partial(gaussian_features.defjvp, symbolic_zeros=True)
+def _gaussian_features_jvp(primals, tangents):
+    xn, centres, sigma2 = primals
+    dxn, dcentres, dsigma2 = tangents
+    sq = _squared_distances(xn, centres)
+    s = jnp.exp(-sq / sigma2)
+    # d sq_j = 2 (xn - mu_j) . (dxn - dmu_j), written without the (k, 8) difference array
+    dsq = jnp.zeros_like(sq)
+    if not isinstance(dxn, SymbolicZero):
+        dsq = dsq + 2.0 * (jnp.dot(xn, dxn) - centres @ dxn)
+    if not isinstance(dcentres, SymbolicZero):
+        dsq = dsq + 2.0 * (jnp.sum(centres * dcentres, axis=-1) - dcentres @ xn)
+    dlog = -dsq / sigma2
+    if not isinstance(dsigma2, SymbolicZero):
+        dlog = dlog + sq * dsigma2 / sigma2**2
+    return s, s * dlog
 
 
 def halton_centres(nodes: int, seed: int = 0, dim: int = INPUT_DIM) -> np.ndarray:

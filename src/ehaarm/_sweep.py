@@ -22,9 +22,8 @@ on the save grid. Only the integrator differs from :func:`~ehaarm._closed_loop.s
 
 Sampling. Sample ``i`` draws its factors from ``fold_in(PRNGKey(seed), i)`` alone and is
 computed in a vmapped block of exactly ``block`` samples (see :class:`BatchRunner`), so the
-results depend neither on the chunk size nor on the number of devices or hosts (bitwise
-across chunk sizes; across device counts float32 metrics were seen to differ in the last
-bit, the separately compiled partitioned program being the likely cause). Each varied
+results depend neither on the chunk size nor on the number of devices or hosts: they are
+bitwise identical (every block runs the same single-device program). Each varied
 parameter p with range [lo, hi] gets a factor (multiplying the nominal value of Table I):
 
 - ``uniform``: lo + (hi - lo) U;
@@ -41,12 +40,11 @@ demands, the initial state, the horizon and the saturation.
 
 Scale-out.
 
-- Local devices: each chunk is padded to a multiple of the local device count and laid out
-  with ``NamedSharding(Mesh(jax.local_devices(), ("batch",)), P("batch"))``; XLA partitions
-  the vmapped batch, one slice per device. To use both cores of a CPU host as two devices
-  (often faster than one multi-threaded device), set before Python starts::
-
-      XLA_FLAGS=--xla_force_host_platform_device_count=2 ehaarm sweep ...
+- Local devices: each chunk is cut into groups of block x (local device count) samples,
+  laid out with ``NamedSharding(Mesh(jax.local_devices(), ("batch",)), P("batch"))``, and
+  each device runs the block program on its own shard (see :class:`BatchRunner`). On a CPU
+  host ``ehaarm sweep`` makes one JAX device per core (``--cpu-devices``, default: all
+  cores; two devices ran the batch 2.2x faster than one multi-threaded device here).
 
 - Several hosts (``jax.distributed``): every process runs the same command with its own
   ``--process-id``; process p owns the chunks k with k % P == p, computes them on its local
@@ -401,8 +399,8 @@ class SweepConfig:
     seed: int = 0
     vary: VarySpec = VarySpec()
     umax: float | None = None  # [mA]; None: the scenario's
-    chunk: int = 256
-    block: int = 256  # samples per vmapped block (see BatchRunner)
+    chunk: int = 1024
+    block: int = 128  # samples per vmapped block on a device (see BatchRunner)
     t1: float | None = None  # [s]; None: the scenario's
     solver: FastSolver = FastSolver()
     w0: str | None = None
@@ -487,13 +485,16 @@ class SweepConfig:
 class BatchRunner:
     """The jitted, vmapped, sharded closed loop of one controller: factors -> metrics.
 
-    Every sample is computed inside a vmapped block of exactly ``cfg.block`` samples: the
-    chunk is padded (by repeating its last row) to a multiple of block x local devices,
-    ``shard_map`` gives each device its slice over ``Mesh(local devices, ("batch",))``, and
-    each device runs its blocks one after the other (``lax.map``). A sample's arithmetic is
-    therefore the same program whatever the chunk size or device count (XLA may order a
-    reduction differently for another batch width, so the width is fixed), and the results
-    are bitwise identical. Compiled once per padded chunk size."""
+    A chunk is cut into groups of block x devices samples (the last group padded by
+    repeating its last row). Each group is laid out over the local devices with
+    ``NamedSharding(Mesh(local devices, ("batch",)), P("batch"))``, one block of exactly
+    ``cfg.block`` samples per device, and every device runs the same single-device program
+    (a vmapped block, compiled once per device) on its own shard; dispatch is asynchronous,
+    so the devices run side by side. Every sample is therefore computed by the same program
+    whatever the chunk size or the number of devices, and the results are bitwise identical
+    (a test checks both). A partitioned ``shard_map`` program was tried and gave float32
+    reductions (RMS error, integral of u^2) that differed in the last bit from the
+    one-device program: XLA optimises the partitioned module differently."""
 
     def __init__(self, cfg: SweepConfig, controller_name: str, devices=None):
         from ._run import make_controller
@@ -508,16 +509,20 @@ class BatchRunner:
         check_initial_state(ctrl.ppc, sc.demand(), sc.q0())
         self._x64 = cfg.solver.dtype == "float64"
         with jax.enable_x64(self._x64):
-            self.ctrl = _cast(ctrl, self.dtype)
-            self.demand = _cast(sc.demand(), self.dtype)
-            self.q0 = _cast(sc.q0(), self.dtype)
-            self.umax = jnp.asarray(cfg.saturation, self.dtype)
+            consts = (
+                _cast(ctrl, self.dtype),
+                _cast(sc.demand(), self.dtype),
+                _cast(sc.q0(), self.dtype),
+                jnp.asarray(cfg.saturation, self.dtype),
+            )
+            # the controller, demand, initial state and saturation, on every device
+            self._consts = {d: jax.device_put(consts, d) for d in self.devices}
         from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
         self.mesh = Mesh(np.array(self.devices), ("batch",))
         self.sharding = NamedSharding(self.mesh, PartitionSpec("batch"))
         self._compiled = {}
-        names, t1, solver, block = cfg.vary.names, cfg.horizon, cfg.solver, cfg.block
+        names, t1, solver = cfg.vary.names, cfg.horizon, cfg.solver
 
         def one(ctrl, demand, q0, umax, f):
             m, status, t_stop = fast_rollout(
@@ -525,56 +530,59 @@ class BatchRunner:
             )
             return {**{k: getattr(m, k) for k in METRIC_FIELDS}, "status": status, "t_stop": t_stop}
 
-        def local(ctrl, demand, q0, umax, factors):
-            blocks = factors.reshape((-1, block, factors.shape[-1]))
-            out = jax.lax.map(jax.vmap(lambda f: one(ctrl, demand, q0, umax, f)), blocks)
-            return jax.tree_util.tree_map(lambda a: a.reshape((-1,) + a.shape[2:]), out)
+        def block(consts, factors):
+            return jax.vmap(lambda f: one(*consts, f))(factors)
 
-        def batch(ctrl, demand, q0, umax, factors):
-            rep = PartitionSpec()
-            return jax.shard_map(
-                local,
-                mesh=self.mesh,
-                in_specs=(rep, rep, rep, rep, PartitionSpec("batch")),
-                out_specs=PartitionSpec("batch"),
-                check_vma=False,
-            )(ctrl, demand, q0, umax, factors)
+        self._block = block
 
-        self._batch = batch
+    @property
+    def group_size(self) -> int:
+        """Samples per dispatch: block x local devices."""
+        return len(self.devices) * self.cfg.block
 
     def padded(self, n: int) -> int:
-        d = len(self.devices) * self.cfg.block
-        return -(-n // d) * d
+        """Samples computed for a chunk of n (n rounded up to whole groups)."""
+        g = self.group_size
+        return -(-n // g) * g
 
-    def compile(self, n: int):
-        """Compile for a chunk of n samples; returns the compile time [s]."""
-        m = self.padded(n)
-        if m in self._compiled:
+    def compile(self, n: int | None = None) -> float:
+        """Compile the block program for every device (in parallel threads); returns the
+        wall time [s], 0 if already compiled. One program serves every chunk size (n is
+        accepted and ignored)."""
+        if self._compiled:
             return 0.0
+        from concurrent.futures import ThreadPoolExecutor
+
         t0 = time.perf_counter()
-        with jax.enable_x64(self._x64):
-            spec = jax.ShapeDtypeStruct(
-                (m, len(self.cfg.vary.names)), self.dtype, sharding=self.sharding
-            )
-            self._compiled[m] = (
-                jax.jit(self._batch, out_shardings=self.sharding)
-                .lower(self.ctrl, self.demand, self.q0, self.umax, spec)
-                .compile()
-            )
+
+        def build(d):
+            with jax.enable_x64(self._x64):
+                spec = jax.ShapeDtypeStruct(
+                    (self.cfg.block, len(self.cfg.vary.names)),
+                    self.dtype,
+                    sharding=jax.sharding.SingleDeviceSharding(d),
+                )
+                return jax.jit(self._block).lower(self._consts[d], spec).compile()
+
+        with ThreadPoolExecutor(max_workers=len(self.devices)) as pool:
+            self._compiled = dict(zip(self.devices, pool.map(build, self.devices)))
         return time.perf_counter() - t0
 
     def __call__(self, factors: np.ndarray) -> dict:
         n = factors.shape[0]
-        m = self.padded(n)
-        self.compile(n)
+        m, g = self.padded(n), self.group_size
+        self.compile()
         pad = (
             np.concatenate([factors, np.repeat(factors[-1:], m - n, axis=0)]) if m > n else factors
         )
+        outs = []
         with jax.enable_x64(self._x64):
-            x = jax.device_put(jnp.asarray(pad, self.dtype), self.sharding)
-            out = self._compiled[m](self.ctrl, self.demand, self.q0, self.umax, x)
-            out = jax.device_get(out)
-        return {k: np.asarray(v)[:n] for k, v in out.items()}
+            for i in range(0, m, g):
+                x = jax.device_put(jnp.asarray(pad[i : i + g], self.dtype), self.sharding)
+                shards = sorted(x.addressable_shards, key=lambda s: s.index[0].start or 0)
+                outs += [self._compiled[s.device](self._consts[s.device], s.data) for s in shards]
+            outs = jax.device_get(outs)
+        return {k: np.concatenate([np.asarray(o[k]) for o in outs])[:n] for k in outs[0]}
 
 
 # ----------------------------------------------------------------------------- files
