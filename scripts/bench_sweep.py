@@ -10,7 +10,12 @@ difference along the closed-loop field; ANNC: RBF features (27), adaptive law (2
 dirty-derivative estimate of qddot).
 
     python scripts/bench_sweep.py                 # batch 1024, 20 s rollouts (minutes)
-    python scripts/bench_sweep.py --batch 64 --t1 2 --ref-samples 2
+    python scripts/bench_sweep.py --batch 64 --t1 2 --ref-samples 2 --check-samples 16
+
+The batch runs on one JAX device per CPU core, as ``ehaarm sweep`` does (``--cpu-devices 1``:
+one multi-threaded device). Accuracy is checked twice: the first --check-samples samples are
+re-run in float64 at dt/2 (the step's error over many plants, worst case reported), and
+--ref-samples samples against the tight adaptive reference.
 """
 
 from __future__ import annotations
@@ -259,15 +264,28 @@ def peak_rss_mib() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
-def main(argv=None) -> int:
-    from ehaarm._sweep import (
-        DEFAULT_VARY,
-        BatchRunner,
-        FastSolver,
-        SweepConfig,
-        perturbed_plant,
-        sample_factors,
+def _run_batch(name, fac, t1, dt, dtype, devices):
+    """(results, wall s, compile s) of the sweep's batch runner on factors fac."""
+    from ehaarm._sweep import BatchRunner, FastSolver, SweepConfig
+
+    n = fac.shape[0]
+    cfg = SweepConfig(
+        controllers=(name,),
+        samples=n,
+        chunk=n,
+        block=max(1, n // len(devices)),
+        t1=t1,
+        solver=FastSolver(dt=dt, dtype=dtype),
     )
+    runner = BatchRunner(cfg, name, devices)
+    tc = runner.compile()
+    t0 = time.perf_counter()
+    res = runner(fac)
+    return res, time.perf_counter() - t0, tc, cfg
+
+
+def main(argv=None) -> int:
+    from ehaarm._sweep import DEFAULT_VARY, VarySpec, perturbed_plant, sample_factors
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--batch", type=int, default=1024)
@@ -276,31 +294,37 @@ def main(argv=None) -> int:
     ap.add_argument("--dt", type=float, default=5e-4)
     ap.add_argument("--dtype", default="float32")
     ap.add_argument(
+        "--cpu-devices",
+        default="auto",
+        help="JAX CPU devices (default auto: one per core, as ehaarm sweep); 1 for one "
+        "multi-threaded device",
+    )
+    ap.add_argument(
+        "--check-samples",
+        type=int,
+        default=128,
+        help="first samples of the batch re-run in float64 at dt/2 (0: skip)",
+    )
+    ap.add_argument(
         "--ref-samples", type=int, default=4, help="samples checked against the tight reference"
     )
     ap.add_argument("--scipy-samples", type=int, default=1)
     ap.add_argument("--scipy-rtol", type=float, default=1e-6)
     ap.add_argument("--scipy-atol", type=float, default=1e-8)
     a = ap.parse_args(argv)
+    from ehaarm._cmd_sweep import set_cpu_devices
+
+    set_cpu_devices(a.cpu_devices)
+    devices = jax.local_devices()
     print(
-        f"devices: {jax.devices()}; batch {a.batch}, t1 {a.t1} s, RK4 dt {a.dt} s, {a.dtype}",
+        f"{len(devices)} device(s) {devices}; batch {a.batch}, t1 {a.t1} s, RK4 dt {a.dt} s, "
+        f"{a.dtype}",
         flush=True,
     )
+    vary = VarySpec()
+    fac = sample_factors(vary, 0, np.arange(a.batch))
     for name in a.controllers.split(","):
-        cfg = SweepConfig(
-            controllers=(name,),
-            samples=a.batch,
-            chunk=a.batch,
-            block=max(1, a.batch // len(jax.local_devices())),
-            t1=a.t1,
-            solver=FastSolver(dt=a.dt, dtype=a.dtype),
-        )
-        runner = BatchRunner(cfg, name)
-        tc = runner.compile(a.batch)
-        fac = sample_factors(cfg.vary, cfg.seed, np.arange(a.batch))
-        t0 = time.perf_counter()
-        res = runner(fac)
-        wall = time.perf_counter() - t0
+        res, wall, tc, cfg = _run_batch(name, fac, a.t1, a.dt, a.dtype, devices)
         rate = a.batch / wall
         st = np.bincount(res["status"], minlength=4)
         print(
@@ -308,6 +332,23 @@ def main(argv=None) -> int:
             f"peak RSS {peak_rss_mib():.0f} MiB; status ok/solver/nonfinite/envelope {st.tolist()}",
             flush=True,
         )
+        # the step's error over many samples: the same batch in float64 at dt / 2
+        if a.check_samples > 0:
+            k = min(a.check_samples, a.batch)
+            fine, wf, _, _ = _run_batch(name, fac[:k], a.t1, a.dt / 2, "float64", devices)
+            agree = np.mean(fine["status"] == res["status"][:k])
+            ok = (fine["status"] == 0) & (res["status"][:k] == 0)
+            if np.any(ok):
+                d = np.abs(fine["steady_max_e"][ok] - res["steady_max_e"][:k][ok])
+                dr = np.abs(fine["rms_e"][ok] - res["rms_e"][:k][ok])
+                worst = int(np.flatnonzero(ok)[np.argmax(np.nanmax(d, axis=1))])
+                print(
+                    f"  vs float64 dt/2 on samples 0-{k - 1} ({wf:.0f} s): status agrees on "
+                    f"{agree:.1%}; max |d steady max e| {np.nanmax(d):.2e} deg (99th pct "
+                    f"{np.nanquantile(d, 0.99):.2e}, worst sample {worst}); max |d rms e| "
+                    f"{np.max(dr):.2e} deg",
+                    flush=True,
+                )
         # accuracy against the tight reference
         sc, umax = cfg.scenario_obj, cfg.saturation
         errs, rms_errs = [], []

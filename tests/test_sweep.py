@@ -82,9 +82,11 @@ def cache(tmp_path_factory):
 @pytest.fixture(scope="module")
 def ref_run(tmp_path_factory):
     """An uninterrupted in-process sweep with chunk 3 (the reference of several tests)."""
+    import jax
+
     cfg = SweepConfig(chunk=3, **SMALL)
     out = tmp_path_factory.mktemp("ref")
-    run_sweep(cfg, out, progress=False)
+    run_sweep(cfg, out, progress=False, devices=jax.local_devices()[:1])  # one device
     return cfg, out, load_results(out, cfg)
 
 
@@ -215,6 +217,67 @@ def test_two_devices_give_identical_results(ref_run, tmp_path, cache):
     assert p.returncode == 0, p.stderr[-2000:]
     assert "2 device(s)" in p.stderr
     # every sample is computed by the same per-device program: bitwise equal
+    _same(ref, load_results(tmp_path, cfg))
+
+
+def test_two_processes_with_jax_distributed_give_identical_results(ref_run, tmp_path, cache):
+    """Two processes joined by jax.distributed (the multi-host path, here on one machine):
+    each computes and writes its own chunks, process 0 collects them."""
+    import socket
+
+    cfg, _, ref = ref_run
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    args = [
+        "sweep",
+        "--controller",
+        "pid",
+        "--samples",
+        "7",
+        "--t1",
+        "1",
+        "--chunk",
+        "3",
+        "--block",
+        "2",
+        "--cpu-devices",
+        "1",
+        "--out",
+        str(tmp_path),
+        "--no-progress",
+        "--coordinator",
+        f"127.0.0.1:{port}",
+        "--num-processes",
+        "2",
+    ]
+    env = _env(cache)
+    procs = [
+        subprocess.Popen(
+            [sys.executable, "-m", "ehaarm._cli", *args, "--process-id", str(i)],
+            env=env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for i in (0, 1)
+    ]
+    try:
+        outs = [p.communicate(timeout=300) for p in procs]
+    except subprocess.TimeoutExpired:
+        for p in procs:
+            p.kill()
+        raise AssertionError(f"timed out: {[p.communicate()[1][-1500:] for p in procs]}") from None
+    for p, (_, err) in zip(procs, outs):
+        assert p.returncode == 0, err[-2000:]
+    assert "PID: 7 samples" in outs[0][0]  # process 0 prints the summary
+    assert outs[1][0] == ""  # process 1 only computes its chunks
+    # chunks 0 and 2 belong to process 0, chunk 1 to process 1; results as one process
+    assert sorted(p.name for p in (tmp_path / "chunks").glob("pid_*.npz")) == [
+        "pid_000000.npz",
+        "pid_000001.npz",
+        "pid_000002.npz",
+    ]
     _same(ref, load_results(tmp_path, cfg))
 
 

@@ -681,15 +681,19 @@ def run_sweep(
             old = json.loads(spath.read_text())
         except json.JSONDecodeError:
             old = None
-        if not resume:
+        same = old is not None and old.get("settings") == json.loads(json.dumps(settings))
+        # Processes > 0 of a multi-process sweep find the settings file that process 0 of
+        # the same run has just written: same settings are expected there, not a refusal.
+        if not resume and not (process_index > 0 and same):
             raise EhaarmError(
                 f"{str(out)!r} already holds a sweep; pass --resume to continue it "
                 "or choose another --out"
             )
-        if old is not None and old.get("settings") != json.loads(json.dumps(settings)):
+        if old is not None and not same:
             raise EhaarmError(
-                f"--resume: the settings differ from those of the sweep in {str(out)!r} "
-                "(same scenario, controllers, samples, seed, ranges, chunk, t1, solver needed)"
+                f"{'--resume: ' if resume else ''}the settings differ from those of the sweep "
+                f"in {str(out)!r} (same scenario, controllers, samples, seed, ranges, chunk, "
+                "t1, solver needed)"
             )
     elif process_index == 0:
         atomic_write_text(spath, json.dumps({"schema_version": 1, "settings": settings}, indent=2))
