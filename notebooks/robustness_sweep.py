@@ -27,6 +27,10 @@ import tempfile
 import jax
 
 jax.config.update("jax_enable_x64", True)
+# one JAX device per CPU core (before JAX starts): the sweep runs a block on each
+from ehaarm._cmd_sweep import set_cpu_devices
+
+set_cpu_devices("auto")
 import matplotlib
 
 matplotlib.use(os.environ.get("MPLBACKEND", "Agg"))
@@ -48,11 +52,12 @@ out = os.environ.get("EHAARM_NB_OUT") or tempfile.mkdtemp(prefix="ehaarm_sweep_"
 cfg = SweepConfig(
     controllers=controllers,
     samples=samples,
-    chunk=min(samples, 256),
-    block=min(samples, 256),
+    chunk=min(samples, 1024),
+    block=min(samples, 128),
     t1=t1,
 )
 print(cfg.to_dict())
+print(jax.local_devices())
 
 # %% [markdown]
 # Run the sweep (chunks are written to `out/chunks`; rerunning with `resume=True` skips

@@ -12,7 +12,13 @@ on the save grid. Only the integrator differs from :func:`~ehaarm._closed_loop.s
   event and save machinery dominate a step. The loop's fastest modes are the pressure loop
   (C3 = 2000 1/s) and the friction tanh near zero speed (up to ~5e3 1/s for light, low-inertia
   samples); RK4's real stability limit is |lambda dt| < 2.79. ``scripts/bench_sweep.py``
-  measures the accuracy against a tight-tolerance adaptive reference.
+  measures the accuracy against a tight-tolerance adaptive reference and, over many plants,
+  against the same batch in float64 at dt/2: at dt = 5e-4 s in float32 the steady max |e|
+  of the worst of 128 plants moved by 7.7e-3 deg (99 % of them by less than 1e-3 deg);
+  dt = 6.25e-4 s already moves it by 0.06 deg, dt = 1e-3 s by 0.3 deg (the friction of
+  light samples). A second-order Rosenbrock-W method (ROS2, exact 6x6 Jacobian of the
+  plant states) was tried: at 1e-3 s it disagreed on the status of half the plants, and
+  at 2.5e-4 s it was still 0.06 deg off, so RK4 stays.
 - **only metrics leave the device**: the state is integrated in a ``lax.scan`` that keeps
   the save-grid signals the metrics need (error, currents, envelope margin), never the
   controller state (the ANNC's 125 weights per saved time).
