@@ -78,9 +78,7 @@ def add_parser(sub) -> None:
         help="current saturation in mA or 'inf' (default: the scenario's, 20 mA)",
     )
     p.add_argument("--t1", default=None, help="horizon in s (default: the scenario's, 20 s)")
-    p.add_argument(
-        "--chunk", default="1024", help="samples per chunk file (default 1024)"
-    )
+    p.add_argument("--chunk", default="1024", help="samples per chunk file (default 1024)")
     p.add_argument(
         "--block",
         default="128",

@@ -242,9 +242,8 @@ def model_torque(
 
 
 def matvec2(a: Float[ArrayLike, "2 2"], b: Float[ArrayLike, "2"]) -> Float[ArrayLike, "2"]:
-    """a @ b for a 2x2 matrix, written out: under vmap a (batch, 2, 2) x (batch, 2) dot
-    becomes a batched matrix call per product, where the written-out form fuses with the
-    elementwise code around it."""
+    """a @ b for a 2x2 matrix, written out, so that under vmap it stays elementwise code
+    that XLA can fuse, instead of a batched (batch, 2, 2) x (batch, 2) dot per product."""
     return jnp.stack([a[0, 0] * b[0] + a[0, 1] * b[1], a[1, 0] * b[0] + a[1, 1] * b[1]])
 
 

@@ -64,8 +64,9 @@ def gaussian_features(
     The squared distances are expanded as |xn|^2 - 2 mu_j . xn + |mu_j|^2 (terms of at most
     8 in [-1, 1]^8, so the cancellation costs a few ulps of 16), and the derivative is given
     in closed form, dS_j = S_j (-2 (xn - mu_j) . (dxn - dmu_j) + sq_j dsigma_j^2 / sigma_j^2)
-    / sigma_j^2: over a batch both are matrix products (batch, 8) x (8, k), where the
-    differentiated (batch, k, 8) difference array cost 3-4x more (``scripts/profile_rhs.py``).
+    / sigma_j^2: over a batch both are matrix products (batch, 8) x (8, k). Differentiating
+    the (batch, k, 8) difference array instead made the ANNC's closed-loop vector field
+    about twice as slow (``scripts/profile_rhs.py``: 1.4 us against 0.8 us per sample).
     """
     return jnp.exp(-_squared_distances(xn, centres) / sigma2)
 
