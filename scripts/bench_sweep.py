@@ -264,8 +264,8 @@ def peak_rss_mib() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
-def _run_batch(name, fac, t1, dt, dtype, devices):
-    """(results, wall s, compile s) of the sweep's batch runner on factors fac."""
+def _run_batch(name, fac, t1, dt, dtype, devices, block):
+    """(results, wall s, compile s, config) of the sweep's batch runner on factors fac."""
     from ehaarm._sweep import BatchRunner, FastSolver, SweepConfig
 
     n = fac.shape[0]
@@ -273,7 +273,7 @@ def _run_batch(name, fac, t1, dt, dtype, devices):
         controllers=(name,),
         samples=n,
         chunk=n,
-        block=max(1, n // len(devices)),
+        block=max(1, min(block, n // len(devices))),
         t1=t1,
         solver=FastSolver(dt=dt, dtype=dtype),
     )
@@ -300,6 +300,12 @@ def main(argv=None) -> int:
         "multi-threaded device",
     )
     ap.add_argument(
+        "--block",
+        type=int,
+        default=128,
+        help="samples per vmapped block on a device (default 128, as ehaarm sweep)",
+    )
+    ap.add_argument(
         "--check-samples",
         type=int,
         default=128,
@@ -317,14 +323,14 @@ def main(argv=None) -> int:
     set_cpu_devices(a.cpu_devices)
     devices = jax.local_devices()
     print(
-        f"{len(devices)} device(s) {devices}; batch {a.batch}, t1 {a.t1} s, RK4 dt {a.dt} s, "
-        f"{a.dtype}",
+        f"{len(devices)} device(s) {devices}; batch {a.batch} in blocks of {a.block}, t1 {a.t1} s, "
+        f"RK4 dt {a.dt} s, {a.dtype}",
         flush=True,
     )
     vary = VarySpec()
     fac = sample_factors(vary, 0, np.arange(a.batch))
     for name in a.controllers.split(","):
-        res, wall, tc, cfg = _run_batch(name, fac, a.t1, a.dt, a.dtype, devices)
+        res, wall, tc, cfg = _run_batch(name, fac, a.t1, a.dt, a.dtype, devices, a.block)
         rate = a.batch / wall
         st = np.bincount(res["status"], minlength=4)
         print(
@@ -335,7 +341,7 @@ def main(argv=None) -> int:
         # the step's error over many samples: the same batch in float64 at dt / 2
         if a.check_samples > 0:
             k = min(a.check_samples, a.batch)
-            fine, wf, _, _ = _run_batch(name, fac[:k], a.t1, a.dt / 2, "float64", devices)
+            fine, wf, _, _ = _run_batch(name, fac[:k], a.t1, a.dt / 2, "float64", devices, a.block)
             agree = np.mean(fine["status"] == res["status"][:k])
             ok = (fine["status"] == 0) & (res["status"][:k] == 0)
             if np.any(ok):
