@@ -361,6 +361,8 @@ def test_resume_refuses_other_settings_and_fresh_run_refuses_used_folder(ref_run
         ["--block", "0"],
         ["--controller", "lqr"],
         ["--dtype", "float16"],
+        ["--cpu-devices", "0"],
+        ["--cpu-devices", "many"],
         ["--dt", "3e-4"],
         ["--umax", "-1"],
         ["--scenario", "bench-a"],

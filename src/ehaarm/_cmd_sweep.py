@@ -184,7 +184,12 @@ def set_cpu_devices(text: str) -> None:
         n = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
         n = max(1, n or 1)
     else:
-        n = _positive_int(text, "--cpu-devices")
+        try:
+            n = int(text)
+        except ValueError:
+            n = 0
+        if n < 1:
+            raise EhaarmError(f"--cpu-devices expects 'auto' or a positive integer, got {text!r}")
     try:
         jax.config.update("jax_num_cpu_devices", n)
     except RuntimeError:  # JAX already started in this process (e.g. called from Python)
