@@ -81,9 +81,9 @@ def add_parser(sub) -> None:
     p.add_argument("--chunk", default="1024", help="samples per chunk file (default 1024)")
     p.add_argument(
         "--block",
-        default="128",
+        default="auto",
         help="samples per vmapped block on a device; chunks are padded to a multiple of "
-        "block x devices (default 128; part of the settings, like --dt)",
+        "block x devices (default auto: 128, or N if smaller; part of the settings, like --dt)",
     )
     p.add_argument(
         "--cpu-devices",
@@ -156,15 +156,16 @@ def config_from_args(args):
     if t1 is not None and not (t1 > 0 and math.isfinite(t1)):
         raise EhaarmError(f"--t1 must be a positive number of seconds, got {args.t1!r}")
     solver = FastSolver(dt=_float(args.dt, "--dt"), dtype=args.dtype)
+    samples = _positive_int(args.samples, "--samples")
     return SweepConfig(
         scenario=args.scenario,
         controllers=tuple(c.strip() for c in args.controller.split(",") if c.strip()),
-        samples=_positive_int(args.samples, "--samples"),
+        samples=samples,
         seed=seed,
         vary=vary,
         umax=None if args.umax is None else parse_umax(args.umax),
         chunk=_positive_int(args.chunk, "--chunk"),
-        block=_positive_int(args.block, "--block"),
+        block=min(128, samples) if args.block == "auto" else _positive_int(args.block, "--block"),
         t1=t1,
         solver=solver,
         w0=args.w0,
