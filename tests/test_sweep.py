@@ -54,18 +54,13 @@ def _cli(args, env, **kw):
     )
 
 
-def _same(a: dict, b: dict, rtol: float = 0.0):
-    """Equal results; with rtol > 0 the float metrics may differ by that much (the rest,
-    status, indices, factors, flags, exactly)."""
+def _same(a: dict, b: dict):
+    """Bitwise equal results."""
     assert a.keys() == b.keys()
     for ctrl in a:
         assert a[ctrl].keys() == b[ctrl].keys()
         for k in a[ctrl]:
-            x, y = a[ctrl][k], b[ctrl][k]
-            if rtol and k not in ("index", "factors", "status", "envelope_held"):
-                np.testing.assert_allclose(x, y, rtol=rtol, err_msg=f"{ctrl}/{k}")
-            else:
-                np.testing.assert_array_equal(x, y, err_msg=f"{ctrl}/{k}")
+            np.testing.assert_array_equal(a[ctrl][k], b[ctrl][k], err_msg=f"{ctrl}/{k}")
 
 
 @pytest.fixture(autouse=True)

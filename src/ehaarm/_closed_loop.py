@@ -75,6 +75,17 @@ class SolverOptions(eqx.Module):
     def solver(self):
         return _METHODS[self.method]()
 
+    def to_dict(self) -> dict:
+        """The settings, for file metadata."""
+        return {
+            "method": self.method,
+            "fixed": self.fixed,
+            "rtol": self.rtol,
+            "atol": self.atol,
+            "dt": self.dt,
+            "max_steps": self.max_steps,
+        }
+
     def step_controller(self):
         if self.fixed:
             return diffrax.ConstantStepSize()

@@ -551,10 +551,9 @@ class BatchRunner:
         g = self.group_size
         return -(-n // g) * g
 
-    def compile(self, n: int | None = None) -> float:
+    def compile(self) -> float:
         """Compile the block program for every device (in parallel threads); returns the
-        wall time [s], 0 if already compiled. One program serves every chunk size (n is
-        accepted and ignored)."""
+        wall time [s], 0 if already compiled. One program serves every chunk size."""
         if self._compiled:
             return 0.0
         from concurrent.futures import ThreadPoolExecutor
@@ -584,7 +583,7 @@ class BatchRunner:
         outs = []
         with jax.enable_x64(self._x64):
             for i in range(0, m, g):
-                x = jax.device_put(jnp.asarray(pad[i : i + g], self.dtype), self.sharding)
+                x = jax.device_put(np.asarray(pad[i : i + g], self.dtype), self.sharding)
                 shards = sorted(x.addressable_shards, key=lambda s: s.index[0].start or 0)
                 outs += [self._compiled[s.device](self._consts[s.device], s.data) for s in shards]
             outs = jax.device_get(outs)
@@ -720,7 +719,7 @@ def run_sweep(
                 continue
             if runner is None:
                 runner = BatchRunner(cfg, name, devices)
-                tc = runner.compile(len(idx))
+                tc = runner.compile()
                 log(f"{name}: compiled in {tc:.1f} s on {len(runner.devices)} device(s)")
             factors = sample_factors(cfg.vary, cfg.seed, idx)
             res = runner(factors)
@@ -871,16 +870,18 @@ def format_summary(summary: dict) -> str:
     return "\n".join(lines)
 
 
-def plot_distributions(results: dict):
-    """Histograms of each summary metric per controller (ok samples only)."""
+def _metric_panels():
+    """A figure with one panel per summary metric, five to a row."""
     from ._plots import _plt
 
-    plt = _plt()
-    n = len(SUMMARY_METRICS)
-    cols = 5
-    fig, axes = plt.subplots(
-        -(-n // cols), cols, figsize=(3.2 * cols, 2.6 * -(-n // cols)), constrained_layout=True
-    )
+    n, cols = len(SUMMARY_METRICS), 5
+    rows = -(-n // cols)
+    return _plt().subplots(rows, cols, figsize=(3.2 * cols, 2.6 * rows), constrained_layout=True)
+
+
+def plot_distributions(results: dict):
+    """Histograms of each summary metric per controller (ok samples only)."""
+    fig, axes = _metric_panels()
     for ax, (label, fn, unit) in zip(np.ravel(axes), SUMMARY_METRICS):
         for ctrl, r in results.items():
             v = np.asarray(fn(r), float)[r["status"] == OK]
@@ -897,14 +898,7 @@ def plot_distributions(results: dict):
 def plot_drivers(results: dict, summary: dict, names):
     """Each metric against the varied parameter with the largest |rank correlation| (per
     metric, taken from the first controller that has one)."""
-    from ._plots import _plt
-
-    plt = _plt()
-    n = len(SUMMARY_METRICS)
-    cols = 5
-    fig, axes = plt.subplots(
-        -(-n // cols), cols, figsize=(3.2 * cols, 2.6 * -(-n // cols)), constrained_layout=True
-    )
+    fig, axes = _metric_panels()
     for ax, (label, fn, unit) in zip(np.ravel(axes), SUMMARY_METRICS):
         driver = next(
             (
