@@ -175,6 +175,33 @@ def test_fast_loop_matches_independent_numpy_scipy_tbc():
         assert np.max(np.abs(e)) * 180 / np.pi < 60  # the run is meaningful, not trivial
 
 
+@pytest.mark.parametrize("umax", [0.5, 2.0])
+def test_fast_loop_stops_at_the_envelope_violation_the_adaptive_solver_finds(umax):
+    """Starved of current, the TBC leaves the envelope near t = 0.3 s: the stage loop must
+    report it and stop within a few steps of the event that diffrax's adaptive solver
+    locates (fast t_stop is the start of the step whose stage states first leave)."""
+    import jax
+    import jax.numpy as jnp
+
+    from ehaarm._closed_loop import ENVELOPE, simulate
+    from ehaarm._run import make_controller
+    from ehaarm._scenarios import get_scenario
+    from ehaarm._sweep import fast_rollout
+
+    sc = get_scenario("sim-uncertain")
+    ctrl, plant, dem, q0 = make_controller("tbc"), sc.plant(), sc.demand(), sc.q0()
+    with jax.enable_x64(True):
+        ref = simulate(plant, ctrl, dem, q0, t1=1.0, umax=umax)
+        solver = FastSolver(dt=2.5e-4, dtype="float64")
+        _, status, t_stop = jax.jit(
+            lambda: fast_rollout(plant, ctrl, dem, q0, jnp.asarray(umax), 1.0, solver)
+        )()
+    assert int(ref.status) == ENVELOPE and int(status) == ENVELOPE
+    assert 0.2 < float(ref.t_stop) < 0.5
+    # at most 4 steps early, never late
+    assert float(ref.t_stop) - 1e-3 <= float(t_stop) <= float(ref.t_stop)
+
+
 # ----------------------------------------------------------------------------- batching
 def test_chunk_size_does_not_change_results(ref_run, tmp_path):
     cfg, _, ref = ref_run

@@ -269,63 +269,33 @@ def fast_rollout(
     # the solver's state of closed_loop_rhs: (q, qdot, p_L [MPa], controller state)
     y0 = (q0, zero, zero, controller.init_state(0.0, q0, zero, zero))
     p_scale = 1e6
+    h = jnp.asarray(dt, dtype)
+    n_stages = 4 * n_sub * n_save  # loop iterations: one RK4 stage each
 
-    # The carry keeps every length-2 vector as two scalars: under vmap each becomes a
-    # contiguous (batch,) array, where a (batch, 2) layout would leave XLA a minor
-    # dimension of 2 to vectorise over and a strided slice for every q[0], q[1].
-    def split(tree):
-        return jax.tree_util.tree_map(lambda a: (a[0], a[1]) if a.shape == (2,) else a, tree)
-
-    def merge(tree):
-        return jax.tree_util.tree_map(
-            lambda a: jnp.stack(a) if isinstance(a, tuple) else a,
-            tree,
-            is_leaf=lambda a: (
-                isinstance(a, tuple)
-                and len(a) == 2
-                and all(getattr(x, "shape", None) == () for x in a)
-            ),
-        )
-
-    def f(t, y):
-        return split(closed_loop_rhs(t, merge(y), args))
-
-    def rk4(t, y):
-        h = jnp.asarray(dt, dtype)
-        k1 = f(t, y)
-        y2 = _axpy(h / 2, k1, y)
-        k2 = f(t + h / 2, y2)
-        y3 = _axpy(h / 2, k2, y)
-        k3 = f(t + h / 2, y3)
-        y4 = _axpy(h, k3, y)
-        k4 = f(t + h, y4)
-        y_new = jax.tree_util.tree_map(
-            lambda y_, a, b, c, d: y_ + (h / 6) * (a + 2 * b + 2 * c + d), y, k1, k2, k3, k4
-        )
-        return y_new, ((t + h / 2, y2), (t + h / 2, y3), (t + h, y4), (t + h, y_new))
+    # Classical RK4 with one stage per loop iteration, all steps in one flat loop: stage s
+    # evaluates the vector field at t + C[s] h on the stage state, adds B[s] k to the
+    # step's sum and forms the next stage's state y + A[s] h k (after the last stage: the
+    # new step state). Measured on one core (TBC, blocks of 128, per step against four
+    # evaluations of the vector field in a plain loop): the four stages written out in one
+    # loop body cost 2.5x (1.7x with the state split into per-joint scalars, the previous
+    # version), because XLA fused the stages into each other (duplicated work, layout
+    # copies); this flat stage loop costs 1.4x, and the same loop nested inside a loop
+    # over save intervals 1.9x. The save grid is written from inside the flat loop by a
+    # lax.cond whose predicate depends on the iteration number only, so that under vmap it
+    # stays a branch.
+    coef = jnp.asarray(
+        [
+            [0.0, 1 / 6, 0.5, 0.5],
+            [0.5, 1 / 3, 0.5, 0.5],
+            [0.5, 1 / 3, 1.0, 1.0],
+            [1.0, 1 / 6, 0.0, 1.0],
+        ],
+        dtype,
+    )  # row s: C[s], B[s], A[s], and the time of the next stage state (in steps of h)
 
     def outside(t, y):
         # NaN-safe: a non-finite q gives a NaN margin, which is not "outside"
-        return envelope_margin(controller.ppc, t, jnp.stack(y[0]) - demand(t)) <= 0
-
-    def step(carry, i):
-        y, status, t_stop, t0 = carry
-        t = t0 + i * jnp.asarray(dt, dtype)
-        y_new, stages = rk4(t, y)
-        bad = ~_tree_finite(y_new)
-        new = jnp.where(bad, NONFINITE, OK)
-        if stop:
-            # A step whose stages leave the envelope is a violation even if it then
-            # overflows: the law is undefined outside (in float32 the clamped transform
-            # (12) reaches log(0) there), so the stage states are checked too.
-            out = jnp.any(jnp.stack([outside(ts_, ys_) for ts_, ys_ in stages]))
-            new = jnp.where(out, ENVELOPE, new)
-        running = status == OK
-        new = jnp.where(running, new, status)
-        advance = running & (new == OK)
-        y = jax.tree_util.tree_map(lambda a, b: jnp.where(advance, b, a), y, y_new)
-        t_stop = jnp.where(running & ~advance, t, t_stop)
-        return (y, new.astype(jnp.int32), t_stop, t0), None
+        return envelope_margin(controller.ppc, t, y[0] - demand(t)) <= 0
 
     def save(y, t):
         one = Rollout(
@@ -342,24 +312,59 @@ def fast_rollout(
         s = signals(one, plant, controller, demand, umax)
         return (y[0], y[1], y[2] * p_scale), jax.tree_util.tree_map(lambda a: a[0], s)
 
-    def interval(carry, j):
-        y, status, t_stop = carry
-        t0 = j * jnp.asarray(solver.save_dt, dtype)
-        (y, status, t_stop, _), _ = jax.lax.scan(
-            step, (split(y), status, t_stop, t0), jnp.arange(n_sub, dtype=dtype)
-        )
-        y = merge(y)
-        t_end = (j + 1) * jnp.asarray(solver.save_dt, dtype)
-        return (y, status, t_stop), save(y, t_end)
+    def stage(carry, j):
+        y, ys, acc, status, t_stop, out, grid = carry
+        s = j % 4
+        c_s, b_s, a_s, t_next = coef[s, 0], coef[s, 1], coef[s, 2], coef[s, 3]
+        t = (j // 4).astype(dtype) * h  # the step's start
+        last = s == 3
+        k = closed_loop_rhs(t + c_s * h, ys, args)
+        acc = _axpy(b_s, k, acc)
+        y_new = jax.tree_util.tree_map(lambda a, b: jnp.where(last, a + h * b, a), y, acc)
+        ys = _axpy(a_s * h, k, y_new)  # the next stage's state (y_new itself after the last)
+        if stop:
+            # A step whose stages leave the envelope is a violation even if it then
+            # overflows: the law is undefined outside (in float32 the clamped transform
+            # (12) reaches log(0) there), so the stage states are checked too.
+            out = out | outside(t + t_next * h, ys)
+        new = jnp.where(out, ENVELOPE, jnp.where(_tree_finite(y_new), OK, NONFINITE))
+        running = status == OK
+        advance = running & (new == OK)
+        y = jax.tree_util.tree_map(lambda a, b: jnp.where(last & advance, b, a), y, y_new)
+        t_stop = jnp.where(last & running & ~advance, t, t_stop)
+        status = jnp.where(last & running, new, status).astype(jnp.int32)
+        acc = jax.tree_util.tree_map(lambda a: jnp.where(last, jnp.zeros_like(a), a), acc)
+        out = out & ~last
+
+        # the end of a save interval: the (possibly frozen) state and its signals
+        i_save = (j + 1) // (4 * n_sub)
+
+        def write(g):
+            row = save(y, i_save.astype(dtype) * jnp.asarray(solver.save_dt, dtype))
+            return jax.tree_util.tree_map(
+                lambda buf, v: jax.lax.dynamic_update_index_in_dim(buf, v, i_save, 0), g, row
+            )
+
+        grid = jax.lax.cond((j + 1) % (4 * n_sub) == 0, write, lambda g: g, grid)
+        return (y, ys, acc, status, t_stop, out, grid), None
 
     ts = jnp.arange(n_save + 1, dtype=dtype) * jnp.asarray(solver.save_dt, dtype)
-    carry0 = (y0, jnp.int32(OK), jnp.asarray(t1, dtype))
-    (yT, status, t_stop), (xs, sig) = jax.lax.scan(
-        interval, carry0, jnp.arange(n_save, dtype=dtype)
+    row0 = save(y0, jnp.asarray(0.0, dtype))
+    grid0 = jax.tree_util.tree_map(
+        lambda v: jnp.zeros((n_save + 1,) + v.shape, v.dtype).at[0].set(v), row0
     )
-    x0, s0 = save(y0, jnp.asarray(0.0, dtype))
-    xs = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a[None], b]), x0, xs)
-    sig = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a[None], b]), s0, sig)
+    carry0 = (
+        y0,
+        y0,
+        jax.tree_util.tree_map(jnp.zeros_like, y0),
+        jnp.int32(OK),
+        jnp.asarray(t1, dtype),
+        jnp.bool_(False),
+        grid0,
+    )
+    (yT, _, _, status, t_stop, _, (xs, sig)), _ = jax.lax.scan(
+        stage, carry0, jnp.arange(n_stages, dtype=jnp.int32)
+    )
     valid = ts <= t_stop
     roll = Rollout(
         ts=ts,
@@ -521,8 +526,11 @@ class BatchRunner:
                 _cast(sc.q0(), self.dtype),
                 jnp.asarray(cfg.saturation, self.dtype),
             )
-            # the controller, demand, initial state and saturation, on every device
-            self._consts = {d: jax.device_put(consts, d) for d in self.devices}
+            # The controller, demand, initial state and saturation are compile-time
+            # constants of the block program, not arguments: XLA then folds the gains,
+            # the envelope and the nominal model into the loop (TBC: 1.3x faster per step
+            # than with them as arguments, measured on one core; ANNC: no change).
+            self._consts = consts
         from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
         self.mesh = Mesh(np.array(self.devices), ("batch",))
@@ -567,7 +575,7 @@ class BatchRunner:
                     self.dtype,
                     sharding=jax.sharding.SingleDeviceSharding(d),
                 )
-                return jax.jit(self._block).lower(self._consts[d], spec).compile()
+                return jax.jit(lambda f: self._block(self._consts, f)).lower(spec).compile()
 
         with ThreadPoolExecutor(max_workers=len(self.devices)) as pool:
             self._compiled = dict(zip(self.devices, pool.map(build, self.devices)))
@@ -585,7 +593,7 @@ class BatchRunner:
             for i in range(0, m, g):
                 x = jax.device_put(np.asarray(pad[i : i + g], self.dtype), self.sharding)
                 shards = sorted(x.addressable_shards, key=lambda s: s.index[0].start or 0)
-                outs += [self._compiled[s.device](self._consts[s.device], s.data) for s in shards]
+                outs += [self._compiled[s.device](s.data) for s in shards]
             outs = jax.device_get(outs)
         return {k: np.concatenate([np.asarray(o[k]) for o in outs])[:n] for k in outs[0]}
 
