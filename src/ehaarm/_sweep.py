@@ -271,6 +271,8 @@ def fast_rollout(
     p_scale = 1e6
     h = jnp.asarray(dt, dtype)
     n_stages = 4 * n_sub * n_save  # loop iterations: one RK4 stage each
+    if n_stages >= 2**31:
+        raise EhaarmError(f"t1 / dt = {n_stages // 4} steps is too many; shorten t1 or raise dt")
 
     # Classical RK4 with one stage per loop iteration, all steps in one flat loop: stage s
     # evaluates the vector field at t + C[s] h on the stage state, adds B[s] k to the
