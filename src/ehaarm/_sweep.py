@@ -95,6 +95,7 @@ from ._closed_loop import (
     OK,
     STATUS_NAMES,
     Rollout,
+    _finite,
     closed_loop_rhs,
     signals,
 )
@@ -241,10 +242,6 @@ class FastSolver:
             raise EhaarmError(f"dtype must be float64 or float32, got {self.dtype!r}")
 
 
-def _tree_finite(tree):
-    return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree_util.tree_leaves(tree)]))
-
-
 def _axpy(a, x, y):
     return jax.tree_util.tree_map(lambda xi, yi: yi + a * xi, x, y)
 
@@ -329,7 +326,7 @@ def fast_rollout(
             # overflows: the law is undefined outside (in float32 the clamped transform
             # (12) reaches log(0) there), so the stage states are checked too.
             out = out | outside(t + t_next * h, ys)
-        new = jnp.where(out, ENVELOPE, jnp.where(_tree_finite(y_new), OK, NONFINITE))
+        new = jnp.where(out, ENVELOPE, jnp.where(_finite(y_new), OK, NONFINITE))
         running = status == OK
         advance = running & (new == OK)
         y = jax.tree_util.tree_map(lambda a, b: jnp.where(last & advance, b, a), y, y_new)
@@ -364,7 +361,7 @@ def fast_rollout(
         jnp.bool_(False),
         grid0,
     )
-    (yT, _, _, status, t_stop, _, (xs, sig)), _ = jax.lax.scan(
+    (_, _, _, status, t_stop, _, (xs, sig)), _ = jax.lax.scan(
         stage, carry0, jnp.arange(n_stages, dtype=jnp.int32)
     )
     valid = ts <= t_stop
@@ -521,18 +518,15 @@ class BatchRunner:
         ctrl = make_controller(controller_name, w0=cfg.w0, gains=cfg.gains)
         check_initial_state(ctrl.ppc, sc.demand(), sc.q0())
         self._x64 = cfg.solver.dtype == "float64"
+        # The controller, demand, initial state and saturation are compile-time constants
+        # of the block program, not arguments: XLA then folds the gains, the envelope and
+        # the nominal model into the loop (TBC: 1.3x faster per step than with them as
+        # arguments, measured on one core; ANNC: no change).
         with jax.enable_x64(self._x64):
-            consts = (
-                _cast(ctrl, self.dtype),
-                _cast(sc.demand(), self.dtype),
-                _cast(sc.q0(), self.dtype),
-                jnp.asarray(cfg.saturation, self.dtype),
-            )
-            # The controller, demand, initial state and saturation are compile-time
-            # constants of the block program, not arguments: XLA then folds the gains,
-            # the envelope and the nominal model into the loop (TBC: 1.3x faster per step
-            # than with them as arguments, measured on one core; ANNC: no change).
-            self._consts = consts
+            ctrl = _cast(ctrl, self.dtype)
+            demand = _cast(sc.demand(), self.dtype)
+            q0 = _cast(sc.q0(), self.dtype)
+            umax = jnp.asarray(cfg.saturation, self.dtype)
         from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
         self.mesh = Mesh(np.array(self.devices), ("batch",))
@@ -540,16 +534,13 @@ class BatchRunner:
         self._compiled = {}
         names, t1, solver = cfg.vary.names, cfg.horizon, cfg.solver
 
-        def one(ctrl, demand, q0, umax, f):
+        def one(f):
             m, status, t_stop = fast_rollout(
                 perturbed_plant(names, f), ctrl, demand, q0, umax, t1, solver
             )
             return {**{k: getattr(m, k) for k in METRIC_FIELDS}, "status": status, "t_stop": t_stop}
 
-        def block(consts, factors):
-            return jax.vmap(lambda f: one(*consts, f))(factors)
-
-        self._block = block
+        self._block = jax.vmap(one)
 
     @property
     def group_size(self) -> int:
@@ -577,7 +568,7 @@ class BatchRunner:
                     self.dtype,
                     sharding=jax.sharding.SingleDeviceSharding(d),
                 )
-                return jax.jit(lambda f: self._block(self._consts, f)).lower(spec).compile()
+                return jax.jit(self._block).lower(spec).compile()
 
         with ThreadPoolExecutor(max_workers=len(self.devices)) as pool:
             self._compiled = dict(zip(self.devices, pool.map(build, self.devices)))
