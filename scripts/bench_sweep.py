@@ -14,7 +14,7 @@ dirty-derivative estimate of qddot).
 
 The batch runs on one JAX device per CPU core, as ``ehaarm sweep`` does (``--cpu-devices 1``:
 one multi-threaded device). Accuracy is checked twice: the first --check-samples samples are
-re-run in float64 at dt/2 (the step's error over many plants, worst case reported), and
+re-run by float64 RK4 at --check-dt (the step's error over many plants, worst case reported), and
 --ref-samples samples against the tight adaptive reference.
 """
 
@@ -264,7 +264,7 @@ def peak_rss_mib() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
-def _run_batch(name, fac, t1, dt, dtype, devices, block):
+def _run_batch(name, fac, t1, dt, dtype, devices, block, method):
     """(results, wall s, compile s, config) of the sweep's batch runner on factors fac."""
     from ehaarm._sweep import BatchRunner, FastSolver, SweepConfig
 
@@ -275,7 +275,7 @@ def _run_batch(name, fac, t1, dt, dtype, devices, block):
         chunk=n,
         block=max(1, min(block, n // len(devices))),
         t1=t1,
-        solver=FastSolver(dt=dt, dtype=dtype),
+        solver=FastSolver(dt=dt, dtype=dtype, method=method),
     )
     runner = BatchRunner(cfg, name, devices)
     tc = runner.compile()
@@ -291,7 +291,16 @@ def main(argv=None) -> int:
     ap.add_argument("--batch", type=int, default=1024)
     ap.add_argument("--t1", type=float, default=20.0)
     ap.add_argument("--controllers", default="tbc,annc")
-    ap.add_argument("--dt", type=float, default=5e-4)
+    ap.add_argument(
+        "--method", default="ck45", help="fixed-step method (default ck45, as ehaarm sweep)"
+    )
+    ap.add_argument("--dt", type=float, default=1 / 1200, help="step in s (default 1/1200)")
+    ap.add_argument(
+        "--check-dt",
+        type=float,
+        default=2.5e-4,
+        help="step of the float64 RK4 re-run of the first --check-samples (default 2.5e-4)",
+    )
     ap.add_argument("--dtype", default="float32")
     ap.add_argument(
         "--cpu-devices",
@@ -309,7 +318,7 @@ def main(argv=None) -> int:
         "--check-samples",
         type=int,
         default=128,
-        help="first samples of the batch re-run in float64 at dt/2 (0: skip)",
+        help="first samples of the batch re-run by float64 RK4 at --check-dt (0: skip)",
     )
     ap.add_argument(
         "--ref-samples", type=int, default=4, help="samples checked against the tight reference"
@@ -324,13 +333,13 @@ def main(argv=None) -> int:
     devices = jax.local_devices()
     print(
         f"{len(devices)} device(s) {devices}; batch {a.batch} in blocks of {a.block}, t1 {a.t1} s, "
-        f"RK4 dt {a.dt} s, {a.dtype}",
+        f"{a.method} dt {a.dt:.4g} s, {a.dtype}",
         flush=True,
     )
     vary = VarySpec()
     fac = sample_factors(vary, 0, np.arange(a.batch))
     for name in a.controllers.split(","):
-        res, wall, tc, cfg = _run_batch(name, fac, a.t1, a.dt, a.dtype, devices, a.block)
+        res, wall, tc, cfg = _run_batch(name, fac, a.t1, a.dt, a.dtype, devices, a.block, a.method)
         rate = a.batch / wall
         st = np.bincount(res["status"], minlength=4)
         print(
@@ -338,10 +347,12 @@ def main(argv=None) -> int:
             f"peak RSS {peak_rss_mib():.0f} MiB; status ok/solver/nonfinite/envelope {st.tolist()}",
             flush=True,
         )
-        # the step's error over many samples: the same batch in float64 at dt / 2
+        # the step's error over many samples: the same plants by float64 RK4 at a fine step
         if a.check_samples > 0:
             k = min(a.check_samples, a.batch)
-            fine, wf, _, _ = _run_batch(name, fac[:k], a.t1, a.dt / 2, "float64", devices, a.block)
+            fine, wf, _, _ = _run_batch(
+                name, fac[:k], a.t1, a.check_dt, "float64", devices, a.block, "rk4"
+            )
             agree = np.mean(fine["status"] == res["status"][:k])
             ok = (fine["status"] == 0) & (res["status"][:k] == 0)
             if np.any(ok):
@@ -349,7 +360,7 @@ def main(argv=None) -> int:
                 dr = np.abs(fine["rms_e"][ok] - res["rms_e"][:k][ok])
                 worst = int(np.flatnonzero(ok)[np.argmax(np.nanmax(d, axis=1))])
                 print(
-                    f"  vs float64 dt/2 on samples 0-{k - 1} ({wf:.0f} s): status agrees on "
+                    f"  vs float64 RK4 dt {a.check_dt:g} on samples 0-{k - 1} ({wf:.0f} s): status agrees on "
                     f"{agree:.1%}; max |d steady max e| {np.nanmax(d):.2e} deg (99th pct "
                     f"{np.nanquantile(d, 0.99):.2e}, worst sample {worst}); max |d rms e| "
                     f"{np.max(dr):.2e} deg",

@@ -143,7 +143,8 @@ def _bench():
     return mod
 
 
-def test_fast_loop_matches_independent_numpy_scipy_tbc():
+@pytest.mark.parametrize("method", ["rk4", "ck45"])
+def test_fast_loop_matches_independent_numpy_scipy_tbc(method):
     """The batch's RK4 TBC loop against the independent NumPy closed loop of the benchmark
     (arccos force arm, complex-step alpha1dot, finite-difference alpha2dot) by solve_ivp."""
     from ehaarm._run import make_controller
@@ -155,7 +156,7 @@ def test_fast_loop_matches_independent_numpy_scipy_tbc():
         chunk=1,
         block=1,
         t1=1.0,
-        solver=FastSolver(dt=2.5e-4, dtype="float64"),
+        solver=FastSolver(dt=2.5e-4, dtype="float64", method=method),
         vary=VarySpec(paper_sample0=False),
     )
     from ehaarm._sweep import BatchRunner
@@ -175,8 +176,9 @@ def test_fast_loop_matches_independent_numpy_scipy_tbc():
         assert np.max(np.abs(e)) * 180 / np.pi < 60  # the run is meaningful, not trivial
 
 
+@pytest.mark.parametrize("method", ["rk4", "ck45"])
 @pytest.mark.parametrize("umax", [0.5, 2.0])
-def test_fast_loop_stops_at_the_envelope_violation_the_adaptive_solver_finds(umax):
+def test_fast_loop_stops_at_the_envelope_violation_the_adaptive_solver_finds(umax, method):
     """Starved of current, the TBC leaves the envelope near t = 0.3 s: the stage loop must
     report it and stop within a few steps of the event that diffrax's adaptive solver
     locates (fast t_stop is the start of the step whose stage states first leave)."""
@@ -192,7 +194,7 @@ def test_fast_loop_stops_at_the_envelope_violation_the_adaptive_solver_finds(uma
     ctrl, plant, dem, q0 = make_controller("tbc"), sc.plant(), sc.demand(), sc.q0()
     with jax.enable_x64(True):
         ref = simulate(plant, ctrl, dem, q0, t1=1.0, umax=umax)
-        solver = FastSolver(dt=2.5e-4, dtype="float64")
+        solver = FastSolver(dt=2.5e-4, dtype="float64", method=method)
         _, status, t_stop = jax.jit(
             lambda: fast_rollout(plant, ctrl, dem, q0, jnp.asarray(umax), 1.0, solver)
         )()
@@ -200,6 +202,48 @@ def test_fast_loop_stops_at_the_envelope_violation_the_adaptive_solver_finds(uma
     assert 0.2 < float(ref.t_stop) < 0.5
     # at most 4 steps early, never late
     assert float(ref.t_stop) - 1e-3 <= float(t_stop) <= float(ref.t_stop)
+
+
+@pytest.mark.parametrize("method", ["rk4", "ck45"])
+def test_fixed_step_tableaux_are_fourth_order_with_their_stability_interval(method):
+    """Run each stage table on y' = z y in NumPy, the way fast_rollout reads it: the
+    one-step factor R(z) must match exp(z) to fourth order (R - e^z = O(z^5)), and its
+    stability interval on the negative real axis must be the documented one."""
+    from ehaarm._sweep import _TABLEAUX
+
+    rows = np.array(_TABLEAUX[method])
+
+    def r(z):
+        y, ys, acc = 1.0, 1.0, 0.0
+        for _c, b, a, _ in rows:
+            k = z * ys
+            if method == "ck45":
+                acc = a * acc + k
+                ys = ys + b * acc
+            else:
+                acc = acc + b * k
+                ys = y + a * k
+        return ys if method == "ck45" else y + acc
+
+    for z in (1e-1, 5e-2):
+        # the z^5 term of R - e^z: RK4's is -1/120, ck45's is bounded too
+        assert abs(r(z) - np.exp(z)) < 0.05 * z**5
+    xs = np.linspace(0.0, -6.0, 60001)
+    limit = xs[np.argmax([abs(r(x)) > 1 for x in xs])]
+    assert limit == pytest.approx({"rk4": -2.785, "ck45": -4.657}[method], abs=2e-3)
+    # the stage times are those of the states the stages are evaluated at
+    if method == "ck45":
+        # c_s = sum of the effective weights of the earlier stages
+        c = [0.0]
+        for i in range(1, len(rows)):
+            # Y_i = y + h sum_j w_ij k_j; evaluate on y' = 1 (k = 1): Y_i - y = c_i h
+            acc, ys = 0.0, 0.0
+            for a_, b_ in zip(rows[:i, 2], rows[:i, 1]):
+                acc = a_ * acc + 1.0
+                ys = ys + b_ * acc
+            c.append(ys)
+        np.testing.assert_allclose(rows[:, 0], c, atol=1e-12)
+    np.testing.assert_allclose(rows[:, 3], list(rows[1:, 0]) + [1.0], atol=1e-12)
 
 
 # ----------------------------------------------------------------------------- batching
@@ -392,6 +436,9 @@ def test_resume_refuses_other_settings_and_fresh_run_refuses_used_folder(ref_run
         ["--t1", "0.015"],
         ["--seed", "-1"],
         ["--process-id", "2", "--num-processes", "2"],
+        ["--method", "euler"],
+        ["--dt", "1/0"],
+        ["--dt", "3e-3"],
     ],
 )
 def test_bad_options_exit_2(extra, tmp_path, capsys):

@@ -91,7 +91,17 @@ def add_parser(sub) -> None:
         help="JAX devices to make of a CPU host's cores (default auto: one per core); "
         "no effect on GPUs",
     )
-    p.add_argument("--dt", default="5e-4", help="fixed RK4 step in s (default 5e-4)")
+    p.add_argument(
+        "--method",
+        default="ck45",
+        help="fixed-step method: ck45 (default; Carpenter-Kennedy, 5 stages, order 4) or rk4",
+    )
+    p.add_argument(
+        "--dt",
+        default="1/1200",
+        help="fixed step in s, a number or a fraction A/B; a divisor of the 10 ms save step "
+        "(default 1/1200; 5e-4 for rk4 at the same accuracy)",
+    )
     p.add_argument("--dtype", default="float32", help="float32 (default, fast) or float64")
     p.add_argument(
         "--w0",
@@ -136,6 +146,17 @@ def _float(text, what):
     return v
 
 
+def _step(text):
+    """--dt: a number of seconds or a fraction A/B (1/1200 is not a finite decimal)."""
+    num, sep, den = text.partition("/")
+    if not sep:
+        return _float(text, "--dt")
+    a, b = _float(num, "--dt"), _float(den, "--dt")
+    if b == 0:
+        raise EhaarmError(f"--dt {text!r}: the denominator is zero")
+    return a / b
+
+
 def config_from_args(args):
     from ._cmd_simulate import parse_umax
     from ._sweep import DEFAULT_RANGE, DEFAULT_VARY, FastSolver, SweepConfig, VarySpec, parse_vary
@@ -155,7 +176,7 @@ def config_from_args(args):
     t1 = None if args.t1 is None else _float(args.t1, "--t1")
     if t1 is not None and not (t1 > 0 and math.isfinite(t1)):
         raise EhaarmError(f"--t1 must be a positive number of seconds, got {args.t1!r}")
-    solver = FastSolver(dt=_float(args.dt, "--dt"), dtype=args.dtype)
+    solver = FastSolver(dt=_step(args.dt), dtype=args.dtype, method=args.method)
     samples = _positive_int(args.samples, "--samples")
     return SweepConfig(
         scenario=args.scenario,

@@ -7,18 +7,20 @@ The closed loop is the core's: every sample integrates
 with the core's :func:`~ehaarm._closed_loop.signals` and :func:`~ehaarm._metrics.metrics`
 on the save grid. Only the integrator differs from :func:`~ehaarm._closed_loop.simulate`:
 
-- **fixed steps** (classical RK4, ``dt`` = 5e-4 s by default). Under ``vmap`` an adaptive
-  solver makes every sample take as many steps as the slowest one, and its error control,
-  event and save machinery dominate a step. The loop's fastest modes are the pressure loop
-  (C3 = 2000 1/s) and the friction tanh near zero speed (up to ~5e3 1/s for light, low-inertia
-  samples); RK4's real stability limit is |lambda dt| < 2.79. ``scripts/bench_sweep.py``
-  measures the accuracy against a tight-tolerance adaptive reference and, over many plants,
-  against the same batch in float64 at dt/2: at dt = 5e-4 s in float32 the steady max |e|
-  of the worst of 128 plants moved by 7.7e-3 deg (99 % of them by less than 1e-3 deg);
-  dt = 6.25e-4 s already moves it by 0.06 deg, dt = 1e-3 s by 0.3 deg (the friction of
-  light samples). A second-order Rosenbrock-W method (ROS2, exact 6x6 Jacobian of the
-  plant states) was tried: at 1e-3 s it disagreed on the status of half the plants, and
-  at 2.5e-4 s it was still 0.06 deg off, so RK4 stays.
+- **fixed steps**: by default Carpenter & Kennedy's five-stage, fourth-order low-storage
+  Runge-Kutta method ("ck45") at ``dt`` = 1/1200 s (12 steps per 10 ms save step);
+  classical RK4 ("rk4") is the alternative. Under ``vmap`` an adaptive solver makes every
+  sample take as many steps as the slowest one, and its error control, event and save
+  machinery dominate a step. The loop's fastest modes are the pressure loop (C3 = 2000
+  1/s) and the friction tanh near zero speed (up to ~5e3 1/s for light, low-inertia
+  samples), so the step is bounded by stability on the negative real axis: |lambda dt| <
+  2.79 for RK4 and < 4.66 for ck45 (per evaluation of the vector field 0.70 against 0.93).
+  Measured over 128 plants (``scripts/bench_sweep.py``; float32, worst change of the steady
+  max |e| against float64 RK4 at 2.5e-4 s): RK4 at 5e-4 s 7.7e-3 deg (TBC), 1.8e-4 deg
+  (ANNC); ck45 at 1/1200 s 2.1e-3 and 2.6e-3 deg, 1.7x and 1.4x faster; ck45 at 1e-3 s
+  1.1e-2 deg (TBC). RK4 at 6.25e-4 s already moved the TBC's worst plant by 0.06 deg, and a
+  second-order Rosenbrock-W method (ROS2, exact 6x6 Jacobian of the plant states) was no
+  better (at 1e-3 s it disagreed on the status of half the plants).
 - **only metrics leave the device**: the state is integrated in a ``lax.scan`` that keeps
   the save-grid signals the metrics need (error, currents, envelope margin), never the
   controller state (the ANNC's 125 weights per saved time).
@@ -219,16 +221,58 @@ def perturbed_plant(names: tuple[str, ...], factors, nominal: Plant | None = Non
 
 
 # ----------------------------------------------------------------------------- fast loop
+# Fixed-step methods of the sweep, one row per stage s:
+# (c_s, b_s, a_s, time of the state the stage produces), all in units of the step h.
+# - rk4: classical RK4 written as k_s = f(t + c_s h, Y_s), sum += b_s k_s, and the next
+#   stage state Y_{s+1} = y + a_s h k_s; after the last stage y + h sum is the new state.
+# - ck45: Carpenter & Kennedy's RK4(3)5[2N] (NASA TM-109112, 1994), five stages in the
+#   low-storage form dY = a_s dY + h k_s, Y = Y + b_s dY. Its stability interval on the
+#   negative real axis is 4.66 (RK4: 2.79), so for the stiff friction and pressure modes it
+#   allows a 1.67x larger step for 1.25x the evaluations per step.
+_CK_A = (
+    0.0,
+    -567301805773 / 1357537059087,
+    -2404267990393 / 2016746695238,
+    -3550918686646 / 2091501179385,
+    -1275806237668 / 842570457699,
+)
+_CK_B = (
+    1432997174477 / 9575080441755,
+    5161836677717 / 13612068292357,
+    1720146321549 / 2090206949498,
+    3134564353537 / 4481467310338,
+    2277821191437 / 14882151754819,
+)
+_CK_C = (
+    0.0,
+    1432997174477 / 9575080441755,
+    2526269341429 / 6820363962896,
+    2006345519317 / 3224310063776,
+    2802321613138 / 2924317926251,
+)
+_TABLEAUX = {
+    "rk4": (
+        (0.0, 1 / 6, 0.5, 0.5),
+        (0.5, 1 / 3, 0.5, 0.5),
+        (0.5, 1 / 3, 1.0, 1.0),
+        (1.0, 1 / 6, 0.0, 1.0),
+    ),
+    "ck45": tuple((_CK_C[i], _CK_B[i], _CK_A[i], (_CK_C + (1.0,))[i + 1]) for i in range(5)),
+}
+
+
 @dataclasses.dataclass(frozen=True)
 class FastSolver:
     """Fixed-step integration of the sweep.
 
     dt: step [s]; save_dt: save grid [s] (a multiple of dt); dtype: "float64" or "float32"
-    (float32 traces the whole loop with 64-bit types off)."""
+    (float32 traces the whole loop with 64-bit types off); method: "rk4" (classical) or
+    "ck45" (Carpenter-Kennedy's five-stage, fourth-order, low-storage method)."""
 
-    dt: float = 5e-4
+    dt: float = 1 / 1200
     save_dt: float = 0.01
     dtype: str = "float32"
+    method: str = "ck45"
 
     def __post_init__(self):
         if not (self.dt > 0 and math.isfinite(self.dt)):
@@ -240,6 +284,8 @@ class FastSolver:
             raise EhaarmError(f"save step {self.save_dt} s must be a multiple of dt {self.dt} s")
         if self.dtype not in ("float64", "float32"):
             raise EhaarmError(f"dtype must be float64 or float32, got {self.dtype!r}")
+        if self.method not in _TABLEAUX:
+            raise EhaarmError(f"method must be one of {', '.join(_TABLEAUX)}, got {self.method!r}")
 
 
 def _axpy(a, x, y):
@@ -249,7 +295,8 @@ def _axpy(a, x, y):
 def fast_rollout(
     plant, controller, demand, q0, umax, t1: float, solver: FastSolver, stop: bool | None = None
 ):
-    """One closed-loop rollout by fixed-step RK4 on the core's ``closed_loop_rhs``, returning
+    """One closed-loop rollout by fixed steps (``solver.method``) on the core's
+    ``closed_loop_rhs``, returning
     (Metrics, status, t_stop); jit/vmap-able. Same state layout, saturation, signals and
     metrics as :func:`ehaarm._closed_loop.simulate` + ``signals`` + ``metrics``."""
     dt = solver.dt
@@ -267,30 +314,21 @@ def fast_rollout(
     y0 = (q0, zero, zero, controller.init_state(0.0, q0, zero, zero))
     p_scale = 1e6
     h = jnp.asarray(dt, dtype)
-    n_stages = 4 * n_sub * n_save  # loop iterations: one RK4 stage each
+    n_stages = len(_TABLEAUX[solver.method]) * n_sub * n_save  # loop iterations: one stage each
     if n_stages >= 2**31:
-        raise EhaarmError(f"t1 / dt = {n_stages // 4} steps is too many; shorten t1 or raise dt")
+        raise EhaarmError(f"t1 / dt = {n_sub * n_save} steps is too many; shorten t1 or raise dt")
 
-    # Classical RK4 with one stage per loop iteration, all steps in one flat loop: stage s
-    # evaluates the vector field at t + C[s] h on the stage state, adds B[s] k to the
-    # step's sum and forms the next stage's state y + A[s] h k (after the last stage: the
-    # new step state). Measured on one core (TBC, blocks of 128, per step against four
-    # evaluations of the vector field in a plain loop): the four stages written out in one
-    # loop body cost 2.5x (1.7x with the state split into per-joint scalars, the previous
-    # version), because XLA fused the stages into each other (duplicated work, layout
-    # copies); this flat stage loop costs 1.4x, and the same loop nested inside a loop
-    # over save intervals 1.9x. The save grid is written from inside the flat loop by a
-    # lax.cond whose predicate depends on the iteration number only, so that under vmap it
-    # stays a branch.
-    coef = jnp.asarray(
-        [
-            [0.0, 1 / 6, 0.5, 0.5],
-            [0.5, 1 / 3, 0.5, 0.5],
-            [0.5, 1 / 3, 1.0, 1.0],
-            [1.0, 1 / 6, 0.0, 1.0],
-        ],
-        dtype,
-    )  # row s: C[s], B[s], A[s], and the time of the next stage state (in steps of h)
+    # One stage per loop iteration, all steps in one flat loop (see _TABLEAUX). Measured on
+    # one core (TBC, blocks of 128, per step against four evaluations of the vector field
+    # in a plain loop): the four RK4 stages written out in one loop body cost 2.5x (1.7x
+    # with the state split into per-joint scalars, the previous version), because XLA
+    # fused the stages into each other (duplicated work, layout copies); this flat stage
+    # loop costs 1.4x, and the same loop nested inside a loop over save intervals 1.9x.
+    # The save grid is written from inside the flat loop by a lax.cond whose predicate
+    # depends on the iteration number only, so that under vmap it stays a branch.
+    coef = jnp.asarray(_TABLEAUX[solver.method], dtype)
+    n_st = coef.shape[0]  # stages per step
+    low_storage = solver.method == "ck45"
 
     def outside(t, y):
         # NaN-safe: a non-finite q gives a NaN margin, which is not "outside"
@@ -313,14 +351,19 @@ def fast_rollout(
 
     def stage(carry, j):
         y, ys, acc, status, t_stop, out, grid = carry
-        s = j % 4
+        s = j % n_st
         c_s, b_s, a_s, t_next = coef[s, 0], coef[s, 1], coef[s, 2], coef[s, 3]
-        t = (j // 4).astype(dtype) * h  # the step's start
-        last = s == 3
+        t = (j // n_st).astype(dtype) * h  # the step's start
+        last = s == n_st - 1
         k = closed_loop_rhs(t + c_s * h, ys, args)
-        acc = _axpy(b_s, k, acc)
-        y_new = jax.tree_util.tree_map(lambda a, b: jnp.where(last, a + h * b, a), y, acc)
-        ys = _axpy(a_s * h, k, y_new)  # the next stage's state (y_new itself after the last)
+        if low_storage:  # acc is dY: dY = a_s dY + h k, Y = Y + b_s dY
+            acc = jax.tree_util.tree_map(lambda d, kk: a_s * d + h * kk, acc, k)
+            ys = _axpy(b_s, acc, ys)
+            y_new = ys
+        else:  # acc is the weighted sum of the k's
+            acc = _axpy(b_s, k, acc)
+            y_new = jax.tree_util.tree_map(lambda a, b: jnp.where(last, a + h * b, a), y, acc)
+            ys = _axpy(a_s * h, k, y_new)  # the next stage state (y_new after the last)
         if stop:
             # A step whose stages leave the envelope is a violation even if it then
             # overflows: the law is undefined outside (in float32 the clamped transform
@@ -332,11 +375,12 @@ def fast_rollout(
         y = jax.tree_util.tree_map(lambda a, b: jnp.where(last & advance, b, a), y, y_new)
         t_stop = jnp.where(last & running & ~advance, t, t_stop)
         status = jnp.where(last & running, new, status).astype(jnp.int32)
-        acc = jax.tree_util.tree_map(lambda a: jnp.where(last, jnp.zeros_like(a), a), acc)
+        if not low_storage:  # (the low-storage form restarts by a_0 = 0)
+            acc = jax.tree_util.tree_map(lambda a: jnp.where(last, jnp.zeros_like(a), a), acc)
         out = out & ~last
 
         # the end of a save interval: the (possibly frozen) state and its signals
-        i_save = (j + 1) // (4 * n_sub)
+        i_save = (j + 1) // (n_st * n_sub)
 
         def write(g):
             row = save(y, i_save.astype(dtype) * jnp.asarray(solver.save_dt, dtype))
@@ -344,7 +388,7 @@ def fast_rollout(
                 lambda buf, v: jax.lax.dynamic_update_index_in_dim(buf, v, i_save, 0), g, row
             )
 
-        grid = jax.lax.cond((j + 1) % (4 * n_sub) == 0, write, lambda g: g, grid)
+        grid = jax.lax.cond((j + 1) % (n_st * n_sub) == 0, write, lambda g: g, grid)
         return (y, ys, acc, status, t_stop, out, grid), None
 
     ts = jnp.arange(n_save + 1, dtype=dtype) * jnp.asarray(solver.save_dt, dtype)
@@ -485,7 +529,7 @@ class SweepConfig:
             "chunk": self.chunk,
             "block": self.block,
             "t1_s": self.horizon,
-            "solver": {"method": "rk4", **dataclasses.asdict(self.solver)},
+            "solver": dataclasses.asdict(self.solver),
             "w0": self.w0,
             "gains": self.gains,
         }
