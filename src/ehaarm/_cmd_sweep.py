@@ -100,7 +100,7 @@ def add_parser(sub) -> None:
         "--dt",
         default="1/1200",
         help="fixed step in s, a number or a fraction A/B; a divisor of the 10 ms save step "
-        "(default 1/1200; 5e-4 for rk4 at the same accuracy)",
+        "(default 1/1200; the previous default was --method rk4 --dt 5e-4)",
     )
     p.add_argument("--dtype", default="float32", help="float32 (default, fast) or float64")
     p.add_argument(
