@@ -314,7 +314,8 @@ def fast_rollout(
     y0 = (q0, zero, zero, controller.init_state(0.0, q0, zero, zero))
     p_scale = 1e6
     h = jnp.asarray(dt, dtype)
-    n_stages = len(_TABLEAUX[solver.method]) * n_sub * n_save  # loop iterations: one stage each
+    n_st = len(_TABLEAUX[solver.method])  # stages per step
+    n_stages = n_st * n_sub * n_save  # loop iterations: one stage each
     if n_stages >= 2**31:
         raise EhaarmError(f"t1 / dt = {n_sub * n_save} steps is too many; shorten t1 or raise dt")
 
@@ -327,7 +328,6 @@ def fast_rollout(
     # The save grid is written from inside the flat loop by a lax.cond whose predicate
     # depends on the iteration number only, so that under vmap it stays a branch.
     coef = jnp.asarray(_TABLEAUX[solver.method], dtype)
-    n_st = coef.shape[0]  # stages per step
     low_storage = solver.method == "ck45"
 
     def outside(t, y):
