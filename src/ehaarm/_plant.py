@@ -28,6 +28,7 @@ import jax.numpy as jnp
 from jaxtyping import ArrayLike, Float
 
 from ._errors import EhaarmError
+from ._trig import cos, sin, sincos
 
 _DEG = math.pi / 180.0
 
@@ -169,9 +170,9 @@ def force_arm(act: ActuatorParams, q: Float[ArrayLike, "2"]) -> Float[ArrayLike,
     Equal to kappa sin(arccos(...)) of (4) but smooth and NaN-safe: c >= kappa - varsigma
     > 0, so the square root never sees zero.
     """
-    theta = q + act.eps
-    c = jnp.sqrt(act.kappa**2 + act.varsigma**2 - 2.0 * act.kappa * act.varsigma * jnp.cos(theta))
-    return act.kappa * act.varsigma * jnp.sin(theta) / c
+    sin_theta, cos_theta = sincos(q + act.eps)
+    c = jnp.sqrt(act.kappa**2 + act.varsigma**2 - 2.0 * act.kappa * act.varsigma * cos_theta)
+    return act.kappa * act.varsigma * sin_theta / c
 
 
 # ----------------------------------------------------------------------------- dynamics
@@ -190,7 +191,7 @@ def inertia_coefficients(
 def inertia(arm: ArmParams, q: Float[ArrayLike, "2"]) -> Float[ArrayLike, "2 2"]:
     """Inertia matrix H(q) of (6)."""
     n1, n2, n3, _, _ = inertia_coefficients(arm)
-    c2 = jnp.cos(q[1])
+    c2 = cos(q[1])
     h11 = n1 + n2 + 2.0 * n3 * c2
     h12 = n2 + n3 * c2
     return jnp.stack([jnp.stack([h11, h12]), jnp.stack([h12, jnp.broadcast_to(n2, h12.shape)])])
@@ -201,7 +202,7 @@ def coriolis(
 ) -> Float[ArrayLike, "2 2"]:
     """Coriolis matrix C(q, qdot) of (6), corrected so that Hdot - 2C is skew (Property 1)."""
     _, _, n3, _, _ = inertia_coefficients(arm)
-    h = n3 * jnp.sin(q[1])
+    h = n3 * sin(q[1])
     zero = jnp.zeros_like(h)
     return jnp.stack(
         [
@@ -214,8 +215,8 @@ def coriolis(
 def gravity(arm: ArmParams, q: Float[ArrayLike, "2"]) -> Float[ArrayLike, "2"]:
     """Gravity torque G(q) of (7)."""
     _, _, _, n4, n5 = inertia_coefficients(arm)
-    c12 = jnp.cos(q[0] + q[1])
-    return jnp.stack([n4 * arm.g * jnp.cos(q[0]) + n5 * arm.g * c12, n5 * arm.g * c12])
+    c12 = cos(q[0] + q[1])
+    return jnp.stack([n4 * arm.g * cos(q[0]) + n5 * arm.g * c12, n5 * arm.g * c12])
 
 
 def friction(arm: ArmParams, qdot: Float[ArrayLike, "2"]) -> Float[ArrayLike, "2"]:
