@@ -70,7 +70,8 @@ class NeuralModel(AbstractModelTerm):
 
     def estimate(self, q, qdot, alpha1, alpha1dot, state):
         s1, s2 = self.features(q, qdot, alpha1, alpha1dot)
-        return jnp.stack([state["W1"] @ s1, state["W2"] @ s2])
+        # W' S as a sum over the nodes (axis 0), so that batch-last weights (k, batch) work
+        return jnp.stack([jnp.sum(state["W1"] * s1, axis=0), jnp.sum(state["W2"] * s2, axis=0)])
 
     def state_rate(self, q, qdot, alpha1, alpha1dot, z2, state):
         s1, s2 = self.features(q, qdot, alpha1, alpha1dot)

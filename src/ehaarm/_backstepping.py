@@ -70,8 +70,9 @@ class NominalModel(AbstractModelTerm):
     actuator: ActuatorParams
 
     def init_state(self, q, qdot):
-        # an empty array rather than (): diffrax's save buffers need array leaves
-        return jnp.zeros((0,), dtype=q.dtype)
+        # an empty array rather than (): diffrax's save buffers need array leaves (with
+        # q's trailing axes, for batch-last callers)
+        return jnp.zeros((0,) + q.shape[1:], dtype=q.dtype)
 
     def estimate(self, q, qdot, alpha1, alpha1dot, state):
         return model_torque(self.arm, self.actuator, q, qdot, alpha1dot, alpha1)

@@ -25,7 +25,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import ArrayLike, Bool, Float, Int, PyTree
 
-from ._controller import AbstractController
+from ._controller import AbstractController, ControlOutput
 from ._plant import Plant, vector_field
 from ._ppc import envelope_margin
 
@@ -131,9 +131,15 @@ def _margin(controller, t, q, demand):
     return envelope_margin(controller.ppc, t, q - demand(t))
 
 
-def _finite(tree) -> Bool[ArrayLike, ""]:
+def _finite(tree, batch_last: bool = False) -> Bool[ArrayLike, ""]:
+    """Whether every entry of the state is finite; with ``batch_last``, per entry of the
+    arrays' trailing (batch) axis."""
     leaves = jax.tree_util.tree_leaves(tree)
-    return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in leaves]))
+    per_leaf = [
+        jnp.all(jnp.isfinite(x), axis=tuple(range(x.ndim - 1)) if batch_last else None)
+        for x in leaves
+    ]
+    return jnp.all(jnp.stack(per_leaf), axis=0)
 
 
 def closed_loop_rhs(t, y, args):
@@ -407,8 +413,7 @@ def signals(
         controller = controller.sampled(rollout.sample_period)
 
     def at(t, q, qdot, p_L, c):
-        out = controller(t, q, qdot, p_L, c, demand)
-        qd = demand(t)
+        out, base = law_signals(controller, demand, umax, t, q, qdot, p_L, c)
         lo, hi = envelope(controller.ppc, t)
         if "F_hat" in out.aux:
             f_hat = out.aux["F_hat"]
@@ -417,16 +422,20 @@ def signals(
             )
         else:
             f_hat = f_true = jnp.full((2,), jnp.nan)
-        return Signals(
-            q_d=qd,
-            e=q - qd,
-            u_cmd=out.u,
-            u=jnp.clip(out.u, -umax, umax),
-            bound_lo=lo,
-            bound_hi=hi,
-            margin=envelope_margin(controller.ppc, t, q - qd),
-            F_hat=f_hat,
-            F_true=f_true,
-        )
+        return Signals(**base, bound_lo=lo, bound_hi=hi, F_hat=f_hat, F_true=f_true)
 
     return jax.vmap(at)(rollout.ts, rollout.q, rollout.qdot, rollout.p_L, rollout.ctrl)
+
+
+def law_signals(controller, demand, umax, t, q, qdot, p_L, c) -> tuple[ControlOutput, dict]:
+    """The law's output at one state and (q_d, e, u_cmd, u, margin) of :class:`Signals`
+    from it; works on batch-last arrays too (the sweep's save grid)."""
+    out = controller(t, q, qdot, p_L, c, demand)
+    qd = demand(t)
+    return out, {
+        "q_d": qd,
+        "e": q - qd,
+        "u_cmd": out.u,
+        "u": jnp.clip(out.u, -umax, umax),
+        "margin": envelope_margin(controller.ppc, t, q - qd),
+    }

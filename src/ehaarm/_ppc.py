@@ -76,7 +76,7 @@ def envelope_margin(ppc: PPC, t, e) -> Float[ArrayLike, ""]:
     > 0 inside, <= 0 on or outside. Finite for any finite e."""
     lo, hi = envelope(ppc, t)
     half = 0.5 * (hi - lo)
-    return jnp.min(jnp.minimum(e - lo, hi - e) / half)
+    return jnp.min(jnp.minimum(e - lo, hi - e) / half, axis=0)
 
 
 def _clamp(ppc: PPC, s):

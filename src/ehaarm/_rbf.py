@@ -71,8 +71,17 @@ def gaussian_features(
     return jnp.exp(-_squared_distances(xn, centres) / sigma2)
 
 
+def _dot_centres(centres, x):
+    """centres @ x, also for batch-last arrays (x (8, batch), centres (k, 8, 1))."""
+    return jnp.einsum("kd...,d...->k...", centres, x)
+
+
 def _squared_distances(xn, centres):
-    sq = jnp.sum(xn * xn) - 2.0 * (centres @ xn) + jnp.sum(centres * centres, axis=-1)
+    sq = (
+        jnp.sum(xn * xn, axis=0)
+        - 2.0 * _dot_centres(centres, xn)
+        + jnp.sum(centres * centres, axis=1)
+    )
     return jnp.maximum(sq, 0.0)
 
 
@@ -85,9 +94,9 @@ def _gaussian_features_jvp(primals, tangents):
     # d sq_j = 2 (xn - mu_j) . (dxn - dmu_j), written without the (k, 8) difference array
     dsq = jnp.zeros_like(sq)
     if not isinstance(dxn, SymbolicZero):
-        dsq = dsq + 2.0 * (jnp.dot(xn, dxn) - centres @ dxn)
+        dsq = dsq + 2.0 * (jnp.sum(xn * dxn, axis=0) - _dot_centres(centres, dxn))
     if not isinstance(dcentres, SymbolicZero):
-        dsq = dsq + 2.0 * (jnp.sum(centres * dcentres, axis=-1) - dcentres @ xn)
+        dsq = dsq + 2.0 * (jnp.sum(centres * dcentres, axis=1) - _dot_centres(dcentres, xn))
     dlog = -dsq / sigma2
     if not isinstance(dsigma2, SymbolicZero):
         dlog = dlog + sq * dsigma2 / sigma2**2

@@ -79,10 +79,12 @@ in index order), ``summary.txt`` / ``summary.json`` and the plots ``dist.png`` a
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import math
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -97,9 +99,10 @@ from ._closed_loop import (
     OK,
     STATUS_NAMES,
     Rollout,
+    Signals,
     _finite,
     closed_loop_rhs,
-    signals,
+    law_signals,
 )
 from ._errors import EhaarmError
 from ._metrics import metrics
@@ -261,6 +264,44 @@ _TABLEAUX = {
 }
 
 
+def rkc_rows(stages: int, damping: float = 2 / 13) -> tuple[tuple[float, ...], ...]:
+    """Stage rows of the second-order Runge-Kutta-Chebyshev method (Sommeijer, Shampine &
+    Verwer 1998) with ``stages`` stages and damping eps.
+
+    Row j (stage j = 0 .. s-1) is (c_j, cy, cp, cpp, ck, cf0, c_{j+1}): the stage evaluates
+    k_j = f(t + c_j h, Y_j) and forms Y_{j+1} = cy y + cp Y_j + cpp Y_{j-1} + h (ck k_j +
+    cf0 k_0); Y_s is the new state. Its stability interval on the negative real axis grows
+    as about 0.65 s^2 (for eps = 2/13), against 4.66 for ck45's five stages."""
+    s, w0 = stages, 1.0 + damping / stages**2
+    t, dt, d2t = [1.0, w0], [0.0, 1.0], [0.0, 0.0]
+    for j in range(2, s + 1):
+        t.append(2 * w0 * t[j - 1] - t[j - 2])
+        dt.append(2 * t[j - 1] + 2 * w0 * dt[j - 1] - dt[j - 2])
+        d2t.append(4 * dt[j - 1] + 2 * w0 * d2t[j - 1] - d2t[j - 2])
+    w1 = dt[s] / d2t[s]
+    b = [d2t[j] / dt[j] ** 2 if j >= 2 else 0.0 for j in range(s + 1)]
+    b[0] = b[1] = b[2]
+    a = [1.0 - b[j] * t[j] for j in range(s + 1)]
+    c = [w1 * d2t[j] / dt[j] if j >= 2 else 0.0 for j in range(s + 1)]
+    c[1] = c[2] / dt[2]
+    rows = [(0.0, 1.0, 0.0, 0.0, b[1] * w1, 0.0, c[1])]
+    for j in range(2, s + 1):
+        mu, nu = 2 * b[j] * w0 / b[j - 1], -b[j] / b[j - 2]
+        mut = 2 * b[j] * w1 / b[j - 1]
+        rows.append((c[j - 1], 1.0 - mu - nu, mu, nu, mut, -a[j - 1] * mut, c[j]))
+    return tuple(rows)
+
+
+def _method_rows(method: str):
+    if method in _TABLEAUX:
+        return _TABLEAUX[method]
+    if method.startswith("rkc") and method[3:].isdigit() and 2 <= int(method[3:]) <= 64:
+        return rkc_rows(int(method[3:]))
+    raise EhaarmError(
+        f"method must be one of {', '.join(_TABLEAUX)} or rkcS (S = 2..64 stages), got {method!r}"
+    )
+
+
 @dataclasses.dataclass(frozen=True)
 class FastSolver:
     """Fixed-step integration of the sweep.
@@ -284,8 +325,72 @@ class FastSolver:
             raise EhaarmError(f"save step {self.save_dt} s must be a multiple of dt {self.dt} s")
         if self.dtype not in ("float64", "float32"):
             raise EhaarmError(f"dtype must be float64 or float32, got {self.dtype!r}")
-        if self.method not in _TABLEAUX:
-            raise EhaarmError(f"method must be one of {', '.join(_TABLEAUX)}, got {self.method!r}")
+        _method_rows(self.method)
+
+
+_SHAPE_CHECKS = {"depth": 0, "saved": None}
+_SHAPE_CHECKS_LOCK = threading.Lock()
+
+
+@contextlib.contextmanager
+def _per_sample_shapes_off():
+    """Inside a batch-last region every array has a trailing batch axis, so the per-sample
+    shapes in the library's signatures (checked at run time when jaxtyping's import hook is
+    installed, as in the tests) do not hold there: those checks are paused (for every
+    thread, while any thread is inside; compilation runs in threads)."""
+    from jaxtyping import config
+
+    with _SHAPE_CHECKS_LOCK:
+        if _SHAPE_CHECKS["depth"] == 0:
+            _SHAPE_CHECKS["saved"] = config.jaxtyping_disable
+            config.update("jaxtyping_disable", True)
+        _SHAPE_CHECKS["depth"] += 1
+    try:
+        yield
+    finally:
+        with _SHAPE_CHECKS_LOCK:
+            _SHAPE_CHECKS["depth"] -= 1
+            if _SHAPE_CHECKS["depth"] == 0:
+                config.update("jaxtyping_disable", _SHAPE_CHECKS["saved"])
+
+
+def batch_last(fn):
+    """``fn(*args, batch=B)`` written for arrays whose trailing axis is the batch, made into
+    a function of per-sample arguments that ``vmap`` batches by calling ``fn`` once.
+
+    Under plain ``vmap`` a per-joint vector (2,) becomes (batch, 2): every ``stack`` of the
+    two joints' expressions is a concatenation along the minor axis, and XLA's CPU backend
+    emits the large fused loops of the closed loop with a branch per element, as scalar
+    code. With the batch trailing, (2, batch), the joints are rows and each row is a
+    contiguous, vectorizable loop over the batch. Under ``vmap`` the rule moves batched
+    inputs' axis 0 to the end and gives unbatched ones a trailing axis of 1 (a (2,) gain
+    becomes (2, 1) and broadcasts); called directly, every input gets a trailing axis of 1.
+    The outputs' trailing axis is moved back to the front (or dropped). ``fn`` sees no
+    ``vmap``: inside it, a per-sample scalar is a (batch,) array that broadcasts against
+    (2, batch) and (k, batch) state, and the per-sample library functions it calls (plant,
+    PPC, PID, TBC, ANNC) reduce over explicit leading axes, so they work on both layouts.
+    """
+
+    def call(batch, batched, args):
+        def to_last(a, b):
+            return jnp.moveaxis(a, 0, -1) if b else jnp.asarray(a)[..., None]
+
+        args = jax.tree_util.tree_map(to_last, tuple(args), tuple(batched))
+        with _per_sample_shapes_off(), jax.numpy_rank_promotion("allow"):
+            out = fn(*args, batch=batch)
+        return jax.tree_util.tree_map(lambda a: jnp.moveaxis(a, -1, 0), out)
+
+    @jax.custom_batching.custom_vmap
+    def wrapped(*args):
+        unbatched = jax.tree_util.tree_map(lambda _: False, args)
+        return jax.tree_util.tree_map(lambda a: a[0], call(1, unbatched, args))
+
+    @wrapped.def_vmap
+    def _rule(axis_size, in_batched, *args):
+        out = call(axis_size, in_batched, args)
+        return out, jax.tree_util.tree_map(lambda _: True, out)
+
+    return wrapped
 
 
 def _axpy(a, x, y):
@@ -298,26 +403,67 @@ def fast_rollout(
     """One closed-loop rollout by fixed steps (``solver.method``) on the core's
     ``closed_loop_rhs``, returning
     (Metrics, status, t_stop); jit/vmap-able. Same state layout, saturation, signals and
-    metrics as :func:`ehaarm._closed_loop.simulate` + ``signals`` + ``metrics``."""
-    dt = solver.dt
+    metrics as :func:`ehaarm._closed_loop.simulate` + ``signals`` + ``metrics``. Under
+    ``vmap`` the whole time loop runs once on the batch, laid out batch-last (see
+    :func:`batch_last`)."""
     n_save = int(round(t1 / solver.save_dt))
     if n_save < 1 or abs(n_save * solver.save_dt - t1) > 1e-9 * max(1.0, t1):
         raise EhaarmError(
             f"t1 = {t1} s must be a positive multiple of the save step {solver.save_dt} s"
         )
-    n_sub = int(round(solver.save_dt / dt))
+    n_sub = int(round(solver.save_dt / solver.dt))
+    n_st = len(_method_rows(solver.method))  # stages per step
+    if n_st * n_sub * n_save >= 2**31:
+        raise EhaarmError(f"t1 / dt = {n_sub * n_save} steps is too many; shorten t1 or raise dt")
     stop = controller.uses_ppc if stop is None else stop
-    args = (plant, controller, demand, umax)
     dtype = q0.dtype
+
+    def loop(plant, controller, demand, q0, umax, *, batch):
+        return _stage_loop(
+            plant, controller, demand, q0, umax, batch, t1, n_save, n_sub, solver, stop, dtype
+        )
+
+    status, t_stop, xs, sig = batch_last(loop)(plant, controller, demand, q0, umax)
+    ts = jnp.arange(n_save + 1, dtype=dtype) * jnp.asarray(solver.save_dt, dtype)
+    roll = Rollout(
+        ts=ts,
+        q=xs[0],
+        qdot=xs[1],
+        p_L=xs[2],
+        ctrl=jnp.zeros((n_save + 1, 0), dtype),
+        valid=ts <= t_stop,
+        status=status,
+        t_stop=t_stop,
+        num_steps=jnp.int32(n_save * n_sub),
+    )
+    nan = jnp.full_like(sig["e"], jnp.nan)  # signals the metrics do not read: not computed
+    sig = Signals(**sig, q_d=nan, bound_lo=nan, bound_hi=nan, F_hat=nan, F_true=nan)
+    return metrics(roll, sig, umax), status, t_stop
+
+
+# the save-grid signals that metrics() reads
+_GRID_SIGNALS = ("e", "u_cmd", "u", "margin")
+
+
+def _stage_loop(plant, controller, demand, q0, umax, batch, t1, n_save, n_sub, solver, stop, dtype):
+    """The time loop of :func:`fast_rollout` on batch-last arrays (trailing axis: batch).
+
+    Returns (status, t_stop, (q, qdot, p_L) on the save grid, the grid's signals)."""
+    rows = _method_rows(solver.method)
+    n_st = len(rows)
+    n_stages = n_st * n_sub * n_save  # loop iterations: one stage each
+    args = (plant, controller, demand, umax)
+
+    def full(a):
+        return jnp.broadcast_to(a, a.shape[:-1] + (batch,))
+
+    q0 = full(q0)
     zero = jnp.zeros_like(q0)
     # the solver's state of closed_loop_rhs: (q, qdot, p_L [MPa], controller state)
-    y0 = (q0, zero, zero, controller.init_state(0.0, q0, zero, zero))
+    ctrl0 = jax.tree_util.tree_map(full, controller.init_state(0.0, q0, zero, zero))
+    y0 = (q0, zero, zero, ctrl0)
     p_scale = 1e6
-    h = jnp.asarray(dt, dtype)
-    n_st = len(_TABLEAUX[solver.method])  # stages per step
-    n_stages = n_st * n_sub * n_save  # loop iterations: one stage each
-    if n_stages >= 2**31:
-        raise EhaarmError(f"t1 / dt = {n_sub * n_save} steps is too many; shorten t1 or raise dt")
+    h = jnp.asarray(solver.dt, dtype)
 
     # One stage per loop iteration, all steps in one flat loop (see _TABLEAUX). Measured on
     # one core (TBC, blocks of 128, per step against four evaluations of the vector field
@@ -326,37 +472,43 @@ def fast_rollout(
     # fused the stages into each other (duplicated work, layout copies); this flat stage
     # loop costs 1.4x, and the same loop nested inside a loop over save intervals 1.9x.
     # The save grid is written from inside the flat loop by a lax.cond whose predicate
-    # depends on the iteration number only, so that under vmap it stays a branch.
-    coef = jnp.asarray(_TABLEAUX[solver.method], dtype)
+    # depends on the iteration number only.
+    coef = jnp.asarray(rows, dtype)
     low_storage = solver.method == "ck45"
+    chebyshev = solver.method.startswith("rkc")
 
     def outside(t, y):
         # NaN-safe: a non-finite q gives a NaN margin, which is not "outside"
         return envelope_margin(controller.ppc, t, y[0] - demand(t)) <= 0
 
     def save(y, t):
-        one = Rollout(
-            ts=t[None],
-            q=y[0][None],
-            qdot=y[1][None],
-            p_L=(y[2] * p_scale)[None],
-            ctrl=jax.tree_util.tree_map(lambda a: a[None], y[3]),
-            valid=jnp.ones((1,), bool),
-            status=jnp.int32(0),
-            t_stop=t,
-            num_steps=jnp.int32(0),
-        )
-        s = signals(one, plant, controller, demand, umax)
-        return (y[0], y[1], y[2] * p_scale), jax.tree_util.tree_map(lambda a: a[0], s)
+        p_L = y[2] * p_scale
+        _, s = law_signals(controller, demand, umax, t, y[0], y[1], p_L, y[3])
+        return (y[0], y[1], p_L), {k: s[k] for k in _GRID_SIGNALS}
 
     def stage(carry, j):
-        y, ys, acc, status, t_stop, out, grid = carry
+        y, ys, acc, status, t_stop, out, grid, f0 = carry
         s = j % n_st
-        c_s, b_s, a_s, t_next = coef[s, 0], coef[s, 1], coef[s, 2], coef[s, 3]
         t = (j // n_st).astype(dtype) * h  # the step's start
         last = s == n_st - 1
+        if chebyshev:
+            c_s, t_next = coef[s, 0], coef[s, 6]
+        else:
+            c_s, b_s, a_s, t_next = coef[s, 0], coef[s, 1], coef[s, 2], coef[s, 3]
         k = closed_loop_rhs(t + c_s * h, ys, args)
-        if low_storage:  # acc is dY: dY = a_s dY + h k, Y = Y + b_s dY
+        if chebyshev:  # acc is Y_{j-1}, f0 is k_0
+            f0 = jax.tree_util.tree_map(lambda a, b: jnp.where(s == 0, b, a), f0, k)
+            cy, cp, cpp, ck, cf0 = (coef[s, i] for i in range(1, 6))
+            y_new = jax.tree_util.tree_map(
+                lambda y0, yj, yp, kj, k0: cy * y0 + cp * yj + cpp * yp + h * (ck * kj + cf0 * k0),
+                y,
+                ys,
+                acc,
+                k,
+                f0,
+            )
+            acc, ys = ys, y_new
+        elif low_storage:  # acc is dY: dY = a_s dY + h k, Y = Y + b_s dY
             acc = jax.tree_util.tree_map(lambda d, kk: a_s * d + h * kk, acc, k)
             ys = _axpy(b_s, acc, ys)
             y_new = ys
@@ -369,13 +521,13 @@ def fast_rollout(
             # overflows: the law is undefined outside (in float32 the clamped transform
             # (12) reaches log(0) there), so the stage states are checked too.
             out = out | outside(t + t_next * h, ys)
-        new = jnp.where(out, ENVELOPE, jnp.where(_finite(y_new), OK, NONFINITE))
+        new = jnp.where(out, ENVELOPE, jnp.where(_finite(y_new, batch_last=True), OK, NONFINITE))
         running = status == OK
         advance = running & (new == OK)
         y = jax.tree_util.tree_map(lambda a, b: jnp.where(last & advance, b, a), y, y_new)
         t_stop = jnp.where(last & running & ~advance, t, t_stop)
         status = jnp.where(last & running, new, status).astype(jnp.int32)
-        if not low_storage:  # (the low-storage form restarts by a_0 = 0)
+        if not (low_storage or chebyshev):  # (the low-storage form restarts by a_0 = 0)
             acc = jax.tree_util.tree_map(lambda a: jnp.where(last, jnp.zeros_like(a), a), acc)
         out = out & ~last
 
@@ -389,9 +541,8 @@ def fast_rollout(
             )
 
         grid = jax.lax.cond((j + 1) % (n_st * n_sub) == 0, write, lambda g: g, grid)
-        return (y, ys, acc, status, t_stop, out, grid), None
+        return (y, ys, acc, status, t_stop, out, grid, f0), None
 
-    ts = jnp.arange(n_save + 1, dtype=dtype) * jnp.asarray(solver.save_dt, dtype)
     row0 = save(y0, jnp.asarray(0.0, dtype))
     grid0 = jax.tree_util.tree_map(
         lambda v: jnp.zeros((n_save + 1,) + v.shape, v.dtype).at[0].set(v), row0
@@ -400,27 +551,16 @@ def fast_rollout(
         y0,
         y0,
         jax.tree_util.tree_map(jnp.zeros_like, y0),
-        jnp.int32(OK),
-        jnp.asarray(t1, dtype),
-        jnp.bool_(False),
+        jnp.full((batch,), OK, jnp.int32),
+        jnp.full((batch,), t1, dtype),
+        jnp.zeros((batch,), bool),
         grid0,
+        jax.tree_util.tree_map(jnp.zeros_like, y0) if chebyshev else None,
     )
-    (_, _, _, status, t_stop, _, (xs, sig)), _ = jax.lax.scan(
+    (_, _, _, status, t_stop, _, (xs, sig), _), _ = jax.lax.scan(
         stage, carry0, jnp.arange(n_stages, dtype=jnp.int32)
     )
-    valid = ts <= t_stop
-    roll = Rollout(
-        ts=ts,
-        q=xs[0],
-        qdot=xs[1],
-        p_L=xs[2],
-        ctrl=jnp.zeros((n_save + 1, 0), dtype),
-        valid=valid,
-        status=status,
-        t_stop=t_stop,
-        num_steps=jnp.int32(n_save * n_sub),
-    )
-    return metrics(roll, sig, umax), status, t_stop
+    return status, t_stop, xs, sig
 
 
 METRIC_FIELDS = (
