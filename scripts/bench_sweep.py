@@ -12,8 +12,9 @@ dirty-derivative estimate of qddot).
     python scripts/bench_sweep.py                 # batch 1024, 20 s rollouts (minutes)
     python scripts/bench_sweep.py --batch 64 --t1 2 --ref-samples 2 --check-samples 16
 
-The batch runs on one JAX device per CPU core, as ``ehaarm sweep`` does (``--cpu-devices 1``:
-one multi-threaded device). Accuracy is checked twice: the first --check-samples samples are
+The batch runs as ``ehaarm sweep`` runs it: on a CPU-only host in one pinned worker process
+per core (``--cpu-workers``, default auto), else on all local devices (``--cpu-workers 0``
+with ``--cpu-devices``: one JAX device per core in this process, or 1 multi-threaded one). Accuracy is checked twice: the first --check-samples samples are
 re-run by float64 RK4 at --check-dt (the step's error over many plants, worst case reported), and
 --ref-samples samples against the tight adaptive reference.
 """
@@ -260,28 +261,35 @@ def reference(name, ctrl, plant, sc, t1, umax):
     return go(plant)
 
 
-def peak_rss_mib() -> float:
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+def peak_rss_mib() -> str:
+    own = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    child = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024.0
+    return f"{own:.0f} MiB" + (f" (largest worker {child:.0f} MiB)" if child > 0 else "")
 
 
-def _run_batch(name, fac, t1, dt, dtype, devices, block, method):
+def _run_batch(name, fac, t1, dt, dtype, devices, block, method, workers=0):
     """(results, wall s, compile s, config) of the sweep's batch runner on factors fac."""
     from ehaarm._sweep import BatchRunner, FastSolver, SweepConfig
+    from ehaarm._workers import ProcessRunner
 
     n = fac.shape[0]
     cfg = SweepConfig(
         controllers=(name,),
         samples=n,
         chunk=n,
-        block=max(1, min(block, n // len(devices))),
+        block=max(1, min(block, n // (workers or len(devices)))),
         t1=t1,
         solver=FastSolver(dt=dt, dtype=dtype, method=method),
     )
-    runner = BatchRunner(cfg, name, devices)
-    tc = runner.compile()
-    t0 = time.perf_counter()
-    res = runner(fac)
-    return res, time.perf_counter() - t0, tc, cfg
+    runner = ProcessRunner(cfg, name, workers) if workers else BatchRunner(cfg, name, devices)
+    try:
+        tc = runner.compile()
+        t0 = time.perf_counter()
+        res = runner(fac)
+        return res, time.perf_counter() - t0, tc, cfg
+    finally:
+        if workers:
+            runner.close()
 
 
 def main(argv=None) -> int:
@@ -309,6 +317,11 @@ def main(argv=None) -> int:
         "multi-threaded device",
     )
     ap.add_argument(
+        "--cpu-workers",
+        default="auto",
+        help="worker processes, one per core (default auto, as ehaarm sweep; 0: this process)",
+    )
+    ap.add_argument(
         "--block",
         type=int,
         default=128,
@@ -327,24 +340,28 @@ def main(argv=None) -> int:
     ap.add_argument("--scipy-rtol", type=float, default=1e-6)
     ap.add_argument("--scipy-atol", type=float, default=1e-8)
     a = ap.parse_args(argv)
-    from ehaarm._cmd_sweep import set_cpu_devices
+    from ehaarm._cmd_sweep import cpu_workers, set_cpu_devices
 
     set_cpu_devices(a.cpu_devices)
     devices = jax.local_devices()
+    workers = cpu_workers(a.cpu_workers)
+    where = f"{workers} pinned worker process(es)" if workers else f"{len(devices)} device(s)"
     print(
-        f"{len(devices)} device(s) {devices}; batch {a.batch} in blocks of {a.block}, t1 {a.t1} s, "
+        f"{where}; batch {a.batch} in blocks of {a.block}, t1 {a.t1} s, "
         f"{a.method} dt {a.dt:.4g} s, {a.dtype}",
         flush=True,
     )
     vary = VarySpec()
     fac = sample_factors(vary, 0, np.arange(a.batch))
     for name in a.controllers.split(","):
-        res, wall, tc, cfg = _run_batch(name, fac, a.t1, a.dt, a.dtype, devices, a.block, a.method)
+        res, wall, tc, cfg = _run_batch(
+            name, fac, a.t1, a.dt, a.dtype, devices, a.block, a.method, workers
+        )
         rate = a.batch / wall
         st = np.bincount(res["status"], minlength=4)
         print(
             f"[{name}] {rate:.1f} rollouts/s ({wall:.1f} s for {a.batch}); compile {tc:.1f} s; "
-            f"peak RSS {peak_rss_mib():.0f} MiB; status ok/solver/nonfinite/envelope {st.tolist()}",
+            f"peak RSS {peak_rss_mib()}; status ok/solver/nonfinite/envelope {st.tolist()}",
             flush=True,
         )
         # the step's error over many samples: the same plants by float64 RK4 at a fine step

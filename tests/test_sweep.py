@@ -246,6 +246,46 @@ def test_fixed_step_tableaux_are_fourth_order_with_their_stability_interval(meth
     np.testing.assert_allclose(rows[:, 3], list(rows[1:, 0]) + [1.0], atol=1e-12)
 
 
+@pytest.mark.parametrize("stages", [3, 6, 10])
+def test_chebyshev_rows_give_the_rkc_polynomial_second_order_and_damped_stability(stages):
+    """rkcS: the stage rows run on y' = z y (as fast_rollout reads them) must give the RKC
+    stability polynomial a_s + b_s T_s(w0 + w1 z) of Sommeijer et al. (computed here from
+    NumPy's Chebyshev series, not from the rows' recurrences), agree with exp(z) to second
+    order, and stay within |R| <= 1 down to z = -0.6 s^2 (the interval grows as ~0.65 s^2)."""
+    from numpy.polynomial import chebyshev as C
+
+    from ehaarm._sweep import rkc_rows
+
+    rows = np.array(rkc_rows(stages))
+    assert rows.shape == (stages, 7)
+
+    def r(z):
+        y = ys = acc = 1.0
+        f0 = None
+        for _c, cy, cp, cpp, ck, cf0, _ in rows:
+            k = z * ys
+            f0 = k if f0 is None else f0
+            acc, ys = ys, cy * y + cp * ys + cpp * acc + ck * k + cf0 * f0
+        return ys
+
+    s, eps = stages, 2 / 13
+    ts = np.zeros(s + 1)
+    ts[s] = 1.0  # T_s as a Chebyshev series
+    w0 = 1 + eps / s**2
+    t0, d1, d2 = C.chebval(w0, ts), C.chebval(w0, C.chebder(ts)), C.chebval(w0, C.chebder(ts, 2))
+    w1, b_s = d1 / d2, d2 / d1**2
+    for z in (-0.3, -2.0, -0.5 * s**2):
+        np.testing.assert_allclose(r(z), 1 - b_s * t0 + b_s * C.chebval(w0 + w1 * z, ts), atol=1e-9)
+    for z in (1e-2, 5e-3):
+        err = abs(r(z) - np.exp(z))
+        assert 1e-3 * z**3 < err < 0.2 * z**3  # exactly second order
+    zs = -np.linspace(0.0, 0.6 * s**2, 4001)
+    assert max(abs(r(z)) for z in zs) <= 1.0 + 1e-12
+    # the stage times are those of the rows' own consistency: c_{j+1} = Y_{j+1}'s time
+    np.testing.assert_allclose(rows[1:, 0], rows[:-1, 6], atol=1e-12)
+    assert rows[0, 0] == 0.0 and abs(rows[-1, 6] - 1.0) < 1e-12
+
+
 # ----------------------------------------------------------------------------- batching
 def test_chunk_size_does_not_change_results(ref_run, tmp_path):
     cfg, _, ref = ref_run
@@ -273,6 +313,8 @@ def test_two_devices_give_identical_results(ref_run, tmp_path, cache):
             "3",
             "--block",
             "2",
+            "--cpu-workers",
+            "0",
             "--out",
             str(tmp_path),
             "--no-progress",
@@ -309,6 +351,8 @@ def test_two_processes_with_jax_distributed_give_identical_results(ref_run, tmp_
         "2",
         "--cpu-devices",
         "1",
+        "--cpu-workers",
+        "0",
         "--out",
         str(tmp_path),
         "--no-progress",
@@ -347,10 +391,21 @@ def test_two_processes_with_jax_distributed_give_identical_results(ref_run, tmp_
     _same(ref, load_results(tmp_path, cfg))
 
 
+def test_worker_processes_give_the_same_results_for_any_worker_count(tmp_path):
+    """Pinned worker processes (the CPU default of the CLI): every block is computed by the
+    same single-device program, so one worker and two agree bitwise, for every chunk."""
+    cfg = SweepConfig(controllers=("pid", "tbc"), samples=10, chunk=5, block=2, t1=1.0)
+    run_sweep(cfg, tmp_path / "w1", progress=False, workers=1)
+    run_sweep(cfg, tmp_path / "w2", progress=False, workers=2)
+    one, two = load_results(tmp_path / "w1", cfg), load_results(tmp_path / "w2", cfg)
+    _same(one, two)
+    assert np.all(one["tbc"]["status"] == 0) and np.all(np.isfinite(one["tbc"]["rms_e"]))
+
+
 def test_sigkill_and_resume_give_the_uninterrupted_results(tmp_path, cache):
     cfg = SweepConfig(controllers=("pid",), samples=12, chunk=2, block=2, t1=2.0)
     ref_dir = tmp_path / "ref"
-    run_sweep(cfg, ref_dir, progress=False)
+    run_sweep(cfg, ref_dir, progress=False, workers=2)  # as the CLI below
     ref = load_results(ref_dir, cfg)
     out = tmp_path / "killed"
     args = [
@@ -363,6 +418,8 @@ def test_sigkill_and_resume_give_the_uninterrupted_results(tmp_path, cache):
         "--chunk",
         "2",
         "--block",
+        "2",
+        "--cpu-workers",
         "2",
         "--out",
         str(out),
@@ -404,6 +461,8 @@ def test_resume_refuses_other_settings_and_fresh_run_refuses_used_folder(ref_run
         "1",
         "--block",
         "2",
+        "--cpu-workers",
+        "2",
         "--out",
         str(out),
     ]
@@ -429,6 +488,8 @@ def test_resume_refuses_other_settings_and_fresh_run_refuses_used_folder(ref_run
         ["--dtype", "float16"],
         ["--cpu-devices", "0"],
         ["--cpu-devices", "many"],
+        ["--cpu-workers", "-1"],
+        ["--cpu-workers", "two"],
         ["--dt", "3e-4"],
         ["--umax", "-1"],
         ["--scenario", "bench-a"],
@@ -437,6 +498,7 @@ def test_resume_refuses_other_settings_and_fresh_run_refuses_used_folder(ref_run
         ["--seed", "-1"],
         ["--process-id", "2", "--num-processes", "2"],
         ["--method", "euler"],
+        ["--method", "rkc1"],
         ["--dt", "1/0"],
         ["--dt", "3e-3"],
     ],

@@ -18,7 +18,12 @@ default ranges. --dist lognormal: median sqrt(LO*HI), LO and HI the 2.5 % / 97.5
 
 Devices: the batch is sharded over all local devices (GPUs, or on a CPU host one JAX device
 per core: --cpu-devices, default all cores; an XLA_FLAGS=--xla_force_host_platform_device_count
-already set is respected).
+already set is respected). On a CPU-only host with 2 or more cores the blocks run instead in
+one worker process per core, each pinned to its core with one JAX device (--cpu-workers,
+default auto; 0: in this process): 2x faster on 2 cores, because devices in one process share
+XLA's thread pool. The numbers do not depend on the worker count either (bitwise); the two
+modes compile the block program for different thread pools and may differ in float32
+rounding.
 Hosts (jax.distributed; each process owns the chunks k % P == p and writes its own chunk
 files into the shared --out; process 0 waits for all of them and writes the summary):
   host0$ ehaarm sweep --samples 100000 --out /shared/run --coordinator host0:8476 --num-processes 2 --process-id 0
@@ -92,9 +97,17 @@ def add_parser(sub) -> None:
         "no effect on GPUs",
     )
     p.add_argument(
+        "--cpu-workers",
+        default="auto",
+        help="worker processes, one per core, each pinned with one JAX device (default auto: "
+        "one per core on a CPU-only host with 2+ cores, else 0 = run in this process)",
+    )
+    p.add_argument(
         "--method",
         default="ck45",
-        help="fixed-step method: ck45 (default; Carpenter-Kennedy, 5 stages, order 4) or rk4",
+        help="fixed-step method: ck45 (default; Carpenter-Kennedy, 5 stages, order 4), rk4, or "
+        "rkcS (Runge-Kutta-Chebyshev, S stages, order 2, stable to ~0.65 S^2 |lambda dt|: "
+        "large steps, but measured 0.98 deg off in the steady error at rkc6, dt 2.5e-3)",
     )
     p.add_argument(
         "--dt",
@@ -223,10 +236,30 @@ def set_cpu_devices(text: str) -> None:
             ) from None
 
 
+def cpu_workers(text: str) -> int:
+    """Worker processes for --cpu-workers: "auto" is one per core on a CPU-only host with
+    2 or more cores, else 0 (the blocks run in this process)."""
+    import jax
+
+    from ._workers import available_cores
+
+    if text == "auto":
+        cores = len(available_cores())
+        return cores if cores >= 2 and jax.default_backend() == "cpu" else 0
+    try:
+        n = int(text)
+    except ValueError:
+        n = -1
+    if n < 0:
+        raise EhaarmError(f"--cpu-workers expects 'auto' or an integer >= 0, got {text!r}")
+    return n
+
+
 def run(args) -> int:
     from ._sweep import format_summary, init_distributed, run_sweep
 
     set_cpu_devices(args.cpu_devices)
+    workers = cpu_workers(args.cpu_workers)
     cfg = config_from_args(args)
     nproc = (
         None if args.num_processes is None else _positive_int(args.num_processes, "--num-processes")
@@ -250,6 +283,7 @@ def run(args) -> int:
         process_count=count,
         progress=not args.no_progress,
         wait_s=wait,
+        workers=workers,
     )
     if summary is not None:
         print(format_summary(summary))

@@ -307,8 +307,9 @@ class FastSolver:
     """Fixed-step integration of the sweep.
 
     dt: step [s]; save_dt: save grid [s] (a multiple of dt); dtype: "float64" or "float32"
-    (float32 traces the whole loop with 64-bit types off); method: "rk4" (classical) or
-    "ck45" (Carpenter-Kennedy's five-stage, fourth-order, low-storage method)."""
+    (float32 traces the whole loop with 64-bit types off); method: "rk4" (classical),
+    "ck45" (Carpenter-Kennedy's five-stage, fourth-order, low-storage method) or "rkcS"
+    (S-stage second-order Runge-Kutta-Chebyshev, :func:`rkc_rows`)."""
 
     dt: float = 1 / 1200
     save_dt: float = 0.01
@@ -849,14 +850,17 @@ def run_sweep(
     progress: bool = True,
     wait_s: float = 24 * 3600.0,
     devices=None,
+    workers: int = 0,
     log=None,
 ) -> dict | None:
     """Run (or resume) a sweep into folder ``out``; returns the summary (process 0) or None.
 
     Each chunk of each controller is computed as one sharded batch and written atomically to
     its own file; with ``resume`` finished chunks are skipped. Memory is bounded by the chunk
-    size: a chunk's metrics go to disk before the next chunk starts."""
-    from ._io import atomic_write_text, save_npz
+    size: a chunk's metrics go to disk before the next chunk starts. With ``workers`` > 0
+    the blocks run in that many pinned worker processes (see :mod:`ehaarm._workers`)
+    instead of on ``devices``."""
+    from ._io import atomic_write_text
 
     log = (lambda msg: print(msg, file=sys.stderr)) if log is None else log
     out = Path(out)
@@ -889,33 +893,10 @@ def run_sweep(
         atomic_write_text(spath, json.dumps({"schema_version": 1, "settings": settings}, indent=2))
     mine = owned_chunks(cfg.n_chunks, process_index, process_count)
     for name in cfg.controllers:
-        runner = None
-        bar = (
-            _Progress(len(mine), sum(len(cfg.chunk_indices(k)) for k in mine), name)
-            if progress
-            else None
-        )
-        for k in mine:
-            path = _chunk_path(out, name, k)
-            idx = cfg.chunk_indices(k)
-            if resume and _read_chunk(path, cfg, k) is not None:
-                if bar:
-                    bar.update(1, len(idx), skipped=True)
-                continue
-            if runner is None:
-                runner = BatchRunner(cfg, name, devices)
-                tc = runner.compile()
-                log(f"{name}: compiled in {tc:.1f} s on {len(runner.devices)} device(s)")
-            factors = sample_factors(cfg.vary, cfg.seed, idx)
-            res = runner(factors)
-            save_npz(
-                path,
-                {"index": idx, "factors": factors, **res},
-                {"schema_version": 1, "chunk": k, "controller": name},
-            )
-            if bar:
-                bar.update(1, len(idx))
+        with contextlib.ExitStack() as stack:
+            _run_controller(cfg, name, out, mine, resume, progress, devices, workers, log, stack)
     if process_index != 0:
+
         log(f"process {process_index}: my chunks are done; process 0 writes the summary")
         return None
     _wait_for_chunks(cfg, out, wait_s, log)
@@ -923,6 +904,45 @@ def run_sweep(
     summary = summarize(results, cfg.vary.names)
     write_outputs(out, cfg, results, summary)
     return summary
+
+
+def _run_controller(cfg, name, out, mine, resume, progress, devices, workers, log, stack):
+    """The chunks ``mine`` of one controller."""
+    from ._io import save_npz
+
+    runner = None
+    bar = (
+        _Progress(len(mine), sum(len(cfg.chunk_indices(k)) for k in mine), name)
+        if progress
+        else None
+    )
+    for k in mine:
+        path = _chunk_path(out, name, k)
+        idx = cfg.chunk_indices(k)
+        if resume and _read_chunk(path, cfg, k) is not None:
+            if bar:
+                bar.update(1, len(idx), skipped=True)
+            continue
+        if runner is None:
+            if workers > 0:
+                from ._workers import ProcessRunner
+
+                runner = stack.enter_context(ProcessRunner(cfg, name, workers))
+                where = f"{workers} worker process(es)"
+            else:
+                runner = BatchRunner(cfg, name, devices)
+                where = f"{len(runner.devices)} device(s)"
+            tc = runner.compile()
+            log(f"{name}: compiled in {tc:.1f} s on {where}")
+        factors = sample_factors(cfg.vary, cfg.seed, idx)
+        res = runner(factors)
+        save_npz(
+            path,
+            {"index": idx, "factors": factors, **res},
+            {"schema_version": 1, "chunk": k, "controller": name},
+        )
+        if bar:
+            bar.update(1, len(idx))
 
 
 def _wait_for_chunks(cfg: SweepConfig, out: Path, wait_s: float, log) -> None:

@@ -1,0 +1,167 @@
+"""Sweep blocks in local worker processes, one per CPU core, each pinned to its core.
+
+Why processes: in one process, XLA's CPU devices share one intra-op thread pool, and the
+executor of a loop body runs its independent kernels concurrently on that pool. The
+sweep's kernels are small (a block of 128 samples), so on a 2-core host two devices in one
+process ran at 0.7x of the sum of two pinned cores, and one unpinned device at a quarter
+of a pinned one (TBC, per sample and stage: 448 ns unpinned against 107 ns pinned). A
+worker process pinned to one core with a single JAX CPU device runs its kernels inline.
+
+Each worker builds the same single-device block program as
+:class:`~ehaarm._sweep.BatchRunner`, so a sample's result is the same bitwise whichever
+worker computes it and however many workers there are.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import signal
+import time
+
+import numpy as np
+
+from ._errors import EhaarmError
+
+
+def available_cores() -> list[int]:
+    """The cores this process may run on."""
+    if hasattr(os, "sched_getaffinity"):
+        return sorted(os.sched_getaffinity(0))
+    return list(range(os.cpu_count() or 1))
+
+
+def _worker_main(conn, core, cfg, name, jax_options):
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent stops its workers
+    try:
+        if core is not None and hasattr(os, "sched_setaffinity"):
+            os.sched_setaffinity(0, {core})  # before JAX sizes its thread pool
+        flags = os.environ.get("XLA_FLAGS", "").split()
+        os.environ["XLA_FLAGS"] = " ".join(
+            f for f in flags if "xla_force_host_platform_device_count" not in f
+        )
+        import jax
+
+        jax.config.update("jax_platforms", "cpu")
+        jax.config.update("jax_num_cpu_devices", 1)
+        for key, value in jax_options.items():
+            jax.config.update(key, value)
+        from ._sweep import BatchRunner
+
+        runner = BatchRunner(cfg, name, jax.devices("cpu")[:1])
+        conn.send(("ready", runner.compile()))
+        while True:
+            factors = conn.recv()
+            if factors is None:
+                return
+            conn.send(("ok", runner(factors)))
+    except EOFError:  # the parent is gone
+        return
+    except BaseException as exc:  # noqa: BLE001 - reported to the parent, which raises
+        try:
+            conn.send(("error", f"{type(exc).__name__}: {exc}"))
+        except (BrokenPipeError, OSError):
+            pass
+
+
+class ProcessRunner:
+    """:class:`~ehaarm._sweep.BatchRunner`'s interface over ``workers`` pinned processes.
+
+    A batch is padded to whole blocks per worker, cut into one contiguous slice per worker,
+    and each worker runs its slice on its single device."""
+
+    def __init__(self, cfg, controller_name: str, workers: int, cores: list[int] | None = None):
+        import jax
+
+        if workers < 1:
+            raise EhaarmError(f"need at least one worker process, got {workers}")
+        self.cfg, self.name, self.workers = cfg, controller_name, workers
+        cores = available_cores() if cores is None else cores
+        jax_options = {
+            k: getattr(jax.config, k)
+            for k in ("jax_enable_x64", "jax_compilation_cache_dir")
+            if getattr(jax.config, k, None) is not None
+        }
+        ctx = multiprocessing.get_context("spawn")
+        self._conns, self._procs = [], []
+        for w in range(workers):
+            parent, child = ctx.Pipe()
+            core = cores[w % len(cores)] if len(cores) >= workers else None
+            proc = ctx.Process(
+                target=_worker_main,
+                args=(child, core, cfg, controller_name, jax_options),
+                daemon=True,
+                name=f"ehaarm-sweep-{controller_name}-{w}",
+            )
+            proc.start()
+            child.close()
+            self._conns.append(parent)
+            self._procs.append(proc)
+        self._compile_s = None
+        self._t0 = time.perf_counter()
+
+    @property
+    def devices(self) -> list[str]:
+        return [f"cpu worker {w}" for w in range(self.workers)]
+
+    @property
+    def group_size(self) -> int:
+        return self.workers * self.cfg.block
+
+    def padded(self, n: int) -> int:
+        g = self.group_size
+        return -(-n // g) * g
+
+    def _receive(self, conn):
+        try:
+            kind, payload = conn.recv()
+        except (EOFError, ConnectionResetError):
+            self.close()
+            raise EhaarmError(
+                f"a {self.name} sweep worker process died (out of memory or killed?)"
+            ) from None
+        if kind == "error":
+            self.close()
+            raise EhaarmError(f"{self.name} sweep worker failed: {payload}")
+        return payload
+
+    def compile(self) -> float:
+        """Wait until every worker has compiled its block program; the wall time since the
+        workers started [s] (0 if already compiled)."""
+        if self._compile_s is not None:
+            return 0.0
+        for conn in self._conns:
+            self._receive(conn)
+        self._compile_s = time.perf_counter() - self._t0
+        return self._compile_s
+
+    def __call__(self, factors: np.ndarray) -> dict:
+        self.compile()
+        n = factors.shape[0]
+        m = self.padded(n)
+        pad = (
+            np.concatenate([factors, np.repeat(factors[-1:], m - n, axis=0)]) if m > n else factors
+        )
+        per = m // self.workers
+        for w, conn in enumerate(self._conns):
+            conn.send(np.ascontiguousarray(pad[w * per : (w + 1) * per]))
+        outs = [self._receive(conn) for conn in self._conns]
+        return {k: np.concatenate([o[k] for o in outs])[:n] for k in outs[0]}
+
+    def close(self) -> None:
+        for conn in self._conns:
+            try:
+                conn.send(None)
+            except (BrokenPipeError, OSError):
+                pass
+        for proc in self._procs:
+            proc.join(timeout=5)
+            if proc.is_alive():
+                proc.terminate()
+        self._conns, self._procs = [], []
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
