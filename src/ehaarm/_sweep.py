@@ -54,6 +54,14 @@ Scale-out.
   host ``ehaarm sweep`` makes one JAX device per core (``--cpu-devices``, default: all
   cores; two devices ran the batch 2.2x faster than one multi-threaded device here).
 
+- Local worker processes (the default on a CPU-only host with 2 or more cores,
+  ``--cpu-workers``): one process per core, pinned to it, with one JAX device each (see
+  :mod:`ehaarm._workers`). Devices in one process share XLA's thread pool and ran at 0.7x
+  of two pinned cores here; two workers ran the TBC 2.4x faster than two devices.
+
+- Layout: under ``vmap`` the time loop runs batch-last (see :func:`batch_last`); on a CPU
+  the block program is compiled without YNNPACK fusions (see :func:`_options`).
+
 - Several hosts (``jax.distributed``): every process runs the same command with its own
   ``--process-id``; process p owns the chunks k with k % P == p, computes them on its local
   devices and writes its own chunk files into the shared ``--out`` folder (no collectives are
@@ -677,6 +685,14 @@ class SweepConfig:
 
 
 # ----------------------------------------------------------------------------- batches
+def _options(device) -> dict:
+    """XLA options of the block program. On a CPU, no YNNPACK library fusions: they took the
+    RBF features' small products and reductions (68 x 8 by 8 x 128) out of XLA's own fused
+    loops, and one core ran the ANNC's stage at 849 ns per sample with them against 675 ns
+    without (``scripts/bench_sweep.py`` numbers in the README)."""
+    return {"xla_cpu_experimental_ynn_fusion_type": ""} if device.platform == "cpu" else {}
+
+
 class BatchRunner:
     """The jitted, vmapped, sharded closed loop of one controller: factors -> metrics.
 
@@ -753,7 +769,7 @@ class BatchRunner:
                     self.dtype,
                     sharding=jax.sharding.SingleDeviceSharding(d),
                 )
-                return jax.jit(self._block).lower(spec).compile()
+                return jax.jit(self._block).lower(spec).compile(compiler_options=_options(d))
 
         with ThreadPoolExecutor(max_workers=len(self.devices)) as pool:
             self._compiled = dict(zip(self.devices, pool.map(build, self.devices)))
@@ -896,7 +912,6 @@ def run_sweep(
         with contextlib.ExitStack() as stack:
             _run_controller(cfg, name, out, mine, resume, progress, devices, workers, log, stack)
     if process_index != 0:
-
         log(f"process {process_index}: my chunks are done; process 0 writes the summary")
         return None
     _wait_for_chunks(cfg, out, wait_s, log)
