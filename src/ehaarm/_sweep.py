@@ -530,15 +530,25 @@ def _stage_loop(plant, controller, demand, q0, umax, batch, t1, n_save, n_sub, s
             # overflows: the law is undefined outside (in float32 the clamped transform
             # (12) reaches log(0) there), so the stage states are checked too.
             out = out | outside(t + t_next * h, ys)
-        new = jnp.where(out, ENVELOPE, jnp.where(_finite(y_new, batch_last=True), OK, NONFINITE))
-        running = status == OK
-        advance = running & (new == OK)
-        y = jax.tree_util.tree_map(lambda a, b: jnp.where(last & advance, b, a), y, y_new)
-        t_stop = jnp.where(last & running & ~advance, t, t_stop)
-        status = jnp.where(last & running, new, status).astype(jnp.int32)
-        if not (low_storage or chebyshev):  # (the low-storage form restarts by a_0 = 0)
-            acc = jax.tree_util.tree_map(lambda a: jnp.where(last, jnp.zeros_like(a), a), acc)
-        out = out & ~last
+
+        # The end of a step, as a branch (batch-last, so no vmap turns it into a select):
+        # the other stages skip the finiteness check and the update of the committed state.
+        def end_of_step(c):
+            y, status, t_stop, out, acc = c
+            finite = _finite(y_new, batch_last=True)
+            new = jnp.where(out, ENVELOPE, jnp.where(finite, OK, NONFINITE))
+            running = status == OK
+            advance = running & (new == OK)
+            y = jax.tree_util.tree_map(lambda a, b: jnp.where(advance, b, a), y, y_new)
+            t_stop = jnp.where(running & ~advance, t, t_stop)
+            status = jnp.where(running, new, status).astype(jnp.int32)
+            if not (low_storage or chebyshev):  # (the low-storage form restarts by a_0 = 0)
+                acc = jax.tree_util.tree_map(jnp.zeros_like, acc)
+            return y, status, t_stop, jnp.zeros_like(out), acc
+
+        y, status, t_stop, out, acc = jax.lax.cond(
+            last, end_of_step, lambda c: c, (y, status, t_stop, out, acc)
+        )
 
         # the end of a save interval: the (possibly frozen) state and its signals
         i_save = (j + 1) // (n_st * n_sub)
