@@ -14,9 +14,10 @@ dirty-derivative estimate of qddot).
 
 The batch runs as ``ehaarm sweep`` runs it: on a CPU-only host in one pinned worker process
 per core (``--cpu-workers``, default auto), else on all local devices (``--cpu-workers 0``
-with ``--cpu-devices``: one JAX device per core in this process, or 1 multi-threaded one). Accuracy is checked twice: the first --check-samples samples are
-re-run by float64 RK4 at --check-dt (the step's error over many plants, worst case reported), and
---ref-samples samples against the tight adaptive reference.
+with ``--cpu-devices``: one JAX device per core in this process, or 1 multi-threaded one).
+Accuracy is checked twice: the first --check-samples samples are re-run by float64 RK4 at
+--check-dt (the step's error over many plants, worst case reported), and --ref-samples
+samples against the tight adaptive reference.
 """
 
 from __future__ import annotations
@@ -269,8 +270,7 @@ def peak_rss_mib() -> str:
 
 def _run_batch(name, fac, t1, dt, dtype, devices, block, method, workers=0):
     """(results, wall s, compile s, config) of the sweep's batch runner on factors fac."""
-    from ehaarm._sweep import BatchRunner, FastSolver, SweepConfig
-    from ehaarm._workers import ProcessRunner
+    from ehaarm._sweep import FastSolver, SweepConfig, make_runner
 
     n = fac.shape[0]
     cfg = SweepConfig(
@@ -281,15 +281,11 @@ def _run_batch(name, fac, t1, dt, dtype, devices, block, method, workers=0):
         t1=t1,
         solver=FastSolver(dt=dt, dtype=dtype, method=method),
     )
-    runner = ProcessRunner(cfg, name, workers) if workers else BatchRunner(cfg, name, devices)
-    try:
+    with make_runner(cfg, name, devices, workers) as runner:
         tc = runner.compile()
         t0 = time.perf_counter()
         res = runner(fac)
         return res, time.perf_counter() - t0, tc, cfg
-    finally:
-        if workers:
-            runner.close()
 
 
 def main(argv=None) -> int:

@@ -207,6 +207,17 @@ def config_from_args(args):
     )
 
 
+def _count(text: str, least: int, what: str, expected: str) -> int:
+    """An integer >= least for an option that also takes "auto"."""
+    try:
+        n = int(text)
+    except ValueError:
+        n = least - 1
+    if n < least:
+        raise EhaarmError(f"{what} expects 'auto' or {expected}, got {text!r}")
+    return n
+
+
 def set_cpu_devices(text: str) -> None:
     """One JAX CPU device per core ("auto") or N of them; before JAX starts its backends."""
     import os
@@ -219,12 +230,7 @@ def set_cpu_devices(text: str) -> None:
         n = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
         n = max(1, n or 1)
     else:
-        try:
-            n = int(text)
-        except ValueError:
-            n = 0
-        if n < 1:
-            raise EhaarmError(f"--cpu-devices expects 'auto' or a positive integer, got {text!r}")
+        n = _count(text, 1, "--cpu-devices", "a positive integer")
     try:
         jax.config.update("jax_num_cpu_devices", n)
     except RuntimeError:  # JAX already started in this process (e.g. called from Python)
@@ -246,13 +252,7 @@ def cpu_workers(text: str) -> int:
     if text == "auto":
         cores = len(available_cores())
         return cores if cores >= 2 and jax.default_backend() == "cpu" else 0
-    try:
-        n = int(text)
-    except ValueError:
-        n = -1
-    if n < 0:
-        raise EhaarmError(f"--cpu-workers expects 'auto' or an integer >= 0, got {text!r}")
-    return n
+    return _count(text, 0, "--cpu-workers", "an integer >= 0")
 
 
 def run(args) -> int:

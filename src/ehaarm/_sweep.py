@@ -695,6 +695,24 @@ class SweepConfig:
 
 
 # ----------------------------------------------------------------------------- batches
+def pad_rows(factors: np.ndarray, m: int) -> np.ndarray:
+    """factors padded to m rows by repeating the last one (the padding's results are
+    dropped)."""
+    n = factors.shape[0]
+    return np.concatenate([factors, np.repeat(factors[-1:], m - n, axis=0)]) if m > n else factors
+
+
+def make_runner(cfg: "SweepConfig", name: str, devices=None, workers: int = 0):
+    """The block runner of one controller, as a context manager: ``workers`` pinned worker
+    processes (:class:`ehaarm._workers.ProcessRunner`) or, with 0, :class:`BatchRunner` on
+    ``devices`` in this process."""
+    if workers > 0:
+        from ._workers import ProcessRunner
+
+        return ProcessRunner(cfg, name, workers)
+    return BatchRunner(cfg, name, devices)
+
+
 def _options(device) -> dict:
     """XLA options of the block program. On a CPU, no YNNPACK library fusions: they took the
     RBF features' small products and reductions (68 x 8 by 8 x 128) out of XLA's own fused
@@ -754,6 +772,16 @@ class BatchRunner:
         self._block = jax.vmap(one)
 
     @property
+    def where(self) -> str:
+        return f"{len(self.devices)} device(s)"
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return None
+
+    @property
     def group_size(self) -> int:
         """Samples per dispatch: block x local devices."""
         return len(self.devices) * self.cfg.block
@@ -789,9 +817,7 @@ class BatchRunner:
         n = factors.shape[0]
         m, g = self.padded(n), self.group_size
         self.compile()
-        pad = (
-            np.concatenate([factors, np.repeat(factors[-1:], m - n, axis=0)]) if m > n else factors
-        )
+        pad = pad_rows(factors, m)
         outs = []
         with jax.enable_x64(self._x64):
             for i in range(0, m, g):
@@ -919,8 +945,7 @@ def run_sweep(
         atomic_write_text(spath, json.dumps({"schema_version": 1, "settings": settings}, indent=2))
     mine = owned_chunks(cfg.n_chunks, process_index, process_count)
     for name in cfg.controllers:
-        with contextlib.ExitStack() as stack:
-            _run_controller(cfg, name, out, mine, resume, progress, devices, workers, log, stack)
+        _run_controller(cfg, name, out, mine, resume, progress, devices, workers, log)
     if process_index != 0:
         log(f"process {process_index}: my chunks are done; process 0 writes the summary")
         return None
@@ -931,43 +956,38 @@ def run_sweep(
     return summary
 
 
-def _run_controller(cfg, name, out, mine, resume, progress, devices, workers, log, stack):
-    """The chunks ``mine`` of one controller."""
+def _run_controller(cfg, name, out, mine, resume, progress, devices, workers, log):
+    """The chunks ``mine`` of one controller; the runner is made at the first chunk to
+    compute and closed at the end."""
     from ._io import save_npz
 
-    runner = None
     bar = (
         _Progress(len(mine), sum(len(cfg.chunk_indices(k)) for k in mine), name)
         if progress
         else None
     )
-    for k in mine:
-        path = _chunk_path(out, name, k)
-        idx = cfg.chunk_indices(k)
-        if resume and _read_chunk(path, cfg, k) is not None:
+    with contextlib.ExitStack() as stack:
+        runner = None
+        for k in mine:
+            path = _chunk_path(out, name, k)
+            idx = cfg.chunk_indices(k)
+            if resume and _read_chunk(path, cfg, k) is not None:
+                if bar:
+                    bar.update(1, len(idx), skipped=True)
+                continue
+            if runner is None:
+                runner = stack.enter_context(make_runner(cfg, name, devices, workers))
+                tc = runner.compile()
+                log(f"{name}: compiled in {tc:.1f} s on {runner.where}")
+            factors = sample_factors(cfg.vary, cfg.seed, idx)
+            res = runner(factors)
+            save_npz(
+                path,
+                {"index": idx, "factors": factors, **res},
+                {"schema_version": 1, "chunk": k, "controller": name},
+            )
             if bar:
-                bar.update(1, len(idx), skipped=True)
-            continue
-        if runner is None:
-            if workers > 0:
-                from ._workers import ProcessRunner
-
-                runner = stack.enter_context(ProcessRunner(cfg, name, workers))
-                where = f"{workers} worker process(es)"
-            else:
-                runner = BatchRunner(cfg, name, devices)
-                where = f"{len(runner.devices)} device(s)"
-            tc = runner.compile()
-            log(f"{name}: compiled in {tc:.1f} s on {where}")
-        factors = sample_factors(cfg.vary, cfg.seed, idx)
-        res = runner(factors)
-        save_npz(
-            path,
-            {"index": idx, "factors": factors, **res},
-            {"schema_version": 1, "chunk": k, "controller": name},
-        )
-        if bar:
-            bar.update(1, len(idx))
+                bar.update(1, len(idx))
 
 
 def _wait_for_chunks(cfg: SweepConfig, out: Path, wait_s: float, log) -> None:

@@ -86,7 +86,7 @@ class ProcessRunner:
         self._conns, self._procs = [], []
         for w in range(workers):
             parent, child = ctx.Pipe()
-            core = cores[w % len(cores)] if len(cores) >= workers else None
+            core = cores[w] if len(cores) >= workers else None  # else leave them unpinned
             proc = ctx.Process(
                 target=_worker_main,
                 args=(child, core, cfg, controller_name, jax_options),
@@ -101,8 +101,8 @@ class ProcessRunner:
         self._t0 = time.perf_counter()
 
     @property
-    def devices(self) -> list[str]:
-        return [f"cpu worker {w}" for w in range(self.workers)]
+    def where(self) -> str:
+        return f"{self.workers} worker process(es)"
 
     @property
     def group_size(self) -> int:
@@ -137,11 +137,11 @@ class ProcessRunner:
 
     def __call__(self, factors: np.ndarray) -> dict:
         self.compile()
+        from ._sweep import pad_rows
+
         n = factors.shape[0]
         m = self.padded(n)
-        pad = (
-            np.concatenate([factors, np.repeat(factors[-1:], m - n, axis=0)]) if m > n else factors
-        )
+        pad = pad_rows(factors, m)
         per = m // self.workers
         for w, conn in enumerate(self._conns):
             conn.send(np.ascontiguousarray(pad[w * per : (w + 1) * per]))
