@@ -60,7 +60,8 @@ Scale-out.
   of two pinned cores here; two workers ran the TBC 2.4x faster than two devices.
 
 - Layout: under ``vmap`` the time loop runs batch-last (see :func:`batch_last`); on a CPU
-  the block program is compiled without YNNPACK fusions (see :func:`_options`).
+  the block program is compiled without YNNPACK fusions and, with AVX-512, for 512-bit
+  vectors (see :func:`_options`).
 
 - Several hosts (``jax.distributed``): every process runs the same command with its own
   ``--process-id``; process p owns the chunks k with k % P == p, computes them on its local
@@ -89,6 +90,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import functools
 import json
 import math
 import sys
@@ -713,12 +715,34 @@ def make_runner(cfg: "SweepConfig", name: str, devices=None, workers: int = 0):
     return BatchRunner(cfg, name, devices)
 
 
+@functools.cache
+def _host_has_avx512() -> bool:
+    """Whether this host's CPU has AVX-512F (Linux: the flags in /proc/cpuinfo; elsewhere
+    False)."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            return any(ln.startswith("flags") and " avx512f" in ln for ln in f)
+    except OSError:
+        return False
+
+
 def _options(device) -> dict:
-    """XLA options of the block program. On a CPU, no YNNPACK library fusions: they took the
-    RBF features' small products and reductions (68 x 8 by 8 x 128) out of XLA's own fused
-    loops, and one core ran the ANNC's stage at 849 ns per sample with them against 675 ns
-    without (``scripts/bench_sweep.py`` numbers in the README)."""
-    return {"xla_cpu_experimental_ynn_fusion_type": ""} if device.platform == "cpu" else {}
+    """XLA options of the block program, on a CPU:
+
+    - no YNNPACK library fusions: they took the RBF features' small products and reductions
+      (68 x 8 by 8 x 128) out of XLA's own fused loops, and one core ran the ANNC's stage at
+      849 ns per sample with them against 675 ns without;
+    - on a CPU with AVX-512, LLVM's preferred vector width at 512 bits instead of XLA's
+      default of 256 (kept low for CPUs that slow their clock on 512-bit code): one pinned
+      core ran the stage per sample in 478 against 592 ns (ANNC, results bitwise
+      unchanged) and 96 against 104 ns (TBC), measured on an AMD EPYC with AVX-512.
+    """
+    if device.platform != "cpu":
+        return {}
+    options = {"xla_cpu_experimental_ynn_fusion_type": ""}
+    if _host_has_avx512():
+        options["xla_cpu_prefer_vector_width"] = 512
+    return options
 
 
 class BatchRunner:
