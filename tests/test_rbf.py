@@ -6,7 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from ehaarm._rbf import default_net, gaussian_features
+from ehaarm._rbf import default_net, gaussian_features, rbf_input
 
 
 def _numpy_features(xn, centres, sigma2):
@@ -50,3 +50,25 @@ def test_net_features_use_the_normalised_input():
     xn = 2 * 0.3 - 1.0
     want = _numpy_features(np.full(8, xn), np.asarray(net.centres), np.asarray(net.sigma2))
     np.testing.assert_allclose(net.features(jnp.asarray(x)), want, rtol=1e-12)
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_batch_last_input_is_the_concatenation(dtype):
+    """With a trailing batch axis X is assembled by selection products: bit for bit the
+    rows [q, qdot, alpha1, alpha1dot] of NumPy's concatenation, the JVP included, and a
+    non-finite part poisons only its own sample."""
+    rng = np.random.default_rng(3)
+    parts = [(rng.normal(size=(2, 5)) * 10.0 ** rng.integers(-3, 4)).astype(dtype) for _ in range(4)]
+    want = np.concatenate(parts)
+    got = np.asarray(rbf_input(*map(jnp.asarray, parts)))
+    assert got.dtype == dtype and got.shape == (8, 5)
+    np.testing.assert_array_equal(got, want)
+    tangents = [rng.normal(size=(2, 5)).astype(dtype) for _ in range(4)]
+    _, dx = jax.jvp(rbf_input, tuple(map(jnp.asarray, parts)), tuple(map(jnp.asarray, tangents)))
+    np.testing.assert_array_equal(np.asarray(dx), np.concatenate(tangents))
+    per_sample = np.asarray(rbf_input(*(jnp.asarray(p[:, 2]) for p in parts)))
+    np.testing.assert_array_equal(per_sample, want[:, 2])
+    parts[3][1, 4] = np.inf
+    bad = np.asarray(rbf_input(*map(jnp.asarray, parts)))
+    np.testing.assert_array_equal(bad[:, :4], want[:, :4])
+    assert not np.isfinite(bad[:, 4]).any()

@@ -129,6 +129,25 @@ def default_net(nodes: int, seed: int = 0) -> RBFNet:
     )
 
 
-def rbf_input(q, qdot, alpha1, alpha1dot) -> Float[ArrayLike, "8"]:
-    """X = [x1, x2, alpha1, alpha1dot] of section III-C."""
-    return jnp.concatenate([q, qdot, alpha1, alpha1dot])
+def rbf_input(q, qdot, alpha1, alpha1dot) -> Float[ArrayLike, "8 *batch"]:
+    """X = [x1, x2, alpha1, alpha1dot] of section III-C.
+
+    Per sample, a concatenation. With a trailing batch axis (the sweep's batch-last loop,
+    ``_sweep.batch_last``: each part (2, batch)), X is assembled as a sum of products with
+    the (8, 2) selection matrices instead. XLA's CPU backend emitted the fused loops that
+    ended in the concatenation (X, and its tangent along the loop, which holds alpha1's
+    second derivative) as scalar code, about a third of the ANNC's time; a product's
+    operands are materialized by their own vectorized loops and its result is read by the
+    feature loops without recomputing the parts. One pinned core ran the ANNC's stage per
+    sample at 446 against 488 ns. The entries are those of the concatenation (a one-hot
+    row times the parts is exact), except that a non-finite part makes the other entries
+    of its sample NaN (0 * inf), where the loop's state is already non-finite.
+    """
+    parts = (q, qdot, alpha1, alpha1dot)
+    if q.ndim == 1:
+        return jnp.concatenate(parts)
+    select = np.eye(2 * len(parts))
+    return sum(
+        jnp.matmul(jnp.asarray(select[:, 2 * i : 2 * i + 2], q.dtype), part)
+        for i, part in enumerate(parts)
+    )
