@@ -105,7 +105,9 @@ def add_parser(sub) -> None:
     p.add_argument(
         "--method",
         default="ck45",
-        help="fixed-step method: ck45 (default; Carpenter-Kennedy, 5 stages, order 4), rk4, or "
+        help="fixed-step method: ck45 (default; Carpenter-Kennedy, 5 stages, order 4), rk4, "
+        "rk47 (7 stages, order 4, stable to |lambda dt| ~ 14.5 on the real axis: the ANNC at "
+        "--dt 1/600 ran 1.5x faster within 4.3e-3 deg, the TBC moved 1.7e-2 deg there), or "
         "rkcS (Runge-Kutta-Chebyshev, S stages, order 2, stable to ~0.65 S^2 |lambda dt|: "
         "large steps, but measured 0.98 deg off in the steady error at rkc6, dt 2.5e-3)",
     )

@@ -263,6 +263,32 @@ _CK_C = (
     2006345519317 / 3224310063776,
     2802321613138 / 2924317926251,
 )
+# - rk47: seven stages, fourth order, in the same form as rk4 (each stage state from the
+#   previous stage only, Y_{s+1} = y + a_s h k_s, so c_{s+1} = a_s), derived for this loop:
+#   its stability polynomial 1 + z + ... + z^4/24 + g5 z^5 + g6 z^6 + g7 z^7 maximizes the
+#   interval on the negative real axis (14.55, against ck45's 4.66 and RK4's 2.79; 2.08 per
+#   stage against 0.93), and the rows solve the eight fourth-order conditions with those
+#   g5..g7 (least squares from random starts; residuals below 1e-12). On the imaginary
+#   axis it is stable to 3.6 (RK4: 2.83). Not the default: at 1/600 s it kept the ANNC's
+#   steady error within 4.3e-3 deg but moved the TBC's by 1.7e-2 deg.
+_RK47_A = (
+    0.0,
+    0.04951329348053946,
+    0.19921240768170492,
+    0.2945883955355972,
+    0.7889355476076375,
+    0.7544933332830328,
+    0.061322157852565104,
+)
+_RK47_B = (
+    0.02729795148366213,
+    -0.17153513001094964,
+    0.622127411150194,
+    -0.08717553402662394,
+    0.4046391628786025,
+    0.11318287732448999,
+    0.09146326120062488,
+)
 _TABLEAUX = {
     "rk4": (
         (0.0, 1 / 6, 0.5, 0.5),
@@ -271,6 +297,10 @@ _TABLEAUX = {
         (1.0, 1 / 6, 0.0, 1.0),
     ),
     "ck45": tuple((_CK_C[i], _CK_B[i], _CK_A[i], (_CK_C + (1.0,))[i + 1]) for i in range(5)),
+    "rk47": tuple(
+        (_RK47_A[i], _RK47_B[i], (_RK47_A + (0.0,))[i + 1], (_RK47_A + (1.0,))[i + 1])
+        for i in range(7)
+    ),
 }
 
 
@@ -318,8 +348,9 @@ class FastSolver:
 
     dt: step [s]; save_dt: save grid [s] (a multiple of dt); dtype: "float64" or "float32"
     (float32 traces the whole loop with 64-bit types off); method: "rk4" (classical),
-    "ck45" (Carpenter-Kennedy's five-stage, fourth-order, low-storage method) or "rkcS"
-    (S-stage second-order Runge-Kutta-Chebyshev, :func:`rkc_rows`)."""
+    "ck45" (Carpenter-Kennedy's five-stage, fourth-order, low-storage method), "rk47"
+    (seven stages, fourth order, a wide real stability interval; see ``_TABLEAUX``) or
+    "rkcS" (S-stage second-order Runge-Kutta-Chebyshev, :func:`rkc_rows`)."""
 
     dt: float = 1 / 1200
     save_dt: float = 0.01
