@@ -138,16 +138,22 @@ def rbf_input(q, qdot, alpha1, alpha1dot) -> Float[ArrayLike, "8 *batch"]:
     ended in the concatenation (X, and its tangent along the loop, which holds alpha1's
     second derivative) as scalar code, about a third of the ANNC's time; a product's
     operands are materialized by their own vectorized loops and its result is read by the
-    feature loops without recomputing the parts. One pinned core ran the ANNC's stage per
-    sample at 446 against 488 ns. The entries are those of the concatenation (a one-hot
-    row times the parts is exact), except that a non-finite part makes the other entries
-    of its sample NaN (0 * inf), where the loop's state is already non-finite.
+    feature loops without recomputing the parts. The ANNC's stage ran at 436-440 against
+    479-486 ns per sample (one pinned core each, both cores busy). The entries are those of
+    the concatenation (a one-hot row times the parts is exact; HIGHEST precision, so that
+    no accelerator rounds the products to TF32 or bfloat16), except that a non-finite part
+    makes the other entries of its sample NaN (0 * inf), where the loop's state is already
+    non-finite.
     """
     parts = (q, qdot, alpha1, alpha1dot)
     if q.ndim == 1:
         return jnp.concatenate(parts)
     select = np.eye(2 * len(parts))
     return sum(
-        jnp.matmul(jnp.asarray(select[:, 2 * i : 2 * i + 2], q.dtype), part)
+        jnp.matmul(
+            jnp.asarray(select[:, 2 * i : 2 * i + 2], q.dtype),
+            part,
+            precision=jax.lax.Precision.HIGHEST,
+        )
         for i, part in enumerate(parts)
     )
