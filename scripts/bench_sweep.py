@@ -298,7 +298,9 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--method", default="ck45", help="fixed-step method (default ck45, as ehaarm sweep)"
     )
-    ap.add_argument("--dt", type=float, default=1 / 1200, help="step in s (default 1/1200)")
+    ap.add_argument(
+        "--dt", default="1/1200", help="step in s, a number or a fraction A/B (default 1/1200)"
+    )
     ap.add_argument(
         "--check-dt",
         type=float,
@@ -336,7 +338,9 @@ def main(argv=None) -> int:
     ap.add_argument("--scipy-rtol", type=float, default=1e-6)
     ap.add_argument("--scipy-atol", type=float, default=1e-8)
     a = ap.parse_args(argv)
-    from ehaarm._cmd_sweep import cpu_workers, set_cpu_devices
+    from ehaarm._cmd_sweep import cpu_workers, parse_step, set_cpu_devices
+
+    a.dt = parse_step(a.dt)
 
     set_cpu_devices(a.cpu_devices)
     devices = jax.local_devices()

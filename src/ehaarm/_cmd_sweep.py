@@ -161,7 +161,7 @@ def _float(text, what):
     return v
 
 
-def _step(text):
+def parse_step(text):
     """--dt: a number of seconds or a fraction A/B (1/1200 is not a finite decimal)."""
     num, sep, den = text.partition("/")
     if not sep:
@@ -191,7 +191,7 @@ def config_from_args(args):
     t1 = None if args.t1 is None else _float(args.t1, "--t1")
     if t1 is not None and not (t1 > 0 and math.isfinite(t1)):
         raise EhaarmError(f"--t1 must be a positive number of seconds, got {args.t1!r}")
-    solver = FastSolver(dt=_step(args.dt), dtype=args.dtype, method=args.method)
+    solver = FastSolver(dt=parse_step(args.dt), dtype=args.dtype, method=args.method)
     samples = _positive_int(args.samples, "--samples")
     return SweepConfig(
         scenario=args.scenario,
