@@ -71,11 +71,26 @@ class NumpyLoop:
         )
         return H, C, G
 
+    @staticmethod
+    def contact(p, q, qd):
+        """End stops (Hunt-Crossley): k d max(0, 1 + d'/v) for penetration d past a stop."""
+        if p.get("stops") is None:
+            return np.zeros(2)
+        lo, hi, k, v = p["stops"]
+        d_lo, d_hi = np.clip(lo - q, 0, None), np.clip(q - hi, 0, None)
+        return k * (d_lo * np.clip(1 - qd / v, 0, None) - d_hi * np.clip(1 + qd / v, 0, None))
+
     def accel(self, p, q, qd, pL):
+        """qddot of the plant p; the controller's nominal model (stops None) has no contact."""
         H, C, G = self.hcg(p, q, qd)
         l = self.force_arm(p, q)
         return np.linalg.solve(
-            H, pL * l * p["A_p"] - p["mu"] * np.tanh(qd / p["fs"]) * l - C @ qd - G
+            H,
+            pL * l * p["A_p"]
+            - p["mu"] * np.tanh(qd / p["fs"]) * l
+            - C @ qd
+            - G
+            + self.contact(p, q, qd),
         )
 
     def alpha1(self, t, q):
@@ -182,6 +197,17 @@ def numpy_params(plant) -> dict:
         K_sv=g(b.K_sv),
         a0=g(b.a0),
         b0=g(b.b0),
+        stops=None
+        if plant.stops is None
+        else tuple(
+            g(x)
+            for x in (
+                plant.stops.lower,
+                plant.stops.upper,
+                plant.stops.stiffness,
+                plant.stops.damping_speed,
+            )
+        ),
     )
 
 
@@ -208,7 +234,7 @@ def numpy_loop_for(name, ctrl, plant, sc, umax):
     loop = NumpyLoop(
         kind,
         numpy_params(plant),
-        numpy_params(Plant()),
+        numpy_params(Plant(stops=None)),  # the controller's model knows no stops
         (np.asarray(d.amplitude), np.asarray(d.omega), np.asarray(d.offset)),
         umax,
         (

@@ -54,16 +54,46 @@ def matrices(p, q, qd):
     return H, C, G
 
 
-def friction(p, qd):
-    return p["mu"] * np.tanh(np.asarray(qd) / p["friction_speed"])
+# The end stops at the joint ranges of section IV: a Hunt-Crossley contact.
+STOPS = dict(
+    lower=np.array([29.84, 47.85]) * DEG,
+    upper=np.array([115.76, 135.92]) * DEG,
+    stiffness=2e5,
+    damping_speed=1.0,
+)
 
 
-def plant_rhs(p, q, qd, pL, u):
-    """(qdot, qddot, pLdot) of (8) with v = K_sv a0 u."""
+def friction(p, qd, l):
+    """Coulomb (tanh-smoothed) plus viscous friction force of the cylinders [N]."""
+    qd = np.asarray(qd)
+    return p["mu"] * np.tanh(qd / p["friction_speed"]) + p.get("viscous", 0.0) * l * qd
+
+
+def contact(stops, q, qd):
+    """Joint torque of the end stops, joint by joint: k d (1 + d'/v) while the penetration
+    d past a stop is positive and the force pushes, else zero."""
+    tau = np.zeros(2)
+    if stops is None:
+        return tau
+    k, v = stops["stiffness"], stops["damping_speed"]
+    for i in range(2):
+        if q[i] < stops["lower"][i]:
+            d, d_rate, sign = stops["lower"][i] - q[i], -qd[i], 1.0
+        elif q[i] > stops["upper"][i]:
+            d, d_rate, sign = q[i] - stops["upper"][i], qd[i], -1.0
+        else:
+            continue
+        push = k * d * (1.0 + d_rate / v)
+        tau[i] = sign * push if push > 0 else 0.0
+    return tau
+
+
+def plant_rhs(p, q, qd, pL, u, stops=STOPS):
+    """(qdot, qddot, pLdot) of (8) with v = K_sv a0 u, and the end stops' contact."""
     q, qd, pL, u = map(np.asarray, (q, qd, pL, u))
     H, C, G = matrices(p, q, qd)
     l = force_arm(p, q)
-    tau = pL * l * p["A_p"]
-    qdd = np.linalg.solve(H, tau - friction(p, qd) * l - C @ qd - G)
+    tau = pL * l * p["A_p"] + contact(stops, q, qd)
+    qdd = np.linalg.solve(H, tau - friction(p, qd, l) * l - C @ qd - G)
     pdot = p["K_sv"] * p["a0"] * u - p["b0"] * pL
     return qd, qdd, pdot

@@ -46,8 +46,10 @@ def _v3dot_and_bound(plant, ctrl):
 
 
 def test_tbc_lyapunov_identity_eq25():
-    """On the exact model, dV3/dt along the closed loop = -(z1'C1z1 + z2'C2z2 + z3'C3z3)."""
-    plant = ea.Plant()
+    """On the exact model, dV3/dt along the closed loop = -(z1'C1z1 + z2'C2z2 + z3'C3z3).
+    The random states reach past the joint ranges, where the end stops are a torque the
+    model does not know: the exact model is the arm without them."""
+    plant = ea.Plant(stops=None)
     ctrl = ea.tbc(plant.arm, plant.actuator)
     check = _v3dot_and_bound(plant, ctrl)
     rng = np.random.default_rng(1)
@@ -60,7 +62,7 @@ def test_tbc_lyapunov_identity_eq25():
 
 def test_identity_fails_on_a_wrong_model():
     """The same check detects a model mismatch (so the test above can fail)."""
-    plant = ea.scale_plant(ea.Plant(), {"m2": 1.5})
+    plant = ea.scale_plant(ea.Plant(stops=None), {"m2": 1.5})
     ctrl = ea.tbc()  # nominal model
     check = _v3dot_and_bound(plant, ctrl)
     q, qd, p = _random_state(np.random.default_rng(2), ctrl, 2.0)

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from ehaarm._cli import main
-from ehaarm._io import SCHEMA_VERSION, TRAJECTORY_KEYS, load_trajectory
+from ehaarm._io import FORMAT_VERSIONS, TRAJECTORY_KEYS, load_trajectory
 
 BASE = ["simulate", "--scenario", "sim-tbc", "--controller", "tbc", "--t1", "0.2"]
 
@@ -26,7 +26,9 @@ BASE = ["simulate", "--scenario", "sim-tbc", "--controller", "tbc", "--t1", "0.2
         (["--scale", "L1=0"], "must stay positive"),
         (["--umax", "-5"], "umax"),
         (["--umax", "lots"], "umax"),
-        (["--q0", "170,47.85"], "outside the PPC envelope"),
+        (["--q0", "170,47.85", "--no-end-stops"], "outside the PPC envelope"),
+        (["--q0", "0,0"], "outside its range 29.84..115.76 deg"),
+        (["--q0", "50,140"], "joint 2 angle 140 deg is outside its range"),
         (["--q0", "1,2,3"], "two numbers"),
         (["--w0", "/nonexistent/w0.npz"], "does not exist"),
         (["--t1", "-1"], "t1"),
@@ -121,7 +123,7 @@ def test_good_run_writes_spec_file(tmp_path, capsys):
         "seed",
     ):
         assert key in meta
-    assert meta["schema_version"] == SCHEMA_VERSION
+    assert meta["schema_version"] == FORMAT_VERSIONS["trajectory"]
     # the scale applies to the simulated plant only: mf 1.5 (scenario) x 1.2 (extra)
     assert meta["plant"]["mf"] == pytest.approx(1.068 * 1.5 * 1.2)
     assert png.exists() and png.stat().st_size > 10_000

@@ -13,7 +13,8 @@ import scipy.linalg
 from ehaarm import annc
 from ehaarm._cli import main
 from ehaarm._errors import EhaarmError
-from ehaarm._io import SCHEMA_VERSION, load_weights, save_npz, save_weights, shipped_weights_path
+from ehaarm._io import FORMAT_VERSIONS, load_weights, save_weights, shipped_weights_path
+from ehaarm._plant import JOINT_RANGE_DEG
 from ehaarm._pretrain import (
     TRACE_COUNTS,
     DataConfig,
@@ -27,7 +28,6 @@ from ehaarm._pretrain import (
     train,
 )
 from ehaarm._rbf import RBFNet
-from ehaarm._scenarios import JOINT_RANGE_DEG
 
 SMALL = DataConfig(rollouts=4, t1=1.0, save_dt=0.02, seed=0)
 
@@ -74,7 +74,15 @@ def test_collected_data(small):
     fine = collect(DataConfig(rollouts=2, t1=1.0, save_dt=0.001))
     X = np.asarray(fine.X[0])
     fd = (X[2:, 4:6] - X[:-2, 4:6]) / 0.002
-    np.testing.assert_allclose(X[1:-1, 6:8][50:], fd[50:], rtol=0.02, atol=0.05)
+    # an impact on an end stop changes qdot within about a millisecond, faster than the
+    # difference resolves: compare where both joints are clear of their stops
+    lo = np.deg2rad([r[0] for r in JOINT_RANGE_DEG])
+    hi = np.deg2rad([r[1] for r in JOINT_RANGE_DEG])
+    q = X[1:-1, 0:2]
+    clear = np.all((q > lo + np.deg2rad(1.0)) & (q < hi - np.deg2rad(1.0)), axis=1)
+    clear[:50] = False
+    assert clear.sum() > 500
+    np.testing.assert_allclose(X[1:-1, 6:8][clear], fd[clear], rtol=0.02, atol=0.05)
 
 
 def test_input_ranges_cover_data(small):
@@ -159,7 +167,7 @@ def test_pretrain_cli_small_roundtrip(small, tmp_path):
     )
     assert rc == 0 and png.stat().st_size > 1000
     (n1, n2), (w1, w2), meta = load_weights(out, nodes=(6, 5))
-    assert meta["schema_version"] == SCHEMA_VERSION and meta["package_version"]
+    assert meta["schema_version"] == FORMAT_VERSIONS["weights"] and meta["package_version"]
     assert meta["command"].startswith("ehaarm pretrain") and "--nodes 6,5" in meta["command"]
     assert meta["provenance"]["rollouts"] == 4 and meta["provenance"]["holdout"]["count"] == 1
     assert len(meta["mse"]["val_raw_Nm2"]) == 2
@@ -240,7 +248,7 @@ def _bad_file(tmp_path, kind):
         arrays = {k: z[k] for k in z.files}
     meta = json.loads(str(arrays.pop("meta")))
     if kind == "schema":
-        meta["schema_version"] = SCHEMA_VERSION + 1
+        meta["schema_version"] = FORMAT_VERSIONS["weights"] + 1
     elif kind == "centre_dim":
         arrays["centres_1"] = arrays["centres_1"][:, :7]
     elif kind == "missing":
@@ -249,7 +257,7 @@ def _bad_file(tmp_path, kind):
         arrays["weights_1"][2] = np.nan
     elif kind == "inf_range":
         arrays["in_hi_2"][0] = np.inf
-    save_npz(path, arrays, meta)
+    np.savez(path, **arrays, meta=np.asarray(json.dumps(meta)))
     return path
 
 

@@ -129,7 +129,8 @@ def test_perturbed_plant_is_scale_plant():
     f = np.array([1.2, 0.8, 1.1, 0.9, 1.3, 0.7, 1.05, 1.4])
     a = plant_to_dict(perturbed_plant(DEFAULT_VARY, jnp.asarray(f)))
     b = plant_to_dict(scale_plant(Plant(), dict(zip(DEFAULT_VARY, f))))
-    for k in a:
+    assert a["end_stops"] == b["end_stops"] and a["end_stops"] is not None
+    for k in a.keys() - {"end_stops"}:
         np.testing.assert_allclose(a[k], b[k], rtol=1e-15, err_msg=k)
 
 
@@ -179,7 +180,8 @@ def test_fast_loop_matches_independent_numpy_scipy_tbc(method):
 @pytest.mark.parametrize("method", ["rk4", "ck45"])
 @pytest.mark.parametrize("umax", [0.5, 2.0])
 def test_fast_loop_stops_at_the_envelope_violation_the_adaptive_solver_finds(umax, method):
-    """Starved of current, the TBC leaves the envelope near t = 0.3 s: the stage loop must
+    """Starved of current, the TBC rests on its stops until the shrinking envelope closes
+    on it near t = 1.4 s: the stage loop must
     report it and stop within a few steps of the event that diffrax's adaptive solver
     locates (fast t_stop is the start of the step whose stage states first leave)."""
     import jax
@@ -193,13 +195,13 @@ def test_fast_loop_stops_at_the_envelope_violation_the_adaptive_solver_finds(uma
     sc = get_scenario("sim-uncertain")
     ctrl, plant, dem, q0 = make_controller("tbc"), sc.plant(), sc.demand(), sc.q0()
     with jax.enable_x64(True):
-        ref = simulate(plant, ctrl, dem, q0, t1=1.0, umax=umax)
+        ref = simulate(plant, ctrl, dem, q0, t1=2.0, umax=umax)
         solver = FastSolver(dt=2.5e-4, dtype="float64", method=method)
         _, status, t_stop = jax.jit(
-            lambda: fast_rollout(plant, ctrl, dem, q0, jnp.asarray(umax), 1.0, solver)
+            lambda: fast_rollout(plant, ctrl, dem, q0, jnp.asarray(umax), 2.0, solver)
         )()
     assert int(ref.status) == ENVELOPE and int(status) == ENVELOPE
-    assert 0.2 < float(ref.t_stop) < 0.5
+    assert 1.0 < float(ref.t_stop) < 1.8
     # at most 4 steps early, never late
     assert float(ref.t_stop) - 1e-3 <= float(t_stop) <= float(ref.t_stop)
 
@@ -572,6 +574,7 @@ def test_summary_excludes_failures_and_counts_them():
         "min_margin": rng.uniform(0, 1, n),
         "envelope_held": np.arange(n) % 5 != 0,
         "t_violation": np.full(n, np.inf),
+        "t_contact": rng.uniform(0, 1, (n, 2)),
         "t_stop": np.full(n, 20.0),
     }
     r["steady_max_e"][3] = 1e9  # a failed sample's garbage must not reach the statistics

@@ -140,6 +140,7 @@ def test_cost_terms_against_numpy():
         margin=z[:, 0],
         F_hat=z,
         F_true=z,
+        tau_contact=z,
     )
     w = T.LossWeights(w_u=0.01, w_sat=2.0, w_env=3.0, delta=0.6, error_from=0.3)
     got = T.rollout_cost(r, s, ctrl, w, umax)

@@ -384,7 +384,8 @@ class Signals(eqx.Module):
     u_cmd, u (applied, saturated) [mA]; q_d, e [rad]; bound_lo, bound_hi [rad];
     margin (T,): distance to the envelope as a fraction of its half-width; F_hat, F_true
     [N m] for the backstepping controllers (NaN otherwise), with F_true the model term (28)
-    of the simulated plant.
+    of the simulated plant (which has no end-stop contact: no controller knows the stops);
+    tau_contact [N m]: the end stops' contact torque on each joint.
     """
 
     q_d: Float[ArrayLike, "*T 2"]
@@ -396,6 +397,7 @@ class Signals(eqx.Module):
     margin: Float[ArrayLike, "*T"]
     F_hat: Float[ArrayLike, "*T 2"]
     F_true: Float[ArrayLike, "*T 2"]
+    tau_contact: Float[ArrayLike, "*T 2"]
 
 
 def signals(
@@ -405,7 +407,7 @@ def signals(
 
     For a sampled controller the grid is made of sample instants, so these are exactly
     the held currents."""
-    from ._plant import model_torque
+    from ._plant import contact_torque, model_torque
     from ._ppc import envelope
 
     umax = jnp.asarray(umax, dtype=rollout.q.dtype)
@@ -422,7 +424,14 @@ def signals(
             )
         else:
             f_hat = f_true = jnp.full((2,), jnp.nan)
-        return Signals(**base, bound_lo=lo, bound_hi=hi, F_hat=f_hat, F_true=f_true)
+        return Signals(
+            **base,
+            bound_lo=lo,
+            bound_hi=hi,
+            F_hat=f_hat,
+            F_true=f_true,
+            tau_contact=contact_torque(plant.stops, q, qdot),
+        )
 
     return jax.vmap(at)(rollout.ts, rollout.q, rollout.qdot, rollout.p_L, rollout.ctrl)
 

@@ -57,6 +57,9 @@ def add_parser(sub) -> None:
         "--plot", default=None, metavar="FILE.png", help="also write the training curve (Fig. 6)"
     )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    from ._cmd_simulate import add_end_stops_option
+
+    add_end_stops_option(p)
     p.set_defaults(func=run)
 
 
@@ -123,6 +126,7 @@ def run(args) -> int:
         data=data,
         lr=args.lr,
         progress=_Progress(args.steps, not args.quiet),
+        end_stops=args.end_stops,
     )
     total = time.perf_counter() - t0
     meta = dict(res.meta)
@@ -188,6 +192,8 @@ def _argv(args) -> str:
     ]
     if args.train_centres:
         parts.append("--train-centres")
+    if not args.end_stops:
+        parts.append("--no-end-stops")
     parts += ["--out", args.out]
     if args.plot:
         parts += ["--plot", args.plot]

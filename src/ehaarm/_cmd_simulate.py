@@ -72,10 +72,20 @@ def check_output_path(path: str, what: str) -> None:
         raise EhaarmError(f"{what} {path!r}: folder {str(parent)!r} is not writable")
 
 
+def add_end_stops_option(p) -> None:
+    p.add_argument(
+        "--no-end-stops",
+        dest="end_stops",
+        action="store_false",
+        help="simulate the arm without its end stops (the joints can pass their ranges)",
+    )
+
+
 def add_common_run_options(p) -> None:
     p.add_argument(
         "--scenario", required=True, help="sim-pid, sim-tbc, sim-uncertain, bench-a, bench-b"
     )
+    add_end_stops_option(p)
     p.add_argument(
         "--scale",
         action="append",
@@ -92,7 +102,8 @@ def add_common_run_options(p) -> None:
         "--q0",
         default=None,
         metavar="DEG,DEG",
-        help="initial joint angles (default: lower joint limits)",
+        help="initial joint angles, inside the joint ranges (default: at rest on the lower "
+        "end stops, 29.84,47.85)",
     )
     p.add_argument(
         "--w0",
@@ -166,6 +177,7 @@ def resolve_common(args) -> dict:
         else parse_period(args.sample_period),
         "save_dt": args.save_dt,
         "leak_to": args.leak_to,
+        "end_stops": args.end_stops,
     }
 
 

@@ -45,6 +45,8 @@ def _positive_int(text: str, what: str) -> int:
 
 
 def add_parser(sub) -> None:
+    from ._cmd_simulate import add_end_stops_option
+
     p = sub.add_parser(
         "sweep",
         help=HELP,
@@ -61,6 +63,7 @@ def add_parser(sub) -> None:
     p.add_argument(
         "--controller", default="pid,tbc,annc", help="comma-separated: pid,tbc,annc (default all)"
     )
+    add_end_stops_option(p)
     p.add_argument("--samples", default="1000", help="number of samples N (default 1000)")
     p.add_argument("--seed", default="0", help="seed of the sample keys (default 0)")
     p.add_argument(
@@ -206,6 +209,7 @@ def config_from_args(args):
         solver=solver,
         w0=args.w0,
         gains=None if args.gains is None else load_gains_file(args.gains),
+        end_stops=args.end_stops,
     )
 
 

@@ -15,6 +15,7 @@ HELP = "tune controller gains by gradient descent through the closed loop"
 
 
 def add_parser(sub) -> None:
+    from ._cmd_simulate import add_end_stops_option
     from ._tune import DEFAULT_TUNE, LossWeights
 
     d = LossWeights()
@@ -23,6 +24,7 @@ def add_parser(sub) -> None:
         "--scenario", required=True, help="sim-pid, sim-tbc, sim-uncertain, bench-a, bench-b"
     )
     p.add_argument("--controller", required=True, help="pid, tbc or annc")
+    add_end_stops_option(p)
     p.add_argument("--batch", type=int, default=8, help="perturbed plants per step (default 8)")
     p.add_argument("--steps", type=int, default=20, help="Adam steps (default 20)")
     p.add_argument("--seed", type=int, default=1, help="seed of the training plants (default 1)")
@@ -245,6 +247,7 @@ def setup(args):
             solver=solver,
             weights=weights,
             perturb=perturb,
+            end_stops=args.end_stops,
         )
     except ValueError as err:
         raise EhaarmError(str(err)) from None
@@ -269,6 +272,7 @@ def setup(args):
             "error_from_s": weights.error_from,
         },
         "perturb": perturb,
+        "end_stops": args.end_stops,
         "factor_range": [lo, hi],
         "solver": solver.to_dict(),
         "adjoint": "diffrax.RecursiveCheckpointAdjoint",

@@ -18,9 +18,22 @@ import numpy as np
 
 from ._errors import EhaarmError
 
-SCHEMA_VERSION = 1
+# One version number per file format (see docs/formats.md); a reader refuses other versions.
+FORMAT_VERSIONS = {"trajectory": 2, "weights": 1, "sweep chunk": 2, "sweep results": 2}
 
-TRAJECTORY_KEYS = ("t", "q", "qdot", "p_L", "q_d", "u", "u_cmd", "e", "bound_lo", "bound_hi")
+TRAJECTORY_KEYS = (
+    "t",
+    "q",
+    "qdot",
+    "p_L",
+    "q_d",
+    "u",
+    "u_cmd",
+    "e",
+    "bound_lo",
+    "bound_hi",
+    "tau_contact",
+)
 ANNC_KEYS = ("F_hat", "F_true", "W1", "W2")
 
 
@@ -51,10 +64,12 @@ def atomic_write_text(path, text: str) -> None:
     atomic_write_bytes(path, text.encode())
 
 
-def save_npz(path, arrays: dict, meta: dict) -> None:
-    """Atomically write ``arrays`` and ``meta`` (as JSON) to an ``.npz`` file."""
+def save_npz(path, arrays: dict, meta: dict, what: str) -> None:
+    """Atomically write ``arrays`` and ``meta`` (as JSON, with the ``schema_version`` of
+    format ``what``, a key of :data:`FORMAT_VERSIONS`) to an ``.npz`` file."""
     buf = io.BytesIO()
     payload = {k: np.asarray(v) for k, v in arrays.items()}
+    meta = {**meta, "schema_version": FORMAT_VERSIONS[what]}
     payload["meta"] = np.asarray(json.dumps(meta, sort_keys=True, default=_json_default))
     np.savez(buf, **payload)
     atomic_write_bytes(path, buf.getvalue())
@@ -91,10 +106,10 @@ def load_npz(path, what: str) -> tuple[dict, dict]:
     if not isinstance(meta, dict):
         raise EhaarmError(f"{what} file {str(path)!r}: 'meta' must be a JSON object")
     version = meta.get("schema_version")
-    if version != SCHEMA_VERSION:
+    if version != FORMAT_VERSIONS[what]:
         raise EhaarmError(
             f"{what} file {str(path)!r} has schema_version {version!r}; this ehaarm reads "
-            f"version {SCHEMA_VERSION} (regenerate the file)"
+            f"version {FORMAT_VERSIONS[what]} (regenerate the file)"
         )
     return arrays, meta
 
@@ -109,7 +124,7 @@ def save_trajectory(path, arrays: dict, meta: dict) -> None:
     extra = set(arrays) - keys
     if missing or extra:
         raise ValueError(f"trajectory keys wrong: missing {sorted(missing)}, extra {sorted(extra)}")
-    save_npz(path, arrays, {"schema_version": SCHEMA_VERSION, **meta})
+    save_npz(path, arrays, meta, "trajectory")
 
 
 def load_trajectory(path) -> tuple[dict, dict]:
@@ -152,7 +167,7 @@ def save_weights(path, nets, weights, meta: dict) -> None:
         arrays[f"in_lo_{i}"] = np.asarray(net.in_lo)
         arrays[f"in_hi_{i}"] = np.asarray(net.in_hi)
         arrays[f"weights_{i}"] = np.asarray(w)
-    save_npz(path, arrays, {"schema_version": SCHEMA_VERSION, **meta})
+    save_npz(path, arrays, meta, "weights")
 
 
 def load_weights(path, nodes: tuple[int, int] | None = None):

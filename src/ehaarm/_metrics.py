@@ -26,7 +26,9 @@ class Metrics(eqx.Module):
     saved times with either current saturated; u2_int (2,) [mA^2 s]: integral of u^2;
     min_margin [-]: smallest distance to the PPC envelope as a fraction of its half-width;
     envelope_held: the error stayed inside the envelope at every valid saved time;
-    t_violation [s]: first saved time outside the envelope (inf if none)."""
+    t_violation [s]: first saved time outside the envelope (inf if none);
+    t_contact (2,) [s]: time each joint spent on an end stop (saved times with a contact
+    torque, times the save step)."""
 
     steady_max_e: Float[ArrayLike, "2"]
     rms_e: Float[ArrayLike, "2"]
@@ -37,6 +39,7 @@ class Metrics(eqx.Module):
     min_margin: Float[ArrayLike, ""]
     envelope_held: Bool[ArrayLike, ""]
     t_violation: Float[ArrayLike, ""]
+    t_contact: Float[ArrayLike, "2"]
 
 
 def metrics(
@@ -66,4 +69,5 @@ def metrics(
         min_margin=jnp.min(margin),
         envelope_held=~jnp.any(outside),
         t_violation=jnp.min(jnp.where(outside, ts, jnp.inf)),
+        t_contact=jnp.sum(v2 & (sig.tau_contact != 0), axis=0) * dt,
     )

@@ -1,5 +1,5 @@
 """The EHA-driven two-joint arm: parameters (Table I), force arm (4), H, C, G (6)-(7),
-friction (5), and the state-space vector field (8).
+friction (5), the joints' end stops, and the state-space vector field (8).
 
 Units, decided once for the whole package:
 
@@ -14,6 +14,8 @@ The parameters are split in two: :class:`ArmParams` holds what a user would not 
 (masses, lengths, inertias, gravity, cylinder friction); :class:`ActuatorParams` holds the
 installation geometry and hydraulic constants that every controller may use. The ANNC only
 ever sees an ``ActuatorParams``; the TBC additionally holds a nominal ``ArmParams``.
+:class:`EndStops` (the mechanical limits of the joints) belong to the simulated plant only:
+no controller model contains them.
 """
 
 from __future__ import annotations
@@ -31,6 +33,9 @@ from ._errors import EhaarmError
 from ._trig import cos, sin, sincos
 
 _DEG = math.pi / 180.0
+
+# Joint ranges of section IV [deg]: the rod travel of the cylinders between their stops.
+JOINT_RANGE_DEG = ((29.84, 115.76), (47.85, 135.92))
 
 
 def _arr(x):
@@ -53,6 +58,9 @@ class ArmParams(eqx.Module):
         g: gravitational acceleration [m/s^2] (Table I prints m^2/s).
         mu: magnitude of the cylinder friction force [N] (Table I prints "500 s/m"; in (5)
             it multiplies a sign and the force arm, so it is a force).
+        viscous: a viscous cylinder friction coefficient [N s/m], multiplying the rod
+            velocity cdot_i = l_i qdot_i (0 by default; Table I's unit "s/m" for mu and the
+            word "viscous" of (5) suggest this reading, see docs/model.md).
         friction_speed: the joint speed [rad/s] of the tanh that smooths sgn(qdot) in the
             friction of (5). 0.1 rad/s (5.7 deg/s) is small against the demands' peak
             speeds (about 1.8 rad/s), so the tanh is above 98 % of its limit for most of a
@@ -73,6 +81,7 @@ class ArmParams(eqx.Module):
     L2: Float[ArrayLike, ""] = _field(0.345)
     g: Float[ArrayLike, ""] = _field(9.81)
     mu: Float[ArrayLike, ""] = _field(500.0)
+    viscous: Float[ArrayLike, ""] = _field(0.0)
     friction_speed: Float[ArrayLike, ""] = _field(0.1)
     exact_sign: bool = eqx.field(static=True, default=False)
 
@@ -102,18 +111,77 @@ class ActuatorParams(eqx.Module):
     b0: Float[ArrayLike, ""] = _field(124.0)
 
 
+class EndStops(eqx.Module):
+    """Mechanical end stops at both ends of each joint's range (the cylinders' rod travel).
+
+    The contact is a one-sided Hunt-Crossley spring-damper on the penetration delta >= 0
+    past a stop (delta = lower - q below the range, q - upper above it):
+
+        tau = k delta max(0, 1 + ddelta/dt / v_d),
+
+    pushing the joint back into its range. The force is zero inside the range, continuous
+    at the moment of impact (no jump: the damping grows with the penetration, as in real
+    impacts of metal and elastomer stops) and never pulls (the max), so it dissipates and
+    never creates energy. It has no events and no discontinuity, so adaptive and fixed-step
+    integration and ``grad`` all pass through a contact.
+
+    Attributes:
+        lower, upper: the stops [rad], per joint (2,); by default the joint ranges of
+            section IV (29.84..115.76 deg and 47.85..135.92 deg).
+        stiffness: k [N m/rad], per joint (2,). 2e5 N m/rad holds the largest load a
+            20 mA current can push into a stop (44 bar on the ram area and force arm: up to
+            about 110 N m) within 0.04 deg, and stops a frictionless approach of both joints
+            at 4 rad/s (faster than any demand of the scenarios) within 0.4 deg. Its
+            contact mode, sqrt(k / inertia), is below 2.3e3 rad/s for the lightest plants
+            a sweep draws, inside the stability region of the sweep's fixed step.
+        damping_speed: v_d [rad/s], the penetration rate at which the damping force equals
+            the spring force. 1 rad/s makes impacts at the scenarios' speeds nearly plastic
+            (little rebound) while the damping's own time constant stays within the sweep's
+            fixed step for the loads above.
+    """
+
+    lower: Float[ArrayLike, "2"] = _field(tuple(r[0] * _DEG for r in JOINT_RANGE_DEG))
+    upper: Float[ArrayLike, "2"] = _field(tuple(r[1] * _DEG for r in JOINT_RANGE_DEG))
+    stiffness: Float[ArrayLike, "2"] = _field((2e5, 2e5))
+    damping_speed: Float[ArrayLike, ""] = _field(1.0)
+
+    def __check_init__(self):
+        if not isinstance(self.lower, jax.core.Tracer) and not isinstance(
+            self.upper, jax.core.Tracer
+        ):
+            lo, hi = jax.device_get(self.lower), jax.device_get(self.upper)
+            if lo.shape[-1:] == (2,) and hi.shape[-1:] == (2,) and not (lo < hi).all():
+                raise EhaarmError(f"end stops: lower {lo} must be below upper {hi} [rad]")
+
+
 class Plant(eqx.Module):
-    """The simulated plant: an arm and its two actuators."""
+    """The simulated plant: an arm, its two actuators and the joints' end stops
+    (``stops=None``: no end stops, the joints can pass their ranges)."""
 
     arm: ArmParams = eqx.field(default_factory=ArmParams)
     actuator: ActuatorParams = eqx.field(default_factory=ActuatorParams)
+    stops: EndStops | None = eqx.field(default_factory=EndStops)
 
 
 # Names a user may scale, and which of them must stay strictly positive.
-_ARM_NAMES = ("m1", "m2", "mf", "I1", "I2", "Lc1", "Lc2", "L1", "L2", "g", "mu", "friction_speed")
+_ARM_NAMES = (
+    "m1",
+    "m2",
+    "mf",
+    "I1",
+    "I2",
+    "Lc1",
+    "Lc2",
+    "L1",
+    "L2",
+    "g",
+    "mu",
+    "viscous",
+    "friction_speed",
+)
 _ACT_NAMES = ("kappa", "varsigma", "eps", "A_p", "K_sv", "a0", "a1", "b0")
 SCALABLE = _ARM_NAMES + _ACT_NAMES
-_MAY_BE_ZERO = frozenset({"mf", "g", "mu", "eps", "a1"})
+_MAY_BE_ZERO = frozenset({"mf", "g", "mu", "viscous", "eps", "a1"})
 
 
 def check_scale(name: str, factor: float) -> None:
@@ -147,7 +215,8 @@ def scale_plant(plant: Plant, factors: Mapping[str, float | ArrayLike]) -> Plant
             arm[name] = getattr(plant.arm, name) * factor
         else:
             act[name] = getattr(plant.actuator, name) * factor
-    return Plant(
+    return dataclasses.replace(
+        plant,
         arm=dataclasses.replace(plant.arm, **arm),
         actuator=dataclasses.replace(plant.actuator, **act),
     )
@@ -160,6 +229,13 @@ def plant_to_dict(plant: Plant) -> dict:
         for f in dataclasses.fields(part):
             v = getattr(part, f.name)
             out[f.name] = v if isinstance(v, bool) else jax.device_get(v).tolist()
+    if plant.stops is None:
+        out["end_stops"] = None
+    else:
+        out["end_stops"] = {
+            f.name: jax.device_get(getattr(plant.stops, f.name)).tolist()
+            for f in dataclasses.fields(plant.stops)
+        }
     return out
 
 
@@ -219,14 +295,16 @@ def gravity(arm: ArmParams, q: Float[ArrayLike, "2"]) -> Float[ArrayLike, "2"]:
     return jnp.stack([n4 * arm.g * cos(q[0]) + n5 * arm.g * c12, n5 * arm.g * c12])
 
 
-def friction(arm: ArmParams, qdot: Float[ArrayLike, "2"]) -> Float[ArrayLike, "2"]:
-    """Cylinder friction force f_v of (5) [N]: mu sgn(cdot_i), smoothed by a tanh.
+def friction(
+    arm: ArmParams, qdot: Float[ArrayLike, "2"], l: Float[ArrayLike, "2"]
+) -> Float[ArrayLike, "2"]:
+    """Cylinder friction force f_v of (5) [N] for force arm ``l`` [m]: the Coulomb force
+    mu sgn(cdot_i), smoothed by a tanh, plus the viscous force ``viscous`` cdot_i.
 
     cdot_i = l_i qdot_i with l_i > 0 over the joint ranges, so sgn(cdot_i) = sgn(qdot_i).
     """
-    if arm.exact_sign:
-        return arm.mu * jnp.sign(qdot)
-    return arm.mu * jnp.tanh(qdot / arm.friction_speed)
+    sgn = jnp.sign(qdot) if arm.exact_sign else jnp.tanh(qdot / arm.friction_speed)
+    return arm.mu * sgn + arm.viscous * l * qdot
 
 
 def model_torque(
@@ -234,11 +312,12 @@ def model_torque(
 ) -> Float[ArrayLike, "2"]:
     """H qddot_ref + C(q, qdot) qdot_ref + G + f_v(qdot) l: the left side of (5) and, with
     (qddot_ref, qdot_ref) = (alpha1dot, alpha1), the model term F of (28)."""
+    l = force_arm(act, q)
     return (
         matvec2(inertia(arm, q), qddot_ref)
         + matvec2(coriolis(arm, q, qdot), qdot_ref)
         + gravity(arm, q)
-        + friction(arm, qdot) * force_arm(act, q)
+        + friction(arm, qdot, l) * l
     )
 
 
@@ -254,16 +333,34 @@ def solve2(a: Float[ArrayLike, "2 2"], b: Float[ArrayLike, "2"]) -> Float[ArrayL
     return jnp.stack([a[1, 1] * b[0] - a[0, 1] * b[1], a[0, 0] * b[1] - a[1, 0] * b[0]]) / det
 
 
-def acceleration(arm: ArmParams, act: ActuatorParams, q, qdot, p_L) -> Float[ArrayLike, "2"]:
-    """qddot from (5) / the second row of (8): H^{-1}(p_L l A_p - f_v l - C qdot - G)."""
+def acceleration(
+    arm: ArmParams, act: ActuatorParams, q, qdot, p_L, extra_torque=0.0
+) -> Float[ArrayLike, "2"]:
+    """qddot from (5) / the second row of (8): H^{-1}(p_L l A_p - f_v l - C qdot - G +
+    extra_torque), with ``extra_torque`` [N m] an external joint torque (the simulated
+    plant's end-stop contact; controllers' models pass none)."""
     l = force_arm(act, q)
     rhs = (
         p_L * l * act.A_p
-        - friction(arm, qdot) * l
+        - friction(arm, qdot, l) * l
         - matvec2(coriolis(arm, q, qdot), qdot)
         - gravity(arm, q)
+        + extra_torque
     )
     return solve2(inertia(arm, q), rhs)
+
+
+def contact_torque(stops: EndStops | None, q, qdot) -> Float[ArrayLike, "2"]:
+    """Joint torque of the end stops [N m] (zero inside the joint ranges); see
+    :class:`EndStops`. ``stops=None`` gives zero."""
+    if stops is None:
+        return jnp.zeros_like(q)
+    below = jnp.maximum(stops.lower - q, 0.0)  # penetration past the lower stop [rad]
+    above = jnp.maximum(q - stops.upper, 0.0)
+    rate = qdot / stops.damping_speed
+    return stops.stiffness * (
+        below * jnp.maximum(1.0 - rate, 0.0) - above * jnp.maximum(1.0 + rate, 0.0)
+    )
 
 
 def valve_drive(act: ActuatorParams, u: Float[ArrayLike, "2"]) -> Float[ArrayLike, "2"]:
@@ -277,8 +374,10 @@ def current_for_drive(act: ActuatorParams, v: Float[ArrayLike, "2"]) -> Float[Ar
 
 
 def vector_field(plant: Plant, q, qdot, p_L, u) -> tuple[ArrayLike, ArrayLike, ArrayLike]:
-    """The state-space model (8): returns (qdot, qddot, p_L dot) for valve current u [mA]."""
-    qddot = acceleration(plant.arm, plant.actuator, q, qdot, p_L)
+    """The state-space model (8) with the end stops' contact torque: returns (qdot, qddot,
+    p_L dot) for valve current u [mA]."""
+    tau_c = contact_torque(plant.stops, q, qdot)
+    qddot = acceleration(plant.arm, plant.actuator, q, qdot, p_L, tau_c)
     pdot = valve_drive(plant.actuator, u) - plant.actuator.b0 * p_L
     return qdot, qddot, pdot
 
@@ -286,3 +385,18 @@ def vector_field(plant: Plant, q, qdot, p_L, u) -> tuple[ArrayLike, ArrayLike, A
 def kinetic_energy(arm: ArmParams, q, qdot) -> Float[ArrayLike, ""]:
     """qdot' H(q) qdot / 2 [J]."""
     return 0.5 * qdot @ inertia(arm, q) @ qdot
+
+
+def joint_range_error(q_deg, stops: EndStops | None = None) -> str | None:
+    """Why the joint angles ``q_deg`` [deg] lie outside the stops' range (None if inside);
+    ``stops=None`` checks against the default joint ranges."""
+    stops = EndStops() if stops is None else stops
+    lo = jax.device_get(stops.lower) / _DEG
+    hi = jax.device_get(stops.upper) / _DEG
+    for i, q in enumerate(q_deg):
+        if not (lo[i] - 1e-9 <= q <= hi[i] + 1e-9):
+            return (
+                f"joint {i + 1} angle {q:g} deg is outside its range {lo[i]:.2f}..{hi[i]:.2f} "
+                "deg (the end stops); choose a start inside it"
+            )
+    return None

@@ -48,9 +48,9 @@ from ._backstepping import tbc
 from ._closed_loop import OK, SolverOptions, simulate
 from ._demand import SineDemand
 from ._errors import EhaarmError
-from ._plant import Plant, model_torque
+from ._plant import JOINT_RANGE_DEG, Plant, model_torque
 from ._rbf import DEFAULT_NODES, RBFNet, gaussian_features, halton_centres, rbf_input
-from ._scenarios import JOINT_RANGE_DEG, SCENARIOS
+from ._scenarios import SCENARIOS
 
 _DEG = math.pi / 180.0
 
@@ -432,17 +432,19 @@ def pretrain(
     lr: float = 0.2,
     eval_every: int = 10,
     progress: Callable[[int, int, float, float], None] | None = None,
+    end_stops: bool = True,
 ) -> PretrainResult:
     """Collect TBC data, normalise, train both networks, compare with least squares.
 
-    ``progress(joint, step, train_loss, val_loss)`` reports training progress."""
+    ``progress(joint, step, train_loss, val_loss)`` reports training progress;
+    ``end_stops=False`` collects the rollouts on the arm without its end stops."""
     if len(nodes) != 2 or any(int(k) != k or k < 1 for k in nodes):
         raise EhaarmError(f"nodes must be two positive integers, got {nodes}")
     if steps < 1:
         raise EhaarmError(f"steps must be a positive integer, got {steps}")
     data = DataConfig(seed=seed) if data is None else data
     t0 = time.perf_counter()
-    ds = collect(data)
+    ds = collect(data, Plant() if end_stops else Plant(stops=None))
     jax.block_until_ready(ds.F)
     collect_s = time.perf_counter() - t0
     (Xt, Ft), (Xv, Fv) = split(ds)
@@ -499,7 +501,7 @@ def pretrain(
         "target_scale_Nm": scale.tolist(),
         "provenance": {
             "controller": "tbc (nominal model, paper gains)",
-            "plant": "nominal",
+            "plant": "nominal, " + ("with" if end_stops else "without") + " end stops",
             "rollouts": int(data.rollouts),
             "scenario_rollouts": list(
                 SCENARIO_DEMANDS[: min(len(SCENARIO_DEMANDS), data.rollouts - 1)]

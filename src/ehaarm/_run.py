@@ -21,7 +21,7 @@ from ._gains import get_gains, set_gains
 from ._io import load_weights, shipped_weights_path
 from ._metrics import Metrics, metrics
 from ._pid import PID
-from ._plant import plant_to_dict
+from ._plant import joint_range_error, plant_to_dict
 from ._rbf import DEFAULT_NODES
 from ._scenarios import STEADY_FROM_S, Scenario, check_initial_state
 
@@ -76,12 +76,16 @@ class RunResult:
 
 
 @eqx.filter_jit
-def _run_jit(plant, ctrl, demand, q0, umax, t1, sample_period, save_dt, solver, steady_from):
+def _run_jit(
+    plant, ctrl, demand, q0, qdot0, p0, umax, t1, sample_period, save_dt, solver, steady_from
+):
     r = simulate(
         plant,
         ctrl,
         demand,
         q0,
+        qdot0=qdot0,
+        p0=p0,
         t1=t1,
         umax=umax,
         sample_period=sample_period,
@@ -126,15 +130,20 @@ def run(
     seed: int = 0,
     steady_from: float = STEADY_FROM_S,
     leak_to: str = "zero",
+    end_stops: bool = True,
+    qdot0=None,
+    p0=None,
 ) -> RunResult:
     """Run one scenario with one controller. ``None`` options take the scenario's values;
-    ``sample_period=None`` forces continuous control."""
+    ``sample_period=None`` forces continuous control; ``end_stops=False`` removes the
+    joints' end stops from the simulated plant; ``qdot0`` [rad/s] and ``p0`` [Pa] set the
+    initial velocity and load pressure (default zero)."""
     ctrl = (
         controller
         if controller is not None
         else make_controller(controller_name, w0=w0, gains=gains, leak_to=leak_to)
     )
-    plant = scenario.plant(scales)
+    plant = scenario.plant(scales, end_stops=end_stops)
     demand = scenario.demand()
     umax = scenario.umax if umax is None else umax
     if umax < 0 or math.isnan(umax):
@@ -160,14 +169,22 @@ def run(
             f"t1 / save step = {n} saved times is more than {MAX_SAVED}; use a larger --save-dt"
         )
     q0 = scenario.q0() if q0_deg is None else jnp.asarray(np.multiply(q0_deg, _DEG))
+    if plant.stops is not None:
+        why = joint_range_error(np.asarray(q0) / _DEG, plant.stops)
+        if why:
+            raise EhaarmError(f"initial state: {why} (or run without end stops)")
     check_initial_state(ctrl.ppc, demand, q0)
     # the step budget grows with the horizon (about 1.1e3 steps per simulated second are used)
     solver = SolverOptions(max_steps=max(100_000, int(5_000 * t1))) if solver is None else solver
+    qdot0 = jnp.zeros(2) if qdot0 is None else jnp.asarray(qdot0, dtype=float)
+    p0 = jnp.zeros(2) if p0 is None else jnp.asarray(p0, dtype=float)
     args = (
         plant,
         ctrl,
         demand,
         q0,
+        qdot0,
+        p0,
         jnp.asarray(umax, dtype=float),
         float(t1),
         period,
@@ -192,6 +209,9 @@ def run(
         "umax_mA": umax,
         "t1_s": t1,
         "q0_deg": (np.asarray(q0) / _DEG).tolist(),
+        "qdot0_rad_s": np.asarray(qdot0).tolist(),
+        "p0_Pa": np.asarray(p0).tolist(),
+        "end_stops": plant.stops is not None,
         "control": "continuous"
         if period is None
         else f"sampled, period {period} s (zero-order hold)",
@@ -237,6 +257,7 @@ def trajectory_arrays(res: RunResult) -> dict:
         "e": np.asarray(s.e)[:n],
         "bound_lo": np.asarray(s.bound_lo)[:n],
         "bound_hi": np.asarray(s.bound_hi)[:n],
+        "tau_contact": np.asarray(s.tau_contact)[:n],
     }
     if isinstance(r.ctrl, dict) and "W1" in r.ctrl:
         out["F_hat"] = np.asarray(s.F_hat)[:n]
@@ -259,6 +280,7 @@ def summary_dict(res: RunResult) -> dict:
         "envelope_held": bool(m.envelope_held) and res.meta["status"] == "ok",
         "first_violation_s": float(m.t_violation),
         "min_envelope_margin": float(m.min_margin),
+        "time_on_stops_s": np.asarray(m.t_contact).tolist(),
         "solver_steps": res.meta["num_steps"],
         "wall_s": res.wall_s,
         "compile_s": res.compile_s,
@@ -285,6 +307,12 @@ def format_summary(res: RunResult) -> str:
             else f"NO (first outside at t = {d['first_violation_s']:.2f} s)"
             if math.isfinite(d["first_violation_s"])
             else "NO (run stopped)"
+        ),
+        "  time on the end stops: "
+        + (
+            "(no end stops)"
+            if not res.meta.get("end_stops", True)
+            else f"joint 1 {d['time_on_stops_s'][0]:.2f} s, joint 2 {d['time_on_stops_s'][1]:.2f} s"
         ),
         f"  solver steps {d['solver_steps']}, wall {d['wall_s']:.2f} s (+ compile {d['compile_s']:.1f} s)",
     ]

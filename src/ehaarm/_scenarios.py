@@ -15,9 +15,8 @@ from ._ppc import PPC, envelope_margin
 
 _DEG = math.pi / 180.0
 
-# Joint ranges of section IV [deg].
-JOINT_RANGE_DEG = ((29.84, 115.76), (47.85, 135.92))
-# The paper gives no initial state; default: at rest at the lower joint limits (SPEC 1).
+# The paper gives no initial state; default: at rest on the lower end stops, p_L = 0 (an
+# equilibrium because the stops carry the arm's weight).
 DEFAULT_Q0_DEG = (29.84, 47.85)
 # Steady state: t >= 10 s.
 STEADY_FROM_S = 10.0
@@ -60,13 +59,14 @@ class Scenario:
             offset=np.multiply(self.offset_deg, _DEG),
         )
 
-    def plant(self, extra_scales: dict | None = None) -> Plant:
+    def plant(self, extra_scales: dict | None = None, *, end_stops: bool = True) -> Plant:
         """The simulated plant: nominal, times the scenario's factors, times any extra
-        factors (which multiply, not replace, the scenario's)."""
+        factors (which multiply, not replace, the scenario's); ``end_stops=False`` removes
+        the joints' end stops."""
         factors = dict(self.scales)
         for k, v in (extra_scales or {}).items():
             factors[k] = factors.get(k, 1.0) * v
-        return scale_plant(Plant(), factors)
+        return scale_plant(Plant() if end_stops else Plant(stops=None), factors)
 
     def q0(self) -> jnp.ndarray:
         return jnp.asarray(np.multiply(self.q0_deg, _DEG))

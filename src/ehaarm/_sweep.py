@@ -115,8 +115,9 @@ from ._closed_loop import (
     law_signals,
 )
 from ._errors import EhaarmError
+from ._io import FORMAT_VERSIONS
 from ._metrics import metrics
-from ._plant import Plant, check_scale, scale_plant
+from ._plant import Plant, check_scale, contact_torque, scale_plant
 from ._ppc import envelope_margin
 from ._scenarios import IV_C_FACTORS
 
@@ -483,7 +484,7 @@ def fast_rollout(
     return metrics(roll, sig, umax), status, t_stop
 
 
-# the save-grid signals that metrics() reads
+# the save-grid signals that metrics() reads (besides tau_contact, from the plant)
 _GRID_SIGNALS = ("e", "u_cmd", "u", "margin")
 
 
@@ -526,7 +527,9 @@ def _stage_loop(plant, controller, demand, q0, umax, batch, t1, n_save, n_sub, s
     def save(y, t):
         p_L = y[2] * p_scale
         _, s = law_signals(controller, demand, umax, t, y[0], y[1], p_L, y[3])
-        return (y[0], y[1], p_L), {k: s[k] for k in _GRID_SIGNALS}
+        sig = {k: s[k] for k in _GRID_SIGNALS}
+        sig["tau_contact"] = contact_torque(plant.stops, y[0], y[1])
+        return (y[0], y[1], p_L), sig
 
     def stage(carry, j):
         y, ys, acc, status, t_stop, out, grid, f0 = carry
@@ -625,6 +628,7 @@ METRIC_FIELDS = (
     "min_margin",
     "envelope_held",
     "t_violation",
+    "t_contact",
 )
 
 
@@ -651,6 +655,7 @@ class SweepConfig:
     solver: FastSolver = FastSolver()
     w0: str | None = None
     gains: dict | None = None  # named gains (a gains file's "gains"), for every controller
+    end_stops: bool = True  # the joints' end stops in the simulated plant
 
     def __post_init__(self):
         from ._run import CONTROLLERS
@@ -724,7 +729,12 @@ class SweepConfig:
             "solver": dataclasses.asdict(self.solver),
             "w0": self.w0,
             "gains": self.gains,
+            "end_stops": self.end_stops,
         }
+
+    def nominal_plant(self) -> Plant:
+        """The nominal plant the samples' factors multiply (with or without end stops)."""
+        return Plant() if self.end_stops else Plant(stops=None)
 
 
 # ----------------------------------------------------------------------------- batches
@@ -816,11 +826,11 @@ class BatchRunner:
         self.mesh = Mesh(np.array(self.devices), ("batch",))
         self.sharding = NamedSharding(self.mesh, PartitionSpec("batch"))
         self._compiled = {}
-        names, t1, solver = cfg.vary.names, cfg.horizon, cfg.solver
+        names, t1, solver, nominal = cfg.vary.names, cfg.horizon, cfg.solver, cfg.nominal_plant()
 
         def one(f):
             m, status, t_stop = fast_rollout(
-                perturbed_plant(names, f), ctrl, demand, q0, umax, t1, solver
+                perturbed_plant(names, f, nominal), ctrl, demand, q0, umax, t1, solver
             )
             return {**{k: getattr(m, k) for k in METRIC_FIELDS}, "status": status, "t_stop": t_stop}
 
@@ -997,7 +1007,8 @@ def run_sweep(
                 "t1, solver needed)"
             )
     elif process_index == 0:
-        atomic_write_text(spath, json.dumps({"schema_version": 1, "settings": settings}, indent=2))
+        doc = {"schema_version": FORMAT_VERSIONS["sweep chunk"], "settings": settings}
+        atomic_write_text(spath, json.dumps(doc, indent=2))
     mine = owned_chunks(cfg.n_chunks, process_index, process_count)
     for name in cfg.controllers:
         _run_controller(cfg, name, out, mine, resume, progress, devices, workers, log)
@@ -1039,7 +1050,8 @@ def _run_controller(cfg, name, out, mine, resume, progress, devices, workers, lo
             save_npz(
                 path,
                 {"index": idx, "factors": factors, **res},
-                {"schema_version": 1, "chunk": k, "controller": name},
+                {"chunk": k, "controller": name},
+                "sweep chunk",
             )
             if bar:
                 bar.update(1, len(idx))
@@ -1102,6 +1114,8 @@ SUMMARY_METRICS = (
     ("int u1^2", lambda r: r["u2_int"][:, 0], "mA^2 s"),
     ("int u2^2", lambda r: r["u2_int"][:, 1], "mA^2 s"),
     ("min margin", lambda r: r["min_margin"], "-"),
+    ("on stop 1", lambda r: r["t_contact"][:, 0], "s"),
+    ("on stop 2", lambda r: r["t_contact"][:, 1], "s"),
 )
 
 
@@ -1242,7 +1256,8 @@ def write_outputs(out, cfg: SweepConfig, results: dict, summary: dict) -> None:
         save_npz(
             out / f"results_{ctrl}.npz",
             {**r, "names": np.asarray(cfg.vary.names)},
-            {"schema_version": 1, "controller": ctrl, "settings": cfg.to_dict()},
+            {"controller": ctrl, "settings": cfg.to_dict()},
+            "sweep results",
         )
     atomic_write_text(out / "summary.json", json.dumps(summary, indent=2))
     atomic_write_text(out / "summary.txt", format_summary(summary) + "\n")

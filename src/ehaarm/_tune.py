@@ -297,6 +297,7 @@ def make_problem(
     solver: SolverOptions | None = None,
     weights: LossWeights | None = None,
     perturb: Sequence[str] = DEFAULT_PERTURB,
+    end_stops: bool = True,
 ) -> Problem:
     period = scenario.sample_period if sample_period == "scenario" else sample_period
     t1 = scenario.t1 if t1 is None else float(t1)
@@ -307,7 +308,7 @@ def make_problem(
         raise EhaarmError(f"t1 = {t1} s must be a positive multiple of the save step {save_dt} s")
     umax = scenario.umax if umax is None else umax
     return Problem(
-        plant=scenario.plant(),
+        plant=scenario.plant(end_stops=end_stops),
         demand=scenario.demand(),
         q0=scenario.q0(),
         umax=jnp.asarray(umax, dtype=float),
