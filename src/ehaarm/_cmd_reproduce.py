@@ -12,6 +12,12 @@ def add_parser(sub) -> None:
         "--quick", action="store_true", help="4 s horizons (for tests); verdicts then use t >= 2 s"
     )
     p.add_argument(
+        "--readings",
+        action="store_true",
+        help="the readings study instead: every statement re-scored under each of the paper's "
+        "unstated choices (readings.json, READINGS.md; about 15 min, --quick under 3)",
+    )
+    p.add_argument(
         "--w0", default=None, metavar="FILE", help="ANNC W(0) (default: the shipped data/w0.npz)"
     )
     p.add_argument(
@@ -32,4 +38,13 @@ def run(args) -> int:
 
     if args.w0 is not None and not Path(args.w0).is_file():
         raise EhaarmError(f"W(0) file {args.w0!r} does not exist")
+    if args.readings:
+        if args.w0 is not None or args.gains is not None:
+            raise EhaarmError(
+                "--readings uses the shipped W(0) files and bench gains; drop --w0/--gains"
+            )
+        from ._readings import readings_study
+
+        readings_study(Path(args.out), quick=args.quick, log=lambda s: print(s, flush=True))
+        return 0
     return main_cli(args.out, args.quick, w0=args.w0, gains=args.gains)

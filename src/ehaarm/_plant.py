@@ -247,8 +247,17 @@ def force_arm(act: ActuatorParams, q: Float[ArrayLike, "2"]) -> Float[ArrayLike,
     > 0, so the square root never sees zero.
     """
     sin_theta, cos_theta = sincos(q + act.eps)
-    c = jnp.sqrt(act.kappa**2 + act.varsigma**2 - 2.0 * act.kappa * act.varsigma * cos_theta)
-    return act.kappa * act.varsigma * sin_theta / c
+    return act.kappa * act.varsigma * sin_theta / _length(act, cos_theta)
+
+
+def _length(act: ActuatorParams, cos_theta):
+    return jnp.sqrt(act.kappa**2 + act.varsigma**2 - 2.0 * act.kappa * act.varsigma * cos_theta)
+
+
+def cylinder_length(act: ActuatorParams, q: Float[ArrayLike, "2"]) -> Float[ArrayLike, "2"]:
+    """Pin-to-pin length c(q) of each cylinder [m], the side of (4)'s triangle opposite the
+    angle q + eps: c^2 = kappa^2 + varsigma^2 - 2 kappa varsigma cos(q + eps)."""
+    return _length(act, cos(q + act.eps))
 
 
 # ----------------------------------------------------------------------------- dynamics

@@ -133,17 +133,19 @@ def run(
     end_stops: bool = True,
     qdot0=None,
     p0=None,
+    base_plant=None,
 ) -> RunResult:
     """Run one scenario with one controller. ``None`` options take the scenario's values;
     ``sample_period=None`` forces continuous control; ``end_stops=False`` removes the
     joints' end stops from the simulated plant; ``qdot0`` [rad/s] and ``p0`` [Pa] set the
-    initial velocity and load pressure (default zero)."""
+    initial velocity and load pressure (default zero); ``base_plant`` replaces the nominal
+    plant that the scenario's factors multiply."""
     ctrl = (
         controller
         if controller is not None
         else make_controller(controller_name, w0=w0, gains=gains, leak_to=leak_to)
     )
-    plant = scenario.plant(scales, end_stops=end_stops)
+    plant = scenario.plant(scales, end_stops=end_stops, base=base_plant)
     demand = scenario.demand()
     umax = scenario.umax if umax is None else umax
     if umax < 0 or math.isnan(umax):

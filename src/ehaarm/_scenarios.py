@@ -59,14 +59,19 @@ class Scenario:
             offset=np.multiply(self.offset_deg, _DEG),
         )
 
-    def plant(self, extra_scales: dict | None = None, *, end_stops: bool = True) -> Plant:
-        """The simulated plant: nominal, times the scenario's factors, times any extra
-        factors (which multiply, not replace, the scenario's); ``end_stops=False`` removes
-        the joints' end stops."""
+    def plant(
+        self, extra_scales: dict | None = None, *, end_stops: bool = True, base: Plant | None = None
+    ) -> Plant:
+        """The simulated plant: ``base`` (default: the nominal plant of Table I), times the
+        scenario's factors, times any extra factors (which multiply, not replace, the
+        scenario's); ``end_stops=False`` removes the joints' end stops."""
         factors = dict(self.scales)
         for k, v in (extra_scales or {}).items():
             factors[k] = factors.get(k, 1.0) * v
-        return scale_plant(Plant() if end_stops else Plant(stops=None), factors)
+        base = Plant() if base is None else base
+        if not end_stops:
+            base = dataclasses.replace(base, stops=None)
+        return scale_plant(base, factors)
 
     def q0(self) -> jnp.ndarray:
         return jnp.asarray(np.multiply(self.q0_deg, _DEG))

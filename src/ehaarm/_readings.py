@@ -1,0 +1,386 @@
+"""The readings study (``ehaarm reproduce --readings``): each choice the paper leaves open is
+a named *reading* with our default and its alternatives; every statement of every claim is
+re-scored under each alternative alone (from the default) and under one combination declared
+in advance from the paper's text (see docs/readings.md). There is no search over
+combinations: that would tune the readings into agreement with the paper.
+
+The families (field of :class:`Reading`: default, alternatives):
+
+- ``end_stops``: "range" (stops at the joint ranges of section IV), "off" (no stops),
+  "stroke" (stops at the ends of the cylinders' 80 mm stroke, the joint ranges' 74.6 and
+  71.4 mm of rod travel centred in it; see :func:`stroke_stops`);
+- ``start``: "rest" (at rest on the lower stops, p_L = 0), "demand" (at rest on the demand
+  q(0) = q_d(0)), "hold" (on the lower stops with p_L(0) = G / (l A_p), the load pressure
+  that holds the simulated arm against gravity);
+- ``friction``: "coulomb" (mu tanh(qdot / friction_speed), friction_speed 0.1, 0.03 or 0.01
+  rad/s) or "viscous" (the force viscous x rod velocity, with the coefficient 500 of Table I
+  read as N s/m and no Coulomb part). The TBC's nominal model follows the reading (it is
+  the exact nominal model by design); the ANNC's W(0) is the default one throughout;
+- ``z2_units``: the error unit of the adaptive law (29): "rad" (rad/s) or "deg" (deg/s,
+  as the PPC bounds are stated): Gamma x 180/pi and eta x pi/180;
+- ``leak_to``: the leakage of (29) towards "zero" (as printed) or the "prior" W(0);
+- ``w0``: "trained" (the shipped W(0), centres and widths trained) or "fixed" (fixed
+  Halton centres and sigma^2 = 1, as section IV states, shipped as ``data/w0_fixed.npz``);
+- ``accel_tau``: the time constant of the ANNC's qddot estimate, 2 ms (default), 1 ms or
+  10 ms (a sampled ANNC uses max(tau, T) = 5 ms whatever the reading).
+
+Runs are the ten the claims are scored on (the paper's comparisons, without the diagnosis
+runs of ``ehaarm reproduce``), on the adaptive path (the sweep's batched loop varies plant
+factors only, and the bench scenarios are sampled). A reading re-runs only the controllers
+it changes: the ANNC-only families reuse the default PID and TBC runs.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import time
+from pathlib import Path
+
+import equinox as eqx
+import jax.numpy as jnp
+import numpy as np
+
+from ._errors import EhaarmError
+from ._plant import JOINT_RANGE_DEG, EndStops, Plant, cylinder_length, force_arm, gravity
+
+_DEG = math.pi / 180.0
+STROKE_M = 0.080  # UG1511R25/16-80: 80 mm stroke
+VISCOUS_READING_NS_PER_M = 500.0  # Table I's mu = 500 "s/m", read as a viscous coefficient
+
+# The runs the claims are scored on: (scenario, controller, gain set).
+STUDY_RUNS = (
+    ("sim-pid", "pid", "paper"),
+    ("sim-pid", "annc", "paper"),
+    ("sim-tbc", "tbc", "paper"),
+    ("sim-tbc", "annc", "paper"),
+    ("sim-uncertain", "tbc", "paper"),
+    ("sim-uncertain", "annc", "paper"),
+    ("bench-a", "annc", "bench"),
+    ("bench-b", "pid", "paper"),
+    ("bench-b", "tbc", "bench"),
+    ("bench-b", "annc", "bench"),
+)
+QUICK_T1 = 4.0
+
+
+@dataclasses.dataclass(frozen=True)
+class Reading:
+    """One reading of every open choice (see the module docstring for the values)."""
+
+    end_stops: str = "range"
+    start: str = "rest"
+    friction: str = "coulomb"
+    friction_speed: float = 0.1  # [rad/s]
+    z2_units: str = "rad"
+    leak_to: str = "zero"
+    w0: str = "trained"
+    accel_tau: float = 2e-3  # [s]
+
+    def __post_init__(self):
+        for name, allowed in _ALLOWED.items():
+            if getattr(self, name) not in allowed:
+                raise EhaarmError(f"reading {name}={getattr(self, name)!r}: choose from {allowed}")
+
+    def changed(self) -> dict:
+        """The fields that differ from the default reading."""
+        d = Reading()
+        return {
+            f.name: getattr(self, f.name)
+            for f in dataclasses.fields(self)
+            if getattr(self, f.name) != getattr(d, f.name)
+        }
+
+    def affects(self, controller: str) -> tuple:
+        """The part of this reading that changes a run of ``controller`` (its cache key)."""
+        fields = _ALL_CONTROLLERS + (_ANNC_ONLY if controller == "annc" else ())
+        return tuple((f, getattr(self, f)) for f in fields)
+
+
+_ALLOWED = {
+    "end_stops": ("range", "off", "stroke"),
+    "start": ("rest", "demand", "hold"),
+    "friction": ("coulomb", "viscous"),
+    "friction_speed": (0.1, 0.03, 0.01),
+    "z2_units": ("rad", "deg"),
+    "leak_to": ("zero", "prior"),
+    "w0": ("trained", "fixed"),
+    "accel_tau": (2e-3, 1e-3, 1e-2),
+}
+_ALL_CONTROLLERS = ("end_stops", "start", "friction", "friction_speed")
+_ANNC_ONLY = ("z2_units", "leak_to", "w0", "accel_tau")
+
+# The combination declared from the paper's text before the study was run (argued in
+# docs/readings.md): stops at the stated joint ranges, the large initial error that Fig. 5's
+# >100 mA start-up implies, the sgn of (5) (sharpest tanh), errors in degrees as the PPC
+# bounds are stated, (29) as printed, and the fixed centres with sigma^2 = 1 of section IV.
+DECLARED = Reading(friction_speed=0.01, z2_units="deg", w0="fixed")
+
+
+def study_readings() -> list[tuple[str, Reading]]:
+    """(name, reading): the default, every alternative alone, and the declared combination."""
+    out = [("default", Reading())]
+    for field, values in _ALLOWED.items():
+        for v in values[1:]:
+            if field == "friction_speed":
+                out.append((f"friction=coulomb, eps={v:g} rad/s", Reading(friction_speed=v)))
+            else:
+                out.append(
+                    (
+                        f"{field}={v:g}" if isinstance(v, float) else f"{field}={v}",
+                        Reading(**{field: v}),
+                    )
+                )
+    out.append(("declared combination", DECLARED))
+    return out
+
+
+def stroke_stops(stroke: float = STROKE_M) -> EndStops:
+    """End stops at the ends of the cylinders' full stroke: the rod travel of each joint's
+    range of section IV, extended equally at both ends to ``stroke`` [m] (the cylinder
+    length c(q) inverted by bisection)."""
+    from scipy.optimize import brentq
+
+    act = Plant().actuator
+
+    def length(q, j):
+        return float(cylinder_length(act, jnp.full(2, q))[j])
+
+    lower, upper = [], []
+    for j, (lo_deg, hi_deg) in enumerate(JOINT_RANGE_DEG):
+        lo, hi = lo_deg * _DEG, hi_deg * _DEG
+        extra = (stroke - (length(hi, j) - length(lo, j))) / 2
+        if extra < 0:
+            raise EhaarmError(f"stroke {stroke} m is shorter than joint {j + 1}'s rod travel")
+        c_lo, c_hi = length(lo, j) - extra, length(hi, j) + extra
+        lower.append(brentq(lambda q, j=j, c=c_lo: length(q, j) - c, lo - 1.0, lo))
+        upper.append(
+            brentq(lambda q, j=j, c=c_hi: length(q, j) - c, hi, math.pi - float(act.eps[j]))
+        )
+    return EndStops(lower=tuple(lower), upper=tuple(upper))
+
+
+def reading_plant(r: Reading) -> Plant:
+    """The nominal plant of a reading (before a scenario's factors)."""
+    plant = Plant()
+    stops = {"range": plant.stops, "off": None, "stroke": None}[r.end_stops]
+    if r.end_stops == "stroke":
+        stops = stroke_stops()
+    arm = plant.arm
+    if r.friction == "viscous":
+        arm = dataclasses.replace(
+            arm, mu=jnp.asarray(0.0), viscous=jnp.asarray(VISCOUS_READING_NS_PER_M)
+        )
+    arm = dataclasses.replace(arm, friction_speed=jnp.asarray(r.friction_speed))
+    return dataclasses.replace(plant, arm=arm, stops=stops)
+
+
+def reading_controller(r: Reading, name: str, gains, w0_dir: Path | None = None):
+    """The controller of one run under reading ``r``."""
+    from ._gains import set_gains
+    from ._run import make_controller
+
+    w0 = None
+    if name == "annc" and r.w0 == "fixed":
+        w0 = (w0_dir or Path(__file__).parent / "data") / "w0_fixed.npz"
+        if not w0.is_file():
+            raise EhaarmError(f"the reading w0=fixed needs {w0}; reinstall ehaarm")
+    ctrl = make_controller(
+        name, w0=w0, gains=gains, leak_to=r.leak_to if name == "annc" else "zero"
+    )
+    if name == "tbc":  # the exact nominal model of this reading's arm
+        ctrl = eqx.tree_at(lambda c: c.model.arm, ctrl, reading_plant(r).arm)
+    if name == "annc":
+        scale = 180.0 / math.pi if r.z2_units == "deg" else 1.0
+        m = ctrl.model
+        ctrl = set_gains(
+            ctrl,
+            {
+                "Gamma": float(m.gamma) * scale,
+                "eta": float(m.eta) / scale,
+                "accel_tau": r.accel_tau,
+            },
+        )
+    return ctrl
+
+
+def _start(r: Reading, scenario, plant: Plant):
+    """(q0 [deg], p0 [Pa]) of a run."""
+    if r.start == "demand":
+        return (np.asarray(scenario.demand()(0.0)) / _DEG).tolist(), None
+    lower = (
+        np.asarray(plant.stops.lower)
+        if plant.stops is not None
+        else np.asarray([lo for lo, _ in JOINT_RANGE_DEG]) * _DEG
+    )
+    if r.start == "rest":
+        return (lower / _DEG).tolist(), None
+    q = jnp.asarray(lower)
+    p0 = gravity(plant.arm, q) / (force_arm(plant.actuator, q) * plant.actuator.A_p)
+    return (lower / _DEG).tolist(), np.asarray(p0).tolist()
+
+
+def run_reading(r: Reading, *, t1, steady_from, bench_gains, cache: dict, log) -> dict:
+    """The study's trajectories under reading ``r`` (label -> trajectory dict), computing
+    only the runs whose reading differs from one already in ``cache``."""
+    from ._closed_loop import SolverOptions
+    from ._run import run, trajectory_arrays
+    from ._scenarios import SCENARIOS
+
+    trajs = {}
+    base = reading_plant(r)
+    for sc_name, ctrl, gset in STUDY_RUNS:
+        label = f"{sc_name}_{ctrl}"
+        key = (label, r.affects(ctrl))
+        if key not in cache:
+            sc = SCENARIOS[sc_name]
+            gains = bench_gains if gset == "bench" else None
+            controller = reading_controller(r, ctrl, gains)
+            # IV-C's factor on the friction coefficient applies to the viscous one too
+            scales = (
+                {"viscous": sc.scales["mu"]}
+                if r.friction == "viscous" and "mu" in sc.scales
+                else None
+            )
+            q0, p0 = _start(r, sc, sc.plant(scales, base=base))
+            res = run(
+                sc,
+                ctrl,
+                controller=controller,
+                scales=scales,
+                t1=t1,
+                q0_deg=q0,
+                p0=p0,
+                steady_from=steady_from,
+                base_plant=base,
+                end_stops=base.stops is not None,
+                # the sharpest friction tanh (0.01 rad/s) is stiff: up to ~3e4 1/s
+                solver=SolverOptions(max_steps=2_000_000),
+            )
+            cache[key] = trajectory_arrays(res)
+            log(f"    {label:22s} {res.meta['status']:22s} ({res.wall_s + res.compile_s:.1f} s)")
+        trajs[label] = cache[key]
+    return trajs
+
+
+def _w0_training(r: Reading) -> dict | None:
+    from ._io import load_npz, shipped_weights_path
+    from ._reproduce import training_record
+
+    path = shipped_weights_path()
+    if r.w0 == "fixed":
+        path = path.parent / "w0_fixed.npz"
+    return training_record(load_npz(path, "weights")[1]) if path.is_file() else None
+
+
+def readings_study(out: Path, *, quick: bool = False, log=print) -> dict:
+    """Run :func:`study_readings` into ``out``: ``readings.json`` and ``READINGS.md``."""
+    from ._claims import score_claims
+    from ._gains import bench_gains_path, load_gains_file
+    from ._io import atomic_write_text
+
+    out = Path(out)
+    t_start = time.perf_counter()
+    t1 = QUICK_T1 if quick else 20.0
+    steady_from = t1 / 2 if quick else 10.0
+    bench = load_gains_file(bench_gains_path())
+    readings = study_readings()
+    for _, r in readings:  # every W(0) the study needs, before any work
+        if r.w0 == "fixed":
+            reading_controller(r, "annc", None)
+    out.mkdir(parents=True, exist_ok=True)
+    cache: dict = {}
+    rows = []
+    for i, (name, r) in enumerate(readings, start=1):
+        log(f"[{i:2d}/{len(readings)}] {name}")
+        trajs = run_reading(
+            r, t1=t1, steady_from=steady_from, bench_gains=bench, cache=cache, log=log
+        )
+        claims = score_claims(
+            trajs, t1=t1, steady_from=steady_from, training=_w0_training(r), umax=20.0
+        )
+        rows.append({"name": name, "changed": r.changed(), "claims": [c.to_json() for c in claims]})
+    elapsed = time.perf_counter() - t_start
+    doc = {
+        "schema_version": 1,
+        "command": "ehaarm reproduce --readings" + (" --quick" if quick else ""),
+        "t1_s": t1,
+        "steady_from_s": steady_from,
+        "quick": quick,
+        "declared_combination": DECLARED.changed(),
+        "wall_s": elapsed,
+        "readings": rows,
+    }
+    atomic_write_text(out / "readings.json", json.dumps(doc, indent=2, default=_json) + "\n")
+    atomic_write_text(out / "READINGS.md", render_readings(doc))
+    log(f"wrote {out}/readings.json and READINGS.md ({len(rows)} readings) in {elapsed:.0f} s")
+    return doc
+
+
+def _json(x):
+    if isinstance(x, np.generic):
+        return x.item()
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    raise TypeError(f"not JSON serialisable: {type(x)}")
+
+
+def _mark(v) -> str:
+    return {True: "yes", False: "**no**", None: "n/a"}[v]
+
+
+def render_readings(doc: dict) -> str:
+    """The reading x statement table and, per claim, which readings move it."""
+    rows = doc["readings"]
+    default = rows[0]
+    lines = ["# The readings study", ""]
+    lines += [
+        f"Generated by `{doc['command']}`: horizon {doc['t1_s']:g} s, steady state t >= "
+        f"{doc['steady_from_s']:g} s, {len(rows)} readings in {doc['wall_s']:.0f} s."
+        + (
+            " Quick mode checks the machinery only: its verdicts are not the study's."
+            if doc["quick"]
+            else ""
+        ),
+        "",
+        "Each row changes one choice from the default (the first row), except the last: the "
+        "combination declared in advance from the paper's text (docs/readings.md). A cell is "
+        "the verdict of one statement (yes: holds, no: fails, n/a: not scorable).",
+        "",
+    ]
+    for ci, claim in enumerate(default["claims"]):
+        sts = claim["statements"]
+        lines += [f"## Claim {claim['id']}: {claim['text']}", ""]
+        for k, st in enumerate(sts, start=1):
+            lines.append(f'- S{claim["id"]}.{k}: "{st["quote"]}"')
+        lines += [""]
+        head = ["reading", "reproduced"] + [f"S{claim['id']}.{k}" for k in range(1, len(sts) + 1)]
+        lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+        moved = []
+        for row in rows:
+            c = row["claims"][ci]
+            cells = [row["name"], _mark(c["reproduced"])] + [
+                _mark(s["holds"]) for s in c["statements"]
+            ]
+            lines.append("| " + " | ".join(cells) + " |")
+            if row is default:
+                continue
+            flips = [
+                f"S{claim['id']}.{k} {_mark(a['holds'])} -> {_mark(b['holds'])}"
+                for k, (a, b) in enumerate(zip(sts, c["statements"]), start=1)
+                if a["holds"] != b["holds"]
+            ]
+            if flips or c["reproduced"] != claim["reproduced"]:
+                verdict = (
+                    f"verdict {_mark(claim['reproduced'])} -> {_mark(c['reproduced'])}; "
+                    if c["reproduced"] != claim["reproduced"]
+                    else ""
+                )
+                moved.append(f"{row['name']} ({verdict}{', '.join(flips)})")
+        lines += [""]
+        lines += [
+            "Readings that move it: " + ("; ".join(moved) if moved else "none") + ".",
+            "",
+        ]
+    return "\n".join(lines)

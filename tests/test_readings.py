@@ -1,0 +1,136 @@
+"""The readings study: each reading's switch does what its name says."""
+
+import math
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import ehaarm as ea
+from ehaarm._readings import (
+    DECLARED,
+    STROKE_M,
+    Reading,
+    _start,
+    reading_controller,
+    reading_plant,
+    study_readings,
+)
+from ehaarm._scenarios import get_scenario
+
+from .reference import DEG, NOMINAL, STOPS, force_arm, friction, matrices
+
+
+def _rod_length(q, j):
+    """Cylinder length by the law of cosines of (4), written out here."""
+    k, s, eps = NOMINAL["kappa"], NOMINAL["varsigma"], NOMINAL["eps"][j]
+    return math.sqrt(k * k + s * s - 2 * k * s * math.cos(q + eps))
+
+
+def test_default_reading_is_the_default_plant_and_controllers():
+    p = reading_plant(Reading())
+    d = ea.Plant()
+    np.testing.assert_array_equal(np.asarray(p.stops.lower), np.asarray(d.stops.lower))
+    assert float(p.arm.mu) == 500.0 and float(p.arm.viscous) == 0.0
+    assert float(p.arm.friction_speed) == 0.1
+    c = reading_controller(Reading(), "annc", None)
+    assert float(c.model.gamma) == 20.0 and float(c.model.eta) == 0.02
+    assert c.model.leak_to == "zero" and float(c.model.accel_tau) == 2e-3
+
+
+def test_end_stop_readings():
+    assert reading_plant(Reading(end_stops="off")).stops is None
+    s = reading_plant(Reading(end_stops="stroke")).stops
+    lo, hi = np.asarray(s.lower), np.asarray(s.upper)
+    for j in range(2):
+        # 80 mm of rod travel between the stops, the joint range's travel centred in it
+        assert _rod_length(hi[j], j) - _rod_length(lo[j], j) == pytest.approx(STROKE_M, abs=1e-9)
+        below = _rod_length(STOPS["lower"][j], j) - _rod_length(lo[j], j)
+        above = _rod_length(hi[j], j) - _rod_length(STOPS["upper"][j], j)
+        assert below == pytest.approx(above, abs=1e-9) and below > 1e-3
+    assert np.all(lo < STOPS["lower"]) and np.all(hi > STOPS["upper"])
+
+
+def test_start_readings():
+    sc = get_scenario("sim-uncertain")
+    plant = sc.plant(base=reading_plant(Reading()))
+    q0, p0 = _start(Reading(), sc, plant)
+    np.testing.assert_allclose(q0, [29.84, 47.85])
+    assert p0 is None
+    q0, p0 = _start(Reading(start="demand"), sc, plant)
+    np.testing.assert_allclose(q0, [72.8, 91.9])
+    q0, p0 = _start(Reading(start="hold"), sc, plant)
+    # the held load pressure balances the (perturbed) arm's gravity torque exactly
+    ref = dict(NOMINAL)
+    for k, f in sc.scales.items():
+        ref[k] = ref[k] * f
+    q = np.asarray(q0) * DEG
+    _, _, G = matrices(ref, q, np.zeros(2))
+    np.testing.assert_allclose(np.asarray(p0) * force_arm(ref, q) * ref["A_p"], G, rtol=1e-10)
+    # the stroke reading starts on its own, lower stops
+    stroke = reading_plant(Reading(end_stops="stroke"))
+    q0, _ = _start(Reading(end_stops="stroke"), sc, sc.plant(base=stroke))
+    np.testing.assert_allclose(np.asarray(q0) * DEG, np.asarray(stroke.stops.lower))
+
+
+@pytest.mark.parametrize("eps", [0.03, 0.01])
+def test_friction_readings(eps):
+    qd = np.array([0.02, -0.5])
+    q = np.array([60.0, 90.0]) * DEG
+    l = force_arm(NOMINAL, q)
+    r = Reading(friction_speed=eps)
+    arm = reading_plant(r).arm
+    got = ea.friction(arm, jnp.asarray(qd), jnp.asarray(l))
+    np.testing.assert_allclose(got, friction(dict(NOMINAL, friction_speed=eps), qd, l), rtol=1e-12)
+    viscous = reading_plant(Reading(friction="viscous")).arm
+    got = ea.friction(viscous, jnp.asarray(qd), jnp.asarray(l))
+    np.testing.assert_allclose(got, 500.0 * l * qd, rtol=1e-12)  # N s/m times rod velocity
+    # the TBC's nominal model follows the reading
+    tbc = reading_controller(Reading(friction="viscous"), "tbc", None)
+    assert float(tbc.model.arm.mu) == 0.0 and float(tbc.model.arm.viscous) == 500.0
+
+
+def test_z2_in_degrees_scales_the_adaptive_law():
+    """(29) with z2 in deg/s: Wdot = -Gamma (S z2_deg + eta W), i.e. the rad/s law at
+    Gamma x 180/pi and eta x pi/180."""
+    rad = reading_controller(Reading(), "annc", None)
+    deg = reading_controller(Reading(z2_units="deg"), "annc", None)
+    assert float(deg.model.gamma) == pytest.approx(20.0 * 180 / math.pi)
+    assert float(deg.model.eta) == pytest.approx(0.02 * math.pi / 180)
+    q, qd = jnp.array([1.0, 1.5]), jnp.array([0.3, -0.2])
+    a1, a1d, z2 = jnp.array([0.2, -0.1]), jnp.array([0.5, 0.4]), jnp.array([0.01, -0.03])
+    state = rad.init_state(0.0, q, qd, None)
+    w_rate_deg = deg.model.state_rate(q, qd, a1, a1d, z2, state)
+    # the law evaluated by hand: Gaussian features (27) of the normalised input in NumPy
+    x = np.concatenate([q, qd, a1, a1d])
+    for i, (net, key) in enumerate(((rad.model.net1, "W1"), (rad.model.net2, "W2"))):
+        lo, hi = np.asarray(net.in_lo), np.asarray(net.in_hi)
+        xn = 2 * (x - lo) / (hi - lo) - 1
+        d = xn[None, :] - np.asarray(net.centres)
+        s = np.exp(-np.sum(d * d, axis=1) / np.asarray(net.sigma2))
+        w = np.asarray(state[key])
+        want = -20.0 * (s * float(z2[i]) * 180 / math.pi + 0.02 * w)
+        np.testing.assert_allclose(np.asarray(w_rate_deg[key]), want, rtol=1e-10, atol=1e-12)
+
+
+def test_leak_w0_and_accel_tau_readings():
+    assert reading_controller(Reading(leak_to="prior"), "annc", None).model.leak_to == "prior"
+    c = reading_controller(Reading(accel_tau=1e-2), "annc", None)
+    assert float(c.model.accel_tau) == 1e-2
+    fixed = reading_controller(Reading(w0="fixed"), "annc", None)
+    np.testing.assert_array_equal(np.asarray(fixed.model.net1.sigma2), 1.0)
+    np.testing.assert_array_equal(np.asarray(fixed.model.net2.sigma2), 1.0)
+    trained = reading_controller(Reading(), "annc", None)
+    assert not np.allclose(np.asarray(trained.model.net1.sigma2), 1.0)
+
+
+def test_study_changes_one_choice_at_a_time_and_declares_one_combination():
+    rows = study_readings()
+    assert rows[0] == ("default", Reading()) and rows[-1][1] == DECLARED
+    names = [n for n, _ in rows]
+    assert len(set(names)) == len(names)
+    for _, r in rows[1:-1]:
+        assert len(r.changed()) == 1
+    assert len(DECLARED.changed()) > 1
+    with pytest.raises(ea.EhaarmError, match="reading start"):
+        Reading(start="elsewhere")
