@@ -1,5 +1,5 @@
 """An independent NumPy implementation of the plant, written from the paper's equations
-(4)-(8) with the SPEC errata, for the tests. It deliberately uses the paper's arccos form of
+(4)-(8) with the errata of docs/model.md, for the tests. It deliberately uses the paper's arccos form of
 the force arm (4) and numpy.linalg.solve, not the package's law-of-sines form and Cramer."""
 
 import numpy as np

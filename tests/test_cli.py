@@ -1,5 +1,5 @@
 """`ehaarm simulate`: bad input exits 2 with one line naming the problem and writes nothing;
-a good run writes the SPEC file."""
+a good run writes the documented trajectory file."""
 
 import json
 

@@ -132,7 +132,7 @@ def test_sampled_control_holds_the_current_and_converges_to_continuous():
 
 
 def test_bench_with_paper_gains_is_unstable_at_5ms():
-    """C3 T = 2000 * 5 ms = 10: the sampled TBC cannot hold (SPEC section 2)."""
+    """C3 T = 2000 * 5 ms = 10: the sampled TBC cannot hold (docs/model.md, sampled control)."""
     free = run(get_scenario("bench-a"), "tbc", t1=1.0, umax=np.inf)
     assert int(free.rollout.status) != ea.OK
     # with the 20 mA saturation it chatters between the rails instead

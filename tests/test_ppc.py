@@ -74,6 +74,6 @@ def test_envelope_margin_sign():
     assert float(ea.envelope_margin(PPC, t, 0.5 * hi)) > 0
     assert float(ea.envelope_margin(PPC, t, jnp.array([hi[0] * 1.01, 0.0]))) < 0
     assert float(ea.envelope_margin(PPC, t, jnp.array([0.0, lo[1] * 1.01]))) < 0
-    # +-95 deg at t = 0, shrinking to +-2 deg (SPEC section 1)
+    # +-95 deg at t = 0, shrinking to +-2 deg (docs/model.md, units)
     np.testing.assert_allclose(np.asarray(ea.envelope(PPC, 0.0)[1]) / DEG, 95.0, rtol=1e-12)
     np.testing.assert_allclose(np.asarray(ea.envelope(PPC, 1e3)[1]) / DEG, 2.0, rtol=1e-9)

@@ -28,13 +28,21 @@ from ._controller import ControlOutput as ControlOutput
 from ._demand import SineDemand as SineDemand
 from ._demand import demand_and_rate as demand_and_rate
 from ._errors import EhaarmError as EhaarmError
+from ._io import load_trajectory as load_trajectory
+from ._io import load_weights as load_weights
+from ._io import save_trajectory as save_trajectory
+from ._metrics import Metrics as Metrics
+from ._metrics import metrics as metrics
 from ._pid import PID as PID
 from ._plant import SCALABLE as SCALABLE
 from ._plant import ActuatorParams as ActuatorParams
 from ._plant import ArmParams as ArmParams
+from ._plant import EndStops as EndStops
 from ._plant import Plant as Plant
 from ._plant import acceleration as acceleration
+from ._plant import contact_torque as contact_torque
 from ._plant import coriolis as coriolis
+from ._plant import cylinder_length as cylinder_length
 from ._plant import force_arm as force_arm
 from ._plant import friction as friction
 from ._plant import gravity as gravity
@@ -54,5 +62,9 @@ from ._ppc import transform_slope as transform_slope
 from ._rbf import RBFNet as RBFNet
 from ._rbf import default_net as default_net
 from ._rbf import halton_centres as halton_centres
+from ._run import load_annc as load_annc
+from ._scenarios import SCENARIOS as SCENARIOS
+from ._scenarios import Scenario as Scenario
+from ._scenarios import get_scenario as get_scenario
 
 __version__ = "0.1.0"

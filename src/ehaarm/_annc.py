@@ -9,7 +9,7 @@ The ANNC uses no arm parameter. Two things in (24) need care:
   the 0.5-1 Hz demands, slow enough not to add a time scale faster than the pressure loop's
   (C3 = 2000 1/s). The remaining terms of alpha2dot (through t, x1 and the weights) are exact.
   A sampled ANNC (period T) uses tau = max(tau, T), i.e. the backward difference at 5 ms.
-- F_hat = [W1' S1(X), W2' S2(X)]: one network per joint (SPEC errata (30)).
+- F_hat = [W1' S1(X), W2' S2(X)]: one network per joint (docs/model.md, errata (30)).
 """
 
 from __future__ import annotations

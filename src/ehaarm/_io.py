@@ -1,4 +1,4 @@
-"""Files: trajectories and RBF weights W(0) (SPEC section 5), written atomically.
+"""Files: trajectories and RBF weights W(0) (docs/formats.md), written atomically.
 
 Both are ``.npz`` archives loaded with ``allow_pickle=False``; ``meta`` is a JSON string.
 Loading validates the schema version, keys, shapes, node counts and finiteness and raises
@@ -116,7 +116,8 @@ def load_npz(path, what: str) -> tuple[dict, dict]:
 
 # ----------------------------------------------------------------------------- trajectory
 def save_trajectory(path, arrays: dict, meta: dict) -> None:
-    """Write a trajectory file with exactly the keys of SPEC section 5."""
+    """Write a trajectory file with exactly the keys of :data:`TRAJECTORY_KEYS` (plus
+    :data:`ANNC_KEYS` for the ANNC)."""
     keys = set(TRAJECTORY_KEYS)
     if "F_hat" in arrays:
         keys |= set(ANNC_KEYS)

@@ -47,7 +47,7 @@ def _field(default):
 
 
 class ArmParams(eqx.Module):
-    """Mechanical parameters of the arm (paper Table I, with the errata of SPEC section 1).
+    """Mechanical parameters of the arm (paper Table I, with the errata of docs/model.md).
 
     Attributes (SI units):
         m1, m2, mf: upper arm (with its cylinder), forearm and disc load masses [kg]. The
@@ -97,7 +97,7 @@ class ActuatorParams(eqx.Module):
         a0: pressure-flow gain of (2) [Pa/(mm s)].
         a1: the zero of (2) [Pa/mm]; it only sets a lag of pole a0/a1 = 3.1e7 rad/s in (41),
             far beyond every other time scale, so u = v / (K_sv a0) is exact to numerical
-            precision (SPEC errata (41)). Kept for reference.
+            precision (docs/model.md, errata (41)). Kept for reference.
         b0: pressure-loop pole of (2) [1/s].
     """
 
@@ -264,7 +264,7 @@ def cylinder_length(act: ActuatorParams, q: Float[ArrayLike, "2"]) -> Float[Arra
 def inertia_coefficients(
     arm: ArmParams,
 ) -> tuple[ArrayLike, ArrayLike, ArrayLike, ArrayLike, ArrayLike]:
-    """n1..n5 of (7), corrected (SPEC errata)."""
+    """n1..n5 of (7), corrected (docs/model.md, errata)."""
     n1 = arm.m1 * arm.Lc1**2 + (arm.m2 + arm.mf) * arm.L1**2 + arm.I1
     n2 = arm.m2 * arm.Lc2**2 + arm.mf * arm.L2**2 + arm.I2
     n3 = arm.m2 * arm.L1 * arm.Lc2 + arm.mf * arm.L1 * arm.L2

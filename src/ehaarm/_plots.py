@@ -22,7 +22,7 @@ def _plt():
 def plot_tracking(runs: dict, *, title: str = "", umax: float | None = None):
     """Angles against demands, errors inside the PPC envelope, and currents, per joint.
 
-    ``runs`` maps a label (e.g. a controller name) to a trajectory dict (SPEC section 5
+    ``runs`` maps a label (e.g. a controller name) to a trajectory dict (docs/formats.md
     keys). The envelope drawn is the first run's.
     """
     plt = _plt()

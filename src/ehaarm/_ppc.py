@@ -33,7 +33,7 @@ class PPC(eqx.Module):
     Attributes:
         k_lo, k_hi: bounds of (10) [rad], per joint; k_lo < 0 < k_hi.
         rho0, rho_inf: rho(0) and rho(inf) of Definition 2 (dimensionless),
-            rho_inf < rho0 < 1 (SPEC errata: Definition 2's limit is t -> inf).
+            rho_inf < rho0 < 1 (errata: Definition 2's limit is t -> inf).
         lam: decay rate lambda [1/s].
     """
 

@@ -20,7 +20,7 @@ The pipeline:
 3. **Normalisation**: each input is mapped to [-1, 1] from the training data's range widened
    by ``margin`` of that range on each side, so closed-loop inputs slightly outside the
    training set still land inside the cube. Centres: the seeded scrambled Halton set of
-   :func:`halton_centres` (seeds 2 s + 1, 2 s + 2 for run seed s); sigma^2 = 1 (SPEC 2).
+   :func:`halton_centres` (seeds 2 s + 1, 2 s + 2 for run seed s); sigma^2 = 1 (section IV).
 4. **Target normalisation**: each joint's F is divided by its standard deviation over the
    training set, s_i [N m]; the training loss and the Fig. 6 curve are the MSE of F / s_i
    (dimensionless). The saved weights are multiplied back by s_i, so W'S is F in N m.

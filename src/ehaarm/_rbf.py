@@ -33,7 +33,7 @@ class RBFNet(eqx.Module):
 
     Attributes:
         centres: (k, 8) node centres, in normalised input coordinates.
-        sigma2: (k,) squared widths sigma_j^2 (SPEC: 1).
+        sigma2: (k,) squared widths sigma_j^2 (the paper: 1).
         in_lo, in_hi: (8,) physical input values mapped to -1 and +1.
     """
 

@@ -56,6 +56,12 @@ def make_controller(
     return ctrl
 
 
+def load_annc(path: str | Path | None = None, *, leak_to: str = "zero"):
+    """The ANNC with its initial weights W(0) from the weights file ``path`` (default: the
+    shipped ``data/w0.npz``, 68 + 57 nodes); ``leak_to`` as in :class:`~ehaarm.NeuralModel`."""
+    return make_controller("annc", w0=path, leak_to=leak_to)
+
+
 def w0_source(name: str, w0) -> str | None:
     if name != "annc":
         return None
@@ -244,7 +250,7 @@ def controller_params(ctrl) -> dict:
 
 
 def trajectory_arrays(res: RunResult) -> dict:
-    """The SPEC section 5 arrays, truncated to the valid part of the run."""
+    """The trajectory file's arrays (docs/formats.md), truncated to the valid part of the run."""
     r, s = res.rollout, res.signals
     keep = np.asarray(r.valid)
     n = int(keep.sum())

@@ -1,4 +1,4 @@
-"""The paper's named scenarios (SPEC section 3) and the default initial state."""
+"""The paper's named scenarios (docs/model.md) and the default initial state."""
 
 from __future__ import annotations
 

@@ -124,7 +124,7 @@ from ._scenarios import IV_C_FACTORS
 # ----------------------------------------------------------------------------- sampling
 DEFAULT_VARY = ("m1", "m2", "mf", "I1", "I2", "L1", "L2", "mu")
 DEFAULT_RANGE = (0.5, 1.5)
-# The paper's IV-C case (section IV-C, SPEC section 3): sample 0 of a default sweep.
+# The paper's IV-C case (section IV-C): sample 0 of a default sweep.
 PAPER_CASE = IV_C_FACTORS
 DISTRIBUTIONS = ("uniform", "lognormal")
 # lo and hi are the 2.5 % and 97.5 % quantiles of the lognormal: z = 1.96.
