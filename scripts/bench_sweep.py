@@ -73,12 +73,16 @@ class NumpyLoop:
 
     @staticmethod
     def contact(p, q, qd):
-        """End stops (Hunt-Crossley): k d max(0, 1 + d'/v) for penetration d past a stop."""
+        """End stops: the bumper max(0, k d + c min(1, d / d_c) d') for penetration d past a
+        stop, pushing back."""
         if p.get("stops") is None:
             return np.zeros(2)
-        lo, hi, k, v = p["stops"]
-        d_lo, d_hi = np.clip(lo - q, 0, None), np.clip(q - hi, 0, None)
-        return k * (d_lo * np.clip(1 - qd / v, 0, None) - d_hi * np.clip(1 + qd / v, 0, None))
+        lo, hi, k, c, dc = p["stops"]
+
+        def push(d, rate):
+            return np.clip(k * d + c * np.clip(d / dc, None, 1.0) * rate, 0, None)
+
+        return push(np.clip(lo - q, 0, None), -qd) - push(np.clip(q - hi, 0, None), qd)
 
     def accel(self, p, q, qd, pL):
         """qddot of the plant p; the controller's nominal model (stops None) has no contact."""
@@ -205,7 +209,8 @@ def numpy_params(plant) -> dict:
                 plant.stops.lower,
                 plant.stops.upper,
                 plant.stops.stiffness,
-                plant.stops.damping_speed,
+                plant.stops.damping,
+                plant.stops.engage,
             )
         ),
     )

@@ -54,12 +54,13 @@ def matrices(p, q, qd):
     return H, C, G
 
 
-# The end stops at the joint ranges of section IV: a Hunt-Crossley contact.
+# The end stops at the joint ranges of section IV: a one-sided spring-damper bumper.
 STOPS = dict(
     lower=np.array([29.84, 47.85]) * DEG,
     upper=np.array([115.76, 135.92]) * DEG,
-    stiffness=2e5,
-    damping_speed=1.0,
+    stiffness=np.array([1.5e5, 1.5e5]),
+    damping=np.array([100.0, 30.0]),
+    engage=1e-4,
 )
 
 
@@ -70,12 +71,11 @@ def friction(p, qd, l):
 
 
 def contact(stops, q, qd):
-    """Joint torque of the end stops, joint by joint: k d (1 + d'/v) while the penetration
-    d past a stop is positive and the force pushes, else zero."""
+    """Joint torque of the end stops, joint by joint: k d + c min(1, d / d_c) d' while the
+    penetration d past a stop is positive and the force pushes, else zero."""
     tau = np.zeros(2)
     if stops is None:
         return tau
-    k, v = stops["stiffness"], stops["damping_speed"]
     for i in range(2):
         if q[i] < stops["lower"][i]:
             d, d_rate, sign = stops["lower"][i] - q[i], -qd[i], 1.0
@@ -83,7 +83,8 @@ def contact(stops, q, qd):
             d, d_rate, sign = q[i] - stops["upper"][i], qd[i], -1.0
         else:
             continue
-        push = k * d * (1.0 + d_rate / v)
+        c = stops["damping"][i] * min(1.0, d / stops["engage"])
+        push = stops["stiffness"][i] * d + c * d_rate
         tau[i] = sign * push if push > 0 else 0.0
     return tau
 

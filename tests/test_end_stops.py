@@ -131,14 +131,13 @@ def _energy(arm, q, qd):
         H, _, _ = matrices(arm, qi, qdi)
         v = arm["g"] * (n4 * np.sin(qi[0]) + n5 * np.sin(qi[0] + qi[1]))
         d = np.maximum(LOWER - qi, 0) + np.maximum(qi - UPPER, 0)
-        e.append(0.5 * qdi @ H @ qdi + v + 0.5 * STOPS["stiffness"] * d @ d)
+        e.append(0.5 * qdi @ H @ qdi + v + 0.5 * d @ (STOPS["stiffness"] * d))
     return np.asarray(e)
 
 
 def test_a_drop_onto_the_stops_creates_no_energy():
     """Without friction and pressure the only dissipation is the contact's: the total
-    energy never rises, and the fastest approach (4 rad/s on both joints) stays within the
-    penetration bound."""
+    energy never rises through impacts of both joints at 4 rad/s."""
     plant = ea.Plant(arm=dataclasses.replace(ea.ArmParams(), mu=jnp.asarray(0.0)))
     ref = dict(NOMINAL, mu=0.0)
     q0 = LOWER + np.array([3.0, 3.0]) * DEG
@@ -147,15 +146,29 @@ def test_a_drop_onto_the_stops_creates_no_energy():
     e = _energy(ref, q, qd)
     assert np.all(np.diff(e) <= 1e-7 * abs(e[0]) + 1e-9)
     assert e[-1] < e[0] - 1.0  # the impacts dissipated
-    assert np.min(q - LOWER) > -PENETRATION_BOUND
     assert np.min(q - LOWER) < -0.05 * DEG  # it did hit
 
 
-def test_gradient_through_a_contact_matches_central_differences():
-    """d q(t1) / d qdot(0) through an impact on the stop, by reverse mode through a
-    fixed-step solve, against central differences of the same solve."""
-    plant = ea.Plant()
+# The fastest approach to a stop in the scenarios' runs (ehaarm reproduce): the elbow at
+# 3.4 rad/s (sim-tbc, ANNC leaking to W(0)), the shoulder at 0.9 rad/s (sim-tbc, TBC).
+FASTEST_APPROACH = np.array([0.9, 3.4])  # [rad/s]
+
+
+def test_the_fastest_approach_of_the_scenarios_stays_within_the_bound():
+    """Both joints hit their lower stops at 1.5 x the fastest approach of the scenarios."""
     q0 = LOWER + np.array([1.0, 1.0]) * DEG
+    with jax.enable_x64(True):
+        _, q, _, _ = _open_loop(ea.Plant(), q0, -1.5 * FASTEST_APPROACH, np.zeros(2), 0.3)
+    assert np.min(q - LOWER) > -PENETRATION_BOUND
+    assert np.min(q[:, 1] - LOWER[1]) < -0.05 * DEG  # it did hit
+
+
+def test_gradient_through_a_contact_matches_central_differences():
+    """d q(t1) / d qdot(0) in the middle of an impact on the elbow's stop, by reverse mode
+    through a fixed-step solve, against central differences of the same solve
+    (frictionless, so that the impact is the contact's alone)."""
+    plant = ea.Plant(arm=dataclasses.replace(ea.ArmParams(), mu=jnp.asarray(0.0)))
+    q0 = LOWER + np.array([5.0, 0.5]) * DEG
 
     def final_q(v):
         def rhs(t, y, args):
@@ -166,23 +179,23 @@ def test_gradient_through_a_contact_matches_central_differences():
             diffrax.ODETerm(rhs),
             diffrax.Tsit5(),
             0.0,
-            0.1,
-            2e-5,
-            (jnp.asarray(q0), jnp.stack([v, jnp.asarray(-1.0)])),
-            max_steps=10_000,
+            0.0055,
+            1e-5,
+            (jnp.asarray(q0), jnp.stack([jnp.asarray(0.0), v])),
+            max_steps=1_000,
         )
-        return sol.ys[0][-1, 0]
+        return sol.ys[0][-1, 1]
 
     with jax.enable_x64(True):
-        v = -2.0
         final_q = jax.jit(final_q)
-        g = float(jax.grad(final_q)(jnp.asarray(v)))
-        h = 1e-5
-        fd = (float(final_q(jnp.asarray(v + h))) - float(final_q(jnp.asarray(v - h)))) / (2 * h)
-        hit = float(final_q(jnp.asarray(v)))
-    assert np.isfinite(g)
-    assert hit < LOWER[0] + 0.5 * DEG  # the run is on the stop at t1
-    np.testing.assert_allclose(g, fd, rtol=1e-4, atol=1e-8)
+        v = jnp.asarray(-2.0)
+        g = float(jax.grad(final_q)(v))
+        h = 1e-6
+        fd = (float(final_q(v + h)) - float(final_q(v - h))) / (2 * h)
+        hit = float(final_q(v))
+    assert hit < LOWER[1] - 0.02 * DEG  # t1 is inside the impact
+    assert abs(g) > 1e-4
+    np.testing.assert_allclose(g, fd, rtol=1e-5)
 
 
 def test_controllers_never_see_the_contact():

@@ -114,36 +114,38 @@ class ActuatorParams(eqx.Module):
 class EndStops(eqx.Module):
     """Mechanical end stops at both ends of each joint's range (the cylinders' rod travel).
 
-    The contact is a one-sided Hunt-Crossley spring-damper on the penetration delta >= 0
-    past a stop (delta = lower - q below the range, q - upper above it):
+    The contact is a one-sided spring-damper (a stiff elastomer bumper) on the penetration
+    delta >= 0 past a stop (delta = lower - q below the range, q - upper above it):
 
-        tau = k delta max(0, 1 + ddelta/dt / v_d),
+        tau = max(0, k delta + c min(1, delta / delta_c) d(delta)/dt),
 
-    pushing the joint back into its range. The force is zero inside the range, continuous
-    at the moment of impact (no jump: the damping grows with the penetration, as in real
-    impacts of metal and elastomer stops) and never pulls (the max), so it dissipates and
-    never creates energy. It has no events and no discontinuity, so adaptive and fixed-step
-    integration and ``grad`` all pass through a contact.
+    pushing the joint back into its range. The force is zero inside the range and never
+    pulls (the max), so it only dissipates: the total energy (kinetic, gravity and the
+    bumper's k delta^2 / 2) never rises. The damper engages over the first delta_c of
+    penetration, so the force is continuous at the moment of impact. There are no events,
+    so adaptive and fixed-step integration and ``grad`` all pass through a contact.
 
     Attributes:
         lower, upper: the stops [rad], per joint (2,); by default the joint ranges of
             section IV (29.84..115.76 deg and 47.85..135.92 deg).
-        stiffness: k [N m/rad], per joint (2,). 2e5 N m/rad holds the largest load a
-            20 mA current can push into a stop (44 bar on the ram area and force arm: up to
-            about 110 N m) within 0.04 deg, and stops a frictionless approach of both joints
-            at 4 rad/s (faster than any demand of the scenarios) within 0.4 deg. Its
-            contact mode, sqrt(k / inertia), is below 2.3e3 rad/s for the lightest plants
-            a sweep draws, inside the stability region of the sweep's fixed step.
-        damping_speed: v_d [rad/s], the penetration rate at which the damping force equals
-            the spring force. 1 rad/s makes impacts at the scenarios' speeds nearly plastic
-            (little rebound) while the damping's own time constant stays within the sweep's
-            fixed step for the loads above.
+        stiffness: k [N m/rad], per joint (2,). 1.5e5 N m/rad holds the largest load the
+            scenarios push into a stop within 0.5 deg: the unsaturated TBC of sim-tbc drives
+            the elbow into its lower stop with about 0.8 kN m at the start (a 20 mA current
+            pushes at most about 110 N m, held within 0.05 deg).
+        damping: c [N m s/rad], per joint (2,): about 0.15 of critical damping of the
+            contact mode for the inertias the joints present at their stops (shoulder about
+            0.6, elbow about 0.08 kg m^2), a restitution of about 0.6 in a fast impact, as
+            of a rubber bumper. At low speed the cylinder friction (its tanh, about 275 N m
+            s/rad) damps the contact far more; a larger c added to it would leave the
+            stability interval of the sweep's fixed step for light elbows resting on a stop.
+        engage: delta_c [rad], the penetration over which the damper engages.
     """
 
     lower: Float[ArrayLike, "2"] = _field(tuple(r[0] * _DEG for r in JOINT_RANGE_DEG))
     upper: Float[ArrayLike, "2"] = _field(tuple(r[1] * _DEG for r in JOINT_RANGE_DEG))
-    stiffness: Float[ArrayLike, "2"] = _field((2e5, 2e5))
-    damping_speed: Float[ArrayLike, ""] = _field(1.0)
+    stiffness: Float[ArrayLike, "2"] = _field((1.5e5, 1.5e5))
+    damping: Float[ArrayLike, "2"] = _field((100.0, 30.0))
+    engage: Float[ArrayLike, ""] = _field(1e-4)
 
     def __check_init__(self):
         if not isinstance(self.lower, jax.core.Tracer) and not isinstance(
@@ -364,12 +366,11 @@ def contact_torque(stops: EndStops | None, q, qdot) -> Float[ArrayLike, "2"]:
     :class:`EndStops`. ``stops=None`` gives zero."""
     if stops is None:
         return jnp.zeros_like(q)
-    below = jnp.maximum(stops.lower - q, 0.0)  # penetration past the lower stop [rad]
-    above = jnp.maximum(q - stops.upper, 0.0)
-    rate = qdot / stops.damping_speed
-    return stops.stiffness * (
-        below * jnp.maximum(1.0 - rate, 0.0) - above * jnp.maximum(1.0 + rate, 0.0)
-    )
+    # signed penetration: > 0 below the lower stop, < 0 above the upper one (never both)
+    d = jnp.maximum(stops.lower - q, 0.0) + jnp.minimum(stops.upper - q, 0.0)
+    damper = stops.damping * jnp.minimum(jnp.abs(d) / stops.engage, 1.0)
+    push = stops.stiffness * d - damper * qdot  # spring and damper, pushing into the range
+    return jnp.where(d > 0, jnp.maximum(push, 0.0), jnp.minimum(push, 0.0))
 
 
 def valve_drive(act: ActuatorParams, u: Float[ArrayLike, "2"]) -> Float[ArrayLike, "2"]:
