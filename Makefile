@@ -3,7 +3,7 @@ PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 
-.PHONY: setup reproduce test test-all clean
+.PHONY: setup reproduce docs-report test test-all clean
 
 $(BIN)/ehaarm: pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -16,6 +16,12 @@ setup: $(BIN)/ehaarm
 # The main job: the paper reproduction into out/.
 reproduce: setup
 	$(BIN)/ehaarm reproduce --out out
+
+# docs/reproduction.md and its figures, from a fresh reproduction (nothing edited by hand).
+docs-report: reproduce
+	mkdir -p docs/reproduction
+	cp out/*.png docs/reproduction/
+	sed 's#^- `\(.*\.png\)`#- [`\1`](reproduction/\1)#' out/REPORT.md > docs/reproduction.md
 
 # The test suite (slow tests excluded; `make test-all` runs them too).
 test: setup

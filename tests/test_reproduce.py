@@ -1,28 +1,62 @@
 """`ehaarm reproduce --quick` end to end: trajectories, figures, claims.json, REPORT.md."""
 
 import json
+import math
 
+import numpy as np
+
+import ehaarm._reproduce as R
 from ehaarm._cli import main
 from ehaarm._io import load_trajectory
-from ehaarm._reproduce import ESTIMATES, FIGURES, RUNS, _label
+from ehaarm._reproduce import ESTIMATES, FIGURES, RUNS, _label, reproduce
+
+K = 100 * math.pi / 180  # the envelope's k
 
 
-def test_reproduce_quick(tmp_path, capsys):
+def test_reproduce_quick(tmp_path, capsys, monkeypatch):
     out = tmp_path / "out"
+    res = {}
+
+    def spy(*args, **kw):  # the CLI's run, keeping its result (the scorer's trajectories)
+        res.update(reproduce(*args, **kw))
+        return res
+
+    monkeypatch.setattr(R, "reproduce", spy)
     assert main(["reproduce", "--quick", "--out", str(out)]) == 0
     log = capsys.readouterr().out
     assert log.count(f"/{len(RUNS)}]") == len(RUNS) == 15
     claims = json.loads((out / "claims.json").read_text())
     assert [c["id"] for c in claims] == [1, 2, 3, 4, 5, 6]
     for c in claims:
-        assert isinstance(c["reproduced"], bool) and c["text"] and c["measured"]
+        assert c["reproduced"] in (True, False, None) and c["text"] and c["paper_section"]
+        assert c["statements"] and all(s["quote"] and "holds" in s for s in c["statements"])
     for fname, *_ in FIGURES + ESTIMATES:
         assert (out / fname).stat().st_size > 10_000
     for sc, ctrl, gset, *variant in RUNS:
         arrays, meta = load_trajectory(out / f"{_label(sc, ctrl, gset, *variant)}.npz")
         assert meta["scenario"] == sc and meta["controller"] == ctrl
+        assert "law_F" not in arrays  # the scorer's extra keys stay out of the files
+        # from the default start every run keeps both joints within their ranges, less
+        # the end stops' penetration bound of 0.5 deg (the start-up transients included)
+        q = np.degrees(arrays["q"])
+        assert np.all(q >= np.array([29.84, 47.85]) - 0.5), (sc, ctrl, q.min(0))
+        assert np.all(q <= np.array([115.76, 135.92]) + 0.5), (sc, ctrl, q.max(0))
     report = (out / "REPORT.md").read_text()
     assert "| sim-uncertain | TBC |" in report and "## Claims" in report
+    assert "### Claim 6" in report and "| S6.1 |" in report
+    # the law's terms, re-evaluated on the saved grid, against independent computations
+    trajs = res["trajs"]
+    assert "law_F" not in trajs["sim-pid_pid"]
+    for label in ("sim-tbc_annc", "bench-b_annc", "sim-uncertain_tbc"):
+        tr = trajs[label]
+        assert tr["law_F"].shape == tr["e"].shape and np.isfinite(tr["law_c2z2"]).all()
+        rho = tr["bound_hi"] / K
+        s = tr["e"] / rho
+        z1 = np.log1p(s / K) - np.log1p(-s / K)
+        r = 2 * K / ((K - s) * (s + K) * rho)
+        np.testing.assert_allclose(tr["law_rz1"], -r * z1, rtol=1e-6, atol=1e-9)
+        if "F_hat" in tr:
+            np.testing.assert_allclose(tr["law_F"], tr["F_hat"], rtol=1e-9, atol=1e-9)
 
 
 def test_reproduce_refuses_bad_gains_before_writing(tmp_path, capsys):

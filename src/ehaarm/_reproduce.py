@@ -9,9 +9,12 @@ import sys
 import time
 from pathlib import Path
 
+import equinox as eqx
+import jax
 import numpy as np
 
 from . import _claims as C
+from ._backstepping import Backstepping
 from ._errors import EhaarmError
 from ._gains import bench_gains_path, load_gains_file
 from ._io import atomic_write_text, load_npz, save_trajectory, shipped_weights_path
@@ -41,16 +44,6 @@ RUNS = (
     ("sim-tbc", "annc", "paper", "rest", "prior"),
 )
 QUICK_T1 = 4.0
-PAPER = {
-    1: "Sec. IV-A, Figs. 3-5: ANNC |e_i| < 2 deg in steady state; PID currents surpass 100 mA near t = 0; "
-    "ANNC has better (smaller) steady errors than PID.",
-    2: "Sec. IV-B, Figs. 7-10: after 5 s both errors within 1 deg; TBC current larger than ANNC's and surpasses 20 mA.",
-    3: "Sec. IV-C, Figs. 11-13: errors restricted in the PPC by TBC and ANNC; saturation at the shoulder by TBC; "
-    "TBC currents larger than ANNC's.",
-    4: "Fig. 6: MSE goals 0.1 and 0.15 reached with 68 and 57 nodes.",
-    5: "Fig. 9: model estimation error constrained in a satisfactory neighbourhood.",
-    6: "Sec. V, Figs. 17-24: steady errors of ANNC less than 4 deg on the bench.",
-}
 
 
 def training_record(w0_meta: dict | None) -> dict | None:
@@ -60,10 +53,46 @@ def training_record(w0_meta: dict | None) -> dict | None:
         return None
     return {
         "mse_heldout": list(mse["val_norm"]),
+        "nodes": w0_meta.get("nodes"),
         "goal": mse.get("goal_norm", [0.1, 0.15]),
         "mse_heldout_raw_Nm2": mse.get("val_raw_Nm2"),
         "normalisation": w0_meta.get("target_normalisation", ""),
         "command": w0_meta.get("command", ""),
+    }
+
+
+@eqx.filter_jit
+def _law_terms_jit(ctrl, demand, ts, q, qdot, cstate):
+    def at(t, q, qdot, c):
+        a1, a1dot, z1, r = ctrl.alpha1_and_rate(t, q, qdot, demand)
+        f = ctrl.model.estimate(q, qdot, a1, a1dot, c)
+        return {"law_rz1": -r * z1, "law_F": f, "law_c2z2": -ctrl.c2 * (qdot - a1)}
+
+    return jax.vmap(at)(ts, q, qdot, cstate)
+
+
+def law_terms(ctrl, res, demand) -> dict:
+    """The three terms of alpha2 in (21)/(30), -r z1, F (model term or W'S) and -C2 z2 [N m],
+    re-evaluated on the run's saved grid (its valid part), for a backstepping controller;
+    alpha2 = (sum of the terms) / (A_p l). Empty for the PID. Kept out of the trajectory
+    file: the scorer's evidence."""
+    if not isinstance(ctrl, Backstepping):
+        return {}
+    r = res.rollout
+    c = ctrl.sampled(r.sample_period) if r.sample_period is not None else ctrl
+    n = int(np.asarray(r.valid).sum())
+    terms = _law_terms_jit(c, demand, r.ts, r.q, r.qdot, r.ctrl)
+    return {k: np.asarray(v)[:n] for k, v in terms.items()}
+
+
+def scored_arrays(arrays: dict, ctrl, res, scenario) -> dict:
+    """A run's trajectory arrays with the scorer's extra keys (not in the file): the law's
+    terms, the status and the current rail."""
+    return {
+        **arrays,
+        **law_terms(ctrl, res, scenario.demand()),
+        "status": res.meta["status"],
+        "umax": float(scenario.umax),
     }
 
 
@@ -113,8 +142,17 @@ def reproduce(out: Path, *, quick: bool = False, log=print, w0=None, gains=None)
     for i, (sc_name, ctrl, gset, start, leak, label, gains) in enumerate(plan, start=1):
         sc = SCENARIOS[sc_name]
         q0 = None if start == "rest" else (np.asarray(sc.demand()(0.0)) * 180 / math.pi).tolist()
+        controller = make_controller(ctrl, w0=w0, gains=gains, leak_to=leak)
         res = run(
-            sc, ctrl, t1=t1, gains=gains, w0=w0, steady_from=steady_from, q0_deg=q0, leak_to=leak
+            sc,
+            ctrl,
+            controller=controller,
+            t1=t1,
+            gains=gains,
+            w0=w0,
+            steady_from=steady_from,
+            q0_deg=q0,
+            leak_to=leak,
         )
         arrays = trajectory_arrays(res)
         meta = dict(
@@ -125,7 +163,7 @@ def reproduce(out: Path, *, quick: bool = False, log=print, w0=None, gains=None)
             command="ehaarm reproduce" + (" --quick" if quick else ""),
         )
         save_trajectory(out / f"{label}.npz", arrays, meta)
-        trajs[label] = arrays
+        trajs[label] = scored_arrays(arrays, controller, res, sc)
         d = summary_dict(res)
         summaries[label] = (res, d, gset, start if leak == "zero" else f"{start}, leak to W(0)")
         log(
@@ -135,26 +173,13 @@ def reproduce(out: Path, *, quick: bool = False, log=print, w0=None, gains=None)
             f"({res.wall_s:.1f} s + compile {res.compile_s:.1f} s)"
         )
 
-    umax_unc = SCENARIOS["sim-uncertain"].umax
-    claims = [
-        C.claim1(trajs["sim-pid_pid"], trajs["sim-pid_annc"], t1, steady_from),
-        C.claim2(trajs["sim-tbc_tbc"], trajs["sim-tbc_annc"], t1, min(5.0, steady_from)),
-        C.claim3(
-            trajs["sim-uncertain_tbc"],
-            trajs["sim-uncertain_annc"],
-            t1,
-            umax_unc,
-            from_demand=(
-                trajs["sim-uncertain_tbc_from-demand"],
-                trajs["sim-uncertain_annc_from-demand"],
-            ),
-        ),
-        C.claim4(training_record(w0_meta)),
-        C.claim5(trajs["sim-tbc_annc"], steady_from, leak_prior=trajs["sim-tbc_annc_leak-prior"]),
-        C.claim6(
-            {"bench-a": trajs["bench-a_annc"], "bench-b": trajs["bench-b_annc"]}, t1, steady_from
-        ),
-    ]
+    claims = C.score_claims(
+        trajs,
+        t1=t1,
+        steady_from=steady_from,
+        training=training_record(w0_meta),
+        umax=float(SCENARIOS["sim-uncertain"].umax),
+    )
     atomic_write_text(
         out / "claims.json", json.dumps([c.to_json() for c in claims], indent=2) + "\n"
     )
@@ -175,7 +200,7 @@ def reproduce(out: Path, *, quick: bool = False, log=print, w0=None, gains=None)
         f"wrote {out}/REPORT.md, claims.json, {len(figures)} figures, {len(trajs)} trajectories "
         f"in {elapsed:.0f} s"
     )
-    return {"claims": claims, "summaries": summaries, "elapsed_s": elapsed}
+    return {"claims": claims, "summaries": summaries, "trajs": trajs, "elapsed_s": elapsed}
 
 
 FIGURES = (
@@ -253,7 +278,7 @@ def render_report(summaries, claims, figures, bench_doc, *, quick, t1, steady_fr
     lines += [
         f"Generated by `ehaarm reproduce{' --quick' if quick else ''}`: horizon {t1:g} s, steady state "
         f"t >= {steady_from:g} s, continuous-time control for sim-*, 5 ms zero-order hold for bench-*. "
-        f"Runs start at rest at the lower joint limits (the default initial state; the paper gives none), "
+        f"Runs start at rest on the lower end stops, p_L = 0 (the default initial state; the paper gives none), "
         f"except the two 'on demand' diagnosis runs, which start at rest at q(0) = q_d(0). Wall time {elapsed:.0f} s on this machine.",
         "",
     ]
@@ -268,7 +293,7 @@ def render_report(summaries, claims, figures, bench_doc, *, quick, t1, steady_fr
         sc, ctrl = res.meta["scenario"], res.meta["controller"]
         status = d["status"] + ("" if d["status"] == "ok" else f" at {d['t_stop_s']:.3f} s")
         lines.append(
-            f"| {sc} | {ctrl.upper()} | {gset} | {start.replace('rest', 'lower limits').replace('demand', 'on demand')} | {status} | {_fmt_pair(d['steady_max_abs_e_deg'], 3)} | "
+            f"| {sc} | {ctrl.upper()} | {gset} | {start.replace('rest', 'on the stops').replace('demand', 'on demand')} | {status} | {_fmt_pair(d['steady_max_abs_e_deg'], 3)} | "
             f"{_fmt_pair(d['rms_e_deg'], 3)} | {_fmt_pair(d['peak_u_mA'], 1)} | "
             f"{100 * d['saturated_fraction']:.1f} % | {'yes' if d['envelope_held'] else 'no'} |"
         )
@@ -278,17 +303,7 @@ def render_report(summaries, claims, figures, bench_doc, *, quick, t1, steady_fr
         "stopped run cover only the time before the stop.",
         "",
     ]
-    lines += [
-        "## Claims",
-        "",
-        "| # | the paper says | we measured | reproduced | likely reason where not |",
-        "|---|---|---|---|---|",
-    ]
-    for c in claims:
-        measured = "; ".join(f"{k} = {v}" for k, v in c.to_json()["measured"].items())
-        reasons = "; ".join(ch.reason_if_failed for ch in c.checks if not ch.passed)
-        cells = [str(c.id), PAPER[c.id], measured, "yes" if c.reproduced else "**no**", reasons]
-        lines.append("| " + " | ".join(x.replace("|", "\\|") for x in cells) + " |")
+    lines += render_claims(claims)
     lines += ["", "## Bench gains", ""]
     lines += [
         f"The paper's simulation gains are unstable under a 5 ms zero-order hold (C3 T = 2000 x 0.005 = 10): "
@@ -300,6 +315,88 @@ def render_report(summaries, claims, figures, bench_doc, *, quick, t1, steady_fr
         lines += ["", f"Rationale: {hc if isinstance(hc, str) else json.dumps(hc)}"]
     lines += ["", "## Figures", ""] + [f"- `{f}`" for f in figures] + [""]
     return "\n".join(lines)
+
+
+_VERDICT = {True: "yes", False: "**no**", None: "n/a"}
+
+
+def _cell(x) -> str:
+    if isinstance(x, dict):
+        return "; ".join(f"{k}: {_cell(v)}" for k, v in x.items())
+    if isinstance(x, (list, tuple)):
+        return " / ".join(_cell(v) for v in x)
+    if x is None:
+        return "-"
+    if isinstance(x, float):
+        return f"{x:.4g}"
+    return str(x)
+
+
+def render_claims(claims) -> list:
+    """The claims summary and, per claim, its statement table."""
+
+    def row(cells):
+        return (
+            "| " + " | ".join(str(x).replace("|", "\\|").replace("\n", " ") for x in cells) + " |"
+        )
+
+    lines = [
+        "## Claims",
+        "",
+        "Each claim is split into the statements the paper makes for it (quoted word for word). "
+        "A claim is reproduced when every scorable statement holds (n/a: none scorable); a "
+        "statement is n/a where it cannot be scored (its reason says why). Failing statements "
+        "show evidence computed from the trajectories: saturated time (|u_cmd| > umax), time "
+        "on the end stops, the envelope margin, and the RMS of the three terms of alpha2 in "
+        "(21)/(30) (-r z1, F, -C2 z2, in N m).",
+        "",
+        "| # | claim | paper | statements held / scorable / all | reproduced |",
+        "|---|---|---|---|---|",
+    ]
+    for c in claims:
+        sts = c.statements
+        scored = [s for s in sts if s.holds is not None]
+        held = sum(1 for s in scored if s.holds)
+        lines.append(
+            row(
+                [
+                    c.id,
+                    c.text,
+                    c.paper_section,
+                    f"{held} / {len(scored)} / {len(sts)}",
+                    _VERDICT[c.reproduced],
+                ]
+            )
+        )
+    for c in claims:
+        lines += [
+            "",
+            f"### Claim {c.id} ({c.paper_section}): {_VERDICT[c.reproduced]}",
+            "",
+            c.text,
+            "",
+            "| # | the paper says | where | measure | window | threshold | value | holds | "
+            "evidence / reason |",
+            "|---|---|---|---|---|---|---|---|---|",
+        ]
+        for k, s in enumerate(c.statements, start=1):
+            j = s.to_json()
+            lines.append(
+                row(
+                    [
+                        f"S{c.id}.{k}",
+                        f'"{s.quote}"',
+                        s.where,
+                        s.measure,
+                        s.window,
+                        s.threshold,
+                        _cell(j["value"]),
+                        _VERDICT[s.holds],
+                        s.reason,
+                    ]
+                )
+            )
+    return lines
 
 
 def main_cli(out, quick, w0=None, gains=None) -> int:
