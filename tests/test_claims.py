@@ -178,10 +178,10 @@ def test_json_schema():
 
 
 def test_specs_are_complete():
-    keys = [s.key for s in C.SPECS]
+    keys = [s.key for s in C.STATEMENTS]
     assert len(keys) == len(set(keys))
-    assert sorted({s.claim for s in C.SPECS}) == [1, 2, 3, 4, 5, 6]
-    for s in C.SPECS:
+    assert sorted({s.claim for s in C.STATEMENTS}) == [1, 2, 3, 4, 5, 6]
+    for s in C.STATEMENTS:
         assert s.quote and s.where and s.measure and s.threshold
         assert s.unscorable or s.score is not None
 
@@ -189,7 +189,7 @@ def test_specs_are_complete():
 @pytest.mark.skipif(not PAPER.is_file(), reason="the paper's text is not in this checkout")
 def test_quotes_are_verbatim():
     text = re.sub(r"\s+", " ", PAPER.read_text())
-    for s in C.SPECS:
+    for s in C.STATEMENTS:
         assert re.sub(r"\s+", " ", s.quote) in text, s.key
 
 
@@ -199,3 +199,22 @@ def test_helpers_against_numpy():
     np.testing.assert_allclose(v, [0.2 / math.sqrt(2)] * 2, rtol=0.03)
     assert C.settle_time(mk(err=1.0), 4 * math.pi / 180) == [0.0, 0.0]
     assert C.settle_time(mk(err=5.0, tau=(1e9, 1e9)), 4 * math.pi / 180) == [math.inf] * 2
+
+
+def test_a_numerical_stop_is_not_scorable_and_an_event_before_a_stop_holds():
+    """A solver failure says nothing about the paper: its statements are n/a. An event that
+    happened before an envelope violation (the TBC's saturation at the shoulder) holds."""
+    tr = mk(t_end=6.0)
+    tr["status"] = "solver failure"
+    st = {s.key: s for c in scored({**all_runs(), "sim-tbc_annc": tr}) for s in c.statements}
+    assert st["after_5s_within_1deg"].holds is None
+    assert "solver failure" in st["after_5s_within_1deg"].reason
+    sat = mk(t_end=3.0, u_amp=30.0, umax=UMAX)
+    sat["status"] = "PPC envelope violated"
+    st = {s.key: s for c in scored({**all_runs(), "sim-uncertain_tbc": sat}) for s in c.statements}
+    assert st["tbc_saturates_shoulder"].holds is True
+    calm = mk(t_end=3.0, u_amp=5.0, umax=UMAX)
+    calm["status"] = "PPC envelope violated"
+    st = {s.key: s for c in scored({**all_runs(), "sim-uncertain_tbc": calm}) for s in c.statements}
+    assert st["tbc_saturates_shoulder"].holds is False
+    assert "stopped at t = 3.00 s" in st["tbc_saturates_shoulder"].reason

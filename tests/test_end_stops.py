@@ -24,6 +24,9 @@ def _states_near_stops(n):
     """States in and up to 1 deg past either stop, moving either way."""
     side = RNG.integers(0, 2, (n, 2))
     past = RNG.uniform(-0.3, 1.0, (n, 2)) * DEG
+    # a third within the damper's engagement depth (1e-4 rad) past the stop
+    ramp = RNG.uniform(0, 2e-4, (n, 2))
+    past = np.where(RNG.uniform(size=(n, 2)) < 1 / 3, ramp, past)
     q = np.where(side == 0, LOWER - past, UPPER + past)
     qd = RNG.normal(0, 1.5, (n, 2))
     pL = RNG.normal(0, 3e6, (n, 2))
@@ -41,6 +44,15 @@ def test_contact_matches_numpy_reference_near_and_past_the_stops():
         np.testing.assert_allclose(np.asarray(got), want, rtol=1e-9, atol=1e-9 * np.abs(want).max())
         touched += np.any(np.asarray(contact_torque(plant.stops, q, qd)) != 0)
     assert touched > 50  # the sample really exercises the contact
+
+
+def test_bad_end_stops_refused():
+    with pytest.raises(ea.EhaarmError, match="below upper"):
+        ea.EndStops(lower=(1.0, 1.0), upper=(0.5, 2.0))
+    with pytest.raises(ea.EhaarmError, match="must be > 0"):
+        ea.EndStops(engage=0.0)
+    with pytest.raises(ea.EhaarmError, match="damping"):
+        ea.EndStops(damping=(-1.0, 30.0))
 
 
 def test_no_end_stops_is_the_contact_free_plant():

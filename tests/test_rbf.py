@@ -58,7 +58,9 @@ def test_batch_last_input_is_the_concatenation(dtype):
     rows [q, qdot, alpha1, alpha1dot] of NumPy's concatenation, the JVP included, and a
     non-finite part poisons only its own sample."""
     rng = np.random.default_rng(3)
-    parts = [(rng.normal(size=(2, 5)) * 10.0 ** rng.integers(-3, 4)).astype(dtype) for _ in range(4)]
+    parts = [
+        (rng.normal(size=(2, 5)) * 10.0 ** rng.integers(-3, 4)).astype(dtype) for _ in range(4)
+    ]
     want = np.concatenate(parts)
     got = np.asarray(rbf_input(*map(jnp.asarray, parts)))
     assert got.dtype == dtype and got.shape == (8, 5)

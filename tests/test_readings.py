@@ -134,3 +134,27 @@ def test_study_changes_one_choice_at_a_time_and_declares_one_combination():
     assert len(DECLARED.changed()) > 1
     with pytest.raises(ea.EhaarmError, match="reading start"):
         Reading(start="elsewhere")
+
+
+@pytest.mark.slow
+def test_quick_study_writes_the_tables(tmp_path):
+    """``ehaarm reproduce --readings --quick``: one row per reading, every claim's
+    statements scored in each, the tables written; nothing else in the folder."""
+    import json
+
+    from ehaarm._cli import main
+
+    out = tmp_path / "r"
+    assert main(["reproduce", "--readings", "--quick", "--out", str(out)]) == 0
+    doc = json.loads((out / "readings.json").read_text())
+    names = [n for n, _ in study_readings()]
+    assert [r["name"] for r in doc["readings"]] == names
+    default = doc["readings"][0]["claims"]
+    assert [c["id"] for c in default] == [1, 2, 3, 4, 5, 6]
+    for row in doc["readings"]:
+        for c, d in zip(row["claims"], default):
+            assert len(c["statements"]) == len(d["statements"])
+            assert all(s["holds"] in (True, False, None) for s in c["statements"])
+    text = (out / "READINGS.md").read_text()
+    assert "declared combination" in text and "Readings that move it" in text
+    assert sorted(p.name for p in out.iterdir()) == ["READINGS.md", "readings.json"]

@@ -475,6 +475,6 @@ def test_every_scorable_statement_has_a_test():
     import sys
 
     src = inspect.getsource(sys.modules[__name__])
-    for spec in C.SPECS:
+    for spec in C.STATEMENTS:
         if not spec.unscorable:
             assert f'"{spec.key}"' in src, spec.key

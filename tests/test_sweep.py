@@ -273,7 +273,7 @@ def test_rk47_meets_the_nonlinear_fourth_order_conditions_and_converges_at_order
         assert got == pytest.approx(want, abs=1e-11)
 
     def f(t, y):
-        return np.array([-y[0] ** 2 + np.sin(3 * t) * y[1], y[0] - 0.5 * y[1] ** 3])
+        return np.array([-(y[0] ** 2) + np.sin(3 * t) * y[1], y[0] - 0.5 * y[1] ** 3])
 
     def integrate(n, t1=2.0):
         y, h = np.array([1.0, 0.5]), t1 / n

@@ -1,4 +1,4 @@
-"""The paper's claims (SPEC section 4), split into every statement the paper makes for them,
+"""The paper's claims, split into every statement the paper makes for them,
 each scored by code from trajectories.
 
 A claim is the conjunction of its statements. Each statement quotes the paper word for word
@@ -402,6 +402,8 @@ class Spec:
     score: Callable | None = None
     unscorable: str = ""  # why it cannot be scored (then ``score`` may still give a value)
     about_stopping: bool = False  # a run that stops is a failure of this statement itself
+    # an event ("saturation emerges", "surpasses 20 mA"): seen before a stop, it holds
+    event: bool = False
     diagnosis: tuple = ()  # optional runs reported beside the verdict
     needs_training: bool = False
     window_text: Callable | None = None  # when the window's text is not (a, b)
@@ -437,19 +439,19 @@ def _window_text(a, b, right_open) -> str:
     return f"{a:g} s <= t {'<' if right_open else '<='} {b:g} s"
 
 
-SPECS: list = []
+STATEMENTS: list = []
 
 
 def _spec(**kw):
     def deco(fn):
-        SPECS.append(Spec(score=fn, **kw))
+        STATEMENTS.append(Spec(score=fn, **kw))
         return fn
 
     return deco
 
 
 def _null(**kw):
-    SPECS.append(Spec(**kw))
+    STATEMENTS.append(Spec(**kw))
 
 
 def _compare(runs, w, ctx, key_fn, less: str, more: str, unit: str, what: str, nd=3):
@@ -733,6 +735,7 @@ def _s2_cur(runs, w, ctx):
 @_spec(
     claim=2,
     key="tbc_over_20mA",
+    event=True,
     quote="which surpasses 20 mA, as shown in Fig. 10.",
     where="IV-B, Fig. 10",
     runs=(_T2,),
@@ -796,6 +799,7 @@ def _s3_env(runs, w, ctx):
 @_spec(
     claim=3,
     key="tbc_saturates_shoulder",
+    event=True,
     quote="However, the control saturation emerges in the shoulder joint motion by TBC",
     where="IV-C, Fig. 13",
     runs=(_T3,),
@@ -944,7 +948,7 @@ def _s4_joint(j):
 
 
 for _j in range(2):
-    SPECS.append(
+    STATEMENTS.append(
         Spec(
             claim=4,
             key=f"mse_goal_joint{_j + 1}",
@@ -1013,7 +1017,7 @@ def _f_track(label, diagnosis=()):
     return score
 
 
-SPECS.append(
+STATEMENTS.append(
     Spec(
         claim=5,
         key="estimate_in_neighbourhood",
@@ -1156,6 +1160,7 @@ _null(
 @_spec(
     claim=6,
     key="bench_a_initial_saturation",
+    event=True,
     quote="2–5 s, as shown in Fig. 20, which results in the control current saturation of ± 20 "
     "mA in the initial response time of ANNC, as shown in Fig. 19.",
     where="V-A, Fig. 19",
@@ -1249,7 +1254,8 @@ def _s6_pid_least(runs, w, ctx):
     v1, h1, r1, e1 = _compare(runs, w, ctx, max_e_deg, _BP, _BT, "deg", "steady max |e|")
     v2, h2, r2, e2 = _compare(runs, w, ctx, max_e_deg, _BP, _BN, "deg", "steady max |e|")
     value = {**v1, **v2}
-    return value, h1 and h2, " ".join(r for r in (r1, r2) if r), {**e1, **e2}
+    evidence = {**e1, **e2, "runs": e1.get("runs", []) + e2.get("runs", [])}
+    return value, h1 and h2, " ".join(r for r in (r1, r2) if r), evidence
 
 
 def _chatter(tr, key, m, scale):
@@ -1392,7 +1398,7 @@ def _s6_u_chatter(runs, w, ctx):
     return value, True, "", {}
 
 
-SPECS.append(
+STATEMENTS.append(
     Spec(
         claim=6,
         key="bench_b_estimate_robust",
@@ -1466,6 +1472,25 @@ def score_statement(spec: Spec, trajs: dict, ctx: Context) -> Statement:
             return st
         if not spec.about_stopping:
             short = [lab for lab in spec.runs if t_end(trajs[lab]) < b - _TOL]
+            numerical = [
+                lab
+                for lab in short
+                if trajs[lab].get("status") not in (None, "PPC envelope violated")
+            ]
+            if numerical:  # a solver failure says nothing about the paper's statement
+                st.reason = "; ".join(
+                    f"{run_name(lab)} stopped at t = {t_end(trajs[lab]):.2f} s "
+                    f"({trajs[lab]['status']}): not scorable"
+                    for lab in numerical
+                )
+                return st
+            if short and spec.event:  # an event seen before the stop still happened
+                value, holds, reason, ev = spec.score(
+                    trajs, (a, min(b, *map(t_end, (trajs[x] for x in short))), ro), ctx
+                )
+                if holds:
+                    st.value, st.holds, st.reason, st.evidence = value, holds, reason, ev
+                    return st
             if short:
                 parts = []
                 for lab in short:
@@ -1516,6 +1541,6 @@ def score_claims(
     ctx = Context(float(t1), float(steady_from), float(umax), training)
     out = []
     for cid, (section, text) in CLAIMS.items():
-        sts = [score_statement(s, trajs, ctx) for s in SPECS if s.claim == cid]
+        sts = [score_statement(s, trajs, ctx) for s in STATEMENTS if s.claim == cid]
         out.append(Claim(cid, text, section, sts))
     return out

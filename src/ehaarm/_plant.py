@@ -131,7 +131,7 @@ class EndStops(eqx.Module):
         stiffness: k [N m/rad], per joint (2,). 1.5e5 N m/rad holds the largest load the
             scenarios push into a stop within 0.5 deg: the unsaturated TBC of sim-tbc drives
             the elbow into its lower stop with about 0.8 kN m at the start (a 20 mA current
-            pushes at most about 110 N m, held within 0.05 deg).
+            pushes at most about 110 N m, held within 0.04 deg).
         damping: c [N m s/rad], per joint (2,): about 0.15 of critical damping of the
             contact mode for the inertias the joints present at their stops (shoulder about
             0.6, elbow about 0.08 kg m^2), a restitution of about 0.6 in a fast impact, as
@@ -148,12 +148,16 @@ class EndStops(eqx.Module):
     engage: Float[ArrayLike, ""] = _field(1e-4)
 
     def __check_init__(self):
-        if not isinstance(self.lower, jax.core.Tracer) and not isinstance(
-            self.upper, jax.core.Tracer
-        ):
-            lo, hi = jax.device_get(self.lower), jax.device_get(self.upper)
-            if lo.shape[-1:] == (2,) and hi.shape[-1:] == (2,) and not (lo < hi).all():
-                raise EhaarmError(f"end stops: lower {lo} must be below upper {hi} [rad]")
+        fields = (self.lower, self.upper, self.stiffness, self.damping, self.engage)
+        if any(isinstance(x, jax.core.Tracer) for x in fields):
+            return  # inside jit/vmap: the values are not known
+        lo, hi, k, c, e = (jax.device_get(x) for x in fields)
+        if not (lo < hi).all():
+            raise EhaarmError(f"end stops: lower {lo} must be below upper {hi} [rad]")
+        if not ((k > 0).all() and (c >= 0).all() and (e > 0).all()):
+            raise EhaarmError(
+                f"end stops: stiffness {k} and engage {e} must be > 0, damping {c} >= 0"
+            )
 
 
 class Plant(eqx.Module):

@@ -22,7 +22,10 @@ The families (field of :class:`Reading`: default, alternatives):
 - ``w0``: "trained" (the shipped W(0), centres and widths trained) or "fixed" (fixed
   Halton centres and sigma^2 = 1, as section IV states, shipped as ``data/w0_fixed.npz``);
 - ``accel_tau``: the time constant of the ANNC's qddot estimate, 2 ms (default), 1 ms or
-  10 ms (a sampled ANNC uses max(tau, T) = 5 ms whatever the reading).
+  10 ms (a sampled ANNC uses max(tau, T): 5 ms on the bench for 1 and 2 ms).
+
+The "rest" start is on the reading's own lower stops (the stroke reading starts lower); with
+``end_stops="off"`` it is the joint ranges' lower ends, where nothing holds the arm.
 
 Runs are the ten the claims are scored on (the paper's comparisons, without the diagnosis
 runs of ``ehaarm reproduce``), on the adaptive path (the sweep's batched loop varies plant
@@ -225,6 +228,7 @@ def run_reading(r: Reading, *, t1, steady_from, bench_gains, cache: dict, log) -
     """The study's trajectories under reading ``r`` (label -> trajectory dict), computing
     only the runs whose reading differs from one already in ``cache``."""
     from ._closed_loop import SolverOptions
+    from ._reproduce import scored_arrays
     from ._run import run, trajectory_arrays
     from ._scenarios import SCENARIOS
 
@@ -258,7 +262,7 @@ def run_reading(r: Reading, *, t1, steady_from, bench_gains, cache: dict, log) -
                 # the sharpest friction tanh (0.01 rad/s) is stiff: up to ~3e4 1/s
                 solver=SolverOptions(max_steps=2_000_000),
             )
-            cache[key] = trajectory_arrays(res)
+            cache[key] = scored_arrays(trajectory_arrays(res), controller, res, sc)
             log(f"    {label:22s} {res.meta['status']:22s} ({res.wall_s + res.compile_s:.1f} s)")
         trajs[label] = cache[key]
     return trajs

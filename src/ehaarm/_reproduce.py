@@ -1,4 +1,4 @@
-"""The main job: every scenario of SPEC section 3 with the controllers the paper compares there,
+"""The main job: every scenario of docs/model.md with the controllers the paper compares there,
 the figures, ``claims.json`` and ``REPORT.md``."""
 
 from __future__ import annotations

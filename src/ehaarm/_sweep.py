@@ -1004,7 +1004,7 @@ def run_sweep(
             raise EhaarmError(
                 f"{'--resume: ' if resume else ''}the settings differ from those of the sweep "
                 f"in {str(out)!r} (same scenario, controllers, samples, seed, ranges, chunk, "
-                "t1, solver needed)"
+                "t1, solver, end stops, W(0) and gains needed)"
             )
     elif process_index == 0:
         doc = {"schema_version": FORMAT_VERSIONS["sweep chunk"], "settings": settings}
