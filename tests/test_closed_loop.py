@@ -127,7 +127,9 @@ def test_sampled_control_holds_the_current_and_converges_to_continuous():
         )
         rhs = lambda t, y, u=u: np.concatenate(plant_rhs(NOMINAL, y[0:2], y[2:4], y[4:6], u))  # noqa: E731
         ref = solve_ivp(rhs, (0, T), y0, method="DOP853", rtol=1e-10, atol=1e-10).y[:, -1]
-        np.testing.assert_allclose(np.asarray(held.q[k + 1]), ref[0:2], atol=1e-8)
+        # (k = 0 rests on the shoulder's end stop, whose stiff contact the per-period solve
+        # resolves to its rtol of 1e-6)
+        np.testing.assert_allclose(np.asarray(held.q[k + 1]), ref[0:2], atol=1e-6)
         np.testing.assert_allclose(np.asarray(held.p_L[k + 1]), ref[4:6], rtol=1e-6, atol=1.0)
 
 
@@ -166,9 +168,15 @@ def test_jit_vmap_grad_and_no_recompile():
     assert len(traces) == 1
     assert not np.allclose(np.asarray(r1.q), np.asarray(r2.q))
 
+    # fixed steps: the run touches the end stops, whose stiff contact makes an adaptive
+    # solve's step sequence (and so a central difference of it) jump with c1
+    fixed = ea.SolverOptions(fixed=True, dt=1e-4)
+
     def cost(c1):
         c = eqx.tree_at(lambda k: k.c1, ctrl, c1)
-        r = ea.simulate(ea.Plant(), c, dem, q0, t1=0.5, save_dt=0.05, stop_on_violation=False)
+        r = ea.simulate(
+            ea.Plant(), c, dem, q0, t1=0.5, save_dt=0.05, stop_on_violation=False, solver=fixed
+        )
         return jnp.sum((r.q - jax.vmap(dem)(r.ts)) ** 2)
 
     g = eqx.filter_jit(jax.grad(cost))(jnp.array([1.0, 1.0]))

@@ -158,3 +158,20 @@ def test_quick_study_writes_the_tables(tmp_path):
     text = (out / "READINGS.md").read_text()
     assert "declared combination" in text and "Readings that move it" in text
     assert sorted(p.name for p in out.iterdir()) == ["READINGS.md", "readings.json"]
+
+
+def test_exact_qddot_reading_gives_the_plants_own_acceleration():
+    """The upper-bound reading: the ANNC's qddot is the simulated plant's, contact included,
+    instead of its dirty derivative."""
+    import equinox as eqx
+
+    plant = get_scenario("sim-uncertain").plant()
+    ctrl = reading_controller(Reading(qddot="exact"), "annc", None)
+    ctrl = eqx.tree_at(lambda c: c.model.oracle, ctrl, plant, is_leaf=lambda x: x is None)
+    q = jnp.asarray(STOPS["lower"] - 0.1 * DEG)  # on the stops: the contact counts
+    qd, pL = jnp.array([-0.3, 0.2]), jnp.array([1e6, -5e5])
+    got = ctrl.model.acceleration_estimate(q, qd, pL, ctrl.init_state(0.0, q, qd, pL))
+    want = ea.vector_field(plant, q, qd, pL, jnp.zeros(2))[1]
+    np.testing.assert_allclose(np.asarray(got), np.asarray(want), rtol=1e-12)
+    filt = reading_controller(Reading(), "annc", None)
+    assert filt.model.oracle is None

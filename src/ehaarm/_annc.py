@@ -19,7 +19,7 @@ import jax.numpy as jnp
 from jaxtyping import ArrayLike, Float
 
 from ._backstepping import AbstractModelTerm, Backstepping
-from ._plant import ActuatorParams
+from ._plant import ActuatorParams, Plant, acceleration, contact_torque
 from ._rbf import DEFAULT_NODES, RBFNet, default_net, rbf_input
 
 
@@ -41,6 +41,9 @@ class NeuralModel(AbstractModelTerm):
             pretrained weights are forgotten within about 10 s; "prior": leak towards W(0)
             instead, -Gamma eta (W - W(0)) (a sigma-modification that keeps the pretrained
             model as the estimate the law returns to; not the paper's law).
+        oracle: None (default), or a simulated plant whose exact qddot replaces the dirty
+            derivative: an upper bound for the readings study only (an ANNC with an oracle
+            reads the plant, which a real one cannot).
     """
 
     net1: RBFNet
@@ -51,6 +54,7 @@ class NeuralModel(AbstractModelTerm):
     eta: Float[ArrayLike, ""] = eqx.field(converter=_arr, default=0.02)
     accel_tau: Float[ArrayLike, ""] = eqx.field(converter=_arr, default=2e-3)
     leak_to: str = eqx.field(static=True, default="zero")
+    oracle: Plant | None = None
 
     def __check_init__(self):
         if self.leak_to not in ("zero", "prior"):
@@ -85,6 +89,9 @@ class NeuralModel(AbstractModelTerm):
         }
 
     def acceleration_estimate(self, q, qdot, p_L, state):
+        if self.oracle is not None:
+            p = self.oracle
+            return acceleration(p.arm, p.actuator, q, qdot, p_L, contact_torque(p.stops, q, qdot))
         return (qdot - state["qdot_filter"]) / self.accel_tau
 
     def sampled(self, period: float) -> "NeuralModel":

@@ -128,10 +128,11 @@ class EndStops(eqx.Module):
     Attributes:
         lower, upper: the stops [rad], per joint (2,); by default the joint ranges of
             section IV (29.84..115.76 deg and 47.85..135.92 deg).
-        stiffness: k [N m/rad], per joint (2,). 1.5e5 N m/rad holds the largest load the
-            scenarios push into a stop within 0.5 deg: the unsaturated TBC of sim-tbc drives
-            the elbow into its lower stop with about 0.8 kN m at the start (a 20 mA current
-            pushes at most about 110 N m, held within 0.04 deg).
+        stiffness: k [N m/rad], per joint (2,). 1.5e5 N m/rad holds the unsaturated PID of
+            sim-pid, which pushes the shoulder into its stop with about 0.4 kN m at the
+            start, within 0.17 deg (a 20 mA current pushes at most about 110 N m, held
+            within 0.04 deg). See docs/model.md for the unsaturated TBC of sim-tbc, which
+            drives the elbow about 1.5 deg past its stop whatever k.
         damping: c [N m s/rad], per joint (2,): about 0.15 of critical damping of the
             contact mode for the inertias the joints present at their stops (shoulder about
             0.6, elbow about 0.08 kg m^2), a restitution of about 0.6 in a fast impact, as

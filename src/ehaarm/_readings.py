@@ -22,7 +22,9 @@ The families (field of :class:`Reading`: default, alternatives):
 - ``w0``: "trained" (the shipped W(0), centres and widths trained) or "fixed" (fixed
   Halton centres and sigma^2 = 1, as section IV states, shipped as ``data/w0_fixed.npz``);
 - ``accel_tau``: the time constant of the ANNC's qddot estimate, 2 ms (default), 1 ms or
-  10 ms (a sampled ANNC uses max(tau, T): 5 ms on the bench for 1 and 2 ms).
+  10 ms (a sampled ANNC uses max(tau, T): 5 ms on the bench for 1 and 2 ms);
+- ``qddot``: the ANNC's qddot from that "filter" or, as an upper bound, the "exact" qddot
+  of the simulated plant (an oracle no real ANNC has).
 
 The "rest" start is on the reading's own lower stops (the stroke reading starts lower); with
 ``end_stops="off"`` it is the joint ranges' lower ends, where nothing holds the arm.
@@ -80,6 +82,7 @@ class Reading:
     leak_to: str = "zero"
     w0: str = "trained"
     accel_tau: float = 2e-3  # [s]
+    qddot: str = "filter"
 
     def __post_init__(self):
         for name, allowed in _ALLOWED.items():
@@ -110,9 +113,10 @@ _ALLOWED = {
     "leak_to": ("zero", "prior"),
     "w0": ("trained", "fixed"),
     "accel_tau": (2e-3, 1e-3, 1e-2),
+    "qddot": ("filter", "exact"),
 }
 _ALL_CONTROLLERS = ("end_stops", "start", "friction", "friction_speed")
-_ANNC_ONLY = ("z2_units", "leak_to", "w0", "accel_tau")
+_ANNC_ONLY = ("z2_units", "leak_to", "w0", "accel_tau", "qddot")
 
 # The combination declared from the paper's text before the study was run (argued in
 # docs/readings.md): stops at the stated joint ranges, the large initial error that Fig. 5's
@@ -247,7 +251,12 @@ def run_reading(r: Reading, *, t1, steady_from, bench_gains, cache: dict, log) -
                 if r.friction == "viscous" and "mu" in sc.scales
                 else None
             )
-            q0, p0 = _start(r, sc, sc.plant(scales, base=base))
+            plant = sc.plant(scales, base=base)
+            if ctrl == "annc" and r.qddot == "exact":  # the upper bound: the plant's own qddot
+                controller = eqx.tree_at(
+                    lambda c: c.model.oracle, controller, plant, is_leaf=lambda x: x is None
+                )
+            q0, p0 = _start(r, sc, plant)
             res = run(
                 sc,
                 ctrl,
