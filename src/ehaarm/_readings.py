@@ -54,19 +54,6 @@ _DEG = math.pi / 180.0
 STROKE_M = 0.080  # UG1511R25/16-80: 80 mm stroke
 VISCOUS_READING_NS_PER_M = 500.0  # Table I's mu = 500 "s/m", read as a viscous coefficient
 
-# The runs the claims are scored on: (scenario, controller, gain set).
-STUDY_RUNS = (
-    ("sim-pid", "pid", "paper"),
-    ("sim-pid", "annc", "paper"),
-    ("sim-tbc", "tbc", "paper"),
-    ("sim-tbc", "annc", "paper"),
-    ("sim-uncertain", "tbc", "paper"),
-    ("sim-uncertain", "annc", "paper"),
-    ("bench-a", "annc", "bench"),
-    ("bench-b", "pid", "paper"),
-    ("bench-b", "tbc", "bench"),
-    ("bench-b", "annc", "bench"),
-)
 QUICK_T1 = 4.0
 
 
@@ -232,13 +219,13 @@ def run_reading(r: Reading, *, t1, steady_from, bench_gains, cache: dict, log) -
     """The study's trajectories under reading ``r`` (label -> trajectory dict), computing
     only the runs whose reading differs from one already in ``cache``."""
     from ._closed_loop import SolverOptions
-    from ._reproduce import scored_arrays
+    from ._reproduce import COMPARISONS, scored_arrays
     from ._run import run, trajectory_arrays
     from ._scenarios import SCENARIOS
 
     trajs = {}
     base = reading_plant(r)
-    for sc_name, ctrl, gset in STUDY_RUNS:
+    for sc_name, ctrl, gset in COMPARISONS:
         label = f"{sc_name}_{ctrl}"
         key = (label, r.affects(ctrl))
         if key not in cache:

@@ -22,8 +22,9 @@ from ._plots import plot_estimates, plot_pressures, plot_tracking, save_figure
 from ._run import make_controller, run, summary_dict, trajectory_arrays
 from ._scenarios import SCENARIOS, STEADY_FROM_S
 
-# (scenario, controller, gain set) in the paper's order; "bench" is the shipped 5 ms set.
-RUNS = (
+# (scenario, controller, gain set) of the paper's comparisons, in its order; "bench" is the
+# shipped 5 ms set. The claims are scored on these runs.
+COMPARISONS = (
     ("sim-pid", "pid", "paper"),
     ("sim-pid", "annc", "paper"),
     ("sim-tbc", "tbc", "paper"),
@@ -34,6 +35,8 @@ RUNS = (
     ("bench-b", "pid", "paper"),
     ("bench-b", "tbc", "bench"),
     ("bench-b", "annc", "bench"),
+)
+RUNS = COMPARISONS + (
     # what the paper's simulation gains do at 5 ms (C3 T = 10)
     ("bench-a", "annc", "paper"),
     ("bench-b", "tbc", "paper"),
