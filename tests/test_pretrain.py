@@ -309,3 +309,27 @@ def test_simulate_cli_refuses_bad_w0(tmp_path, kind, capsys):
     err = capsys.readouterr().err.strip()
     assert err.startswith("ehaarm simulate: error:") and "\n" not in err
     assert not (tmp_path / "tr.npz").exists()
+
+
+def test_incremental_design_grows_until_the_goal():
+    """The newrb-like design: the training MSE never rises as nodes are added (nested least
+    squares), a target made of three of the samples' own Gaussians is found exactly with
+    three nodes, and a goal out of reach stops at max_nodes."""
+    from ehaarm._pretrain import incremental_design
+
+    rng = np.random.default_rng(5)
+    X = rng.uniform(-1, 1, (400, 8))
+    g = lambda c: np.exp(-np.sum((X - X[c]) ** 2, axis=1))  # noqa: E731
+    y = 3.0 * g(10) - 2.0 * g(200) + 1.5 * g(333)
+    centres, w, curve = incremental_design(X, y, goal=1e-20, max_nodes=12, candidates=400)
+    assert np.all(np.diff(curve) <= 1e-12)
+    # the three generating samples are found, and the fit is exact
+    assert len(curve) == 3 and curve[-1] < 1e-20
+    assert {int(np.flatnonzero((X == c).all(1))[0]) for c in centres} == {10, 200, 333}
+    # with noise the goal is out of reach: it stops at max_nodes
+    noisy = y + 0.1 * rng.normal(size=y.shape)
+    _, _, capped = incremental_design(X, noisy, goal=1e-20, max_nodes=12, candidates=400)
+    assert len(capped) == 12 and np.all(np.diff(capped) <= 1e-12)
+    # the weights reproduce the fit: S w against the target
+    S = np.stack([np.exp(-np.sum((X - c) ** 2, axis=1)) for c in centres], 1)
+    np.testing.assert_allclose(np.mean((S @ w - y) ** 2), curve[-1], rtol=1e-9, atol=1e-15)

@@ -122,6 +122,13 @@ def test_leak_w0_and_accel_tau_readings():
     np.testing.assert_array_equal(np.asarray(fixed.model.net2.sigma2), 1.0)
     trained = reading_controller(Reading(), "annc", None)
     assert not np.allclose(np.asarray(trained.model.net1.sigma2), 1.0)
+    # the incremental (newrb-like) design: sigma^2 = 1, as many nodes as it grew
+    from ehaarm._readings import w0_path
+
+    grown = reading_controller(Reading(w0="incremental"), "annc", None)
+    _, _, meta = ea.load_weights(w0_path(Reading(w0="incremental")))
+    assert [grown.model.net1.nodes, grown.model.net2.nodes] == meta["nodes"]
+    np.testing.assert_array_equal(np.asarray(grown.model.net2.sigma2), 1.0)
 
 
 def test_study_changes_one_choice_at_a_time_and_declares_one_combination():

@@ -31,6 +31,7 @@ from ._errors import EhaarmError as EhaarmError
 from ._io import load_trajectory as load_trajectory
 from ._io import load_weights as load_weights
 from ._io import save_trajectory as save_trajectory
+from ._io import save_weights as save_weights
 from ._metrics import Metrics as Metrics
 from ._metrics import metrics as metrics
 from ._pid import PID as PID
@@ -59,6 +60,8 @@ from ._ppc import rho as rho
 from ._ppc import transform as transform
 from ._ppc import transform_inv as transform_inv
 from ._ppc import transform_slope as transform_slope
+from ._pretrain import incremental_design as incremental_design
+from ._pretrain import pretrain_incremental as pretrain_incremental
 from ._rbf import RBFNet as RBFNet
 from ._rbf import default_net as default_net
 from ._rbf import halton_centres as halton_centres

@@ -590,3 +590,97 @@ def plot_training(res: PretrainResult, *, title: str = ""):
     if title:
         fig.suptitle(title)
     return fig
+
+
+def incremental_design(
+    Xn: np.ndarray,
+    y: np.ndarray,
+    goal: float,
+    max_nodes: int,
+    sigma2: float = 1.0,
+    candidates: int = 1000,
+    seed: int = 0,
+) -> tuple[np.ndarray, np.ndarray, list]:
+    """An RBF network grown one node at a time until its training MSE meets ``goal``, in the
+    manner of MATLAB's ``newrb``: each new node (width sigma2) is centred on the candidate
+    sample whose Gaussian lowers the training error the most (orthogonal least squares:
+    the candidates' columns are kept orthogonal to the chosen ones), and the output weights
+    are the least-squares fit on the chosen nodes. ``Xn``: (n, 8) normalised inputs; ``y``:
+    (n,) normalised target; the candidates are ``candidates`` samples drawn with ``seed``.
+
+    Returns (centres (k, 8), weights (k,), the training MSE after each node)."""
+    Xn, y = np.asarray(Xn, float), np.asarray(y, float)
+    if not (max_nodes >= 1 and goal > 0 and sigma2 > 0 and len(y) > 0):
+        raise EhaarmError("incremental design needs max_nodes >= 1, goal > 0, sigma2 > 0, data")
+    n = len(y)
+    pick = np.random.default_rng(seed).permutation(n)[: min(candidates, n)]
+    sq = np.sum(Xn**2, axis=1)
+    Q = np.exp(-(sq[:, None] - 2 * Xn @ Xn[pick].T + sq[pick][None, :]) / sigma2)
+    cols = Q.copy()  # the raw candidate columns, for the final least squares
+    resid, chosen, curve = y.copy(), [], []
+    free = np.ones(len(pick), bool)
+    while len(chosen) < max_nodes and free.any():
+        norm2 = np.sum(Q**2, axis=0)
+        gain = np.where(
+            free & (norm2 > 1e-12 * n), (resid @ Q) ** 2 / np.maximum(norm2, 1e-300), -1
+        )
+        j = int(np.argmax(gain))
+        if gain[j] <= 0:
+            break
+        q = Q[:, j] / np.sqrt(norm2[j])
+        resid = resid - (resid @ q) * q
+        Q = Q - np.outer(q, q @ Q)  # keep the candidates orthogonal to the chosen columns
+        free[j] = False
+        chosen.append(j)
+        curve.append(float(np.mean(resid**2)))
+        if curve[-1] <= goal:
+            break
+    w, *_ = np.linalg.lstsq(cols[:, chosen], y, rcond=None)
+    return Xn[pick[chosen]], w, curve
+
+
+def pretrain_incremental(
+    goals=(0.1, 0.15), max_nodes: int = 300, *, seed: int = 0, margin: float = 0.1
+) -> PretrainResult:
+    """W(0) by :func:`incremental_design` per joint on the data of :func:`pretrain` (same
+    rollouts, normalisations and hold-out), sigma^2 = 1."""
+    data = DataConfig(seed=seed)
+    t0 = time.perf_counter()
+    ds = collect(data, Plant())
+    (Xt, Ft), (Xv, Fv) = split(ds)
+    collect_s = time.perf_counter() - t0
+    in_lo, in_hi = input_ranges(Xt, margin)
+    scale = Ft.std(axis=0)
+    nets, weights, curves, val = [], [], [], []
+    for j in range(2):
+        proto = RBFNet(centres=np.zeros((1, 8)), sigma2=np.ones(1), in_lo=in_lo, in_hi=in_hi)
+        norm = jax.jit(jax.vmap(proto.normalise))
+        c, w, curve = incremental_design(
+            np.asarray(norm(jnp.asarray(Xt))), Ft[:, j] / scale[j], goals[j], max_nodes
+        )
+        net = RBFNet(centres=c, sigma2=np.ones(len(c)), in_lo=in_lo, in_hi=in_hi)
+        pred = design_matrix(net, Xv) @ w
+        val.append(float(np.mean((pred - Fv[:, j] / scale[j]) ** 2)))
+        nets.append(net)
+        weights.append(w * scale[j])
+        curves.append(curve)
+    meta = {
+        "kind": "ehaarm W(0)",
+        "paper": "Section III-C, (26)-(28), Fig. 6",
+        "design": "incremental (newrb-like): a node at the largest residual, least-squares "
+        "weights, until the training MSE meets the goal or max_nodes",
+        "nodes": [len(c) for c in curves],
+        "max_nodes": max_nodes,
+        "sigma2": 1.0,
+        "target_normalisation": "F_i / s_i, s_i = std of F_i over the training samples; MSE goals apply to it",
+        "target_scale_Nm": scale.tolist(),
+        "mse": {
+            "train_norm": [c[-1] for c in curves],
+            "val_norm": val,
+            "goal_norm": list(goals),
+            "goal_met_train": [c[-1] <= g for c, g in zip(curves, goals)],
+            "curve_train_norm": curves,
+        },
+        "provenance": {"rollouts": int(data.rollouts), "seed": seed, "collect_s": collect_s},
+    }
+    return nets, weights, meta

@@ -19,8 +19,10 @@ The families (field of :class:`Reading`: default, alternatives):
 - ``z2_units``: the error unit of the adaptive law (29): "rad" (rad/s) or "deg" (deg/s,
   as the PPC bounds are stated): Gamma x 180/pi and eta x pi/180;
 - ``leak_to``: the leakage of (29) towards "zero" (as printed) or the "prior" W(0);
-- ``w0``: "trained" (the shipped W(0), centres and widths trained) or "fixed" (fixed
-  Halton centres and sigma^2 = 1, as section IV states, shipped as ``data/w0_fixed.npz``);
+- ``w0``: "trained" (the shipped W(0), centres and widths trained), "fixed" (fixed
+  Halton centres and sigma^2 = 1, as section IV states, shipped as ``data/w0_fixed.npz``) or
+  "incremental" (nodes added until the MSE goals are met, as MATLAB's newrb does, sigma^2 =
+  1, ``data/w0_incremental.npz``, made by ``scripts/make_w0_incremental.py``);
 - ``accel_tau``: the time constant of the ANNC's qddot estimate, 2 ms (default), 1 ms or
   10 ms (a sampled ANNC uses max(tau, T): 5 ms on the bench for 1 and 2 ms);
 - ``qddot``: the ANNC's qddot from that "filter" or, as an upper bound, the "exact" qddot
@@ -98,7 +100,7 @@ _ALLOWED = {
     "friction_speed": (0.1, 0.03, 0.01),
     "z2_units": ("rad", "deg"),
     "leak_to": ("zero", "prior"),
-    "w0": ("trained", "fixed"),
+    "w0": ("trained", "fixed", "incremental"),
     "accel_tau": (2e-3, 1e-3, 1e-2),
     "qddot": ("filter", "exact"),
 }
@@ -170,16 +172,25 @@ def reading_plant(r: Reading) -> Plant:
     return dataclasses.replace(plant, arm=arm, stops=stops)
 
 
-def reading_controller(r: Reading, name: str, gains, w0_dir: Path | None = None):
+def w0_path(r: Reading) -> Path:
+    """The shipped W(0) file of a reading."""
+    from ._io import shipped_weights_path
+
+    return shipped_weights_path().with_name(
+        {"trained": "w0.npz", "fixed": "w0_fixed.npz", "incremental": "w0_incremental.npz"}[r.w0]
+    )
+
+
+def reading_controller(r: Reading, name: str, gains):
     """The controller of one run under reading ``r``."""
     from ._gains import set_gains
     from ._run import make_controller
 
     w0 = None
-    if name == "annc" and r.w0 == "fixed":
-        w0 = (w0_dir or Path(__file__).parent / "data") / "w0_fixed.npz"
+    if name == "annc" and r.w0 != "trained":
+        w0 = w0_path(r)
         if not w0.is_file():
-            raise EhaarmError(f"the reading w0=fixed needs {w0}; reinstall ehaarm")
+            raise EhaarmError(f"the reading w0={r.w0} needs {w0}; reinstall ehaarm")
     ctrl = make_controller(
         name, w0=w0, gains=gains, leak_to=r.leak_to if name == "annc" else "zero"
     )
@@ -265,12 +276,10 @@ def run_reading(r: Reading, *, t1, steady_from, bench_gains, cache: dict, log) -
 
 
 def _w0_training(r: Reading) -> dict | None:
-    from ._io import load_npz, shipped_weights_path
+    from ._io import load_npz
     from ._reproduce import training_record
 
-    path = shipped_weights_path()
-    if r.w0 == "fixed":
-        path = path.parent / "w0_fixed.npz"
+    path = w0_path(r)
     return training_record(load_npz(path, "weights")[1]) if path.is_file() else None
 
 
@@ -287,7 +296,7 @@ def readings_study(out: Path, *, quick: bool = False, log=print) -> dict:
     bench = load_gains_file(bench_gains_path())
     readings = study_readings()
     for _, r in readings:  # every W(0) the study needs, before any work
-        if r.w0 == "fixed":
+        if r.w0 != "trained":
             reading_controller(r, "annc", None)
     out.mkdir(parents=True, exist_ok=True)
     cache: dict = {}
