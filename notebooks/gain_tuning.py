@@ -30,10 +30,10 @@ jax.config.update("jax_enable_x64", True)
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from ehaarm import _tune as T  # noqa: E402
+from ehaarm._studies import _tune as T  # noqa: E402
 from ehaarm._plots import _plt, save_figure  # noqa: E402
-from ehaarm._run import make_controller  # noqa: E402
-from ehaarm._scenarios import get_scenario  # noqa: E402
+from ehaarm._simulate._run import make_controller  # noqa: E402
+from ehaarm._simulate._scenarios import get_scenario  # noqa: E402
 
 T1 = float(os.environ.get("EHAARM_NB_T1", "20"))
 BATCH = int(os.environ.get("EHAARM_NB_BATCH", "8"))
@@ -97,7 +97,7 @@ print(T.format_table(rows))
 # ## One nominal run, before and after
 
 # %%
-from ehaarm._closed_loop import signals, simulate  # noqa: E402
+from ehaarm._simulate._closed_loop import signals, simulate  # noqa: E402
 
 plt = _plt()
 fig, axes = plt.subplots(2, 2, figsize=(10, 6), sharex=True, constrained_layout=True)

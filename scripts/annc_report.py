@@ -13,9 +13,9 @@ jax.config.update("jax_enable_x64", True)
 
 import numpy as np  # noqa: E402
 
-from ehaarm._claims import f_rel_rms  # noqa: E402
-from ehaarm._run import run, summary_dict, trajectory_arrays  # noqa: E402
-from ehaarm._scenarios import get_scenario  # noqa: E402
+from ehaarm._studies._claims import f_rel_rms  # noqa: E402
+from ehaarm._simulate._run import run, summary_dict, trajectory_arrays  # noqa: E402
+from ehaarm._simulate._scenarios import get_scenario  # noqa: E402
 
 CASES = (("sim-tbc", math.inf), ("sim-uncertain", math.inf), ("sim-uncertain", 20.0))
 

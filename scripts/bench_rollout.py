@@ -14,9 +14,9 @@ jax.config.update("jax_enable_x64", True)
 
 import jax.numpy as jnp  # noqa: E402
 
-from ehaarm._closed_loop import SolverOptions  # noqa: E402
-from ehaarm._run import _compiled, make_controller  # noqa: E402
-from ehaarm._scenarios import get_scenario  # noqa: E402
+from ehaarm._simulate._closed_loop import SolverOptions  # noqa: E402
+from ehaarm._simulate._run import _compiled, make_controller  # noqa: E402
+from ehaarm._simulate._scenarios import get_scenario  # noqa: E402
 
 
 def main():

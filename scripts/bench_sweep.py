@@ -217,7 +217,7 @@ def numpy_params(plant) -> dict:
 
 
 def numpy_loop_for(name, ctrl, plant, sc, umax):
-    from ehaarm._plant import Plant
+    from ehaarm._model._plant import Plant
 
     d = sc.demand()
     ppc = ctrl.ppc
@@ -273,8 +273,8 @@ def steady_max(e, ts, frm=10.0):
 def reference(name, ctrl, plant, sc, t1, umax):
     import equinox as eqx
 
-    from ehaarm._closed_loop import SolverOptions, signals, simulate
-    from ehaarm._metrics import metrics
+    from ehaarm._simulate._closed_loop import SolverOptions, signals, simulate
+    from ehaarm._simulate._metrics import metrics
 
     @eqx.filter_jit
     def go(plant):
@@ -301,7 +301,7 @@ def peak_rss_mib() -> str:
 
 def _run_batch(name, fac, t1, dt, dtype, devices, block, method, workers=0):
     """(results, wall s, compile s, config) of the sweep's batch runner on factors fac."""
-    from ehaarm._sweep import FastSolver, SweepConfig, make_runner
+    from ehaarm._studies._sweep import FastSolver, SweepConfig, make_runner
 
     n = fac.shape[0]
     cfg = SweepConfig(
@@ -320,7 +320,7 @@ def _run_batch(name, fac, t1, dt, dtype, devices, block, method, workers=0):
 
 
 def main(argv=None) -> int:
-    from ehaarm._sweep import DEFAULT_VARY, VarySpec, perturbed_plant, sample_factors
+    from ehaarm._studies._sweep import DEFAULT_VARY, VarySpec, perturbed_plant, sample_factors
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--batch", type=int, default=1024)
@@ -369,7 +369,7 @@ def main(argv=None) -> int:
     ap.add_argument("--scipy-rtol", type=float, default=1e-6)
     ap.add_argument("--scipy-atol", type=float, default=1e-8)
     a = ap.parse_args(argv)
-    from ehaarm._cmd_sweep import cpu_workers, parse_step, set_cpu_devices
+    from ehaarm._cli._sweep import cpu_workers, parse_step, set_cpu_devices
 
     a.dt = parse_step(a.dt)
 
@@ -462,7 +462,7 @@ def main(argv=None) -> int:
 
 
 def runner_ctrl(name):
-    from ehaarm._run import make_controller
+    from ehaarm._simulate._run import make_controller
 
     return make_controller(name)
 

@@ -6,7 +6,7 @@ import json
 import numpy as np
 import pytest
 
-from ehaarm._cli import main
+from ehaarm._cli._main import main
 from ehaarm._io import FORMAT_VERSIONS, TRAJECTORY_KEYS, load_trajectory
 
 BASE = ["simulate", "--scenario", "sim-tbc", "--controller", "tbc", "--t1", "0.2"]

@@ -10,8 +10,8 @@ from scipy.integrate import solve_ivp
 
 import ehaarm as ea
 from ehaarm._io import TRAJECTORY_KEYS
-from ehaarm._run import run, trajectory_arrays
-from ehaarm._scenarios import get_scenario
+from ehaarm._simulate._run import run, trajectory_arrays
+from ehaarm._simulate._scenarios import get_scenario
 
 from .reference import DEG, NOMINAL, plant_rhs
 

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import ehaarm as ea
-from ehaarm._plant import contact_torque
+from ehaarm._model._plant import contact_torque
 
 from .reference import DEG, NOMINAL, STOPS, contact, force_arm, matrices, plant_rhs
 
@@ -214,8 +214,8 @@ def test_controllers_never_see_the_contact():
     """The TBC's nominal qddot and the ANNC's training target F_true are contact-free:
     identical with and without stops at a state past a stop, where the plant's own
     acceleration differs."""
-    from ehaarm._run import make_controller
-    from ehaarm._scenarios import get_scenario
+    from ehaarm._simulate._run import make_controller
+    from ehaarm._simulate._scenarios import get_scenario
 
     sc = get_scenario("sim-tbc")
     dem = sc.demand()
@@ -251,8 +251,8 @@ def test_controllers_never_see_the_contact():
 def test_both_numpy_references_have_the_same_contact():
     """The benchmark's independent closed loop and this file's reference plant agree
     past the stops (contact torque and acceleration)."""
-    from ehaarm._run import make_controller
-    from ehaarm._scenarios import get_scenario
+    from ehaarm._simulate._run import make_controller
+    from ehaarm._simulate._scenarios import get_scenario
 
     from .test_sweep import _bench
 
@@ -275,11 +275,11 @@ def test_fast_loop_agrees_with_the_adaptive_path_on_a_run_that_rests_on_a_stop()
     rests on its lower stop. The sweep's fixed-step loop (default method and step) and the
     adaptive solve agree on the time in contact and the tracking; so does the independent
     NumPy/SciPy closed loop."""
-    from ehaarm._closed_loop import simulate
-    from ehaarm._metrics import metrics
-    from ehaarm._run import make_controller
-    from ehaarm._scenarios import get_scenario
-    from ehaarm._sweep import FastSolver, fast_rollout
+    from ehaarm._simulate._closed_loop import simulate
+    from ehaarm._simulate._metrics import metrics
+    from ehaarm._simulate._run import make_controller
+    from ehaarm._simulate._scenarios import get_scenario
+    from ehaarm._studies._sweep import FastSolver, fast_rollout
 
     from .test_sweep import _bench
 

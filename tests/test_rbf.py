@@ -6,7 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from ehaarm._rbf import default_net, gaussian_features, rbf_input
+from ehaarm._control._rbf import default_net, gaussian_features, rbf_input
 
 
 def _numpy_features(xn, centres, sigma2):

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import ehaarm as ea
-from ehaarm._readings import (
+from ehaarm._studies._readings import (
     DECLARED,
     STROKE_M,
     Reading,
@@ -16,7 +16,7 @@ from ehaarm._readings import (
     reading_plant,
     study_readings,
 )
-from ehaarm._scenarios import get_scenario
+from ehaarm._simulate._scenarios import get_scenario
 
 from .reference import DEG, NOMINAL, STOPS, force_arm, friction, matrices
 
@@ -123,7 +123,7 @@ def test_leak_w0_and_accel_tau_readings():
     trained = reading_controller(Reading(), "annc", None)
     assert not np.allclose(np.asarray(trained.model.net1.sigma2), 1.0)
     # the incremental (newrb-like) design: sigma^2 = 1, as many nodes as it grew
-    from ehaarm._readings import w0_path
+    from ehaarm._studies._readings import w0_path
 
     grown = reading_controller(Reading(w0="incremental"), "annc", None)
     _, _, meta = ea.load_weights(w0_path(Reading(w0="incremental")))
@@ -149,7 +149,7 @@ def test_quick_study_writes_the_tables(tmp_path):
     statements scored in each, the tables written; nothing else in the folder."""
     import json
 
-    from ehaarm._cli import main
+    from ehaarm._cli._main import main
 
     out = tmp_path / "r"
     assert main(["reproduce", "--readings", "--quick", "--out", str(out)]) == 0

@@ -5,10 +5,10 @@ import math
 
 import numpy as np
 
-import ehaarm._reproduce as R
-from ehaarm._cli import main
+import ehaarm._studies._reproduce as R
+from ehaarm._cli._main import main
 from ehaarm._io import load_trajectory
-from ehaarm._reproduce import ESTIMATES, FIGURES, RUNS, _label, reproduce
+from ehaarm._studies._reproduce import ESTIMATES, FIGURES, RUNS, _label, reproduce
 
 K = 100 * math.pi / 180  # the envelope's k
 

@@ -1,4 +1,4 @@
-"""Every statement scorer of ``ehaarm._claims``: a synthetic trajectory where it holds and one
+"""Every statement scorer of ``ehaarm._studies._claims``: a synthetic trajectory where it holds and one
 where it fails, the verdict and the value checked against an independent NumPy computation."""
 
 import math
@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from ehaarm import _claims as C
+from ehaarm._studies import _claims as C
 
 DEG = math.pi / 180
 T1, SF, UMAX, DT = 20.0, 10.0, 20.0, 0.05

@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ehaarm._cli import main
-from ehaarm._sweep import (
+from ehaarm._cli._main import main
+from ehaarm._studies._sweep import (
     DEFAULT_VARY,
     ENVELOPE,
     NONFINITE,
@@ -46,7 +46,7 @@ def _env(cache):
 
 def _cli(args, env, **kw):
     return subprocess.run(
-        [sys.executable, "-m", "ehaarm._cli", "sweep", *args],
+        [sys.executable, "-m", "ehaarm._cli._main", "sweep", *args],
         env=env,
         capture_output=True,
         text=True,
@@ -124,7 +124,7 @@ def test_uniform_and_lognormal_distributions():
 def test_perturbed_plant_is_scale_plant():
     import jax.numpy as jnp
 
-    from ehaarm._plant import Plant, plant_to_dict, scale_plant
+    from ehaarm._model._plant import Plant, plant_to_dict, scale_plant
 
     f = np.array([1.2, 0.8, 1.1, 0.9, 1.3, 0.7, 1.05, 1.4])
     a = plant_to_dict(perturbed_plant(DEFAULT_VARY, jnp.asarray(f)))
@@ -148,7 +148,7 @@ def _bench():
 def test_fast_loop_matches_independent_numpy_scipy_tbc(method):
     """The batch's RK4 TBC loop against the independent NumPy closed loop of the benchmark
     (arccos force arm, complex-step alpha1dot, finite-difference alpha2dot) by solve_ivp."""
-    from ehaarm._run import make_controller
+    from ehaarm._simulate._run import make_controller
 
     bench = _bench()
     cfg = SweepConfig(
@@ -160,7 +160,7 @@ def test_fast_loop_matches_independent_numpy_scipy_tbc(method):
         solver=FastSolver(dt=2.5e-4, dtype="float64", method=method),
         vary=VarySpec(paper_sample0=False),
     )
-    from ehaarm._sweep import BatchRunner
+    from ehaarm._studies._sweep import BatchRunner
 
     fac = sample_factors(cfg.vary, 3, [1])
     res = BatchRunner(cfg, "tbc")(fac)
@@ -187,10 +187,10 @@ def test_fast_loop_stops_at_the_envelope_violation_the_adaptive_solver_finds(uma
     import jax
     import jax.numpy as jnp
 
-    from ehaarm._closed_loop import ENVELOPE, simulate
-    from ehaarm._run import make_controller
-    from ehaarm._scenarios import get_scenario
-    from ehaarm._sweep import fast_rollout
+    from ehaarm._simulate._closed_loop import ENVELOPE, simulate
+    from ehaarm._simulate._run import make_controller
+    from ehaarm._simulate._scenarios import get_scenario
+    from ehaarm._studies._sweep import fast_rollout
 
     sc = get_scenario("sim-uncertain")
     ctrl, plant, dem, q0 = make_controller("tbc"), sc.plant(), sc.demand(), sc.q0()
@@ -211,7 +211,7 @@ def test_fixed_step_tableaux_are_fourth_order_with_their_stability_interval(meth
     """Run each stage table on y' = z y in NumPy, the way fast_rollout reads it: the
     one-step factor R(z) must match exp(z) to fourth order (R - e^z = O(z^5)), and its
     stability interval on the negative real axis must be the documented one."""
-    from ehaarm._sweep import _TABLEAUX
+    from ehaarm._studies._sweep import _TABLEAUX
 
     rows = np.array(_TABLEAUX[method])
 
@@ -253,7 +253,7 @@ def test_rk47_meets_the_nonlinear_fourth_order_conditions_and_converges_at_order
     not make it fourth order on a nonlinear loop: its Butcher tableau (bidiagonal A from
     the rows) must satisfy the eight order conditions of the rooted trees up to order 4,
     and a nonlinear ODE's error must fall as h^4 against a fine-step reference."""
-    from ehaarm._sweep import _TABLEAUX
+    from ehaarm._studies._sweep import _TABLEAUX
 
     rows = np.array(_TABLEAUX["rk47"])
     c, b = rows[:, 0], rows[:, 1]
@@ -298,7 +298,7 @@ def test_chebyshev_rows_give_the_rkc_polynomial_second_order_and_damped_stabilit
     order, and stay within |R| <= 1 down to z = -0.6 s^2 (the interval grows as ~0.65 s^2)."""
     from numpy.polynomial import chebyshev as C
 
-    from ehaarm._sweep import rkc_rows
+    from ehaarm._studies._sweep import rkc_rows
 
     rows = np.array(rkc_rows(stages))
     assert rows.shape == (stages, 7)
@@ -408,7 +408,7 @@ def test_two_processes_with_jax_distributed_give_identical_results(ref_run, tmp_
     env = _env(cache)
     procs = [
         subprocess.Popen(
-            [sys.executable, "-m", "ehaarm._cli", *args, "--process-id", str(i)],
+            [sys.executable, "-m", "ehaarm._cli._main", *args, "--process-id", str(i)],
             env=env,
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
@@ -470,7 +470,7 @@ def test_sigkill_and_resume_give_the_uninterrupted_results(tmp_path, cache):
     ]
     env = _env(cache)
     proc = subprocess.Popen(
-        [sys.executable, "-m", "ehaarm._cli", "sweep", *args],
+        [sys.executable, "-m", "ehaarm._cli._main", "sweep", *args],
         env=env,
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,

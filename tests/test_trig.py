@@ -4,7 +4,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ehaarm._trig import cos, sin, sincos
+from ehaarm._model._trig import cos, sin, sincos
 
 
 def _ulps(got, exact):

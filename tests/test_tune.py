@@ -13,12 +13,12 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from ehaarm import _tune as T
-from ehaarm._cli import main
-from ehaarm._closed_loop import SolverOptions
-from ehaarm._gains import gain_table
-from ehaarm._run import make_controller
-from ehaarm._scenarios import get_scenario
+from ehaarm._studies import _tune as T
+from ehaarm._cli._main import main
+from ehaarm._simulate._closed_loop import SolverOptions
+from ehaarm._control._gains import gain_table
+from ehaarm._simulate._run import make_controller
+from ehaarm._simulate._scenarios import get_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 # Smooth configuration: no saturation, 0.4 s horizon, fixed-step Tsit5 (so the finite
@@ -109,7 +109,7 @@ def test_factors_per_sample_keys_and_range():
 
 def test_cost_terms_against_numpy():
     """The cost on a hand-made rollout, recomputed in NumPy from its definition."""
-    from ehaarm._closed_loop import Rollout, Signals
+    from ehaarm._simulate._closed_loop import Rollout, Signals
 
     ctrl = make_controller("tbc")
     ts = np.linspace(0.0, 1.0, 11)
@@ -224,7 +224,7 @@ def test_cli_tune_writes_gains_file(tmp_path, capsys):
     assert doc["loss_after"] <= doc["loss_before"]
     assert doc["settings"]["batch"] == 2 and "command" in doc["meta"]
     assert (tmp_path / "g_loss.png").stat().st_size > 1000
-    from ehaarm._gains import load_gains_file
+    from ehaarm._control._gains import load_gains_file
 
     assert load_gains_file(out) == doc["gains"]
 
@@ -232,7 +232,7 @@ def test_cli_tune_writes_gains_file(tmp_path, capsys):
 def test_shipped_bench_gains_file():
     """The shipped bench set: readable, backstepping gains only (serves TBC and ANNC),
     with its provenance and a sampled pressure loop that is stable by the ZOH argument."""
-    from ehaarm._gains import load_gains_file
+    from ehaarm._control._gains import load_gains_file
 
     path = ROOT / "src" / "ehaarm" / "data" / "bench_gains.json"
     doc = json.loads(path.read_text())

@@ -174,7 +174,7 @@ def save_weights(path, nets, weights, meta: dict) -> None:
 def load_weights(path, nodes: tuple[int, int] | None = None):
     """Load W(0): returns ((net1, net2), (w1, w2), meta). ``nodes``, if given, is the node
     count each network must have."""
-    from ._rbf import INPUT_DIM, RBFNet
+    from ._control._rbf import INPUT_DIM, RBFNet
 
     arrays, meta = load_npz(path, "weights")
     nets, ws = [], []

@@ -1,5 +1,7 @@
-"""The ``ehaarm`` command line. Each sub-command lives in ``_cmd_<name>.py`` with
-``add_parser(subparsers)`` and ``run(args) -> int``.
+"""ehaarm: simulate, control, train and tune an electro-hydraulic two-joint arm.
+
+Each sub-command lives in ``_cli/_<name>.py`` with ``add_parser(subparsers)`` and
+``run(args) -> int``.
 
 Bad input exits with code 2 and one line on stderr; ``--debug`` shows the traceback.
 """
@@ -8,11 +10,10 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import importlib.util
 import os
 import sys
 
-from ._errors import EhaarmError
+from .._errors import EhaarmError
 
 COMMANDS = ("simulate", "pretrain", "reproduce", "sweep", "tune")
 
@@ -43,10 +44,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--debug", action="store_true", help="show tracebacks")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     for name in COMMANDS:
-        modname = f"ehaarm._cmd_{name}"
-        if importlib.util.find_spec(modname) is None:
-            continue
-        importlib.import_module(modname).add_parser(sub)
+        importlib.import_module(f"ehaarm._cli._{name}").add_parser(sub)
     return parser
 
 

@@ -6,7 +6,7 @@ import shlex
 import sys
 import time
 
-from ._errors import EhaarmError
+from .._errors import EhaarmError
 
 HELP = "pretrain the ANNC's RBF weights W(0) on TBC rollouts"
 
@@ -57,7 +57,7 @@ def add_parser(sub) -> None:
         "--plot", default=None, metavar="FILE.png", help="also write the training curve (Fig. 6)"
     )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    from ._cmd_simulate import add_end_stops_option
+    from ._simulate import add_end_stops_option
 
     add_end_stops_option(p)
     p.set_defaults(func=run)
@@ -87,9 +87,9 @@ class _Progress:
 def run(args) -> int:
     import math
 
-    from . import __version__
-    from ._io import save_weights
-    from ._pretrain import DataConfig, pretrain
+    from .. import __version__
+    from .._io import save_weights
+    from .._studies._pretrain import DataConfig, pretrain
 
     if not args.out.endswith(".npz"):
         raise EhaarmError(f"--out must name a .npz file, got {args.out!r}")
@@ -156,8 +156,8 @@ def run(args) -> int:
         )
     print(f"  total {total:.1f} s; wrote {args.out}")
     if args.plot:
-        from ._plots import save_figure
-        from ._pretrain import plot_training
+        from .._plots import save_figure
+        from .._studies._pretrain import plot_training
 
         title = (
             f"W(0) pretraining on {prov['rollouts']} TBC rollouts (seed {args.seed}); "

@@ -33,8 +33,8 @@ def add_parser(sub) -> None:
 def run(args) -> int:
     from pathlib import Path
 
-    from ._errors import EhaarmError
-    from ._reproduce import main_cli
+    from .._errors import EhaarmError
+    from .._studies._reproduce import main_cli
 
     if args.w0 is not None and not Path(args.w0).is_file():
         raise EhaarmError(f"W(0) file {args.w0!r} does not exist")
@@ -43,7 +43,7 @@ def run(args) -> int:
             raise EhaarmError(
                 "--readings uses the shipped W(0) files and bench gains; drop --w0/--gains"
             )
-        from ._readings import readings_study
+        from .._studies._readings import readings_study
 
         readings_study(Path(args.out), quick=args.quick, log=lambda s: print(s, flush=True))
         return 0

@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import math
 
-from ._errors import EhaarmError
+from .._errors import EhaarmError
 
 HELP = "simulate one scenario with one controller"
 
 
 def parse_scale(text: str) -> tuple[str, float]:
-    from ._plant import check_scale
+    from .._model._plant import check_scale
 
     name, sep, value = text.partition("=")
     if not sep or not name:
@@ -150,8 +150,8 @@ def resolve_common(args) -> dict:
     """Validate the shared options; raises EhaarmError on the first problem."""
     from pathlib import Path
 
-    from ._run import CONTROLLERS
-    from ._scenarios import get_scenario
+    from .._simulate._run import CONTROLLERS
+    from .._simulate._scenarios import get_scenario
 
     scenario = get_scenario(args.scenario)
     ctrl = getattr(args, "controller", None)
@@ -184,7 +184,7 @@ def resolve_common(args) -> dict:
 def _gains_for(args, scenario):
     """The gains a run uses: a file, the paper's ('paper'), or by default the shipped bench
     set for TBC/ANNC on a sampled scenario (the paper's C3 = 2000 is unstable at 5 ms)."""
-    from ._gains import bench_gains_path, load_gains_file
+    from .._control._gains import bench_gains_path, load_gains_file
 
     if args.gains == "paper":
         return None
@@ -197,10 +197,10 @@ def _gains_for(args, scenario):
 
 
 def run(args) -> int:
-    from ._io import save_trajectory
-    from ._plots import plot_estimates, plot_tracking, save_figure
-    from ._run import format_summary, summary_dict, trajectory_arrays
-    from ._run import run as run_scenario
+    from .._io import save_trajectory
+    from .._plots import plot_estimates, plot_tracking, save_figure
+    from .._simulate._run import format_summary, summary_dict, trajectory_arrays
+    from .._simulate._run import run as run_scenario
 
     if not args.out.endswith(".npz"):
         raise EhaarmError(f"--out must name a .npz file, got {args.out!r}")
@@ -212,7 +212,7 @@ def run(args) -> int:
     res = run_scenario(scenario, args.controller, **opts)
     arrays = trajectory_arrays(res)
     meta = dict(res.meta)
-    from . import __version__
+    from .. import __version__
 
     meta["package_version"] = __version__
     meta["summary"] = summary_dict(res)

@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 import math
 
-from ._errors import EhaarmError
-from ._gains import load_gains_file
+from .._errors import EhaarmError
+from .._control._gains import load_gains_file
 
 HELP = "Monte Carlo robustness sweep over parametric uncertainty"
 
@@ -45,7 +45,7 @@ def _positive_int(text: str, what: str) -> int:
 
 
 def add_parser(sub) -> None:
-    from ._cmd_simulate import add_end_stops_option
+    from ._simulate import add_end_stops_option
 
     p = sub.add_parser(
         "sweep",
@@ -176,8 +176,8 @@ def parse_step(text):
 
 
 def config_from_args(args):
-    from ._cmd_simulate import parse_umax
-    from ._sweep import DEFAULT_RANGE, DEFAULT_VARY, FastSolver, SweepConfig, VarySpec, parse_vary
+    from ._simulate import parse_umax
+    from .._studies._sweep import DEFAULT_RANGE, DEFAULT_VARY, FastSolver, SweepConfig, VarySpec, parse_vary
 
     if args.vary:
         names, lo, hi = parse_vary(args.vary)
@@ -253,7 +253,7 @@ def cpu_workers(text: str) -> int:
     2 or more cores, else 0 (the blocks run in this process)."""
     import jax
 
-    from ._workers import available_cores
+    from .._studies._workers import available_cores
 
     if text == "auto":
         cores = len(available_cores())
@@ -262,7 +262,7 @@ def cpu_workers(text: str) -> int:
 
 
 def run(args) -> int:
-    from ._sweep import format_summary, init_distributed, run_sweep
+    from .._studies._sweep import format_summary, init_distributed, run_sweep
 
     set_cpu_devices(args.cpu_devices)
     workers = cpu_workers(args.cpu_workers)

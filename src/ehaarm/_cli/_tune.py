@@ -9,14 +9,14 @@ import shlex
 import sys
 import time
 
-from ._errors import EhaarmError
+from .._errors import EhaarmError
 
 HELP = "tune controller gains by gradient descent through the closed loop"
 
 
 def add_parser(sub) -> None:
-    from ._cmd_simulate import add_end_stops_option
-    from ._tune import DEFAULT_TUNE, LossWeights
+    from ._simulate import add_end_stops_option
+    from .._studies._tune import DEFAULT_TUNE, LossWeights
 
     d = LossWeights()
     p = sub.add_parser("tune", help=HELP, description=HELP)
@@ -172,13 +172,13 @@ def setup(args):
     import equinox as eqx
     import jax.numpy as jnp
 
-    from ._closed_loop import SolverOptions
-    from ._cmd_simulate import parse_period, parse_umax
-    from ._gains import load_gains_file
-    from ._plant import check_scale
-    from ._run import CONTROLLERS, make_controller
-    from ._scenarios import check_initial_state, get_scenario
-    from ._tune import DEFAULT_PERTURB, DEFAULT_TUNE, LossWeights, make_param, make_problem
+    from .._simulate._closed_loop import SolverOptions
+    from ._simulate import parse_period, parse_umax
+    from .._control._gains import load_gains_file
+    from .._model._plant import check_scale
+    from .._simulate._run import CONTROLLERS, make_controller
+    from .._simulate._scenarios import check_initial_state, get_scenario
+    from .._studies._tune import DEFAULT_PERTURB, DEFAULT_TUNE, LossWeights, make_param, make_problem
 
     scenario = get_scenario(args.scenario)
     if args.controller not in CONTROLLERS:
@@ -283,12 +283,12 @@ def setup(args):
 
 
 def run(args) -> int:
-    from . import __version__
-    from ._gains import get_gains, set_gains
-    from ._io import atomic_write_text
-    from ._plots import save_figure
-    from ._run import make_controller, w0_source
-    from ._tune import evaluate, format_table, plot_history, summarise, tune
+    from .. import __version__
+    from .._control._gains import get_gains, set_gains
+    from .._io import atomic_write_text
+    from .._plots import save_figure
+    from .._simulate._run import make_controller, w0_source
+    from .._studies._tune import evaluate, format_table, plot_history, summarise, tune
 
     ctrl, problem, names, settings, start, frange = setup(args)
     w0 = w0_source(args.controller, args.w0)  # now: the file may change during a long run

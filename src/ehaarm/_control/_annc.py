@@ -1,5 +1,5 @@
 """The adaptive neural network controller (ANNC): RBF model term (28), adaptive law (29),
-virtual control (30) through the shared :class:`~ehaarm._backstepping.Backstepping` law.
+virtual control (30) through the shared :class:`~ehaarm._control._backstepping.Backstepping` law.
 
 The ANNC uses no arm parameter. Two things in (24) need care:
 
@@ -19,7 +19,7 @@ import jax.numpy as jnp
 from jaxtyping import ArrayLike, Float
 
 from ._backstepping import AbstractModelTerm, Backstepping
-from ._plant import ActuatorParams, Plant, acceleration, contact_torque
+from .._model._plant import ActuatorParams, Plant, acceleration, contact_torque
 from ._rbf import DEFAULT_NODES, RBFNet, default_net, rbf_input
 
 

@@ -25,7 +25,7 @@ from jaxtyping import ArrayLike, Float, PyTree
 
 from ._controller import AbstractController, ControlOutput
 from ._demand import demand_and_rate
-from ._plant import (
+from .._model._plant import (
     ActuatorParams,
     ArmParams,
     acceleration,
@@ -160,7 +160,7 @@ class Backstepping(AbstractController):
 
 def lyapunov_v3(ctrl: Backstepping, arm_true: ArmParams, t, q, qdot, p_L, state, demand):
     """V3 of (16): z1'z1/2 + z2' H z2/2 + z3'z3/2 (H of the given arm)."""
-    from ._plant import inertia
+    from .._model._plant import inertia
 
     a2, aux = ctrl.alpha2(t, q, qdot, state, demand)
     z1, z2, z3 = aux["z1"], aux["z2"], p_L - a2

@@ -11,7 +11,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._backstepping import Backstepping
-from ._errors import EhaarmError
+from .._errors import EhaarmError
 from ._pid import PID
 
 # gain name -> path to the field, per controller kind
@@ -68,7 +68,7 @@ def set_gains(controller, gains: dict, *, shared: bool = False):
 
 def bench_gains_path() -> Path:
     """The shipped gain set for the 5 ms sampled bench scenarios (tuned by ``ehaarm tune``)."""
-    return Path(__file__).parent / "data" / "bench_gains.json"
+    return Path(__file__).parents[1] / "data" / "bench_gains.json"
 
 
 def load_gains_file(path) -> dict:

@@ -14,7 +14,7 @@ import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import ArrayLike, Float
 
-from ._errors import EhaarmError
+from .._errors import EhaarmError
 
 _DEG = math.pi / 180.0
 # How close to the envelope the transform is evaluated before it is clamped, as a fraction

@@ -29,7 +29,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import ArrayLike, Float
 
-from ._errors import EhaarmError
+from .._errors import EhaarmError
 from ._trig import cos, sin, sincos
 
 _DEG = math.pi / 180.0

@@ -25,9 +25,9 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import ArrayLike, Bool, Float, Int, PyTree
 
-from ._controller import AbstractController, ControlOutput
-from ._plant import Plant, vector_field
-from ._ppc import envelope_margin
+from .._control._controller import AbstractController, ControlOutput
+from .._model._plant import Plant, vector_field
+from .._control._ppc import envelope_margin
 
 # Status codes of a rollout.
 OK, SOLVER, NONFINITE, ENVELOPE = 0, 1, 2, 3
@@ -407,8 +407,8 @@ def signals(
 
     For a sampled controller the grid is made of sample instants, so these are exactly
     the held currents."""
-    from ._plant import contact_torque, model_torque
-    from ._ppc import envelope
+    from .._model._plant import contact_torque, model_torque
+    from .._control._ppc import envelope
 
     umax = jnp.asarray(umax, dtype=rollout.q.dtype)
     if rollout.sample_period is not None:

@@ -49,8 +49,8 @@ import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 
-from ._errors import EhaarmError
-from ._plant import JOINT_RANGE_DEG, EndStops, Plant, cylinder_length, force_arm, gravity
+from .._errors import EhaarmError
+from .._model._plant import JOINT_RANGE_DEG, EndStops, Plant, cylinder_length, force_arm, gravity
 
 _DEG = math.pi / 180.0
 STROKE_M = 0.080  # UG1511R25/16-80: 80 mm stroke
@@ -174,7 +174,7 @@ def reading_plant(r: Reading) -> Plant:
 
 def w0_path(r: Reading) -> Path:
     """The shipped W(0) file of a reading."""
-    from ._io import shipped_weights_path
+    from .._io import shipped_weights_path
 
     return shipped_weights_path().with_name(
         {"trained": "w0.npz", "fixed": "w0_fixed.npz", "incremental": "w0_incremental.npz"}[r.w0]
@@ -183,8 +183,8 @@ def w0_path(r: Reading) -> Path:
 
 def reading_controller(r: Reading, name: str, gains):
     """The controller of one run under reading ``r``."""
-    from ._gains import set_gains
-    from ._run import make_controller
+    from .._control._gains import set_gains
+    from .._simulate._run import make_controller
 
     w0 = None
     if name == "annc" and r.w0 != "trained":
@@ -229,10 +229,10 @@ def _start(r: Reading, scenario, plant: Plant):
 def run_reading(r: Reading, *, t1, steady_from, bench_gains, cache: dict, log) -> dict:
     """The study's trajectories under reading ``r`` (label -> trajectory dict), computing
     only the runs whose reading differs from one already in ``cache``."""
-    from ._closed_loop import SolverOptions
+    from .._simulate._closed_loop import SolverOptions
     from ._reproduce import COMPARISONS, scored_arrays
-    from ._run import run, trajectory_arrays
-    from ._scenarios import SCENARIOS
+    from .._simulate._run import run, trajectory_arrays
+    from .._simulate._scenarios import SCENARIOS
 
     trajs = {}
     base = reading_plant(r)
@@ -276,7 +276,7 @@ def run_reading(r: Reading, *, t1, steady_from, bench_gains, cache: dict, log) -
 
 
 def _w0_training(r: Reading) -> dict | None:
-    from ._io import load_npz
+    from .._io import load_npz
     from ._reproduce import training_record
 
     path = w0_path(r)
@@ -286,8 +286,8 @@ def _w0_training(r: Reading) -> dict | None:
 def readings_study(out: Path, *, quick: bool = False, log=print) -> dict:
     """Run :func:`study_readings` into ``out``: ``readings.json`` and ``READINGS.md``."""
     from ._claims import score_claims
-    from ._gains import bench_gains_path, load_gains_file
-    from ._io import atomic_write_text
+    from .._control._gains import bench_gains_path, load_gains_file
+    from .._io import atomic_write_text
 
     out = Path(out)
     t_start = time.perf_counter()

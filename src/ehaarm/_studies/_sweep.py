@@ -3,9 +3,9 @@ fixed-step closed loop per chunk, sharded over devices and hosts, chunk files wi
 a summary table and plots.
 
 The closed loop is the core's: every sample integrates
-:func:`ehaarm._closed_loop.closed_loop_rhs` (plant (8), controller (18)-(30), saturation)
-with the core's :func:`~ehaarm._closed_loop.signals` and :func:`~ehaarm._metrics.metrics`
-on the save grid. Only the integrator differs from :func:`~ehaarm._closed_loop.simulate`:
+:func:`ehaarm._simulate._closed_loop.closed_loop_rhs` (plant (8), controller (18)-(30), saturation)
+with the core's :func:`~ehaarm._simulate._closed_loop.signals` and :func:`~ehaarm._simulate._metrics.metrics`
+on the save grid. Only the integrator differs from :func:`~ehaarm._simulate._closed_loop.simulate`:
 
 - **fixed steps**: by default Carpenter & Kennedy's five-stage, fourth-order low-storage
   Runge-Kutta method ("ck45") at ``dt`` = 1/1200 s (12 steps per 10 ms save step);
@@ -56,7 +56,7 @@ Scale-out.
 
 - Local worker processes (the default on a CPU-only host with 2 or more cores,
   ``--cpu-workers``): one process per core, pinned to it, with one JAX device each (see
-  :mod:`ehaarm._workers`). Devices in one process share XLA's thread pool and ran at 0.7x
+  :mod:`ehaarm._studies._workers`). Devices in one process share XLA's thread pool and ran at 0.7x
   of two pinned cores here; two workers ran the TBC 2.4x faster than two devices.
 
 - Layout: under ``vmap`` the time loop runs batch-last (see :func:`batch_last`); on a CPU
@@ -103,7 +103,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._closed_loop import (
+from .._simulate._closed_loop import (
     ENVELOPE,
     NONFINITE,
     OK,
@@ -114,12 +114,12 @@ from ._closed_loop import (
     closed_loop_rhs,
     law_signals,
 )
-from ._errors import EhaarmError
-from ._io import FORMAT_VERSIONS
-from ._metrics import metrics
-from ._plant import Plant, check_scale, contact_torque, scale_plant
-from ._ppc import envelope_margin
-from ._scenarios import IV_C_FACTORS
+from .._errors import EhaarmError
+from .._io import FORMAT_VERSIONS
+from .._simulate._metrics import metrics
+from .._model._plant import Plant, check_scale, contact_torque, scale_plant
+from .._control._ppc import envelope_margin
+from .._simulate._scenarios import IV_C_FACTORS
 
 # ----------------------------------------------------------------------------- sampling
 DEFAULT_VARY = ("m1", "m2", "mf", "I1", "I2", "L1", "L2", "mu")
@@ -446,7 +446,7 @@ def fast_rollout(
     """One closed-loop rollout by fixed steps (``solver.method``) on the core's
     ``closed_loop_rhs``, returning
     (Metrics, status, t_stop); jit/vmap-able. Same state layout, saturation, signals and
-    metrics as :func:`ehaarm._closed_loop.simulate` + ``signals`` + ``metrics``. Under
+    metrics as :func:`ehaarm._simulate._closed_loop.simulate` + ``signals`` + ``metrics``. Under
     ``vmap`` the whole time loop runs once on the batch, laid out batch-last (see
     :func:`batch_last`)."""
     n_save = int(round(t1 / solver.save_dt))
@@ -658,8 +658,8 @@ class SweepConfig:
     end_stops: bool = True  # the joints' end stops in the simulated plant
 
     def __post_init__(self):
-        from ._run import CONTROLLERS
-        from ._scenarios import get_scenario
+        from .._simulate._run import CONTROLLERS
+        from .._simulate._scenarios import get_scenario
 
         sc = get_scenario(self.scenario)
         if sc.sample_period is not None:
@@ -696,7 +696,7 @@ class SweepConfig:
 
     @property
     def scenario_obj(self):
-        from ._scenarios import get_scenario
+        from .._simulate._scenarios import get_scenario
 
         return get_scenario(self.scenario)
 
@@ -747,7 +747,7 @@ def pad_rows(factors: np.ndarray, m: int) -> np.ndarray:
 
 def make_runner(cfg: "SweepConfig", name: str, devices=None, workers: int = 0):
     """The block runner of one controller, as a context manager: ``workers`` pinned worker
-    processes (:class:`ehaarm._workers.ProcessRunner`) or, with 0, :class:`BatchRunner` on
+    processes (:class:`ehaarm._studies._workers.ProcessRunner`) or, with 0, :class:`BatchRunner` on
     ``devices`` in this process."""
     if workers > 0:
         from ._workers import ProcessRunner
@@ -801,8 +801,8 @@ class BatchRunner:
     one-device program: XLA optimises the partitioned module differently."""
 
     def __init__(self, cfg: SweepConfig, controller_name: str, devices=None):
-        from ._run import make_controller
-        from ._scenarios import check_initial_state
+        from .._simulate._run import make_controller
+        from .._simulate._scenarios import check_initial_state
 
         self.cfg = cfg
         self.name = controller_name
@@ -900,7 +900,7 @@ def _chunk_path(out: Path, ctrl: str, k: int) -> Path:
 
 def _read_chunk(path: Path, cfg: SweepConfig, k: int) -> dict | None:
     """A finished chunk's arrays, or None if the file is missing or not this chunk's."""
-    from ._io import load_npz
+    from .._io import load_npz
 
     if not path.is_file():
         return None
@@ -975,13 +975,13 @@ def run_sweep(
     Each chunk of each controller is computed as one sharded batch and written atomically to
     its own file; with ``resume`` finished chunks are skipped. Memory is bounded by the chunk
     size: a chunk's metrics go to disk before the next chunk starts. With ``workers`` > 0
-    the blocks run in that many pinned worker processes (see :mod:`ehaarm._workers`)
+    the blocks run in that many pinned worker processes (see :mod:`ehaarm._studies._workers`)
     instead of on ``devices``."""
-    from ._io import atomic_write_text
+    from .._io import atomic_write_text
 
     log = (lambda msg: print(msg, file=sys.stderr)) if log is None else log
     out = Path(out)
-    from ._run import make_controller
+    from .._simulate._run import make_controller
 
     for name in cfg.controllers:  # bad W(0) or gains: refuse before anything is written
         make_controller(name, w0=cfg.w0, gains=cfg.gains)
@@ -1025,7 +1025,7 @@ def run_sweep(
 def _run_controller(cfg, name, out, mine, resume, progress, devices, workers, log):
     """The chunks ``mine`` of one controller; the runner is made at the first chunk to
     compute and closed at the end."""
-    from ._io import save_npz
+    from .._io import save_npz
 
     bar = (
         _Progress(len(mine), sum(len(cfg.chunk_indices(k)) for k in mine), name)
@@ -1191,7 +1191,7 @@ def format_summary(summary: dict) -> str:
 
 def _metric_panels():
     """A figure with one panel per summary metric, five to a row."""
-    from ._plots import _plt
+    from .._plots import _plt
 
     n, cols = len(SUMMARY_METRICS), 5
     rows = -(-n // cols)
@@ -1248,8 +1248,8 @@ def plot_drivers(results: dict, summary: dict, names):
 
 
 def write_outputs(out, cfg: SweepConfig, results: dict, summary: dict) -> None:
-    from ._io import atomic_write_text, save_npz
-    from ._plots import save_figure
+    from .._io import atomic_write_text, save_npz
+    from .._plots import save_figure
 
     out = Path(out)
     for ctrl, r in results.items():

@@ -22,7 +22,7 @@ horizon t1, so the loss is a time average in deg^2):
                + w_env int (relu(delta - m) / delta)^2 dt ]          (m: envelope margin)
 
 with m the distance of e to the PPC envelope as a fraction of its half-width
-(:func:`~ehaarm._ppc.envelope_margin`); the last term is a smooth (C^1) barrier that starts
+(:func:`~ehaarm._control._ppc.envelope_margin`); the last term is a smooth (C^1) barrier that starts
 at m = delta and keeps growing outside the envelope (m < 0), where a log barrier would be
 undefined. Rollouts run with ``stop_on_violation=False``: an early stop is a discontinuity
 in t1 that gradients cannot see, so the barrier carries that information instead.
@@ -55,12 +55,12 @@ import numpy as np
 import optax
 from jaxtyping import ArrayLike, Float
 
-from ._closed_loop import SolverOptions, signals, simulate
-from ._errors import EhaarmError
-from ._gains import gain_table, set_gains
-from ._metrics import metrics
-from ._plant import Plant, check_scale, scale_plant
-from ._ppc import envelope_margin
+from .._simulate._closed_loop import SolverOptions, signals, simulate
+from .._errors import EhaarmError
+from .._control._gains import gain_table, set_gains
+from .._simulate._metrics import metrics
+from .._model._plant import Plant, check_scale, scale_plant
+from .._control._ppc import envelope_margin
 
 _DEG = 180.0 / math.pi
 
@@ -576,7 +576,7 @@ def format_table(rows: dict) -> str:
 
 def plot_history(history: list, *, title: str = ""):
     """Loss against step (total and its terms), log scale."""
-    from ._plots import _plt
+    from .._plots import _plt
 
     plt = _plt()
     fig, ax = plt.subplots(figsize=(7, 4), constrained_layout=True)

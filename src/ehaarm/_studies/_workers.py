@@ -8,7 +8,7 @@ of a pinned one (TBC, per sample and stage: 448 ns unpinned against 107 ns pinne
 worker process pinned to one core with a single JAX CPU device runs its kernels inline.
 
 Each worker builds the same single-device block program as
-:class:`~ehaarm._sweep.BatchRunner`, so a sample's result is the same bitwise whichever
+:class:`~ehaarm._studies._sweep.BatchRunner`, so a sample's result is the same bitwise whichever
 worker computes it and however many workers there are.
 """
 
@@ -21,7 +21,7 @@ import time
 
 import numpy as np
 
-from ._errors import EhaarmError
+from .._errors import EhaarmError
 
 
 def available_cores() -> list[int]:
@@ -65,7 +65,7 @@ def _worker_main(conn, core, cfg, name, jax_options):
 
 
 class ProcessRunner:
-    """:class:`~ehaarm._sweep.BatchRunner`'s interface over ``workers`` pinned processes.
+    """:class:`~ehaarm._studies._sweep.BatchRunner`'s interface over ``workers`` pinned processes.
 
     A batch is padded to whole blocks per worker, cut into one contiguous slice per worker,
     and each worker runs its slice on its single device."""

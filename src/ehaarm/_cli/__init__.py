@@ -1,0 +1,3 @@
+"""The command-line interface: one module per command and the options they share."""
+
+from ._main import main as main

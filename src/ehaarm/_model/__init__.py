@@ -1,0 +1,1 @@
+"""The plant: parameters, dynamics (8), friction, end stops and the trigonometry it uses."""

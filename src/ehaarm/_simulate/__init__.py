@@ -1,0 +1,1 @@
+"""Closed-loop simulation: the closed loop, signals and metrics, scenarios, single runs."""
