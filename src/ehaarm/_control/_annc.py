@@ -65,6 +65,9 @@ class NeuralModel(AbstractModelTerm):
                 f"{self.net1.nodes}, {self.net2.nodes} nodes"
             )
 
+    def gain_table(self) -> dict:
+        return {"Gamma": lambda m: m.gamma, "eta": lambda m: m.eta, "accel_tau": lambda m: m.accel_tau}
+
     def init_state(self, q, qdot):
         return {"W1": self.w1_0, "W2": self.w2_0, "qdot_filter": qdot}
 

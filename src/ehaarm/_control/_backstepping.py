@@ -62,6 +62,10 @@ class AbstractModelTerm(eqx.Module):
     def sampled(self, period: float) -> "AbstractModelTerm":
         return self
 
+    def gain_table(self) -> dict:
+        """Named gains of the model term (selecting its own fields); default none."""
+        return {}
+
 
 class NominalModel(AbstractModelTerm):
     """TBC's model term: the nominal arm, (21). Model-based by design."""
@@ -101,9 +105,24 @@ class Backstepping(AbstractController):
     c2: Float[ArrayLike, "2"] = eqx.field(converter=_arr, default=(10.0, 10.0))
     c3: Float[ArrayLike, "2"] = eqx.field(converter=_arr, default=(2000.0, 2000.0))
 
+    batch_last_safe = True
+
     @property
     def uses_ppc(self) -> bool:
         return True
+
+    def gain_table(self) -> dict:
+        table = {
+            "C1": lambda c: c.c1,
+            "C2": lambda c: c.c2,
+            "C3": lambda c: c.c3,
+            "rho0": lambda c: c.ppc.rho0,
+            "rho_inf": lambda c: c.ppc.rho_inf,
+            "lambda": lambda c: c.ppc.lam,
+        }
+        for name, select in self.model.gain_table().items():
+            table[name] = lambda c, select=select: select(c.model)
+        return table
 
     def init_state(self, t0, q, qdot, p_L):
         return self.model.init_state(q, qdot)

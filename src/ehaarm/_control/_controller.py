@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import abc
-from typing import Any, NamedTuple
+from collections.abc import Callable
+from typing import Any, ClassVar, NamedTuple
 
 import equinox as eqx
 from jaxtyping import ArrayLike, Float, PyTree
@@ -29,7 +30,21 @@ class AbstractController(eqx.Module):
     It only ever reads its own (nominal) parameters, never the simulated plant's.
     Every controller has a field ``ppc``: the envelope it is scored against; the backstepping
     controllers also design with it.
+
+    Two optional parts of the interface:
+
+    - :meth:`gain_table` names the gains a user may set (``--gains``) or tune;
+    - ``batch_last_safe`` (a class attribute, default False) declares that the law also runs
+      on the sweep's batch-last layout: every per-joint array may carry trailing batch
+      axes, (2,) becoming (2, B) and a per-sample scalar () becoming (B,), so the law must
+      index joints on the leading axis (``q[0]``, ``x[:, None]``-free broadcasting), reduce
+      only over explicit leading axes (``sum(axis=0)``, never ``axis=-1`` or a bare
+      ``sum()``), and stack joints with ``jnp.stack([a, b])`` (axis 0). The sweep runs a
+      controller that does not declare it under plain ``vmap`` (slower on a CPU, same
+      numbers).
     """
+
+    batch_last_safe: ClassVar[bool] = False
 
     @abc.abstractmethod
     def init_state(self, t0, q, qdot, p_L) -> PyTree:
@@ -43,6 +58,13 @@ class AbstractController(eqx.Module):
         """This controller as run digitally at period T: its state then advances by forward
         Euler steps of T, so any internal filter faster than T must be slowed to T."""
         return self
+
+    def gain_table(self) -> dict[str, Callable[[Any], Any]]:
+        """The gains of this controller by name, each mapped to a function that selects the
+        array field holding it (as for ``eqx.tree_at``). Gains are positive; the tuner
+        optimises them as log-gains (the PPC's rho0 and rho_inf through sigmoids). Default:
+        no named gains."""
+        return {}
 
     @property
     def uses_ppc(self) -> bool:

@@ -3,6 +3,7 @@ shared by the CLI (``--gains FILE``), the reproduction's bench gain set and the 
 
 from __future__ import annotations
 
+import functools
 import json
 from pathlib import Path
 
@@ -10,38 +11,28 @@ import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 
-from ._backstepping import Backstepping
 from .._errors import EhaarmError
+from ._annc import annc
+from ._backstepping import tbc
 from ._pid import PID
-
-# gain name -> path to the field, per controller kind
-BACKSTEPPING_GAINS = {
-    "C1": lambda c: c.c1,
-    "C2": lambda c: c.c2,
-    "C3": lambda c: c.c3,
-    "rho0": lambda c: c.ppc.rho0,
-    "rho_inf": lambda c: c.ppc.rho_inf,
-    "lambda": lambda c: c.ppc.lam,
-}
-ANNC_GAINS = {
-    "Gamma": lambda c: c.model.gamma,
-    "eta": lambda c: c.model.eta,
-    "accel_tau": lambda c: c.model.accel_tau,
-}
-PID_GAINS = {"kp": lambda c: c.kp, "ki": lambda c: c.ki, "kd": lambda c: c.kd}
-ALL_GAINS = {**BACKSTEPPING_GAINS, **ANNC_GAINS, **PID_GAINS}
 
 
 def gain_table(controller) -> dict:
-    """The gains this controller has, by name."""
-    if isinstance(controller, PID):
-        return PID_GAINS
-    if isinstance(controller, Backstepping):
-        table = dict(BACKSTEPPING_GAINS)
-        if hasattr(controller.model, "gamma"):
-            table.update(ANNC_GAINS)
-        return table
-    raise TypeError(f"no gain table for {type(controller).__name__}")
+    """The gains this controller names (its :meth:`~ehaarm.AbstractController.gain_table`);
+    a controller without any is an error."""
+    table = controller.gain_table()
+    if not table:
+        raise EhaarmError(
+            f"{type(controller).__name__} names no gains; give it a gain_table() method "
+            "(see ehaarm.AbstractController)"
+        )
+    return table
+
+
+@functools.cache
+def builtin_gain_names() -> frozenset:
+    """Every gain name of the built-in controllers (a shared gains file may hold any)."""
+    return frozenset(n for c in (PID(), tbc(), annc()) for n in c.gain_table())
 
 
 def get_gains(controller) -> dict:
@@ -54,7 +45,7 @@ def set_gains(controller, gains: dict, *, shared: bool = False):
     meant for several controllers) names that belong to another controller are skipped."""
     table = gain_table(controller)
     for name, value in gains.items():
-        if shared and name not in table and name in ALL_GAINS:
+        if shared and name not in table and name in builtin_gain_names():
             continue
         if name not in table:
             raise EhaarmError(

@@ -28,6 +28,11 @@ class PID(AbstractController):
     kd: Float[ArrayLike, "2"] = eqx.field(converter=_arr, default=(7.0, 7.0))
     ppc: PPC = eqx.field(default_factory=PPC)
 
+    batch_last_safe = True
+
+    def gain_table(self):
+        return {"kp": lambda c: c.kp, "ki": lambda c: c.ki, "kd": lambda c: c.kd}
+
     def init_state(self, t0, q, qdot, p_L):
         return jnp.zeros_like(q)
 

@@ -446,9 +446,11 @@ def fast_rollout(
     """One closed-loop rollout by fixed steps (``solver.method``) on the core's
     ``closed_loop_rhs``, returning
     (Metrics, status, t_stop); jit/vmap-able. Same state layout, saturation, signals and
-    metrics as :func:`ehaarm._simulate._closed_loop.simulate` + ``signals`` + ``metrics``. Under
-    ``vmap`` the whole time loop runs once on the batch, laid out batch-last (see
-    :func:`batch_last`)."""
+    metrics as :func:`ehaarm.simulate` + :func:`ehaarm.signals` + :func:`ehaarm.metrics`.
+    Under ``vmap`` the whole time loop runs once on the batch, laid out batch-last (see
+    :func:`batch_last`), for a controller that declares ``batch_last_safe`` (see
+    :class:`ehaarm.AbstractController`); any other controller runs per sample under
+    plain ``vmap``."""
     n_save = int(round(t1 / solver.save_dt))
     if n_save < 1 or abs(n_save * solver.save_dt - t1) > 1e-9 * max(1.0, t1):
         raise EhaarmError(
@@ -466,7 +468,10 @@ def fast_rollout(
             plant, controller, demand, q0, umax, batch, t1, n_save, n_sub, solver, stop, dtype
         )
 
-    status, t_stop, xs, sig = batch_last(loop)(plant, controller, demand, q0, umax)
+    if type(controller).batch_last_safe:
+        status, t_stop, xs, sig = batch_last(loop)(plant, controller, demand, q0, umax)
+    else:  # per-sample layout: plain vmap batches it like any other function
+        status, t_stop, xs, sig = loop(plant, controller, demand, q0, umax, batch=None)
     ts = jnp.arange(n_save + 1, dtype=dtype) * jnp.asarray(solver.save_dt, dtype)
     roll = Rollout(
         ts=ts,
@@ -489,7 +494,8 @@ _GRID_SIGNALS = ("e", "u_cmd", "u", "margin")
 
 
 def _stage_loop(plant, controller, demand, q0, umax, batch, t1, n_save, n_sub, solver, stop, dtype):
-    """The time loop of :func:`fast_rollout` on batch-last arrays (trailing axis: batch).
+    """The time loop of :func:`fast_rollout` on batch-last arrays (trailing axis: batch),
+    or on per-sample arrays with ``batch=None``.
 
     Returns (status, t_stop, (q, qdot, p_L) on the save grid, the grid's signals)."""
     rows = _method_rows(solver.method)
@@ -498,7 +504,9 @@ def _stage_loop(plant, controller, demand, q0, umax, batch, t1, n_save, n_sub, s
     args = (plant, controller, demand, umax)
 
     def full(a):
-        return jnp.broadcast_to(a, a.shape[:-1] + (batch,))
+        return a if batch is None else jnp.broadcast_to(a, a.shape[:-1] + (batch,))
+
+    per_sample = () if batch is None else (batch,)
 
     q0 = full(q0)
     zero = jnp.zeros_like(q0)
@@ -571,7 +579,7 @@ def _stage_loop(plant, controller, demand, q0, umax, batch, t1, n_save, n_sub, s
         # the other stages skip the finiteness check and the update of the committed state.
         def end_of_step(c):
             y, status, t_stop, out, acc = c
-            finite = _finite(y_new, batch_last=True)
+            finite = _finite(y_new, batch_last=batch is not None)
             new = jnp.where(out, ENVELOPE, jnp.where(finite, OK, NONFINITE))
             running = status == OK
             advance = running & (new == OK)
@@ -606,9 +614,9 @@ def _stage_loop(plant, controller, demand, q0, umax, batch, t1, n_save, n_sub, s
         y0,
         y0,
         jax.tree_util.tree_map(jnp.zeros_like, y0),
-        jnp.full((batch,), OK, jnp.int32),
-        jnp.full((batch,), t1, dtype),
-        jnp.zeros((batch,), bool),
+        jnp.full(per_sample, OK, jnp.int32),
+        jnp.full(per_sample, t1, dtype),
+        jnp.zeros(per_sample, bool),
         grid0,
         jax.tree_util.tree_map(jnp.zeros_like, y0) if chebyshev else None,
     )
@@ -644,7 +652,8 @@ class SweepConfig:
     """Everything that determines a sweep's numbers (recorded in ``sweep.json``)."""
 
     scenario: str = "sim-uncertain"
-    controllers: tuple[str, ...] = ("pid", "tbc", "annc")
+    # names of built-in controllers, AbstractController instances, or (label, instance)
+    controllers: tuple = ("pid", "tbc", "annc")
     samples: int = 1000
     seed: int = 0
     vary: VarySpec = VarySpec()
@@ -670,10 +679,14 @@ class SweepConfig:
         if not self.controllers:
             raise EhaarmError("name at least one controller")
         for c in self.controllers:
-            if c not in CONTROLLERS:
+            if isinstance(c, str) and c not in CONTROLLERS:
                 raise EhaarmError(f"unknown controller {c!r}; choose from {', '.join(CONTROLLERS)}")
-        if len(set(self.controllers)) != len(self.controllers):
-            raise EhaarmError(f"a controller is named twice: {','.join(self.controllers)}")
+        labels = self.labels
+        if len(set(labels)) != len(labels):
+            raise EhaarmError(
+                f"a controller is named twice: {','.join(labels)} (give instances of one class "
+                "distinct labels as (label, controller) pairs)"
+            )
         if not (isinstance(self.samples, int) and self.samples >= 1):
             raise EhaarmError(f"--samples must be a positive integer, got {self.samples}")
         if not (isinstance(self.chunk, int) and self.chunk >= 1):
@@ -693,6 +706,22 @@ class SweepConfig:
             raise EhaarmError(
                 f"t1 = {self.horizon} s must be a multiple of the save step {self.solver.save_dt} s"
             )
+
+    @property
+    def labels(self) -> tuple[str, ...]:
+        """The controllers' names: a built-in's name, the label of a (label, controller)
+        pair, or an instance's class name in lower case."""
+        return tuple(_label(c) for c in self.controllers)
+
+    def controller(self, label: str):
+        """The controller of ``label``: a built-in one is built with this sweep's W(0) and
+        gains; a user's instance is returned as given."""
+        c = self.controllers[self.labels.index(label)]
+        if isinstance(c, str):
+            from .._simulate._run import make_controller
+
+            return make_controller(c, w0=self.w0, gains=self.gains)
+        return c[1] if isinstance(c, tuple) else c
 
     @property
     def scenario_obj(self):
@@ -718,7 +747,7 @@ class SweepConfig:
     def to_dict(self) -> dict:
         return {
             "scenario": self.scenario,
-            "controllers": list(self.controllers),
+            "controllers": [_controller_record(c) for c in self.controllers],
             "samples": self.samples,
             "seed": self.seed,
             "vary": self.vary.to_dict(),
@@ -735,6 +764,56 @@ class SweepConfig:
     def nominal_plant(self) -> Plant:
         """The nominal plant the samples' factors multiply (with or without end stops)."""
         return Plant() if self.end_stops else Plant(stops=None)
+
+
+def _label(c) -> str:
+    from .._control._controller import AbstractController
+
+    if isinstance(c, str):
+        return c
+    if isinstance(c, tuple) and len(c) == 2 and isinstance(c[0], str):
+        label, c = c
+    else:
+        label = type(c).__name__.lower()
+    if not isinstance(c, AbstractController):
+        raise EhaarmError(
+            f"a sweep's controller must be a name, an AbstractController or a (label, "
+            f"controller) pair, got {type(c).__name__}"
+        )
+    if not label or "/" in label or label.startswith("."):
+        raise EhaarmError(f"controller label {label!r} cannot name a file")
+    return label
+
+
+def controller_digest(controller) -> str:
+    """A digest of a controller's structure (its classes and static fields) and of every
+    array it holds: two controllers with equal digests compute the same rollouts."""
+    import hashlib
+
+    leaves, treedef = jax.tree_util.tree_flatten(controller)
+    h = hashlib.sha256(str(treedef).encode())
+    for x in leaves:
+        if eqx.is_array_like(x):
+            a = np.asarray(x)
+            h.update(f"{a.dtype}{a.shape}".encode())
+            h.update(np.ascontiguousarray(a).tobytes())
+        else:
+            h.update(repr(x).encode())
+    return h.hexdigest()
+
+
+def _controller_record(c):
+    """How sweep.json records a controller: a built-in's name, or a user's instance by its
+    label, class and digest."""
+    if isinstance(c, str):
+        return c
+    ctrl = c[1] if isinstance(c, tuple) else c
+    cls = type(ctrl)
+    return {
+        "label": _label(c),
+        "type": f"{cls.__module__}.{cls.__qualname__}",
+        "digest": controller_digest(ctrl),
+    }
 
 
 # ----------------------------------------------------------------------------- batches
@@ -801,7 +880,6 @@ class BatchRunner:
     one-device program: XLA optimises the partitioned module differently."""
 
     def __init__(self, cfg: SweepConfig, controller_name: str, devices=None):
-        from .._simulate._run import make_controller
         from .._simulate._scenarios import check_initial_state
 
         self.cfg = cfg
@@ -809,7 +887,7 @@ class BatchRunner:
         self.devices = list(jax.local_devices() if devices is None else devices)
         self.dtype = jnp.dtype(cfg.solver.dtype)
         sc = cfg.scenario_obj
-        ctrl = make_controller(controller_name, w0=cfg.w0, gains=cfg.gains)
+        ctrl = cfg.controller(controller_name)
         check_initial_state(ctrl.ppc, sc.demand(), sc.q0())
         self._x64 = cfg.solver.dtype == "float64"
         # The controller, demand, initial state and saturation are compile-time constants
@@ -981,10 +1059,8 @@ def run_sweep(
 
     log = (lambda msg: print(msg, file=sys.stderr)) if log is None else log
     out = Path(out)
-    from .._simulate._run import make_controller
-
-    for name in cfg.controllers:  # bad W(0) or gains: refuse before anything is written
-        make_controller(name, w0=cfg.w0, gains=cfg.gains)
+    for name in cfg.labels:  # bad W(0) or gains: refuse before anything is written
+        cfg.controller(name)
     settings = cfg.to_dict()
     spath = out / "sweep.json"
     if spath.is_file():
@@ -1010,7 +1086,7 @@ def run_sweep(
         doc = {"schema_version": FORMAT_VERSIONS["sweep chunk"], "settings": settings}
         atomic_write_text(spath, json.dumps(doc, indent=2))
     mine = owned_chunks(cfg.n_chunks, process_index, process_count)
-    for name in cfg.controllers:
+    for name in cfg.labels:
         _run_controller(cfg, name, out, mine, resume, progress, devices, workers, log)
     if process_index != 0:
         log(f"process {process_index}: my chunks are done; process 0 writes the summary")
@@ -1063,7 +1139,7 @@ def _wait_for_chunks(cfg: SweepConfig, out: Path, wait_s: float, log) -> None:
     while True:
         missing = [
             (c, k)
-            for c in cfg.controllers
+            for c in cfg.labels
             for k in range(cfg.n_chunks)
             if _read_chunk(_chunk_path(out, c, k), cfg, k) is None
         ]
@@ -1085,7 +1161,7 @@ def load_results(out, cfg: SweepConfig) -> dict:
     refuses gaps and duplicates."""
     out = Path(out)
     results = {}
-    for name in cfg.controllers:
+    for name in cfg.labels:
         parts = []
         for k in range(cfg.n_chunks):
             a = _read_chunk(_chunk_path(out, name, k), cfg, k)

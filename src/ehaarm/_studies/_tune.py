@@ -3,8 +3,9 @@
 The tuner minimises a closed-loop cost averaged over a batch of perturbed plants with Adam
 (optax) on a parametrisation of the gains that keeps them admissible by construction:
 
-- C1, C2, C3 (eqs. (18), (21)/(30), (24)), lambda (Definition 2), Gamma, eta (29) and the PID
-  gains kp, ki, kd are optimised as log-gains: g = exp(theta) > 0.
+- every gain but the envelope's rho's (C1, C2, C3 of (18), (21)/(30), (24), lambda of
+  Definition 2, Gamma, eta of (29), the PID gains kp, ki, kd, and any gain a user's
+  controller names in its ``gain_table``) is optimised as a log-gain: g = exp(theta) > 0.
 - rho(0), rho(inf) of Definition 2 must satisfy 0 < rho_inf < rho0 <= 1 (the check in
   ``PPC.check``). They are optimised through sigmoids: rho0 = rho_inf_lo + (1 - rho_inf_lo)
   sigmoid(theta) when only rho0 is tuned (rho_inf_lo: the fixed rho_inf), rho_inf = rho0
@@ -67,7 +68,6 @@ _DEG = 180.0 / math.pi
 # The sweep's default uncertain parameters and factor range.
 DEFAULT_PERTURB = ("m1", "m2", "mf", "I1", "I2", "L1", "L2", "mu")
 DEFAULT_RANGE = (0.5, 1.5)
-LOG_GAINS = ("C1", "C2", "C3", "lambda", "Gamma", "eta", "kp", "ki", "kd")
 RHO_GAINS = ("rho0", "rho_inf")
 # Caps of the per-time cost terms (see rollout_cost): the PPC bound k [deg], and a current
 # excess [mA] five times the bench's saturation.
@@ -160,7 +160,7 @@ class GainParam(eqx.Module):
     fixed_rho_inf: Float[ArrayLike, "2"]
 
     def to_gains(self, theta: dict) -> dict:
-        g = {k: jnp.exp(theta[k]) for k in self.names if k in LOG_GAINS}
+        g = {k: jnp.exp(theta[k]) for k in self.names if k not in RHO_GAINS}
         both = "rho0" in self.names and "rho_inf" in self.names
         if both:
             g["rho0"] = jax.nn.sigmoid(theta["rho0"])
@@ -174,7 +174,7 @@ class GainParam(eqx.Module):
 
     def from_gains(self, gains: dict) -> dict:
         """theta for the given gain values (the inverse of :meth:`to_gains`)."""
-        th = {k: jnp.log(jnp.asarray(gains[k], dtype=float)) for k in self.names if k in LOG_GAINS}
+        th = {k: jnp.log(jnp.asarray(gains[k], dtype=float)) for k in self.names if k not in RHO_GAINS}
         logit = lambda p: jnp.log(p) - jnp.log1p(-p)  # noqa: E731
         r0 = jnp.asarray(gains.get("rho0", self.fixed_rho0), dtype=float)
         ri = jnp.asarray(gains.get("rho_inf", self.fixed_rho_inf), dtype=float)

@@ -15,6 +15,7 @@ worker computes it and however many workers there are.
 from __future__ import annotations
 
 import multiprocessing
+import pickle
 import os
 import signal
 import time
@@ -31,7 +32,7 @@ def available_cores() -> list[int]:
     return list(range(os.cpu_count() or 1))
 
 
-def _worker_main(conn, core, cfg, name, jax_options):
+def _worker_main(conn, core, cfg_bytes, name, jax_options):
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent stops its workers
     try:
         if core is not None and hasattr(os, "sched_setaffinity"):
@@ -48,6 +49,9 @@ def _worker_main(conn, core, cfg, name, jax_options):
             jax.config.update(key, value)
         from ._sweep import BatchRunner
 
+        # the settings (a user's controller among them, with its arrays) are unpickled
+        # only now: unpickling a JAX array would start JAX before it is configured
+        cfg = pickle.loads(cfg_bytes)
         runner = BatchRunner(cfg, name, jax.devices("cpu")[:1])
         conn.send(("ready", runner.compile()))
         while True:
@@ -82,6 +86,7 @@ class ProcessRunner:
             for k in ("jax_enable_x64", "jax_compilation_cache_dir")
             if getattr(jax.config, k, None) is not None
         }
+        cfg_bytes = pickle.dumps(cfg)  # the controller itself travels, not its name
         ctx = multiprocessing.get_context("spawn")
         self._conns, self._procs = [], []
         for w in range(workers):
@@ -89,7 +94,7 @@ class ProcessRunner:
             core = cores[w] if len(cores) >= workers else None  # else leave them unpinned
             proc = ctx.Process(
                 target=_worker_main,
-                args=(child, core, cfg, controller_name, jax_options),
+                args=(child, core, cfg_bytes, controller_name, jax_options),
                 daemon=True,
                 name=f"ehaarm-sweep-{controller_name}-{w}",
             )

@@ -1,0 +1,39 @@
+"""Monte Carlo robustness sweeps on the batched fixed-step closed loop.
+
+A sweep draws plants (:class:`VarySpec`, :func:`sample_factors`), runs every controller of a
+:class:`SweepConfig` on each of them with :func:`fast_rollout` (vmapped, batch-last, sharded
+over devices or pinned worker processes), stores the per-sample metrics in chunk files that a
+later run can resume (:func:`run_sweep`, :func:`load_results`) and summarises them
+(:func:`summarize`, :func:`format_summary`, :func:`write_outputs`).
+
+Example::
+
+    import ehaarm.sweep as sw
+
+    cfg = sw.SweepConfig(scenario="sim-uncertain", controllers=("tbc",), samples=64)
+    results = sw.run_sweep(cfg, "out/sweep")
+    print(sw.format_summary(sw.summarize(results, cfg.vary.names)))
+"""
+
+from ._cli._sweep import cpu_workers as cpu_workers
+from ._cli._sweep import set_cpu_devices as set_cpu_devices
+from ._studies._sweep import DEFAULT_RANGE as DEFAULT_RANGE
+from ._studies._sweep import DEFAULT_VARY as DEFAULT_VARY
+from ._studies._sweep import METRIC_FIELDS as METRIC_FIELDS
+from ._studies._sweep import BatchRunner as BatchRunner
+from ._studies._sweep import FastSolver as FastSolver
+from ._studies._sweep import SweepConfig as SweepConfig
+from ._studies._sweep import VarySpec as VarySpec
+from ._studies._sweep import batch_last as batch_last
+from ._studies._sweep import fast_rollout as fast_rollout
+from ._studies._sweep import format_summary as format_summary
+from ._studies._sweep import load_results as load_results
+from ._studies._sweep import make_runner as make_runner
+from ._studies._sweep import perturbed_plant as perturbed_plant
+from ._studies._sweep import plot_distributions as plot_distributions
+from ._studies._sweep import plot_drivers as plot_drivers
+from ._studies._sweep import run_sweep as run_sweep
+from ._studies._sweep import sample_factors as sample_factors
+from ._studies._sweep import summarize as summarize
+from ._studies._sweep import write_outputs as write_outputs
+from ._studies._sweep import controller_digest as controller_digest

@@ -1,0 +1,38 @@
+"""Gradient-based gain tuning through the differentiable closed loop.
+
+A :class:`Problem` (built by :func:`make_problem` from a scenario) fixes everything a
+rollout needs except the gains and the plant; :func:`tune` runs Adam on the log-gains
+(:class:`GainParam`) over a batch of perturbed plants drawn like the sweep's, and
+:func:`evaluate` / :func:`summarise` / :func:`format_table` score a controller on held-out
+plants.
+
+Example::
+
+    import ehaarm
+    import ehaarm.tune as tn
+
+    problem = tn.make_problem(ehaarm.get_scenario("sim-uncertain"), t1=2.0)
+    result = tn.tune(ehaarm.tbc(), problem, ("C1", "C2"), batch=4, steps=5)
+    print(result.loss_before, "->", result.loss_after)
+"""
+
+from ._studies._tune import DEFAULT_PERTURB as DEFAULT_PERTURB
+from ._studies._tune import DEFAULT_RANGE as DEFAULT_RANGE
+from ._studies._tune import RHO_GAINS as RHO_GAINS
+from ._studies._tune import GainParam as GainParam
+from ._studies._tune import LossWeights as LossWeights
+from ._studies._tune import Problem as Problem
+from ._studies._tune import TuneResult as TuneResult
+from ._studies._tune import apply_theta as apply_theta
+from ._studies._tune import batch_loss as batch_loss
+from ._studies._tune import batch_value_and_grad as batch_value_and_grad
+from ._studies._tune import draw_factors as draw_factors
+from ._studies._tune import evaluate as evaluate
+from ._studies._tune import format_table as format_table
+from ._studies._tune import initial_theta as initial_theta
+from ._studies._tune import make_param as make_param
+from ._studies._tune import make_problem as make_problem
+from ._studies._tune import plot_history as plot_history
+from ._studies._tune import rollout_cost as rollout_cost
+from ._studies._tune import summarise as summarise
+from ._studies._tune import tune as tune
