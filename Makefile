@@ -3,7 +3,7 @@ PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 
-.PHONY: setup reproduce docs-report test test-all clean
+.PHONY: setup reproduce docs-report docs test test-all clean
 
 $(BIN)/ehaarm: pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -23,6 +23,14 @@ docs-report: reproduce
 	cp out/*.png docs/reproduction/
 	sed 's#^- `\(.*\.png\)`#- [`\1`](reproduction/\1)#' out/REPORT.md > docs/reproduction.md
 
+# The documentation site, built strictly (any warning fails) into site/.
+$(BIN)/mkdocs: $(BIN)/ehaarm
+	$(BIN)/pip install --quiet -e ".[docs]"
+	touch $(BIN)/mkdocs
+
+docs: $(BIN)/mkdocs
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --site-dir site
+
 # The test suite (slow tests excluded; `make test-all` runs them too).
 test: setup
 	$(BIN)/python -m pytest -q -n 2 -m "not slow"
@@ -31,4 +39,4 @@ test-all: setup
 	$(BIN)/python -m pytest -q -n 2
 
 clean:
-	rm -rf $(VENV) out .pytest_cache
+	rm -rf $(VENV) out .pytest_cache site

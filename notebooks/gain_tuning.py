@@ -30,10 +30,14 @@ jax.config.update("jax_enable_x64", True)
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from ehaarm._studies import _tune as T  # noqa: E402
-from ehaarm._plots import _plt, save_figure  # noqa: E402
-from ehaarm._simulate._run import make_controller  # noqa: E402
-from ehaarm._simulate._scenarios import get_scenario  # noqa: E402
+import matplotlib  # noqa: E402
+
+matplotlib.use(os.environ.get("MPLBACKEND", "Agg"))
+import matplotlib.pyplot as plt  # noqa: E402
+
+import ehaarm  # noqa: E402
+import ehaarm.tune as T  # noqa: E402
+from ehaarm import get_scenario  # noqa: E402
 
 T1 = float(os.environ.get("EHAARM_NB_T1", "20"))
 BATCH = int(os.environ.get("EHAARM_NB_BATCH", "8"))
@@ -53,7 +57,8 @@ scenario = get_scenario("bench-b")
 # the hand-chosen bench set (data/bench_gains.json, "hand_chosen"); PID keeps the paper's
 hand = {"C1": 1.0, "C2": 10.0, "C3": 150.0} if CONTROLLER != "pid" else {}
 NAMES = ["C1", "C2", "C3"] if CONTROLLER != "pid" else ["kp", "ki", "kd"]
-ctrl = make_controller(CONTROLLER, gains=hand)
+base = {"pid": ehaarm.PID, "tbc": ehaarm.tbc, "annc": ehaarm.load_annc}[CONTROLLER]()
+ctrl = ehaarm.set_gains(base, hand)
 if CONTROLLER == "annc":  # the 2 ms velocity filter is unstable under a 5 ms forward-Euler update
     import equinox as eqx
 
@@ -73,7 +78,7 @@ res = T.tune(
     ctrl, problem, NAMES, batch=BATCH, steps=STEPS, seed=1, learning_rate=0.05, progress=print
 )
 print("tuned:", res.gains, f"loss {res.loss_before:.3f} -> {res.loss_after:.3f} deg^2")
-save_figure(
+ehaarm.save_figure(
     T.plot_history(res.history, title=f"{scenario.name} / {CONTROLLER}"),
     os.path.join(OUT, "gain_tuning_loss.png"),
 )
@@ -97,9 +102,8 @@ print(T.format_table(rows))
 # ## One nominal run, before and after
 
 # %%
-from ehaarm._simulate._closed_loop import signals, simulate  # noqa: E402
+from ehaarm import signals, simulate  # noqa: E402
 
-plt = _plt()
 fig, axes = plt.subplots(2, 2, figsize=(10, 6), sharex=True, constrained_layout=True)
 for label, c in (("hand-chosen", ctrl), ("tuned", tuned)):
     plant = scenario.plant()
@@ -125,7 +129,7 @@ for j in range(2):
     axes[1, j].set_ylabel(f"u{j + 1} [mA]")
     axes[1, j].set_xlabel("t [s]")
     axes[0, j].legend(fontsize=8)
-save_figure(fig, os.path.join(OUT, "gain_tuning_before_after.png"))
+ehaarm.save_figure(fig, os.path.join(OUT, "gain_tuning_before_after.png"))
 print(
     "peak |u| tuned:",
     np.max(np.abs(np.asarray(s.u)), axis=0),

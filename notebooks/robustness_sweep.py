@@ -28,7 +28,7 @@ import jax
 
 jax.config.update("jax_enable_x64", True)
 # one JAX device per CPU core (before JAX starts): the sweep runs a block on each
-from ehaarm._cli._sweep import set_cpu_devices
+from ehaarm.sweep import set_cpu_devices
 
 set_cpu_devices("auto")
 import matplotlib
@@ -36,7 +36,7 @@ import matplotlib
 matplotlib.use(os.environ.get("MPLBACKEND", "Agg"))
 import numpy as np
 
-from ehaarm._studies._sweep import (
+from ehaarm.sweep import (
     SweepConfig,
     format_summary,
     load_results,

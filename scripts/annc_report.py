@@ -1,6 +1,5 @@
-"""The ANNC with the shipped W(0) beside the TBC on the same runs (issue 3's acceptance):
-envelope, steady errors, peak applied and commanded currents, and the relative RMS of
-F_hat - F_true after 10 s.
+"""The ANNC with the shipped W(0) beside the TBC on the same runs: envelope, steady errors,
+peak applied and commanded currents, and the relative RMS of F_hat - F_true after 10 s.
 
     python scripts/annc_report.py
 """
@@ -13,11 +12,19 @@ jax.config.update("jax_enable_x64", True)
 
 import numpy as np  # noqa: E402
 
-from ehaarm._studies._claims import f_rel_rms  # noqa: E402
-from ehaarm._simulate._run import run, summary_dict, trajectory_arrays  # noqa: E402
-from ehaarm._simulate._scenarios import get_scenario  # noqa: E402
+import ehaarm  # noqa: E402
 
 CASES = (("sim-tbc", math.inf), ("sim-uncertain", math.inf), ("sim-uncertain", 20.0))
+
+
+def f_rel_rms(res, after: float) -> list:
+    """Per joint, RMS(F_hat - F_true) / RMS(F_true) over the valid saved times t >= after."""
+    s, r = res.signals, res.rollout
+    m = np.asarray(r.valid) & (np.asarray(r.ts) >= after)
+    if not m.any():
+        return [math.nan, math.nan]
+    f_hat, f = np.asarray(s.F_hat)[m], np.asarray(s.F_true)[m]
+    return (np.sqrt(np.mean((f_hat - f) ** 2, axis=0)) / np.sqrt(np.mean(f**2, axis=0))).tolist()
 
 
 def main():
@@ -28,10 +35,9 @@ def main():
     print("|---|---|---|---|---|---|---|---|---|")
     for name, umax in CASES:
         for ctrl in ("tbc", "annc"):
-            res = run(get_scenario(name), ctrl, umax=umax)
-            d = summary_dict(res)
-            tr = trajectory_arrays(res)
-            rel = f_rel_rms(tr, 10.0) if ctrl == "annc" else None
+            res = ehaarm.run_scenario(ehaarm.get_scenario(name), ctrl, umax=umax)
+            d = res.summary()
+            rel = f_rel_rms(res, 10.0) if ctrl == "annc" else None
             status = d["status"] + ("" if d["status"] == "ok" else f" at {d['t_stop_s']:.3f} s")
             print(
                 f"| {name} | {umax:g} | {ctrl.upper()} | {status} | {'yes' if d['envelope_held'] else 'no'} "

@@ -1,22 +1,17 @@
-"""Wall time of one 20 s rollout per controller (after compilation) and the compile time,
-on the sim-tbc scenario, with the default solver settings. Also prints the ratio of each
+"""Wall time of one 20 s rollout per controller on the adaptive path (after compilation) and
+the compile time, on one scenario with the default solver settings, and the ratio of each
 controller's run time to PID's, measured in the same process.
 
-    python scripts/bench_rollout.py [--repeat 3]
+    python scripts/bench_rollout.py [--repeat 3] [--scenario sim-tbc]
 """
 
 import argparse
-import time
 
 import jax
 
 jax.config.update("jax_enable_x64", True)
 
-import jax.numpy as jnp  # noqa: E402
-
-from ehaarm._simulate._closed_loop import SolverOptions  # noqa: E402
-from ehaarm._simulate._run import _compiled, make_controller  # noqa: E402
-from ehaarm._simulate._scenarios import get_scenario  # noqa: E402
+import ehaarm  # noqa: E402
 
 
 def main():
@@ -24,30 +19,13 @@ def main():
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--scenario", default="sim-tbc")
     a = ap.parse_args()
-    sc = get_scenario(a.scenario)
+    sc = ehaarm.get_scenario(a.scenario)
     rows = []
     for name in ("pid", "tbc", "annc"):
-        ctrl = make_controller(name)
-        args = (
-            sc.plant(),
-            ctrl,
-            sc.demand(),
-            sc.q0(),
-            jnp.asarray(sc.umax),
-            20.0,
-            sc.sample_period,
-            0.01,
-            SolverOptions(),
-            10.0,
-        )
-        fn, compile_s = _compiled(args)
-        best = float("inf")
-        for _ in range(a.repeat):
-            t0 = time.perf_counter()
-            r, s, m = fn(*args)
-            jax.block_until_ready(m)
-            best = min(best, time.perf_counter() - t0)
-        rows.append((name, compile_s, best, int(r.num_steps)))
+        first = ehaarm.run_scenario(sc, name, t1=20.0)  # compiles (or loads the cache)
+        runs = [ehaarm.run_scenario(sc, name, t1=20.0) for _ in range(a.repeat)]
+        best = min(r.wall_s for r in runs)
+        rows.append((name, first.compile_s, best, int(first.rollout.num_steps)))
     base = rows[0][2]
     print(
         f"{'controller':10s} {'compile [s]':>12s} {'run [s]':>9s} {'steps':>7s} {'us/step':>8s} {'x PID':>7s}"

@@ -12,7 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import ehaarm as ea
-from ehaarm._simulate._scenarios import get_scenario
+from ehaarm import get_scenario
 
 BATCH = 1024
 REPEAT = 200

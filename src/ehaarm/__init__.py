@@ -17,6 +17,7 @@ from ._simulate._closed_loop import NONFINITE as NONFINITE
 from ._simulate._closed_loop import OK as OK
 from ._simulate._closed_loop import SOLVER as SOLVER
 from ._simulate._closed_loop import STATUS_NAMES as STATUS_NAMES
+from ._simulate._closed_loop import Status as Status
 from ._simulate._closed_loop import Rollout as Rollout
 from ._simulate._closed_loop import Signals as Signals
 from ._simulate._closed_loop import SolverOptions as SolverOptions
@@ -27,7 +28,10 @@ from ._control._controller import AbstractController as AbstractController
 from ._control._controller import ControlOutput as ControlOutput
 from ._control._demand import SineDemand as SineDemand
 from ._control._demand import demand_and_rate as demand_and_rate
+from ._control._gains import get_gains as get_gains
+from ._control._gains import set_gains as set_gains
 from ._errors import EhaarmError as EhaarmError
+from ._plots import save_figure as save_figure
 from ._io import load_trajectory as load_trajectory
 from ._io import load_weights as load_weights
 from ._io import save_trajectory as save_trajectory
@@ -65,7 +69,9 @@ from ._studies._pretrain import pretrain_incremental as pretrain_incremental
 from ._control._rbf import RBFNet as RBFNet
 from ._control._rbf import default_net as default_net
 from ._control._rbf import halton_centres as halton_centres
+from ._simulate._run import RunResult as RunResult
 from ._simulate._run import load_annc as load_annc
+from ._simulate._run import run as run_scenario
 from ._simulate._scenarios import SCENARIOS as SCENARIOS
 from ._simulate._scenarios import Scenario as Scenario
 from ._simulate._scenarios import get_scenario as get_scenario

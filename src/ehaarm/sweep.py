@@ -37,3 +37,28 @@ from ._studies._sweep import sample_factors as sample_factors
 from ._studies._sweep import summarize as summarize
 from ._studies._sweep import write_outputs as write_outputs
 from ._studies._sweep import controller_digest as controller_digest
+
+__all__ = [
+    "cpu_workers",
+    "set_cpu_devices",
+    "DEFAULT_RANGE",
+    "DEFAULT_VARY",
+    "METRIC_FIELDS",
+    "BatchRunner",
+    "FastSolver",
+    "SweepConfig",
+    "VarySpec",
+    "batch_last",
+    "fast_rollout",
+    "format_summary",
+    "load_results",
+    "make_runner",
+    "perturbed_plant",
+    "plot_distributions",
+    "plot_drivers",
+    "run_sweep",
+    "sample_factors",
+    "summarize",
+    "write_outputs",
+    "controller_digest",
+]

@@ -36,3 +36,26 @@ from ._studies._tune import plot_history as plot_history
 from ._studies._tune import rollout_cost as rollout_cost
 from ._studies._tune import summarise as summarise
 from ._studies._tune import tune as tune
+
+__all__ = [
+    "DEFAULT_PERTURB",
+    "DEFAULT_RANGE",
+    "RHO_GAINS",
+    "GainParam",
+    "LossWeights",
+    "Problem",
+    "TuneResult",
+    "apply_theta",
+    "batch_loss",
+    "batch_value_and_grad",
+    "draw_factors",
+    "evaluate",
+    "format_table",
+    "initial_theta",
+    "make_param",
+    "make_problem",
+    "plot_history",
+    "rollout_cost",
+    "summarise",
+    "tune",
+]

@@ -49,7 +49,9 @@ def _field(default):
 class ArmParams(eqx.Module):
     """Mechanical parameters of the arm (paper Table I, with the errata of docs/model.md).
 
-    Attributes (SI units):
+    All values in SI units.
+
+    Attributes:
         m1, m2, mf: upper arm (with its cylinder), forearm and disc load masses [kg]. The
             payload mf is a point mass at the end of link 2.
         I1, I2: moments of inertia of the links about their centres of mass [kg m^2].

@@ -17,6 +17,7 @@ masked by ``Rollout.valid``.
 
 from __future__ import annotations
 
+import enum
 import math
 
 import diffrax
@@ -29,13 +30,34 @@ from .._control._controller import AbstractController, ControlOutput
 from .._model._plant import Plant, vector_field
 from .._control._ppc import envelope_margin
 
-# Status codes of a rollout.
-OK, SOLVER, NONFINITE, ENVELOPE = 0, 1, 2, 3
+class Status(enum.IntEnum):
+    """How a rollout ended (``Rollout.status`` holds the integer value, as diffrax's
+    ``RESULTS`` do for a solve)."""
+
+    OK = 0
+    """The run reached t1."""
+    SOLVER = 1
+    """The adaptive solver gave up (step limit, step size collapse); fixed steps never."""
+    NONFINITE = 2
+    """A step produced a non-finite state."""
+    ENVELOPE = 3
+    """The error left the PPC envelope (controllers whose law is defined only inside)."""
+
+    @property
+    def text(self) -> str:
+        return STATUS_NAMES[self]
+
+
+OK = Status.OK
+SOLVER = Status.SOLVER
+NONFINITE = Status.NONFINITE
+ENVELOPE = Status.ENVELOPE
+# The words used in summaries and trajectory files, per status.
 STATUS_NAMES = {
-    OK: "ok",
-    SOLVER: "solver failure",
-    NONFINITE: "non-finite state",
-    ENVELOPE: "PPC envelope violated",
+    Status.OK: "ok",
+    Status.SOLVER: "solver failure",
+    Status.NONFINITE: "non-finite state",
+    Status.ENVELOPE: "PPC envelope violated",
 }
 
 # The ODE state carries p_L in MPa: the step-size controller's tolerance atol + rtol |y| is

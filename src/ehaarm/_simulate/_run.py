@@ -73,12 +73,23 @@ def w0_source(name: str, w0) -> str | None:
 
 @dataclasses.dataclass
 class RunResult:
+    """One scenario run: the rollout, its signals and metrics, the wall and compile times
+    [s] and the run's settings (``meta``, as recorded in trajectory files)."""
+
     rollout: Rollout
     signals: Signals
     metrics: Metrics
     wall_s: float
     compile_s: float
     meta: dict
+
+    def summary(self) -> dict:
+        """The run's summary as plain numbers (what ``ehaarm simulate`` prints)."""
+        return summary_dict(self)
+
+    def trajectory(self) -> dict:
+        """The arrays of a trajectory file (see :func:`ehaarm.save_trajectory`)."""
+        return trajectory_arrays(self)
 
 
 @eqx.filter_jit

@@ -1,0 +1,67 @@
+site_name: ehaarm
+site_description: >-
+  Simulate, control, train and tune a two-joint robot arm driven by electro-hydraulic
+  actuators (neural adaptive backstepping with prescribed performance), in JAX.
+docs_dir: docs
+site_dir: site
+strict: true
+
+theme:
+  name: material
+  features:
+    - navigation.sections
+    - content.code.copy
+  palette:
+    - scheme: default
+      toggle:
+        icon: material/brightness-7
+        name: Switch to dark mode
+    - scheme: slate
+      toggle:
+        icon: material/brightness-4
+        name: Switch to light mode
+
+markdown_extensions:
+  - admonition
+  - tables
+  - toc:
+      permalink: true
+  - pymdownx.highlight
+  - pymdownx.superfences
+
+plugins:
+  - search
+  - mkdocstrings:
+      default_handler: python
+      handlers:
+        python:
+          paths: [src]
+          options:
+            docstring_style: google
+            docstring_options:
+              # Some parameters are deliberately unannotated (callables, array-likes, diffrax
+              # objects); their docstrings describe them.
+              warn_missing_types: false
+            show_source: false
+            members_order: source
+            filters: ["!^_"]
+            show_root_heading: true
+            merge_init_into_class: true
+            show_signature_annotations: true
+
+nav:
+  - Home: index.md
+  - The model: model.md
+  - File formats: formats.md
+  - Performance: performance.md
+  - Reproduction report: reproduction.md
+  - Readings study: readings.md
+  - API reference:
+      - Model: api/model.md
+      - Control: api/control.md
+      - Simulation: api/simulation.md
+      - Files: api/files.md
+      - Pretraining: api/pretraining.md
+      - Sweep: api/sweep.md
+      - Tuning: api/tuning.md
+      - Errors: api/errors.md
