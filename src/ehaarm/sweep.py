@@ -15,16 +15,17 @@ Example::
     print(sw.format_summary(sw.summarize(results, cfg.vary.names)))
 """
 
-from ._cli._sweep import cpu_workers as cpu_workers
-from ._cli._sweep import set_cpu_devices as set_cpu_devices
 from ._studies._sweep import DEFAULT_RANGE as DEFAULT_RANGE
 from ._studies._sweep import DEFAULT_VARY as DEFAULT_VARY
 from ._studies._sweep import METRIC_FIELDS as METRIC_FIELDS
 from ._studies._sweep import BatchRunner as BatchRunner
 from ._studies._sweep import FastSolver as FastSolver
+from ._studies._sweep import ProcessRunner as ProcessRunner
 from ._studies._sweep import SweepConfig as SweepConfig
 from ._studies._sweep import VarySpec as VarySpec
 from ._studies._sweep import batch_last as batch_last
+from ._studies._sweep import controller_digest as controller_digest
+from ._studies._sweep import cpu_workers as cpu_workers
 from ._studies._sweep import fast_rollout as fast_rollout
 from ._studies._sweep import format_summary as format_summary
 from ._studies._sweep import load_results as load_results
@@ -34,13 +35,11 @@ from ._studies._sweep import plot_distributions as plot_distributions
 from ._studies._sweep import plot_drivers as plot_drivers
 from ._studies._sweep import run_sweep as run_sweep
 from ._studies._sweep import sample_factors as sample_factors
+from ._studies._sweep import set_cpu_devices as set_cpu_devices
 from ._studies._sweep import summarize as summarize
 from ._studies._sweep import write_outputs as write_outputs
-from ._studies._sweep import controller_digest as controller_digest
 
 __all__ = [
-    "cpu_workers",
-    "set_cpu_devices",
     "DEFAULT_RANGE",
     "DEFAULT_VARY",
     "METRIC_FIELDS",
@@ -49,6 +48,9 @@ __all__ = [
     "SweepConfig",
     "VarySpec",
     "batch_last",
+    "cpu_workers",
+    "set_cpu_devices",
+    "ProcessRunner",
     "fast_rollout",
     "format_summary",
     "load_results",

@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 import math
 
-from .._errors import EhaarmError
 from .._control._gains import load_gains_file
+from .._errors import EhaarmError
 
 HELP = "Monte Carlo robustness sweep over parametric uncertainty"
 
@@ -176,8 +176,15 @@ def parse_step(text):
 
 
 def config_from_args(args):
+    from .._studies._sweep import (
+        DEFAULT_RANGE,
+        DEFAULT_VARY,
+        FastSolver,
+        SweepConfig,
+        VarySpec,
+        parse_vary,
+    )
     from ._simulate import parse_umax
-    from .._studies._sweep import DEFAULT_RANGE, DEFAULT_VARY, FastSolver, SweepConfig, VarySpec, parse_vary
 
     if args.vary:
         names, lo, hi = parse_vary(args.vary)
@@ -213,56 +220,14 @@ def config_from_args(args):
     )
 
 
-def _count(text: str, least: int, what: str, expected: str) -> int:
-    """An integer >= least for an option that also takes "auto"."""
-    try:
-        n = int(text)
-    except ValueError:
-        n = least - 1
-    if n < least:
-        raise EhaarmError(f"{what} expects 'auto' or {expected}, got {text!r}")
-    return n
-
-
-def set_cpu_devices(text: str) -> None:
-    """One JAX CPU device per core ("auto") or N of them; before JAX starts its backends."""
-    import os
-
-    import jax
-
-    if text == "auto":
-        if "xla_force_host_platform_device_count" in os.environ.get("XLA_FLAGS", ""):
-            return
-        n = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
-        n = max(1, n or 1)
-    else:
-        n = _count(text, 1, "--cpu-devices", "a positive integer")
-    try:
-        jax.config.update("jax_num_cpu_devices", n)
-    except RuntimeError:  # JAX already started in this process (e.g. called from Python)
-        have = len(jax.devices("cpu"))
-        if text != "auto" and have != n:
-            raise EhaarmError(
-                f"--cpu-devices {n}: JAX already runs with {have} CPU device(s) in this "
-                "process; run ehaarm sweep in a fresh process"
-            ) from None
-
-
-def cpu_workers(text: str) -> int:
-    """Worker processes for --cpu-workers: "auto" is one per core on a CPU-only host with
-    2 or more cores, else 0 (the blocks run in this process)."""
-    import jax
-
-    from .._studies._workers import available_cores
-
-    if text == "auto":
-        cores = len(available_cores())
-        return cores if cores >= 2 and jax.default_backend() == "cpu" else 0
-    return _count(text, 0, "--cpu-workers", "an integer >= 0")
-
-
 def run(args) -> int:
-    from .._studies._sweep import format_summary, init_distributed, run_sweep
+    from .._studies._sweep import (
+        cpu_workers,
+        format_summary,
+        init_distributed,
+        run_sweep,
+        set_cpu_devices,
+    )
 
     set_cpu_devices(args.cpu_devices)
     workers = cpu_workers(args.cpu_workers)

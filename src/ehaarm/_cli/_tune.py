@@ -15,8 +15,8 @@ HELP = "tune controller gains by gradient descent through the closed loop"
 
 
 def add_parser(sub) -> None:
-    from ._simulate import add_end_stops_option
     from .._studies._tune import DEFAULT_TUNE, LossWeights
+    from ._simulate import add_end_stops_option
 
     d = LossWeights()
     p = sub.add_parser("tune", help=HELP, description=HELP)
@@ -172,13 +172,19 @@ def setup(args):
     import equinox as eqx
     import jax.numpy as jnp
 
-    from .._simulate._closed_loop import SolverOptions
-    from ._simulate import parse_period, parse_umax
     from .._control._gains import load_gains_file
     from .._model._plant import check_scale
+    from .._simulate._closed_loop import SolverOptions
     from .._simulate._run import CONTROLLERS, make_controller
     from .._simulate._scenarios import check_initial_state, get_scenario
-    from .._studies._tune import DEFAULT_PERTURB, DEFAULT_TUNE, LossWeights, make_param, make_problem
+    from .._studies._tune import (
+        DEFAULT_PERTURB,
+        DEFAULT_TUNE,
+        LossWeights,
+        make_param,
+        make_problem,
+    )
+    from ._simulate import parse_period, parse_umax
 
     scenario = get_scenario(args.scenario)
     if args.controller not in CONTROLLERS:

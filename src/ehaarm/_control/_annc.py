@@ -18,8 +18,8 @@ import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import ArrayLike, Float
 
-from ._backstepping import AbstractModelTerm, Backstepping
 from .._model._plant import ActuatorParams, Plant, acceleration, contact_torque
+from ._backstepping import AbstractModelTerm, Backstepping
 from ._rbf import DEFAULT_NODES, RBFNet, default_net, rbf_input
 
 

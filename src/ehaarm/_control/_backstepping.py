@@ -23,8 +23,6 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import ArrayLike, Float, PyTree
 
-from ._controller import AbstractController, ControlOutput
-from ._demand import demand_and_rate
 from .._model._plant import (
     ActuatorParams,
     ArmParams,
@@ -33,6 +31,8 @@ from .._model._plant import (
     force_arm,
     model_torque,
 )
+from ._controller import AbstractController, ControlOutput
+from ._demand import demand_and_rate
 from ._ppc import PPC, error_state, rho
 
 

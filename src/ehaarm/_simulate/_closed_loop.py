@@ -27,8 +27,9 @@ import jax.numpy as jnp
 from jaxtyping import ArrayLike, Bool, Float, Int, PyTree
 
 from .._control._controller import AbstractController, ControlOutput
-from .._model._plant import Plant, vector_field
 from .._control._ppc import envelope_margin
+from .._model._plant import Plant, vector_field
+
 
 class Status(enum.IntEnum):
     """How a rollout ended (``Rollout.status`` holds the integer value, as diffrax's
@@ -429,8 +430,8 @@ def signals(
 
     For a sampled controller the grid is made of sample instants, so these are exactly
     the held currents."""
-    from .._model._plant import contact_torque, model_torque
     from .._control._ppc import envelope
+    from .._model._plant import contact_torque, model_torque
 
     umax = jnp.asarray(umax, dtype=rollout.q.dtype)
     if rollout.sample_period is not None:

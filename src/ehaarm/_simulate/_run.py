@@ -15,14 +15,14 @@ import numpy as np
 
 from .._control._annc import annc
 from .._control._backstepping import Backstepping, tbc
-from ._closed_loop import STATUS_NAMES, Rollout, Signals, SolverOptions, signals, simulate
-from .._errors import EhaarmError
 from .._control._gains import get_gains, set_gains
-from .._io import load_weights, shipped_weights_path
-from ._metrics import Metrics, metrics
 from .._control._pid import PID
-from .._model._plant import joint_range_error, plant_to_dict
 from .._control._rbf import DEFAULT_NODES
+from .._errors import EhaarmError
+from .._io import load_weights, shipped_weights_path
+from .._model._plant import joint_range_error, plant_to_dict
+from ._closed_loop import STATUS_NAMES, Rollout, Signals, SolverOptions, signals, simulate
+from ._metrics import Metrics, metrics
 from ._scenarios import STEADY_FROM_S, Scenario, check_initial_state
 
 CONTROLLERS = ("pid", "tbc", "annc")

@@ -9,9 +9,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._control._demand import SineDemand
+from .._control._ppc import PPC, envelope_margin
 from .._errors import EhaarmError
 from .._model._plant import Plant, scale_plant
-from .._control._ppc import PPC, envelope_margin
 
 _DEG = math.pi / 180.0
 

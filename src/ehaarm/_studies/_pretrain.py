@@ -45,11 +45,11 @@ import optax
 from jaxtyping import Array, ArrayLike, Float
 
 from .._control._backstepping import tbc
-from .._simulate._closed_loop import OK, SolverOptions, simulate
 from .._control._demand import SineDemand
+from .._control._rbf import DEFAULT_NODES, RBFNet, gaussian_features, halton_centres, rbf_input
 from .._errors import EhaarmError
 from .._model._plant import JOINT_RANGE_DEG, Plant, model_torque
-from .._control._rbf import DEFAULT_NODES, RBFNet, gaussian_features, halton_centres, rbf_input
+from .._simulate._closed_loop import OK, SolverOptions, simulate
 from .._simulate._scenarios import SCENARIOS
 
 _DEG = math.pi / 180.0

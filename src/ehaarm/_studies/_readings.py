@@ -230,9 +230,9 @@ def run_reading(r: Reading, *, t1, steady_from, bench_gains, cache: dict, log) -
     """The study's trajectories under reading ``r`` (label -> trajectory dict), computing
     only the runs whose reading differs from one already in ``cache``."""
     from .._simulate._closed_loop import SolverOptions
-    from ._reproduce import COMPARISONS, scored_arrays
     from .._simulate._run import run, trajectory_arrays
     from .._simulate._scenarios import SCENARIOS
+    from ._reproduce import COMPARISONS, scored_arrays
 
     trajs = {}
     base = reading_plant(r)
@@ -285,9 +285,9 @@ def _w0_training(r: Reading) -> dict | None:
 
 def readings_study(out: Path, *, quick: bool = False, log=print) -> dict:
     """Run :func:`study_readings` into ``out``: ``readings.json`` and ``READINGS.md``."""
-    from ._claims import score_claims
     from .._control._gains import bench_gains_path, load_gains_file
     from .._io import atomic_write_text
+    from ._claims import score_claims
 
     out = Path(out)
     t_start = time.perf_counter()

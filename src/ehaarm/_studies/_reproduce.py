@@ -13,14 +13,14 @@ import equinox as eqx
 import jax
 import numpy as np
 
-from . import _claims as C
 from .._control._backstepping import Backstepping
-from .._errors import EhaarmError
 from .._control._gains import bench_gains_path, load_gains_file
+from .._errors import EhaarmError
 from .._io import atomic_write_text, load_npz, save_trajectory, shipped_weights_path
 from .._plots import plot_estimates, plot_pressures, plot_tracking, save_figure
 from .._simulate._run import make_controller, run, summary_dict, trajectory_arrays
 from .._simulate._scenarios import SCENARIOS, STEADY_FROM_S
+from . import _claims as C
 
 # (scenario, controller, gain set) of the paper's comparisons, in its order; "bench" is the
 # shipped 5 ms set. The claims are scored on these runs.

@@ -56,12 +56,12 @@ import numpy as np
 import optax
 from jaxtyping import ArrayLike, Float
 
-from .._simulate._closed_loop import SolverOptions, signals, simulate
-from .._errors import EhaarmError
 from .._control._gains import gain_table, set_gains
-from .._simulate._metrics import metrics
-from .._model._plant import Plant, check_scale, scale_plant
 from .._control._ppc import envelope_margin
+from .._errors import EhaarmError
+from .._model._plant import Plant, check_scale, scale_plant
+from .._simulate._closed_loop import SolverOptions, signals, simulate
+from .._simulate._metrics import metrics
 
 _DEG = 180.0 / math.pi
 
@@ -174,7 +174,9 @@ class GainParam(eqx.Module):
 
     def from_gains(self, gains: dict) -> dict:
         """theta for the given gain values (the inverse of :meth:`to_gains`)."""
-        th = {k: jnp.log(jnp.asarray(gains[k], dtype=float)) for k in self.names if k not in RHO_GAINS}
+        th = {
+            k: jnp.log(jnp.asarray(gains[k], dtype=float)) for k in self.names if k not in RHO_GAINS
+        }
         logit = lambda p: jnp.log(p) - jnp.log1p(-p)  # noqa: E731
         r0 = jnp.asarray(gains.get("rho0", self.fixed_rho0), dtype=float)
         ri = jnp.asarray(gains.get("rho_inf", self.fixed_rho_inf), dtype=float)

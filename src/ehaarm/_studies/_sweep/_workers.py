@@ -8,21 +8,22 @@ of a pinned one (TBC, per sample and stage: 448 ns unpinned against 107 ns pinne
 worker process pinned to one core with a single JAX CPU device runs its kernels inline.
 
 Each worker builds the same single-device block program as
-:class:`~ehaarm._studies._sweep.BatchRunner`, so a sample's result is the same bitwise whichever
+:class:`BatchRunner`, so a sample's result is the same bitwise whichever
 worker computes it and however many workers there are.
 """
 
 from __future__ import annotations
 
 import multiprocessing
-import pickle
 import os
+import pickle
 import signal
 import time
 
 import numpy as np
 
-from .._errors import EhaarmError
+from ..._errors import EhaarmError
+from ._runner import BatchRunner, pad_rows
 
 
 def available_cores() -> list[int]:
@@ -47,8 +48,6 @@ def _worker_main(conn, core, cfg_bytes, name, jax_options):
         jax.config.update("jax_num_cpu_devices", 1)
         for key, value in jax_options.items():
             jax.config.update(key, value)
-        from ._sweep import BatchRunner
-
         # the settings (a user's controller among them, with its arrays) are unpickled
         # only now: unpickling a JAX array would start JAX before it is configured
         cfg = pickle.loads(cfg_bytes)
@@ -69,7 +68,7 @@ def _worker_main(conn, core, cfg_bytes, name, jax_options):
 
 
 class ProcessRunner:
-    """:class:`~ehaarm._studies._sweep.BatchRunner`'s interface over ``workers`` pinned processes.
+    """:class:`BatchRunner`'s interface over ``workers`` pinned processes.
 
     A batch is padded to whole blocks per worker, cut into one contiguous slice per worker,
     and each worker runs its slice on its single device."""
@@ -142,8 +141,6 @@ class ProcessRunner:
 
     def __call__(self, factors: np.ndarray) -> dict:
         self.compile()
-        from ._sweep import pad_rows
-
         n = factors.shape[0]
         m = self.padded(n)
         pad = pad_rows(factors, m)
@@ -170,3 +167,56 @@ class ProcessRunner:
 
     def __exit__(self, *exc):
         self.close()
+
+
+def make_runner(cfg, name: str, devices=None, workers: int = 0):
+    """The block runner of one controller, as a context manager: ``workers`` pinned worker
+    processes (:class:`ProcessRunner`) or, with 0, :class:`BatchRunner` on ``devices`` in
+    this process."""
+    if workers > 0:
+        return ProcessRunner(cfg, name, workers)
+    return BatchRunner(cfg, name, devices)
+
+
+def _count(text: str, least: int, what: str, expected: str) -> int:
+    """An integer >= least for an option that also takes "auto"."""
+    try:
+        n = int(text)
+    except ValueError:
+        n = least - 1
+    if n < least:
+        raise EhaarmError(f"{what} expects 'auto' or {expected}, got {text!r}")
+    return n
+
+
+def set_cpu_devices(text: str) -> None:
+    """One JAX CPU device per core ("auto") or N of them; before JAX starts its backends."""
+    import jax
+
+    if text == "auto":
+        if "xla_force_host_platform_device_count" in os.environ.get("XLA_FLAGS", ""):
+            return
+        n = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+        n = max(1, n or 1)
+    else:
+        n = _count(text, 1, "--cpu-devices", "a positive integer")
+    try:
+        jax.config.update("jax_num_cpu_devices", n)
+    except RuntimeError:  # JAX already started in this process (e.g. called from Python)
+        have = len(jax.devices("cpu"))
+        if text != "auto" and have != n:
+            raise EhaarmError(
+                f"--cpu-devices {n}: JAX already runs with {have} CPU device(s) in this "
+                "process; run ehaarm sweep in a fresh process"
+            ) from None
+
+
+def cpu_workers(text: str) -> int:
+    """Worker processes for --cpu-workers: "auto" is one per core on a CPU-only host with
+    2 or more cores, else 0 (the blocks run in this process)."""
+    import jax
+
+    if text == "auto":
+        cores = len(available_cores())
+        return cores if cores >= 2 and jax.default_backend() == "cpu" else 0
+    return _count(text, 0, "--cpu-workers", "an integer >= 0")

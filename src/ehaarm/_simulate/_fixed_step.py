@@ -1,0 +1,458 @@
+"""The batched fixed-step closed loop: explicit Runge-Kutta methods as stage rows, the
+batch-last layout, and :func:`fast_rollout`, which integrates the same closed loop as
+:func:`ehaarm.simulate` (:func:`ehaarm.closed_loop_rhs`: plant (8), controller (18)-(30),
+saturation) and returns the same metrics.
+
+- **Fixed steps**: by default Carpenter & Kennedy's five-stage, fourth-order low-storage
+  Runge-Kutta method ("ck45") at ``dt`` = 1/1200 s (12 steps per 10 ms save step);
+  classical RK4 ("rk4") is the alternative. The loop's fastest modes are the pressure loop
+  (C3 = 2000 1/s), the friction tanh near zero speed and the end-stop contact, so the step
+  is bounded by stability on the negative real axis: |lambda dt| < 2.79 for RK4 and < 4.66
+  for ck45. docs/performance.md gives the measured accuracy against float64 RK4 at a small
+  step.
+- **Only metrics leave the device**: the state is integrated in a ``lax.scan`` that keeps
+  the save-grid signals the metrics need (error, currents, envelope margin, contact
+  torque), never the controller state.
+- **Status** as in :func:`ehaarm.simulate`: a step that produces a non-finite state, or
+  (for the backstepping controllers) an error on or outside the PPC envelope, stops the
+  sample there (its state is frozen, later saved times are invalid). Fixed steps never
+  give SOLVER.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import math
+import threading
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .._control._ppc import envelope_margin
+from .._errors import EhaarmError
+from .._model._plant import contact_torque
+from ._closed_loop import (
+    ENVELOPE,
+    NONFINITE,
+    OK,
+    Rollout,
+    Signals,
+    _finite,
+    closed_loop_rhs,
+    law_signals,
+)
+from ._metrics import metrics
+
+# ----------------------------------------------------------------------------- fast loop
+# Fixed-step methods of the sweep, one row per stage s:
+# (c_s, b_s, a_s, time of the state the stage produces), all in units of the step h.
+# - rk4: classical RK4 written as k_s = f(t + c_s h, Y_s), sum += b_s k_s, and the next
+#   stage state Y_{s+1} = y + a_s h k_s; after the last stage y + h sum is the new state.
+# - ck45: Carpenter & Kennedy's RK4(3)5[2N] (NASA TM-109112, 1994), five stages in the
+#   low-storage form dY = a_s dY + h k_s, Y = Y + b_s dY. Its stability interval on the
+#   negative real axis is 4.66 (RK4: 2.79), so for the stiff friction and pressure modes it
+#   allows a 1.67x larger step for 1.25x the evaluations per step.
+_CK_A = (
+    0.0,
+    -567301805773 / 1357537059087,
+    -2404267990393 / 2016746695238,
+    -3550918686646 / 2091501179385,
+    -1275806237668 / 842570457699,
+)
+_CK_B = (
+    1432997174477 / 9575080441755,
+    5161836677717 / 13612068292357,
+    1720146321549 / 2090206949498,
+    3134564353537 / 4481467310338,
+    2277821191437 / 14882151754819,
+)
+_CK_C = (
+    0.0,
+    1432997174477 / 9575080441755,
+    2526269341429 / 6820363962896,
+    2006345519317 / 3224310063776,
+    2802321613138 / 2924317926251,
+)
+# - rk47: seven stages, fourth order, in the same form as rk4 (each stage state from the
+#   previous stage only, Y_{s+1} = y + a_s h k_s, so c_{s+1} = a_s), derived for this loop:
+#   its stability polynomial 1 + z + ... + z^4/24 + g5 z^5 + g6 z^6 + g7 z^7 maximizes the
+#   interval on the negative real axis (14.55, against ck45's 4.66 and RK4's 2.79; 2.08 per
+#   stage against 0.93), and the rows solve the eight fourth-order conditions with those
+#   g5..g7 (least squares from random starts; residuals below 1e-12). On the imaginary
+#   axis it is stable to 3.6 (RK4: 2.83). Not the default: at 1/600 s it kept the ANNC's
+#   steady error within 4.3e-3 deg but moved the TBC's by 1.7e-2 deg.
+_RK47_A = (
+    0.0,
+    0.04951329348053946,
+    0.19921240768170492,
+    0.2945883955355972,
+    0.7889355476076375,
+    0.7544933332830328,
+    0.061322157852565104,
+)
+_RK47_B = (
+    0.02729795148366213,
+    -0.17153513001094964,
+    0.622127411150194,
+    -0.08717553402662394,
+    0.4046391628786025,
+    0.11318287732448999,
+    0.09146326120062488,
+)
+_TABLEAUX = {
+    "rk4": (
+        (0.0, 1 / 6, 0.5, 0.5),
+        (0.5, 1 / 3, 0.5, 0.5),
+        (0.5, 1 / 3, 1.0, 1.0),
+        (1.0, 1 / 6, 0.0, 1.0),
+    ),
+    "ck45": tuple((_CK_C[i], _CK_B[i], _CK_A[i], (_CK_C + (1.0,))[i + 1]) for i in range(5)),
+    "rk47": tuple(
+        (_RK47_A[i], _RK47_B[i], (_RK47_A + (0.0,))[i + 1], (_RK47_A + (1.0,))[i + 1])
+        for i in range(7)
+    ),
+}
+
+
+def rkc_rows(stages: int, damping: float = 2 / 13) -> tuple[tuple[float, ...], ...]:
+    """Stage rows of the second-order Runge-Kutta-Chebyshev method (Sommeijer, Shampine &
+    Verwer 1998) with ``stages`` stages and damping eps.
+
+    Row j (stage j = 0 .. s-1) is (c_j, cy, cp, cpp, ck, cf0, c_{j+1}): the stage evaluates
+    k_j = f(t + c_j h, Y_j) and forms Y_{j+1} = cy y + cp Y_j + cpp Y_{j-1} + h (ck k_j +
+    cf0 k_0); Y_s is the new state. Its stability interval on the negative real axis grows
+    as about 0.65 s^2 (for eps = 2/13), against 4.66 for ck45's five stages."""
+    s, w0 = stages, 1.0 + damping / stages**2
+    t, dt, d2t = [1.0, w0], [0.0, 1.0], [0.0, 0.0]
+    for j in range(2, s + 1):
+        t.append(2 * w0 * t[j - 1] - t[j - 2])
+        dt.append(2 * t[j - 1] + 2 * w0 * dt[j - 1] - dt[j - 2])
+        d2t.append(4 * dt[j - 1] + 2 * w0 * d2t[j - 1] - d2t[j - 2])
+    w1 = dt[s] / d2t[s]
+    b = [d2t[j] / dt[j] ** 2 if j >= 2 else 0.0 for j in range(s + 1)]
+    b[0] = b[1] = b[2]
+    a = [1.0 - b[j] * t[j] for j in range(s + 1)]
+    c = [w1 * d2t[j] / dt[j] if j >= 2 else 0.0 for j in range(s + 1)]
+    c[1] = c[2] / dt[2]
+    rows = [(0.0, 1.0, 0.0, 0.0, b[1] * w1, 0.0, c[1])]
+    for j in range(2, s + 1):
+        mu, nu = 2 * b[j] * w0 / b[j - 1], -b[j] / b[j - 2]
+        mut = 2 * b[j] * w1 / b[j - 1]
+        rows.append((c[j - 1], 1.0 - mu - nu, mu, nu, mut, -a[j - 1] * mut, c[j]))
+    return tuple(rows)
+
+
+def _method_rows(method: str):
+    if method in _TABLEAUX:
+        return _TABLEAUX[method]
+    if method.startswith("rkc") and method[3:].isdigit() and 2 <= int(method[3:]) <= 64:
+        return rkc_rows(int(method[3:]))
+    raise EhaarmError(
+        f"method must be one of {', '.join(_TABLEAUX)} or rkcS (S = 2..64 stages), got {method!r}"
+    )
+
+
+@dataclasses.dataclass(frozen=True)
+class FastSolver:
+    """Fixed-step integration of the sweep.
+
+    dt: step [s]; save_dt: save grid [s] (a multiple of dt); dtype: "float64" or "float32"
+    (float32 traces the whole loop with 64-bit types off); method: "rk4" (classical),
+    "ck45" (Carpenter-Kennedy's five-stage, fourth-order, low-storage method), "rk47"
+    (seven stages, fourth order, a wide real stability interval; see ``_TABLEAUX``) or
+    "rkcS" (S-stage second-order Runge-Kutta-Chebyshev, :func:`rkc_rows`)."""
+
+    dt: float = 1 / 1200
+    save_dt: float = 0.01
+    dtype: str = "float32"
+    method: str = "ck45"
+
+    def __post_init__(self):
+        if not (self.dt > 0 and math.isfinite(self.dt)):
+            raise EhaarmError(f"step dt must be a positive number of seconds, got {self.dt}")
+        if not (self.save_dt > 0 and math.isfinite(self.save_dt)):
+            raise EhaarmError(f"save step must be a positive number of seconds, got {self.save_dt}")
+        r = self.save_dt / self.dt
+        if abs(r - round(r)) > 1e-9 * r or round(r) < 1:
+            raise EhaarmError(f"save step {self.save_dt} s must be a multiple of dt {self.dt} s")
+        if self.dtype not in ("float64", "float32"):
+            raise EhaarmError(f"dtype must be float64 or float32, got {self.dtype!r}")
+        _method_rows(self.method)
+
+
+_SHAPE_CHECKS = {"depth": 0, "saved": None}
+_SHAPE_CHECKS_LOCK = threading.Lock()
+
+
+@contextlib.contextmanager
+def _per_sample_shapes_off():
+    """Inside a batch-last region every array has a trailing batch axis, so the per-sample
+    shapes in the library's signatures (checked at run time when jaxtyping's import hook is
+    installed, as in the tests) do not hold there: those checks are paused (for every
+    thread, while any thread is inside; compilation runs in threads)."""
+    from jaxtyping import config
+
+    with _SHAPE_CHECKS_LOCK:
+        if _SHAPE_CHECKS["depth"] == 0:
+            _SHAPE_CHECKS["saved"] = config.jaxtyping_disable
+            config.update("jaxtyping_disable", True)
+        _SHAPE_CHECKS["depth"] += 1
+    try:
+        yield
+    finally:
+        with _SHAPE_CHECKS_LOCK:
+            _SHAPE_CHECKS["depth"] -= 1
+            if _SHAPE_CHECKS["depth"] == 0:
+                config.update("jaxtyping_disable", _SHAPE_CHECKS["saved"])
+
+
+def batch_last(fn):
+    """``fn(*args, batch=B)`` written for arrays whose trailing axis is the batch, made into
+    a function of per-sample arguments that ``vmap`` batches by calling ``fn`` once.
+
+    Under plain ``vmap`` a per-joint vector (2,) becomes (batch, 2): every ``stack`` of the
+    two joints' expressions is a concatenation along the minor axis, and XLA's CPU backend
+    emits the large fused loops of the closed loop with a branch per element, as scalar
+    code. With the batch trailing, (2, batch), the joints are rows and each row is a
+    contiguous, vectorizable loop over the batch. Under ``vmap`` the rule moves batched
+    inputs' axis 0 to the end and gives unbatched ones a trailing axis of 1 (a (2,) gain
+    becomes (2, 1) and broadcasts); called directly, every input gets a trailing axis of 1.
+    The outputs' trailing axis is moved back to the front (or dropped). ``fn`` sees no
+    ``vmap``: inside it, a per-sample scalar is a (batch,) array that broadcasts against
+    (2, batch) and (k, batch) state, and the per-sample library functions it calls (plant,
+    PPC, PID, TBC, ANNC) reduce over explicit leading axes, so they work on both layouts.
+    """
+
+    def call(batch, batched, args):
+        def to_last(a, b):
+            return jnp.moveaxis(a, 0, -1) if b else jnp.asarray(a)[..., None]
+
+        args = jax.tree_util.tree_map(to_last, tuple(args), tuple(batched))
+        with _per_sample_shapes_off(), jax.numpy_rank_promotion("allow"):
+            out = fn(*args, batch=batch)
+        return jax.tree_util.tree_map(lambda a: jnp.moveaxis(a, -1, 0), out)
+
+    @jax.custom_batching.custom_vmap
+    def wrapped(*args):
+        unbatched = jax.tree_util.tree_map(lambda _: False, args)
+        return jax.tree_util.tree_map(lambda a: a[0], call(1, unbatched, args))
+
+    @wrapped.def_vmap
+    def _rule(axis_size, in_batched, *args):
+        out = call(axis_size, in_batched, args)
+        return out, jax.tree_util.tree_map(lambda _: True, out)
+
+    return wrapped
+
+
+def _axpy(a, x, y):
+    return jax.tree_util.tree_map(lambda xi, yi: yi + a * xi, x, y)
+
+
+def fast_rollout(
+    plant, controller, demand, q0, umax, t1: float, solver: FastSolver, stop: bool | None = None
+):
+    """One closed-loop rollout by fixed steps (``solver.method``) on the core's
+    ``closed_loop_rhs``, returning
+    (Metrics, status, t_stop); jit/vmap-able. Same state layout, saturation, signals and
+    metrics as :func:`ehaarm.simulate` + :func:`ehaarm.signals` + :func:`ehaarm.metrics`.
+    Under ``vmap`` the whole time loop runs once on the batch, laid out batch-last (see
+    :func:`batch_last`), for a controller that declares ``batch_last_safe`` (see
+    :class:`ehaarm.AbstractController`); any other controller runs per sample under
+    plain ``vmap``."""
+    n_save = int(round(t1 / solver.save_dt))
+    if n_save < 1 or abs(n_save * solver.save_dt - t1) > 1e-9 * max(1.0, t1):
+        raise EhaarmError(
+            f"t1 = {t1} s must be a positive multiple of the save step {solver.save_dt} s"
+        )
+    n_sub = int(round(solver.save_dt / solver.dt))
+    n_st = len(_method_rows(solver.method))  # stages per step
+    if n_st * n_sub * n_save >= 2**31:
+        raise EhaarmError(f"t1 / dt = {n_sub * n_save} steps is too many; shorten t1 or raise dt")
+    stop = controller.uses_ppc if stop is None else stop
+    dtype = q0.dtype
+
+    def loop(plant, controller, demand, q0, umax, *, batch):
+        return _stage_loop(
+            plant, controller, demand, q0, umax, batch, t1, n_save, n_sub, solver, stop, dtype
+        )
+
+    if type(controller).batch_last_safe:
+        status, t_stop, xs, sig = batch_last(loop)(plant, controller, demand, q0, umax)
+    else:  # per-sample layout: plain vmap batches it like any other function
+        status, t_stop, xs, sig = loop(plant, controller, demand, q0, umax, batch=None)
+    ts = jnp.arange(n_save + 1, dtype=dtype) * jnp.asarray(solver.save_dt, dtype)
+    roll = Rollout(
+        ts=ts,
+        q=xs[0],
+        qdot=xs[1],
+        p_L=xs[2],
+        ctrl=jnp.zeros((n_save + 1, 0), dtype),
+        valid=ts <= t_stop,
+        status=status,
+        t_stop=t_stop,
+        num_steps=jnp.int32(n_save * n_sub),
+    )
+    nan = jnp.full_like(sig["e"], jnp.nan)  # signals the metrics do not read: not computed
+    sig = Signals(**sig, q_d=nan, bound_lo=nan, bound_hi=nan, F_hat=nan, F_true=nan)
+    return metrics(roll, sig, umax), status, t_stop
+
+
+# the save-grid signals that metrics() reads (besides tau_contact, from the plant)
+_GRID_SIGNALS = ("e", "u_cmd", "u", "margin")
+
+
+def _stage_loop(plant, controller, demand, q0, umax, batch, t1, n_save, n_sub, solver, stop, dtype):
+    """The time loop of :func:`fast_rollout` on batch-last arrays (trailing axis: batch),
+    or on per-sample arrays with ``batch=None``.
+
+    Returns (status, t_stop, (q, qdot, p_L) on the save grid, the grid's signals)."""
+    rows = _method_rows(solver.method)
+    n_st = len(rows)
+    n_stages = n_st * n_sub * n_save  # loop iterations: one stage each
+    args = (plant, controller, demand, umax)
+
+    def full(a):
+        return a if batch is None else jnp.broadcast_to(a, a.shape[:-1] + (batch,))
+
+    per_sample = () if batch is None else (batch,)
+
+    q0 = full(q0)
+    zero = jnp.zeros_like(q0)
+    # the solver's state of closed_loop_rhs: (q, qdot, p_L [MPa], controller state)
+    ctrl0 = jax.tree_util.tree_map(full, controller.init_state(0.0, q0, zero, zero))
+    y0 = (q0, zero, zero, ctrl0)
+    p_scale = 1e6
+    h = jnp.asarray(solver.dt, dtype)
+
+    # One stage per loop iteration, all steps in one flat loop (see _TABLEAUX). Measured on
+    # one core (TBC, blocks of 128, per step against four evaluations of the vector field
+    # in a plain loop): the four RK4 stages written out in one loop body cost 2.5x (1.7x
+    # with the state split into per-joint scalars, the previous version), because XLA
+    # fused the stages into each other (duplicated work, layout copies); this flat stage
+    # loop costs 1.4x, and the same loop nested inside a loop over save intervals 1.9x.
+    # The save grid is written from inside the flat loop by a lax.cond whose predicate
+    # depends on the iteration number only.
+    coef = jnp.asarray(rows, dtype)
+    low_storage = solver.method == "ck45"
+    chebyshev = solver.method.startswith("rkc")
+
+    def outside(t, y):
+        # NaN-safe: a non-finite q gives a NaN margin, which is not "outside"
+        return envelope_margin(controller.ppc, t, y[0] - demand(t)) <= 0
+
+    def save(y, t):
+        p_L = y[2] * p_scale
+        _, s = law_signals(controller, demand, umax, t, y[0], y[1], p_L, y[3])
+        sig = {k: s[k] for k in _GRID_SIGNALS}
+        sig["tau_contact"] = contact_torque(plant.stops, y[0], y[1])
+        return (y[0], y[1], p_L), sig
+
+    def stage(carry, j):
+        y, ys, acc, status, t_stop, out, grid, f0 = carry
+        s = j % n_st
+        t = (j // n_st).astype(dtype) * h  # the step's start
+        last = s == n_st - 1
+        if chebyshev:
+            c_s, t_next = coef[s, 0], coef[s, 6]
+        else:
+            c_s, b_s, a_s, t_next = coef[s, 0], coef[s, 1], coef[s, 2], coef[s, 3]
+        k = closed_loop_rhs(t + c_s * h, ys, args)
+        if chebyshev:  # acc is Y_{j-1}, f0 is k_0
+            f0 = jax.tree_util.tree_map(lambda a, b: jnp.where(s == 0, b, a), f0, k)
+            cy, cp, cpp, ck, cf0 = (coef[s, i] for i in range(1, 6))
+            y_new = jax.tree_util.tree_map(
+                lambda y0, yj, yp, kj, k0: cy * y0 + cp * yj + cpp * yp + h * (ck * kj + cf0 * k0),
+                y,
+                ys,
+                acc,
+                k,
+                f0,
+            )
+            acc, ys = ys, y_new
+        elif low_storage:  # acc is dY: dY = a_s dY + h k, Y = Y + b_s dY
+            acc = jax.tree_util.tree_map(lambda d, kk: a_s * d + h * kk, acc, k)
+            ys = _axpy(b_s, acc, ys)
+            y_new = ys
+        else:  # acc is the weighted sum of the k's
+            acc = _axpy(b_s, k, acc)
+            y_new = jax.tree_util.tree_map(lambda a, b: jnp.where(last, a + h * b, a), y, acc)
+            ys = _axpy(a_s * h, k, y_new)  # the next stage state (y_new after the last)
+        if stop:
+            # A step whose stages leave the envelope is a violation even if it then
+            # overflows: the law is undefined outside (in float32 the clamped transform
+            # (12) reaches log(0) there), so the stage states are checked too.
+            out = out | outside(t + t_next * h, ys)
+
+        # The end of a step, as a branch (batch-last, so no vmap turns it into a select):
+        # the other stages skip the finiteness check and the update of the committed state.
+        def end_of_step(c):
+            y, status, t_stop, out, acc = c
+            finite = _finite(y_new, batch_last=batch is not None)
+            new = jnp.where(out, ENVELOPE, jnp.where(finite, OK, NONFINITE))
+            running = status == OK
+            advance = running & (new == OK)
+            y = jax.tree_util.tree_map(lambda a, b: jnp.where(advance, b, a), y, y_new)
+            t_stop = jnp.where(running & ~advance, t, t_stop)
+            status = jnp.where(running, new, status).astype(jnp.int32)
+            if not (low_storage or chebyshev):  # (the low-storage form restarts by a_0 = 0)
+                acc = jax.tree_util.tree_map(jnp.zeros_like, acc)
+            return y, status, t_stop, jnp.zeros_like(out), acc
+
+        y, status, t_stop, out, acc = jax.lax.cond(
+            last, end_of_step, lambda c: c, (y, status, t_stop, out, acc)
+        )
+
+        # the end of a save interval: the (possibly frozen) state and its signals
+        i_save = (j + 1) // (n_st * n_sub)
+
+        def write(g):
+            row = save(y, i_save.astype(dtype) * jnp.asarray(solver.save_dt, dtype))
+            return jax.tree_util.tree_map(
+                lambda buf, v: jax.lax.dynamic_update_index_in_dim(buf, v, i_save, 0), g, row
+            )
+
+        grid = jax.lax.cond((j + 1) % (n_st * n_sub) == 0, write, lambda g: g, grid)
+        return (y, ys, acc, status, t_stop, out, grid, f0), None
+
+    row0 = save(y0, jnp.asarray(0.0, dtype))
+    grid0 = jax.tree_util.tree_map(
+        lambda v: jnp.zeros((n_save + 1,) + v.shape, v.dtype).at[0].set(v), row0
+    )
+    carry0 = (
+        y0,
+        y0,
+        jax.tree_util.tree_map(jnp.zeros_like, y0),
+        jnp.full(per_sample, OK, jnp.int32),
+        jnp.full(per_sample, t1, dtype),
+        jnp.zeros(per_sample, bool),
+        grid0,
+        jax.tree_util.tree_map(jnp.zeros_like, y0) if chebyshev else None,
+    )
+    (_, _, _, status, t_stop, _, (xs, sig), _), _ = jax.lax.scan(
+        stage, carry0, jnp.arange(n_stages, dtype=jnp.int32)
+    )
+    return status, t_stop, xs, sig
+
+
+METRIC_FIELDS = (
+    "steady_max_e",
+    "rms_e",
+    "peak_u",
+    "peak_u_cmd",
+    "sat_frac",
+    "u2_int",
+    "min_margin",
+    "envelope_held",
+    "t_violation",
+    "t_contact",
+)
+
+
+def _cast(tree, dtype):
+    return jax.tree_util.tree_map(
+        lambda a: jnp.asarray(np.asarray(a), dtype) if eqx.is_inexact_array(a) else a, tree
+    )

@@ -1,0 +1,140 @@
+"""Plants drawn with parametric uncertainty, for the sweep and the tuner alike.
+
+Sample ``i`` draws its factors from ``fold_in(PRNGKey(seed), i)`` alone, so it does not
+depend on how many samples are drawn or how they are cut into chunks. Each varied parameter
+p with range [lo, hi] gets a factor (multiplying the base plant's value):
+
+- ``uniform``: lo + (hi - lo) U;
+- ``lognormal``: exp(N(m, s^2)) with median sqrt(lo hi), m = log sqrt(lo hi), and
+  s = log(hi / lo) / (2 * 1.96), so that lo and hi are the 2.5 % and 97.5 % quantiles.
+
+With ``paper_sample0``, sample 0 is the paper's IV-C case (m1, m2, mf x1.5; L1 x1.3; L2
+x0.7; I1 x0.7; I2 x1.3; mu x1.5) for every varied parameter whose IV-C factor (1 for those
+IV-C leaves alone) lies in its range: with the default ranges it is exactly the paper's
+case.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .._errors import EhaarmError
+from .._model._plant import Plant, check_scale, scale_plant
+from .._simulate._scenarios import IV_C_FACTORS
+
+# ----------------------------------------------------------------------------- sampling
+DEFAULT_VARY = ("m1", "m2", "mf", "I1", "I2", "L1", "L2", "mu")
+DEFAULT_RANGE = (0.5, 1.5)
+# The paper's IV-C case (section IV-C): sample 0 of a default sweep.
+PAPER_CASE = IV_C_FACTORS
+DISTRIBUTIONS = ("uniform", "lognormal")
+# lo and hi are the 2.5 % and 97.5 % quantiles of the lognormal: z = 1.96.
+_Z975 = 1.959963984540054
+_ARM_FIELDS = ("m1", "m2", "mf", "I1", "I2", "Lc1", "Lc2", "L1", "L2", "g", "mu", "friction_speed")
+
+
+@dataclasses.dataclass(frozen=True)
+class VarySpec:
+    """Which plant parameters vary, over which ranges of factors, by which distribution."""
+
+    names: tuple[str, ...] = DEFAULT_VARY
+    lo: tuple[float, ...] = tuple(DEFAULT_RANGE[0] for _ in DEFAULT_VARY)
+    hi: tuple[float, ...] = tuple(DEFAULT_RANGE[1] for _ in DEFAULT_VARY)
+    dist: str = "uniform"
+    paper_sample0: bool = True
+
+    def __post_init__(self):
+        if not self.names:
+            raise EhaarmError("vary at least one parameter")
+        if len(set(self.names)) != len(self.names):
+            raise EhaarmError(f"a parameter is varied twice: {list(self.names)}")
+        if not (len(self.lo) == len(self.hi) == len(self.names)):
+            raise EhaarmError("one range per varied parameter")
+        if self.dist not in DISTRIBUTIONS:
+            raise EhaarmError(f"unknown distribution {self.dist!r}; choose uniform or lognormal")
+        for n, lo, hi in zip(self.names, self.lo, self.hi):
+            if n not in _ARM_FIELDS:
+                raise EhaarmError(
+                    f"cannot vary {n!r}: the sweep varies the arm's uncertain parameters "
+                    f"({', '.join(_ARM_FIELDS)})"
+                )
+            check_scale(n, lo)
+            check_scale(n, hi)
+            if not lo <= hi:
+                raise EhaarmError(f"range of {n} must have LO <= HI, got {lo}:{hi}")
+            if self.dist == "lognormal" and lo <= 0:
+                raise EhaarmError(f"lognormal range of {n} needs LO > 0, got {lo}")
+
+    def to_dict(self) -> dict:
+        return {
+            "names": list(self.names),
+            "lo": list(self.lo),
+            "hi": list(self.hi),
+            "dist": self.dist,
+            "paper_sample0": self.paper_sample0,
+        }
+
+
+def parse_vary(items) -> tuple[tuple[str, ...], tuple[float, ...], tuple[float, ...]]:
+    """NAME=LO:HI items -> (names, lo, hi); raises EhaarmError with the offending item."""
+    names, lo, hi = [], [], []
+    for text in items:
+        name, sep, rng = text.partition("=")
+        a, sep2, b = rng.partition(":")
+        try:
+            if not (sep and sep2 and name):
+                raise ValueError
+            lo_v, hi_v = float(a), float(b)
+        except ValueError:
+            raise EhaarmError(
+                f"--vary expects NAME=LO:HI (e.g. m1=0.5:1.5), got {text!r}"
+            ) from None
+        if not (math.isfinite(lo_v) and math.isfinite(hi_v)):
+            raise EhaarmError(f"--vary {name}: LO and HI must be finite, got {text!r}")
+        names.append(name)
+        lo.append(lo_v)
+        hi.append(hi_v)
+    return tuple(names), tuple(lo), tuple(hi)
+
+
+def sample_factors(spec: VarySpec, seed: int, indices) -> np.ndarray:
+    """Factors (len(indices), len(spec.names)) [float64] of the given sample indices.
+
+    Sample i uses the key fold_in(PRNGKey(seed), i) only. The random bits are drawn as
+    uint32 and mapped to (0, 1) in NumPy float64, so the factors are the same with and
+    without jax_enable_x64.
+    """
+    from scipy.special import ndtri
+
+    idx = np.asarray(indices, dtype=np.int64)
+    if idx.size == 0:
+        return np.zeros((0, len(spec.names)))
+    key = jax.random.PRNGKey(int(seed))
+    bits = jax.vmap(
+        lambda i: jax.random.bits(jax.random.fold_in(key, i), (len(spec.names),), jnp.uint32)
+    )(jnp.asarray(idx, dtype=jnp.uint32))
+    u = (np.asarray(bits, dtype=np.float64) + 0.5) / 2.0**32
+    lo, hi = np.asarray(spec.lo, float)[None, :], np.asarray(spec.hi, float)[None, :]
+    if spec.dist == "uniform":
+        f = lo + (hi - lo) * u
+    else:
+        sigma = np.log(hi / lo) / (2.0 * _Z975)
+        f = np.sqrt(lo * hi) * np.exp(sigma * ndtri(u))
+    if spec.paper_sample0 and np.any(idx == 0):
+        for j, n in enumerate(spec.names):
+            v = PAPER_CASE.get(n, 1.0)
+            if spec.lo[j] <= v <= spec.hi[j]:
+                f[idx == 0, j] = v
+    return f
+
+
+def perturbed_plant(names: tuple[str, ...], factors, nominal: Plant | None = None) -> Plant:
+    """The nominal plant with parameter names[j] multiplied by factors[j] (traceable:
+    factors may be a traced vector inside jit/vmap)."""
+    nominal = Plant() if nominal is None else nominal
+    return scale_plant(nominal, {n: factors[j] for j, n in enumerate(names)})

@@ -1,0 +1,44 @@
+"""Monte Carlo robustness sweeps: plants drawn with parametric uncertainty
+(:mod:`.._sampling`), one batched fixed-step closed loop per block of samples
+(:func:`ehaarm.sweep.fast_rollout`), run on local devices, pinned worker processes or
+several hosts (``_runner``, ``_workers``), chunk files with resume (``_store``), and a
+summary with plots (``_summary``).
+
+The simulated plant of sample i is the sweep's nominal plant times the sample's factors (a
+scenario's own ``scales`` are not applied: the sweep's factors replace them). The scenario
+supplies the demands, the initial state, the horizon and the saturation.
+"""
+
+from ..._simulate._closed_loop import ENVELOPE as ENVELOPE
+from ..._simulate._closed_loop import NONFINITE as NONFINITE
+from ..._simulate._closed_loop import OK as OK
+from ..._simulate._fixed_step import METRIC_FIELDS as METRIC_FIELDS
+from ..._simulate._fixed_step import FastSolver as FastSolver
+from ..._simulate._fixed_step import batch_last as batch_last
+from ..._simulate._fixed_step import fast_rollout as fast_rollout
+from ..._simulate._fixed_step import rkc_rows as rkc_rows
+from .._sampling import DEFAULT_RANGE as DEFAULT_RANGE
+from .._sampling import DEFAULT_VARY as DEFAULT_VARY
+from .._sampling import PAPER_CASE as PAPER_CASE
+from .._sampling import VarySpec as VarySpec
+from .._sampling import parse_vary as parse_vary
+from .._sampling import perturbed_plant as perturbed_plant
+from .._sampling import sample_factors as sample_factors
+from ._config import SweepConfig as SweepConfig
+from ._config import controller_digest as controller_digest
+from ._runner import BatchRunner as BatchRunner
+from ._runner import init_distributed as init_distributed
+from ._runner import pad_rows as pad_rows
+from ._store import load_results as load_results
+from ._store import owned_chunks as owned_chunks
+from ._store import run_sweep as run_sweep
+from ._summary import format_summary as format_summary
+from ._summary import plot_distributions as plot_distributions
+from ._summary import plot_drivers as plot_drivers
+from ._summary import summarize as summarize
+from ._summary import write_outputs as write_outputs
+from ._workers import ProcessRunner as ProcessRunner
+from ._workers import available_cores as available_cores
+from ._workers import cpu_workers as cpu_workers
+from ._workers import make_runner as make_runner
+from ._workers import set_cpu_devices as set_cpu_devices

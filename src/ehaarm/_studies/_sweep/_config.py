@@ -1,0 +1,186 @@
+"""A sweep's settings: everything that determines its numbers (recorded in ``sweep.json``)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+import equinox as eqx
+import jax
+import numpy as np
+
+from ..._errors import EhaarmError
+from ..._model._plant import Plant
+from ..._simulate._fixed_step import FastSolver
+from .._sampling import VarySpec
+
+
+# ----------------------------------------------------------------------------- settings
+@dataclasses.dataclass(frozen=True)
+class SweepConfig:
+    """Everything that determines a sweep's numbers (recorded in ``sweep.json``)."""
+
+    scenario: str = "sim-uncertain"
+    # names of built-in controllers, AbstractController instances, or (label, instance)
+    controllers: tuple = ("pid", "tbc", "annc")
+    samples: int = 1000
+    seed: int = 0
+    vary: VarySpec = VarySpec()
+    umax: float | None = None  # [mA]; None: the scenario's
+    chunk: int = 1024
+    block: int = 128  # samples per vmapped block on a device (see BatchRunner)
+    t1: float | None = None  # [s]; None: the scenario's
+    solver: FastSolver = FastSolver()
+    w0: str | None = None
+    gains: dict | None = None  # named gains (a gains file's "gains"), for every controller
+    end_stops: bool = True  # the joints' end stops in the simulated plant
+
+    def __post_init__(self):
+        from ..._simulate._run import CONTROLLERS
+        from ..._simulate._scenarios import get_scenario
+
+        sc = get_scenario(self.scenario)
+        if sc.sample_period is not None:
+            raise EhaarmError(
+                f"scenario {self.scenario!r} uses a sampled controller; the sweep simulates "
+                "continuous-time control (choose sim-pid, sim-tbc or sim-uncertain)"
+            )
+        if not self.controllers:
+            raise EhaarmError("name at least one controller")
+        for c in self.controllers:
+            if isinstance(c, str) and c not in CONTROLLERS:
+                raise EhaarmError(f"unknown controller {c!r}; choose from {', '.join(CONTROLLERS)}")
+        labels = self.labels
+        if len(set(labels)) != len(labels):
+            raise EhaarmError(
+                f"a controller is named twice: {','.join(labels)} (give instances of one class "
+                "distinct labels as (label, controller) pairs)"
+            )
+        if not (isinstance(self.samples, int) and self.samples >= 1):
+            raise EhaarmError(f"--samples must be a positive integer, got {self.samples}")
+        if not (isinstance(self.chunk, int) and self.chunk >= 1):
+            raise EhaarmError(f"--chunk must be a positive integer, got {self.chunk}")
+        if not (isinstance(self.block, int) and self.block >= 1):
+            raise EhaarmError(f"--block must be a positive integer, got {self.block}")
+        if not (isinstance(self.seed, int) and 0 <= self.seed < 2**32):
+            raise EhaarmError(f"--seed must be an integer in [0, 2^32), got {self.seed}")
+        if self.umax is not None and (math.isnan(self.umax) or self.umax < 0):
+            raise EhaarmError(f"--umax must be >= 0 mA or inf, got {self.umax}")
+        if self.t1 is not None and not (self.t1 > 0 and math.isfinite(self.t1)):
+            raise EhaarmError(f"--t1 must be a positive number of seconds, got {self.t1}")
+        if self.w0 is not None and not Path(self.w0).is_file():
+            raise EhaarmError(f"W(0) file {self.w0!r} does not exist")
+        n = round(self.horizon / self.solver.save_dt)
+        if n < 1 or abs(n * self.solver.save_dt - self.horizon) > 1e-9 * max(1.0, self.horizon):
+            raise EhaarmError(
+                f"t1 = {self.horizon} s must be a multiple of the save step {self.solver.save_dt} s"
+            )
+
+    @property
+    def labels(self) -> tuple[str, ...]:
+        """The controllers' names: a built-in's name, the label of a (label, controller)
+        pair, or an instance's class name in lower case."""
+        return tuple(_label(c) for c in self.controllers)
+
+    def controller(self, label: str):
+        """The controller of ``label``: a built-in one is built with this sweep's W(0) and
+        gains; a user's instance is returned as given."""
+        c = self.controllers[self.labels.index(label)]
+        if isinstance(c, str):
+            from ..._simulate._run import make_controller
+
+            return make_controller(c, w0=self.w0, gains=self.gains)
+        return c[1] if isinstance(c, tuple) else c
+
+    @property
+    def scenario_obj(self):
+        from ..._simulate._scenarios import get_scenario
+
+        return get_scenario(self.scenario)
+
+    @property
+    def horizon(self) -> float:
+        return self.scenario_obj.t1 if self.t1 is None else float(self.t1)
+
+    @property
+    def saturation(self) -> float:
+        return self.scenario_obj.umax if self.umax is None else float(self.umax)
+
+    @property
+    def n_chunks(self) -> int:
+        return -(-self.samples // self.chunk)
+
+    def chunk_indices(self, k: int) -> np.ndarray:
+        return np.arange(k * self.chunk, min((k + 1) * self.chunk, self.samples))
+
+    def to_dict(self) -> dict:
+        return {
+            "scenario": self.scenario,
+            "controllers": [_controller_record(c) for c in self.controllers],
+            "samples": self.samples,
+            "seed": self.seed,
+            "vary": self.vary.to_dict(),
+            "umax_mA": self.saturation,
+            "chunk": self.chunk,
+            "block": self.block,
+            "t1_s": self.horizon,
+            "solver": dataclasses.asdict(self.solver),
+            "w0": self.w0,
+            "gains": self.gains,
+            "end_stops": self.end_stops,
+        }
+
+    def nominal_plant(self) -> Plant:
+        """The nominal plant the samples' factors multiply (with or without end stops)."""
+        return Plant() if self.end_stops else Plant(stops=None)
+
+
+def _label(c) -> str:
+    from ..._control._controller import AbstractController
+
+    if isinstance(c, str):
+        return c
+    if isinstance(c, tuple) and len(c) == 2 and isinstance(c[0], str):
+        label, c = c
+    else:
+        label = type(c).__name__.lower()
+    if not isinstance(c, AbstractController):
+        raise EhaarmError(
+            f"a sweep's controller must be a name, an AbstractController or a (label, "
+            f"controller) pair, got {type(c).__name__}"
+        )
+    if not label or "/" in label or label.startswith("."):
+        raise EhaarmError(f"controller label {label!r} cannot name a file")
+    return label
+
+
+def controller_digest(controller) -> str:
+    """A digest of a controller's structure (its classes and static fields) and of every
+    array it holds: two controllers with equal digests compute the same rollouts."""
+    import hashlib
+
+    leaves, treedef = jax.tree_util.tree_flatten(controller)
+    h = hashlib.sha256(str(treedef).encode())
+    for x in leaves:
+        if eqx.is_array_like(x):
+            a = np.asarray(x)
+            h.update(f"{a.dtype}{a.shape}".encode())
+            h.update(np.ascontiguousarray(a).tobytes())
+        else:
+            h.update(repr(x).encode())
+    return h.hexdigest()
+
+
+def _controller_record(c):
+    """How sweep.json records a controller: a built-in's name, or a user's instance by its
+    label, class and digest."""
+    if isinstance(c, str):
+        return c
+    ctrl = c[1] if isinstance(c, tuple) else c
+    cls = type(ctrl)
+    return {
+        "label": _label(c),
+        "type": f"{cls.__module__}.{cls.__qualname__}",
+        "digest": controller_digest(ctrl),
+    }

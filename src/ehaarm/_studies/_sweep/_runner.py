@@ -1,0 +1,203 @@
+"""Running blocks of samples: the jitted, vmapped, sharded block program of one controller
+(:class:`BatchRunner`), or the same program in pinned worker processes
+(:class:`~ehaarm.sweep.ProcessRunner`), the CPU device and worker counts, and several hosts.
+
+- Local devices: each chunk is cut into groups of block x (local device count) samples,
+  laid out with ``NamedSharding(Mesh(jax.local_devices(), ("batch",)), P("batch"))``; each
+  device runs the same single-device block program on its own shard, so the results do
+  not depend on the chunk size or the device count (bitwise). On a CPU host ``ehaarm
+  sweep`` makes one JAX device per core (``--cpu-devices``).
+- Local worker processes (the default on a CPU-only host with 2 or more cores,
+  ``--cpu-workers``): one process per core, pinned to it, with one JAX device each.
+- On a CPU the block program is compiled without YNNPACK fusions and, with AVX-512, for
+  512-bit vectors (see :func:`_options`).
+- Several hosts (``jax.distributed``, :func:`init_distributed`): every process runs the
+  same command with its own ``--process-id``; process p owns the chunks k with
+  k % P == p and writes its own chunk files into the shared ``--out`` folder; process 0
+  waits for every chunk file and writes the summary. E.g. two hosts::
+
+      host0$ ehaarm sweep --samples 100000 --out /shared/run --coordinator host0:8476 \\
+                 --num-processes 2 --process-id 0
+      host1$ ehaarm sweep --samples 100000 --out /shared/run --coordinator host0:8476 \\
+                 --num-processes 2 --process-id 1
+
+  (``--coordinator`` is passed to ``jax.distributed.initialize``; on SLURM or TPU pods
+  ``--coordinator auto`` lets JAX detect all three.) Without a shared folder, copy all
+  chunk files into one folder and run the same command with ``--resume`` there.
+"""
+
+from __future__ import annotations
+
+import functools
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..._errors import EhaarmError
+from ..._simulate._fixed_step import METRIC_FIELDS, _cast, fast_rollout
+from .._sampling import perturbed_plant
+from ._config import SweepConfig
+
+
+# ----------------------------------------------------------------------------- batches
+def pad_rows(factors: np.ndarray, m: int) -> np.ndarray:
+    """factors padded to m rows by repeating the last one (the padding's results are
+    dropped)."""
+    n = factors.shape[0]
+    return np.concatenate([factors, np.repeat(factors[-1:], m - n, axis=0)]) if m > n else factors
+
+
+@functools.cache
+def _host_has_avx512() -> bool:
+    """Whether this host's CPU has AVX-512F (Linux: the flags in /proc/cpuinfo; elsewhere
+    False)."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            return any(ln.startswith("flags") and " avx512f" in ln for ln in f)
+    except OSError:
+        return False
+
+
+def _options(device) -> dict:
+    """XLA options of the block program, on a CPU:
+
+    - no YNNPACK library fusions: they took the RBF features' small products and reductions
+      (68 x 8 by 8 x 128) out of XLA's own fused loops, and one core ran the ANNC's stage at
+      849 ns per sample with them against 675 ns without;
+    - on a CPU with AVX-512, LLVM's preferred vector width at 512 bits instead of XLA's
+      default of 256 (kept low for CPUs that slow their clock on 512-bit code): one pinned
+      core ran the stage per sample in 478 against 592 ns (ANNC, results bitwise
+      unchanged) and 96 against 104 ns (TBC), measured on an AMD EPYC with AVX-512.
+    """
+    if device.platform != "cpu":
+        return {}
+    options = {"xla_cpu_experimental_ynn_fusion_type": ""}
+    if _host_has_avx512():
+        options["xla_cpu_prefer_vector_width"] = 512
+    return options
+
+
+class BatchRunner:
+    """The jitted, vmapped, sharded closed loop of one controller: factors -> metrics.
+
+    A chunk is cut into groups of block x devices samples (the last group padded by
+    repeating its last row). Each group is laid out over the local devices with
+    ``NamedSharding(Mesh(local devices, ("batch",)), P("batch"))``, one block of exactly
+    ``cfg.block`` samples per device, and every device runs the same single-device program
+    (a vmapped block, compiled once per device) on its own shard; dispatch is asynchronous,
+    so the devices run side by side. Every sample is therefore computed by the same program
+    whatever the chunk size or the number of devices, and the results are bitwise identical
+    (a test checks both). A partitioned ``shard_map`` program was tried and gave float32
+    reductions (RMS error, integral of u^2) that differed in the last bit from the
+    one-device program: XLA optimises the partitioned module differently."""
+
+    def __init__(self, cfg: SweepConfig, controller_name: str, devices=None):
+        from ..._simulate._scenarios import check_initial_state
+
+        self.cfg = cfg
+        self.name = controller_name
+        self.devices = list(jax.local_devices() if devices is None else devices)
+        self.dtype = jnp.dtype(cfg.solver.dtype)
+        sc = cfg.scenario_obj
+        ctrl = cfg.controller(controller_name)
+        check_initial_state(ctrl.ppc, sc.demand(), sc.q0())
+        self._x64 = cfg.solver.dtype == "float64"
+        # The controller, demand, initial state and saturation are compile-time constants
+        # of the block program, not arguments: XLA then folds the gains, the envelope and
+        # the nominal model into the loop (TBC: 1.3x faster per step than with them as
+        # arguments, measured on one core; ANNC: no change).
+        with jax.enable_x64(self._x64):
+            ctrl = _cast(ctrl, self.dtype)
+            demand = _cast(sc.demand(), self.dtype)
+            q0 = _cast(sc.q0(), self.dtype)
+            umax = jnp.asarray(cfg.saturation, self.dtype)
+        from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+        self.mesh = Mesh(np.array(self.devices), ("batch",))
+        self.sharding = NamedSharding(self.mesh, PartitionSpec("batch"))
+        self._compiled = {}
+        names, t1, solver, nominal = cfg.vary.names, cfg.horizon, cfg.solver, cfg.nominal_plant()
+
+        def one(f):
+            m, status, t_stop = fast_rollout(
+                perturbed_plant(names, f, nominal), ctrl, demand, q0, umax, t1, solver
+            )
+            return {**{k: getattr(m, k) for k in METRIC_FIELDS}, "status": status, "t_stop": t_stop}
+
+        self._block = jax.vmap(one)
+
+    @property
+    def where(self) -> str:
+        return f"{len(self.devices)} device(s)"
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return None
+
+    @property
+    def group_size(self) -> int:
+        """Samples per dispatch: block x local devices."""
+        return len(self.devices) * self.cfg.block
+
+    def padded(self, n: int) -> int:
+        """Samples computed for a chunk of n (n rounded up to whole groups)."""
+        g = self.group_size
+        return -(-n // g) * g
+
+    def compile(self) -> float:
+        """Compile the block program for every device (in parallel threads); returns the
+        wall time [s], 0 if already compiled. One program serves every chunk size."""
+        if self._compiled:
+            return 0.0
+        from concurrent.futures import ThreadPoolExecutor
+
+        t0 = time.perf_counter()
+
+        def build(d):
+            with jax.enable_x64(self._x64):
+                spec = jax.ShapeDtypeStruct(
+                    (self.cfg.block, len(self.cfg.vary.names)),
+                    self.dtype,
+                    sharding=jax.sharding.SingleDeviceSharding(d),
+                )
+                return jax.jit(self._block).lower(spec).compile(compiler_options=_options(d))
+
+        with ThreadPoolExecutor(max_workers=len(self.devices)) as pool:
+            self._compiled = dict(zip(self.devices, pool.map(build, self.devices)))
+        return time.perf_counter() - t0
+
+    def __call__(self, factors: np.ndarray) -> dict:
+        n = factors.shape[0]
+        m, g = self.padded(n), self.group_size
+        self.compile()
+        pad = pad_rows(factors, m)
+        outs = []
+        with jax.enable_x64(self._x64):
+            for i in range(0, m, g):
+                x = jax.device_put(np.asarray(pad[i : i + g], self.dtype), self.sharding)
+                shards = sorted(x.addressable_shards, key=lambda s: s.index[0].start or 0)
+                outs += [self._compiled[s.device](s.data) for s in shards]
+            outs = jax.device_get(outs)
+        return {k: np.concatenate([np.asarray(o[k]) for o in outs])[:n] for k in outs[0]}
+
+
+def init_distributed(coordinator: str | None, num_processes: int | None, process_id: int | None):
+    """(process_index, process_count). With a coordinator, through jax.distributed
+    (``auto``: let JAX detect the cluster); without one, an explicit manual slice."""
+    if coordinator:
+        if coordinator == "auto":
+            jax.distributed.initialize()
+        else:
+            jax.distributed.initialize(
+                coordinator_address=coordinator, num_processes=num_processes, process_id=process_id
+            )
+        return jax.process_index(), jax.process_count()
+    count = 1 if num_processes is None else num_processes
+    index = 0 if process_id is None else process_id
+    if count < 1 or not 0 <= index < count:
+        raise EhaarmError(f"--process-id must be in [0, --num-processes), got {index} of {count}")
+    return index, count

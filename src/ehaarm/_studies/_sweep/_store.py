@@ -1,0 +1,229 @@
+"""A sweep's files and its resumable run. In ``--out``: ``sweep.json`` (the settings;
+``--resume`` refuses a folder whose settings differ), ``chunks/<controller>_<k>.npz``
+(chunk k: sample indices, factors, status and metrics, written atomically), and at the end
+``results_<controller>.npz`` (all samples, in index order), ``summary.txt`` /
+``summary.json`` and the plots ``dist.png`` and ``drivers.png``."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ..._errors import EhaarmError
+from ..._io import FORMAT_VERSIONS
+from .._sampling import sample_factors
+from ._config import SweepConfig
+from ._summary import summarize, write_outputs
+from ._workers import make_runner
+
+
+# ----------------------------------------------------------------------------- files
+def _chunk_path(out: Path, ctrl: str, k: int) -> Path:
+    return out / "chunks" / f"{ctrl}_{k:06d}.npz"
+
+
+def _read_chunk(path: Path, cfg: SweepConfig, k: int) -> dict | None:
+    """A finished chunk's arrays, or None if the file is missing or not this chunk's."""
+    from ..._io import load_npz
+
+    if not path.is_file():
+        return None
+    try:
+        arrays, meta = load_npz(path, "sweep chunk")
+    except EhaarmError:
+        return None
+    if meta.get("chunk") != k or not np.array_equal(arrays.get("index"), cfg.chunk_indices(k)):
+        return None
+    return arrays
+
+
+class _Progress:
+    """A progress bar over chunks on stderr, with rate and ETA (no dependency)."""
+
+    def __init__(self, total_chunks: int, total_samples: int, label: str, stream=None):
+        self.total, self.samples, self.label = total_chunks, total_samples, label
+        self.stream = sys.stderr if stream is None else stream
+        self.done = self.done_samples = 0
+        self.t0 = time.perf_counter()
+        self.tty = getattr(self.stream, "isatty", lambda: False)()
+
+    def update(self, chunks: int, samples: int, skipped: bool = False):
+        self.done += chunks
+        if not skipped:
+            self.done_samples += samples
+        else:
+            self.samples -= samples
+        el = time.perf_counter() - self.t0
+        rate = self.done_samples / el if el > 0 else 0.0
+        left = max(self.samples - self.done_samples, 0)
+        eta = left / rate if rate > 0 else float("nan")
+        width = 24
+        fill = int(width * self.done / max(self.total, 1))
+        line = (
+            f"{self.label} [{'#' * fill}{'-' * (width - fill)}] {self.done}/{self.total} chunks, "
+            f"{rate:.1f} rollouts/s, ETA {_fmt_s(eta)}"
+        )
+        self.stream.write(("\r" + line) if self.tty else line + "\n")
+        if self.tty and self.done >= self.total:
+            self.stream.write("\n")
+        self.stream.flush()
+
+
+def _fmt_s(s: float) -> str:
+    if not math.isfinite(s):
+        return "--"
+    s = int(round(s))
+    return f"{s // 3600}h{s % 3600 // 60:02d}m" if s >= 3600 else f"{s // 60}m{s % 60:02d}s"
+
+
+def owned_chunks(n_chunks: int, process_index: int, process_count: int) -> list[int]:
+    """Chunks of one process: k % process_count == process_index."""
+    return [k for k in range(n_chunks) if k % process_count == process_index]
+
+
+def run_sweep(
+    cfg: SweepConfig,
+    out,
+    *,
+    resume: bool = False,
+    process_index: int = 0,
+    process_count: int = 1,
+    progress: bool = True,
+    wait_s: float = 24 * 3600.0,
+    devices=None,
+    workers: int = 0,
+    log=None,
+) -> dict | None:
+    """Run (or resume) a sweep into folder ``out``; returns the summary (process 0) or None.
+
+    Each chunk of each controller is computed as one sharded batch and written atomically to
+    its own file; with ``resume`` finished chunks are skipped. Memory is bounded by the chunk
+    size: a chunk's metrics go to disk before the next chunk starts. With ``workers`` > 0
+    the blocks run in that many pinned worker processes (see :mod:`ehaarm._studies._workers`)
+    instead of on ``devices``."""
+    from ..._io import atomic_write_text
+
+    log = (lambda msg: print(msg, file=sys.stderr)) if log is None else log
+    out = Path(out)
+    for name in cfg.labels:  # bad W(0) or gains: refuse before anything is written
+        cfg.controller(name)
+    settings = cfg.to_dict()
+    spath = out / "sweep.json"
+    if spath.is_file():
+        try:
+            old = json.loads(spath.read_text())
+        except json.JSONDecodeError:
+            old = None
+        same = old is not None and old.get("settings") == json.loads(json.dumps(settings))
+        # Processes > 0 of a multi-process sweep find the settings file that process 0 of
+        # the same run has just written: same settings are expected there, not a refusal.
+        if not resume and not (process_index > 0 and same):
+            raise EhaarmError(
+                f"{str(out)!r} already holds a sweep; pass --resume to continue it "
+                "or choose another --out"
+            )
+        if old is not None and not same:
+            raise EhaarmError(
+                f"{'--resume: ' if resume else ''}the settings differ from those of the sweep "
+                f"in {str(out)!r} (same scenario, controllers, samples, seed, ranges, chunk, "
+                "t1, solver, end stops, W(0) and gains needed)"
+            )
+    elif process_index == 0:
+        doc = {"schema_version": FORMAT_VERSIONS["sweep chunk"], "settings": settings}
+        atomic_write_text(spath, json.dumps(doc, indent=2))
+    mine = owned_chunks(cfg.n_chunks, process_index, process_count)
+    for name in cfg.labels:
+        _run_controller(cfg, name, out, mine, resume, progress, devices, workers, log)
+    if process_index != 0:
+        log(f"process {process_index}: my chunks are done; process 0 writes the summary")
+        return None
+    _wait_for_chunks(cfg, out, wait_s, log)
+    results = load_results(out, cfg)
+    summary = summarize(results, cfg.vary.names)
+    write_outputs(out, cfg, results, summary)
+    return summary
+
+
+def _run_controller(cfg, name, out, mine, resume, progress, devices, workers, log):
+    """The chunks ``mine`` of one controller; the runner is made at the first chunk to
+    compute and closed at the end."""
+    from ..._io import save_npz
+
+    bar = (
+        _Progress(len(mine), sum(len(cfg.chunk_indices(k)) for k in mine), name)
+        if progress
+        else None
+    )
+    with contextlib.ExitStack() as stack:
+        runner = None
+        for k in mine:
+            path = _chunk_path(out, name, k)
+            idx = cfg.chunk_indices(k)
+            if resume and _read_chunk(path, cfg, k) is not None:
+                if bar:
+                    bar.update(1, len(idx), skipped=True)
+                continue
+            if runner is None:
+                runner = stack.enter_context(make_runner(cfg, name, devices, workers))
+                tc = runner.compile()
+                log(f"{name}: compiled in {tc:.1f} s on {runner.where}")
+            factors = sample_factors(cfg.vary, cfg.seed, idx)
+            res = runner(factors)
+            save_npz(
+                path,
+                {"index": idx, "factors": factors, **res},
+                {"chunk": k, "controller": name},
+                "sweep chunk",
+            )
+            if bar:
+                bar.update(1, len(idx))
+
+
+def _wait_for_chunks(cfg: SweepConfig, out: Path, wait_s: float, log) -> None:
+    t0 = time.perf_counter()
+    told = False
+    while True:
+        missing = [
+            (c, k)
+            for c in cfg.labels
+            for k in range(cfg.n_chunks)
+            if _read_chunk(_chunk_path(out, c, k), cfg, k) is None
+        ]
+        if not missing:
+            return
+        if time.perf_counter() - t0 > wait_s:
+            raise EhaarmError(
+                f"{len(missing)} chunk files are missing in {str(out)!r} "
+                f"(first: {missing[0][0]} chunk {missing[0][1]}); rerun with --resume"
+            )
+        if not told:
+            log(f"waiting for {len(missing)} chunk files from the other processes")
+            told = True
+        time.sleep(2.0)
+
+
+def load_results(out, cfg: SweepConfig) -> dict:
+    """{controller: {field: array over all samples in index order}} from the chunk files;
+    refuses gaps and duplicates."""
+    out = Path(out)
+    results = {}
+    for name in cfg.labels:
+        parts = []
+        for k in range(cfg.n_chunks):
+            a = _read_chunk(_chunk_path(out, name, k), cfg, k)
+            if a is None:
+                raise EhaarmError(
+                    f"chunk {k} of {name} is missing or damaged in {str(out)!r}; rerun with --resume"
+                )
+            parts.append(a)
+        merged = {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
+        if not np.array_equal(merged["index"], np.arange(cfg.samples)):
+            raise EhaarmError(f"{name}: sample indices are not exactly 0..{cfg.samples - 1}")
+        results[name] = merged
+    return results
