@@ -11,6 +11,8 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+
+import ehaarm
 import pytest
 
 from ehaarm._studies import _tune as T
@@ -68,13 +70,13 @@ def test_gradient_matches_finite_difference_annc():
     ctrl = eqx.tree_at(lambda c: c.model.accel_tau, ctrl, jnp.asarray(5e-3))
     names = ["C1", "C2", "C3", "rho0", "rho_inf", "lambda", "Gamma", "eta"]
     problem = _smooth_problem()
-    _fd_check(ctrl, names, problem, T.draw_factors(3, 2, problem.perturb))
+    _fd_check(ctrl, names, problem, jnp.asarray(T.draw_plants(3, 2, problem.perturb)))
 
 
 def test_gradient_matches_finite_difference_pid():
     ctrl = make_controller("pid")
     problem = _smooth_problem("sim-pid")
-    _fd_check(ctrl, ["kp", "ki", "kd"], problem, T.draw_factors(3, 2, problem.perturb))
+    _fd_check(ctrl, ["kp", "ki", "kd"], problem, jnp.asarray(T.draw_plants(3, 2, problem.perturb)))
 
 
 def test_parametrisation_round_trip_and_constraints():
@@ -94,17 +96,26 @@ def test_parametrisation_round_trip_and_constraints():
             assert all(np.all(np.asarray(v) > 0) for v in g.values())
 
 
-def test_factors_per_sample_keys_and_range():
-    a = np.asarray(T.draw_factors(5, 4))
-    b = np.asarray(T.draw_factors(5, 9))
+def test_plants_drawn_like_the_sweep():
+    """The tuner's plants are the sweep's: sample i of seed s is the sweep's sample i (with
+    no forced paper sample), whatever the batch size; the factor is lo + (hi - lo) u with u
+    from sample i's own uint32 bits."""
+    import ehaarm.sweep as sw
+
+    a = T.draw_plants(5, 4, T.DEFAULT_PERTURB)
+    b = T.draw_plants(5, 9, T.DEFAULT_PERTURB)
     np.testing.assert_array_equal(a, b[:4])  # sample i does not depend on the batch size
     assert a.shape == (4, len(T.DEFAULT_PERTURB))
-    assert np.all((a >= 0.5) & (a <= 1.5))
-    key = jax.random.fold_in(jax.random.PRNGKey(5), 2)
-    np.testing.assert_array_equal(a[2], jax.random.uniform(key, (8,), minval=0.5, maxval=1.5))
-    p = T.perturbed_plant(get_scenario("bench-a").plant(), T.DEFAULT_PERTURB, jnp.asarray(a[1]))
+    spec = sw.VarySpec(paper_sample0=False)
+    np.testing.assert_array_equal(a, sw.sample_factors(spec, 5, np.arange(4)))
+    bits = jax.random.bits(jax.random.fold_in(jax.random.PRNGKey(5), 2), (8,), jnp.uint32)
+    u = (np.asarray(bits, dtype=np.float64) + 0.5) / 2.0**32
+    np.testing.assert_allclose(a[2], 0.5 + u, rtol=1e-15)
+    p = sw.perturbed_plant(T.DEFAULT_PERTURB, jnp.asarray(a[1]), get_scenario("bench-a").plant())
     assert float(p.arm.m1) == pytest.approx(6.012 * a[1, 0])
     assert float(p.arm.mu) == pytest.approx(500.0 * a[1, 7])
+    with pytest.raises(ehaarm.EhaarmError, match="at least one plant"):
+        T.draw_plants(5, 0, T.DEFAULT_PERTURB)
 
 
 def test_cost_terms_against_numpy():

@@ -70,12 +70,13 @@ def save_npz(path, arrays: dict, meta: dict, what: str) -> None:
     buf = io.BytesIO()
     payload = {k: np.asarray(v) for k, v in arrays.items()}
     meta = {**meta, "schema_version": FORMAT_VERSIONS[what]}
-    payload["meta"] = np.asarray(json.dumps(meta, sort_keys=True, default=_json_default))
+    payload["meta"] = np.asarray(json.dumps(meta, sort_keys=True, default=json_default))
     np.savez(buf, **payload)
     atomic_write_bytes(path, buf.getvalue())
 
 
-def _json_default(x):
+def json_default(x):
+    """``json.dumps``'s ``default`` for NumPy and JAX values (scalars and arrays)."""
     if isinstance(x, np.generic):
         return x.item()
     if isinstance(x, np.ndarray):
@@ -124,7 +125,7 @@ def save_trajectory(path, arrays: dict, meta: dict) -> None:
     missing = keys - set(arrays)
     extra = set(arrays) - keys
     if missing or extra:
-        raise ValueError(f"trajectory keys wrong: missing {sorted(missing)}, extra {sorted(extra)}")
+        raise EhaarmError(f"trajectory keys wrong: missing {sorted(missing)}, extra {sorted(extra)}")
     save_npz(path, arrays, meta, "trajectory")
 
 

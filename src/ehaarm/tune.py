@@ -26,7 +26,7 @@ from ._studies._tune import TuneResult as TuneResult
 from ._studies._tune import apply_theta as apply_theta
 from ._studies._tune import batch_loss as batch_loss
 from ._studies._tune import batch_value_and_grad as batch_value_and_grad
-from ._studies._tune import draw_factors as draw_factors
+from ._studies._tune import draw_plants as draw_plants
 from ._studies._tune import evaluate as evaluate
 from ._studies._tune import format_table as format_table
 from ._studies._tune import initial_theta as initial_theta
@@ -48,7 +48,7 @@ __all__ = [
     "apply_theta",
     "batch_loss",
     "batch_value_and_grad",
-    "draw_factors",
+    "draw_plants",
     "evaluate",
     "format_table",
     "initial_theta",

@@ -150,13 +150,13 @@ def resolve_common(args) -> dict:
     """Validate the shared options; raises EhaarmError on the first problem."""
     from pathlib import Path
 
-    from .._simulate._run import CONTROLLERS
+    from .._simulate._run import check_controller_name
     from .._simulate._scenarios import get_scenario
 
     scenario = get_scenario(args.scenario)
     ctrl = getattr(args, "controller", None)
-    if ctrl is not None and ctrl not in CONTROLLERS:
-        raise EhaarmError(f"unknown controller {ctrl!r}; choose one of {', '.join(CONTROLLERS)}")
+    if ctrl is not None:
+        check_controller_name(ctrl)
     scales = dict(parse_scale(s) for s in args.scale)
     if args.w0 is not None and not Path(args.w0).is_file():
         raise EhaarmError(f"W(0) file {args.w0!r} does not exist")

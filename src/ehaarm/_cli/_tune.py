@@ -10,6 +10,7 @@ import sys
 import time
 
 from .._errors import EhaarmError
+from .._io import json_default
 
 HELP = "tune controller gains by gradient descent through the closed loop"
 
@@ -175,7 +176,7 @@ def setup(args):
     from .._control._gains import load_gains_file
     from .._model._plant import check_scale
     from .._simulate._closed_loop import SolverOptions
-    from .._simulate._run import CONTROLLERS, make_controller
+    from .._simulate._run import check_controller_name, make_controller
     from .._simulate._scenarios import check_initial_state, get_scenario
     from .._studies._tune import (
         DEFAULT_PERTURB,
@@ -187,10 +188,7 @@ def setup(args):
     from ._simulate import parse_period, parse_umax
 
     scenario = get_scenario(args.scenario)
-    if args.controller not in CONTROLLERS:
-        raise EhaarmError(
-            f"unknown controller {args.controller!r}; choose one of {', '.join(CONTROLLERS)}"
-        )
+    check_controller_name(args.controller)
     if args.batch < 1:
         raise EhaarmError(f"--batch must be a positive number of plants, got {args.batch}")
     if args.steps < 0:
@@ -351,7 +349,7 @@ def run(args) -> int:
             )
         doc["heldout"] = {"seed": args.heldout_seed, "table": table}
         print(format_table(table))
-    atomic_write_text(args.out, json.dumps(doc, indent=1, default=_json) + "\n")
+    atomic_write_text(args.out, json.dumps(doc, indent=1, default=json_default) + "\n")
     print(f"wrote {args.out}")
     plot = args.plot or (args.out[:-5] + "_loss.png")
     save_figure(
@@ -364,9 +362,3 @@ def run(args) -> int:
     return 0
 
 
-def _json(x):
-    import numpy as np
-
-    if isinstance(x, np.generic | np.ndarray):
-        return np.asarray(x).tolist()
-    raise TypeError(type(x).__name__)

@@ -19,6 +19,7 @@ import jax.numpy as jnp
 from jaxtyping import ArrayLike, Float
 
 from .._model._plant import ActuatorParams, Plant, acceleration, contact_torque
+from .._errors import EhaarmError
 from ._backstepping import AbstractModelTerm, Backstepping
 from ._rbf import DEFAULT_NODES, RBFNet, default_net, rbf_input
 
@@ -58,9 +59,9 @@ class NeuralModel(AbstractModelTerm):
 
     def __check_init__(self):
         if self.leak_to not in ("zero", "prior"):
-            raise ValueError(f"leak_to must be 'zero' or 'prior', got {self.leak_to!r}")
+            raise EhaarmError(f"leak_to must be 'zero' or 'prior', got {self.leak_to!r}")
         if self.w1_0.shape != (self.net1.nodes,) or self.w2_0.shape != (self.net2.nodes,):
-            raise ValueError(
+            raise EhaarmError(
                 f"W(0) shapes {self.w1_0.shape}, {self.w2_0.shape} do not match the networks' "
                 f"{self.net1.nodes}, {self.net2.nodes} nodes"
             )

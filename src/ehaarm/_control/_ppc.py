@@ -71,12 +71,20 @@ def envelope(ppc: PPC, t) -> tuple[Float[ArrayLike, "2"], Float[ArrayLike, "2"]]
     return ppc.k_lo * r, ppc.k_hi * r
 
 
+def margin_within(e, lo, hi, axis: int = 0):
+    """Smallest distance of e to the bounds (lo, hi) over the joint ``axis``, as a fraction
+    of the half-width (hi - lo) / 2: > 0 inside, <= 0 on or outside. The one definition of
+    the envelope margin (saved trajectories hold e and the bounds, so the claims use it
+    there too)."""
+    half = 0.5 * (hi - lo)
+    return jnp.min(jnp.minimum(e - lo, hi - e) / half, axis=axis)
+
+
 def envelope_margin(ppc: PPC, t, e) -> Float[ArrayLike, ""]:
     """Smallest distance of e to the envelope, as a fraction of the envelope's half-width;
     > 0 inside, <= 0 on or outside. Finite for any finite e."""
     lo, hi = envelope(ppc, t)
-    half = 0.5 * (hi - lo)
-    return jnp.min(jnp.minimum(e - lo, hi - e) / half, axis=0)
+    return margin_within(e, lo, hi)
 
 
 def _clamp(ppc: PPC, s):

@@ -28,6 +28,7 @@ from jaxtyping import ArrayLike, Bool, Float, Int, PyTree
 
 from .._control._controller import AbstractController, ControlOutput
 from .._control._ppc import envelope_margin
+from .._errors import EhaarmError
 from .._model._plant import Plant, vector_field
 
 
@@ -89,11 +90,11 @@ class SolverOptions(eqx.Module):
 
     def __check_init__(self):
         if self.method not in _METHODS:
-            raise ValueError(
+            raise EhaarmError(
                 f"unknown solver method {self.method!r}; use one of {', '.join(_METHODS)}"
             )
         if not (self.rtol > 0 and self.atol > 0 and self.dt > 0 and self.max_steps > 0):
-            raise ValueError("solver tolerances, dt and max_steps must be positive")
+            raise EhaarmError("solver tolerances, dt and max_steps must be positive")
 
     def solver(self):
         return _METHODS[self.method]()
@@ -143,11 +144,27 @@ class Rollout(eqx.Module):
     sample_period: float | None = eqx.field(static=True, default=None)
 
 
-def _grid(t1: float, save_dt: float) -> int:
-    n = int(round(t1 / save_dt))
-    if n < 1 or abs(n * save_dt - t1) > 1e-9 * max(1.0, t1):
-        raise ValueError(f"t1 = {t1} s must be a positive multiple of the save step {save_dt} s")
+def whole_steps(
+    total: float,
+    step: float,
+    total_name: str = "t1",
+    step_name: str = "the save step",
+    hint: str = "",
+) -> int:
+    """The number of steps ``step`` in ``total`` when ``total`` is a positive whole multiple
+    of it (to 1e-9 relative), else an :class:`EhaarmError` that names both. The one check of
+    every time grid: horizon against save step, save step against sample period or fixed
+    step."""
+    n = int(round(total / step))
+    if n < 1 or abs(n * step - total) > 1e-9 * max(1.0, abs(total)):
+        raise EhaarmError(
+            f"{total_name} = {total:g} s must be a positive multiple of {step_name} {step:g} s{hint}"
+        )
     return n
+
+
+def _grid(t1: float, save_dt: float) -> int:
+    return whole_steps(t1, save_dt)
 
 
 def _margin(controller, t, q, demand):
@@ -305,11 +322,7 @@ def _simulate_continuous(plant, controller, demand, y0, t1, umax, save_dt, solve
 def _simulate_sampled(
     plant, controller, demand, y0, t1, umax, period, save_dt, solver, stop, adjoint
 ):
-    per_save = int(round(save_dt / period))
-    if per_save < 1 or abs(per_save * period - save_dt) > 1e-9:
-        raise ValueError(
-            f"save step {save_dt} s must be a multiple of the sample period {period} s"
-        )
+    per_save = whole_steps(save_dt, period, "the save step", "the sample period")
     n_save = _grid(t1, save_dt)
     n_sub = max(1, int(math.ceil(period / solver.dt - 1e-9)))
     ts = jnp.linspace(0.0, t1, n_save + 1)

@@ -43,6 +43,7 @@ from ._closed_loop import (
     _finite,
     closed_loop_rhs,
     law_signals,
+    whole_steps,
 )
 from ._metrics import metrics
 
@@ -175,9 +176,7 @@ class FastSolver:
             raise EhaarmError(f"step dt must be a positive number of seconds, got {self.dt}")
         if not (self.save_dt > 0 and math.isfinite(self.save_dt)):
             raise EhaarmError(f"save step must be a positive number of seconds, got {self.save_dt}")
-        r = self.save_dt / self.dt
-        if abs(r - round(r)) > 1e-9 * r or round(r) < 1:
-            raise EhaarmError(f"save step {self.save_dt} s must be a multiple of dt {self.dt} s")
+        whole_steps(self.save_dt, self.dt, "the save step", "the step dt")
         if self.dtype not in ("float64", "float32"):
             raise EhaarmError(f"dtype must be float64 or float32, got {self.dtype!r}")
         _method_rows(self.method)
@@ -263,12 +262,8 @@ def fast_rollout(
     :func:`batch_last`), for a controller that declares ``batch_last_safe`` (see
     :class:`ehaarm.AbstractController`); any other controller runs per sample under
     plain ``vmap``."""
-    n_save = int(round(t1 / solver.save_dt))
-    if n_save < 1 or abs(n_save * solver.save_dt - t1) > 1e-9 * max(1.0, t1):
-        raise EhaarmError(
-            f"t1 = {t1} s must be a positive multiple of the save step {solver.save_dt} s"
-        )
-    n_sub = int(round(solver.save_dt / solver.dt))
+    n_save = whole_steps(t1, solver.save_dt)
+    n_sub = whole_steps(solver.save_dt, solver.dt, "the save step", "the step dt")
     n_st = len(_method_rows(solver.method))  # stages per step
     if n_st * n_sub * n_save >= 2**31:
         raise EhaarmError(f"t1 / dt = {n_sub * n_save} steps is too many; shorten t1 or raise dt")

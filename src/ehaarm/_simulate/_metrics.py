@@ -42,6 +42,14 @@ class Metrics(eqx.Module):
     t_contact: Float[ArrayLike, "2"]
 
 
+def saturated(u_cmd, umax):
+    """Per joint, whether the commanded current exceeds the rail: |u_cmd| > umax (to a
+    relative 1e-12, so a current clipped exactly at the rail does not count). The one
+    definition of saturation: ``Metrics.sat_frac`` is the fraction of saved times with
+    either joint saturated, the claims' per-joint fractions count each joint."""
+    return abs(u_cmd) > umax * (1 + 1e-12)
+
+
 def metrics(
     rollout: Rollout, sig: Signals, umax=jnp.inf, steady_from: float = STEADY_FROM_S
 ) -> Metrics:
@@ -54,7 +62,7 @@ def metrics(
     dt = ts[1] - ts[0]
     u = jnp.where(v2, sig.u, 0.0)
     umax = jnp.asarray(umax, dtype=u.dtype)
-    saturated = jnp.any(jnp.abs(sig.u_cmd) > umax * (1 + 1e-12), axis=1) & valid
+    either = jnp.any(saturated(sig.u_cmd, umax), axis=1) & valid
     margin = jnp.where(valid, sig.margin, jnp.inf)
     outside = valid & (sig.margin <= 0)
     # a run that stopped early has no steady state to speak of
@@ -64,7 +72,7 @@ def metrics(
         rms_e=jnp.sqrt(jnp.sum(absE**2, axis=0) / n_valid) * _DEG,
         peak_u=jnp.max(jnp.abs(u), axis=0),
         peak_u_cmd=jnp.max(jnp.where(v2, jnp.abs(sig.u_cmd), 0.0), axis=0),
-        sat_frac=jnp.sum(saturated) / n_valid,
+        sat_frac=jnp.sum(either) / n_valid,
         u2_int=jnp.sum(u**2, axis=0) * dt,
         min_margin=jnp.min(margin),
         envelope_held=~jnp.any(outside),

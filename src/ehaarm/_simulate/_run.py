@@ -21,7 +21,7 @@ from .._control._rbf import DEFAULT_NODES
 from .._errors import EhaarmError
 from .._io import load_weights, shipped_weights_path
 from .._model._plant import joint_range_error, plant_to_dict
-from ._closed_loop import STATUS_NAMES, Rollout, Signals, SolverOptions, signals, simulate
+from ._closed_loop import STATUS_NAMES, whole_steps, Rollout, Signals, SolverOptions, signals, simulate
 from ._metrics import Metrics, metrics
 from ._scenarios import STEADY_FROM_S, Scenario, check_initial_state
 
@@ -29,6 +29,13 @@ CONTROLLERS = ("pid", "tbc", "annc")
 # The saved grid lives in memory (the ANNC's 125 weights at every saved time among it).
 MAX_SAVED = 200_000
 _DEG = math.pi / 180.0
+
+
+def check_controller_name(name: str) -> str:
+    """``name`` if it names a built-in controller, else an :class:`EhaarmError`."""
+    if name not in CONTROLLERS:
+        raise EhaarmError(f"unknown controller {name!r}; choose one of {', '.join(CONTROLLERS)}")
+    return name
 
 
 def make_controller(
@@ -48,7 +55,7 @@ def make_controller(
             (n1, n2), (w1, w2), _ = load_weights(path, nodes=DEFAULT_NODES if w0 is None else None)
             ctrl = annc(n1, n2, w1, w2, leak_to=leak_to)
     else:
-        raise EhaarmError(f"unknown controller {name!r}; choose one of {', '.join(CONTROLLERS)}")
+        check_controller_name(name)
     if gains:
         ctrl = set_gains(ctrl, gains, shared=True)
     if isinstance(ctrl, Backstepping):
@@ -174,15 +181,14 @@ def run(
     if period is not None and not (period > 0 and math.isfinite(period)):
         raise EhaarmError(f"sample period must be a positive number of seconds, got {period}")
     if period is not None:
-        ratio = save_dt / period
-        if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
-            raise EhaarmError(
-                f"save step {save_dt} s must be a multiple of the sample period {period} s "
-                f"(e.g. --save-dt {period * max(1, round(ratio)):g})"
-            )
-    n = round(t1 / save_dt)
-    if n < 1 or abs(n * save_dt - t1) > 1e-9 * max(1.0, t1):
-        raise EhaarmError(f"t1 = {t1} s must be a positive multiple of the save step {save_dt} s")
+        whole_steps(
+            save_dt,
+            period,
+            "the save step",
+            "the sample period",
+            f" (e.g. --save-dt {period * max(1, round(save_dt / period)):g})",
+        )
+    n = whole_steps(t1, save_dt)
     if n > MAX_SAVED:
         raise EhaarmError(
             f"t1 / save step = {n} saved times is more than {MAX_SAVED}; use a larger --save-dt"

@@ -25,6 +25,9 @@ from collections.abc import Callable
 
 import numpy as np
 
+from .._control._ppc import margin_within
+from .._simulate._metrics import saturated
+
 _DEG = 180.0 / math.pi
 
 # ----------------------------------------------------------------------------- thresholds
@@ -246,15 +249,12 @@ def saturated_fraction(tr, umax, m) -> list:
     """Fraction of the saved times in ``m`` with |u_cmd_i| > umax, per joint."""
     if not m.any() or not math.isfinite(umax):
         return [0.0, 0.0] if m.any() else [math.nan, math.nan]
-    sat = np.abs(tr["u_cmd"][m]) > umax * (1 + 1e-12)
-    return sat.mean(axis=0).tolist()
+    return np.asarray(saturated(tr["u_cmd"][m], umax)).mean(axis=0).tolist()
 
 
 def margin_series(tr) -> np.ndarray:
     """Distance to the envelope as a fraction of its half-width, min over joints (> 0 inside)."""
-    e, lo, hi = tr["e"], tr["bound_lo"], tr["bound_hi"]
-    half = 0.5 * (hi - lo)
-    return np.min(np.minimum(e - lo, hi - e) / half, axis=1)
+    return np.asarray(margin_within(tr["e"], tr["bound_lo"], tr["bound_hi"], axis=1))
 
 
 def hf_rms(x, dt, fc) -> list:

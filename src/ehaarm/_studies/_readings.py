@@ -50,6 +50,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._errors import EhaarmError
+from .._io import json_default
 from .._model._plant import JOINT_RANGE_DEG, EndStops, Plant, cylinder_length, force_arm, gravity
 
 _DEG = math.pi / 180.0
@@ -321,18 +322,12 @@ def readings_study(out: Path, *, quick: bool = False, log=print) -> dict:
         "wall_s": elapsed,
         "readings": rows,
     }
-    atomic_write_text(out / "readings.json", json.dumps(doc, indent=2, default=_json) + "\n")
+    atomic_write_text(out / "readings.json", json.dumps(doc, indent=2, default=json_default) + "\n")
     atomic_write_text(out / "READINGS.md", render_readings(doc))
     log(f"wrote {out}/readings.json and READINGS.md ({len(rows)} readings) in {elapsed:.0f} s")
     return doc
 
 
-def _json(x):
-    if isinstance(x, np.generic):
-        return x.item()
-    if isinstance(x, np.ndarray):
-        return x.tolist()
-    raise TypeError(f"not JSON serialisable: {type(x)}")
 
 
 def _mark(v) -> str:

@@ -23,7 +23,7 @@ horizon t1, so the loss is a time average in deg^2):
                + w_env int (relu(delta - m) / delta)^2 dt ]          (m: envelope margin)
 
 with m the distance of e to the PPC envelope as a fraction of its half-width
-(:func:`~ehaarm._control._ppc.envelope_margin`); the last term is a smooth (C^1) barrier that starts
+(:func:`ehaarm.envelope_margin`, as :class:`ehaarm.Signals` holds it); the last term is a smooth (C^1) barrier that starts
 at m = delta and keeps growing outside the envelope (m < 0), where a log barrier would be
 undefined. Rollouts run with ``stop_on_violation=False``: an early stop is a discontinuity
 in t1 that gradients cannot see, so the barrier carries that information instead.
@@ -37,9 +37,10 @@ backward solve of this stiff loop (C3 = 2000 1/s, friction tanh) is itself fragi
 sampled control the solve is a ``lax.scan`` of one diffrax solve per sample period; the scan
 stores each period's carry, and each inner solve checkpoints its own steps.
 
-Plant batches are drawn like the sweep: independent uniform factors in [lo, hi] on the named
-parameters, per-sample keys ``fold_in(PRNGKey(seed), i)``, so sample i does not depend on
-the batch size.
+Plant batches are drawn by the sweep's sampler (:func:`draw_plants`): independent uniform
+factors in [lo, hi] on the named parameters, per-sample keys ``fold_in(PRNGKey(seed), i)``,
+so sample i does not depend on the batch size and equals the sweep's sample i of the same
+seed and ranges.
 """
 
 from __future__ import annotations
@@ -57,17 +58,16 @@ import optax
 from jaxtyping import ArrayLike, Float
 
 from .._control._gains import gain_table, set_gains
-from .._control._ppc import envelope_margin
 from .._errors import EhaarmError
-from .._model._plant import Plant, check_scale, scale_plant
-from .._simulate._closed_loop import SolverOptions, signals, simulate
+from .._model._plant import Plant
+from ._sampling import DEFAULT_RANGE, DEFAULT_VARY, VarySpec, perturbed_plant, sample_factors
+from .._simulate._closed_loop import SolverOptions, signals, simulate, whole_steps
 from .._simulate._metrics import metrics
 
 _DEG = 180.0 / math.pi
 
 # The sweep's default uncertain parameters and factor range.
-DEFAULT_PERTURB = ("m1", "m2", "mf", "I1", "I2", "L1", "L2", "mu")
-DEFAULT_RANGE = (0.5, 1.5)
+DEFAULT_PERTURB = DEFAULT_VARY
 RHO_GAINS = ("rho0", "rho_inf")
 # Caps of the per-time cost terms (see rollout_cost): the PPC bound k [deg], and a current
 # excess [mA] five times the bench's saturation.
@@ -135,7 +135,7 @@ def rollout_cost(rollout, sig, controller, weights: LossWeights, umax) -> dict:
     finite_umax = jnp.isfinite(umax)
     excess = jnp.clip(jnp.abs(sig.u_cmd) - jnp.where(finite_umax, umax, 0.0), 0.0, U_CAP_MA)
     sat = jnp.where(finite_umax, jnp.sum(w * jnp.sum(excess**2, axis=1)), 0.0)
-    m = jax.vmap(lambda t, e: envelope_margin(controller.ppc, t, e))(ts, sig.e)
+    m = sig.margin
     m_valid = jnp.where(valid, m, jnp.inf)
     env = jnp.sum(w * (jax.nn.relu(weights.delta - jnp.maximum(m, -1.0)) / weights.delta) ** 2)
     parts = {
@@ -225,28 +225,16 @@ def apply_theta(controller, param: GainParam, theta: dict):
 
 
 # ----------------------------------------------------------------------------- plants
-def draw_factors(
-    seed: int,
-    n: int,
-    names: Sequence[str] = DEFAULT_PERTURB,
-    lo: float = DEFAULT_RANGE[0],
-    hi: float = DEFAULT_RANGE[1],
-) -> Float[ArrayLike, "n p"]:
-    """Uniform factors in [lo, hi], one row per plant; row i from fold_in(PRNGKey(seed), i)."""
-    if n < 1:
+def draw_plants(seed: int, n: int, names: Sequence[str], factor_range=DEFAULT_RANGE) -> np.ndarray:
+    """Factors (n, len(names)) of n plants drawn like the sweep's (uniform in
+    ``factor_range``, sample i from fold_in(PRNGKey(seed), i); no forced paper sample)."""
+    if not (isinstance(n, int) and n >= 1):
         raise EhaarmError(f"the batch needs at least one plant, got {n}")
+    lo, hi = factor_range
     if not (0 < lo <= hi and math.isfinite(hi)):
         raise EhaarmError(f"factor range needs 0 < lo <= hi, got {lo}, {hi}")
-    for name in names:
-        check_scale(name, 1.0)
-    key = jax.random.PRNGKey(seed)
-    keys = jax.vmap(lambda i: jax.random.fold_in(key, i))(jnp.arange(n))
-    return jax.vmap(lambda k: jax.random.uniform(k, (len(names),), minval=lo, maxval=hi))(keys)
-
-
-def perturbed_plant(base: Plant, names: Sequence[str], factors: Float[ArrayLike, " p"]) -> Plant:
-    """``base`` with parameter names[j] multiplied by factors[j] (traceable)."""
-    return scale_plant(base, {name: factors[j] for j, name in enumerate(names)})
+    spec = VarySpec(tuple(names), (lo,) * len(names), (hi,) * len(names), paper_sample0=False)
+    return sample_factors(spec, seed, np.arange(n))
 
 
 # ----------------------------------------------------------------------------- problem
@@ -267,7 +255,7 @@ class Problem(eqx.Module):
     solver: SolverOptions = eqx.field(static=True)
 
     def rollout(self, controller, factors):
-        plant = perturbed_plant(self.plant, self.perturb, factors)
+        plant = perturbed_plant(self.perturb, factors, self.plant)
         r = simulate(
             plant,
             controller,
@@ -305,9 +293,7 @@ def make_problem(
     t1 = scenario.t1 if t1 is None else float(t1)
     if period is not None:
         save_dt = period * max(1, round(save_dt / period))
-    n = round(t1 / save_dt)
-    if n < 1 or abs(n * save_dt - t1) > 1e-9 * max(1.0, t1):
-        raise EhaarmError(f"t1 = {t1} s must be a positive multiple of the save step {save_dt} s")
+    whole_steps(t1, save_dt)
     umax = scenario.umax if umax is None else umax
     return Problem(
         plant=scenario.plant(end_stops=end_stops),
@@ -420,7 +406,7 @@ def tune(
         raise EhaarmError(f"learning rate must be > 0, got {learning_rate}")
     param = make_param(controller, names)
     theta = initial_theta(controller, param)
-    factors = draw_factors(seed, batch, problem.perturb, *factor_range)
+    factors = jnp.asarray(draw_plants(seed, batch, problem.perturb, factor_range))
     opt = optax.adam(learning_rate)
     state = opt.init(theta)
 
@@ -513,7 +499,7 @@ def evaluate(
 
     Returns per-plant arrays (numpy): loss parts, steady_max_e (n, 2) [deg], rms_e,
     peak_u [mA], sat_frac, envelope_held, status."""
-    factors = draw_factors(seed, n, problem.perturb, *factor_range)
+    factors = jnp.asarray(draw_plants(seed, n, problem.perturb, factor_range))
     out: dict = {}
     for i in range(0, n, chunk):
         f = factors[i : i + chunk]

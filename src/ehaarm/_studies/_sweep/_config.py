@@ -12,6 +12,7 @@ import numpy as np
 
 from ..._errors import EhaarmError
 from ..._model._plant import Plant
+from ..._simulate._closed_loop import whole_steps
 from ..._simulate._fixed_step import FastSolver
 from .._sampling import VarySpec
 
@@ -37,7 +38,7 @@ class SweepConfig:
     end_stops: bool = True  # the joints' end stops in the simulated plant
 
     def __post_init__(self):
-        from ..._simulate._run import CONTROLLERS
+        from ..._simulate._run import check_controller_name
         from ..._simulate._scenarios import get_scenario
 
         sc = get_scenario(self.scenario)
@@ -49,8 +50,8 @@ class SweepConfig:
         if not self.controllers:
             raise EhaarmError("name at least one controller")
         for c in self.controllers:
-            if isinstance(c, str) and c not in CONTROLLERS:
-                raise EhaarmError(f"unknown controller {c!r}; choose from {', '.join(CONTROLLERS)}")
+            if isinstance(c, str):
+                check_controller_name(c)
         labels = self.labels
         if len(set(labels)) != len(labels):
             raise EhaarmError(
@@ -71,11 +72,7 @@ class SweepConfig:
             raise EhaarmError(f"--t1 must be a positive number of seconds, got {self.t1}")
         if self.w0 is not None and not Path(self.w0).is_file():
             raise EhaarmError(f"W(0) file {self.w0!r} does not exist")
-        n = round(self.horizon / self.solver.save_dt)
-        if n < 1 or abs(n * self.solver.save_dt - self.horizon) > 1e-9 * max(1.0, self.horizon):
-            raise EhaarmError(
-                f"t1 = {self.horizon} s must be a multiple of the save step {self.solver.save_dt} s"
-            )
+        whole_steps(self.horizon, self.solver.save_dt)
 
     @property
     def labels(self) -> tuple[str, ...]:

@@ -1,0 +1,125 @@
+"""The package's layout: families import only from the layers below them, no module imports
+itself back through others, each family imports on its own, and users' code (README,
+docs, notebooks, scripts) uses public names only."""
+
+import ast
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+SRC = ROOT / "src" / "ehaarm"
+# A module may import from its own family and from families of lower rank only.
+RANK = {
+    "_errors": 0,
+    "_model": 1,
+    "_control": 2,
+    "_io": 3,
+    "_plots": 4,
+    "_simulate": 5,
+    "_studies": 6,
+    "_cli": 7,
+    "sweep": 8,
+    "tune": 8,
+    "__init__": 9,
+}
+
+
+def _module_name(path: Path) -> str:
+    parts = path.relative_to(SRC.parent).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def _family(module: str) -> str:
+    parts = module.split(".")
+    return "__init__" if len(parts) == 1 else parts[1]
+
+
+def _imports(path: Path) -> set[str]:
+    """Every ehaarm module this file imports, at module level or inside functions."""
+    module = _module_name(path)
+    package = module if path.name == "__init__.py" else module.rpartition(".")[0]
+    out = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")
+                base = base[: len(base) - (node.level - 1)]
+                target = ".".join(base + ([node.module] if node.module else []))
+            else:
+                target = node.module or ""
+            if target.startswith("ehaarm"):
+                # "from . import x" may import a submodule x
+                names = [f"{target}.{a.name}" for a in node.names]
+                out |= {n for n in names if _exists(n)} or {target}
+        elif isinstance(node, ast.Import):
+            out |= {a.name for a in node.names if a.name.startswith("ehaarm")}
+    return {m for m in out if m != module}
+
+
+def _exists(module: str) -> bool:
+    p = SRC.parent.joinpath(*module.split("."))
+    return p.with_suffix(".py").is_file() or (p / "__init__.py").is_file()
+
+
+def _graph():
+    return {_module_name(p): _imports(p) for p in SRC.rglob("*.py")}
+
+
+def test_families_import_downwards_only():
+    bad = []
+    for module, targets in _graph().items():
+        for target in targets:
+            if target == "ehaarm":
+                continue
+            a, b = _family(module), _family(target)
+            if RANK[b] > RANK[a]:
+                bad.append(f"{module} imports {target}")
+    assert not bad, bad
+
+
+def test_no_import_cycles():
+    graph = _graph()
+    for targets in graph.values():
+        targets.discard("ehaarm")  # the package's __init__ (only the public modules use it)
+    state, stack, cycles = {}, [], []
+
+    def visit(m):
+        state[m] = 1
+        stack.append(m)
+        for n in graph.get(m, ()):
+            if state.get(n) == 1:
+                cycles.append(stack[stack.index(n) :] + [n])
+            elif n not in state:
+                visit(n)
+        stack.pop()
+        state[m] = 2
+
+    for m in graph:
+        if m not in state:
+            visit(m)
+    assert not cycles, cycles
+
+
+@pytest.mark.parametrize("family", ["_model", "_control", "_simulate", "_studies", "_cli", "sweep", "tune"])
+def test_each_family_imports_on_its_own(family):
+    r = subprocess.run(
+        [sys.executable, "-c", f"import ehaarm.{family}"], capture_output=True, text=True, timeout=120
+    )
+    assert r.returncode == 0, r.stderr
+
+
+def _user_files():
+    files = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+    files += sorted((ROOT / "notebooks").glob("*.py")) + sorted((ROOT / "scripts").glob("*.py"))
+    return files
+
+
+@pytest.mark.parametrize("path", _user_files(), ids=lambda p: str(p.relative_to(ROOT)))
+def test_users_code_uses_public_names_only(path):
+    text = path.read_text()
+    private = re.findall(r"ehaarm\._\w+|from ehaarm import _\w+|import ehaarm\._\w+", text)
+    assert not private, f"{path.name} uses private names: {sorted(set(private))}"
