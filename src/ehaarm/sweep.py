@@ -17,7 +17,14 @@ Example::
 
 from ._studies._sweep import DEFAULT_RANGE as DEFAULT_RANGE
 from ._studies._sweep import DEFAULT_VARY as DEFAULT_VARY
+from ._studies._sweep import METHODS as METHODS
 from ._studies._sweep import METRIC_FIELDS as METRIC_FIELDS
+from ._studies._sweep import AbstractStageMethod as AbstractStageMethod
+from ._studies._sweep import ChebyshevRK as ChebyshevRK
+from ._studies._sweep import ClassicalRK as ClassicalRK
+from ._studies._sweep import LowStorageRK as LowStorageRK
+from ._studies._sweep import rkc_rows as rkc_rows
+from ._studies._sweep import stage_method as stage_method
 from ._studies._sweep import BatchRunner as BatchRunner
 from ._studies._sweep import FastSolver as FastSolver
 from ._studies._sweep import ProcessRunner as ProcessRunner
@@ -42,15 +49,22 @@ from ._studies._sweep import write_outputs as write_outputs
 __all__ = [
     "DEFAULT_RANGE",
     "DEFAULT_VARY",
+    "METHODS",
     "METRIC_FIELDS",
+    "AbstractStageMethod",
+    "ChebyshevRK",
+    "ClassicalRK",
+    "LowStorageRK",
+    "rkc_rows",
+    "stage_method",
     "BatchRunner",
     "FastSolver",
+    "ProcessRunner",
     "SweepConfig",
     "VarySpec",
     "batch_last",
+    "controller_digest",
     "cpu_workers",
-    "set_cpu_devices",
-    "ProcessRunner",
     "fast_rollout",
     "format_summary",
     "load_results",
@@ -60,7 +74,7 @@ __all__ = [
     "plot_drivers",
     "run_sweep",
     "sample_factors",
+    "set_cpu_devices",
     "summarize",
     "write_outputs",
-    "controller_digest",
 ]

@@ -21,6 +21,7 @@ saturation) and returns the same metrics.
 
 from __future__ import annotations
 
+import abc
 import contextlib
 import dataclasses
 import math
@@ -103,19 +104,6 @@ _RK47_B = (
     0.11318287732448999,
     0.09146326120062488,
 )
-_TABLEAUX = {
-    "rk4": (
-        (0.0, 1 / 6, 0.5, 0.5),
-        (0.5, 1 / 3, 0.5, 0.5),
-        (0.5, 1 / 3, 1.0, 1.0),
-        (1.0, 1 / 6, 0.0, 1.0),
-    ),
-    "ck45": tuple((_CK_C[i], _CK_B[i], _CK_A[i], (_CK_C + (1.0,))[i + 1]) for i in range(5)),
-    "rk47": tuple(
-        (_RK47_A[i], _RK47_B[i], (_RK47_A + (0.0,))[i + 1], (_RK47_A + (1.0,))[i + 1])
-        for i in range(7)
-    ),
-}
 
 
 def rkc_rows(stages: int, damping: float = 2 / 13) -> tuple[tuple[float, ...], ...]:
@@ -146,13 +134,111 @@ def rkc_rows(stages: int, damping: float = 2 / 13) -> tuple[tuple[float, ...], .
     return tuple(rows)
 
 
-def _method_rows(method: str):
-    if method in _TABLEAUX:
-        return _TABLEAUX[method]
+class AbstractStageMethod(eqx.Module):
+    """An explicit Runge-Kutta method written as one stage per iteration of the flat loop
+    of :func:`fast_rollout`: stage s evaluates k_s = f(t + c_s h, Y_s) and updates the
+    method's registers (the committed state y, the stage state Y_s, an accumulator, and
+    k_0 for methods that reuse it). ``rows`` holds one row of coefficients per stage."""
+
+    name: str = eqx.field(static=True)
+    rows: tuple = eqx.field(static=True)
+    # whether the accumulator is zeroed at the end of each step
+    resets: bool = eqx.field(static=True, default=False)
+
+    @property
+    def stages(self) -> int:
+        return len(self.rows)
+
+    def times(self, coef_s):
+        """(c_s, the time of the stage state the stage produces), in units of h."""
+        return coef_s[0], coef_s[-1]
+
+    def init_k0(self, y0):
+        """The register for k_0 (None: the method does not keep it)."""
+        return None
+
+    @abc.abstractmethod
+    def stage(self, s, coef_s, last, h, y, ys, acc, f0, k):
+        """One stage: returns (y_new: the step's result after the last stage, Y_{s+1},
+        the accumulator, k_0)."""
+
+
+class ClassicalRK(AbstractStageMethod):
+    """Rows (c_s, b_s, a_s, t_next): sum += b_s k_s, Y_{s+1} = y + a_s h k_s (each stage
+    state from the previous stage only); after the last stage y + h sum is the new state.
+    Classical RK4 and rk47 have this form."""
+
+    resets: bool = eqx.field(static=True, default=True)
+
+    def stage(self, s, coef_s, last, h, y, ys, acc, f0, k):
+        _, b_s, a_s, _ = coef_s
+        acc = _axpy(b_s, k, acc)
+        y_new = jax.tree_util.tree_map(lambda a, b: jnp.where(last, a + h * b, a), y, acc)
+        return y_new, _axpy(a_s * h, k, y_new), acc, f0
+
+
+class LowStorageRK(AbstractStageMethod):
+    """Williamson's 2N form, rows (c_s, b_s, a_s, t_next): dY = a_s dY + h k_s,
+    Y = Y + b_s dY; a_0 = 0 restarts dY at every step (Carpenter & Kennedy's ck45)."""
+
+    def stage(self, s, coef_s, last, h, y, ys, acc, f0, k):
+        _, b_s, a_s, _ = coef_s
+        acc = jax.tree_util.tree_map(lambda d, kk: a_s * d + h * kk, acc, k)
+        ys = _axpy(b_s, acc, ys)
+        return ys, ys, acc, f0
+
+
+class ChebyshevRK(AbstractStageMethod):
+    """Second-order Runge-Kutta-Chebyshev (:func:`rkc_rows`): rows (c_j, cy, cp, cpp, ck,
+    cf0, c_{j+1}); Y_{j+1} = cy y + cp Y_j + cpp Y_{j-1} + h (ck k_j + cf0 k_0). The
+    accumulator holds Y_{j-1}."""
+
+    def init_k0(self, y0):
+        return jax.tree_util.tree_map(jnp.zeros_like, y0)
+
+    def stage(self, s, coef_s, last, h, y, ys, acc, f0, k):
+        f0 = jax.tree_util.tree_map(lambda a, b: jnp.where(s == 0, b, a), f0, k)
+        cy, cp, cpp, ck, cf0 = (coef_s[i] for i in range(1, 6))
+        y_new = jax.tree_util.tree_map(
+            lambda y0, yj, yp, kj, k0: cy * y0 + cp * yj + cpp * yp + h * (ck * kj + cf0 * k0),
+            y,
+            ys,
+            acc,
+            k,
+            f0,
+        )
+        return y_new, y_new, ys, f0
+
+
+_ROWS = {
+    "rk4": (
+        (0.0, 1 / 6, 0.5, 0.5),
+        (0.5, 1 / 3, 0.5, 0.5),
+        (0.5, 1 / 3, 1.0, 1.0),
+        (1.0, 1 / 6, 0.0, 1.0),
+    ),
+    "ck45": tuple((_CK_C[i], _CK_B[i], _CK_A[i], (_CK_C + (1.0,))[i + 1]) for i in range(5)),
+    "rk47": tuple(
+        (_RK47_A[i], _RK47_B[i], (_RK47_A + (0.0,))[i + 1], (_RK47_A + (1.0,))[i + 1])
+        for i in range(7)
+    ),
+}
+# The fixed-step methods by name (plus "rkcS", see stage_method).
+METHODS = {
+    "rk4": ClassicalRK("rk4", _ROWS["rk4"]),
+    "ck45": LowStorageRK("ck45", _ROWS["ck45"]),
+    "rk47": ClassicalRK("rk47", _ROWS["rk47"]),
+}
+
+
+def stage_method(method: str) -> AbstractStageMethod:
+    """The method named ``method``: one of :data:`METHODS` or "rkcS" (S = 2..64 stages)."""
+    if method in METHODS:
+        return METHODS[method]
     if method.startswith("rkc") and method[3:].isdigit() and 2 <= int(method[3:]) <= 64:
-        return rkc_rows(int(method[3:]))
+        return ChebyshevRK(method, rkc_rows(int(method[3:])))
     raise EhaarmError(
-        f"method must be one of {', '.join(_TABLEAUX)} or rkcS (S = 2..64 stages), got {method!r}"
+        f"method must be one of {', '.join(METHODS)} or rkcS (S = 2..64 stages), got {method!r}"
     )
 
 
@@ -163,7 +249,7 @@ class FastSolver:
     dt: step [s]; save_dt: save grid [s] (a multiple of dt); dtype: "float64" or "float32"
     (float32 traces the whole loop with 64-bit types off); method: "rk4" (classical),
     "ck45" (Carpenter-Kennedy's five-stage, fourth-order, low-storage method), "rk47"
-    (seven stages, fourth order, a wide real stability interval; see ``_TABLEAUX``) or
+    (seven stages, fourth order, a wide real stability interval; see :data:`METHODS`) or
     "rkcS" (S-stage second-order Runge-Kutta-Chebyshev, :func:`rkc_rows`)."""
 
     dt: float = 1 / 1200
@@ -179,7 +265,7 @@ class FastSolver:
         whole_steps(self.save_dt, self.dt, "the save step", "the step dt")
         if self.dtype not in ("float64", "float32"):
             raise EhaarmError(f"dtype must be float64 or float32, got {self.dtype!r}")
-        _method_rows(self.method)
+        stage_method(self.method)
 
 
 _SHAPE_CHECKS = {"depth": 0, "saved": None}
@@ -264,7 +350,7 @@ def fast_rollout(
     plain ``vmap``."""
     n_save = whole_steps(t1, solver.save_dt)
     n_sub = whole_steps(solver.save_dt, solver.dt, "the save step", "the step dt")
-    n_st = len(_method_rows(solver.method))  # stages per step
+    n_st = stage_method(solver.method).stages
     if n_st * n_sub * n_save >= 2**31:
         raise EhaarmError(f"t1 / dt = {n_sub * n_save} steps is too many; shorten t1 or raise dt")
     stop = controller.uses_ppc if stop is None else stop
@@ -305,8 +391,8 @@ def _stage_loop(plant, controller, demand, q0, umax, batch, t1, n_save, n_sub, s
     or on per-sample arrays with ``batch=None``.
 
     Returns (status, t_stop, (q, qdot, p_L) on the save grid, the grid's signals)."""
-    rows = _method_rows(solver.method)
-    n_st = len(rows)
+    method = stage_method(solver.method)
+    n_st = method.stages
     n_stages = n_st * n_sub * n_save  # loop iterations: one stage each
     args = (plant, controller, demand, umax)
 
@@ -323,7 +409,7 @@ def _stage_loop(plant, controller, demand, q0, umax, batch, t1, n_save, n_sub, s
     p_scale = 1e6
     h = jnp.asarray(solver.dt, dtype)
 
-    # One stage per loop iteration, all steps in one flat loop (see _TABLEAUX). Measured on
+    # One stage per loop iteration, all steps in one flat loop (see :class:`AbstractStageMethod`). Measured on
     # one core (TBC, blocks of 128, per step against four evaluations of the vector field
     # in a plain loop): the four RK4 stages written out in one loop body cost 2.5x (1.7x
     # with the state split into per-joint scalars, the previous version), because XLA
@@ -331,9 +417,7 @@ def _stage_loop(plant, controller, demand, q0, umax, batch, t1, n_save, n_sub, s
     # loop costs 1.4x, and the same loop nested inside a loop over save intervals 1.9x.
     # The save grid is written from inside the flat loop by a lax.cond whose predicate
     # depends on the iteration number only.
-    coef = jnp.asarray(rows, dtype)
-    low_storage = solver.method == "ck45"
-    chebyshev = solver.method.startswith("rkc")
+    coef = jnp.asarray(method.rows, dtype)
 
     def outside(t, y):
         # NaN-safe: a non-finite q gives a NaN margin, which is not "outside"
@@ -351,31 +435,9 @@ def _stage_loop(plant, controller, demand, q0, umax, batch, t1, n_save, n_sub, s
         s = j % n_st
         t = (j // n_st).astype(dtype) * h  # the step's start
         last = s == n_st - 1
-        if chebyshev:
-            c_s, t_next = coef[s, 0], coef[s, 6]
-        else:
-            c_s, b_s, a_s, t_next = coef[s, 0], coef[s, 1], coef[s, 2], coef[s, 3]
+        c_s, t_next = method.times(coef[s])
         k = closed_loop_rhs(t + c_s * h, ys, args)
-        if chebyshev:  # acc is Y_{j-1}, f0 is k_0
-            f0 = jax.tree_util.tree_map(lambda a, b: jnp.where(s == 0, b, a), f0, k)
-            cy, cp, cpp, ck, cf0 = (coef[s, i] for i in range(1, 6))
-            y_new = jax.tree_util.tree_map(
-                lambda y0, yj, yp, kj, k0: cy * y0 + cp * yj + cpp * yp + h * (ck * kj + cf0 * k0),
-                y,
-                ys,
-                acc,
-                k,
-                f0,
-            )
-            acc, ys = ys, y_new
-        elif low_storage:  # acc is dY: dY = a_s dY + h k, Y = Y + b_s dY
-            acc = jax.tree_util.tree_map(lambda d, kk: a_s * d + h * kk, acc, k)
-            ys = _axpy(b_s, acc, ys)
-            y_new = ys
-        else:  # acc is the weighted sum of the k's
-            acc = _axpy(b_s, k, acc)
-            y_new = jax.tree_util.tree_map(lambda a, b: jnp.where(last, a + h * b, a), y, acc)
-            ys = _axpy(a_s * h, k, y_new)  # the next stage state (y_new after the last)
+        y_new, ys, acc, f0 = method.stage(s, coef[s], last, h, y, ys, acc, f0, k)
         if stop:
             # A step whose stages leave the envelope is a violation even if it then
             # overflows: the law is undefined outside (in float32 the clamped transform
@@ -393,7 +455,7 @@ def _stage_loop(plant, controller, demand, q0, umax, batch, t1, n_save, n_sub, s
             y = jax.tree_util.tree_map(lambda a, b: jnp.where(advance, b, a), y, y_new)
             t_stop = jnp.where(running & ~advance, t, t_stop)
             status = jnp.where(running, new, status).astype(jnp.int32)
-            if not (low_storage or chebyshev):  # (the low-storage form restarts by a_0 = 0)
+            if method.resets:
                 acc = jax.tree_util.tree_map(jnp.zeros_like, acc)
             return y, status, t_stop, jnp.zeros_like(out), acc
 
@@ -425,7 +487,7 @@ def _stage_loop(plant, controller, demand, q0, umax, batch, t1, n_save, n_sub, s
         jnp.full(per_sample, t1, dtype),
         jnp.zeros(per_sample, bool),
         grid0,
-        jax.tree_util.tree_map(jnp.zeros_like, y0) if chebyshev else None,
+        method.init_k0(y0),
     )
     (_, _, _, status, t_stop, _, (xs, sig), _), _ = jax.lax.scan(
         stage, carry0, jnp.arange(n_stages, dtype=jnp.int32)

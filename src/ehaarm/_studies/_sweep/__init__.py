@@ -12,7 +12,13 @@ supplies the demands, the initial state, the horizon and the saturation.
 from ..._simulate._closed_loop import ENVELOPE as ENVELOPE
 from ..._simulate._closed_loop import NONFINITE as NONFINITE
 from ..._simulate._closed_loop import OK as OK
+from ..._simulate._fixed_step import METHODS as METHODS
 from ..._simulate._fixed_step import METRIC_FIELDS as METRIC_FIELDS
+from ..._simulate._fixed_step import AbstractStageMethod as AbstractStageMethod
+from ..._simulate._fixed_step import ChebyshevRK as ChebyshevRK
+from ..._simulate._fixed_step import ClassicalRK as ClassicalRK
+from ..._simulate._fixed_step import LowStorageRK as LowStorageRK
+from ..._simulate._fixed_step import stage_method as stage_method
 from ..._simulate._fixed_step import FastSolver as FastSolver
 from ..._simulate._fixed_step import batch_last as batch_last
 from ..._simulate._fixed_step import fast_rollout as fast_rollout
