@@ -1,6 +1,15 @@
 """An independent NumPy implementation of the plant, written from the paper's equations
 (4)-(8) with the errata of docs/model.md, for the tests. It deliberately uses the paper's arccos form of
-the force arm (4) and numpy.linalg.solve, not the package's law-of-sines form and Cramer."""
+the force arm (4) and numpy.linalg.solve, not the package's law-of-sines form and Cramer.
+
+On that plant, the independent closed loop of PID, TBC and ANNC (:class:`ClosedLoop`, built
+from ehaarm's objects by :func:`numpy_loop_for`), its SciPy rollout (:func:`scipy_rollout`)
+and its metrics (:func:`reference_metrics`): the reference of ``tests/test_fast_loop.py``
+and of ``scripts/bench_sweep.py``'s SciPy baseline. NumPy and SciPy only, float64; nothing
+of ehaarm is called, only the fields of its objects are read."""
+
+import time
+from typing import NamedTuple
 
 import numpy as np
 
@@ -98,3 +107,339 @@ def plant_rhs(p, q, qd, pL, u, stops=STOPS):
     qdd = np.linalg.solve(H, tau - friction(p, qd, l) * l - C @ qd - G)
     pdot = p["K_sv"] * p["a0"] * u - p["b0"] * pL
     return qd, qdd, pdot
+
+
+# ============================================================================= closed loop
+# An independent NumPy closed loop of PID, TBC and ANNC on the plant above (plant_rhs, with
+# the end stops), for the tests and scripts/bench_sweep.py: the laws are written here from
+# the paper's equations (PID of section IV; PPC (12)-(17); backstepping (18), (21)/(30),
+# (24), (41); RBF features (27), adaptive law (29) with leakage; the ANNC's dirty-derivative
+# estimate of qddot), reading only the fields of ehaarm's objects, never calling ehaarm.
+# The package computes alpha1dot and alpha2dot by forward-mode autodiff; here alpha1dot is
+# the closed-form chain rule and alpha2dot a complex step (exact to rounding, no step
+# size to tune) along (1, qdot, qddot_hat, controller state rate).
+
+# the solver's state carries p_L in MPa, as the package's does
+P_SCALE = 1e6
+# status codes, as ehaarm's
+OK, SOLVER, NONFINITE, ENVELOPE = 0, 1, 2, 3
+_STEP = 1e-30  # the complex step
+
+
+def _f64(x):
+    """float64: a Python float for a scalar (cheap arithmetic), else an array."""
+    a = np.asarray(x, dtype=np.float64)
+    return float(a) if a.ndim == 0 else a
+
+
+def _arm_dict(arm) -> dict:
+    if bool(getattr(arm, "exact_sign", False)):
+        raise NotImplementedError("the reference's friction is the tanh form only")
+    names = ("m1", "m2", "mf", "I1", "I2", "Lc1", "Lc2", "L1", "L2", "g", "mu", "viscous")
+    return {**{k: _f64(getattr(arm, k)) for k in names}, "friction_speed": _f64(arm.friction_speed)}
+
+
+def _actuator_dict(act) -> dict:
+    return {
+        k: _f64(getattr(act, k)) for k in ("kappa", "varsigma", "eps", "A_p", "K_sv", "a0", "b0")
+    }
+
+
+def _stops_dict(stops):
+    if stops is None:
+        return None
+    names = ("lower", "upper", "stiffness", "damping", "engage")
+    return {k: _f64(getattr(stops, k)) for k in names}
+
+
+def numpy_params(plant) -> dict:
+    """The parameters of an ``ehaarm.Plant`` as this module's parameter dict (the keys of
+    NOMINAL, plus ``viscous`` and ``stops``: a dict as STOPS, or None), float64."""
+    return {
+        **_arm_dict(plant.arm),
+        **_actuator_dict(plant.actuator),
+        "stops": _stops_dict(plant.stops),
+    }
+
+
+def rbf_features(net: dict, X):
+    """S(X) of (27): exp(-|Xn - mu_j|^2 / sigma_j^2) on Xn = 2 (X - lo) / (hi - lo) - 1."""
+    xn = 2.0 * (X - net["lo"]) / (net["hi"] - net["lo"]) - 1.0
+    d = xn[None, :] - net["centres"]
+    return np.exp(-np.sum(d * d, axis=1) / net["sigma2"])
+
+
+class ClosedLoop:
+    """The closed loop of one controller on one plant, as an ODE on
+    y = [q (2), qdot (2), p_L / 1e6 (2), controller state]: PID, the error's integral (2);
+    TBC, none; ANNC, W1 (k1), W2 (k2) and the velocity filter (2).
+
+    ``law``: dict with ``kind`` ("pid", "tbc" or "annc") and the controller's gains and
+    nominal parameters (see :func:`numpy_loop_for`); ``plant``: a :func:`numpy_params`
+    dict; ``demand``: (amplitude, omega, offset) of q_d = A sin(w t) + offset [rad];
+    ``umax``: the saturation [mA] (inf: none); ``ppc``: dict k_lo, k_hi, rho0, rho_inf, lam.
+    """
+
+    def __init__(self, law: dict, plant: dict, demand, umax, ppc: dict):
+        self.law, self.p = law, plant
+        self.kind = law["kind"]
+        self.A, self.w, self.off = (_f64(x) for x in demand)
+        self.umax = float(umax)
+        self.ppc = ppc
+        self.uses_ppc = self.kind != "pid"
+
+    # -- demand and envelope ----------------------------------------------------------
+    def demand(self, t):
+        """(q_d, q_d', q_d'') at t (t may be complex)."""
+        st, ct = np.sin(self.w * t), np.cos(self.w * t)
+        return self.A * st + self.off, self.A * self.w * ct, -self.A * self.w**2 * st
+
+    def rho(self, t):
+        """(rho, rho', rho'') of Definition 2."""
+        c = self.ppc
+        ex = (c["rho0"] - c["rho_inf"]) * np.exp(-c["lam"] * t)
+        return ex + c["rho_inf"], -c["lam"] * ex, c["lam"] ** 2 * ex
+
+    def margin(self, t, q):
+        """Smallest distance of e to the envelope k rho(t), over its half-width."""
+        rho = self.rho(t)[0]
+        lo, hi = self.ppc["k_lo"] * rho, self.ppc["k_hi"] * rho
+        e = q - self.demand(t)[0]
+        return float(np.min(np.minimum(e - lo, hi - e) / (0.5 * (hi - lo))))
+
+    # -- backstepping -----------------------------------------------------------------
+    def alpha1(self, t, q, qd):
+        """alpha1 of (18), its rate along qdot (the chain rule, closed form), z1 of (12)
+        and r of (17); analytic in its arguments (complex-step safe)."""
+        c1, klo, khi = self.law["c1"], self.ppc["k_lo"], self.ppc["k_hi"]
+        x1d, x1d_dot, x1d_ddot = self.demand(t)
+        rho, rho_dot, rho_ddot = self.rho(t)
+        e, e_dot = q - x1d, qd - x1d_dot
+        s = e / rho
+        s_dot = (e_dot - s * rho_dot) / rho
+        # Outside the envelope, where a run stops, (12) is evaluated at s clamped just
+        # inside it (as ehaarm does), so that the right-hand side stays finite and the
+        # solver steps across the boundary to the stop event instead of stalling before it.
+        lo_s, hi_s = klo + 1e-9 * (khi - klo), khi - 1e-9 * (khi - klo)
+        s = np.where((s.real < lo_s) | (s.real > hi_s), np.clip(s.real, lo_s, hi_s), s)
+        z1 = np.log(1 - s / klo) - np.log(1 - s / khi)
+        g = 1 / (s - klo) + 1 / (khi - s)  # dz1/ds
+        g_s = -1 / (s - klo) ** 2 + 1 / (khi - s) ** 2
+        r = g / rho
+        r_dot = (g_s * s_dot - r * rho_dot) / rho
+        a1 = x1d_dot + e * rho_dot / rho - c1 * z1 / r
+        a1_dot = (
+            x1d_ddot
+            + (e_dot * rho_dot + e * rho_ddot) / rho
+            - e * rho_dot**2 / rho**2
+            - c1 * (g * s_dot / r - z1 * r_dot / r**2)
+        )
+        return a1, a1_dot, z1, r
+
+    def model_term(self, q, qd, a1, a1_dot, W):
+        """F of (21) (TBC: the nominal model) or (30) (ANNC: W' S(X)), and the ANNC's
+        features S(X) (TBC: None)."""
+        law = self.law
+        if self.kind == "tbc":
+            nom = law["model"]
+            H, C, G = matrices(nom, q, qd)
+            l = force_arm(nom, q)
+            return H @ a1_dot + C @ a1 + G + friction(nom, qd, l) * l, None
+        X = np.concatenate([q, qd, a1, a1_dot])
+        S1, S2 = (rbf_features(n, X) for n in law["nets"])
+        return np.array([W[0] @ S1, W[1] @ S2]), (S1, S2)
+
+    def alpha2(self, t, q, qd, W):
+        """alpha2 of (21)/(30) and the quantities on the way."""
+        act, c2 = self.law["actuator"], self.law["c2"]
+        a1, a1_dot, z1, r = self.alpha1(t, q, qd)
+        z2 = qd - a1
+        F, S = self.model_term(q, qd, a1, a1_dot, W)
+        l = force_arm(act, q)
+        return (-r * z1 + F - c2 * z2) / (act["A_p"] * l), (z2, l, S)
+
+    def split(self, y):
+        """(q, qdot, p_L [Pa], controller state) of the ODE state."""
+        q, qd, pL, c = y[0:2], y[2:4], y[4:6] * P_SCALE, y[6:]
+        if self.kind == "annc":
+            k1 = self.law["w1_0"].shape[0]
+            c = (c[:k1], c[k1:-2], c[-2:])  # W1, W2, velocity filter
+        return q, qd, pL, c
+
+    def control(self, t, y):
+        """(commanded current u [mA], d(controller state)/dt) at state y."""
+        q, qd, pL, c = self.split(y)
+        law = self.law
+        if self.kind == "pid":
+            x1d, x1d_dot, _ = self.demand(t)
+            err = x1d - q
+            return law["kp"] * err + law["ki"] * c + law["kd"] * (x1d_dot - qd), err
+        # alpha2dot: d alpha2 / dt along (1, qdot, qddot_hat, Wdot), by a complex step
+        h = _STEP
+        if self.kind == "tbc":
+            # qddot_hat: the nominal model's (which knows no end stops); the complex step's
+            # real part is alpha2 itself (its error is O(h^2), nothing in float64)
+            qdd_hat = plant_rhs(law["model"], q, qd, pL, np.zeros(2), stops=None)[1]
+            a2c, inner = self.alpha2(t + 1j * h, q + 1j * h * qd, qd + 1j * h * qdd_hat, None)
+            a2, z2, l = a2c.real, inner[0].real, inner[1].real
+            c_dot = np.zeros(0)
+        else:
+            W, filt, tau = c[:2], c[2], law["accel_tau"]
+            qdd_hat = (qd - filt) / tau  # the dirty derivative
+            a2, (z2, l, S) = self.alpha2(t, q, qd, W)
+            prior = law["leak_to"] == "prior"
+            leak = [W[i] - law[f"w{i + 1}_0"] if prior else W[i] for i in range(2)]
+            gam, eta = law["gamma"], law["eta"]
+            W_dot = [-gam * (S[i] * z2[i] + eta * leak[i]) for i in range(2)]  # (29)
+            c_dot = np.concatenate([W_dot[0], W_dot[1], qdd_hat])
+            Wc = [W[i] + 1j * h * W_dot[i] for i in range(2)]
+            a2c, _ = self.alpha2(t + 1j * h, q + 1j * h * qd, qd + 1j * h * qdd_hat, Wc)
+        a2_dot = a2c.imag / h
+        act = law["actuator"]
+        z3 = pL - a2
+        v = -law["c3"] * z3 - act["A_p"] * l * z2 + act["b0"] * pL + a2_dot  # (24)
+        return v / (act["K_sv"] * act["a0"]), c_dot  # (41)
+
+    def rhs(self, t, y):
+        u_cmd, c_dot = self.control(t, y)
+        u = np.clip(u_cmd, -self.umax, self.umax)
+        q, qd, pL, _ = self.split(y)
+        dq, dqd, dp = plant_rhs(self.p, q, qd, pL, u, stops=self.p["stops"])
+        return np.concatenate([dq, dqd, dp / P_SCALE, c_dot])
+
+    def signals(self, ts, ys):
+        """On saved states ys (T, n) at ts (T,): e [rad], u_cmd, u [mA], margin [-] and the
+        contact torque tau_contact [N m], as ehaarm's Signals."""
+        out = {k: [] for k in ("e", "u_cmd", "u", "margin", "tau_contact")}
+        for t, y in zip(ts, ys):
+            q, qd, _, _ = self.split(y)
+            u_cmd = self.control(t, y)[0]
+            out["e"].append(q - self.demand(t)[0])
+            out["u_cmd"].append(u_cmd)
+            out["u"].append(np.clip(u_cmd, -self.umax, self.umax))
+            out["margin"].append(self.margin(t, q))
+            out["tau_contact"].append(contact(self.p["stops"], q, qd))
+        return {k: np.array(v) for k, v in out.items()}
+
+
+def _net_dict(net) -> dict:
+    return dict(
+        centres=_f64(net.centres), sigma2=_f64(net.sigma2), lo=_f64(net.in_lo), hi=_f64(net.in_hi)
+    )
+
+
+def numpy_loop_for(ctrl, plant, demand, q0, umax):
+    """(ClosedLoop, y0) of an ehaarm controller (``PID``, ``tbc()``, ``annc()``/``load_annc()``)
+    on an ehaarm ``Plant`` with a ``SineDemand``, from rest at q0 [rad]; reads their fields."""
+    c = ctrl.ppc
+    ppc = dict(
+        k_lo=_f64(c.k_lo),
+        k_hi=_f64(c.k_hi),
+        rho0=_f64(c.rho0),
+        rho_inf=_f64(c.rho_inf),
+        lam=float(c.lam),
+    )
+    y0 = [_f64(q0), np.zeros(4)]
+    if hasattr(ctrl, "kp"):
+        law = dict(kind="pid", kp=_f64(ctrl.kp), ki=_f64(ctrl.ki), kd=_f64(ctrl.kd))
+        y0.append(np.zeros(2))
+    else:
+        law = dict(
+            c1=_f64(ctrl.c1),
+            c2=_f64(ctrl.c2),
+            c3=_f64(ctrl.c3),
+            actuator=_actuator_dict(ctrl.actuator),
+        )
+        m = ctrl.model
+        if hasattr(m, "net1"):
+            if getattr(m, "oracle", None) is not None:
+                raise NotImplementedError("an ANNC with an oracle")
+            law.update(
+                kind="annc",
+                nets=[_net_dict(m.net1), _net_dict(m.net2)],
+                w1_0=_f64(m.w1_0),
+                w2_0=_f64(m.w2_0),
+                gamma=float(m.gamma),
+                eta=float(m.eta),
+                accel_tau=float(m.accel_tau),
+                leak_to=m.leak_to,
+            )
+            y0 += [_f64(m.w1_0), _f64(m.w2_0), np.zeros(2)]  # the filter starts at qdot(0)
+        else:
+            law.update(kind="tbc", model={**_arm_dict(m.arm), **_actuator_dict(m.actuator)})
+    dem = (demand.amplitude, demand.omega, demand.offset)
+    return ClosedLoop(law, numpy_params(plant), dem, umax, ppc), np.concatenate(y0)
+
+
+class RefRollout(NamedTuple):
+    """A SciPy rollout on the save grid ts: states y (T, n) (NaN after a stop), valid (T,),
+    status (ehaarm's codes), t_stop [s], the number of right-hand side calls, wall seconds
+    and solve_ivp's own status."""
+
+    ts: np.ndarray
+    y: np.ndarray
+    valid: np.ndarray
+    status: int
+    t_stop: float
+    nfev: int
+    wall: float
+    scipy_status: int
+
+
+def scipy_rollout(loop, y0, t1, save_dt=0.01, rtol=1e-8, atol=1e-10, method="RK45"):
+    """Serial solve_ivp of the closed loop to t1, saved every save_dt; a backstepping law
+    stops (ENVELOPE) where the error meets its envelope, as ehaarm's loop does."""
+    from scipy.integrate import solve_ivp
+
+    ts = np.linspace(0, t1, int(round(t1 / save_dt)) + 1)
+    events = None
+    if loop.uses_ppc:
+
+        def outside(t, y):
+            return loop.margin(t, y[0:2])
+
+        outside.terminal, outside.direction = True, -1
+        events = [outside]
+    t0 = time.perf_counter()
+    sol = solve_ivp(
+        loop.rhs, (0, t1), y0, method=method, t_eval=ts, rtol=rtol, atol=atol, events=events
+    )
+    wall = time.perf_counter() - t0
+    n = sol.y.shape[1]
+    y = np.full((ts.shape[0], len(y0)), np.nan)
+    y[:n] = sol.y.T
+    if sol.status == 0:
+        status, t_stop = OK, float(t1)
+    elif sol.status == 1:
+        status, t_stop = ENVELOPE, float(sol.t_events[0][0])
+    else:
+        status = SOLVER if np.all(np.isfinite(sol.y)) else NONFINITE
+        t_stop = float(sol.t[-1]) if n else 0.0
+    valid = np.arange(ts.shape[0]) < n
+    if status == OK:
+        valid[:] = True
+    return RefRollout(ts, y, valid, status, t_stop, int(sol.nfev), wall, int(sol.status))
+
+
+def reference_metrics(loop, roll, steady_from=10.0) -> dict:
+    """ehaarm's Metrics (deg, mA, s) from the reference's save grid, over its valid part."""
+    v = roll.valid
+    sig = loop.signals(roll.ts[v], roll.y[v])
+    ts, dt = roll.ts[v], roll.ts[1] - roll.ts[0]
+    e = np.abs(sig["e"]) / DEG
+    steady = ts >= steady_from
+    outside = sig["margin"] <= 0
+    return dict(
+        steady_max_e=np.max(e[steady], axis=0)
+        if roll.status == OK and steady.any()
+        else np.full(2, np.nan),
+        rms_e=np.sqrt(np.mean(e**2, axis=0)),
+        peak_u=np.max(np.abs(sig["u"]), axis=0),
+        peak_u_cmd=np.max(np.abs(sig["u_cmd"]), axis=0),
+        sat_frac=np.mean(np.any(np.abs(sig["u_cmd"]) > loop.umax * (1 + 1e-12), axis=1)),
+        u2_int=np.sum(sig["u"] ** 2, axis=0) * dt,
+        min_margin=np.min(sig["margin"]),
+        envelope_held=not outside.any(),
+        t_violation=ts[outside][0] if outside.any() else np.inf,
+        t_contact=np.sum(sig["tau_contact"] != 0, axis=0) * dt,
+    )

@@ -248,26 +248,35 @@ def test_controllers_never_see_the_contact():
     assert np.max(np.abs(np.asarray(plant_qdd - free))) > 100.0
 
 
-def test_both_numpy_references_have_the_same_contact():
-    """The benchmark's independent closed loop and this file's reference plant agree
-    past the stops (contact torque and acceleration)."""
-    from ehaarm._simulate._run import make_controller
+def test_the_numpy_closed_loop_runs_on_the_reference_plant_and_its_model_has_no_stops():
+    """The NumPy closed loop of tests/reference.py reads this file's NOMINAL and STOPS from
+    ea.Plant(), integrates the reference plant with the stops (plant_rhs, with the current
+    it applies), and its TBC's model, like the package's, knows no stops."""
     from ehaarm._simulate._scenarios import get_scenario
 
-    from .test_sweep import _bench
+    from .reference import P_SCALE, numpy_loop_for, numpy_params
 
-    bench = _bench()
-    loop, _ = bench.numpy_loop_for(
-        "tbc", make_controller("tbc"), ea.Plant(), get_scenario("sim-tbc"), 20.0
-    )
-    for q, qd, pL, _ in zip(*_states_near_stops(50)):
-        np.testing.assert_allclose(
-            bench.NumpyLoop.contact(loop.p, q, qd), contact(STOPS, q, qd), rtol=1e-12
-        )
-        np.testing.assert_allclose(
-            loop.accel(loop.p, q, qd, pL), plant_rhs(NOMINAL, q, qd, pL, np.zeros(2))[1], rtol=1e-9
-        )
-    assert loop.nom["stops"] is None  # the controller's model has none
+    p = numpy_params(ea.Plant())
+    for k, v in NOMINAL.items():
+        np.testing.assert_allclose(p[k], v, rtol=1e-15, err_msg=k)
+    for k, v in STOPS.items():
+        np.testing.assert_allclose(p["stops"][k], v, rtol=1e-15, err_msg=k)
+    assert p["viscous"] == 0.0 and numpy_params(ea.Plant(stops=None))["stops"] is None
+    sc = get_scenario("sim-tbc")
+    loop, _ = numpy_loop_for(ea.tbc(), ea.Plant(), sc.demand(), sc.q0(), 20.0)
+    free, _ = numpy_loop_for(ea.tbc(), ea.Plant(stops=None), sc.demand(), sc.q0(), 20.0)
+    assert "stops" not in loop.law["model"]
+    # (early times: every state near a stop is then inside the envelope)
+    for (q, qd, pL, _), t in zip(zip(*_states_near_stops(50)), np.linspace(0, 0.2, 50)):
+        y = np.concatenate([q, qd, pL / P_SCALE])
+        u = np.clip(loop.control(t, y)[0], -20.0, 20.0)
+        np.testing.assert_array_equal(u, np.clip(free.control(t, y)[0], -20.0, 20.0))
+        ydot = loop.rhs(t, y)
+        _, qdd, pdot = plant_rhs(NOMINAL, q, qd, pL, u)
+        np.testing.assert_allclose(ydot[2:4], qdd, rtol=1e-12)
+        np.testing.assert_allclose(ydot[4:6] * P_SCALE, pdot, rtol=1e-12)
+        touching = np.any(contact(STOPS, q, qd) != 0)
+        assert np.any(ydot[2:4] != free.rhs(t, y)[2:4]) == touching
 
 
 def test_fast_loop_agrees_with_the_adaptive_path_on_a_run_that_rests_on_a_stop():
@@ -281,7 +290,7 @@ def test_fast_loop_agrees_with_the_adaptive_path_on_a_run_that_rests_on_a_stop()
     from ehaarm._simulate._scenarios import get_scenario
     from ehaarm._studies._sweep import FastSolver, fast_rollout
 
-    from .test_sweep import _bench
+    from .reference import numpy_loop_for, reference_metrics, scipy_rollout
 
     sc = get_scenario("sim-uncertain")
     ctrl, plant, dem, q0 = make_controller("tbc"), sc.plant(), sc.demand(), sc.q0()
@@ -300,9 +309,9 @@ def test_fast_loop_agrees_with_the_adaptive_path_on_a_run_that_rests_on_a_stop()
     np.testing.assert_allclose(np.asarray(fast.t_contact), np.asarray(m.t_contact), atol=0.011)
     np.testing.assert_allclose(np.asarray(fast.rms_e), np.asarray(m.rms_e), atol=2e-3)
     np.testing.assert_allclose(np.asarray(fast.peak_u), np.asarray(m.peak_u), atol=1e-3)
-    bench = _bench()
-    loop, y0 = bench.numpy_loop_for("tbc", ctrl, plant, sc, umax)
-    e, _, _, st = bench.scipy_rollout(loop, y0, t1, 0.01, 1e-8, 1e-10)
-    assert st == 0
-    rms = np.sqrt(np.mean(e**2, axis=0)) / DEG
-    np.testing.assert_allclose(np.asarray(m.rms_e), rms, atol=2e-3)
+    loop, y0 = numpy_loop_for(ctrl, plant, dem, q0, umax)
+    r = scipy_rollout(loop, y0, t1, 0.01, rtol=1e-7, atol=1e-9)
+    assert r.status == 0
+    ref = reference_metrics(loop, r)
+    np.testing.assert_allclose(np.asarray(m.rms_e), ref["rms_e"], atol=2e-3)
+    np.testing.assert_allclose(np.asarray(m.t_contact), ref["t_contact"], atol=0.011)

@@ -2,7 +2,7 @@
 independent NumPy/SciPy closed loop, independence of chunk size and device count, SIGKILL
 and resume, the summary, the CLI's refusals and the notebook."""
 
-import importlib.util
+import functools
 import json
 import os
 import signal
@@ -135,22 +135,29 @@ def test_perturbed_plant_is_scale_plant():
 
 
 # ----------------------------------------------------------------------------- accuracy
-def _bench():
-    spec = importlib.util.spec_from_file_location(
-        "bench_sweep", ROOT / "scripts" / "bench_sweep.py"
-    )
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+@functools.cache
+def _numpy_reference_rms(factors: tuple) -> np.ndarray:
+    """RMS error [deg] of the independent NumPy TBC loop (tests/reference.py) by solve_ivp
+    on the plant of ``factors``, sim-uncertain, 20 mA, 1 s."""
+    import ehaarm as ea
+
+    from .reference import numpy_loop_for, scipy_rollout
+
+    sc = ea.get_scenario("sim-uncertain")
+    plant = perturbed_plant(DEFAULT_VARY, np.asarray(factors))
+    loop, y0 = numpy_loop_for(ea.tbc(), plant, sc.demand(), sc.q0(), 20.0)
+    r = scipy_rollout(loop, y0, 1.0, 0.01, rtol=1e-7, atol=1e-9)
+    assert r.status == OK
+    e = loop.signals(r.ts, r.y)["e"]
+    assert np.max(np.abs(e)) * 180 / np.pi < 60  # the run is meaningful, not trivial
+    return np.sqrt(np.mean(e**2, axis=0)) * 180 / np.pi
 
 
 @pytest.mark.parametrize("method", ["rk4", "ck45", "rk47"])
 def test_fast_loop_matches_independent_numpy_scipy_tbc(method):
-    """The batch's RK4 TBC loop against the independent NumPy closed loop of the benchmark
-    (arccos force arm, complex-step alpha1dot, finite-difference alpha2dot) by solve_ivp."""
-    from ehaarm._simulate._run import make_controller
-
-    bench = _bench()
+    """The batch's TBC loop at a fine step against the independent NumPy closed loop of
+    tests/reference.py (arccos force arm, closed-form alpha1dot, complex-step alpha2dot) by
+    solve_ivp (its own error on the RMS: about 1e-6 deg)."""
     cfg = SweepConfig(
         controllers=("tbc",),
         samples=1,
@@ -165,16 +172,8 @@ def test_fast_loop_matches_independent_numpy_scipy_tbc(method):
     fac = sample_factors(cfg.vary, 3, [1])
     res = BatchRunner(cfg, "tbc")(fac)
     assert np.all(res["status"] == OK)
-    sc = cfg.scenario_obj
-    for i in range(1):
-        loop, y0 = bench.numpy_loop_for(
-            "tbc", make_controller("tbc"), perturbed_plant(DEFAULT_VARY, fac[i]), sc, 20.0
-        )
-        e, _, _, status = bench.scipy_rollout(loop, y0, 1.0, 0.01, 1e-8, 1e-10)
-        assert status == 0
-        rms = np.sqrt(np.mean(e**2, axis=0)) * 180 / np.pi
-        np.testing.assert_allclose(res["rms_e"][i], rms, atol=2e-4)
-        assert np.max(np.abs(e)) * 180 / np.pi < 60  # the run is meaningful, not trivial
+    rms = _numpy_reference_rms(tuple(float(x) for x in fac[0]))
+    np.testing.assert_allclose(res["rms_e"][0], rms, atol=2e-4)
 
 
 @pytest.mark.parametrize("method", ["rk4", "ck45"])
@@ -211,9 +210,9 @@ def test_fixed_step_tableaux_are_fourth_order_with_their_stability_interval(meth
     """Run each stage table on y' = z y in NumPy, the way fast_rollout reads it: the
     one-step factor R(z) must match exp(z) to fourth order (R - e^z = O(z^5)), and its
     stability interval on the negative real axis must be the documented one."""
-    from ehaarm._studies._sweep import _TABLEAUX
+    from ehaarm.sweep import METHODS
 
-    rows = np.array(_TABLEAUX[method])
+    rows = np.array(METHODS[method].rows)
 
     def r(z):
         y, ys, acc = 1.0, 1.0, 0.0
@@ -253,9 +252,9 @@ def test_rk47_meets_the_nonlinear_fourth_order_conditions_and_converges_at_order
     not make it fourth order on a nonlinear loop: its Butcher tableau (bidiagonal A from
     the rows) must satisfy the eight order conditions of the rooted trees up to order 4,
     and a nonlinear ODE's error must fall as h^4 against a fine-step reference."""
-    from ehaarm._studies._sweep import _TABLEAUX
+    from ehaarm.sweep import METHODS
 
-    rows = np.array(_TABLEAUX["rk47"])
+    rows = np.array(METHODS["rk47"].rows)
     c, b = rows[:, 0], rows[:, 1]
     A = np.diag(rows[:-1, 2], -1)  # Y_{s+1} = y + a_s h k_s
     np.testing.assert_allclose(A.sum(axis=1), c, atol=1e-15)
