@@ -124,9 +124,21 @@ class SweepConfig:
             "t1_s": self.horizon,
             "solver": dataclasses.asdict(self.solver),
             "w0": self.w0,
+            # the contents, not the path, decide the ANNC's numbers
+            "w0_sha256": self._w0_digest(),
             "gains": self.gains,
             "end_stops": self.end_stops,
         }
+
+    def _w0_digest(self) -> str | None:
+        import hashlib
+
+        from ..._io import shipped_weights_path
+
+        if "annc" not in self.controllers:
+            return None
+        path = Path(self.w0) if self.w0 is not None else shipped_weights_path()
+        return hashlib.sha256(path.read_bytes()).hexdigest() if path.is_file() else None
 
     def nominal_plant(self) -> Plant:
         """The nominal plant the samples' factors multiply (with or without end stops)."""

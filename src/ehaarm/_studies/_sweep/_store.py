@@ -1,6 +1,7 @@
 """A sweep's files and its resumable run. In ``--out``: ``sweep.json`` (the settings;
 ``--resume`` refuses a folder whose settings differ), ``chunks/<controller>_<k>.npz``
-(chunk k: sample indices, factors, status and metrics, written atomically), and at the end
+(chunk k: sample indices, factors, status and metrics, written atomically and bound to the
+settings by their digest, with the controller and the chunk index), and at the end
 ``results_<controller>.npz`` (all samples, in index order), ``summary.txt`` /
 ``summary.json`` and the plots ``dist.png`` and ``drivers.png``."""
 
@@ -28,8 +29,17 @@ def _chunk_path(out: Path, ctrl: str, k: int) -> Path:
     return out / "chunks" / f"{ctrl}_{k:06d}.npz"
 
 
-def _read_chunk(path: Path, cfg: SweepConfig, k: int) -> dict | None:
-    """A finished chunk's arrays, or None if the file is missing or not this chunk's."""
+def settings_digest(settings: dict) -> str:
+    """SHA-256 of the settings' canonical JSON: what every chunk file is bound to."""
+    import hashlib
+
+    return hashlib.sha256(json.dumps(settings, sort_keys=True).encode()).hexdigest()
+
+
+def _read_chunk(path: Path, cfg: SweepConfig, k: int, name: str, digest: str) -> dict | None:
+    """A finished chunk's arrays, or None if the file is missing or unreadable (it is then
+    recomputed). A readable chunk that another sweep, controller or chunk index wrote is
+    refused: reusing it would return another sweep's numbers under these settings."""
     from ..._io import load_npz
 
     if not path.is_file():
@@ -38,8 +48,13 @@ def _read_chunk(path: Path, cfg: SweepConfig, k: int) -> dict | None:
         arrays, meta = load_npz(path, "sweep chunk")
     except EhaarmError:
         return None
-    if meta.get("chunk") != k or not np.array_equal(arrays.get("index"), cfg.chunk_indices(k)):
-        return None
+    found = (meta.get("settings_digest"), meta.get("controller"), meta.get("chunk"))
+    if found != (digest, name, k) or not np.array_equal(arrays.get("index"), cfg.chunk_indices(k)):
+        raise EhaarmError(
+            f"chunk file {str(path)!r} was not written by this sweep for {name} chunk {k} "
+            f"(it holds {found[1]} chunk {found[2]} of settings {str(found[0])[:12]}..., this "
+            f"sweep's are {digest[:12]}...); remove it, or use another --out"
+        )
     return arrays
 
 
@@ -113,14 +128,23 @@ def run_sweep(
     out = Path(out)
     for name in cfg.labels:  # bad W(0) or gains: refuse before anything is written
         cfg.controller(name)
-    settings = cfg.to_dict()
+    # Chunks computed in worker processes and in this process are not bitwise alike
+    # (another compiled program), so the compute mode is part of the settings.
+    settings = json.loads(json.dumps({**cfg.to_dict(), "compute": compute_mode(devices, workers)}))
+    digest = settings_digest(settings)
     spath = out / "sweep.json"
+    created = False
     if spath.is_file():
         try:
-            old = json.loads(spath.read_text())
-        except json.JSONDecodeError:
+            old = json.loads(spath.read_text()).get("settings")
+        except (json.JSONDecodeError, UnicodeDecodeError, AttributeError):
             old = None
-        same = old is not None and old.get("settings") == json.loads(json.dumps(settings))
+        if old is None:
+            raise EhaarmError(
+                f"{str(spath)!r} is unreadable, so its chunk files cannot be checked; restore "
+                "it, or remove the folder's chunks and sweep.json to start afresh"
+            )
+        same = old == settings
         # Processes > 0 of a multi-process sweep find the settings file that process 0 of
         # the same run has just written: same settings are expected there, not a refusal.
         if not resume and not (process_index > 0 and same):
@@ -128,29 +152,57 @@ def run_sweep(
                 f"{str(out)!r} already holds a sweep; pass --resume to continue it "
                 "or choose another --out"
             )
-        if old is not None and not same:
+        if not same:
+            keys = sorted(k for k in set(old) | set(settings) if old.get(k) != settings.get(k))
             raise EhaarmError(
                 f"{'--resume: ' if resume else ''}the settings differ from those of the sweep "
-                f"in {str(out)!r} (same scenario, controllers, samples, seed, ranges, chunk, "
-                "t1, solver, end stops, W(0) and gains needed)"
+                f"in {str(out)!r} in: {', '.join(keys)} (see its sweep.json); use the same "
+                "settings or another --out"
             )
-    elif process_index == 0:
-        doc = {"schema_version": FORMAT_VERSIONS["sweep chunk"], "settings": settings}
-        atomic_write_text(spath, json.dumps(doc, indent=2))
+    else:
+        if any((out / "chunks").glob("*.npz")):
+            raise EhaarmError(
+                f"{str(out)!r} holds chunk files but no sweep.json to check them against; "
+                "restore sweep.json, or remove the chunks folder to start afresh"
+            )
+        if process_index == 0:
+            doc = {
+                "schema_version": FORMAT_VERSIONS["sweep chunk"],
+                "settings": settings,
+                "settings_digest": digest,
+            }
+            atomic_write_text(spath, json.dumps(doc, indent=2))
+            created = True
     mine = owned_chunks(cfg.n_chunks, process_index, process_count)
-    for name in cfg.labels:
-        _run_controller(cfg, name, out, mine, resume, progress, devices, workers, log)
+    try:
+        for name in cfg.labels:
+            _run_controller(cfg, name, out, mine, resume, progress, devices, workers, log, digest)
+    except BaseException:
+        # a sweep that failed before its first chunk leaves nothing behind
+        if created and not any((out / "chunks").glob("*.npz")):
+            spath.unlink(missing_ok=True)
+        raise
     if process_index != 0:
         log(f"process {process_index}: my chunks are done; process 0 writes the summary")
         return None
-    _wait_for_chunks(cfg, out, wait_s, log)
-    results = load_results(out, cfg)
+    _wait_for_chunks(cfg, out, wait_s, log, digest)
+    results = _load(out, cfg, digest)
     summary = summarize(results, cfg.vary.names)
     write_outputs(out, cfg, results, summary)
     return summary
 
 
-def _run_controller(cfg, name, out, mine, resume, progress, devices, workers, log):
+def compute_mode(devices, workers: int) -> str:
+    """How the blocks are computed, as recorded in the settings."""
+    import jax
+
+    if workers > 0:
+        return "cpu worker processes"
+    devs = jax.local_devices() if devices is None else devices
+    return f"{devs[0].platform} devices in one process"
+
+
+def _run_controller(cfg, name, out, mine, resume, progress, devices, workers, log, digest):
     """The chunks ``mine`` of one controller; the runner is made at the first chunk to
     compute and closed at the end."""
     from ..._io import save_npz
@@ -165,7 +217,7 @@ def _run_controller(cfg, name, out, mine, resume, progress, devices, workers, lo
         for k in mine:
             path = _chunk_path(out, name, k)
             idx = cfg.chunk_indices(k)
-            if resume and _read_chunk(path, cfg, k) is not None:
+            if resume and _read_chunk(path, cfg, k, name, digest) is not None:
                 if bar:
                     bar.update(1, len(idx), skipped=True)
                 continue
@@ -178,14 +230,14 @@ def _run_controller(cfg, name, out, mine, resume, progress, devices, workers, lo
             save_npz(
                 path,
                 {"index": idx, "factors": factors, **res},
-                {"chunk": k, "controller": name},
+                {"chunk": k, "controller": name, "settings_digest": digest},
                 "sweep chunk",
             )
             if bar:
                 bar.update(1, len(idx))
 
 
-def _wait_for_chunks(cfg: SweepConfig, out: Path, wait_s: float, log) -> None:
+def _wait_for_chunks(cfg: SweepConfig, out: Path, wait_s: float, log, digest: str) -> None:
     t0 = time.perf_counter()
     told = False
     while True:
@@ -193,7 +245,7 @@ def _wait_for_chunks(cfg: SweepConfig, out: Path, wait_s: float, log) -> None:
             (c, k)
             for c in cfg.labels
             for k in range(cfg.n_chunks)
-            if _read_chunk(_chunk_path(out, c, k), cfg, k) is None
+            if _read_chunk(_chunk_path(out, c, k), cfg, k, c, digest) is None
         ]
         if not missing:
             return
@@ -209,14 +261,32 @@ def _wait_for_chunks(cfg: SweepConfig, out: Path, wait_s: float, log) -> None:
 
 
 def load_results(out, cfg: SweepConfig) -> dict:
-    """{controller: {field: array over all samples in index order}} from the chunk files;
-    refuses gaps and duplicates."""
+    """{controller: {field: array over all samples in index order}} from the chunk files of
+    the sweep in ``out``, which must have been run with ``cfg``; refuses gaps, duplicates
+    and chunks of other sweeps."""
     out = Path(out)
+    spath = out / "sweep.json"
+    try:
+        doc = json.loads(spath.read_text())
+        settings, digest = doc["settings"], doc["settings_digest"]
+    except (OSError, ValueError, KeyError, TypeError):
+        raise EhaarmError(
+            f"{str(out)!r} holds no readable sweep.json: not a sweep folder"
+        ) from None
+    mine = json.loads(json.dumps(cfg.to_dict()))
+    if {k: v for k, v in settings.items() if k != "compute"} != mine or settings_digest(
+        settings
+    ) != digest:
+        raise EhaarmError(f"the sweep in {str(out)!r} was run with other settings than these")
+    return _load(out, cfg, digest)
+
+
+def _load(out: Path, cfg: SweepConfig, digest: str) -> dict:
     results = {}
     for name in cfg.labels:
         parts = []
         for k in range(cfg.n_chunks):
-            a = _read_chunk(_chunk_path(out, name, k), cfg, k)
+            a = _read_chunk(_chunk_path(out, name, k), cfg, k, name, digest)
             if a is None:
                 raise EhaarmError(
                     f"chunk {k} of {name} is missing or damaged in {str(out)!r}; rerun with --resume"
