@@ -153,7 +153,7 @@ def _numpy_reference_rms(factors: tuple) -> np.ndarray:
     return np.sqrt(np.mean(e**2, axis=0)) * 180 / np.pi
 
 
-@pytest.mark.parametrize("method", ["rk4", "ck45", "rk47"])
+@pytest.mark.parametrize("method", ["rk4", "ck45"])
 def test_fast_loop_matches_independent_numpy_scipy_tbc(method):
     """The batch's TBC loop at a fine step against the independent NumPy closed loop of
     tests/reference.py (arccos force arm, closed-form alpha1dot, complex-step alpha2dot) by
@@ -205,7 +205,7 @@ def test_fast_loop_stops_at_the_envelope_violation_the_adaptive_solver_finds(uma
     assert float(ref.t_stop) - 1e-3 <= float(t_stop) <= float(ref.t_stop)
 
 
-@pytest.mark.parametrize("method", ["rk4", "ck45", "rk47"])
+@pytest.mark.parametrize("method", ["rk4", "ck45"])
 def test_fixed_step_tableaux_are_fourth_order_with_their_stability_interval(method):
     """Run each stage table on y' = z y in NumPy, the way fast_rollout reads it: the
     one-step factor R(z) must match exp(z) to fourth order (R - e^z = O(z^5)), and its
@@ -231,7 +231,7 @@ def test_fixed_step_tableaux_are_fourth_order_with_their_stability_interval(meth
         assert abs(r(z) - np.exp(z)) < 0.05 * z**5
     xs = np.linspace(0.0, -16.0, 160001)
     limit = xs[np.argmax([abs(r(x)) > 1 + 1e-12 for x in xs])]
-    assert limit == pytest.approx({"rk4": -2.785, "ck45": -4.657, "rk47": -14.55}[method], abs=2e-3)
+    assert limit == pytest.approx({"rk4": -2.785, "ck45": -4.657}[method], abs=2e-3)
     # the stage times are those of the states the stages are evaluated at
     if method == "ck45":
         # c_s = sum of the effective weights of the earlier stages
@@ -245,48 +245,6 @@ def test_fixed_step_tableaux_are_fourth_order_with_their_stability_interval(meth
             c.append(ys)
         np.testing.assert_allclose(rows[:, 0], c, atol=1e-12)
     np.testing.assert_allclose(rows[:, 3], list(rows[1:, 0]) + [1.0], atol=1e-12)
-
-
-def test_rk47_meets_the_nonlinear_fourth_order_conditions_and_converges_at_order_4():
-    """rk47 has more stages than its order, so matching exp(z) (the linear test above) does
-    not make it fourth order on a nonlinear loop: its Butcher tableau (bidiagonal A from
-    the rows) must satisfy the eight order conditions of the rooted trees up to order 4,
-    and a nonlinear ODE's error must fall as h^4 against a fine-step reference."""
-    from ehaarm.sweep import METHODS
-
-    rows = np.array(METHODS["rk47"].rows)
-    c, b = rows[:, 0], rows[:, 1]
-    A = np.diag(rows[:-1, 2], -1)  # Y_{s+1} = y + a_s h k_s
-    np.testing.assert_allclose(A.sum(axis=1), c, atol=1e-15)
-    conditions = [
-        (b.sum(), 1.0),
-        (b @ c, 1 / 2),
-        (b @ c**2, 1 / 3),
-        (b @ A @ c, 1 / 6),
-        (b @ c**3, 1 / 4),
-        (b @ (c * (A @ c)), 1 / 8),
-        (b @ A @ c**2, 1 / 12),
-        (b @ A @ A @ c, 1 / 24),
-    ]
-    for got, want in conditions:
-        assert got == pytest.approx(want, abs=1e-11)
-
-    def f(t, y):
-        return np.array([-(y[0] ** 2) + np.sin(3 * t) * y[1], y[0] - 0.5 * y[1] ** 3])
-
-    def integrate(n, t1=2.0):
-        y, h = np.array([1.0, 0.5]), t1 / n
-        for i in range(n):
-            ks = []
-            for j in range(len(b)):
-                ks.append(f((i + c[j]) * h, y + h * sum(A[j, m] * ks[m] for m in range(j))))
-            y = y + h * sum(bj * k for bj, k in zip(b, ks))
-        return y
-
-    ref = integrate(8000)
-    errs = [np.abs(integrate(n) - ref).max() for n in (50, 100, 200)]
-    orders = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
-    assert np.all((orders > 3.9) & (orders < 4.2)), orders
 
 
 @pytest.mark.parametrize("stages", [3, 6, 10])

@@ -108,17 +108,16 @@ def add_parser(sub) -> None:
     p.add_argument(
         "--method",
         default="ck45",
-        help="fixed-step method: ck45 (default; Carpenter-Kennedy, 5 stages, order 4), rk4, "
-        "rk47 (7 stages, order 4, stable to |lambda dt| ~ 14.5 on the real axis: the ANNC at "
-        "--dt 1/600 ran 1.5x faster within 4.3e-3 deg, the TBC moved 1.7e-2 deg there), or "
-        "rkcS (Runge-Kutta-Chebyshev, S stages, order 2, stable to ~0.65 S^2 |lambda dt|: "
-        "large steps, but measured 0.98 deg off in the steady error at rkc6, dt 2.5e-3)",
+        help="fixed-step method: ck45 (default; Carpenter-Kennedy, 5 stages, order 4, stable to "
+        "|lambda dt| < 4.66 on the real axis), rk4 (< 2.79), or rkcS (Runge-Kutta-Chebyshev, "
+        "S stages, order 2, stable to about 0.65 S^2): only for plants too stiff for ck45 at "
+        "the step, with 0.65 S^2 > |lambda dt| (e.g. rkc5 at 1/1200 for |lambda| up to 1.9e4 1/s)",
     )
     p.add_argument(
         "--dt",
         default="1/1200",
         help="fixed step in s, a number or a fraction A/B; a divisor of the 10 ms save step "
-        "(default 1/1200; the previous default was --method rk4 --dt 5e-4)",
+        "(default 1/1200)",
     )
     p.add_argument("--dtype", default="float32", help="float32 (default, fast) or float64")
     p.add_argument(

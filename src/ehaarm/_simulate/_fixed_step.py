@@ -78,34 +78,6 @@ _CK_C = (
     2006345519317 / 3224310063776,
     2802321613138 / 2924317926251,
 )
-# - rk47: seven stages, fourth order, in the same form as rk4 (each stage state from the
-#   previous stage only, Y_{s+1} = y + a_s h k_s, so c_{s+1} = a_s), derived for this loop:
-#   its stability polynomial 1 + z + ... + z^4/24 + g5 z^5 + g6 z^6 + g7 z^7 maximizes the
-#   interval on the negative real axis (14.55, against ck45's 4.66 and RK4's 2.79; 2.08 per
-#   stage against 0.93), and the rows solve the eight fourth-order conditions with those
-#   g5..g7 (least squares from random starts; residuals below 1e-12). On the imaginary
-#   axis it is stable to 3.6 (RK4: 2.83). Not the default: at 1/600 s it kept the ANNC's
-#   steady error within 4.3e-3 deg but moved the TBC's by 1.7e-2 deg.
-_RK47_A = (
-    0.0,
-    0.04951329348053946,
-    0.19921240768170492,
-    0.2945883955355972,
-    0.7889355476076375,
-    0.7544933332830328,
-    0.061322157852565104,
-)
-_RK47_B = (
-    0.02729795148366213,
-    -0.17153513001094964,
-    0.622127411150194,
-    -0.08717553402662394,
-    0.4046391628786025,
-    0.11318287732448999,
-    0.09146326120062488,
-)
-
-
 def rkc_rows(stages: int, damping: float = 2 / 13) -> tuple[tuple[float, ...], ...]:
     """Stage rows of the second-order Runge-Kutta-Chebyshev method (Sommeijer, Shampine &
     Verwer 1998) with ``stages`` stages and damping eps.
@@ -166,7 +138,7 @@ class AbstractStageMethod(eqx.Module):
 class ClassicalRK(AbstractStageMethod):
     """Rows (c_s, b_s, a_s, t_next): sum += b_s k_s, Y_{s+1} = y + a_s h k_s (each stage
     state from the previous stage only); after the last stage y + h sum is the new state.
-    Classical RK4 and rk47 have this form."""
+    Classical RK4 has this form."""
 
     resets: bool = eqx.field(static=True, default=True)
 
@@ -218,16 +190,11 @@ _ROWS = {
         (1.0, 1 / 6, 0.0, 1.0),
     ),
     "ck45": tuple((_CK_C[i], _CK_B[i], _CK_A[i], (_CK_C + (1.0,))[i + 1]) for i in range(5)),
-    "rk47": tuple(
-        (_RK47_A[i], _RK47_B[i], (_RK47_A + (0.0,))[i + 1], (_RK47_A + (1.0,))[i + 1])
-        for i in range(7)
-    ),
 }
 # The fixed-step methods by name (plus "rkcS", see stage_method).
 METHODS = {
     "rk4": ClassicalRK("rk4", _ROWS["rk4"]),
     "ck45": LowStorageRK("ck45", _ROWS["ck45"]),
-    "rk47": ClassicalRK("rk47", _ROWS["rk47"]),
 }
 
 
@@ -246,11 +213,19 @@ def stage_method(method: str) -> AbstractStageMethod:
 class FastSolver:
     """Fixed-step integration of the sweep.
 
-    dt: step [s]; save_dt: save grid [s] (a multiple of dt); dtype: "float64" or "float32"
-    (float32 traces the whole loop with 64-bit types off); method: "rk4" (classical),
-    "ck45" (Carpenter-Kennedy's five-stage, fourth-order, low-storage method), "rk47"
-    (seven stages, fourth order, a wide real stability interval; see :data:`METHODS`) or
-    "rkcS" (S-stage second-order Runge-Kutta-Chebyshev, :func:`rkc_rows`)."""
+    Attributes:
+        dt: step [s].
+        save_dt: save grid [s] (a multiple of dt).
+        dtype: "float64" or "float32" (float32 traces the whole loop with 64-bit types off).
+        method: "ck45" (default: Carpenter-Kennedy's five-stage, fourth-order, low-storage
+            method, stable to |lambda dt| < 4.66 on the negative real axis), "rk4"
+            (classical, < 2.79), or "rkcS" (S-stage, second-order Runge-Kutta-Chebyshev,
+            :func:`rkc_rows`, stable to about 0.65 S^2). rkcS is for plants whose fastest
+            real mode exceeds ck45's interval at the chosen step: choose S with
+            0.65 S^2 > |lambda dt| (rkc5 at 1/1200 s covers |lambda| up to about 1.9e4 1/s
+            at ck45's cost per step). Being second order, it is less accurate than ck45 on
+            the nominal plants (see docs/performance.md).
+    """
 
     dt: float = 1 / 1200
     save_dt: float = 0.01

@@ -173,6 +173,12 @@ def run_sweep(
             }
             atomic_write_text(spath, json.dumps(doc, indent=2))
             created = True
+    if not math.isfinite(cfg.saturation) and cfg.end_stops:
+        log(
+            "note: without current saturation a controller can push a joint into its end stop "
+            "harder than the fixed step resolves (docs/performance.md); check such samples "
+            "on the adaptive path (ehaarm simulate)"
+        )
     mine = owned_chunks(cfg.n_chunks, process_index, process_count)
     try:
         for name in cfg.labels:
