@@ -72,7 +72,7 @@ def test_malformed_w0_file(tmp_path, capsys):
         ]
     )
     err = capsys.readouterr().err
-    assert code == 2 and "not a valid .npz" in err and len(err.strip().splitlines()) == 1
+    assert code == 2 and "not an .npz archive" in err and len(err.strip().splitlines()) == 1
     assert not out.exists()
 
 

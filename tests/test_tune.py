@@ -130,6 +130,10 @@ def test_cost_terms_against_numpy():
     umax = 10.0
     u = np.clip(u_cmd, -umax, umax)
     z = jnp.zeros((11, 2))
+    # the envelope margin of e, from Definition 2 (the tuner reads it from the signals)
+    rho = (0.95 - 0.02) * np.exp(-0.5 * ts) + 0.02
+    half = np.radians(100.0) * rho
+    m = np.min((half[:, None] - np.abs(e)) / half[:, None], axis=1)
     r = Rollout(
         ts=jnp.asarray(ts),
         q=z,
@@ -148,7 +152,7 @@ def test_cost_terms_against_numpy():
         u=jnp.asarray(u),
         bound_lo=z,
         bound_hi=z,
-        margin=z[:, 0],
+        margin=jnp.asarray(m),
         F_hat=z,
         F_true=z,
         tau_contact=z,
@@ -157,9 +161,6 @@ def test_cost_terms_against_numpy():
     got = T.rollout_cost(r, s, ctrl, w, umax)
     dt = 0.1
     ed = np.degrees(e)
-    rho = (0.95 - 0.02) * np.exp(-0.5 * ts) + 0.02
-    half = np.radians(100.0) * rho
-    m = np.min((half[:, None] - np.abs(e)) / half[:, None], axis=1)
     want = {
         "error": np.sum((ts >= 0.3) * np.sum(ed**2, 1)) * dt,
         "effort": 0.01 * np.sum(u**2) * dt,

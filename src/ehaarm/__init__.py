@@ -31,6 +31,7 @@ from ._control._rbf import RBFNet as RBFNet
 from ._control._rbf import default_net as default_net
 from ._control._rbf import halton_centres as halton_centres
 from ._errors import EhaarmError as EhaarmError
+from ._errors import EhaarmFault as EhaarmFault
 from ._io import load_trajectory as load_trajectory
 from ._io import load_weights as load_weights
 from ._io import save_trajectory as save_trajectory

@@ -1,6 +1,25 @@
-"""The package's one error type for bad input."""
+"""The package's error types, and the one check of an input file's path."""
+
+import os
+from pathlib import Path
 
 
 class EhaarmError(ValueError):
     """Bad input: a parameter, a name, a file, an initial state. The message is one line that
     says what is wrong and how to fix it; the CLI prints it and exits with code 2."""
+
+
+class EhaarmFault(EhaarmError):
+    """A failure that is not the user's input: a worker process that died or failed. The
+    command line reports it in one line with exit code 1 (input errors exit with 2)."""
+
+
+def check_input_file(path, what: str) -> None:
+    """Refuse an input path that is missing, a folder, or unreadable, in one line."""
+    path = Path(path)
+    if path.is_dir():
+        raise EhaarmError(f"{what} {str(path)!r} is a folder; name a file")
+    if not path.is_file():
+        raise EhaarmError(f"{what} {str(path)!r} does not exist")
+    if not os.access(path, os.R_OK):
+        raise EhaarmError(f"{what} {str(path)!r} is not readable")

@@ -16,10 +16,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ._errors import EhaarmError
+from ._errors import EhaarmError, check_input_file
 
 # One version number per file format (see docs/formats.md); a reader refuses other versions.
-FORMAT_VERSIONS = {"trajectory": 2, "weights": 1, "sweep chunk": 2, "sweep results": 2}
+FORMAT_VERSIONS = {"trajectory": 2, "weights": 1, "sweep chunk": 3, "sweep results": 2}
 
 TRAJECTORY_KEYS = (
     "t",
@@ -40,39 +40,59 @@ ANNC_KEYS = ("F_hat", "F_true", "W1", "W2")
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
     """Write ``data`` to ``path`` through a temporary file in the same folder and a rename,
     so a reader never sees a half-written file and a crash leaves the old file intact."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        umask = os.umask(0)
-        os.umask(umask)
-        os.fchmod(fd, 0o666 & ~umask)  # mkstemp makes 0600; give the file ordinary permissions
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
+    write_all({path: data})
 
 
 def atomic_write_text(path, text: str) -> None:
     atomic_write_bytes(path, text.encode())
 
 
-def save_npz(path, arrays: dict, meta: dict, what: str) -> None:
-    """Atomically write ``arrays`` and ``meta`` (as JSON, with the ``schema_version`` of
-    format ``what``, a key of :data:`FORMAT_VERSIONS`) to an ``.npz`` file."""
+def write_all(files: dict) -> None:
+    """Write every {path: bytes} or none: each goes to a temporary file in its own folder
+    first, and only when all of them are written are they renamed into place. An error
+    names the user's path, not the temporary file."""
+    temps = []
+    try:
+        for path, data in files.items():
+            path = Path(path)
+            try:
+                path.parent.mkdir(parents=True, exist_ok=True)
+                fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+                temps.append((tmp, path))
+                umask = os.umask(0)
+                os.umask(umask)
+                os.fchmod(fd, 0o666 & ~umask)
+                with os.fdopen(fd, "wb") as f:
+                    f.write(data)
+                    f.flush()
+                    os.fsync(f.fileno())
+            except OSError as err:
+                raise OSError(err.errno, err.strerror, str(path)) from None
+        for tmp, path in temps:
+            os.replace(tmp, path)
+        temps = []
+    finally:
+        for tmp, _ in temps:
+            try:
+                os.unlink(tmp)
+            except FileNotFoundError:
+                pass
+
+
+def npz_bytes(arrays: dict, meta: dict, what: str) -> bytes:
+    """``arrays`` and ``meta`` (as JSON, with the ``schema_version`` of format ``what``, a
+    key of :data:`FORMAT_VERSIONS`) as the bytes of an ``.npz`` file."""
     buf = io.BytesIO()
     payload = {k: np.asarray(v) for k, v in arrays.items()}
     meta = {**meta, "schema_version": FORMAT_VERSIONS[what]}
     payload["meta"] = np.asarray(json.dumps(meta, sort_keys=True, default=json_default))
     np.savez(buf, **payload)
-    atomic_write_bytes(path, buf.getvalue())
+    return buf.getvalue()
+
+
+def save_npz(path, arrays: dict, meta: dict, what: str) -> None:
+    """Atomically write ``arrays`` and ``meta`` to an ``.npz`` file (see :func:`npz_bytes`)."""
+    atomic_write_bytes(path, npz_bytes(arrays, meta, what))
 
 
 def json_default(x):
@@ -89,8 +109,9 @@ def json_default(x):
 def load_npz(path, what: str) -> tuple[dict, dict]:
     """Read an ``.npz`` written by :func:`save_npz`; refuse anything else with one line."""
     path = Path(path)
-    if not path.is_file():
-        raise EhaarmError(f"{what} file {str(path)!r} does not exist")
+    check_input_file(path, f"{what} file")
+    if not zipfile.is_zipfile(path):
+        raise EhaarmError(f"{what} file {str(path)!r} is not an .npz archive (not a zip file)")
     try:
         with np.load(path, allow_pickle=False) as z:
             arrays = {k: z[k] for k in z.files}
@@ -116,9 +137,9 @@ def load_npz(path, what: str) -> tuple[dict, dict]:
 
 
 # ----------------------------------------------------------------------------- trajectory
-def save_trajectory(path, arrays: dict, meta: dict) -> None:
-    """Write a trajectory file with exactly the keys of :data:`TRAJECTORY_KEYS` (plus
-    :data:`ANNC_KEYS` for the ANNC)."""
+def trajectory_bytes(arrays: dict, meta: dict) -> bytes:
+    """The bytes of a trajectory file with exactly the keys of :data:`TRAJECTORY_KEYS`
+    (plus :data:`ANNC_KEYS` for the ANNC)."""
     keys = set(TRAJECTORY_KEYS)
     if "F_hat" in arrays:
         keys |= set(ANNC_KEYS)
@@ -126,7 +147,12 @@ def save_trajectory(path, arrays: dict, meta: dict) -> None:
     extra = set(arrays) - keys
     if missing or extra:
         raise EhaarmError(f"trajectory keys wrong: missing {sorted(missing)}, extra {sorted(extra)}")
-    save_npz(path, arrays, meta, "trajectory")
+    return npz_bytes(arrays, meta, "trajectory")
+
+
+def save_trajectory(path, arrays: dict, meta: dict) -> None:
+    """Write a trajectory file (see :func:`trajectory_bytes`) atomically."""
+    atomic_write_bytes(path, trajectory_bytes(arrays, meta))
 
 
 def load_trajectory(path) -> tuple[dict, dict]:
@@ -158,7 +184,7 @@ def load_trajectory(path) -> tuple[dict, dict]:
 WEIGHT_KEYS = ("centres", "sigma2", "in_lo", "in_hi", "weights")
 
 
-def save_weights(path, nets, weights, meta: dict) -> None:
+def weights_bytes(nets, weights, meta: dict) -> bytes:
     """Write W(0): for each joint i = 1, 2 the arrays ``centres_i`` (k_i, 8), ``sigma2_i``
     (k_i,), ``in_lo_i``/``in_hi_i`` (8,) (the input normalisation) and ``weights_i``
     (k_i,); ``meta`` carries the training data's provenance and the achieved MSE."""
@@ -169,7 +195,12 @@ def save_weights(path, nets, weights, meta: dict) -> None:
         arrays[f"in_lo_{i}"] = np.asarray(net.in_lo)
         arrays[f"in_hi_{i}"] = np.asarray(net.in_hi)
         arrays[f"weights_{i}"] = np.asarray(w)
-    save_npz(path, arrays, meta, "weights")
+    return npz_bytes(arrays, meta, "weights")
+
+
+def save_weights(path, nets, weights, meta: dict) -> None:
+    """Write a W(0) file (see :func:`weights_bytes`) atomically."""
+    atomic_write_bytes(path, weights_bytes(nets, weights, meta))
 
 
 def load_weights(path, nodes: tuple[int, int] | None = None):

@@ -7,6 +7,8 @@ import math
 
 import numpy as np
 
+from ._errors import EhaarmError
+
 _DEG = 180.0 / math.pi
 
 
@@ -114,13 +116,31 @@ def plot_pressures(runs: dict, *, title: str = ""):
     return fig
 
 
-def save_figure(fig, path) -> None:
-    """Save atomically (temporary file + rename) and close the figure."""
-    import io
+# The figure formats written, by file suffix.
+FIGURE_FORMATS = ("png", "pdf", "svg")
 
+
+def figure_bytes(fig, path) -> bytes:
+    """The figure in the format its path's suffix names (png, pdf or svg; another suffix is
+    an error), and close it."""
+    import io
+    from pathlib import Path
+
+    fmt = Path(path).suffix.lower().lstrip(".")
+    if fmt not in FIGURE_FORMATS:
+        _plt().close(fig)
+        raise EhaarmError(
+            f"figure {str(path)!r}: name it .png, .pdf or .svg (the format follows the suffix)"
+        )
+    buf = io.BytesIO()
+    fig.savefig(buf, format=fmt, dpi=110)
+    _plt().close(fig)
+    return buf.getvalue()
+
+
+def save_figure(fig, path) -> None:
+    """Save atomically (temporary file + rename) in the format the suffix names, and close
+    the figure."""
     from ._io import atomic_write_bytes
 
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110)
-    _plt().close(fig)
-    atomic_write_bytes(path, buf.getvalue())
+    atomic_write_bytes(path, figure_bytes(fig, path))

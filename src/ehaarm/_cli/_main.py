@@ -13,7 +13,7 @@ import importlib
 import os
 import sys
 
-from .._errors import EhaarmError
+from .._errors import EhaarmError, EhaarmFault
 
 COMMANDS = ("simulate", "pretrain", "reproduce", "sweep", "tune")
 
@@ -48,6 +48,20 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _stdout_closed() -> bool:
+    """Whether our standard output is a pipe whose reader has gone (then it is pointed at
+    os.devnull, so that the interpreter's final flush stays quiet)."""
+    try:
+        sys.stdout.flush()
+    except (BrokenPipeError, ValueError):
+        try:
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        except (OSError, ValueError):
+            pass
+        return True
+    return False
+
+
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     parser = build_parser()
@@ -59,9 +73,16 @@ def main(argv=None) -> int:
         if args.debug:
             raise
         print(f"ehaarm {args.command}: error: {err}", file=sys.stderr)
-        return 2
-    except BrokenPipeError:  # output piped into `head` and closed: not an error of ours
-        return 0
+        return 1 if isinstance(err, EhaarmFault) else 2
+    except BrokenPipeError:
+        # our output piped into `head` and closed is not an error of ours; any other broken
+        # pipe (e.g. to a worker process) is
+        if _stdout_closed():
+            return 0
+        if args.debug:
+            raise
+        print(f"ehaarm {args.command}: error: a pipe broke (internal fault)", file=sys.stderr)
+        return 1
     except OSError as err:  # an output path that cannot be written
         if args.debug:
             raise

@@ -57,7 +57,7 @@ def add_parser(sub) -> None:
         "--plot", default=None, metavar="FILE.png", help="also write the training curve (Fig. 6)"
     )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    from ._simulate import add_end_stops_option
+    from ._options import add_end_stops_option
 
     add_end_stops_option(p)
     p.set_defaults(func=run)
@@ -88,11 +88,13 @@ def run(args) -> int:
     import math
 
     from .. import __version__
-    from .._io import save_weights
+    from .._io import weights_bytes, write_all
+    from ._options import check_outputs
     from .._studies._pretrain import DataConfig, pretrain
 
     if not args.out.endswith(".npz"):
         raise EhaarmError(f"--out must name a .npz file, got {args.out!r}")
+    check_outputs({"--out": args.out, "--plot": args.plot})
     nodes = parse_nodes(args.nodes)
     if args.steps < 1:
         raise EhaarmError(f"--steps must be a positive integer, got {args.steps}")
@@ -138,7 +140,17 @@ def run(args) -> int:
     )
     meta["command_canonical"] = _argv(args)
     meta["training"]["total_wall_s"] = total
-    save_weights(args.out, res.nets, res.weights, meta)
+    files = {args.out: weights_bytes(res.nets, res.weights, meta)}
+    if args.plot:
+        from .._plots import figure_bytes
+        from .._studies._pretrain import plot_training
+
+        title = (
+            f"W(0) pretraining on {res.meta['provenance']['rollouts']} TBC rollouts (seed "
+            f"{args.seed}); MSE of F_i / std(F_i)"
+        )
+        files[args.plot] = figure_bytes(plot_training(res, title=title), args.plot)
+    write_all(files)  # all of them or none
     m, ls = meta["mse"], meta["lstsq_weights_only"]
     prov = meta["provenance"]
     print(
@@ -156,14 +168,6 @@ def run(args) -> int:
         )
     print(f"  total {total:.1f} s; wrote {args.out}")
     if args.plot:
-        from .._plots import save_figure
-        from .._studies._pretrain import plot_training
-
-        title = (
-            f"W(0) pretraining on {prov['rollouts']} TBC rollouts (seed {args.seed}); "
-            "MSE of F_i / std(F_i)"
-        )
-        save_figure(plot_training(res, title=title), args.plot)
         print(f"  wrote {args.plot}")
     return 0
 

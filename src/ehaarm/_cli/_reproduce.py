@@ -36,8 +36,10 @@ def run(args) -> int:
     from .._errors import EhaarmError
     from .._studies._reproduce import main_cli
 
-    if args.w0 is not None and not Path(args.w0).is_file():
-        raise EhaarmError(f"W(0) file {args.w0!r} does not exist")
+    if args.w0 is not None:
+        from .._errors import check_input_file
+
+        check_input_file(Path(args.w0), "W(0) file")
     if args.readings:
         if args.w0 is not None or args.gains is not None:
             raise EhaarmError(

@@ -2,139 +2,10 @@
 
 from __future__ import annotations
 
-import math
-
 from .._errors import EhaarmError
+from ._options import add_common_run_options, check_outputs, resolve_common
 
 HELP = "simulate one scenario with one controller"
-
-
-def parse_scale(text: str) -> tuple[str, float]:
-    from .._model._plant import check_scale
-
-    name, sep, value = text.partition("=")
-    if not sep or not name:
-        raise EhaarmError(f"--scale expects NAME=FACTOR (e.g. m1=1.5), got {text!r}")
-    try:
-        factor = float(value)
-    except ValueError:
-        raise EhaarmError(f"--scale {name}: factor {value!r} is not a number") from None
-    check_scale(name, factor)
-    return name, factor
-
-
-def parse_umax(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise EhaarmError(f"--umax expects a current in mA or 'inf', got {text!r}") from None
-    if math.isnan(v) or v < 0:
-        raise EhaarmError(f"--umax must be >= 0 mA or 'inf', got {text!r}")
-    return v
-
-
-def parse_pair(text: str, what: str) -> tuple[float, float]:
-    parts = text.split(",")
-    try:
-        vals = tuple(float(p) for p in parts)
-    except ValueError:
-        vals = ()
-    if len(vals) != 2 or not all(math.isfinite(v) for v in vals):
-        raise EhaarmError(f"{what} expects two numbers DEG,DEG (e.g. 29.84,47.85), got {text!r}")
-    return vals
-
-
-def parse_period(text: str) -> float | None:
-    if text.lower() in ("none", "0", "continuous"):
-        return None
-    try:
-        v = float(text)
-    except ValueError:
-        raise EhaarmError(f"--sample-period expects seconds or 'none', got {text!r}") from None
-    if not (v > 0 and math.isfinite(v)):
-        raise EhaarmError(f"--sample-period must be a positive number of seconds, got {text!r}")
-    return v
-
-
-def check_output_path(path: str, what: str) -> None:
-    """Refuse, before any work, an output path that is a folder or whose folder cannot be
-    made."""
-    import os
-    from pathlib import Path
-
-    p = Path(path)
-    if p.is_dir():
-        raise EhaarmError(f"{what} {path!r} is a folder; name a file")
-    parent = p.parent
-    while not parent.exists() and parent != parent.parent:
-        parent = parent.parent
-    if not parent.is_dir() or not os.access(parent, os.W_OK):
-        raise EhaarmError(f"{what} {path!r}: folder {str(parent)!r} is not writable")
-
-
-def add_end_stops_option(p) -> None:
-    p.add_argument(
-        "--no-end-stops",
-        dest="end_stops",
-        action="store_false",
-        help="simulate the arm without its end stops (the joints can pass their ranges)",
-    )
-
-
-def add_common_run_options(p) -> None:
-    p.add_argument(
-        "--scenario", required=True, help="sim-pid, sim-tbc, sim-uncertain, bench-a, bench-b"
-    )
-    add_end_stops_option(p)
-    p.add_argument(
-        "--scale",
-        action="append",
-        default=[],
-        metavar="NAME=FACTOR",
-        help="scale a plant parameter of the simulated plant (repeatable); the "
-        "controller keeps the nominal values",
-    )
-    p.add_argument(
-        "--umax", default=None, help="current saturation in mA, or 'inf' (default: the scenario's)"
-    )
-    p.add_argument("--t1", type=float, default=None, help="horizon in seconds (default 20)")
-    p.add_argument(
-        "--q0",
-        default=None,
-        metavar="DEG,DEG",
-        help="initial joint angles, inside the joint ranges (default: at rest on the lower "
-        "end stops, 29.84,47.85)",
-    )
-    p.add_argument(
-        "--w0",
-        default=None,
-        metavar="FILE",
-        help="ANNC initial weights W(0) (.npz; default: the shipped data/w0.npz)",
-    )
-    p.add_argument(
-        "--gains",
-        default=None,
-        metavar="FILE",
-        help="controller gains JSON file (from ehaarm tune)",
-    )
-    p.add_argument(
-        "--sample-period",
-        default=None,
-        metavar="SECONDS",
-        help="zero-order-hold controller period, or 'none' for continuous (default: the scenario's)",
-    )
-    p.add_argument(
-        "--save-dt",
-        type=float,
-        default=0.01,
-        help="spacing of the saved time grid in s (default 0.01)",
-    )
-    p.add_argument(
-        "--leak-to",
-        choices=("zero", "prior"),
-        default="zero",
-        help="ANNC leakage in (29): towards zero as printed (default) or towards W(0)",
-    )
 
 
 def add_parser(sub) -> None:
@@ -146,67 +17,23 @@ def add_parser(sub) -> None:
     p.set_defaults(func=run)
 
 
-def resolve_common(args) -> dict:
-    """Validate the shared options; raises EhaarmError on the first problem."""
-    from pathlib import Path
-
-    from .._simulate._run import check_controller_name
-    from .._simulate._scenarios import get_scenario
-
-    scenario = get_scenario(args.scenario)
-    ctrl = getattr(args, "controller", None)
-    if ctrl is not None:
-        check_controller_name(ctrl)
-    scales = dict(parse_scale(s) for s in args.scale)
-    if args.w0 is not None and not Path(args.w0).is_file():
-        raise EhaarmError(f"W(0) file {args.w0!r} does not exist")
-    if args.t1 is not None and not (args.t1 > 0 and math.isfinite(args.t1)):
-        raise EhaarmError(f"--t1 must be a positive number of seconds, got {args.t1}")
-    if not (args.save_dt > 0 and math.isfinite(args.save_dt)):
-        raise EhaarmError(f"--save-dt must be a positive number of seconds, got {args.save_dt}")
-    return {
-        "scenario": scenario,
-        "scales": scales,
-        "umax": None if args.umax is None else parse_umax(args.umax),
-        "t1": args.t1,
-        "q0_deg": None if args.q0 is None else parse_pair(args.q0, "--q0"),
-        "w0": args.w0,
-        "gains": _gains_for(args, scenario),
-        "sample_period": "scenario"
-        if args.sample_period is None
-        else parse_period(args.sample_period),
-        "save_dt": args.save_dt,
-        "leak_to": args.leak_to,
-        "end_stops": args.end_stops,
-    }
-
-
-def _gains_for(args, scenario):
-    """The gains a run uses: a file, the paper's ('paper'), or by default the shipped bench
-    set for TBC/ANNC on a sampled scenario (the paper's C3 = 2000 is unstable at 5 ms)."""
-    from .._control._gains import bench_gains_path, load_gains_file
-
-    if args.gains == "paper":
-        return None
-    if args.gains is not None:
-        return load_gains_file(args.gains)
-    sampled = scenario.sample_period is not None and args.sample_period is None
-    if sampled and getattr(args, "controller", None) in ("tbc", "annc"):
-        return load_gains_file(bench_gains_path())
-    return None
-
-
 def run(args) -> int:
-    from .._io import save_trajectory
-    from .._plots import plot_estimates, plot_tracking, save_figure
+    from .._io import trajectory_bytes, write_all
+    from .._plots import figure_bytes, plot_estimates, plot_tracking
     from .._simulate._run import format_summary, summary_dict, trajectory_arrays
     from .._simulate._run import run as run_scenario
 
     if not args.out.endswith(".npz"):
         raise EhaarmError(f"--out must name a .npz file, got {args.out!r}")
-    check_output_path(args.out, "--out")
+    est = None
     if args.plot:
-        check_output_path(args.plot, "--plot")
+        stem, dot, suffix = args.plot.rpartition(".")
+        est = f"{stem}_estimates.{suffix}" if dot else args.plot + "_estimates"
+    # the ANNC's second figure is planned with the others: every output is checked first
+    outputs = {"--out": args.out, "--plot": args.plot}
+    if args.controller == "annc":
+        outputs["--plot (estimates)"] = est
+    check_outputs(outputs, {"--w0": args.w0, "--gains": args.gains})
     opts = resolve_common(args)
     scenario = opts.pop("scenario")
     res = run_scenario(scenario, args.controller, **opts)
@@ -216,22 +43,16 @@ def run(args) -> int:
 
     meta["package_version"] = __version__
     meta["summary"] = summary_dict(res)
-    save_trajectory(args.out, arrays, meta)
-    print(format_summary(res))
-    print(f"  wrote {args.out}")
+    files = {args.out: trajectory_bytes(arrays, meta)}
     if args.plot:
         title = f"{scenario.name} ({scenario.paper}), {args.controller.upper()}: {scenario.demand_text()}"
-        save_figure(
-            plot_tracking({args.controller.upper(): arrays}, title=title, umax=res.meta["umax_mA"]),
-            args.plot,
-        )
-        print(f"  wrote {args.plot}")
+        fig = plot_tracking({args.controller.upper(): arrays}, title=title, umax=res.meta["umax_mA"])
+        files[args.plot] = figure_bytes(fig, args.plot)
         if "F_hat" in arrays:
-            est = (
-                args.plot[:-4] + "_estimates.png"
-                if args.plot.endswith(".png")
-                else args.plot + "_estimates.png"
-            )
-            save_figure(plot_estimates(arrays, title=f"{scenario.name}: ANNC model estimate"), est)
-            print(f"  wrote {est}")
+            fig = plot_estimates(arrays, title=f"{scenario.name}: ANNC model estimate")
+            files[est] = figure_bytes(fig, est)
+    write_all(files)  # all of them or none
+    print(format_summary(res))
+    for path in files:
+        print(f"  wrote {path}")
     return 0

@@ -45,7 +45,7 @@ def _positive_int(text: str, what: str) -> int:
 
 
 def add_parser(sub) -> None:
-    from ._simulate import add_end_stops_option
+    from ._options import add_end_stops_option
 
     p = sub.add_parser(
         "sweep",
@@ -183,7 +183,7 @@ def config_from_args(args):
         VarySpec,
         parse_vary,
     )
-    from ._simulate import parse_umax
+    from ._options import parse_umax
 
     if args.vary:
         names, lo, hi = parse_vary(args.vary)

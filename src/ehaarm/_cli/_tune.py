@@ -17,7 +17,7 @@ HELP = "tune controller gains by gradient descent through the closed loop"
 
 def add_parser(sub) -> None:
     from .._studies._tune import DEFAULT_TUNE, LossWeights
-    from ._simulate import add_end_stops_option
+    from ._options import add_end_stops_option
 
     d = LossWeights()
     p = sub.add_parser("tune", help=HELP, description=HELP)
@@ -168,6 +168,10 @@ def _pair(text, what):
     return lo, hi
 
 
+def loss_plot_path(args) -> str:
+    return args.plot or (args.out[:-5] + "_loss.png")
+
+
 def setup(args):
     """Validate the options and build (controller, problem, names, settings)."""
     import equinox as eqx
@@ -185,7 +189,7 @@ def setup(args):
         make_param,
         make_problem,
     )
-    from ._simulate import parse_period, parse_umax
+    from ._options import check_outputs, parse_period, parse_umax
 
     scenario = get_scenario(args.scenario)
     check_controller_name(args.controller)
@@ -201,6 +205,10 @@ def setup(args):
         raise EhaarmError(f"--lr must be a positive number, got {args.lr}")
     if not args.out.endswith(".json"):
         raise EhaarmError(f"--out must name a .json file, got {args.out!r}")
+    check_outputs(
+        {"--out": args.out, "--plot": loss_plot_path(args)},
+        {"--gains": args.gains, "--w0": args.w0},
+    )
     start = load_gains_file(args.gains) if args.gains else {}
     start.update(dict(_parse_set(t) for t in args.set))
     ctrl = make_controller(args.controller, w0=args.w0, gains=start)
@@ -289,8 +297,8 @@ def setup(args):
 def run(args) -> int:
     from .. import __version__
     from .._control._gains import get_gains, set_gains
-    from .._io import atomic_write_text
-    from .._plots import save_figure
+    from .._io import write_all
+    from .._plots import figure_bytes
     from .._simulate._run import make_controller, w0_source
     from .._studies._tune import evaluate, format_table, plot_history, summarise, tune
 
@@ -342,22 +350,21 @@ def run(args) -> int:
         table = {}
         for label, c in rows.items():
             t0 = time.perf_counter()
-            table[label] = summarise(evaluate(c, problem, n=args.heldout, seed=args.heldout_seed))
+            ev = evaluate(c, problem, n=args.heldout, seed=args.heldout_seed, factor_range=frange)
+            table[label] = summarise(ev)
             print(
                 f"held-out {label}: {args.heldout} plants in {time.perf_counter() - t0:.0f} s",
                 flush=True,
             )
-        doc["heldout"] = {"seed": args.heldout_seed, "table": table}
+        doc["heldout"] = {"seed": args.heldout_seed, "factor_range": list(frange), "table": table}
         print(format_table(table))
-    atomic_write_text(args.out, json.dumps(doc, indent=1, default=json_default) + "\n")
-    print(f"wrote {args.out}")
-    plot = args.plot or (args.out[:-5] + "_loss.png")
-    save_figure(
-        plot_history(
-            res.history, title=f"ehaarm tune {args.scenario} / {args.controller}: {','.join(names)}"
-        ),
-        plot,
+    plot = loss_plot_path(args)
+    fig = plot_history(
+        res.history, title=f"ehaarm tune {args.scenario} / {args.controller}: {','.join(names)}"
     )
+    text = json.dumps(doc, indent=1, default=json_default) + "\n"
+    write_all({args.out: text.encode(), plot: figure_bytes(fig, plot)})  # both or neither
+    print(f"wrote {args.out}")
     print(f"wrote {plot}")
     return 0
 

@@ -64,17 +64,28 @@ def bench_gains_path() -> Path:
 
 def load_gains_file(path) -> dict:
     """Read a gains JSON file: {"gains": {name: value, ...}, ...}. Returns the gains dict."""
+    from .._errors import check_input_file
+
     path = Path(path)
-    if not path.is_file():
-        raise EhaarmError(f"gains file {str(path)!r} does not exist")
+    check_input_file(path, "gains file")
     try:
-        doc = json.loads(path.read_text())
+        doc = json.loads(path.read_bytes().decode("utf-8"))
+    except UnicodeDecodeError:
+        raise EhaarmError(f"gains file {str(path)!r} is not UTF-8 text (not a gains JSON file)") from None
     except json.JSONDecodeError as err:
         raise EhaarmError(f"gains file {str(path)!r} is not valid JSON ({err.msg})") from None
     gains = doc.get("gains") if isinstance(doc, dict) else None
     if not isinstance(gains, dict):
         raise EhaarmError(f"gains file {str(path)!r} needs an object 'gains': {{name: value}}")
+    def number(x):
+        return isinstance(x, (int, float)) and not isinstance(x, bool)
+
     for k, v in gains.items():
+        if not (number(v) or (isinstance(v, list) and len(v) == 2 and all(map(number, v)))):
+            raise EhaarmError(
+                f"gains file {str(path)!r}: gain {k!r} must be a positive number or a pair of "
+                f"them, got {v!r}"
+            )
         try:
             a = np.asarray(v, dtype=float)
         except (TypeError, ValueError):

@@ -31,6 +31,15 @@ MAX_SAVED = 200_000
 _DEG = math.pi / 180.0
 
 
+def _save_step_hint(save_dt: float, period: float, t1: float) -> float:
+    """A save step near ``save_dt`` that is a multiple of the sample period and divides t1
+    (the period itself if no other does)."""
+    k = max(1, min(round(save_dt / period), round(t1 / period)))
+    while k > 1 and abs(round(t1 / (k * period)) * k * period - t1) > 1e-9 * max(1.0, t1):
+        k -= 1
+    return k * period
+
+
 def check_controller_name(name: str) -> str:
     """``name`` if it names a built-in controller, else an :class:`EhaarmError`."""
     if name not in CONTROLLERS:
@@ -186,7 +195,7 @@ def run(
             period,
             "the save step",
             "the sample period",
-            f" (e.g. --save-dt {period * max(1, round(save_dt / period)):g})",
+            f" (e.g. --save-dt {_save_step_hint(save_dt, period, t1):g})",
         )
     n = whole_steps(t1, save_dt)
     if n > MAX_SAVED:
@@ -322,7 +331,17 @@ def format_summary(res: RunResult) -> str:
             if d["status"] == "ok"
             else f" at t = {d['t_stop_s']:.3f} s (data after that point discarded)"
         ),
-        f"  steady max |e| (t >= 10 s): joint 1 {e[0]:.3f} deg, joint 2 {e[1]:.3f} deg",
+        f"  steady max |e| (t >= {res.meta['steady_from_s']:g} s): "
+        + (
+            f"joint 1 {e[0]:.3f} deg, joint 2 {e[1]:.3f} deg"
+            if math.isfinite(e[0])
+            else "none (the run "
+            + (
+                f"ends before {res.meta['steady_from_s']:g} s)"
+                if res.meta["t1_s"] < res.meta["steady_from_s"]
+                else "stopped early)"
+            )
+        ),
         f"  peak |u| applied: {u[0]:.1f}, {u[1]:.1f} mA; commanded: {uc[0]:.1f}, {uc[1]:.1f} mA; "
         f"saturated {100 * d['saturated_fraction']:.1f} % of the time",
         "  PPC envelope held: "

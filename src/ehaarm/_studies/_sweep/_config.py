@@ -18,6 +18,10 @@ from .._sampling import VarySpec
 
 
 # ----------------------------------------------------------------------------- settings
+# The largest sweep: sample i's key is fold_in(PRNGKey(seed), i) with i a 32-bit integer.
+MAX_SAMPLES = 2**31
+
+
 @dataclasses.dataclass(frozen=True)
 class SweepConfig:
     """Everything that determines a sweep's numbers (recorded in ``sweep.json``)."""
@@ -70,8 +74,15 @@ class SweepConfig:
             raise EhaarmError(f"--umax must be >= 0 mA or inf, got {self.umax}")
         if self.t1 is not None and not (self.t1 > 0 and math.isfinite(self.t1)):
             raise EhaarmError(f"--t1 must be a positive number of seconds, got {self.t1}")
-        if self.w0 is not None and not Path(self.w0).is_file():
-            raise EhaarmError(f"W(0) file {self.w0!r} does not exist")
+        if self.w0 is not None:
+            from ..._errors import check_input_file
+
+            check_input_file(self.w0, "W(0) file")
+        if self.samples > MAX_SAMPLES:
+            raise EhaarmError(
+                f"--samples {self.samples} is more than {MAX_SAMPLES} (sample indices are 31-bit "
+                "keys); split the study into sweeps with different --seed"
+            )
         whole_steps(self.horizon, self.solver.save_dt)
 
     @property

@@ -22,7 +22,7 @@ import time
 
 import numpy as np
 
-from ..._errors import EhaarmError
+from ..._errors import EhaarmError, EhaarmFault
 from ._runner import BatchRunner, pad_rows
 
 
@@ -119,15 +119,22 @@ class ProcessRunner:
     def _receive(self, conn):
         try:
             kind, payload = conn.recv()
-        except (EOFError, ConnectionResetError):
-            self.close()
-            raise EhaarmError(
-                f"a {self.name} sweep worker process died (out of memory or killed?)"
-            ) from None
+        except (EOFError, OSError):
+            self._died()
         if kind == "error":
             self.close()
-            raise EhaarmError(f"{self.name} sweep worker failed: {payload}")
+            raise EhaarmFault(
+                f"{self.name} sweep worker failed: {payload}; the chunk files written so far "
+                "are kept: rerun with --resume to continue"
+            )
         return payload
+
+    def _died(self):
+        self.close()
+        raise EhaarmFault(
+            f"a {self.name} sweep worker process died (out of memory or killed?); the chunk "
+            "files written so far are kept: rerun with --resume to continue"
+        ) from None
 
     def compile(self) -> float:
         """Wait until every worker has compiled its block program; the wall time since the
@@ -146,7 +153,10 @@ class ProcessRunner:
         pad = pad_rows(factors, m)
         per = m // self.workers
         for w, conn in enumerate(self._conns):
-            conn.send(np.ascontiguousarray(pad[w * per : (w + 1) * per]))
+            try:
+                conn.send(np.ascontiguousarray(pad[w * per : (w + 1) * per]))
+            except OSError:  # BrokenPipeError, ConnectionResetError: the worker is gone
+                self._died()
         outs = [self._receive(conn) for conn in self._conns]
         return {k: np.concatenate([o[k] for o in outs])[:n] for k in outs[0]}
 
