@@ -3,7 +3,7 @@ PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 
-.PHONY: setup reproduce docs-report docs test test-all clean
+.PHONY: setup reproduce docs-report docs test test-slow test-all clean
 
 $(BIN)/ehaarm: pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -34,6 +34,10 @@ docs: $(BIN)/mkdocs
 # The test suite (slow tests excluded; `make test-all` runs them too).
 test: setup
 	$(BIN)/python -m pytest -q -n 2 -m "not slow"
+
+# The slow tests alone (CI runs them after the default suite).
+test-slow: setup
+	$(BIN)/python -m pytest -q -n 2 -m slow
 
 test-all: setup
 	$(BIN)/python -m pytest -q -n 2

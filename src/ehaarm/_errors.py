@@ -23,3 +23,25 @@ def check_input_file(path, what: str) -> None:
         raise EhaarmError(f"{what} {str(path)!r} does not exist")
     if not os.access(path, os.R_OK):
         raise EhaarmError(f"{what} {str(path)!r} is not readable")
+
+
+def fault_point(step: str) -> None:
+    """A named step where the fault-injection tests make this process crash: with the
+    environment variable ``EHAARM_FAULT=STEP[:N]`` the N-th arrival (default the first) at
+    ``step`` kills the process with SIGKILL, as a power cut or the OOM killer would. The
+    steps: ``chunk-before-write``, ``chunk-after-write`` (the parent), ``worker-compute``,
+    ``worker-wait`` (a sweep worker). Without the variable this does nothing."""
+    spec = os.environ.get("EHAARM_FAULT")
+    if not spec:
+        return
+    name, _, nth = spec.partition(":")
+    if name != step:
+        return
+    _FAULT_COUNT[step] = _FAULT_COUNT.get(step, 0) + 1
+    if _FAULT_COUNT[step] == int(nth or 1):
+        import signal
+
+        os.kill(os.getpid(), signal.SIGKILL)
+
+
+_FAULT_COUNT: dict = {}

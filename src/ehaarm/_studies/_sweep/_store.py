@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..._errors import EhaarmError
+from ..._errors import EhaarmError, fault_point
 from ..._io import FORMAT_VERSIONS
 from .._sampling import sample_factors
 from ._config import SweepConfig
@@ -233,12 +233,14 @@ def _run_controller(cfg, name, out, mine, resume, progress, devices, workers, lo
                 log(f"{name}: compiled in {tc:.1f} s on {runner.where}")
             factors = sample_factors(cfg.vary, cfg.seed, idx)
             res = runner(factors)
+            fault_point("chunk-before-write")
             save_npz(
                 path,
                 {"index": idx, "factors": factors, **res},
                 {"chunk": k, "controller": name, "settings_digest": digest},
                 "sweep chunk",
             )
+            fault_point("chunk-after-write")
             if bar:
                 bar.update(1, len(idx))
 

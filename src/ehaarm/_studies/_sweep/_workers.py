@@ -22,7 +22,7 @@ import time
 
 import numpy as np
 
-from ..._errors import EhaarmError, EhaarmFault
+from ..._errors import EhaarmError, EhaarmFault, fault_point
 from ._runner import BatchRunner, pad_rows
 
 
@@ -54,9 +54,11 @@ def _worker_main(conn, core, cfg_bytes, name, jax_options):
         runner = BatchRunner(cfg, name, jax.devices("cpu")[:1])
         conn.send(("ready", runner.compile()))
         while True:
+            fault_point("worker-wait")
             factors = conn.recv()
             if factors is None:
                 return
+            fault_point("worker-compute")
             conn.send(("ok", runner(factors)))
     except EOFError:  # the parent is gone
         return
