@@ -49,11 +49,11 @@ class NeuralModel(AbstractModelTerm):
 
     net1: RBFNet
     net2: RBFNet
-    w1_0: Float[ArrayLike, " k1"] = eqx.field(converter=_arr)
-    w2_0: Float[ArrayLike, " k2"] = eqx.field(converter=_arr)
-    gamma: Float[ArrayLike, ""] = eqx.field(converter=_arr, default=20.0)
-    eta: Float[ArrayLike, ""] = eqx.field(converter=_arr, default=0.02)
-    accel_tau: Float[ArrayLike, ""] = eqx.field(converter=_arr, default=2e-3)
+    w1_0: Float[ArrayLike, "k1 *#batch"] = eqx.field(converter=_arr)
+    w2_0: Float[ArrayLike, "k2 *#batch"] = eqx.field(converter=_arr)
+    gamma: Float[ArrayLike, "*#batch"] = eqx.field(converter=_arr, default=20.0)
+    eta: Float[ArrayLike, "*#batch"] = eqx.field(converter=_arr, default=0.02)
+    accel_tau: Float[ArrayLike, "*#batch"] = eqx.field(converter=_arr, default=2e-3)
     leak_to: str = eqx.field(static=True, default="zero")
     oracle: Plant | None = None
 

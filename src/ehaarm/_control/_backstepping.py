@@ -48,7 +48,7 @@ class AbstractModelTerm(eqx.Module):
     def init_state(self, q, qdot) -> PyTree: ...
 
     @abc.abstractmethod
-    def estimate(self, q, qdot, alpha1, alpha1dot, state) -> Float[ArrayLike, "2"]:
+    def estimate(self, q, qdot, alpha1, alpha1dot, state) -> Float[ArrayLike, "2 *#batch"]:
         """F [N m] for the backstepping step (21)/(30)."""
 
     @abc.abstractmethod
@@ -56,7 +56,7 @@ class AbstractModelTerm(eqx.Module):
         """d(state)/dt."""
 
     @abc.abstractmethod
-    def acceleration_estimate(self, q, qdot, p_L, state) -> Float[ArrayLike, "2"]:
+    def acceleration_estimate(self, q, qdot, p_L, state) -> Float[ArrayLike, "2 *#batch"]:
         """The controller's estimate of qddot [rad/s^2], used only inside alpha2dot."""
 
     def sampled(self, period: float) -> "AbstractModelTerm":
@@ -101,9 +101,9 @@ class Backstepping(AbstractController):
     actuator: ActuatorParams
     model: AbstractModelTerm
     ppc: PPC = eqx.field(default_factory=PPC)
-    c1: Float[ArrayLike, "2"] = eqx.field(converter=_arr, default=(1.0, 1.0))
-    c2: Float[ArrayLike, "2"] = eqx.field(converter=_arr, default=(10.0, 10.0))
-    c3: Float[ArrayLike, "2"] = eqx.field(converter=_arr, default=(2000.0, 2000.0))
+    c1: Float[ArrayLike, "2 *#batch"] = eqx.field(converter=_arr, default=(1.0, 1.0))
+    c2: Float[ArrayLike, "2 *#batch"] = eqx.field(converter=_arr, default=(10.0, 10.0))
+    c3: Float[ArrayLike, "2 *#batch"] = eqx.field(converter=_arr, default=(2000.0, 2000.0))
 
     batch_last_safe = True
 

@@ -19,7 +19,7 @@ class ControlOutput(NamedTuple):
         they exist); the same keys at every call of one controller.
     """
 
-    u: Float[ArrayLike, "2"]
+    u: Float[ArrayLike, "2 *#batch"]
     state_dot: PyTree
     aux: dict[str, Any]
 

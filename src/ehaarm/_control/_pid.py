@@ -23,9 +23,9 @@ class PID(AbstractController):
     is scored against; PID does not use it.
     """
 
-    kp: Float[ArrayLike, "2"] = eqx.field(converter=_arr, default=(140.0, 140.0))
-    ki: Float[ArrayLike, "2"] = eqx.field(converter=_arr, default=(17.0, 17.0))
-    kd: Float[ArrayLike, "2"] = eqx.field(converter=_arr, default=(7.0, 7.0))
+    kp: Float[ArrayLike, "2 *#batch"] = eqx.field(converter=_arr, default=(140.0, 140.0))
+    ki: Float[ArrayLike, "2 *#batch"] = eqx.field(converter=_arr, default=(17.0, 17.0))
+    kd: Float[ArrayLike, "2 *#batch"] = eqx.field(converter=_arr, default=(7.0, 7.0))
     ppc: PPC = eqx.field(default_factory=PPC)
 
     batch_last_safe = True

@@ -37,11 +37,11 @@ class PPC(eqx.Module):
         lam: decay rate lambda [1/s].
     """
 
-    k_lo: Float[ArrayLike, "2"] = eqx.field(converter=_arr, default=(-100 * _DEG, -100 * _DEG))
-    k_hi: Float[ArrayLike, "2"] = eqx.field(converter=_arr, default=(100 * _DEG, 100 * _DEG))
-    rho0: Float[ArrayLike, "2"] = eqx.field(converter=_arr, default=(0.95, 0.95))
-    rho_inf: Float[ArrayLike, "2"] = eqx.field(converter=_arr, default=(0.02, 0.02))
-    lam: Float[ArrayLike, ""] = eqx.field(converter=_arr, default=0.5)
+    k_lo: Float[ArrayLike, "2 *#batch"] = eqx.field(converter=_arr, default=(-100 * _DEG, -100 * _DEG))
+    k_hi: Float[ArrayLike, "2 *#batch"] = eqx.field(converter=_arr, default=(100 * _DEG, 100 * _DEG))
+    rho0: Float[ArrayLike, "2 *#batch"] = eqx.field(converter=_arr, default=(0.95, 0.95))
+    rho_inf: Float[ArrayLike, "2 *#batch"] = eqx.field(converter=_arr, default=(0.02, 0.02))
+    lam: Float[ArrayLike, "*#batch"] = eqx.field(converter=_arr, default=0.5)
 
     def check(self) -> "PPC":
         """Raise :class:`EhaarmError` unless the parameters satisfy Definition 2 and (10).
@@ -60,12 +60,12 @@ class PPC(eqx.Module):
         return self
 
 
-def rho(ppc: PPC, t) -> Float[ArrayLike, "2"]:
+def rho(ppc: PPC, t) -> Float[ArrayLike, "2 *#batch"]:
     """Performance function of Definition 2: (rho0 - rho_inf) exp(-lam t) + rho_inf."""
     return (ppc.rho0 - ppc.rho_inf) * jnp.exp(-ppc.lam * t) + ppc.rho_inf
 
 
-def envelope(ppc: PPC, t) -> tuple[Float[ArrayLike, "2"], Float[ArrayLike, "2"]]:
+def envelope(ppc: PPC, t) -> tuple[Float[ArrayLike, "2 *#batch"], Float[ArrayLike, "2 *#batch"]]:
     """The error envelope (k_lo rho(t), k_hi rho(t)) in rad."""
     r = rho(ppc, t)
     return ppc.k_lo * r, ppc.k_hi * r
@@ -80,7 +80,7 @@ def margin_within(e, lo, hi, axis: int = 0):
     return jnp.min(jnp.minimum(e - lo, hi - e) / half, axis=axis)
 
 
-def envelope_margin(ppc: PPC, t, e) -> Float[ArrayLike, ""]:
+def envelope_margin(ppc: PPC, t, e) -> Float[ArrayLike, "*#batch"]:
     """Smallest distance of e to the envelope, as a fraction of the envelope's half-width;
     > 0 inside, <= 0 on or outside. Finite for any finite e."""
     lo, hi = envelope(ppc, t)
@@ -92,7 +92,7 @@ def _clamp(ppc: PPC, s):
     return jnp.clip(s, ppc.k_lo + _CLAMP * width, ppc.k_hi - _CLAMP * width)
 
 
-def transform_inv(ppc: PPC, s: Float[ArrayLike, "2"]) -> Float[ArrayLike, "2"]:
+def transform_inv(ppc: PPC, s: Float[ArrayLike, "2 *#batch"]) -> Float[ArrayLike, "2 *#batch"]:
     """z = T^{-1}(s) of (12), s = e / rho, in the form log(1 - s/k_lo) - log(1 - s/k_hi).
 
     Outside (k_lo, k_hi) the argument is clamped just inside, so the value stays finite;
@@ -102,7 +102,7 @@ def transform_inv(ppc: PPC, s: Float[ArrayLike, "2"]) -> Float[ArrayLike, "2"]:
     return jnp.log1p(-s / ppc.k_lo) - jnp.log1p(-s / ppc.k_hi)
 
 
-def transform(ppc: PPC, z: Float[ArrayLike, "2"]) -> Float[ArrayLike, "2"]:
+def transform(ppc: PPC, z: Float[ArrayLike, "2 *#batch"]) -> Float[ArrayLike, "2 *#batch"]:
     """s = T(z) of (13): k_lo k_hi (e^z - 1) / (k_lo e^z - k_hi), overflow-free for any z."""
     k_lo, k_hi = ppc.k_lo, ppc.k_hi
     pos = z > 0
@@ -113,7 +113,7 @@ def transform(ppc: PPC, z: Float[ArrayLike, "2"]) -> Float[ArrayLike, "2"]:
     return jnp.where(pos, pos_branch, neg_branch)
 
 
-def transform_slope(ppc: PPC, z: Float[ArrayLike, "2"]) -> Float[ArrayLike, "2"]:
+def transform_slope(ppc: PPC, z: Float[ArrayLike, "2 *#batch"]) -> Float[ArrayLike, "2 *#batch"]:
     """dT/dz of (14): k_lo (k_lo - k_hi) e^z / (k_hi (k_lo e^z / k_hi - 1)^2)."""
     k_lo, k_hi = ppc.k_lo, ppc.k_hi
     ez = jnp.exp(jnp.minimum(z, 700.0))
@@ -121,14 +121,14 @@ def transform_slope(ppc: PPC, z: Float[ArrayLike, "2"]) -> Float[ArrayLike, "2"]
 
 
 def r_gain(
-    ppc: PPC, s: Float[ArrayLike, "2"], rho_t: Float[ArrayLike, "2"]
-) -> Float[ArrayLike, "2"]:
+    ppc: PPC, s: Float[ArrayLike, "2 *#batch"], rho_t: Float[ArrayLike, "2 *#batch"]
+) -> Float[ArrayLike, "2 *#batch"]:
     """r_i of (17): (k_hi - k_lo) / ((k_hi - s)(s - k_lo) rho), i.e. dT^{-1}/ds / rho."""
     s = _clamp(ppc, s)
     return (ppc.k_hi - ppc.k_lo) / ((ppc.k_hi - s) * (s - ppc.k_lo) * rho_t)
 
 
-def error_state(ppc: PPC, t, e) -> tuple[Float[ArrayLike, "2"], Float[ArrayLike, "2"]]:
+def error_state(ppc: PPC, t, e) -> tuple[Float[ArrayLike, "2 *#batch"], Float[ArrayLike, "2 *#batch"]]:
     """(z1, r) for tracking error e at time t: (12) and (17)."""
     r_t = rho(ppc, t)
     s = e / r_t

@@ -37,27 +37,27 @@ class RBFNet(eqx.Module):
         in_lo, in_hi: (8,) physical input values mapped to -1 and +1.
     """
 
-    centres: Float[ArrayLike, "k 8"] = eqx.field(converter=_arr)
-    sigma2: Float[ArrayLike, " k"] = eqx.field(converter=_arr)
-    in_lo: Float[ArrayLike, "8"] = eqx.field(converter=_arr)
-    in_hi: Float[ArrayLike, "8"] = eqx.field(converter=_arr)
+    centres: Float[ArrayLike, "k 8 *#batch"] = eqx.field(converter=_arr)
+    sigma2: Float[ArrayLike, "k *#batch"] = eqx.field(converter=_arr)
+    in_lo: Float[ArrayLike, "8 *#batch"] = eqx.field(converter=_arr)
+    in_hi: Float[ArrayLike, "8 *#batch"] = eqx.field(converter=_arr)
 
     @property
     def nodes(self) -> int:
         return self.centres.shape[0]
 
-    def normalise(self, x: Float[ArrayLike, "8"]) -> Float[ArrayLike, "8"]:
+    def normalise(self, x: Float[ArrayLike, "8 *#batch"]) -> Float[ArrayLike, "8 *#batch"]:
         return 2.0 * (x - self.in_lo) / (self.in_hi - self.in_lo) - 1.0
 
-    def features(self, x: Float[ArrayLike, "8"]) -> Float[ArrayLike, " k"]:
+    def features(self, x: Float[ArrayLike, "8 *#batch"]) -> Float[ArrayLike, "k *#batch"]:
         """S(X), (27): exp(-|Xn - mu_j|^2 / sigma_j^2) on the normalised input Xn."""
         return gaussian_features(self.normalise(x), self.centres, self.sigma2)
 
 
 @jax.custom_jvp
 def gaussian_features(
-    xn: Float[ArrayLike, "8"], centres: Float[ArrayLike, "k 8"], sigma2: Float[ArrayLike, " k"]
-) -> Float[ArrayLike, " k"]:
+    xn: Float[ArrayLike, "8 *#batch"], centres: Float[ArrayLike, "k 8 *#batch"], sigma2: Float[ArrayLike, "k *#batch"]
+) -> Float[ArrayLike, "k *#batch"]:
     """The Gaussian features of (27), S_j = exp(-|xn - mu_j|^2 / sigma_j^2), of a normalised
     input xn: the one implementation used by the controller and by pretraining.
 

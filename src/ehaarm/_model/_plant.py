@@ -72,19 +72,19 @@ class ArmParams(eqx.Module):
             adaptive solvers and gradients break on the jump).
     """
 
-    m1: Float[ArrayLike, ""] = _field(6.012)
-    m2: Float[ArrayLike, ""] = _field(1.479)
-    mf: Float[ArrayLike, ""] = _field(1.068)
-    I1: Float[ArrayLike, ""] = _field(0.118)
-    I2: Float[ArrayLike, ""] = _field(0.017)
-    Lc1: Float[ArrayLike, ""] = _field(0.177)
-    Lc2: Float[ArrayLike, ""] = _field(0.114)
-    L1: Float[ArrayLike, ""] = _field(0.438)
-    L2: Float[ArrayLike, ""] = _field(0.345)
-    g: Float[ArrayLike, ""] = _field(9.81)
-    mu: Float[ArrayLike, ""] = _field(500.0)
-    viscous: Float[ArrayLike, ""] = _field(0.0)
-    friction_speed: Float[ArrayLike, ""] = _field(0.1)
+    m1: Float[ArrayLike, "*#batch"] = _field(6.012)
+    m2: Float[ArrayLike, "*#batch"] = _field(1.479)
+    mf: Float[ArrayLike, "*#batch"] = _field(1.068)
+    I1: Float[ArrayLike, "*#batch"] = _field(0.118)
+    I2: Float[ArrayLike, "*#batch"] = _field(0.017)
+    Lc1: Float[ArrayLike, "*#batch"] = _field(0.177)
+    Lc2: Float[ArrayLike, "*#batch"] = _field(0.114)
+    L1: Float[ArrayLike, "*#batch"] = _field(0.438)
+    L2: Float[ArrayLike, "*#batch"] = _field(0.345)
+    g: Float[ArrayLike, "*#batch"] = _field(9.81)
+    mu: Float[ArrayLike, "*#batch"] = _field(500.0)
+    viscous: Float[ArrayLike, "*#batch"] = _field(0.0)
+    friction_speed: Float[ArrayLike, "*#batch"] = _field(0.1)
     exact_sign: bool = eqx.field(static=True, default=False)
 
 
@@ -103,14 +103,14 @@ class ActuatorParams(eqx.Module):
         b0: pressure-loop pole of (2) [1/s].
     """
 
-    kappa: Float[ArrayLike, "2"] = _field((0.403, 0.403))
-    varsigma: Float[ArrayLike, "2"] = _field((0.055, 0.055))
-    eps: Float[ArrayLike, "2"] = _field((6.1 * _DEG, 13.8 * _DEG))
-    A_p: Float[ArrayLike, ""] = _field(4.91e-4)
-    K_sv: Float[ArrayLike, ""] = _field(0.125)
-    a0: Float[ArrayLike, ""] = _field(2.2e8)
-    a1: Float[ArrayLike, ""] = _field(7.0)
-    b0: Float[ArrayLike, ""] = _field(124.0)
+    kappa: Float[ArrayLike, "2 *#batch"] = _field((0.403, 0.403))
+    varsigma: Float[ArrayLike, "2 *#batch"] = _field((0.055, 0.055))
+    eps: Float[ArrayLike, "2 *#batch"] = _field((6.1 * _DEG, 13.8 * _DEG))
+    A_p: Float[ArrayLike, "*#batch"] = _field(4.91e-4)
+    K_sv: Float[ArrayLike, "*#batch"] = _field(0.125)
+    a0: Float[ArrayLike, "*#batch"] = _field(2.2e8)
+    a1: Float[ArrayLike, "*#batch"] = _field(7.0)
+    b0: Float[ArrayLike, "*#batch"] = _field(124.0)
 
 
 class EndStops(eqx.Module):
@@ -144,11 +144,11 @@ class EndStops(eqx.Module):
         engage: delta_c [rad], the penetration over which the damper engages.
     """
 
-    lower: Float[ArrayLike, "2"] = _field(tuple(r[0] * _DEG for r in JOINT_RANGE_DEG))
-    upper: Float[ArrayLike, "2"] = _field(tuple(r[1] * _DEG for r in JOINT_RANGE_DEG))
-    stiffness: Float[ArrayLike, "2"] = _field((1.5e5, 1.5e5))
-    damping: Float[ArrayLike, "2"] = _field((100.0, 30.0))
-    engage: Float[ArrayLike, ""] = _field(1e-4)
+    lower: Float[ArrayLike, "2 *#batch"] = _field(tuple(r[0] * _DEG for r in JOINT_RANGE_DEG))
+    upper: Float[ArrayLike, "2 *#batch"] = _field(tuple(r[1] * _DEG for r in JOINT_RANGE_DEG))
+    stiffness: Float[ArrayLike, "2 *#batch"] = _field((1.5e5, 1.5e5))
+    damping: Float[ArrayLike, "2 *#batch"] = _field((100.0, 30.0))
+    engage: Float[ArrayLike, "*#batch"] = _field(1e-4)
 
     def __check_init__(self):
         fields = (self.lower, self.upper, self.stiffness, self.damping, self.engage)
@@ -249,7 +249,7 @@ def plant_to_dict(plant: Plant) -> dict:
 
 
 # ----------------------------------------------------------------------------- geometry
-def force_arm(act: ActuatorParams, q: Float[ArrayLike, "2"]) -> Float[ArrayLike, "2"]:
+def force_arm(act: ActuatorParams, q: Float[ArrayLike, "2 *#batch"]) -> Float[ArrayLike, "2 *#batch"]:
     """Force arm l(q) of (4), in the law-of-sines form l = kappa varsigma sin(q+eps) / c.
 
     Equal to kappa sin(arccos(...)) of (4) but smooth and NaN-safe: c >= kappa - varsigma
@@ -263,7 +263,7 @@ def _length(act: ActuatorParams, cos_theta):
     return jnp.sqrt(act.kappa**2 + act.varsigma**2 - 2.0 * act.kappa * act.varsigma * cos_theta)
 
 
-def cylinder_length(act: ActuatorParams, q: Float[ArrayLike, "2"]) -> Float[ArrayLike, "2"]:
+def cylinder_length(act: ActuatorParams, q: Float[ArrayLike, "2 *#batch"]) -> Float[ArrayLike, "2 *#batch"]:
     """Pin-to-pin length c(q) of each cylinder [m], the side of (4)'s triangle opposite the
     angle q + eps: c^2 = kappa^2 + varsigma^2 - 2 kappa varsigma cos(q + eps)."""
     return _length(act, cos(q + act.eps))
@@ -282,7 +282,7 @@ def inertia_coefficients(
     return n1, n2, n3, n4, n5
 
 
-def inertia(arm: ArmParams, q: Float[ArrayLike, "2"]) -> Float[ArrayLike, "2 2"]:
+def inertia(arm: ArmParams, q: Float[ArrayLike, "2 *#batch"]) -> Float[ArrayLike, "2 2 *#batch"]:
     """Inertia matrix H(q) of (6)."""
     n1, n2, n3, _, _ = inertia_coefficients(arm)
     c2 = cos(q[1])
@@ -292,8 +292,8 @@ def inertia(arm: ArmParams, q: Float[ArrayLike, "2"]) -> Float[ArrayLike, "2 2"]
 
 
 def coriolis(
-    arm: ArmParams, q: Float[ArrayLike, "2"], qdot: Float[ArrayLike, "2"]
-) -> Float[ArrayLike, "2 2"]:
+    arm: ArmParams, q: Float[ArrayLike, "2 *#batch"], qdot: Float[ArrayLike, "2 *#batch"]
+) -> Float[ArrayLike, "2 2 *#batch"]:
     """Coriolis matrix C(q, qdot) of (6), corrected so that Hdot - 2C is skew (Property 1)."""
     _, _, n3, _, _ = inertia_coefficients(arm)
     h = n3 * sin(q[1])
@@ -306,7 +306,7 @@ def coriolis(
     )
 
 
-def gravity(arm: ArmParams, q: Float[ArrayLike, "2"]) -> Float[ArrayLike, "2"]:
+def gravity(arm: ArmParams, q: Float[ArrayLike, "2 *#batch"]) -> Float[ArrayLike, "2 *#batch"]:
     """Gravity torque G(q) of (7)."""
     _, _, _, n4, n5 = inertia_coefficients(arm)
     c12 = cos(q[0] + q[1])
@@ -314,8 +314,8 @@ def gravity(arm: ArmParams, q: Float[ArrayLike, "2"]) -> Float[ArrayLike, "2"]:
 
 
 def friction(
-    arm: ArmParams, qdot: Float[ArrayLike, "2"], l: Float[ArrayLike, "2"]
-) -> Float[ArrayLike, "2"]:
+    arm: ArmParams, qdot: Float[ArrayLike, "2 *#batch"], l: Float[ArrayLike, "2 *#batch"]
+) -> Float[ArrayLike, "2 *#batch"]:
     """Cylinder friction force f_v of (5) [N] for force arm ``l`` [m]: the Coulomb force
     mu sgn(cdot_i), smoothed by a tanh, plus the viscous force ``viscous`` cdot_i.
 
@@ -327,7 +327,7 @@ def friction(
 
 def model_torque(
     arm: ArmParams, act: ActuatorParams, q, qdot, qddot_ref, qdot_ref
-) -> Float[ArrayLike, "2"]:
+) -> Float[ArrayLike, "2 *#batch"]:
     """H qddot_ref + C(q, qdot) qdot_ref + G + f_v(qdot) l: the left side of (5) and, with
     (qddot_ref, qdot_ref) = (alpha1dot, alpha1), the model term F of (28)."""
     l = force_arm(act, q)
@@ -339,13 +339,13 @@ def model_torque(
     )
 
 
-def matvec2(a: Float[ArrayLike, "2 2"], b: Float[ArrayLike, "2"]) -> Float[ArrayLike, "2"]:
+def matvec2(a: Float[ArrayLike, "2 2 *#batch"], b: Float[ArrayLike, "2 *#batch"]) -> Float[ArrayLike, "2 *#batch"]:
     """a @ b for a 2x2 matrix, written out, so that under vmap it stays elementwise code
     that XLA can fuse, instead of a batched (batch, 2, 2) x (batch, 2) dot per product."""
     return jnp.stack([a[0, 0] * b[0] + a[0, 1] * b[1], a[1, 0] * b[0] + a[1, 1] * b[1]])
 
 
-def solve2(a: Float[ArrayLike, "2 2"], b: Float[ArrayLike, "2"]) -> Float[ArrayLike, "2"]:
+def solve2(a: Float[ArrayLike, "2 2 *#batch"], b: Float[ArrayLike, "2 *#batch"]) -> Float[ArrayLike, "2 *#batch"]:
     """Closed-form 2x2 solve (Cramer); H is symmetric positive definite, so det > 0."""
     det = a[0, 0] * a[1, 1] - a[0, 1] * a[1, 0]
     return jnp.stack([a[1, 1] * b[0] - a[0, 1] * b[1], a[0, 0] * b[1] - a[1, 0] * b[0]]) / det
@@ -353,7 +353,7 @@ def solve2(a: Float[ArrayLike, "2 2"], b: Float[ArrayLike, "2"]) -> Float[ArrayL
 
 def acceleration(
     arm: ArmParams, act: ActuatorParams, q, qdot, p_L, extra_torque=0.0
-) -> Float[ArrayLike, "2"]:
+) -> Float[ArrayLike, "2 *#batch"]:
     """qddot from (5) / the second row of (8): H^{-1}(p_L l A_p - f_v l - C qdot - G +
     extra_torque), with ``extra_torque`` [N m] an external joint torque (the simulated
     plant's end-stop contact; controllers' models pass none)."""
@@ -368,7 +368,7 @@ def acceleration(
     return solve2(inertia(arm, q), rhs)
 
 
-def contact_torque(stops: EndStops | None, q, qdot) -> Float[ArrayLike, "2"]:
+def contact_torque(stops: EndStops | None, q, qdot) -> Float[ArrayLike, "2 *#batch"]:
     """Joint torque of the end stops [N m] (zero inside the joint ranges); see
     :class:`EndStops`. ``stops=None`` gives zero."""
     if stops is None:
@@ -380,12 +380,12 @@ def contact_torque(stops: EndStops | None, q, qdot) -> Float[ArrayLike, "2"]:
     return jnp.where(d > 0, jnp.maximum(push, 0.0), jnp.minimum(push, 0.0))
 
 
-def valve_drive(act: ActuatorParams, u: Float[ArrayLike, "2"]) -> Float[ArrayLike, "2"]:
+def valve_drive(act: ActuatorParams, u: Float[ArrayLike, "2 *#batch"]) -> Float[ArrayLike, "2 *#batch"]:
     """v = K_sv a0 u [Pa/s] for u in mA: (8) with (41)'s negligible a1 zero dropped."""
     return act.K_sv * act.a0 * u
 
 
-def current_for_drive(act: ActuatorParams, v: Float[ArrayLike, "2"]) -> Float[ArrayLike, "2"]:
+def current_for_drive(act: ActuatorParams, v: Float[ArrayLike, "2 *#batch"]) -> Float[ArrayLike, "2 *#batch"]:
     """u = v / (K_sv a0) [mA]: (41), exact to numerical precision (pole a0/a1 = 3.1e7 rad/s)."""
     return v / (act.K_sv * act.a0)
 
@@ -399,7 +399,7 @@ def vector_field(plant: Plant, q, qdot, p_L, u) -> tuple[ArrayLike, ArrayLike, A
     return qdot, qddot, pdot
 
 
-def kinetic_energy(arm: ArmParams, q, qdot) -> Float[ArrayLike, ""]:
+def kinetic_energy(arm: ArmParams, q, qdot) -> Float[ArrayLike, "*#batch"]:
     """qdot' H(q) qdot / 2 [J]."""
     return 0.5 * qdot @ inertia(arm, q) @ qdot
 

@@ -138,9 +138,9 @@ class Rollout(eqx.Module):
     p_L: Float[ArrayLike, "T 2"]
     ctrl: PyTree
     valid: Bool[ArrayLike, " T"]
-    status: Int[ArrayLike, ""]
-    t_stop: Float[ArrayLike, ""]
-    num_steps: Int[ArrayLike, ""]
+    status: Int[ArrayLike, "*#batch"]
+    t_stop: Float[ArrayLike, "*#batch"]
+    num_steps: Int[ArrayLike, "*#batch"]
     sample_period: float | None = eqx.field(static=True, default=None)
 
 
@@ -171,7 +171,7 @@ def _margin(controller, t, q, demand):
     return envelope_margin(controller.ppc, t, q - demand(t))
 
 
-def _finite(tree, batch_last: bool = False) -> Bool[ArrayLike, ""]:
+def _finite(tree, batch_last: bool = False) -> Bool[ArrayLike, "*#batch"]:
     """Whether every entry of the state is finite; with ``batch_last``, per entry of the
     arrays' trailing (batch) axis."""
     leaves = jax.tree_util.tree_leaves(tree)
@@ -198,7 +198,7 @@ def simulate(
     plant: Plant,
     controller: AbstractController,
     demand,
-    q0: Float[ArrayLike, "2"],
+    q0: Float[ArrayLike, "2 *#batch"],
     *,
     t1: float = 20.0,
     umax=jnp.inf,

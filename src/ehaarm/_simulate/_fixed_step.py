@@ -22,10 +22,8 @@ saturation) and returns the same metrics.
 from __future__ import annotations
 
 import abc
-import contextlib
 import dataclasses
 import math
-import threading
 
 import equinox as eqx
 import jax
@@ -243,32 +241,6 @@ class FastSolver:
         stage_method(self.method)
 
 
-_SHAPE_CHECKS = {"depth": 0, "saved": None}
-_SHAPE_CHECKS_LOCK = threading.Lock()
-
-
-@contextlib.contextmanager
-def _per_sample_shapes_off():
-    """Inside a batch-last region every array has a trailing batch axis, so the per-sample
-    shapes in the library's signatures (checked at run time when jaxtyping's import hook is
-    installed, as in the tests) do not hold there: those checks are paused (for every
-    thread, while any thread is inside; compilation runs in threads)."""
-    from jaxtyping import config
-
-    with _SHAPE_CHECKS_LOCK:
-        if _SHAPE_CHECKS["depth"] == 0:
-            _SHAPE_CHECKS["saved"] = config.jaxtyping_disable
-            config.update("jaxtyping_disable", True)
-        _SHAPE_CHECKS["depth"] += 1
-    try:
-        yield
-    finally:
-        with _SHAPE_CHECKS_LOCK:
-            _SHAPE_CHECKS["depth"] -= 1
-            if _SHAPE_CHECKS["depth"] == 0:
-                config.update("jaxtyping_disable", _SHAPE_CHECKS["saved"])
-
-
 def batch_last(fn):
     """``fn(*args, batch=B)`` written for arrays whose trailing axis is the batch, made into
     a function of per-sample arguments that ``vmap`` batches by calling ``fn`` once.
@@ -284,6 +256,9 @@ def batch_last(fn):
     ``vmap``: inside it, a per-sample scalar is a (batch,) array that broadcasts against
     (2, batch) and (k, batch) state, and the per-sample library functions it calls (plant,
     PPC, PID, TBC, ANNC) reduce over explicit leading axes, so they work on both layouts.
+    Their shape annotations say so: a per-joint argument is ``"2 *#batch"``, a per-sample
+    scalar ``"*#batch"`` (trailing batch axes, broadcastable), and they are checked in
+    both layouts.
     """
 
     def call(batch, batched, args):
@@ -291,7 +266,7 @@ def batch_last(fn):
             return jnp.moveaxis(a, 0, -1) if b else jnp.asarray(a)[..., None]
 
         args = jax.tree_util.tree_map(to_last, tuple(args), tuple(batched))
-        with _per_sample_shapes_off(), jax.numpy_rank_promotion("allow"):
+        with jax.numpy_rank_promotion("allow"):
             out = fn(*args, batch=batch)
         return jax.tree_util.tree_map(lambda a: jnp.moveaxis(a, -1, 0), out)
 
