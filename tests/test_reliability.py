@@ -255,3 +255,25 @@ def test_huge_sample_count_is_refused_before_work(tmp_path, capsys):
 def test_short_run_says_why_it_has_no_steady_error(tmp_path, capsys):
     assert main(SIM + ["--out", str(tmp_path / "r.npz")]) == 0
     assert "none (the run ends before 10 s)" in capsys.readouterr().out
+
+
+def test_text_or_complex_weights_refused_in_one_line(tmp_path, capsys):
+    """W(0) arrays must hold real numbers: text and complex arrays are refused, not a
+    traceback or a silent cast."""
+    src = dict(np.load(_shipped()))
+    annc = ["simulate", "--scenario", "sim-tbc", "--controller", "annc", "--t1", "0.2"]
+    out = tmp_path / "r.npz"
+    for name, cast in (("text", lambda a: a.astype(str)), ("complex", lambda a: a.astype(complex))):
+        bad = dict(src)
+        bad["weights_1"] = cast(bad["weights_1"])
+        path = tmp_path / f"{name}.npz"
+        np.savez(path, **bad)
+        _one_line_exit(main(annc + ["--w0", str(path), "--out", str(out)]), capsys, "must hold real numbers")
+    assert not out.exists()
+
+
+def test_run_that_saves_nothing_is_not_a_success(tmp_path, capsys):
+    out = tmp_path / "r.npz"
+    code = main(SIM + ["--scale", "I1=1e-300", "--scale", "m2=1e300", "--out", str(out)])
+    _one_line_exit(code, capsys, "nothing to save")
+    assert not out.exists()

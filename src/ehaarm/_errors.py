@@ -19,8 +19,10 @@ def check_input_file(path, what: str) -> None:
     path = Path(path)
     if path.is_dir():
         raise EhaarmError(f"{what} {str(path)!r} is a folder; name a file")
-    if not path.is_file():
+    if not path.exists():
         raise EhaarmError(f"{what} {str(path)!r} does not exist")
+    if not path.is_file():
+        raise EhaarmError(f"{what} {str(path)!r} is not a regular file")
     if not os.access(path, os.R_OK):
         raise EhaarmError(f"{what} {str(path)!r} is not readable")
 

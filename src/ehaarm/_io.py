@@ -243,6 +243,10 @@ def load_weights(path, nodes: tuple[int, int] | None = None):
             (f"in_hi_{i}", hi),
             (f"weights_{i}", w),
         ):
+            if a.dtype.kind not in "fiu":  # text, bool, complex or object arrays
+                raise EhaarmError(
+                    f"weights file {str(path)!r}: {name} must hold real numbers, not {a.dtype}"
+                )
             if not np.all(np.isfinite(a)):
                 raise EhaarmError(f"weights file {str(path)!r}: {name} has non-finite values")
         if np.any(s2 <= 0):

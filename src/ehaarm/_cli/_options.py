@@ -150,7 +150,8 @@ def add_common_run_options(p) -> None:
         "--sample-period",
         default=None,
         metavar="SECONDS",
-        help="zero-order-hold controller period, or 'none' for continuous (default: the scenario's)",
+        help="zero-order-hold controller period, or 'none' (or 0) for continuous (default: the "
+        "scenario's)",
     )
     p.add_argument(
         "--save-dt",

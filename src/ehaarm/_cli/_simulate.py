@@ -38,6 +38,11 @@ def run(args) -> int:
     scenario = opts.pop("scenario")
     res = run_scenario(scenario, args.controller, **opts)
     arrays = trajectory_arrays(res)
+    if arrays["t"].shape[0] < 2:
+        raise EhaarmError(
+            f"the run stopped at t = {res.meta['t_stop_s']:g} s ({res.meta['status']}) before "
+            "its second saved time: nothing to save (are the --scale factors physical?)"
+        )
     meta = dict(res.meta)
     from .. import __version__
 

@@ -126,8 +126,9 @@ class ProcessRunner:
         if kind == "error":
             self.close()
             raise EhaarmFault(
-                f"{self.name} sweep worker failed: {payload}; the chunk files written so far "
-                "are kept: rerun with --resume to continue"
+                f"{self.name} sweep worker failed: {payload}; the chunk files written so far, "
+                "if any, are kept: rerun the command (with --resume if the folder holds a "
+                "sweep.json) to continue"
             )
         return payload
 
@@ -135,7 +136,8 @@ class ProcessRunner:
         self.close()
         raise EhaarmFault(
             f"a {self.name} sweep worker process died (out of memory or killed?); the chunk "
-            "files written so far are kept: rerun with --resume to continue"
+            "files written so far, if any, are kept: rerun the command (with --resume if "
+            "the folder holds a sweep.json) to continue"
         ) from None
 
     def compile(self) -> float:
