@@ -64,6 +64,7 @@ def _fd_check(ctrl, names, problem, factors, h=1e-5):
         assert abs(fd) > 1e-8, f"loss does not depend on {name}: the check would be vacuous"
 
 
+@pytest.mark.slow
 def test_gradient_matches_finite_difference_annc():
     """All backstepping gains and the ANNC adaptation gains, through the sampled loop."""
     ctrl = make_controller("annc", gains=BENCH_START)
