@@ -163,10 +163,6 @@ def whole_steps(
     return n
 
 
-def _grid(t1: float, save_dt: float) -> int:
-    return whole_steps(t1, save_dt)
-
-
 def _margin(controller, t, q, demand):
     return envelope_margin(controller.ppc, t, q - demand(t))
 
@@ -263,7 +259,7 @@ def simulate(
 
 
 def _simulate_continuous(plant, controller, demand, y0, t1, umax, save_dt, solver, stop, adjoint):
-    n = _grid(t1, save_dt)
+    n = whole_steps(t1, save_dt)
     ts = jnp.linspace(0.0, t1, n + 1)
     args = (plant, controller, demand, umax)
 
@@ -323,7 +319,7 @@ def _simulate_sampled(
     plant, controller, demand, y0, t1, umax, period, save_dt, solver, stop, adjoint
 ):
     per_save = whole_steps(save_dt, period, "the save step", "the sample period")
-    n_save = _grid(t1, save_dt)
+    n_save = whole_steps(t1, save_dt)
     n_sub = max(1, int(math.ceil(period / solver.dt - 1e-9)))
     ts = jnp.linspace(0.0, t1, n_save + 1)
 
