@@ -277,3 +277,11 @@ def test_run_that_saves_nothing_is_not_a_success(tmp_path, capsys):
     code = main(SIM + ["--scale", "I1=1e-300", "--scale", "m2=1e300", "--out", str(out)])
     _one_line_exit(code, capsys, "nothing to save")
     assert not out.exists()
+
+
+def test_absurdly_small_steps_are_one_line(tmp_path, capsys):
+    """Found by the property test: a save step so small that t1 / save_dt overflows."""
+    out = tmp_path / "r.npz"
+    for dt in ("5e-324", "1e-300"):
+        _one_line_exit(main(SIM + ["--save-dt", dt, "--out", str(out)]), capsys, "too many steps")
+    assert not out.exists()

@@ -155,7 +155,13 @@ def whole_steps(
     of it (to 1e-9 relative), else an :class:`EhaarmError` that names both. The one check of
     every time grid: horizon against save step, save step against sample period or fixed
     step."""
-    n = int(round(total / step))
+    ratio = total / step
+    if not math.isfinite(ratio) or ratio > 2**53:
+        raise EhaarmError(
+            f"{total_name} = {total:g} s is too many steps of {step_name} {step:g} s; use a "
+            "larger step"
+        )
+    n = int(round(ratio))
     if n < 1 or abs(n * step - total) > 1e-9 * max(1.0, abs(total)):
         raise EhaarmError(
             f"{total_name} = {total:g} s must be a positive multiple of {step_name} {step:g} s{hint}"
