@@ -18,7 +18,7 @@ BASE = ["simulate", "--scenario", "sim-tbc", "--controller", "tbc", "--t1", "0.2
         (["--scenario", "nope"], "unknown scenario"),
         (["--controller", "lqr"], "unknown controller"),
         (["--scale", "m9=1.5"], "unknown plant parameter"),
-        (["--scale", "m1=abc"], "not a number"),
+        (["--scale", "m1=abc"], "--scale m1 expects a number"),
         (["--scale", "m1"], "NAME=FACTOR"),
         (["--scale", "m1=-1"], ">= 0"),
         (["--scale", "m1=nan"], "finite"),

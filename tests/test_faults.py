@@ -69,7 +69,9 @@ def _chunks(out):
         pytest.param("chunk-after-write:1", "1", 1, marks=pytest.mark.slow),
     ],
 )
-def test_parent_killed_then_resumed_equals_uninterrupted(tmp_path, cache, reference, fault, workers, chunks_left):
+def test_parent_killed_then_resumed_equals_uninterrupted(
+    tmp_path, cache, reference, fault, workers, chunks_left
+):
     out = tmp_path / "s"
     p = _cli([*ARGS, "--cpu-workers", workers, "--out", str(out)], cache, fault)
     assert p.returncode == -9  # SIGKILL

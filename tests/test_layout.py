@@ -104,10 +104,15 @@ def test_no_import_cycles():
     assert not cycles, cycles
 
 
-@pytest.mark.parametrize("family", ["_model", "_control", "_simulate", "_studies", "_cli", "sweep", "tune"])
+@pytest.mark.parametrize(
+    "family", ["_model", "_control", "_simulate", "_studies", "_cli", "sweep", "tune"]
+)
 def test_each_family_imports_on_its_own(family):
     r = subprocess.run(
-        [sys.executable, "-c", f"import ehaarm.{family}"], capture_output=True, text=True, timeout=120
+        [sys.executable, "-c", f"import ehaarm.{family}"],
+        capture_output=True,
+        text=True,
+        timeout=120,
     )
     assert r.returncode == 0, r.stderr
 

@@ -12,6 +12,7 @@ import scipy.linalg
 
 from ehaarm import annc
 from ehaarm._cli._main import main
+from ehaarm._control._rbf import RBFNet
 from ehaarm._errors import EhaarmError
 from ehaarm._io import FORMAT_VERSIONS, load_weights, save_weights, shipped_weights_path
 from ehaarm._model._plant import JOINT_RANGE_DEG
@@ -27,7 +28,6 @@ from ehaarm._studies._pretrain import (
     split,
     train,
 )
-from ehaarm._control._rbf import RBFNet
 
 SMALL = DataConfig(rollouts=4, t1=1.0, save_dt=0.02, seed=0)
 

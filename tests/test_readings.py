@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 import ehaarm as ea
+from ehaarm._simulate._scenarios import get_scenario
 from ehaarm._studies._readings import (
     DECLARED,
     STROKE_M,
@@ -16,7 +17,6 @@ from ehaarm._studies._readings import (
     reading_plant,
     study_readings,
 )
-from ehaarm._simulate._scenarios import get_scenario
 
 from .reference import DEG, NOMINAL, STOPS, force_arm, friction, matrices
 

@@ -111,6 +111,52 @@ def test_failure_before_the_first_chunk_leaves_nothing(tmp_path, monkeypatch):
     assert (out / "summary.json").is_file()
 
 
+def test_second_independent_sweep_into_one_folder_is_refused(done, tmp_path):
+    """While a run holds the folder (its lock names a live process: this one), a second
+    independent sweep into it is refused, with or without --resume, and touches nothing;
+    the run's id is in every chunk it wrote."""
+    from ehaarm._io import load_npz
+    from ehaarm._studies._sweep._store import RunLock
+
+    out = _copy(done, tmp_path)
+    before = {p.name: p.read_bytes() for p in (out / "chunks").iterdir()}
+    with RunLock(out, 0) as lock:
+        for resume in (False, True):
+            with pytest.raises(ehaarm.EhaarmError, match=f"another sweep \\(run {lock.run_id}"):
+                _sweep(sw.SweepConfig(**SMALL), out, resume=resume)
+        fresh = tmp_path / "fresh"
+        with RunLock(fresh, 0):
+            with pytest.raises(ehaarm.EhaarmError, match="another sweep"):
+                _sweep(sw.SweepConfig(**SMALL), fresh)
+        assert not (fresh / "sweep.json").exists()
+    assert {p.name: p.read_bytes() for p in (out / "chunks").iterdir()} == before
+    assert not (out / "run-0.lock").exists()
+    ids = {load_npz(p, "sweep chunk")[1]["run_id"] for p in (done / "chunks").iterdir()}
+    assert len(ids) == 1 and len(ids.pop()) == 16
+
+
+def test_lock_of_a_killed_run_is_taken_over(done, tmp_path):
+    """A lock whose process is gone (a killed run on this host) does not block a resume."""
+    import socket
+    import subprocess
+    import sys
+
+    out = _copy(done, tmp_path)
+    dead = subprocess.run(
+        [sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True
+    ).stdout.strip()
+    (out / "run-0.lock").write_text(
+        json.dumps({"run_id": "feedfeedfeedfeed", "host": socket.gethostname(), "pid": int(dead)})
+    )
+    (out / "chunks" / "pid_000001.npz").unlink()
+    _sweep(sw.SweepConfig(**SMALL), out, resume=True)
+    assert not (out / "run-0.lock").exists() and (out / "chunks" / "pid_000001.npz").is_file()
+    # another host's lock cannot be checked: refused, saying how to clear it
+    (out / "run-0.lock").write_text(json.dumps({"run_id": "x", "host": "elsewhere", "pid": 1}))
+    with pytest.raises(ehaarm.EhaarmError, match="if it is no longer running, remove"):
+        _sweep(sw.SweepConfig(**SMALL), out, resume=True)
+
+
 def test_dead_worker_is_a_fault_not_a_quiet_exit():
     """A worker killed between blocks: the next block raises EhaarmFault (the CLI's exit
     code 1), whether the send or the receive meets the dead pipe."""
@@ -212,7 +258,19 @@ def test_pretrain_and_tune_check_outputs_before_work(tmp_path, capsys):
         "also the input --gains",
     )
     _one_line_exit(
-        main(["tune", "--scenario", "bench-b", "--controller", "tbc", "--out", str(tmp_path / "t.json"), "--plot", str(tmp_path / "t.bmp")]),
+        main(
+            [
+                "tune",
+                "--scenario",
+                "bench-b",
+                "--controller",
+                "tbc",
+                "--out",
+                str(tmp_path / "t.json"),
+                "--plot",
+                str(tmp_path / "t.bmp"),
+            ]
+        ),
         capsys,
         ".png, .pdf, .svg",
     )
@@ -268,7 +326,9 @@ def test_text_or_complex_weights_refused_in_one_line(tmp_path, capsys):
         bad["weights_1"] = cast(bad["weights_1"])
         path = tmp_path / f"{name}.npz"
         np.savez(path, **bad)
-        _one_line_exit(main(annc + ["--w0", str(path), "--out", str(out)]), capsys, "must hold real numbers")
+        _one_line_exit(
+            main(annc + ["--w0", str(path), "--out", str(out)]), capsys, "must hold real numbers"
+        )
     assert not out.exists()
 
 

@@ -24,6 +24,7 @@ from ehaarm._studies._sweep import (
     FastSolver,
     SweepConfig,
     VarySpec,
+    format_summary,
     load_results,
     perturbed_plant,
     run_sweep,
@@ -381,7 +382,7 @@ def test_two_processes_with_jax_distributed_give_identical_results(ref_run, tmp_
         raise AssertionError(f"timed out: {[p.communicate()[1][-1500:] for p in procs]}") from None
     for p, (_, err) in zip(procs, outs):
         assert p.returncode == 0, err[-2000:]
-    assert "PID: 7 samples" in outs[0][0]  # process 0 prints the summary
+    assert "PID: 6 random samples + the paper's case" in outs[0][0]  # process 0 prints the summary
     assert outs[1][0] == ""  # process 1 only computes its chunks
     # chunks 0 and 2 belong to process 0, chunk 1 to process 1; results as one process
     assert sorted(p.name for p in (tmp_path / "chunks").glob("pid_*.npz")) == [
@@ -548,6 +549,24 @@ def test_summary_excludes_failures_and_counts_them():
     assert s["envelope_held_rate"] == pytest.approx(29 / 38)
     assert s["saturation_rate"] == pytest.approx(10 / 38)
     assert s["metrics"]["rms e1"]["driver"] == "b"
+    # with sample 0 as the paper's case it leaves every rate: held 29 of 37 (0 is ok but
+    # not held, 0 % 5 == 0; it saturated, 0 % 4 == 0), saturated 9 of 37, failed 2 of 39;
+    # the intervals as scipy's beta quantiles give them
+    from scipy.stats import beta
+
+    p = summarize({"x": r}, ("a", "b"), paper_sample=True, confidence=0.9)["x"]
+    for key, k, n_ in (("envelope_held", 29, 37), ("saturation", 9, 37), ("failure", 2, 39)):
+        assert (p[f"{key}_of"]["k"], p[f"{key}_of"]["n"]) == (k, n_)
+        assert p[f"{key}_rate"] == pytest.approx(k / n_)
+        lo, hi = p[f"{key}_ci"]
+        assert lo == pytest.approx(beta.ppf(0.05, k, n_ - k + 1), rel=1e-12)
+        assert hi == pytest.approx(beta.ppf(0.95, k + 1, n_ - k), rel=1e-12)
+    assert p["paper_case"]["status"] == "ok" and p["random_samples"] == 39
+    assert 0 not in [w["sample"] for w in p["worst"]] and len(p["worst"]) == 5
+    margins = [w["min_margin"] for w in p["worst"]]
+    assert margins == sorted(r["min_margin"][1:])[:5]
+    text = format_summary({"x": p}, "/tmp/sw")
+    assert "ehaarm simulate --from-sweep /tmp/sw --sample" in text and "of 37" in text
 
 
 def test_outputs_written(ref_run):
@@ -558,11 +577,36 @@ def test_outputs_written(ref_run):
         "dist.png",
         "drivers.png",
         "results_pid.npz",
+        "results.parquet",
         "sweep.json",
     ):
         assert (out / f).is_file(), f
     s = json.loads((out / "summary.json").read_text())["pid"]
-    assert s["samples"] == 7 and sum(s["status"].values()) == 7
+    # sample 0 is the paper's case: reported on its own, not in the random samples' counts
+    assert s["samples"] == 7 and s["random_samples"] == 6 and sum(s["status"].values()) == 6
+    assert s["paper_case"]["sample"] == 0
+
+
+def test_parquet_table_loads_in_pandas(ref_run):
+    """One row per sample and controller, the same numbers as the .npz results."""
+    import pandas as pd
+
+    _, out, ref = ref_run
+    ref = ref["pid"]
+    df = pd.read_parquet(out / "results.parquet")
+    assert (
+        len(df) == 7 and list(df["sample"]) == list(range(7)) and set(df["controller"]) == {"pid"}
+    )
+    np.testing.assert_array_equal(df["rms_e_2"].to_numpy(), ref["rms_e"][:, 1])
+    np.testing.assert_array_equal(df["min_margin"].to_numpy(), ref["min_margin"])
+    names = [c for c in df.columns if c.startswith("factor_")]
+    np.testing.assert_array_equal(df[names].to_numpy(), ref["factors"])
+    assert set(df["status"]) <= {
+        "ok",
+        "PPC envelope violated",
+        "solver failure",
+        "non-finite state",
+    }
 
 
 # ----------------------------------------------------------------------------- notebook

@@ -11,16 +11,15 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-
-import ehaarm
 import pytest
 
-from ehaarm._studies import _tune as T
+import ehaarm
 from ehaarm._cli._main import main
-from ehaarm._simulate._closed_loop import SolverOptions
 from ehaarm._control._gains import gain_table
+from ehaarm._simulate._closed_loop import SolverOptions
 from ehaarm._simulate._run import make_controller
 from ehaarm._simulate._scenarios import get_scenario
+from ehaarm._studies import _tune as T
 
 ROOT = Path(__file__).resolve().parents[1]
 # Smooth configuration: no saturation, 0.4 s horizon, fixed-step Tsit5 (so the finite

@@ -31,7 +31,10 @@ class PD(ehaarm.AbstractController):
 
     def __call__(self, t, q, qdot, p_L, state, demand):
         qd, qd_dot = ehaarm.demand_and_rate(demand, t)
-        u = jnp.stack([self.kp[j] * (qd[j] - q[j]) + self.kd[j] * (qd_dot[j] - qdot[j]) for j in range(2)], axis=-1)
+        u = jnp.stack(
+            [self.kp[j] * (qd[j] - q[j]) + self.kd[j] * (qd_dot[j] - qdot[j]) for j in range(2)],
+            axis=-1,
+        )
         return ehaarm.ControlOutput(u=u, state_dot=(), aux={})
 
 
@@ -55,7 +58,9 @@ def test_user_controller_swept_like_the_builtin(tmp_path):
     for k in ("rms_e", "peak_u", "steady_max_e", "min_margin", "u2_int"):
         np.testing.assert_allclose(a[k], b[k], rtol=1e-4, atol=1e-5, err_msg=k)
     # a different gain is a different controller: its numbers move
-    other = _results(sw.SweepConfig(controllers=(("pd", PD(kp=(70.0, 70.0))),), **SMALL), tmp_path / "b")
+    other = _results(
+        sw.SweepConfig(controllers=(("pd", PD(kp=(70.0, 70.0))),), **SMALL), tmp_path / "b"
+    )
     assert not np.allclose(other["pd"]["rms_e"], a["rms_e"])
 
 

@@ -1,6 +1,8 @@
-"""The package's error types, and the one check of an input file's path."""
+"""The package's error types, the one check of an input file's path, and the one reading of
+a number typed by a user."""
 
 import os
+import re
 from pathlib import Path
 
 
@@ -25,6 +27,29 @@ def check_input_file(path, what: str) -> None:
         raise EhaarmError(f"{what} {str(path)!r} is not a regular file")
     if not os.access(path, os.R_OK):
         raise EhaarmError(f"{what} {str(path)!r} is not readable")
+
+
+# ASCII only: Python's float() and int() also take other scripts' digits ('\uff12'), digit
+# group underscores ('1_0') and surrounding whitespace, none of which a user means as a number.
+_FLOAT = re.compile(r"[+-]?(?:(?:\d+\.?\d*|\.\d+)(?:e[+-]?\d+)?|inf|infinity|nan)", re.I | re.A)
+_INT = re.compile(r"[+-]?\d+", re.A)
+
+
+def parse_float(text, what: str) -> float:
+    """``text`` as a float, in one-line error terms: a decimal or scientific number in ASCII
+    digits, or inf / nan (the caller checks the range)."""
+    t = str(text).strip()
+    if not _FLOAT.fullmatch(t):
+        raise EhaarmError(f"{what} expects a number, got {text!r}")
+    return float(t)
+
+
+def parse_int(text, what: str) -> int:
+    """``text`` as an integer in ASCII digits, in one-line error terms."""
+    t = str(text).strip()
+    if not _INT.fullmatch(t):
+        raise EhaarmError(f"{what} expects an integer, got {text!r}")
+    return int(t)
 
 
 def fault_point(step: str) -> None:

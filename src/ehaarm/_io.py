@@ -146,7 +146,9 @@ def trajectory_bytes(arrays: dict, meta: dict) -> bytes:
     missing = keys - set(arrays)
     extra = set(arrays) - keys
     if missing or extra:
-        raise EhaarmError(f"trajectory keys wrong: missing {sorted(missing)}, extra {sorted(extra)}")
+        raise EhaarmError(
+            f"trajectory keys wrong: missing {sorted(missing)}, extra {sorted(extra)}"
+        )
     return npz_bytes(arrays, meta, "trajectory")
 
 

@@ -4,15 +4,21 @@ A sweep draws plants (:class:`VarySpec`, :func:`sample_factors`), runs every con
 :class:`SweepConfig` on each of them with :func:`fast_rollout` (vmapped, batch-last, sharded
 over devices or pinned worker processes), stores the per-sample metrics in chunk files that a
 later run can resume (:func:`run_sweep`, :func:`load_results`) and summarises them
-(:func:`summarize`, :func:`format_summary`, :func:`write_outputs`).
+(:func:`summarize`, :func:`format_summary`, :func:`write_outputs`, :func:`results_table`),
+with an exact confidence interval on every rate (:func:`clopper_pearson`) and a sample count
+planned for an accuracy (:func:`hoeffding_samples`). :func:`run_degradation` traces the
+probability that a requirement holds against the uncertainty's radius; :func:`replay_sample`
+re-simulates one sample of a finished sweep.
 
 Example::
 
     import ehaarm.sweep as sw
 
     cfg = sw.SweepConfig(scenario="sim-uncertain", controllers=("tbc",), samples=64)
-    results = sw.run_sweep(cfg, "out/sweep")
-    print(sw.format_summary(sw.summarize(results, cfg.vary.names)))
+    summary = sw.run_sweep(cfg, "out/sweep")
+    print(sw.format_summary(summary))
+    worst = summary["tbc"]["worst"][0]["sample"]
+    replay = sw.replay_sample("out/sweep", worst)  # its trajectory: replay.arrays
 """
 
 from ._studies._sweep import DEFAULT_RANGE as DEFAULT_RANGE
@@ -20,29 +26,40 @@ from ._studies._sweep import DEFAULT_VARY as DEFAULT_VARY
 from ._studies._sweep import METHODS as METHODS
 from ._studies._sweep import METRIC_FIELDS as METRIC_FIELDS
 from ._studies._sweep import AbstractStageMethod as AbstractStageMethod
+from ._studies._sweep import BatchRunner as BatchRunner
 from ._studies._sweep import ChebyshevRK as ChebyshevRK
 from ._studies._sweep import ClassicalRK as ClassicalRK
-from ._studies._sweep import LowStorageRK as LowStorageRK
-from ._studies._sweep import rkc_rows as rkc_rows
-from ._studies._sweep import stage_method as stage_method
-from ._studies._sweep import BatchRunner as BatchRunner
 from ._studies._sweep import FastSolver as FastSolver
+from ._studies._sweep import LowStorageRK as LowStorageRK
 from ._studies._sweep import ProcessRunner as ProcessRunner
+from ._studies._sweep import Replay as Replay
+from ._studies._sweep import Requirement as Requirement
 from ._studies._sweep import SweepConfig as SweepConfig
 from ._studies._sweep import VarySpec as VarySpec
+from ._studies._sweep import at_radius as at_radius
 from ._studies._sweep import batch_last as batch_last
+from ._studies._sweep import clopper_pearson as clopper_pearson
+from ._studies._sweep import config_from_folder as config_from_folder
 from ._studies._sweep import controller_digest as controller_digest
 from ._studies._sweep import cpu_workers as cpu_workers
+from ._studies._sweep import degradation as degradation
 from ._studies._sweep import fast_rollout as fast_rollout
 from ._studies._sweep import format_summary as format_summary
+from ._studies._sweep import hoeffding_samples as hoeffding_samples
 from ._studies._sweep import load_results as load_results
 from ._studies._sweep import make_runner as make_runner
 from ._studies._sweep import perturbed_plant as perturbed_plant
+from ._studies._sweep import plot_degradation as plot_degradation
 from ._studies._sweep import plot_distributions as plot_distributions
 from ._studies._sweep import plot_drivers as plot_drivers
+from ._studies._sweep import replay_sample as replay_sample
+from ._studies._sweep import results_table as results_table
+from ._studies._sweep import rkc_rows as rkc_rows
+from ._studies._sweep import run_degradation as run_degradation
 from ._studies._sweep import run_sweep as run_sweep
 from ._studies._sweep import sample_factors as sample_factors
 from ._studies._sweep import set_cpu_devices as set_cpu_devices
+from ._studies._sweep import stage_method as stage_method
 from ._studies._sweep import summarize as summarize
 from ._studies._sweep import write_outputs as write_outputs
 
@@ -77,4 +94,15 @@ __all__ = [
     "set_cpu_devices",
     "summarize",
     "write_outputs",
+    "Replay",
+    "Requirement",
+    "at_radius",
+    "clopper_pearson",
+    "config_from_folder",
+    "degradation",
+    "hoeffding_samples",
+    "plot_degradation",
+    "replay_sample",
+    "results_table",
+    "run_degradation",
 ]

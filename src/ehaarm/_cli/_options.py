@@ -5,7 +5,17 @@ from __future__ import annotations
 
 import math
 
-from .._errors import EhaarmError
+from .._errors import EhaarmError, parse_float, parse_int
+
+
+def number(text: str) -> float:
+    """argparse type of a numeric option: ASCII digits only (see parse_float)."""
+    return parse_float(text, "a number")
+
+
+def integer(text: str) -> int:
+    """argparse type of an integer option: ASCII digits only."""
+    return parse_int(text, "an integer")
 
 
 def parse_scale(text: str) -> tuple[str, float]:
@@ -14,18 +24,15 @@ def parse_scale(text: str) -> tuple[str, float]:
     name, sep, value = text.partition("=")
     if not sep or not name:
         raise EhaarmError(f"--scale expects NAME=FACTOR (e.g. m1=1.5), got {text!r}")
-    try:
-        factor = float(value)
-    except ValueError:
-        raise EhaarmError(f"--scale {name}: factor {value!r} is not a number") from None
+    factor = parse_float(value, f"--scale {name}")
     check_scale(name, factor)
     return name, factor
 
 
 def parse_umax(text: str) -> float:
     try:
-        v = float(text)
-    except ValueError:
+        v = parse_float(text, "--umax")
+    except EhaarmError:
         raise EhaarmError(f"--umax expects a current in mA or 'inf', got {text!r}") from None
     if math.isnan(v) or v < 0:
         raise EhaarmError(f"--umax must be >= 0 mA or 'inf', got {text!r}")
@@ -35,8 +42,8 @@ def parse_umax(text: str) -> float:
 def parse_pair(text: str, what: str) -> tuple[float, float]:
     parts = text.split(",")
     try:
-        vals = tuple(float(p) for p in parts)
-    except ValueError:
+        vals = tuple(parse_float(p, what) for p in parts)
+    except EhaarmError:
         vals = ()
     if len(vals) != 2 or not all(math.isfinite(v) for v in vals):
         raise EhaarmError(f"{what} expects two numbers DEG,DEG (e.g. 29.84,47.85), got {text!r}")
@@ -47,8 +54,8 @@ def parse_period(text: str) -> float | None:
     if text.lower() in ("none", "0", "continuous"):
         return None
     try:
-        v = float(text)
-    except ValueError:
+        v = parse_float(text, "--sample-period")
+    except EhaarmError:
         raise EhaarmError(f"--sample-period expects seconds or 'none', got {text!r}") from None
     if not (v > 0 and math.isfinite(v)):
         raise EhaarmError(f"--sample-period must be a positive number of seconds, got {text!r}")
@@ -72,9 +79,14 @@ def check_outputs(outputs: dict, inputs: dict | None = None) -> None:
         check_output_path(path, what)
         real = os.path.realpath(path)
         if real in seen:
-            raise EhaarmError(f"{what} and {seen[real]} name the same file {path!r}; name two files")
+            raise EhaarmError(
+                f"{what} and {seen[real]} name the same file {path!r}; name two files"
+            )
         seen[real] = what
-        if what.startswith("--plot") and Path(path).suffix.lower().lstrip(".") not in FIGURE_FORMATS:
+        if (
+            what.startswith("--plot")
+            and Path(path).suffix.lower().lstrip(".") not in FIGURE_FORMATS
+        ):
             raise EhaarmError(
                 f"{what} {path!r}: a figure is written as {', '.join('.' + f for f in FIGURE_FORMATS)}; "
                 "name the file with one of these suffixes"
@@ -82,7 +94,9 @@ def check_outputs(outputs: dict, inputs: dict | None = None) -> None:
     for what, path in (inputs or {}).items():
         if path is not None and os.path.realpath(path) in seen:
             out = seen[os.path.realpath(path)]
-            raise EhaarmError(f"{out} {path!r} is also the input {what}: writing it would destroy it; name another file")
+            raise EhaarmError(
+                f"{out} {path!r} is also the input {what}: writing it would destroy it; name another file"
+            )
 
 
 def check_output_path(path: str, what: str) -> None:
@@ -112,7 +126,7 @@ def add_end_stops_option(p) -> None:
 
 def add_common_run_options(p) -> None:
     p.add_argument(
-        "--scenario", required=True, help="sim-pid, sim-tbc, sim-uncertain, bench-a, bench-b"
+        "--scenario", default=None, help="sim-pid, sim-tbc, sim-uncertain, bench-a, bench-b"
     )
     add_end_stops_option(p)
     p.add_argument(
@@ -126,7 +140,7 @@ def add_common_run_options(p) -> None:
     p.add_argument(
         "--umax", default=None, help="current saturation in mA, or 'inf' (default: the scenario's)"
     )
-    p.add_argument("--t1", type=float, default=None, help="horizon in seconds (default 20)")
+    p.add_argument("--t1", type=number, default=None, help="horizon in seconds (default 20)")
     p.add_argument(
         "--q0",
         default=None,
@@ -155,7 +169,7 @@ def add_common_run_options(p) -> None:
     )
     p.add_argument(
         "--save-dt",
-        type=float,
+        type=number,
         default=0.01,
         help="spacing of the saved time grid in s (default 0.01)",
     )
@@ -221,5 +235,3 @@ def _gains_for(args, scenario):
     if sampled and getattr(args, "controller", None) in ("tbc", "annc"):
         return load_gains_file(bench_gains_path())
     return None
-
-

@@ -6,7 +6,8 @@ import shlex
 import sys
 import time
 
-from .._errors import EhaarmError
+from .._errors import EhaarmError, parse_int
+from ._options import integer, number
 
 HELP = "pretrain the ANNC's RBF weights W(0) on TBC rollouts"
 
@@ -14,8 +15,8 @@ HELP = "pretrain the ANNC's RBF weights W(0) on TBC rollouts"
 def parse_nodes(text: str) -> tuple[int, int]:
     parts = text.split(",")
     try:
-        vals = tuple(int(p) for p in parts)
-    except ValueError:
+        vals = tuple(parse_int(p, "--nodes") for p in parts)
+    except EhaarmError:
         vals = ()
     if len(vals) != 2 or any(v < 1 for v in vals):
         raise EhaarmError(f"--nodes expects two positive integers K1,K2 (e.g. 68,57), got {text!r}")
@@ -32,13 +33,13 @@ def add_parser(sub) -> None:
     )
     p.add_argument(
         "--steps",
-        type=int,
+        type=integer,
         default=3000,
         help="full-batch Adam steps (epochs) per network (default 3000)",
     )
     p.add_argument(
         "--seed",
-        type=int,
+        type=integer,
         default=0,
         help="seed of the demand draws and the Halton centres (default 0)",
     )
@@ -46,11 +47,13 @@ def add_parser(sub) -> None:
         "--train-centres", action="store_true", help="also train the centres and log-widths"
     )
     p.add_argument(
-        "--lr", type=float, default=0.2, help="Adam's initial learning rate (default 0.2)"
+        "--lr", type=number, default=0.2, help="Adam's initial learning rate (default 0.2)"
     )
-    p.add_argument("--rollouts", type=int, default=64, help="number of TBC rollouts (default 64)")
     p.add_argument(
-        "--horizon", type=float, default=8.0, help="length of each rollout in s (default 8)"
+        "--rollouts", type=integer, default=64, help="number of TBC rollouts (default 64)"
+    )
+    p.add_argument(
+        "--horizon", type=number, default=8.0, help="length of each rollout in s (default 8)"
     )
     p.add_argument("--out", required=True, metavar="FILE.npz", help="weights file to write")
     p.add_argument(
@@ -89,8 +92,8 @@ def run(args) -> int:
 
     from .. import __version__
     from .._io import weights_bytes, write_all
-    from ._options import check_outputs
     from .._studies._pretrain import DataConfig, pretrain
+    from ._options import check_outputs
 
     if not args.out.endswith(".npz"):
         raise EhaarmError(f"--out must name a .npz file, got {args.out!r}")

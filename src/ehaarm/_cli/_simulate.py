@@ -3,17 +3,65 @@
 from __future__ import annotations
 
 from .._errors import EhaarmError
-from ._options import add_common_run_options, check_outputs, resolve_common
+from ._options import add_common_run_options, check_outputs, integer, resolve_common
 
 HELP = "simulate one scenario with one controller"
 
 
+EPILOG = """\
+--scenario (required) names the run, or --from-sweep DIR --sample I replays sample I of a
+sweep: its factors, scenario, gains, W(0), saturation and horizon come from the sweep's own
+records (the options that would set them are refused). --engine fixed (default) runs it on
+the sweep's fixed-step engine, so its metrics equal the sweep's; --engine adaptive on the
+adaptive solver, printing how its metrics compare with the sweep's.
+"""
+
+# the options a replay takes from the sweep (their defaults: None, [] or False)
+_FROM_SWEEP = (
+    "--scenario",
+    "--scale",
+    "--umax",
+    "--t1",
+    "--q0",
+    "--w0",
+    "--gains",
+    "--sample-period",
+    "--no-end-stops",
+)
+
+
 def add_parser(sub) -> None:
-    p = sub.add_parser("simulate", help=HELP, description=HELP)
+    import argparse
+
+    p = sub.add_parser(
+        "simulate",
+        help=HELP,
+        description=HELP,
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     add_common_run_options(p)
-    p.add_argument("--controller", required=True, help="pid, tbc or annc")
+    p.add_argument(
+        "--controller",
+        default=None,
+        help="pid, tbc or annc (required, except for a replay of a one-controller sweep)",
+    )
     p.add_argument("--out", required=True, metavar="FILE.npz", help="trajectory file to write")
     p.add_argument("--plot", default=None, metavar="FILE.png", help="also write a figure")
+    p.add_argument(
+        "--from-sweep",
+        default=None,
+        metavar="DIR",
+        help="replay a sample of the sweep in DIR (with --sample)",
+    )
+    p.add_argument(
+        "--sample", type=integer, default=None, help="with --from-sweep: the sample's index"
+    )
+    p.add_argument(
+        "--engine",
+        default="fixed",
+        help="with --from-sweep: fixed (default, the sweep's own) or adaptive",
+    )
     p.set_defaults(func=run)
 
 
@@ -25,6 +73,14 @@ def run(args) -> int:
 
     if not args.out.endswith(".npz"):
         raise EhaarmError(f"--out must name a .npz file, got {args.out!r}")
+    if args.from_sweep is not None or args.sample is not None:
+        return _replay(args)
+    if args.engine != "fixed":
+        raise EhaarmError("--engine applies to a replay: add --from-sweep DIR --sample I")
+    if args.scenario is None:
+        raise EhaarmError("name a --scenario (or replay a sweep's sample with --from-sweep)")
+    if args.controller is None:
+        raise EhaarmError("name a --controller: pid, tbc or annc")
     est = None
     if args.plot:
         stem, dot, suffix = args.plot.rpartition(".")
@@ -51,13 +107,78 @@ def run(args) -> int:
     files = {args.out: trajectory_bytes(arrays, meta)}
     if args.plot:
         title = f"{scenario.name} ({scenario.paper}), {args.controller.upper()}: {scenario.demand_text()}"
-        fig = plot_tracking({args.controller.upper(): arrays}, title=title, umax=res.meta["umax_mA"])
+        fig = plot_tracking(
+            {args.controller.upper(): arrays}, title=title, umax=res.meta["umax_mA"]
+        )
         files[args.plot] = figure_bytes(fig, args.plot)
         if "F_hat" in arrays:
             fig = plot_estimates(arrays, title=f"{scenario.name}: ANNC model estimate")
             files[est] = figure_bytes(fig, est)
     write_all(files)  # all of them or none
     print(format_summary(res))
+    for path in files:
+        print(f"  wrote {path}")
+    return 0
+
+
+def _replay(args) -> int:
+    """``--from-sweep DIR --sample I``: one sample of a sweep, re-simulated."""
+    from .. import __version__
+    from .._io import trajectory_bytes, write_all
+    from .._plots import figure_bytes, plot_tracking
+    from .._studies._sweep._replay import config_from_folder, format_replay, replay_sample
+
+    if args.from_sweep is None or args.sample is None:
+        raise EhaarmError("a replay needs both --from-sweep DIR and --sample I")
+    given = {
+        "--scenario": args.scenario,
+        "--scale": args.scale or None,
+        "--umax": args.umax,
+        "--t1": args.t1,
+        "--q0": args.q0,
+        "--w0": args.w0,
+        "--gains": args.gains,
+        "--sample-period": args.sample_period,
+        "--no-end-stops": not args.end_stops or None,
+    }
+    clash = [k for k in _FROM_SWEEP if given[k] is not None]
+    if clash:
+        raise EhaarmError(
+            f"{', '.join(clash)}: a replay takes these from the sweep's records; leave them out"
+        )
+    cfg, _ = config_from_folder(args.from_sweep)
+    check_outputs({"--out": args.out, "--plot": args.plot})
+    rep = replay_sample(args.from_sweep, args.sample, args.controller, args.engine)
+    if rep.arrays["t"].shape[0] < 2:
+        raise EhaarmError(
+            f"sample {rep.sample} stopped at t = {rep.t_stop:g} s ({rep.status}) before its "
+            "second saved time: nothing to save"
+        )
+    meta = {
+        "package_version": __version__,
+        "scenario": cfg.scenario,
+        "controller": rep.controller,
+        "status": rep.status,
+        "t_stop_s": rep.t_stop,
+        "umax_mA": cfg.saturation,
+        "replay": {
+            "sweep": str(args.from_sweep),
+            "sample": rep.sample,
+            "engine": rep.engine,
+            "factors": rep.factors,
+            "metrics_equal_sweep": rep.equal(),
+        },
+    }
+    files = {args.out: trajectory_bytes(rep.arrays, meta)}
+    if args.plot:
+        fig = plot_tracking(
+            {rep.controller.upper(): rep.arrays},
+            title=f"{cfg.scenario}, sample {rep.sample} of {args.from_sweep} ({rep.engine})",
+            umax=cfg.saturation,
+        )
+        files[args.plot] = figure_bytes(fig, args.plot)
+    write_all(files)
+    print(format_replay(rep))
     for path in files:
         print(f"  wrote {path}")
     return 0

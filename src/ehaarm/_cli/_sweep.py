@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 
 from .._control._gains import load_gains_file
-from .._errors import EhaarmError
+from .._errors import EhaarmError, parse_float, parse_int
 
 HELP = "Monte Carlo robustness sweep over parametric uncertainty"
 
@@ -36,8 +37,8 @@ continues with the same command plus --resume.
 
 def _positive_int(text: str, what: str) -> int:
     try:
-        v = int(text)
-    except ValueError:
+        v = parse_int(text, what)
+    except EhaarmError:
         raise EhaarmError(f"{what} expects a positive integer, got {text!r}") from None
     if v < 1:
         raise EhaarmError(f"{what} must be >= 1, got {v}")
@@ -64,7 +65,25 @@ def add_parser(sub) -> None:
         "--controller", default="pid,tbc,annc", help="comma-separated: pid,tbc,annc (default all)"
     )
     add_end_stops_option(p)
-    p.add_argument("--samples", default="1000", help="number of samples N (default 1000)")
+    p.add_argument(
+        "--samples",
+        default=None,
+        help="number of samples, the paper's case (sample 0) included (default 1000)",
+    )
+    p.add_argument(
+        "--accuracy",
+        default=None,
+        metavar="EPS",
+        help="instead of --samples: enough random samples N for every rate to be within EPS "
+        "of the true probability at --confidence (Hoeffding: N >= ln(2/(1-C)) / (2 EPS^2); "
+        "e.g. 0.05 at 0.99: 1060)",
+    )
+    p.add_argument(
+        "--confidence",
+        default="0.95",
+        help="confidence level of the rates' intervals (exact Clopper-Pearson) and of "
+        "--accuracy (default 0.95)",
+    )
     p.add_argument("--seed", default="0", help="seed of the sample keys (default 0)")
     p.add_argument(
         "--vary",
@@ -73,6 +92,29 @@ def add_parser(sub) -> None:
         metavar="NAME=LO:HI",
         help="vary an arm parameter by a factor in [LO, HI] (repeatable; default: each of "
         "m1, m2, mf, I1, I2, L1, L2, mu in [0.5, 1.5])",
+    )
+    p.add_argument(
+        "--radius",
+        default=None,
+        metavar="R1,R2,...",
+        help="a robustness degradation curve: one sweep per radius r in (0, 1), every varied "
+        "factor in [1 - r, 1 + r] from the same sample keys (common random numbers); writes "
+        "degradation.json / .png and the probabilistic robustness margin (--vary then takes "
+        "bare names)",
+    )
+    p.add_argument(
+        "--require",
+        action="append",
+        default=[],
+        metavar="NAME<VALUE",
+        help="with --radius: a requirement besides the envelope, e.g. 'steady_e<2' (deg); "
+        "NAME: steady_e, rms_e (deg), peak_u (mA), sat_frac, min_margin (repeatable)",
+    )
+    p.add_argument(
+        "--risk",
+        default="0.05",
+        help="with --radius: the margin is the largest radius whose lower confidence bound "
+        "is >= 1 - RISK (default 0.05)",
     )
     p.add_argument("--dist", default="uniform", help="uniform or lognormal (default uniform)")
     p.add_argument(
@@ -155,23 +197,45 @@ def add_parser(sub) -> None:
     p.set_defaults(func=run)
 
 
-def _float(text, what):
-    try:
-        v = float(text)
-    except ValueError:
-        raise EhaarmError(f"{what} expects a number, got {text!r}") from None
-    return v
-
-
 def parse_step(text):
     """--dt: a number of seconds or a fraction A/B (1/1200 is not a finite decimal)."""
     num, sep, den = text.partition("/")
     if not sep:
-        return _float(text, "--dt")
-    a, b = _float(num, "--dt"), _float(den, "--dt")
+        return parse_float(text, "--dt")
+    a, b = parse_float(num, "--dt"), parse_float(den, "--dt")
     if b == 0:
         raise EhaarmError(f"--dt {text!r}: the denominator is zero")
     return a / b
+
+
+def _sample_count(args, vary) -> int:
+    """--samples, or the count --accuracy plans (the random samples N, plus the paper's
+    case when sample 0 is it)."""
+    from .._studies._stats import check_confidence, hoeffding_samples
+    from .._studies._sweep._config import MAX_SAMPLES
+
+    check_confidence(parse_float(args.confidence, "--confidence"))
+    if args.accuracy is None:
+        return _positive_int("1000" if args.samples is None else args.samples, "--samples")
+    if args.samples is not None:
+        raise EhaarmError(
+            "--samples and --accuracy both set the number of samples; give one of them"
+        )
+    conf = parse_float(args.confidence, "--confidence")
+    n = hoeffding_samples(parse_float(args.accuracy, "--accuracy"), conf)
+    total = n + (1 if vary.paper_sample0 else 0)
+    if total > MAX_SAMPLES:
+        raise EhaarmError(
+            f"--accuracy {args.accuracy} needs {n} samples, more than a sweep holds "
+            f"({MAX_SAMPLES}); ask for a coarser accuracy"
+        )
+    print(
+        f"--accuracy {args.accuracy} at confidence {conf:g}: {n} random samples (Hoeffding: "
+        f"N >= ln(2/{1 - conf:.3g}) / (2 x {parse_float(args.accuracy, '--accuracy'):g}^2))"
+        + (", plus the paper's case as sample 0" if vary.paper_sample0 else ""),
+        file=sys.stderr,
+    )
+    return total
 
 
 def config_from_args(args):
@@ -185,7 +249,15 @@ def config_from_args(args):
     )
     from ._options import parse_umax
 
-    if args.vary:
+    if args.radius is not None and args.vary:
+        bad = [t for t in args.vary if "=" in t]
+        if bad:
+            raise EhaarmError(
+                f"--radius sets every range; give --vary a bare name (e.g. --vary m1), got {bad[0]!r}"
+            )
+        names, _, _ = parse_vary([f"{t}=1:1" for t in args.vary])
+        lo, hi = (1.0,) * len(names), (1.0,) * len(names)
+    elif args.vary:
         names, lo, hi = parse_vary(args.vary)
     else:
         names = DEFAULT_VARY
@@ -193,15 +265,12 @@ def config_from_args(args):
     vary = VarySpec(
         names=names, lo=lo, hi=hi, dist=args.dist, paper_sample0=not args.no_paper_sample
     )
-    try:
-        seed = int(args.seed)
-    except ValueError:
-        raise EhaarmError(f"--seed expects an integer, got {args.seed!r}") from None
-    t1 = None if args.t1 is None else _float(args.t1, "--t1")
+    seed = parse_int(args.seed, "--seed")
+    t1 = None if args.t1 is None else parse_float(args.t1, "--t1")
     if t1 is not None and not (t1 > 0 and math.isfinite(t1)):
         raise EhaarmError(f"--t1 must be a positive number of seconds, got {args.t1!r}")
     solver = FastSolver(dt=parse_step(args.dt), dtype=args.dtype, method=args.method)
-    samples = _positive_int(args.samples, "--samples")
+    samples = _sample_count(args, vary)
     return SweepConfig(
         scenario=args.scenario,
         controllers=tuple(c.strip() for c in args.controller.split(",") if c.strip()),
@@ -237,14 +306,42 @@ def run(args) -> int:
     if args.process_id is None:
         pid = None
     else:
-        try:
-            pid = int(args.process_id)
-        except ValueError:
-            raise EhaarmError(f"--process-id expects an integer, got {args.process_id!r}") from None
-    wait = _float(args.wait, "--wait")
+        pid = parse_int(args.process_id, "--process-id")
+    wait = parse_float(args.wait, "--wait")
     if not (wait >= 0 and math.isfinite(wait)):
         raise EhaarmError(f"--wait must be a finite number of seconds >= 0, got {args.wait!r}")
+    radii = requirements = risk = None
+    if args.radius is not None:
+        from .._studies._sweep._degradation import Requirement, parse_radii
+
+        radii = parse_radii(args.radius)
+        requirements = [Requirement(t).text for t in args.require]
+        risk = parse_float(args.risk, "--risk")
+        if not (0.0 < risk < 1.0):
+            raise EhaarmError(f"--risk must be in (0, 1), e.g. 0.05; got {args.risk!r}")
+    elif args.require:
+        raise EhaarmError("--require applies to a degradation curve: add --radius R1,R2,...")
     index, count = init_distributed(args.coordinator, nproc, pid)
+    if radii is not None:
+        from .._studies._sweep._degradation import format_degradation, run_degradation
+
+        if count > 1:
+            raise EhaarmError("--radius runs on one host; run its radii as separate sweeps")
+        doc = run_degradation(
+            cfg,
+            radii,
+            args.out,
+            requirements=requirements,
+            risk=risk,
+            confidence=parse_float(args.confidence, "--confidence"),
+            log=lambda m: print(m, file=sys.stderr),
+            resume=args.resume,
+            progress=not args.no_progress,
+            workers=workers,
+        )
+        print(format_degradation(doc))
+        print(f"  wrote {args.out}/degradation.json, degradation.png, radius_*/")
+        return 0
     summary = run_sweep(
         cfg,
         args.out,
@@ -254,8 +351,9 @@ def run(args) -> int:
         progress=not args.no_progress,
         wait_s=wait,
         workers=workers,
+        confidence=parse_float(args.confidence, "--confidence"),
     )
     if summary is not None:
-        print(format_summary(summary))
+        print(format_summary(summary, args.out))
         print(f"  wrote {args.out}/summary.txt, summary.json, results_*.npz, dist.png, drivers.png")
     return 0

@@ -9,8 +9,9 @@ import shlex
 import sys
 import time
 
-from .._errors import EhaarmError
+from .._errors import EhaarmError, parse_float
 from .._io import json_default
+from ._options import integer, number
 
 HELP = "tune controller gains by gradient descent through the closed loop"
 
@@ -26,9 +27,11 @@ def add_parser(sub) -> None:
     )
     p.add_argument("--controller", required=True, help="pid, tbc or annc")
     add_end_stops_option(p)
-    p.add_argument("--batch", type=int, default=8, help="perturbed plants per step (default 8)")
-    p.add_argument("--steps", type=int, default=20, help="Adam steps (default 20)")
-    p.add_argument("--seed", type=int, default=1, help="seed of the training plants (default 1)")
+    p.add_argument("--batch", type=integer, default=8, help="perturbed plants per step (default 8)")
+    p.add_argument("--steps", type=integer, default=20, help="Adam steps (default 20)")
+    p.add_argument(
+        "--seed", type=integer, default=1, help="seed of the training plants (default 1)"
+    )
     p.add_argument(
         "--tune",
         default=None,
@@ -56,41 +59,41 @@ def add_parser(sub) -> None:
         "--umax", default=None, help="current saturation in mA or 'inf' (default: the scenario's)"
     )
     p.add_argument(
-        "--t1", type=float, default=None, help="horizon in s (default: the scenario's, 20)"
+        "--t1", type=number, default=None, help="horizon in s (default: the scenario's, 20)"
     )
     p.add_argument(
-        "--save-dt", type=float, default=0.01, help="cost integration grid in s (default 0.01)"
+        "--save-dt", type=number, default=0.01, help="cost integration grid in s (default 0.01)"
     )
     p.add_argument(
-        "--lr", type=float, default=0.05, help="Adam learning rate on log-gains (default 0.05)"
+        "--lr", type=number, default=0.05, help="Adam learning rate on log-gains (default 0.05)"
     )
     p.add_argument(
         "--w-u",
-        type=float,
+        type=number,
         default=d.w_u,
         help=f"weight of int u^2 [deg^2/mA^2] (default {d.w_u:g})",
     )
     p.add_argument(
         "--w-sat",
-        type=float,
+        type=number,
         default=d.w_sat,
         help=f"weight of int (|u_cmd| - umax)_+^2 [deg^2/mA^2] (default {d.w_sat:g})",
     )
     p.add_argument(
         "--w-env",
-        type=float,
+        type=number,
         default=d.w_env,
         help=f"weight of the PPC envelope barrier [deg^2] (default {d.w_env:g})",
     )
     p.add_argument(
         "--delta",
-        type=float,
+        type=number,
         default=d.delta,
         help=f"barrier margin, fraction of the envelope half-width (default {d.delta:g})",
     )
     p.add_argument(
         "--error-from",
-        type=float,
+        type=number,
         default=d.error_from,
         help="start of the error integral in s (default 0: include the transient)",
     )
@@ -111,7 +114,7 @@ def add_parser(sub) -> None:
     )
     p.add_argument(
         "--accel-tau",
-        type=float,
+        type=number,
         default=None,
         metavar="SECONDS",
         help="ANNC velocity-filter time constant (default: the controller's 2 ms; with "
@@ -119,16 +122,16 @@ def add_parser(sub) -> None:
     )
     p.add_argument(
         "--fixed-dt",
-        type=float,
+        type=number,
         default=None,
         metavar="SECONDS",
         help="fixed-step Tsit5 of this step instead of the adaptive default",
     )
     p.add_argument(
-        "--heldout", type=int, default=256, help="held-out plants (default 256; 0 skips)"
+        "--heldout", type=integer, default=256, help="held-out plants (default 256; 0 skips)"
     )
     p.add_argument(
-        "--heldout-seed", type=int, default=0, help="seed of the held-out plants (default 0)"
+        "--heldout-seed", type=integer, default=0, help="seed of the held-out plants (default 0)"
     )
     p.add_argument("--out", required=True, metavar="GAINS.json", help="gains file to write")
     p.add_argument(
@@ -150,8 +153,8 @@ def _names(text, what):
 def _parse_set(text):
     name, sep, value = text.partition("=")
     try:
-        v = float(value)
-    except ValueError:
+        v = parse_float(value, "--set")
+    except EhaarmError:
         v = math.nan
     if not sep or not name or not (v > 0 and math.isfinite(v)):
         raise EhaarmError(
@@ -162,8 +165,8 @@ def _parse_set(text):
 
 def _pair(text, what):
     try:
-        lo, hi = (float(x) for x in text.split(","))
-    except ValueError:
+        lo, hi = (parse_float(x, what) for x in text.split(","))
+    except (EhaarmError, ValueError):
         raise EhaarmError(f"{what} expects LO,HI, got {text!r}") from None
     return lo, hi
 
@@ -249,6 +252,8 @@ def setup(args):
     umax = None if args.umax is None else parse_umax(args.umax)
     if args.t1 is not None and not (args.t1 > 0 and math.isfinite(args.t1)):
         raise EhaarmError(f"--t1 must be a positive number of seconds, got {args.t1}")
+    if not (args.save_dt > 0 and math.isfinite(args.save_dt)):
+        raise EhaarmError(f"--save-dt must be a positive number of seconds, got {args.save_dt}")
     try:
         problem = make_problem(
             scenario,
@@ -367,5 +372,3 @@ def run(args) -> int:
     print(f"wrote {args.out}")
     print(f"wrote {plot}")
     return 0
-
-

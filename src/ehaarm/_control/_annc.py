@@ -18,8 +18,8 @@ import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import ArrayLike, Float
 
-from .._model._plant import ActuatorParams, Plant, acceleration, contact_torque
 from .._errors import EhaarmError
+from .._model._plant import ActuatorParams, Plant, acceleration, contact_torque
 from ._backstepping import AbstractModelTerm, Backstepping
 from ._rbf import DEFAULT_NODES, RBFNet, default_net, rbf_input
 
@@ -67,7 +67,11 @@ class NeuralModel(AbstractModelTerm):
             )
 
     def gain_table(self) -> dict:
-        return {"Gamma": lambda m: m.gamma, "eta": lambda m: m.eta, "accel_tau": lambda m: m.accel_tau}
+        return {
+            "Gamma": lambda m: m.gamma,
+            "eta": lambda m: m.eta,
+            "accel_tau": lambda m: m.accel_tau,
+        }
 
     def init_state(self, q, qdot):
         return {"W1": self.w1_0, "W2": self.w2_0, "qdot_filter": qdot}

@@ -23,7 +23,9 @@ class SineDemand(eqx.Module):
         return self.amplitude * jnp.sin(self.omega * t) + self.offset
 
 
-def demand_and_rate(demand, t) -> tuple[Float[ArrayLike, "2 *#batch"], Float[ArrayLike, "2 *#batch"]]:
+def demand_and_rate(
+    demand, t
+) -> tuple[Float[ArrayLike, "2 *#batch"], Float[ArrayLike, "2 *#batch"]]:
     """(x1d(t), x1d'(t)); differentiable again in t, so alpha1dot gets x1d'' exactly."""
     t = jnp.asarray(t, dtype=float)
     return jax.jvp(demand, (t,), (jnp.ones_like(t),))

@@ -42,8 +42,15 @@ def get_gains(controller) -> dict:
 def set_gains(controller, gains: dict, *, shared: bool = False):
     """Return ``controller`` with the named gains replaced (scalars broadcast to the field's
     shape). Unknown names raise :class:`EhaarmError`; with ``shared=True`` (a gains file
-    meant for several controllers) names that belong to another controller are skipped."""
+    meant for several controllers) names that belong to another controller are skipped, but
+    a set of which none belongs to this controller is refused: it would change nothing."""
     table = gain_table(controller)
+    if shared and gains and not applicable_gains(controller, gains):
+        raise EhaarmError(
+            f"none of the gains given ({', '.join(gains)}) is a gain of "
+            f"{type(controller).__name__}, whose gains are {', '.join(table)}; give a gains "
+            "file for this controller"
+        )
     for name, value in gains.items():
         if shared and name not in table and name in builtin_gain_names():
             continue
@@ -55,6 +62,13 @@ def set_gains(controller, gains: dict, *, shared: bool = False):
         new = jnp.broadcast_to(jnp.asarray(value, dtype=old.dtype), old.shape)
         controller = eqx.tree_at(table[name], controller, new)
     return controller
+
+
+def applicable_gains(controller, gains: dict) -> list[str]:
+    """The names in ``gains`` that ``controller`` has (none for a controller that names no
+    gains)."""
+    table = controller.gain_table()
+    return [n for n in gains if n in table]
 
 
 def bench_gains_path() -> Path:
@@ -71,12 +85,15 @@ def load_gains_file(path) -> dict:
     try:
         doc = json.loads(path.read_bytes().decode("utf-8"))
     except UnicodeDecodeError:
-        raise EhaarmError(f"gains file {str(path)!r} is not UTF-8 text (not a gains JSON file)") from None
+        raise EhaarmError(
+            f"gains file {str(path)!r} is not UTF-8 text (not a gains JSON file)"
+        ) from None
     except json.JSONDecodeError as err:
         raise EhaarmError(f"gains file {str(path)!r} is not valid JSON ({err.msg})") from None
     gains = doc.get("gains") if isinstance(doc, dict) else None
     if not isinstance(gains, dict):
         raise EhaarmError(f"gains file {str(path)!r} needs an object 'gains': {{name: value}}")
+
     def number(x):
         return isinstance(x, (int, float)) and not isinstance(x, bool)
 

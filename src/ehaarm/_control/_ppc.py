@@ -37,8 +37,12 @@ class PPC(eqx.Module):
         lam: decay rate lambda [1/s].
     """
 
-    k_lo: Float[ArrayLike, "2 *#batch"] = eqx.field(converter=_arr, default=(-100 * _DEG, -100 * _DEG))
-    k_hi: Float[ArrayLike, "2 *#batch"] = eqx.field(converter=_arr, default=(100 * _DEG, 100 * _DEG))
+    k_lo: Float[ArrayLike, "2 *#batch"] = eqx.field(
+        converter=_arr, default=(-100 * _DEG, -100 * _DEG)
+    )
+    k_hi: Float[ArrayLike, "2 *#batch"] = eqx.field(
+        converter=_arr, default=(100 * _DEG, 100 * _DEG)
+    )
     rho0: Float[ArrayLike, "2 *#batch"] = eqx.field(converter=_arr, default=(0.95, 0.95))
     rho_inf: Float[ArrayLike, "2 *#batch"] = eqx.field(converter=_arr, default=(0.02, 0.02))
     lam: Float[ArrayLike, "*#batch"] = eqx.field(converter=_arr, default=0.5)
@@ -128,7 +132,9 @@ def r_gain(
     return (ppc.k_hi - ppc.k_lo) / ((ppc.k_hi - s) * (s - ppc.k_lo) * rho_t)
 
 
-def error_state(ppc: PPC, t, e) -> tuple[Float[ArrayLike, "2 *#batch"], Float[ArrayLike, "2 *#batch"]]:
+def error_state(
+    ppc: PPC, t, e
+) -> tuple[Float[ArrayLike, "2 *#batch"], Float[ArrayLike, "2 *#batch"]]:
     """(z1, r) for tracking error e at time t: (12) and (17)."""
     r_t = rho(ppc, t)
     s = e / r_t

@@ -56,7 +56,9 @@ class RBFNet(eqx.Module):
 
 @jax.custom_jvp
 def gaussian_features(
-    xn: Float[ArrayLike, "8 *#batch"], centres: Float[ArrayLike, "k 8 *#batch"], sigma2: Float[ArrayLike, "k *#batch"]
+    xn: Float[ArrayLike, "8 *#batch"],
+    centres: Float[ArrayLike, "k 8 *#batch"],
+    sigma2: Float[ArrayLike, "k *#batch"],
 ) -> Float[ArrayLike, "k *#batch"]:
     """The Gaussian features of (27), S_j = exp(-|xn - mu_j|^2 / sigma_j^2), of a normalised
     input xn: the one implementation used by the controller and by pretraining.

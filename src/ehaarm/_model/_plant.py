@@ -249,7 +249,9 @@ def plant_to_dict(plant: Plant) -> dict:
 
 
 # ----------------------------------------------------------------------------- geometry
-def force_arm(act: ActuatorParams, q: Float[ArrayLike, "2 *#batch"]) -> Float[ArrayLike, "2 *#batch"]:
+def force_arm(
+    act: ActuatorParams, q: Float[ArrayLike, "2 *#batch"]
+) -> Float[ArrayLike, "2 *#batch"]:
     """Force arm l(q) of (4), in the law-of-sines form l = kappa varsigma sin(q+eps) / c.
 
     Equal to kappa sin(arccos(...)) of (4) but smooth and NaN-safe: c >= kappa - varsigma
@@ -263,7 +265,9 @@ def _length(act: ActuatorParams, cos_theta):
     return jnp.sqrt(act.kappa**2 + act.varsigma**2 - 2.0 * act.kappa * act.varsigma * cos_theta)
 
 
-def cylinder_length(act: ActuatorParams, q: Float[ArrayLike, "2 *#batch"]) -> Float[ArrayLike, "2 *#batch"]:
+def cylinder_length(
+    act: ActuatorParams, q: Float[ArrayLike, "2 *#batch"]
+) -> Float[ArrayLike, "2 *#batch"]:
     """Pin-to-pin length c(q) of each cylinder [m], the side of (4)'s triangle opposite the
     angle q + eps: c^2 = kappa^2 + varsigma^2 - 2 kappa varsigma cos(q + eps)."""
     return _length(act, cos(q + act.eps))
@@ -339,13 +343,17 @@ def model_torque(
     )
 
 
-def matvec2(a: Float[ArrayLike, "2 2 *#batch"], b: Float[ArrayLike, "2 *#batch"]) -> Float[ArrayLike, "2 *#batch"]:
+def matvec2(
+    a: Float[ArrayLike, "2 2 *#batch"], b: Float[ArrayLike, "2 *#batch"]
+) -> Float[ArrayLike, "2 *#batch"]:
     """a @ b for a 2x2 matrix, written out, so that under vmap it stays elementwise code
     that XLA can fuse, instead of a batched (batch, 2, 2) x (batch, 2) dot per product."""
     return jnp.stack([a[0, 0] * b[0] + a[0, 1] * b[1], a[1, 0] * b[0] + a[1, 1] * b[1]])
 
 
-def solve2(a: Float[ArrayLike, "2 2 *#batch"], b: Float[ArrayLike, "2 *#batch"]) -> Float[ArrayLike, "2 *#batch"]:
+def solve2(
+    a: Float[ArrayLike, "2 2 *#batch"], b: Float[ArrayLike, "2 *#batch"]
+) -> Float[ArrayLike, "2 *#batch"]:
     """Closed-form 2x2 solve (Cramer); H is symmetric positive definite, so det > 0."""
     det = a[0, 0] * a[1, 1] - a[0, 1] * a[1, 0]
     return jnp.stack([a[1, 1] * b[0] - a[0, 1] * b[1], a[0, 0] * b[1] - a[1, 0] * b[0]]) / det
@@ -380,12 +388,16 @@ def contact_torque(stops: EndStops | None, q, qdot) -> Float[ArrayLike, "2 *#bat
     return jnp.where(d > 0, jnp.maximum(push, 0.0), jnp.minimum(push, 0.0))
 
 
-def valve_drive(act: ActuatorParams, u: Float[ArrayLike, "2 *#batch"]) -> Float[ArrayLike, "2 *#batch"]:
+def valve_drive(
+    act: ActuatorParams, u: Float[ArrayLike, "2 *#batch"]
+) -> Float[ArrayLike, "2 *#batch"]:
     """v = K_sv a0 u [Pa/s] for u in mA: (8) with (41)'s negligible a1 zero dropped."""
     return act.K_sv * act.a0 * u
 
 
-def current_for_drive(act: ActuatorParams, v: Float[ArrayLike, "2 *#batch"]) -> Float[ArrayLike, "2 *#batch"]:
+def current_for_drive(
+    act: ActuatorParams, v: Float[ArrayLike, "2 *#batch"]
+) -> Float[ArrayLike, "2 *#batch"]:
     """u = v / (K_sv a0) [mA]: (41), exact to numerical precision (pole a0/a1 = 3.1e7 rad/s)."""
     return v / (act.K_sv * act.a0)
 

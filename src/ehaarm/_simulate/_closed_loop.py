@@ -155,6 +155,10 @@ def whole_steps(
     of it (to 1e-9 relative), else an :class:`EhaarmError` that names both. The one check of
     every time grid: horizon against save step, save step against sample period or fixed
     step."""
+    if not (step > 0 and math.isfinite(step)):
+        raise EhaarmError(f"{step_name} must be a positive number of seconds, got {step!r}")
+    if not (total > 0 and math.isfinite(total)):
+        raise EhaarmError(f"{total_name} must be a positive number of seconds, got {total!r}")
     ratio = total / step
     if not math.isfinite(ratio) or ratio > 2**53:
         raise EhaarmError(

@@ -76,6 +76,8 @@ _CK_C = (
     2006345519317 / 3224310063776,
     2802321613138 / 2924317926251,
 )
+
+
 def rkc_rows(stages: int, damping: float = 2 / 13) -> tuple[tuple[float, ...], ...]:
     """Stage rows of the second-order Runge-Kutta-Chebyshev method (Sommeijer, Shampine &
     Verwer 1998) with ``stages`` stages and damping eps.
@@ -288,12 +290,24 @@ def _axpy(a, x, y):
 
 
 def fast_rollout(
-    plant, controller, demand, q0, umax, t1: float, solver: FastSolver, stop: bool | None = None
+    plant,
+    controller,
+    demand,
+    q0,
+    umax,
+    t1: float,
+    solver: FastSolver,
+    stop: bool | None = None,
+    *,
+    trajectory: bool = False,
 ):
     """One closed-loop rollout by fixed steps (``solver.method``) on the core's
     ``closed_loop_rhs``, returning
     (Metrics, status, t_stop); jit/vmap-able. Same state layout, saturation, signals and
     metrics as :func:`ehaarm.simulate` + :func:`ehaarm.signals` + :func:`ehaarm.metrics`.
+    With ``trajectory`` a fourth item holds the save grid as the arrays of a trajectory file
+    (``t``, ``q``, ``qdot``, ``p_L``, ``q_d``, ``u``, ``u_cmd``, ``e``, ``bound_lo``,
+    ``bound_hi``, ``tau_contact``; the ANNC's weights are not kept on this path).
     Under ``vmap`` the whole time loop runs once on the batch, laid out batch-last (see
     :func:`batch_last`), for a controller that declares ``batch_last_safe`` (see
     :class:`ehaarm.AbstractController`); any other controller runs per sample under
@@ -306,9 +320,23 @@ def fast_rollout(
     stop = controller.uses_ppc if stop is None else stop
     dtype = q0.dtype
 
+    keep = _GRID_SIGNALS + (("q_d",) if trajectory else ())
+
     def loop(plant, controller, demand, q0, umax, *, batch):
         return _stage_loop(
-            plant, controller, demand, q0, umax, batch, t1, n_save, n_sub, solver, stop, dtype
+            plant,
+            controller,
+            demand,
+            q0,
+            umax,
+            batch,
+            t1,
+            n_save,
+            n_sub,
+            solver,
+            stop,
+            dtype,
+            keep,
         )
 
     if type(controller).batch_last_safe:
@@ -328,15 +356,37 @@ def fast_rollout(
         num_steps=jnp.int32(n_save * n_sub),
     )
     nan = jnp.full_like(sig["e"], jnp.nan)  # signals the metrics do not read: not computed
-    sig = Signals(**sig, q_d=nan, bound_lo=nan, bound_hi=nan, F_hat=nan, F_true=nan)
-    return metrics(roll, sig, umax), status, t_stop
+    sig = {"q_d": nan, **sig}
+    m = metrics(roll, Signals(**sig, bound_lo=nan, bound_hi=nan, F_hat=nan, F_true=nan), umax)
+    if not trajectory:
+        return m, status, t_stop
+    from .._control._ppc import envelope
+
+    lo, hi = jax.vmap(lambda t: envelope(controller.ppc, t))(ts)
+    traj = {"t": ts, "q": xs[0], "qdot": xs[1], "p_L": xs[2], "bound_lo": lo, "bound_hi": hi}
+    traj.update({k: sig[k] for k in ("q_d", "u", "u_cmd", "e", "tau_contact")})
+    return m, status, t_stop, traj
 
 
 # the save-grid signals that metrics() reads (besides tau_contact, from the plant)
 _GRID_SIGNALS = ("e", "u_cmd", "u", "margin")
 
 
-def _stage_loop(plant, controller, demand, q0, umax, batch, t1, n_save, n_sub, solver, stop, dtype):
+def _stage_loop(
+    plant,
+    controller,
+    demand,
+    q0,
+    umax,
+    batch,
+    t1,
+    n_save,
+    n_sub,
+    solver,
+    stop,
+    dtype,
+    keep=_GRID_SIGNALS,
+):
     """The time loop of :func:`fast_rollout` on batch-last arrays (trailing axis: batch),
     or on per-sample arrays with ``batch=None``.
 
@@ -376,7 +426,7 @@ def _stage_loop(plant, controller, demand, q0, umax, batch, t1, n_save, n_sub, s
     def save(y, t):
         p_L = y[2] * p_scale
         _, s = law_signals(controller, demand, umax, t, y[0], y[1], p_L, y[3])
-        sig = {k: s[k] for k in _GRID_SIGNALS}
+        sig = {k: s[k] for k in keep}
         sig["tau_contact"] = contact_torque(plant.stops, y[0], y[1])
         return (y[0], y[1], p_L), sig
 

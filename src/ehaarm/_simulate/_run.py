@@ -21,7 +21,15 @@ from .._control._rbf import DEFAULT_NODES
 from .._errors import EhaarmError
 from .._io import load_weights, shipped_weights_path
 from .._model._plant import joint_range_error, plant_to_dict
-from ._closed_loop import STATUS_NAMES, whole_steps, Rollout, Signals, SolverOptions, signals, simulate
+from ._closed_loop import (
+    STATUS_NAMES,
+    Rollout,
+    Signals,
+    SolverOptions,
+    signals,
+    simulate,
+    whole_steps,
+)
 from ._metrics import Metrics, metrics
 from ._scenarios import STEADY_FROM_S, Scenario, check_initial_state
 

@@ -328,8 +328,6 @@ def readings_study(out: Path, *, quick: bool = False, log=print) -> dict:
     return doc
 
 
-
-
 def _mark(v) -> str:
     return {True: "yes", False: "**no**", None: "n/a"}[v]
 

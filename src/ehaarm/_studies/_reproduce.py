@@ -14,7 +14,7 @@ import jax
 import numpy as np
 
 from .._control._backstepping import Backstepping
-from .._control._gains import bench_gains_path, load_gains_file
+from .._control._gains import applicable_gains, bench_gains_path, load_gains_file
 from .._errors import EhaarmError
 from .._io import atomic_write_text, load_npz, save_trajectory, shipped_weights_path
 from .._plots import plot_estimates, plot_pressures, plot_tracking, save_figure
@@ -131,10 +131,20 @@ def reproduce(out: Path, *, quick: bool = False, log=print, w0=None, gains=None)
     for sc_name, ctrl, gset, *variant in RUNS:
         start, leak = (list(variant) + ["rest", "zero"][len(variant) :])[:2]
         label = _label(sc_name, ctrl, gset, start, leak)
-        if user is not None and not label.endswith("_paper-gains"):
+        # the user's gains replace the set of every run whose controller they apply to
+        if (
+            user is not None
+            and not label.endswith("_paper-gains")
+            and applicable_gains(make_controller(ctrl, w0=w0), user)
+        ):
             gset = "user"
         plan.append(
             (sc_name, ctrl, gset, start, leak, label, {"bench": bench, "user": user}.get(gset))
+        )
+    if user is not None and not any(p[2] == "user" for p in plan):
+        raise EhaarmError(
+            f"none of the gains in {str(gains)!r} ({', '.join(user)}) is a gain of PID, TBC "
+            "or ANNC; give a gains file from ehaarm tune"
         )
     # refuse a bad W(0) or gains file before anything is written
     for _, ctrl, _, _, leak, _, g in plan:

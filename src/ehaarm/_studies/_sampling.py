@@ -23,7 +23,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._errors import EhaarmError
+from .._errors import EhaarmError, parse_float
 from .._model._plant import Plant, check_scale, scale_plant
 from .._simulate._scenarios import IV_C_FACTORS
 
@@ -89,8 +89,8 @@ def parse_vary(items) -> tuple[tuple[str, ...], tuple[float, ...], tuple[float, 
         try:
             if not (sep and sep2 and name):
                 raise ValueError
-            lo_v, hi_v = float(a), float(b)
-        except ValueError:
+            lo_v, hi_v = parse_float(a, "--vary"), parse_float(b, "--vary")
+        except (ValueError, EhaarmError):
             raise EhaarmError(
                 f"--vary expects NAME=LO:HI (e.g. m1=0.5:1.5), got {text!r}"
             ) from None

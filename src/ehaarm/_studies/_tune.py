@@ -60,9 +60,9 @@ from jaxtyping import ArrayLike, Float
 from .._control._gains import gain_table, set_gains
 from .._errors import EhaarmError
 from .._model._plant import Plant
-from ._sampling import DEFAULT_RANGE, DEFAULT_VARY, VarySpec, perturbed_plant, sample_factors
 from .._simulate._closed_loop import SolverOptions, signals, simulate, whole_steps
 from .._simulate._metrics import metrics
+from ._sampling import DEFAULT_RANGE, DEFAULT_VARY, VarySpec, perturbed_plant, sample_factors
 
 _DEG = 180.0 / math.pi
 

@@ -16,7 +16,6 @@ from ..._simulate._closed_loop import whole_steps
 from ..._simulate._fixed_step import FastSolver
 from .._sampling import VarySpec
 
-
 # ----------------------------------------------------------------------------- settings
 # The largest sweep: sample i's key is fold_in(PRNGKey(seed), i) with i a 32-bit integer.
 MAX_SAMPLES = 2**31
@@ -94,12 +93,39 @@ class SweepConfig:
     def controller(self, label: str):
         """The controller of ``label``: a built-in one is built with this sweep's W(0) and
         gains; a user's instance is returned as given."""
+        from ..._control._gains import applicable_gains, set_gains
+
         c = self.controllers[self.labels.index(label)]
         if isinstance(c, str):
             from ..._simulate._run import make_controller
 
-            return make_controller(c, w0=self.w0, gains=self.gains)
-        return c[1] if isinstance(c, tuple) else c
+            c = make_controller(c, w0=self.w0)
+        elif isinstance(c, tuple):
+            c = c[1]
+        if self.gains and applicable_gains(c, self.gains):
+            c = set_gains(c, self.gains, shared=True)
+        return c
+
+    def gains_note(self) -> str | None:
+        """Refuse a gains set that no controller of the sweep takes; a note naming the
+        controllers that take none of it (they run with their own gains), or None."""
+        if not self.gains:
+            return None
+        from ..._control._gains import applicable_gains
+
+        none = [lb for lb in self.labels if not applicable_gains(self.controller(lb), self.gains)]
+        if len(none) == len(self.labels):
+            raise EhaarmError(
+                f"none of the gains given ({', '.join(self.gains)}) is a gain of "
+                f"{', '.join(self.labels)}; give a gains file for these controllers"
+            )
+        if none:
+            return (
+                f"note: {', '.join(none)} take{'s' if len(none) == 1 else ''} none of the "
+                f"gains given ({', '.join(self.gains)}) and run{'s' if len(none) == 1 else ''} "
+                f"with {'its' if len(none) == 1 else 'their'} own"
+            )
+        return None
 
     @property
     def scenario_obj(self):

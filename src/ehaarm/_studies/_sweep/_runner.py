@@ -93,7 +93,9 @@ class BatchRunner:
     reductions (RMS error, integral of u^2) that differed in the last bit from the
     one-device program: XLA optimises the partitioned module differently."""
 
-    def __init__(self, cfg: SweepConfig, controller_name: str, devices=None):
+    def __init__(
+        self, cfg: SweepConfig, controller_name: str, devices=None, trajectory: bool = False
+    ):
         from ..._simulate._scenarios import check_initial_state
 
         self.cfg = cfg
@@ -113,18 +115,30 @@ class BatchRunner:
             demand = _cast(sc.demand(), self.dtype)
             q0 = _cast(sc.q0(), self.dtype)
             umax = jnp.asarray(cfg.saturation, self.dtype)
+            nominal = _cast(cfg.nominal_plant(), self.dtype)
         from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
         self.mesh = Mesh(np.array(self.devices), ("batch",))
         self.sharding = NamedSharding(self.mesh, PartitionSpec("batch"))
         self._compiled = {}
-        names, t1, solver, nominal = cfg.vary.names, cfg.horizon, cfg.solver, cfg.nominal_plant()
+        names, t1, solver = cfg.vary.names, cfg.horizon, cfg.solver
 
         def one(f):
-            m, status, t_stop = fast_rollout(
-                perturbed_plant(names, f, nominal), ctrl, demand, q0, umax, t1, solver
+            out = fast_rollout(
+                perturbed_plant(names, f, nominal),
+                ctrl,
+                demand,
+                q0,
+                umax,
+                t1,
+                solver,
+                trajectory=trajectory,
             )
-            return {**{k: getattr(m, k) for k in METRIC_FIELDS}, "status": status, "t_stop": t_stop}
+            m, status, t_stop = out[:3]
+            res = {**{k: getattr(m, k) for k in METRIC_FIELDS}, "status": status, "t_stop": t_stop}
+            if trajectory:  # the save grid too, as traj_<key> (a replay of single samples)
+                res.update({f"traj_{k}": v for k, v in out[3].items()})
+            return res
 
         self._block = jax.vmap(one)
 

@@ -1,7 +1,8 @@
 """A sweep's files and its resumable run. In ``--out``: ``sweep.json`` (the settings;
 ``--resume`` refuses a folder whose settings differ), ``chunks/<controller>_<k>.npz``
 (chunk k: sample indices, factors, status and metrics, written atomically and bound to the
-settings by their digest, with the controller and the chunk index), and at the end
+settings by their digest, with the controller, the chunk index and the id of the run that
+wrote it), ``run-<p>.lock`` while process p of a run writes into the folder, and at the end
 ``results_<controller>.npz`` (all samples, in index order), ``summary.txt`` /
 ``summary.json`` and the plots ``dist.png`` and ``drivers.png``."""
 
@@ -19,6 +20,7 @@ import numpy as np
 from ..._errors import EhaarmError, fault_point
 from ..._io import FORMAT_VERSIONS
 from .._sampling import sample_factors
+from .._stats import DEFAULT_CONFIDENCE, check_confidence
 from ._config import SweepConfig
 from ._summary import summarize, write_outputs
 from ._workers import make_runner
@@ -56,6 +58,87 @@ def _read_chunk(path: Path, cfg: SweepConfig, k: int, name: str, digest: str) ->
             f"sweep's are {digest[:12]}...); remove it, or use another --out"
         )
     return arrays
+
+
+class RunLock:
+    """Process ``index``'s claim on a sweep folder: ``run-<index>.lock``, created
+    exclusively and holding the run id, host, pid and start time, removed when the run ends.
+    A second, independent sweep started into the same folder (the processes of one
+    distributed run have distinct indices, so they never collide) is refused while the first
+    runs. A lock left by a killed run on this host (its pid is gone) is taken over; a lock
+    from another host cannot be checked, and the message says how to clear it."""
+
+    def __init__(self, out: Path, index: int):
+        import os
+        import socket
+        import uuid
+
+        self.path = out / f"run-{index}.lock"
+        self.run_id = uuid.uuid4().hex[:16]
+        self.doc = {
+            "run_id": self.run_id,
+            "host": socket.gethostname(),
+            "pid": os.getpid(),
+            "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+            "process_index": index,
+        }
+
+    def _stale(self) -> bool:
+        import os
+        import socket
+
+        try:
+            held = json.loads(self.path.read_text())
+            host, pid = held["host"], int(held["pid"])
+        except (OSError, ValueError, KeyError, TypeError):
+            return False  # being written, or not ours to judge: treat as held
+        if host != socket.gethostname():
+            return False
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return True
+        except PermissionError:
+            return False
+        return False
+
+    def __enter__(self):
+        import os
+
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        for _ in range(2):
+            try:
+                fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
+            except FileExistsError:
+                if self._stale():
+                    self.path.unlink(missing_ok=True)
+                    continue
+                try:
+                    held = json.loads(self.path.read_text())
+                    who = (
+                        f"run {held.get('run_id')}, pid {held.get('pid')} on "
+                        f"{held.get('host')}, started {held.get('started')}"
+                    )
+                except (OSError, ValueError):
+                    who = "a run that is starting"
+                raise EhaarmError(
+                    f"another sweep ({who}) is writing into {str(self.path.parent)!r}; wait "
+                    f"for it to end, use another --out, or, if it is no longer running, "
+                    f"remove {str(self.path)!r}"
+                ) from None
+            with os.fdopen(fd, "w") as f:
+                f.write(json.dumps(self.doc))
+            return self
+        raise EhaarmError(f"cannot take the lock {str(self.path)!r}; remove it and retry")
+
+    def __exit__(self, *exc):
+        try:
+            held = json.loads(self.path.read_text())
+        except (OSError, ValueError):
+            return False
+        if held.get("run_id") == self.run_id:
+            self.path.unlink(missing_ok=True)
+        return False
 
 
 class _Progress:
@@ -114,6 +197,7 @@ def run_sweep(
     devices=None,
     workers: int = 0,
     log=None,
+    confidence: float = DEFAULT_CONFIDENCE,
 ) -> dict | None:
     """Run (or resume) a sweep into folder ``out``; returns the summary (process 0) or None.
 
@@ -121,13 +205,55 @@ def run_sweep(
     its own file; with ``resume`` finished chunks are skipped. Memory is bounded by the chunk
     size: a chunk's metrics go to disk before the next chunk starts. With ``workers`` > 0
     the blocks run in that many pinned worker processes (see :mod:`ehaarm._studies._workers`)
-    instead of on ``devices``."""
-    from ..._io import atomic_write_text
-
+    instead of on ``devices``. ``confidence`` is the level of the summary's intervals (a
+    report setting: it does not change a chunk)."""
+    check_confidence(confidence)
     log = (lambda msg: print(msg, file=sys.stderr)) if log is None else log
     out = Path(out)
     for name in cfg.labels:  # bad W(0) or gains: refuse before anything is written
         cfg.controller(name)
+    note = cfg.gains_note()
+    if note:
+        log(note)
+    made = [d for d in (out, *out.parents) if not d.exists()]
+    try:
+        with RunLock(out, process_index) as lock:
+            return _run_locked(
+                cfg,
+                out,
+                lock.run_id,
+                resume,
+                process_index,
+                process_count,
+                progress,
+                wait_s,
+                devices,
+                workers,
+                log,
+                confidence,
+            )
+    finally:
+        for d in made:  # a run refused or failed before its first file leaves no folders
+            with contextlib.suppress(OSError):
+                d.rmdir()
+
+
+def _run_locked(
+    cfg,
+    out,
+    run_id,
+    resume,
+    process_index,
+    process_count,
+    progress,
+    wait_s,
+    devices,
+    workers,
+    log,
+    confidence,
+):
+    from ..._io import atomic_write_text
+
     # Chunks computed in worker processes and in this process are not bitwise alike
     # (another compiled program), so the compute mode is part of the settings.
     settings = json.loads(json.dumps({**cfg.to_dict(), "compute": compute_mode(devices, workers)}))
@@ -182,7 +308,9 @@ def run_sweep(
     mine = owned_chunks(cfg.n_chunks, process_index, process_count)
     try:
         for name in cfg.labels:
-            _run_controller(cfg, name, out, mine, resume, progress, devices, workers, log, digest)
+            _run_controller(
+                cfg, name, out, mine, resume, progress, devices, workers, log, digest, run_id
+            )
     except BaseException:
         # a sweep that failed before its first chunk leaves nothing behind
         if created and not any((out / "chunks").glob("*.npz")):
@@ -193,7 +321,9 @@ def run_sweep(
         return None
     _wait_for_chunks(cfg, out, wait_s, log, digest)
     results = _load(out, cfg, digest)
-    summary = summarize(results, cfg.vary.names)
+    summary = summarize(
+        results, cfg.vary.names, paper_sample=cfg.vary.paper_sample0, confidence=confidence
+    )
     write_outputs(out, cfg, results, summary)
     return summary
 
@@ -208,7 +338,7 @@ def compute_mode(devices, workers: int) -> str:
     return f"{devs[0].platform} devices in one process"
 
 
-def _run_controller(cfg, name, out, mine, resume, progress, devices, workers, log, digest):
+def _run_controller(cfg, name, out, mine, resume, progress, devices, workers, log, digest, run_id):
     """The chunks ``mine`` of one controller; the runner is made at the first chunk to
     compute and closed at the end."""
     from ..._io import save_npz
@@ -237,7 +367,7 @@ def _run_controller(cfg, name, out, mine, resume, progress, devices, workers, lo
             save_npz(
                 path,
                 {"index": idx, "factors": factors, **res},
-                {"chunk": k, "controller": name, "settings_digest": digest},
+                {"chunk": k, "controller": name, "settings_digest": digest, "run_id": run_id},
                 "sweep chunk",
             )
             fault_point("chunk-after-write")

@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 import json
+import shlex
 from pathlib import Path
 
 import numpy as np
 
 from ..._simulate._closed_loop import ENVELOPE, OK, STATUS_NAMES
+from ..._simulate._fixed_step import METRIC_FIELDS
+from .._stats import DEFAULT_CONFIDENCE, format_rate, rate
 from ._config import SweepConfig
 
 # ----------------------------------------------------------------------------- summary
@@ -28,30 +31,70 @@ SUMMARY_METRICS = (
 )
 
 
-def summarize(results: dict, names) -> dict:
-    """Per controller: status counts; median and 95th percentile of each metric over the
-    samples that ran to the end (status ok) only; envelope-held rate and saturation rate over
-    the samples that did not fail (ok or envelope violated); and, per metric, the varied
-    parameter with the largest |Spearman rank correlation|."""
+RATE_DENOMINATORS = {
+    "envelope_held": "random samples that did not fail",
+    "saturation": "random samples that did not fail",
+    "failure": "random samples",
+}
+
+
+def summarize(
+    results: dict, names, *, paper_sample: bool = False, confidence: float = DEFAULT_CONFIDENCE
+) -> dict:
+    """Per controller: status counts; the envelope-held and saturation rates over the random
+    samples that did not fail (ok or envelope violated) and the failure rate over all random
+    samples, each with its exact Clopper-Pearson interval at ``confidence``; median and 95th
+    percentile of each metric over the random samples that ran to the end (status ok); per
+    metric, the varied parameter with the largest |Spearman rank correlation|; and the five
+    samples with the smallest envelope margin. With ``paper_sample`` sample 0 is the paper's
+    case, not a random draw: it is left out of every statistic and reported on its own."""
     from scipy.stats import spearmanr
 
     summary = {}
     for ctrl, r in results.items():
         st = r["status"]
-        ok = st == OK
-        failed = (st != OK) & (st != ENVELOPE)
-        judged = ~failed
+        rnd = r["index"] != 0 if paper_sample else np.ones(st.shape, bool)
+        ok = (st == OK) & rnd
+        failed = (st != OK) & (st != ENVELOPE) & rnd
+        judged = ~failed & rnd
         held = ok & r["envelope_held"].astype(bool)
         # a run that left the envelope (usually on the rail) still counts as saturated
         sat = judged & (r["sat_frac"] > 0)
+        rates = {
+            "envelope_held": rate(int(np.sum(held)), int(np.sum(judged)), confidence),
+            "saturation": rate(int(np.sum(sat)), int(np.sum(judged)), confidence),
+            "failure": rate(int(np.sum(failed)), int(np.sum(rnd)), confidence),
+        }
         entry = {
             "samples": int(st.size),
-            "status": {STATUS_NAMES[c]: int(np.sum(st == c)) for c in STATUS_NAMES},
+            "random_samples": int(np.sum(rnd)),
+            "status": {STATUS_NAMES[c]: int(np.sum((st == c) & rnd)) for c in STATUS_NAMES},
             "failures": int(np.sum(failed)),
-            "envelope_held_rate": float(np.sum(held) / max(np.sum(judged), 1)),
-            "saturation_rate": float(np.sum(sat) / max(np.sum(judged), 1)),
-            "metrics": {},
+            "confidence": float(confidence),
         }
+        for key, rt in rates.items():
+            entry[f"{key}_rate"] = rt["rate"]
+            entry[f"{key}_ci"] = rt["ci"]
+            entry[f"{key}_of"] = {"n": rt["n"], "k": rt["k"], "denominator": RATE_DENOMINATORS[key]}
+        if paper_sample and np.any(r["index"] == 0):
+            i = int(np.flatnonzero(r["index"] == 0)[0])
+            entry["paper_case"] = {
+                "sample": 0,
+                "status": STATUS_NAMES[int(st[i])],
+                "envelope_held": bool(st[i] == OK and r["envelope_held"][i]),
+                "min_margin": float(r["min_margin"][i]),
+                "steady_max_e_deg": np.asarray(r["steady_max_e"][i], float).tolist(),
+            }
+        order = np.argsort(np.where(rnd, r["min_margin"], np.inf), kind="stable")
+        entry["worst"] = [
+            {
+                "sample": int(r["index"][i]),
+                "status": STATUS_NAMES[int(st[i])],
+                "min_margin": float(r["min_margin"][i]),
+            }
+            for i in order[: min(5, int(np.sum(rnd)))]
+        ]
+        entry["metrics"] = {}
         for label, fn, unit in SUMMARY_METRICS:
             v = np.asarray(fn(r), float)[ok]
             v = v[np.isfinite(v)]
@@ -77,16 +120,42 @@ def summarize(results: dict, names) -> dict:
     return summary
 
 
-def format_summary(summary: dict) -> str:
+def _entry_rate(e: dict, key: str) -> dict:
+    of = e[f"{key}_of"]
+    return {"k": of["k"], "n": of["n"], "rate": e[f"{key}_rate"], "ci": e[f"{key}_ci"]}
+
+
+def format_summary(summary: dict, out=None) -> str:
+    """The summary as text; with ``out`` (the sweep's folder) each worst sample comes with
+    the command that replays it."""
     lines = []
     for ctrl, e in summary.items():
         st = e["status"]
+        c = 100 * e["confidence"]
         lines.append(
-            f"{ctrl.upper()}: {e['samples']} samples; ok {st['ok']}, envelope violated "
-            f"{st['PPC envelope violated']}, failures {e['failures']} (non-finite "
-            f"{st['non-finite state']}, solver {st['solver failure']}); envelope held "
-            f"{100 * e['envelope_held_rate']:.1f} %, saturated {100 * e['saturation_rate']:.1f} %"
+            f"{ctrl.upper()}: {e['random_samples']} random samples"
+            + (" + the paper's case (sample 0)" if "paper_case" in e else "")
+            + f"; ok {st['ok']}, envelope violated {st['PPC envelope violated']}, failures "
+            f"{e['failures']} (non-finite {st['non-finite state']}, solver "
+            f"{st['solver failure']})"
         )
+        for key, what in (
+            ("envelope_held", "envelope held"),
+            ("saturation", "saturated"),
+            ("failure", "failed"),
+        ):
+            lines.append(
+                f"  {what:14s} {format_rate(_entry_rate(e, key))} "
+                f"{e[f'{key}_of']['denominator']} ({c:g} % Clopper-Pearson)"
+            )
+        if "paper_case" in e:
+            pc = e["paper_case"]
+            lines.append(
+                f"  paper's case   {pc['status']}, envelope "
+                f"{'held' if pc['envelope_held'] else 'not held'}, min margin "
+                f"{pc['min_margin']:.3g}, steady |e| {pc['steady_max_e_deg'][0]:.3g} / "
+                f"{pc['steady_max_e_deg'][1]:.3g} deg"
+            )
         lines.append(
             f"  {'metric (ok samples)':22s} {'median':>10s} {'p95':>10s}  driver (rank corr.)"
         )
@@ -95,6 +164,18 @@ def format_summary(summary: dict) -> str:
             lines.append(
                 f"  {label + ' [' + d['unit'] + ']':22s} {d['median']:10.4g} {d['p95']:10.4g}  {drv}"
             )
+        if e.get("worst"):
+            lines.append("  smallest envelope margins:")
+            for w in e["worst"]:
+                cmd = (
+                    f"   ehaarm simulate --from-sweep {shlex.quote(str(out))} --sample "
+                    f"{w['sample']} --controller {ctrl} --out sample_{w['sample']}.npz"
+                    if out is not None
+                    else ""
+                )
+                lines.append(
+                    f"    sample {w['sample']:>6d}: margin {w['min_margin']:+.3g} ({w['status']}){cmd}"
+                )
     return "\n".join(lines)
 
 
@@ -156,8 +237,47 @@ def plot_drivers(results: dict, summary: dict, names):
     return fig
 
 
+def results_table(results: dict, names) -> "pyarrow.Table":  # noqa: F821
+    """One row per sample and controller: ``controller``, ``sample``, the factor of each
+    varied parameter (``factor_<name>``), ``status`` (its name) and every metric, a
+    per-joint metric as ``<metric>_1`` / ``<metric>_2`` (units as in docs/formats.md)."""
+    import pyarrow as pa
+
+    cols: dict = {}
+    for ctrl, r in results.items():
+        n = r["index"].size
+        part = {
+            "controller": np.full(n, ctrl, dtype=object),
+            "sample": r["index"].astype(np.int64),
+            **{f"factor_{nm}": r["factors"][:, j] for j, nm in enumerate(names)},
+            "status": np.array([STATUS_NAMES[int(c)] for c in r["status"]], dtype=object),
+        }
+        for key in (*METRIC_FIELDS, "t_stop"):
+            v = np.asarray(r[key])
+            if v.ndim == 2:
+                for j in range(v.shape[1]):
+                    part[f"{key}_{j + 1}"] = v[:, j]
+            else:
+                part[key] = v
+        for k, v in part.items():
+            cols.setdefault(k, []).append(v)
+    arrays = {k: np.concatenate(v) for k, v in cols.items()}
+    return pa.table(
+        {k: pa.array(v.astype(bool) if k == "envelope_held" else v) for k, v in arrays.items()}
+    )
+
+
+def parquet_bytes(table) -> bytes:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    sink = pa.BufferOutputStream()
+    pq.write_table(table, sink)
+    return sink.getvalue().to_pybytes()
+
+
 def write_outputs(out, cfg: SweepConfig, results: dict, summary: dict) -> None:
-    from ..._io import atomic_write_text, save_npz
+    from ..._io import atomic_write_bytes, atomic_write_text, save_npz
     from ..._plots import save_figure
 
     out = Path(out)
@@ -168,7 +288,10 @@ def write_outputs(out, cfg: SweepConfig, results: dict, summary: dict) -> None:
             {"controller": ctrl, "settings": cfg.to_dict()},
             "sweep results",
         )
+    atomic_write_bytes(
+        out / "results.parquet", parquet_bytes(results_table(results, cfg.vary.names))
+    )
     atomic_write_text(out / "summary.json", json.dumps(summary, indent=2))
-    atomic_write_text(out / "summary.txt", format_summary(summary) + "\n")
+    atomic_write_text(out / "summary.txt", format_summary(summary, out) + "\n")
     save_figure(plot_distributions(results), out / "dist.png")
     save_figure(plot_drivers(results, summary, cfg.vary.names), out / "drivers.png")

@@ -33,7 +33,7 @@ def available_cores() -> list[int]:
     return list(range(os.cpu_count() or 1))
 
 
-def _worker_main(conn, core, cfg_bytes, name, jax_options):
+def _worker_main(conn, core, cfg_bytes, name, jax_options, trajectory=False):
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent stops its workers
     try:
         if core is not None and hasattr(os, "sched_setaffinity"):
@@ -51,7 +51,7 @@ def _worker_main(conn, core, cfg_bytes, name, jax_options):
         # the settings (a user's controller among them, with its arrays) are unpickled
         # only now: unpickling a JAX array would start JAX before it is configured
         cfg = pickle.loads(cfg_bytes)
-        runner = BatchRunner(cfg, name, jax.devices("cpu")[:1])
+        runner = BatchRunner(cfg, name, jax.devices("cpu")[:1], trajectory)
         conn.send(("ready", runner.compile()))
         while True:
             fault_point("worker-wait")
@@ -75,7 +75,14 @@ class ProcessRunner:
     A batch is padded to whole blocks per worker, cut into one contiguous slice per worker,
     and each worker runs its slice on its single device."""
 
-    def __init__(self, cfg, controller_name: str, workers: int, cores: list[int] | None = None):
+    def __init__(
+        self,
+        cfg,
+        controller_name: str,
+        workers: int,
+        cores: list[int] | None = None,
+        trajectory: bool = False,
+    ):
         import jax
 
         if workers < 1:
@@ -95,7 +102,7 @@ class ProcessRunner:
             core = cores[w] if len(cores) >= workers else None  # else leave them unpinned
             proc = ctx.Process(
                 target=_worker_main,
-                args=(child, core, cfg_bytes, controller_name, jax_options),
+                args=(child, core, cfg_bytes, controller_name, jax_options, trajectory),
                 daemon=True,
                 name=f"ehaarm-sweep-{controller_name}-{w}",
             )
@@ -183,13 +190,13 @@ class ProcessRunner:
         self.close()
 
 
-def make_runner(cfg, name: str, devices=None, workers: int = 0):
+def make_runner(cfg, name: str, devices=None, workers: int = 0, trajectory: bool = False):
     """The block runner of one controller, as a context manager: ``workers`` pinned worker
     processes (:class:`ProcessRunner`) or, with 0, :class:`BatchRunner` on ``devices`` in
-    this process."""
+    this process; with ``trajectory`` its results hold the save grid too."""
     if workers > 0:
-        return ProcessRunner(cfg, name, workers)
-    return BatchRunner(cfg, name, devices)
+        return ProcessRunner(cfg, name, workers, trajectory=trajectory)
+    return BatchRunner(cfg, name, devices, trajectory)
 
 
 def _count(text: str, least: int, what: str, expected: str) -> int:

@@ -1,0 +1,200 @@
+"""Replay one sample of a finished sweep: rebuild its settings from the folder's
+``sweep.json``, then re-simulate sample i with its factors, scenario, gains, W(0),
+saturation and horizon.
+
+The default engine is the sweep's own: the same compiled block program (the sample in a
+block of the sweep's block size, in the sweep's compute mode), extended with the save grid,
+so the replayed metrics equal the sweep's bitwise and the trajectory is the one the sweep
+scored. ``adaptive`` runs the sample on the library's adaptive solver instead (diffrax,
+tight tolerances); the comparison of its metrics with the sweep's shows how far the fixed
+step is from the converged answer, which matters most on the worst samples."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+
+from ..._errors import EhaarmError
+from ..._simulate._fixed_step import METRIC_FIELDS, FastSolver
+from .._sampling import VarySpec, sample_factors
+from ._config import SweepConfig
+
+ENGINES = ("fixed", "adaptive")
+
+
+def config_from_folder(out) -> tuple[SweepConfig, dict]:
+    """The sweep's settings as a :class:`SweepConfig` and the raw settings (with the
+    compute mode). Refuses a folder that is not a sweep, a sweep of a user's controller
+    instance (rebuild it in Python), and a W(0) file whose contents changed since."""
+    out = Path(out)
+    spath = out / "sweep.json"
+    if not out.is_dir():
+        raise EhaarmError(f"--from-sweep {str(out)!r} is not a folder")
+    try:
+        st = json.loads(spath.read_text())["settings"]
+        names = st["controllers"]
+        vary = VarySpec(
+            **{
+                **st["vary"],
+                "names": tuple(st["vary"]["names"]),
+                "lo": tuple(st["vary"]["lo"]),
+                "hi": tuple(st["vary"]["hi"]),
+            }
+        )
+        solver = FastSolver(**st["solver"])
+    except (OSError, ValueError, KeyError, TypeError):
+        raise EhaarmError(
+            f"--from-sweep {str(out)!r} holds no readable sweep.json: not a sweep folder"
+        ) from None
+    if not all(isinstance(c, str) for c in names):
+        raise EhaarmError(
+            f"the sweep in {str(out)!r} ran a user's controller instance, which the command "
+            "line cannot rebuild; replay it in Python (ehaarm.sweep.replay_sample)"
+        )
+    cfg = SweepConfig(
+        scenario=st["scenario"],
+        controllers=tuple(names),
+        samples=st["samples"],
+        seed=st["seed"],
+        vary=vary,
+        umax=st["umax_mA"],
+        chunk=st["chunk"],
+        block=st["block"],
+        t1=st["t1_s"],
+        solver=solver,
+        w0=st["w0"],
+        gains=st["gains"],
+        end_stops=st["end_stops"],
+    )
+    mine = json.loads(json.dumps(cfg.to_dict()))
+    theirs = {k: v for k, v in st.items() if k != "compute"}
+    if mine != theirs:
+        keys = sorted(k for k in set(mine) | set(theirs) if mine.get(k) != theirs.get(k))
+        hint = " (the W(0) file changed since the sweep)" if "w0_sha256" in keys else ""
+        raise EhaarmError(
+            f"the settings rebuilt from {str(spath)!r} differ in: {', '.join(keys)}{hint}; "
+            "the sample cannot be replayed as it was run"
+        )
+    return cfg, st
+
+
+@dataclasses.dataclass
+class Replay:
+    """One replayed sample: its factors, the trajectory-file arrays, status and t_stop, its
+    metrics (a dict of the sweep's metric fields) and the sweep's own metrics for it."""
+
+    sample: int
+    controller: str
+    engine: str
+    factors: dict
+    arrays: dict
+    status: str
+    t_stop: float
+    metrics: dict
+    sweep_metrics: dict
+
+    def comparison(self) -> list[tuple[str, np.ndarray, np.ndarray]]:
+        return [(k, self.metrics[k], self.sweep_metrics[k]) for k in METRIC_FIELDS]
+
+    def equal(self) -> bool:
+        """Whether every metric equals the sweep's bitwise (NaN = NaN)."""
+        return all(np.array_equal(a, b, equal_nan=True) for _, a, b in self.comparison())
+
+
+def replay_sample(out, sample: int, controller: str | None = None, engine: str = "fixed"):
+    """Re-simulate sample ``sample`` of the sweep in folder ``out`` (see the module)."""
+    from ..._simulate._closed_loop import STATUS_NAMES
+    from ._store import load_results
+
+    cfg, st = config_from_folder(out)
+    if engine not in ENGINES:
+        raise EhaarmError(f"--engine must be one of {', '.join(ENGINES)}, got {engine!r}")
+    if controller is None:
+        if len(cfg.labels) != 1:
+            raise EhaarmError(
+                f"the sweep ran {', '.join(cfg.labels)}: choose one with --controller"
+            )
+        controller = cfg.labels[0]
+    if controller not in cfg.labels:
+        raise EhaarmError(
+            f"the sweep ran {', '.join(cfg.labels)}, not {controller!r}; choose one of them"
+        )
+    if not (isinstance(sample, int) and 0 <= sample < cfg.samples):
+        raise EhaarmError(
+            f"--sample must be in [0, {cfg.samples - 1}] (the sweep has {cfg.samples} "
+            f"samples), got {sample}"
+        )
+    res = load_results(out, cfg)[controller]
+    sweep_metrics = {k: np.asarray(res[k][sample]) for k in METRIC_FIELDS}
+    f = sample_factors(cfg.vary, cfg.seed, np.array([sample]))
+    factors = dict(zip(cfg.vary.names, f[0].tolist()))
+    if engine == "fixed":
+        from ._workers import make_runner
+
+        workers = 1 if st.get("compute") == "cpu worker processes" else 0
+        import jax
+
+        devices = None if workers else jax.local_devices()[:1]
+        with make_runner(cfg, controller, devices, workers, trajectory=True) as runner:
+            r = runner(f)
+        n = int(np.sum(np.asarray(r["traj_t"][0]) <= r["t_stop"][0]))
+        arrays = {k[5:]: np.asarray(v[0])[:n] for k, v in r.items() if k.startswith("traj_")}
+        metrics = {k: np.asarray(r[k][0]) for k in METRIC_FIELDS}
+        status, t_stop = STATUS_NAMES[int(r["status"][0])], float(r["t_stop"][0])
+    else:
+        from ..._simulate._run import run, trajectory_arrays
+        from ..._simulate._scenarios import get_scenario
+
+        # the sweep's plant is the nominal one times the sample's factors: the scenario's
+        # own factors (sim-uncertain's IV-C case) are not applied on top
+        rr = run(
+            dataclasses.replace(get_scenario(cfg.scenario), scales={}),
+            controller,
+            scales=factors,
+            umax=cfg.saturation,
+            t1=cfg.horizon,
+            w0=cfg.w0,
+            gains=cfg.gains,
+            end_stops=cfg.end_stops,
+        )
+        arrays = trajectory_arrays(rr)
+        metrics = {
+            k: np.asarray(getattr(rr.metrics, k), dtype=sweep_metrics[k].dtype)
+            for k in METRIC_FIELDS
+        }
+        status, t_stop = rr.meta["status"], float(rr.meta["t_stop_s"])
+    return Replay(
+        sample=sample,
+        controller=controller,
+        engine=engine,
+        factors=factors,
+        arrays=arrays,
+        status=status,
+        t_stop=t_stop,
+        metrics=metrics,
+        sweep_metrics=sweep_metrics,
+    )
+
+
+def format_replay(rep: Replay) -> str:
+    head = (
+        f"sample {rep.sample} ({rep.controller.upper()}, {rep.engine} engine): {rep.status} "
+        f"at t = {rep.t_stop:g} s; factors "
+        + ", ".join(f"{k} {v:.4g}" for k, v in rep.factors.items())
+    )
+    if rep.engine == "fixed":
+        verdict = (
+            "its metrics equal the sweep's bitwise"
+            if rep.equal()
+            else "its metrics DIFFER from the sweep's (another machine or JAX version?)"
+        )
+        return f"{head}\n  {verdict}"
+    lines = [head, f"  {'metric':14s} {'adaptive':>22s} {'sweep (fixed)':>22s}"]
+    for k, a, b in rep.comparison():
+        fa = " / ".join(f"{x:.5g}" for x in np.atleast_1d(a).astype(float))
+        fb = " / ".join(f"{x:.5g}" for x in np.atleast_1d(b).astype(float))
+        lines.append(f"  {k:14s} {fa:>22s} {fb:>22s}")
+    return "\n".join(lines)
