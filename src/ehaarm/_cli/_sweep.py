@@ -116,6 +116,13 @@ def add_parser(sub) -> None:
         help="with --radius: the margin is the largest radius whose lower confidence bound "
         "is >= 1 - RISK (default 0.05)",
     )
+    p.add_argument(
+        "--design",
+        default="random",
+        help="random (default: sample i from its own key) or sobol: Saltelli's design for "
+        "Sobol sensitivity indices (SALib), --samples N base samples (a power of 2), "
+        "N (D + 2) rollouts per controller for D varied parameters; writes sobol.json / .png",
+    )
     p.add_argument("--dist", default="uniform", help="uniform or lognormal (default uniform)")
     p.add_argument(
         "--no-paper-sample",
@@ -262,15 +269,38 @@ def config_from_args(args):
     else:
         names = DEFAULT_VARY
         lo, hi = (DEFAULT_RANGE[0],) * len(names), (DEFAULT_RANGE[1],) * len(names)
-    vary = VarySpec(
-        names=names, lo=lo, hi=hi, dist=args.dist, paper_sample0=not args.no_paper_sample
-    )
+    if args.design == "sobol":
+        if args.radius is not None or args.accuracy is not None:
+            raise EhaarmError(
+                "--design sobol takes --samples N base samples, not --radius or --accuracy"
+            )
+        base = _positive_int("1024" if args.samples is None else args.samples, "--samples")
+        vary = VarySpec(
+            names=names,
+            lo=lo,
+            hi=hi,
+            dist=args.dist,
+            paper_sample0=False,
+            design="sobol",
+            base_samples=base,
+        )
+        print(
+            f"--design sobol: {base} base samples x ({len(names)} parameters + 2) = "
+            f"{vary.design_samples} rollouts per controller (first and total order)",
+            file=sys.stderr,
+        )
+    elif args.design != "random":
+        raise EhaarmError(f"--design must be random or sobol, got {args.design!r}")
+    else:
+        vary = VarySpec(
+            names=names, lo=lo, hi=hi, dist=args.dist, paper_sample0=not args.no_paper_sample
+        )
     seed = parse_int(args.seed, "--seed")
     t1 = None if args.t1 is None else parse_float(args.t1, "--t1")
     if t1 is not None and not (t1 > 0 and math.isfinite(t1)):
         raise EhaarmError(f"--t1 must be a positive number of seconds, got {args.t1!r}")
     solver = FastSolver(dt=parse_step(args.dt), dtype=args.dtype, method=args.method)
-    samples = _sample_count(args, vary)
+    samples = vary.design_samples or _sample_count(args, vary)
     return SweepConfig(
         scenario=args.scenario,
         controllers=tuple(c.strip() for c in args.controller.split(",") if c.strip()),
@@ -355,5 +385,16 @@ def run(args) -> int:
     )
     if summary is not None:
         print(format_summary(summary, args.out))
-        print(f"  wrote {args.out}/summary.txt, summary.json, results_*.npz, dist.png, drivers.png")
+        if cfg.vary.design == "sobol":
+            import json
+            from pathlib import Path
+
+            from .._studies._sweep._sobol import format_sobol
+
+            print(format_sobol(json.loads((Path(args.out) / "sobol.json").read_text())))
+        print(
+            f"  wrote {args.out}/summary.txt, summary.json, results_*.npz, results.parquet, "
+            "dist.png, drivers.png"
+            + (", sobol.json, sobol.png" if cfg.vary.design == "sobol" else "")
+        )
     return 0

@@ -47,8 +47,28 @@ class VarySpec:
     hi: tuple[float, ...] = tuple(DEFAULT_RANGE[1] for _ in DEFAULT_VARY)
     dist: str = "uniform"
     paper_sample0: bool = True
+    # a degradation curve's radius r (lo, hi then 1 -+ r, or 1 / (1 + r) and 1 + r):
+    # sample_factors forms the factors from r itself, so that they scale one draw exactly
+    radius: float | None = None
+    # "random" (each sample from its own key) or "sobol": Saltelli's design of
+    # ``base_samples`` N base points, N (D + 2) samples in SALib's order (_sensitivity.py)
+    design: str = "random"
+    base_samples: int | None = None
 
     def __post_init__(self):
+        if self.radius is not None and not (0.0 < self.radius < 1.0):
+            raise EhaarmError(f"a radius must be in (0, 1), got {self.radius!r}")
+        if self.design not in ("random", "sobol"):
+            raise EhaarmError(f"--design must be random or sobol, got {self.design!r}")
+        if self.design == "sobol":
+            from ._sensitivity import check_base_samples
+
+            check_base_samples(self.base_samples)
+            if self.dist != "uniform" or self.radius is not None or self.paper_sample0:
+                raise EhaarmError(
+                    "--design sobol samples uniform ranges, without --radius and without the "
+                    "paper's case as sample 0"
+                )
         if not self.names:
             raise EhaarmError("vary at least one parameter")
         if len(set(self.names)) != len(self.names):
@@ -77,7 +97,18 @@ class VarySpec:
             "hi": list(self.hi),
             "dist": self.dist,
             "paper_sample0": self.paper_sample0,
+            **({} if self.radius is None else {"radius": self.radius}),
+            **(
+                {}
+                if self.design == "random"
+                else {"design": self.design, "base_samples": self.base_samples}
+            ),
         }
+
+    @property
+    def design_samples(self) -> int | None:
+        """The samples a Sobol design evaluates, N (D + 2); None for random sampling."""
+        return None if self.design == "random" else self.base_samples * (len(self.names) + 2)
 
 
 def parse_vary(items) -> tuple[tuple[str, ...], tuple[float, ...], tuple[float, ...]]:
@@ -114,13 +145,27 @@ def sample_factors(spec: VarySpec, seed: int, indices) -> np.ndarray:
     idx = np.asarray(indices, dtype=np.int64)
     if idx.size == 0:
         return np.zeros((0, len(spec.names)))
+    if spec.design == "sobol":
+        from ._sensitivity import design
+
+        x = design(spec.names, spec.lo, spec.hi, spec.base_samples, int(seed))
+        if np.any(idx >= x.shape[0]) or np.any(idx < 0):
+            raise EhaarmError(f"the Sobol design has {x.shape[0]} samples; index out of range")
+        return np.array(x[idx], dtype=np.float64)
     key = jax.random.PRNGKey(int(seed))
     bits = jax.vmap(
         lambda i: jax.random.bits(jax.random.fold_in(key, i), (len(spec.names),), jnp.uint32)
     )(jnp.asarray(idx, dtype=jnp.uint32))
     u = (np.asarray(bits, dtype=np.float64) + 0.5) / 2.0**32
     lo, hi = np.asarray(spec.lo, float)[None, :], np.asarray(spec.hi, float)[None, :]
-    if spec.dist == "uniform":
+    if spec.radius is not None:
+        # a degradation curve's radius r: 1 + r w with w = 2u - 1 in (-1, 1) (exact), or
+        # (1 + r)^(z / 1.96), z = ndtri(u): the same w or z at every r
+        if spec.dist == "uniform":
+            f = 1.0 + spec.radius * (2.0 * u - 1.0)
+        else:
+            f = np.exp(np.log1p(spec.radius) * ndtri(u) / _Z975)
+    elif spec.dist == "uniform":
         f = lo + (hi - lo) * u
     else:
         sigma = np.log(hi / lo) / (2.0 * _Z975)

@@ -77,6 +77,12 @@ class SweepConfig:
             from ..._errors import check_input_file
 
             check_input_file(self.w0, "W(0) file")
+        want = self.vary.design_samples
+        if want is not None and self.samples != want:
+            raise EhaarmError(
+                f"a Sobol design of {self.vary.base_samples} base samples and "
+                f"{len(self.vary.names)} parameters has {want} samples, not {self.samples}"
+            )
         if self.samples > MAX_SAMPLES:
             raise EhaarmError(
                 f"--samples {self.samples} is more than {MAX_SAMPLES} (sample indices are 31-bit "

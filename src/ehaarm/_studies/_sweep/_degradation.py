@@ -104,6 +104,7 @@ def at_radius(cfg: SweepConfig, r: float) -> SweepConfig:
         hi=(hi,) * len(v.names),
         dist=v.dist,
         paper_sample0=v.paper_sample0,
+        radius=r,
     )
     return dataclasses.replace(cfg, vary=vary)
 
@@ -161,6 +162,13 @@ def degradation(
     return doc
 
 
+def samples_to_certify(risk: float, level: float) -> int:
+    """The fewest samples whose lower bound at ``level`` can reach 1 - risk: with all n
+    meeting the requirement the bound is (1 - level)^(1/n), so n >= ln(1 - level) /
+    ln(1 - risk)."""
+    return math.ceil(math.log(1.0 - level) / math.log(1.0 - risk))
+
+
 def format_degradation(doc: dict) -> str:
     lines = [
         f"probabilistic robustness margin: the largest radius whose lower bound "
@@ -173,6 +181,14 @@ def format_degradation(doc: dict) -> str:
                 f"{ctrl.upper()} {d['label']}: margin "
                 + (f"{m:g}" if m is not None else "none of the radii tested")
             )
+            n = min(p["n"] for p in d["points"])
+            need = samples_to_certify(doc["risk"], doc["bound_level"])
+            if m is None and n < need:
+                lines.append(
+                    f"  (with {n} random samples no radius can pass: even with every sample "
+                    f"meeting it, certifying {1 - doc['risk']:g} at level "
+                    f"{doc['bound_level']:.4g} needs >= {need})"
+                )
             for p in d["points"]:
                 lines.append(
                     f"  r = {p['radius']:<6g} P = {100 * p['probability']:5.1f} % "

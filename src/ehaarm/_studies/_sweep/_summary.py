@@ -292,6 +292,15 @@ def write_outputs(out, cfg: SweepConfig, results: dict, summary: dict) -> None:
         out / "results.parquet", parquet_bytes(results_table(results, cfg.vary.names))
     )
     atomic_write_text(out / "summary.json", json.dumps(summary, indent=2))
-    atomic_write_text(out / "summary.txt", format_summary(summary, out) + "\n")
+    text = format_summary(summary, out)
+    if cfg.vary.design == "sobol":
+        from ._sobol import format_sobol, plot_sobol, sobol_report
+
+        conf = next(iter(summary.values()))["confidence"]
+        doc = sobol_report(results, cfg.vary, confidence=conf, seed=cfg.seed)
+        atomic_write_text(out / "sobol.json", json.dumps(doc, indent=2))
+        save_figure(plot_sobol(doc), out / "sobol.png")
+        text += "\n" + format_sobol(doc)
+    atomic_write_text(out / "summary.txt", text + "\n")
     save_figure(plot_distributions(results), out / "dist.png")
     save_figure(plot_drivers(results, summary, cfg.vary.names), out / "drivers.png")
