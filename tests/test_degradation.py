@@ -151,3 +151,28 @@ def test_accuracy_plans_the_hoeffding_count(capsys):
         ["sweep", "--accuracy", "0.05", "--confidence", "0.99", "--no-paper-sample", "--out", "x"]
     )
     assert config_from_args(args).samples == 1060
+
+
+def test_failure_maps_count_violations_per_bin():
+    """Binned counts against np.histogram; sample 0 (the paper's case) left out; the 2-D
+    map over the two parameters whose bins differ most (here b, where violations live)."""
+    from ehaarm._studies._sweep._summary import failure_maps
+
+    rng = np.random.default_rng(3)
+    n = 400
+    x = rng.uniform(0.5, 1.5, (n, 3))
+    r = _res(np.ones(n, bool))
+    r["factors"] = x
+    r["envelope_held"] = x[:, 1] < 1.2  # violations where b >= 1.2
+    r["status"][5] = 2  # a failed run counts as a violation
+    vary = sw.VarySpec(names=("m1", "m2", "mu"), lo=(0.5,) * 3, hi=(1.5,) * 3)
+    doc = failure_maps({"c": r}, vary, bins=5, confidence=0.9)["controllers"]["c"]
+    v = ~((r["status"] == 0) & r["envelope_held"])
+    for j, name in enumerate(("m1", "m2", "mu")):
+        b = doc["per_parameter"][name]
+        edges = np.asarray(b["edges"])
+        n_ref, _ = np.histogram(x[1:, j], bins=edges)
+        k_ref, _ = np.histogram(x[1:, j][v[1:]], bins=edges)
+        assert b["n"] == n_ref.tolist() and b["k"] == k_ref.tolist()
+    assert doc["map_2d"]["x"] == "m2" and doc["samples"] == n - 1
+    assert sum(map(sum, doc["map_2d"]["k"])) == int(np.sum(v[1:]))

@@ -622,6 +622,8 @@ def test_notebook_runs(tmp_path, cache):
         EHAARM_NB_T1="1",
         EHAARM_NB_CONTROLLERS="pid",
         EHAARM_NB_OUT=str(tmp_path / "nb"),
+        EHAARM_NB_RADII="0.2,0.4",
+        EHAARM_NB_SOBOL_N="2",
         MPLBACKEND="Agg",
     )
     p = subprocess.run(
@@ -630,6 +632,9 @@ def test_notebook_runs(tmp_path, cache):
     assert p.returncode == 0, p.stderr[-2000:]
     assert "sample 0 (paper IV-C case)" in p.stdout
     assert (tmp_path / "nb" / "summary.json").is_file()
+    assert (tmp_path / "nb" / "degradation" / "degradation.json").is_file()
+    assert (tmp_path / "nb" / "sobol" / "sobol.json").is_file()
+    assert "fixed-step metrics equal the sweep's: True" in p.stdout
 
 
 @pytest.mark.parametrize("what", ["w0", "gains"])

@@ -53,6 +53,7 @@ from ._model._plant import kinetic_energy as kinetic_energy
 from ._model._plant import model_torque as model_torque
 from ._model._plant import scale_plant as scale_plant
 from ._model._plant import vector_field as vector_field
+from ._plots import plot_tracking as plot_tracking
 from ._plots import save_figure as save_figure
 from ._simulate._closed_loop import ENVELOPE as ENVELOPE
 from ._simulate._closed_loop import NONFINITE as NONFINITE

@@ -43,6 +43,7 @@ from ._studies._sweep import config_from_folder as config_from_folder
 from ._studies._sweep import controller_digest as controller_digest
 from ._studies._sweep import cpu_workers as cpu_workers
 from ._studies._sweep import degradation as degradation
+from ._studies._sweep import failure_maps as failure_maps
 from ._studies._sweep import fast_rollout as fast_rollout
 from ._studies._sweep import format_summary as format_summary
 from ._studies._sweep import hoeffding_samples as hoeffding_samples
@@ -52,6 +53,7 @@ from ._studies._sweep import perturbed_plant as perturbed_plant
 from ._studies._sweep import plot_degradation as plot_degradation
 from ._studies._sweep import plot_distributions as plot_distributions
 from ._studies._sweep import plot_drivers as plot_drivers
+from ._studies._sweep import plot_failure_maps as plot_failure_maps
 from ._studies._sweep import replay_sample as replay_sample
 from ._studies._sweep import results_table as results_table
 from ._studies._sweep import rkc_rows as rkc_rows
@@ -105,4 +107,6 @@ __all__ = [
     "replay_sample",
     "results_table",
     "run_degradation",
+    "failure_maps",
+    "plot_failure_maps",
 ]

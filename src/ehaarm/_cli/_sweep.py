@@ -394,7 +394,7 @@ def run(args) -> int:
             print(format_sobol(json.loads((Path(args.out) / "sobol.json").read_text())))
         print(
             f"  wrote {args.out}/summary.txt, summary.json, results_*.npz, results.parquet, "
-            "dist.png, drivers.png"
+            "dist.png, drivers.png, failures.json, failures.png"
             + (", sobol.json, sobol.png" if cfg.vary.design == "sobol" else "")
         )
     return 0

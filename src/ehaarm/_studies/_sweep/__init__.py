@@ -48,9 +48,11 @@ from ._runner import pad_rows as pad_rows
 from ._store import load_results as load_results
 from ._store import owned_chunks as owned_chunks
 from ._store import run_sweep as run_sweep
+from ._summary import failure_maps as failure_maps
 from ._summary import format_summary as format_summary
 from ._summary import plot_distributions as plot_distributions
 from ._summary import plot_drivers as plot_drivers
+from ._summary import plot_failure_maps as plot_failure_maps
 from ._summary import results_table as results_table
 from ._summary import summarize as summarize
 from ._summary import write_outputs as write_outputs

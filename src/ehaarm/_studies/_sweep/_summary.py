@@ -293,10 +293,13 @@ def write_outputs(out, cfg: SweepConfig, results: dict, summary: dict) -> None:
     )
     atomic_write_text(out / "summary.json", json.dumps(summary, indent=2))
     text = format_summary(summary, out)
+    conf = next(iter(summary.values()))["confidence"]
+    fm = failure_maps(results, cfg.vary, confidence=conf)
+    atomic_write_text(out / "failures.json", json.dumps(fm, indent=2))
+    save_figure(plot_failure_maps(fm), out / "failures.png")
     if cfg.vary.design == "sobol":
         from ._sobol import format_sobol, plot_sobol, sobol_report
 
-        conf = next(iter(summary.values()))["confidence"]
         doc = sobol_report(results, cfg.vary, confidence=conf, seed=cfg.seed)
         atomic_write_text(out / "sobol.json", json.dumps(doc, indent=2))
         save_figure(plot_sobol(doc), out / "sobol.png")
@@ -304,3 +307,133 @@ def write_outputs(out, cfg: SweepConfig, results: dict, summary: dict) -> None:
     atomic_write_text(out / "summary.txt", text + "\n")
     save_figure(plot_distributions(results), out / "dist.png")
     save_figure(plot_drivers(results, summary, cfg.vary.names), out / "drivers.png")
+
+
+# ----------------------------------------------------------------------------- failure maps
+def _violated(r: dict) -> np.ndarray:
+    """Did the run fail to reach t1 inside the envelope (a failed run included)?"""
+    return ~((r["status"] == OK) & r["envelope_held"].astype(bool))
+
+
+def failure_maps(
+    results: dict,
+    vary,
+    *,
+    bins: int = 8,
+    bins_2d: int = 6,
+    confidence: float = DEFAULT_CONFIDENCE,
+) -> dict:
+    """Per controller: the probability of a violation (the run did not reach t1 inside the
+    envelope; failures count) in equal-width bins of each varied parameter's range, with
+    its Clopper-Pearson interval, and a 2-D map over the two parameters whose binned
+    probabilities spread most. Over the random samples (sample 0, the paper's case, is
+    left out)."""
+    from .._stats import clopper_pearson
+
+    doc = {"names": list(vary.names), "confidence": confidence, "controllers": {}}
+    for ctrl, r in results.items():
+        rnd = r["index"] != 0 if vary.paper_sample0 else np.ones(r["index"].shape, bool)
+        x, v = r["factors"][rnd], _violated(r)[rnd]
+        per, spread = {}, []
+        for j, name in enumerate(vary.names):
+            lo, hi = (
+                float(np.min(x[:, j], initial=vary.lo[j])),
+                float(np.max(x[:, j], initial=vary.hi[j])),
+            )
+            edges = np.linspace(lo, hi, bins + 1)
+            b = np.clip(np.searchsorted(edges, x[:, j], side="right") - 1, 0, bins - 1)
+            k = np.bincount(b, weights=v, minlength=bins).astype(int)
+            n = np.bincount(b, minlength=bins)
+            ci = [clopper_pearson(int(a), int(c), confidence) for a, c in zip(k, n)]
+            p = np.where(n > 0, k / np.maximum(n, 1), np.nan)
+            per[name] = {
+                "edges": edges.tolist(),
+                "k": k.tolist(),
+                "n": n.tolist(),
+                "probability": p.tolist(),
+                "ci": [list(c) for c in ci],
+            }
+            spread.append(float(np.nanmax(p) - np.nanmin(p)) if np.any(n > 0) else 0.0)
+        order = np.argsort(spread)[::-1]
+        j1, j2 = (int(order[0]), int(order[1])) if len(order) > 1 else (0, 0)
+        two = {}
+        if len(vary.names) > 1:
+            e1 = np.linspace(
+                per[vary.names[j1]]["edges"][0], per[vary.names[j1]]["edges"][-1], bins_2d + 1
+            )
+            e2 = np.linspace(
+                per[vary.names[j2]]["edges"][0], per[vary.names[j2]]["edges"][-1], bins_2d + 1
+            )
+            n2, _, _ = np.histogram2d(x[:, j1], x[:, j2], bins=[e1, e2])
+            k2, _, _ = np.histogram2d(x[:, j1], x[:, j2], bins=[e1, e2], weights=v.astype(float))
+            two = {
+                "x": vary.names[j1],
+                "y": vary.names[j2],
+                "x_edges": e1.tolist(),
+                "y_edges": e2.tolist(),
+                "k": k2.astype(int).tolist(),
+                "n": n2.astype(int).tolist(),
+            }
+        doc["controllers"][ctrl] = {
+            "violations": int(np.sum(v)),
+            "samples": int(v.size),
+            "per_parameter": per,
+            "map_2d": two,
+        }
+    return doc
+
+
+def plot_failure_maps(doc: dict):
+    """Per controller (a row): the violation probability against each parameter, with its
+    intervals, and the 2-D map over the two parameters that matter most."""
+    from ..._plots import _plt
+
+    names, ctrls = doc["names"], list(doc["controllers"])
+    panels = len(names) + (1 if len(names) > 1 else 0)
+    cols = min(panels, 5)
+    per_ctrl = -(-panels // cols)  # rows per controller
+    fig, grid = _plt().subplots(
+        per_ctrl * len(ctrls),
+        cols,
+        figsize=(2.9 * cols, 2.4 * per_ctrl * len(ctrls)),
+        squeeze=False,
+        constrained_layout=True,
+    )
+    for i, ctrl in enumerate(ctrls):
+        d = doc["controllers"][ctrl]
+        axes = grid[i * per_ctrl : (i + 1) * per_ctrl].ravel()
+        for ax in axes[panels:]:
+            ax.set_axis_off()
+        for j, name in enumerate(names):
+            ax, b = axes[j], d["per_parameter"][name]
+            e = np.asarray(b["edges"])
+            mid, p = (e[1:] + e[:-1]) / 2, np.asarray(b["probability"], float)
+            ci = np.asarray(b["ci"], float)
+            ax.errorbar(
+                mid,
+                p,
+                yerr=[np.nan_to_num(p - ci[:, 0]), np.nan_to_num(ci[:, 1] - p)],
+                marker=".",
+                capsize=2,
+                lw=1,
+            )
+            ax.set_ylim(-0.02, 1.02)
+            ax.set_xlabel(f"{name} factor", fontsize=8)
+            if j % cols == 0:
+                ax.set_ylabel(f"{ctrl.upper()}: P(violation)", fontsize=8)
+            ax.tick_params(labelsize=7)
+        if d["map_2d"]:
+            m, ax = d["map_2d"], axes[panels - 1]
+            n, k = np.asarray(m["n"], float), np.asarray(m["k"], float)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                frac = np.where(n > 0, k / n, np.nan)
+            im = ax.pcolormesh(m["x_edges"], m["y_edges"], frac.T, vmin=0, vmax=1, cmap="Reds")
+            ax.set_xlabel(f"{m['x']} factor", fontsize=8)
+            ax.set_ylabel(f"{m['y']} factor", fontsize=8)
+            ax.tick_params(labelsize=7)
+            fig.colorbar(im, ax=ax, label="P(violation)")
+    fig.suptitle(
+        f"violation probability per parameter bin ({100 * doc['confidence']:g} % intervals) and "
+        "over the two parameters whose bins differ most"
+    )
+    return fig
