@@ -53,6 +53,7 @@ nav:
   - Home: index.md
   - The model: model.md
   - File formats: formats.md
+  - Robustness analysis: robustness.md
   - Performance: performance.md
   - Reproduction report: reproduction.md
   - Readings study: readings.md

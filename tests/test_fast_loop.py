@@ -126,3 +126,48 @@ def test_fast_loop_stops_where_the_numpy_reference_meets_the_envelope():
     assert 1.3 < roll.t_stop < 1.4
     _compare("tbc", m, 0, ref, int(roll.valid.sum()))
     assert np.all(ref["t_contact"] > 0.1)  # on the stops, both joints
+
+
+# ----------------------------------------------------------------------------- sampled control
+@pytest.mark.parametrize(
+    "scenario,name", [("bench-b", "tbc"), ("bench-b", "pid"), ("bench-a", "annc")]
+)
+def test_sampled_fast_loop_matches_the_adaptive_sampled_path(scenario, name):
+    """The zero-order hold in the fast loop (law at t = kT, current held for T, controller
+    state by forward Euler) against ``simulate(..., sample_period=T)`` on diffrax, the bench
+    scenarios with the shipped bench gains, 1.5 s from the stops on a perturbed plant,
+    within the same tolerances as the continuous loop (the fixed step's error: at dt / 4
+    and dt / 16 the TBC's rms_e difference falls from 4.9e-3 to 2.2e-4 and 1.9e-5 deg). A
+    hold one step too long breaks them for all three; the controller state held without its
+    Euler step breaks them for the PID and the ANNC (the TBC has no state)."""
+    from ehaarm._control._gains import bench_gains_path, load_gains_file
+
+    sc = ea.get_scenario(scenario)
+    gains = None if name == "pid" else load_gains_file(bench_gains_path())
+    scales = dict(zip(sw.DEFAULT_VARY, FACTORS[0]))
+    t1 = 1.5
+    ref = ea.run_scenario(sc, name, scales=scales, gains=gains, t1=t1)
+    assert ref.meta["status"] == "ok"
+    from ehaarm._simulate._run import make_controller
+
+    ctrl = make_controller(name, gains=gains)
+    plant = sc.plant(scales)
+    m, status, _ = jax.jit(
+        lambda p, c: sw.fast_rollout(
+            p,
+            c,
+            sc.demand(),
+            sc.q0(),
+            jnp.asarray(sc.umax),
+            t1,
+            _solver(),
+            sample_period=sc.sample_period,
+        )
+    )(plant, ctrl)
+    assert int(status) == OK
+    r, tol = ref.metrics, TOL[name]
+    np.testing.assert_allclose(m.rms_e, r.rms_e, rtol=0, atol=tol["rms_e"])
+    np.testing.assert_allclose(m.u2_int, r.u2_int, rtol=0, atol=tol["u2_int"])
+    np.testing.assert_allclose(m.min_margin, r.min_margin, rtol=0, atol=tol["min_margin"])
+    np.testing.assert_allclose(m.peak_u_cmd, r.peak_u_cmd, rtol=0, atol=tol["peak_u_cmd"])
+    assert abs(float(m.sat_frac) - float(r.sat_frac)) <= 1.5 * SAVE_DT / t1

@@ -176,7 +176,11 @@ def add_parser(sub) -> None:
         help="ANNC initial weights (default: shipped data/w0.npz)",
     )
     p.add_argument(
-        "--gains", default=None, metavar="FILE", help="controller gains JSON (from ehaarm tune)"
+        "--gains",
+        default=None,
+        metavar="FILE",
+        help="controller gains JSON (from ehaarm tune), or 'paper' (default: the paper's; on "
+        "the sampled bench scenarios the shipped bench set for TBC and ANNC)",
     )
     p.add_argument(
         "--out",
@@ -243,6 +247,26 @@ def _sample_count(args, vary) -> int:
         file=sys.stderr,
     )
     return total
+
+
+def _gains(args):
+    """--gains FILE, 'paper' (the paper's), or by default on a sampled (bench) scenario the
+    shipped bench set, as ehaarm simulate does (the paper's C3 = 2000 is unstable at 5 ms)."""
+    from .._control._gains import bench_gains_path
+    from .._simulate._scenarios import get_scenario
+
+    if args.gains == "paper":
+        return None
+    if args.gains is not None:
+        return load_gains_file(args.gains)
+    if get_scenario(args.scenario).sample_period is not None:
+        print(
+            f"note: on the sampled scenario {args.scenario} the TBC and ANNC use the shipped "
+            "bench gain set data/bench_gains.json (--gains paper: the paper's)",
+            file=sys.stderr,
+        )
+        return load_gains_file(bench_gains_path())
+    return None
 
 
 def config_from_args(args):
@@ -313,7 +337,7 @@ def config_from_args(args):
         t1=t1,
         solver=solver,
         w0=args.w0,
-        gains=None if args.gains is None else load_gains_file(args.gains),
+        gains=_gains(args),
         end_stops=args.end_stops,
     )
 

@@ -32,7 +32,7 @@ import numpy as np
 
 from .._control._ppc import envelope_margin
 from .._errors import EhaarmError
-from .._model._plant import contact_torque
+from .._model._plant import contact_torque, vector_field
 from ._closed_loop import (
     ENVELOPE,
     NONFINITE,
@@ -300,6 +300,7 @@ def fast_rollout(
     stop: bool | None = None,
     *,
     trajectory: bool = False,
+    sample_period: float | None = None,
 ):
     """One closed-loop rollout by fixed steps (``solver.method``) on the core's
     ``closed_loop_rhs``, returning
@@ -308,6 +309,9 @@ def fast_rollout(
     With ``trajectory`` a fourth item holds the save grid as the arrays of a trajectory file
     (``t``, ``q``, ``qdot``, ``p_L``, ``q_d``, ``u``, ``u_cmd``, ``e``, ``bound_lo``,
     ``bound_hi``, ``tau_contact``; the ANNC's weights are not kept on this path).
+    ``sample_period`` T runs the controller sampled, as ``simulate(..., sample_period=T)``
+    does (zero-order hold; T a whole number of steps dt, the save step a whole number of
+    periods).
     Under ``vmap`` the whole time loop runs once on the batch, laid out batch-last (see
     :func:`batch_last`), for a controller that declares ``batch_last_safe`` (see
     :class:`ehaarm.AbstractController`); any other controller runs per sample under
@@ -317,6 +321,9 @@ def fast_rollout(
     n_st = stage_method(solver.method).stages
     if n_st * n_sub * n_save >= 2**31:
         raise EhaarmError(f"t1 / dt = {n_sub * n_save} steps is too many; shorten t1 or raise dt")
+    if sample_period is not None:
+        whole_steps(solver.save_dt, sample_period, "the save step", "the sample period")
+        controller = controller.sampled(float(sample_period))
     stop = controller.uses_ppc if stop is None else stop
     dtype = q0.dtype
 
@@ -337,6 +344,7 @@ def fast_rollout(
             stop,
             dtype,
             keep,
+            sample_period,
         )
 
     if type(controller).batch_last_safe:
@@ -386,15 +394,24 @@ def _stage_loop(
     stop,
     dtype,
     keep=_GRID_SIGNALS,
+    period: float | None = None,
 ):
     """The time loop of :func:`fast_rollout` on batch-last arrays (trailing axis: batch),
     or on per-sample arrays with ``batch=None``.
+
+    With ``period`` T (a whole number m of steps) the control is sampled as in
+    :func:`ehaarm.simulate`: at the start of every m-th step (t = kT) the law runs on the
+    state, its current is held for T while the stages integrate the plant alone, and its
+    own state advances by a forward-Euler step of length T; the envelope is checked at the
+    sample instants (and at t1), where the law is evaluated.
 
     Returns (status, t_stop, (q, qdot, p_L) on the save grid, the grid's signals)."""
     method = stage_method(solver.method)
     n_st = method.stages
     n_stages = n_st * n_sub * n_save  # loop iterations: one stage each
     args = (plant, controller, demand, umax)
+    sampled = period is not None
+    m_hold = whole_steps(period, solver.dt, "the sample period", "the step dt") if sampled else 0
 
     def full(a):
         return a if batch is None else jnp.broadcast_to(a, a.shape[:-1] + (batch,))
@@ -430,15 +447,36 @@ def _stage_loop(
         sig["tau_contact"] = contact_torque(plant.stops, y[0], y[1])
         return (y[0], y[1], p_L), sig
 
+    def sample(c):
+        """At t = kT: the envelope check, the law's held current and its state's Euler step."""
+        y, ys, out, u_held, t = c
+        if stop:
+            out = out | outside(t, y)
+        law = controller(t, y[0], y[1], y[2] * p_scale, y[3], demand)
+        ctrl = jax.tree_util.tree_map(lambda a, da: a + period * da, y[3], law.state_dot)
+        y = (y[0], y[1], y[2], ctrl)
+        return y, y, out, jnp.clip(law.u, -umax, umax), t
+
     def stage(carry, j):
-        y, ys, acc, status, t_stop, out, grid, f0 = carry
+        y, ys, acc, status, t_stop, out, grid, f0, *held = carry
         s = j % n_st
         t = (j // n_st).astype(dtype) * h  # the step's start
         last = s == n_st - 1
         c_s, t_next = method.times(coef[s])
-        k = closed_loop_rhs(t + c_s * h, ys, args)
+        if sampled:
+            y, ys, out, u_held, _ = jax.lax.cond(
+                (s == 0) & ((j // n_st) % m_hold == 0),
+                sample,
+                lambda c: c,
+                (y, ys, out, held[0], t),
+            )
+            held = [u_held]
+            dq, dqdot, dp = vector_field(plant, ys[0], ys[1], ys[2] * p_scale, u_held)
+            k = (dq, dqdot, dp / p_scale, jax.tree_util.tree_map(jnp.zeros_like, ys[3]))
+        else:
+            k = closed_loop_rhs(t + c_s * h, ys, args)
         y_new, ys, acc, f0 = method.stage(s, coef[s], last, h, y, ys, acc, f0, k)
-        if stop:
+        if stop and not sampled:
             # A step whose stages leave the envelope is a violation even if it then
             # overflows: the law is undefined outside (in float32 the clamped transform
             # (12) reaches log(0) there), so the stage states are checked too.
@@ -473,7 +511,7 @@ def _stage_loop(
             )
 
         grid = jax.lax.cond((j + 1) % (n_st * n_sub) == 0, write, lambda g: g, grid)
-        return (y, ys, acc, status, t_stop, out, grid, f0), None
+        return (y, ys, acc, status, t_stop, out, grid, f0, *held), None
 
     row0 = save(y0, jnp.asarray(0.0, dtype))
     grid0 = jax.tree_util.tree_map(
@@ -488,10 +526,16 @@ def _stage_loop(
         jnp.zeros(per_sample, bool),
         grid0,
         method.init_k0(y0),
+        *([jnp.zeros_like(q0)] if sampled else []),
     )
-    (_, _, _, status, t_stop, _, (xs, sig), _), _ = jax.lax.scan(
+    (y, _, _, status, t_stop, _, (xs, sig), _, *_), _ = jax.lax.scan(
         stage, carry0, jnp.arange(n_stages, dtype=jnp.int32)
     )
+    if sampled and stop:  # the last sample instant, t1, is checked like every other one
+        t_end = jnp.asarray(t1, dtype)
+        end_bad = (status == OK) & outside(t_end, y)
+        status = jnp.where(end_bad, ENVELOPE, status).astype(jnp.int32)
+        t_stop = jnp.where(end_bad, t_end, t_stop)
     return status, t_stop, xs, sig
 
 

@@ -44,12 +44,7 @@ class SweepConfig:
         from ..._simulate._run import check_controller_name
         from ..._simulate._scenarios import get_scenario
 
-        sc = get_scenario(self.scenario)
-        if sc.sample_period is not None:
-            raise EhaarmError(
-                f"scenario {self.scenario!r} uses a sampled controller; the sweep simulates "
-                "continuous-time control (choose sim-pid, sim-tbc or sim-uncertain)"
-            )
+        get_scenario(self.scenario)
         if not self.controllers:
             raise EhaarmError("name at least one controller")
         for c in self.controllers:

@@ -122,6 +122,7 @@ class BatchRunner:
         self.sharding = NamedSharding(self.mesh, PartitionSpec("batch"))
         self._compiled = {}
         names, t1, solver = cfg.vary.names, cfg.horizon, cfg.solver
+        period = sc.sample_period  # a sampled scenario: zero-order hold, as in simulate
 
         def one(f):
             out = fast_rollout(
@@ -133,6 +134,7 @@ class BatchRunner:
                 t1,
                 solver,
                 trajectory=trajectory,
+                sample_period=period,
             )
             m, status, t_stop = out[:3]
             res = {**{k: getattr(m, k) for k in METRIC_FIELDS}, "status": status, "t_stop": t_stop}
