@@ -130,7 +130,12 @@ def test_fast_loop_stops_where_the_numpy_reference_meets_the_envelope():
 
 # ----------------------------------------------------------------------------- sampled control
 @pytest.mark.parametrize(
-    "scenario,name", [("bench-b", "tbc"), ("bench-b", "pid"), ("bench-a", "annc")]
+    "scenario,name",
+    [
+        pytest.param("bench-b", "tbc", marks=pytest.mark.slow),
+        pytest.param("bench-b", "pid", marks=pytest.mark.slow),
+        ("bench-a", "annc"),  # the one with the most controller state: in the default suite
+    ],
 )
 def test_sampled_fast_loop_matches_the_adaptive_sampled_path(scenario, name):
     """The zero-order hold in the fast loop (law at t = kT, current held for T, controller

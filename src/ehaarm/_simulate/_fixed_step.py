@@ -306,28 +306,76 @@ def fast_rollout(
     ``closed_loop_rhs``, returning
     (Metrics, status, t_stop); jit/vmap-able. Same state layout, saturation, signals and
     metrics as :func:`ehaarm.simulate` + :func:`ehaarm.signals` + :func:`ehaarm.metrics`.
+    Under ``vmap`` the whole time loop runs once on the batch, laid out batch-last (see
+    :func:`batch_last`), for a controller that declares ``batch_last_safe`` (see
+    :class:`ehaarm.AbstractController`); any other controller runs per sample under
+    plain ``vmap``.
     With ``trajectory`` a fourth item holds the save grid as the arrays of a trajectory file
     (``t``, ``q``, ``qdot``, ``p_L``, ``q_d``, ``u``, ``u_cmd``, ``e``, ``bound_lo``,
     ``bound_hi``, ``tau_contact``; the ANNC's weights are not kept on this path).
     ``sample_period`` T runs the controller sampled, as ``simulate(..., sample_period=T)``
     does (zero-order hold; T a whole number of steps dt, the save step a whole number of
-    periods).
-    Under ``vmap`` the whole time loop runs once on the batch, laid out batch-last (see
-    :func:`batch_last`), for a controller that declares ``batch_last_safe`` (see
-    :class:`ehaarm.AbstractController`); any other controller runs per sample under
-    plain ``vmap``."""
+    periods)."""
+    roll, sig = fast_signals(
+        plant,
+        controller,
+        demand,
+        q0,
+        umax,
+        t1,
+        solver,
+        stop,
+        sample_period=sample_period,
+        with_demand=trajectory,
+    )
+    m = metrics(roll, sig, umax)
+    if not trajectory:
+        return m, roll.status, roll.t_stop
+    from .._control._ppc import envelope
+
+    lo, hi = jax.vmap(lambda t: envelope(controller.ppc, t))(roll.ts)
+    traj = {"t": roll.ts, "q": roll.q, "qdot": roll.qdot, "p_L": roll.p_L}
+    traj.update({"bound_lo": lo, "bound_hi": hi})
+    traj.update({k: getattr(sig, k) for k in ("q_d", "u", "u_cmd", "e", "tau_contact")})
+    return m, roll.status, roll.t_stop, traj
+
+
+def fast_signals(
+    plant,
+    controller,
+    demand,
+    q0,
+    umax,
+    t1: float,
+    solver: FastSolver,
+    stop: bool | None = None,
+    *,
+    sample_period: float | None = None,
+    layout: str = "auto",
+    checkpoint: bool = False,
+    with_demand: bool = False,
+):
+    """The fixed-step rollout of :func:`fast_rollout` as (:class:`ehaarm.Rollout`,
+    :class:`ehaarm.Signals`) on the save grid: the signals the metrics and the tuner's cost
+    read (e, u_cmd, u, margin, tau_contact; q_d with ``with_demand``; the others NaN) and
+    the state (no controller state). ``layout="per-sample"`` runs the loop per sample even
+    for a batch-last controller (plain ``vmap``; reverse-mode differentiation goes through
+    it), and ``checkpoint`` rematerialises each save interval in the backward pass (memory:
+    one carry per save interval instead of one per stage)."""
     n_save = whole_steps(t1, solver.save_dt)
     n_sub = whole_steps(solver.save_dt, solver.dt, "the save step", "the step dt")
     n_st = stage_method(solver.method).stages
     if n_st * n_sub * n_save >= 2**31:
         raise EhaarmError(f"t1 / dt = {n_sub * n_save} steps is too many; shorten t1 or raise dt")
+    if layout not in ("auto", "per-sample"):
+        raise EhaarmError(f"layout must be auto or per-sample, got {layout!r}")
     if sample_period is not None:
         whole_steps(solver.save_dt, sample_period, "the save step", "the sample period")
         controller = controller.sampled(float(sample_period))
     stop = controller.uses_ppc if stop is None else stop
     dtype = q0.dtype
 
-    keep = _GRID_SIGNALS + (("q_d",) if trajectory else ())
+    keep = _GRID_SIGNALS + (("q_d",) if with_demand else ())
 
     def loop(plant, controller, demand, q0, umax, *, batch):
         return _stage_loop(
@@ -345,9 +393,10 @@ def fast_rollout(
             dtype,
             keep,
             sample_period,
+            checkpoint,
         )
 
-    if type(controller).batch_last_safe:
+    if type(controller).batch_last_safe and layout == "auto":
         status, t_stop, xs, sig = batch_last(loop)(plant, controller, demand, q0, umax)
     else:  # per-sample layout: plain vmap batches it like any other function
         status, t_stop, xs, sig = loop(plant, controller, demand, q0, umax, batch=None)
@@ -363,17 +412,9 @@ def fast_rollout(
         t_stop=t_stop,
         num_steps=jnp.int32(n_save * n_sub),
     )
-    nan = jnp.full_like(sig["e"], jnp.nan)  # signals the metrics do not read: not computed
-    sig = {"q_d": nan, **sig}
-    m = metrics(roll, Signals(**sig, bound_lo=nan, bound_hi=nan, F_hat=nan, F_true=nan), umax)
-    if not trajectory:
-        return m, status, t_stop
-    from .._control._ppc import envelope
-
-    lo, hi = jax.vmap(lambda t: envelope(controller.ppc, t))(ts)
-    traj = {"t": ts, "q": xs[0], "qdot": xs[1], "p_L": xs[2], "bound_lo": lo, "bound_hi": hi}
-    traj.update({k: sig[k] for k in ("q_d", "u", "u_cmd", "e", "tau_contact")})
-    return m, status, t_stop, traj
+    nan = jnp.full_like(sig["e"], jnp.nan)  # signals nobody reads here: not computed
+    sig = Signals(**{"q_d": nan, **sig}, bound_lo=nan, bound_hi=nan, F_hat=nan, F_true=nan)
+    return roll, sig
 
 
 # the save-grid signals that metrics() reads (besides tau_contact, from the plant)
@@ -395,6 +436,7 @@ def _stage_loop(
     dtype,
     keep=_GRID_SIGNALS,
     period: float | None = None,
+    checkpoint: bool = False,
 ):
     """The time loop of :func:`fast_rollout` on batch-last arrays (trailing axis: batch),
     or on per-sample arrays with ``batch=None``.
@@ -458,7 +500,9 @@ def _stage_loop(
         return y, y, out, jnp.clip(law.u, -umax, umax), t
 
     def stage(carry, j):
-        y, ys, acc, status, t_stop, out, grid, f0, *held = carry
+        """One stage of the loop, on the carry (y, Y_s, acc, status, t_stop, out, k_0,
+        [held current])."""
+        y, ys, acc, status, t_stop, out, f0, *held = carry
         s = j % n_st
         t = (j // n_st).astype(dtype) * h  # the step's start
         last = s == n_st - 1
@@ -500,23 +544,9 @@ def _stage_loop(
         y, status, t_stop, out, acc = jax.lax.cond(
             last, end_of_step, lambda c: c, (y, status, t_stop, out, acc)
         )
-
-        # the end of a save interval: the (possibly frozen) state and its signals
-        i_save = (j + 1) // (n_st * n_sub)
-
-        def write(g):
-            row = save(y, i_save.astype(dtype) * jnp.asarray(solver.save_dt, dtype))
-            return jax.tree_util.tree_map(
-                lambda buf, v: jax.lax.dynamic_update_index_in_dim(buf, v, i_save, 0), g, row
-            )
-
-        grid = jax.lax.cond((j + 1) % (n_st * n_sub) == 0, write, lambda g: g, grid)
-        return (y, ys, acc, status, t_stop, out, grid, f0, *held), None
+        return (y, ys, acc, status, t_stop, out, f0, *held)
 
     row0 = save(y0, jnp.asarray(0.0, dtype))
-    grid0 = jax.tree_util.tree_map(
-        lambda v: jnp.zeros((n_save + 1,) + v.shape, v.dtype).at[0].set(v), row0
-    )
     carry0 = (
         y0,
         y0,
@@ -524,13 +554,46 @@ def _stage_loop(
         jnp.full(per_sample, OK, jnp.int32),
         jnp.full(per_sample, t1, dtype),
         jnp.zeros(per_sample, bool),
-        grid0,
         method.init_k0(y0),
         *([jnp.zeros_like(q0)] if sampled else []),
     )
-    (y, _, _, status, t_stop, _, (xs, sig), _, *_), _ = jax.lax.scan(
-        stage, carry0, jnp.arange(n_stages, dtype=jnp.int32)
-    )
+    per_save = n_st * n_sub
+    if checkpoint:
+        # For reverse mode: one scan over the save intervals whose body (a scan over the
+        # interval's stages) is rematerialised, so the backward pass stores the carry
+        # once per save interval instead of once per stage; the grid rows are its outputs.
+        @jax.checkpoint
+        def interval(carry, i):
+            carry, _ = jax.lax.scan(
+                lambda c, j: (stage(c, j), None), carry, i * per_save + jnp.arange(per_save)
+            )
+            return carry, save(carry[0], (i + 1).astype(dtype) * jnp.asarray(solver.save_dt, dtype))
+
+        carry, rows = jax.lax.scan(interval, carry0, jnp.arange(n_save, dtype=jnp.int32))
+        xs, sig = jax.tree_util.tree_map(lambda a, r: jnp.concatenate([a[None], r]), row0, rows)
+    else:
+        # One stage per iteration, all steps in one flat loop (see above); the save grid
+        # is written from inside it by a branch on the iteration number only.
+        def flat(c, j):
+            carry, grid = c
+            carry = stage(carry, j)
+            i_save = (j + 1) // per_save
+
+            def write(g):
+                row = save(carry[0], i_save.astype(dtype) * jnp.asarray(solver.save_dt, dtype))
+                return jax.tree_util.tree_map(
+                    lambda buf, v: jax.lax.dynamic_update_index_in_dim(buf, v, i_save, 0), g, row
+                )
+
+            return (carry, jax.lax.cond((j + 1) % per_save == 0, write, lambda g: g, grid)), None
+
+        grid0 = jax.tree_util.tree_map(
+            lambda v: jnp.zeros((n_save + 1,) + v.shape, v.dtype).at[0].set(v), row0
+        )
+        (carry, (xs, sig)), _ = jax.lax.scan(
+            flat, (carry0, grid0), jnp.arange(n_stages, dtype=jnp.int32)
+        )
+    y, status, t_stop = carry[0], carry[3], carry[4]
     if sampled and stop:  # the last sample instant, t1, is checked like every other one
         t_end = jnp.asarray(t1, dtype)
         end_bad = (status == OK) & outside(t_end, y)
