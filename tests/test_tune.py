@@ -220,6 +220,8 @@ def test_cli_tune_writes_gains_file(tmp_path, capsys):
             "1",
             "--t1",
             "0.5",
+            "--engine",
+            "adaptive",
             "--fixed-dt",
             "0.002",
             "--heldout",
@@ -232,6 +234,11 @@ def test_cli_tune_writes_gains_file(tmp_path, capsys):
     text = capsys.readouterr().out
     assert "step   0/1: loss" in text and "| tuned |" in text
     doc = json.loads(out.read_text())
+    assert isinstance(doc["improved"], bool) and doc["settings"]["engine"] == "adaptive"
+    if not doc["improved"]:
+        assert "no improvement" in text and doc["gains"] == {
+            k: v for k, v in doc["start_gains"].items()
+        }
     assert set(doc["gains"]) == {"kp", "ki", "kd"}
     assert doc["loss_after"] <= doc["loss_before"]
     assert doc["settings"]["batch"] == 2 and "command" in doc["meta"]

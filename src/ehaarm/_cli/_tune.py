@@ -28,7 +28,46 @@ def add_parser(sub) -> None:
     p.add_argument("--controller", required=True, help="pid, tbc or annc")
     add_end_stops_option(p)
     p.add_argument("--batch", type=integer, default=8, help="perturbed plants per step (default 8)")
-    p.add_argument("--steps", type=integer, default=20, help="Adam steps (default 20)")
+    p.add_argument(
+        "--steps", type=integer, default=20, help="Adam steps or CMA-ES generations (default 20)"
+    )
+    p.add_argument(
+        "--method",
+        default="adam",
+        help="adam (default: gradient descent through the closed loop) or cmaes (CMA-ES, "
+        "evosax: gradient-free, forward rollouts only)",
+    )
+    p.add_argument(
+        "--engine",
+        default="fast",
+        help="fast (default: the sweep's fixed-step loop, ck45 at 1/1200 s, float64) or "
+        "adaptive (diffrax, the simulate path)",
+    )
+    p.add_argument(
+        "--objective",
+        default="mean",
+        help="mean (default) of the plants' costs, or cvar:ALPHA, the mean of the worst "
+        "ALPHA fraction of them (a robust controller is judged by its tail)",
+    )
+    p.add_argument(
+        "--val-batch",
+        type=integer,
+        default=None,
+        help="validation plants that pick the best step (default: as many as --batch; "
+        "disjoint from the training plants)",
+    )
+    p.add_argument(
+        "--population",
+        type=integer,
+        default=None,
+        help="CMA-ES candidates per generation (default max(8, 4 + 3 ln n) for n gains)",
+    )
+    p.add_argument(
+        "--sigma",
+        type=number,
+        default=0.3,
+        help="CMA-ES initial step in log-gain units (default 0.3: factors of about 1.35)",
+    )
     p.add_argument(
         "--seed", type=integer, default=1, help="seed of the training plants (default 1)"
     )
@@ -206,6 +245,21 @@ def setup(args):
         raise EhaarmError("--heldout-seed must differ from --seed (held-out plants must be new)")
     if not (args.lr > 0 and math.isfinite(args.lr)):
         raise EhaarmError(f"--lr must be a positive number, got {args.lr}")
+    from .._studies._tune import ENGINES, METHODS, parse_objective
+
+    if args.method not in METHODS:
+        raise EhaarmError(f"--method must be one of {', '.join(METHODS)}, got {args.method!r}")
+    if args.engine not in ENGINES:
+        raise EhaarmError(f"--engine must be one of {', '.join(ENGINES)}, got {args.engine!r}")
+    parse_objective(args.objective)
+    if args.val_batch is not None and args.val_batch < 1:
+        raise EhaarmError(f"--val-batch must be a positive number of plants, got {args.val_batch}")
+    if args.population is not None and args.population < 2:
+        raise EhaarmError(f"--population must be >= 2, got {args.population}")
+    if not (args.sigma > 0 and math.isfinite(args.sigma)):
+        raise EhaarmError(f"--sigma must be a positive number, got {args.sigma}")
+    if args.fixed_dt is not None and args.engine != "adaptive":
+        raise EhaarmError("--fixed-dt sets the adaptive engine's solver: add --engine adaptive")
     if not args.out.endswith(".json"):
         raise EhaarmError(f"--out must name a .json file, got {args.out!r}")
     check_outputs(
@@ -265,6 +319,7 @@ def setup(args):
             weights=weights,
             perturb=perturb,
             end_stops=args.end_stops,
+            engine=args.engine,
         )
     except ValueError as err:
         raise EhaarmError(str(err)) from None
@@ -291,8 +346,16 @@ def setup(args):
         "perturb": perturb,
         "end_stops": args.end_stops,
         "factor_range": [lo, hi],
-        "solver": solver.to_dict(),
-        "adjoint": "diffrax.RecursiveCheckpointAdjoint",
+        "method": args.method,
+        "engine": args.engine,
+        "objective": args.objective,
+        "val_batch": args.val_batch or args.batch,
+        "solver": solver.to_dict()
+        if args.engine == "adaptive"
+        else {"fixed_step": "ck45", "dt_s": 1 / 1200, "dtype": "float64"},
+        "adjoint": "diffrax.RecursiveCheckpointAdjoint"
+        if args.engine == "adaptive"
+        else "reverse mode through the checkpointed fixed-step loop",
         "accel_tau_s": float(ctrl.model.accel_tau) if args.controller == "annc" else None,
         "start_gains_file": args.gains,
     }
@@ -305,7 +368,14 @@ def run(args) -> int:
     from .._io import write_all
     from .._plots import figure_bytes
     from .._simulate._run import make_controller, w0_source
-    from .._studies._tune import evaluate, format_table, plot_history, summarise, tune
+    from .._studies._tune import (
+        evaluate,
+        format_table,
+        parse_objective,
+        plot_history,
+        summarise,
+        tune,
+    )
 
     ctrl, problem, names, settings, start, frange = setup(args)
     w0 = w0_source(args.controller, args.w0)  # now: the file may change during a long run
@@ -320,17 +390,23 @@ def run(args) -> int:
         learning_rate=args.lr,
         factor_range=frange,
         progress=lambda s: print(s, flush=True),
+        method=args.method,
+        val_batch=args.val_batch,
+        objective=parse_objective(args.objective),
+        population=args.population,
+        sigma=args.sigma,
     )
     tune_s = time.perf_counter() - t0
     gains = {**{k: v for k, v in start.items()}, **res.gains}
     print(
-        f"tuned in {tune_s:.0f} s: loss {res.loss_before:.4f} -> {res.loss_after:.4f} deg^2 "
-        f"(step {res.best_step})"
+        f"tuned in {tune_s:.0f} s ({args.method}, {args.engine} engine): validation objective "
+        f"{res.loss_before:.4f} -> {res.loss_after:.4f} deg^2 (step {res.best_step})"
     )
     doc = {
         "gains": gains,
         "loss_before": res.loss_before,
         "loss_after": res.loss_after,
+        "loss_on": "validation plants (seed --seed, after the training plants)",
         "start_gains": res.start_gains,
         "best_step": res.best_step,
         "settings": settings,
@@ -363,6 +439,19 @@ def run(args) -> int:
             )
         doc["heldout"] = {"seed": args.heldout_seed, "factor_range": list(frange), "table": table}
         print(format_table(table))
+        before, after = table["start"], table["tuned"]
+        improved = after["loss_mean"] < before["loss_mean"]
+        basis = f"held-out mean loss on {args.heldout} plants"
+    else:
+        improved = res.best_step > 0 and res.loss_after < res.loss_before
+        basis = "validation objective (no held-out plants: --heldout 0)"
+    doc["improved"] = bool(improved)
+    doc["improved_on"] = basis
+    if not improved:
+        doc["gains"] = {**{k: v for k, v in start.items()}, **res.start_gains}
+        print(f"no improvement ({basis}): the gains file holds the start gains")
+    else:
+        print(f"improved ({basis})")
     plot = loss_plot_path(args)
     fig = plot_history(
         res.history, title=f"ehaarm tune {args.scenario} / {args.controller}: {','.join(names)}"

@@ -61,8 +61,10 @@ from .._control._gains import gain_table, set_gains
 from .._errors import EhaarmError
 from .._model._plant import Plant
 from .._simulate._closed_loop import SolverOptions, signals, simulate, whole_steps
+from .._simulate._fixed_step import FastSolver, fast_signals
 from .._simulate._metrics import metrics
 from ._sampling import DEFAULT_RANGE, DEFAULT_VARY, VarySpec, perturbed_plant, sample_factors
+from ._stats import clopper_pearson
 
 _DEG = 180.0 / math.pi
 
@@ -77,6 +79,8 @@ U_CAP_MA = 100.0
 # half-widths) has run away: its cost counts, its gradient (through a clamped law, often
 # astronomically large) does not.
 DIVERGED_MARGIN = -1.0
+ENGINES = ("fast", "adaptive")
+METHODS = ("adam", "cmaes")
 DEFAULT_TUNE = {
     "pid": ("kp", "ki", "kd"),
     "tbc": ("C1", "C2", "C3"),
@@ -253,9 +257,29 @@ class Problem(eqx.Module):
     sample_period: float | None = eqx.field(static=True)
     save_dt: float = eqx.field(static=True)
     solver: SolverOptions = eqx.field(static=True)
+    # "fast": the sweep's fixed-step loop (FastSolver ck45 at 1/1200 s, float64; gradients
+    # by reverse mode through its checkpointed form); "adaptive": diffrax (``solver``)
+    engine: str = eqx.field(static=True, default="fast")
 
-    def rollout(self, controller, factors):
+    def rollout(self, controller, factors, grad: bool = False):
+        """(plant, Rollout, Signals) of one perturbed plant; ``grad``: the program that
+        reverse mode differentiates (per-sample layout, checkpointed), else the forward one."""
         plant = perturbed_plant(self.perturb, factors, self.plant)
+        if self.engine == "fast":
+            r, s = fast_signals(
+                plant,
+                controller,
+                self.demand,
+                self.q0,
+                self.umax,
+                self.t1,
+                FastSolver(save_dt=self.save_dt, dtype="float64"),
+                stop=False,
+                sample_period=self.sample_period,
+                layout="per-sample" if grad else "auto",
+                checkpoint=grad,
+            )
+            return plant, r, s
         r = simulate(
             plant,
             controller,
@@ -270,8 +294,8 @@ class Problem(eqx.Module):
         )
         return plant, r, signals(r, plant, controller, self.demand, self.umax)
 
-    def cost(self, controller, factors) -> dict:
-        _, r, s = self.rollout(controller, factors)
+    def cost(self, controller, factors, grad: bool = False) -> dict:
+        _, r, s = self.rollout(controller, factors, grad)
         parts = rollout_cost(r, s, controller, self.weights, self.umax)
         parts["ok"] = (r.status == 0) & jnp.isfinite(parts["total"])
         return parts
@@ -288,7 +312,10 @@ def make_problem(
     weights: LossWeights | None = None,
     perturb: Sequence[str] = DEFAULT_PERTURB,
     end_stops: bool = True,
+    engine: str = "fast",
 ) -> Problem:
+    if engine not in ENGINES:
+        raise EhaarmError(f"--engine must be one of {', '.join(ENGINES)}, got {engine!r}")
     period = scenario.sample_period if sample_period == "scenario" else sample_period
     t1 = scenario.t1 if t1 is None else float(t1)
     if period is not None:
@@ -306,6 +333,7 @@ def make_problem(
         sample_period=period,
         save_dt=float(save_dt),
         solver=solver or SolverOptions(),
+        engine=engine,
     )
 
 
@@ -315,8 +343,39 @@ def _batch_cost(theta, param, controller, problem, factors):
     return jax.vmap(lambda f: problem.cost(ctrl, f))(factors)
 
 
-def _reduce(parts, ok, gmask=None):
-    """Batch mean of the cost terms over the rollouts that ran (``ok``), the smallest
+def parse_objective(text: str) -> float | None:
+    """``mean`` (None) or ``cvar:ALPHA`` (the mean of the worst ALPHA fraction of the
+    plants' costs, ALPHA in (0, 1])."""
+    if text == "mean":
+        return None
+    name, sep, a = text.partition(":")
+    try:
+        alpha = float(a) if name == "cvar" and sep else math.nan
+    except ValueError:
+        alpha = math.nan
+    if not (0.0 < alpha <= 1.0):
+        raise EhaarmError(
+            f"--objective expects mean or cvar:ALPHA with ALPHA in (0, 1] (e.g. cvar:0.2), "
+            f"got {text!r}"
+        )
+    return alpha
+
+
+def _plant_weights(total, ok, cvar):
+    """Each plant's weight in the objective: 1/n over the rollouts that ran (mean), or 1/k
+    over the k = ceil(cvar * n) costliest of them (CVaR); failed rollouts weigh 0."""
+    n_ok = jnp.maximum(jnp.sum(ok), 1)
+    if cvar is None:
+        return jnp.where(ok, 1.0, 0.0) / n_ok
+    k = jnp.maximum(jnp.ceil(cvar * n_ok), 1)
+    c = jnp.where(ok, total, -jnp.inf)
+    rank = jnp.argsort(jnp.argsort(-c))  # 0 = the costliest
+    return jnp.where(ok & (rank < k), 1.0 / k, 0.0)
+
+
+def _reduce(parts, ok, cvar=None):
+    """The objective (``total``: the mean, or the CVaR, of the plants' costs over the
+    rollouts that ran), the mean of each cost term, the worst plant's cost, the smallest
     margin, and the counts of failed and run-away rollouts."""
     n_ok = jnp.maximum(jnp.sum(ok), 1)
     out = {
@@ -324,6 +383,11 @@ def _reduce(parts, ok, gmask=None):
         for k, v in parts.items()
         if k not in ("ok", "min_margin")
     }
+    out["mean"] = out["total"]
+    out["total"] = jnp.sum(
+        _plant_weights(parts["total"], ok, cvar) * jnp.where(ok, parts["total"], 0.0)
+    )
+    out["worst"] = jnp.max(jnp.where(ok, parts["total"], -jnp.inf))
     out["min_margin"] = jnp.min(jnp.where(ok, parts["min_margin"], jnp.inf))
     out["failed"] = jnp.sum(~ok)
     out["diverged"] = jnp.sum(ok & (parts["min_margin"] < DIVERGED_MARGIN))
@@ -331,15 +395,17 @@ def _reduce(parts, ok, gmask=None):
 
 
 @eqx.filter_jit
-def batch_loss(theta, param, controller, problem, factors) -> dict:
-    """Mean cost over the batch (failed rollouts excluded and counted)."""
+def batch_loss(theta, param, controller, problem, factors, cvar=None) -> dict:
+    """The objective over the batch (failed rollouts excluded and counted): the one
+    evaluation program behind every loss the tuner reports or compares."""
     parts = _batch_cost(theta, param, controller, problem, factors)
-    return _reduce(parts, parts["ok"])[0]
+    return _reduce(parts, parts["ok"], cvar)[0]
 
 
 @eqx.filter_jit
-def batch_value_and_grad(theta, param, controller, problem, factors):
-    """Mean loss (as :func:`batch_loss`) and its gradient in theta.
+def batch_value_and_grad(theta, param, controller, problem, factors, cvar=None):
+    """The objective (as :func:`batch_loss`, from the differentiated program) and its
+    gradient in theta.
 
     Per-plant gradients (vmap of grad), so that a rollout that failed or ran away
     (margin below ``DIVERGED_MARGIN``), whose gradient is NaN or meaningless, is dropped
@@ -347,13 +413,14 @@ def batch_value_and_grad(theta, param, controller, problem, factors):
 
     def one(th, f):
         ctrl = apply_theta(controller, param, th)
-        parts = problem.cost(ctrl, f)
+        parts = problem.cost(ctrl, f, grad=True)
         return parts["total"], parts
 
     (_, parts), grads = jax.vmap(jax.value_and_grad(one, has_aux=True), in_axes=(None, 0))(
         theta, factors
     )
-    mean, n_ok = _reduce(parts, parts["ok"])
+    mean, n_ok = _reduce(parts, parts["ok"], cvar)
+    wts = _plant_weights(parts["total"], parts["ok"], cvar)
     gfinite = jnp.all(
         jnp.stack(
             [
@@ -366,7 +433,8 @@ def batch_value_and_grad(theta, param, controller, problem, factors):
     use = parts["ok"] & gfinite & (parts["min_margin"] >= DIVERGED_MARGIN)
 
     def gmean(a):
-        return jnp.sum(jnp.where(use.reshape((-1,) + (1,) * (a.ndim - 1)), a, 0.0), axis=0) / n_ok
+        w = jnp.where(use, wts, 0.0).reshape((-1,) + (1,) * (a.ndim - 1))
+        return jnp.sum(jnp.where(w > 0, a, 0.0) * w, axis=0)
 
     return mean, jax.tree_util.tree_map(gmean, grads)
 
@@ -374,12 +442,14 @@ def batch_value_and_grad(theta, param, controller, problem, factors):
 # ----------------------------------------------------------------------------- tuning
 @dataclasses.dataclass
 class TuneResult:
-    gains: dict  # tuned values, plain lists / floats
+    gains: dict  # the chosen gains (the best step on the validation plants), plain values
     start_gains: dict
-    history: list  # per step: {"step", "loss", parts..., "failed", "wall_s"}
-    loss_before: float
-    loss_after: float
+    history: list  # per step: {"step", "loss" (training), "val_loss", parts..., "wall_s"}
+    loss_before: float  # validation objective of the start
+    loss_after: float  # validation objective of the chosen gains
     best_step: int
+    method: str = "adam"
+    best_theta: dict | None = None  # the chosen step's parameters (log-gains)
 
 
 def tune(
@@ -393,44 +463,71 @@ def tune(
     learning_rate: float = 0.05,
     factor_range=DEFAULT_RANGE,
     progress: Callable[[str], None] | None = None,
+    method: str = "adam",
+    val_batch: int | None = None,
+    objective: float | None = None,
+    population: int | None = None,
+    sigma: float = 0.3,
 ) -> TuneResult:
-    """Adam on theta over a fixed batch of ``batch`` perturbed plants.
+    """Tune the gains ``names`` of ``controller`` on ``batch`` training plants.
 
-    Returns the best gains seen (lowest batch loss over the steps, the final evaluation
-    included), so a step that overshoots never makes the result worse than the start."""
+    ``method``: "adam" (optax, on the gradient of the objective: reverse mode through the
+    closed loop) or "cmaes" (evosax's CMA-ES on the same log-gains, ``population``
+    candidates per generation, initial step ``sigma`` in log-gain units, forward rollouts
+    only). ``objective``: None for the mean of the plants' costs, or ALPHA for their CVaR.
+
+    Bookkeeping: every loss reported or compared comes from one program,
+    :func:`batch_loss`, evaluated on the training plants and on ``val_batch`` validation
+    plants (default: as many; drawn after the training plants with the same seed, so
+    disjoint from them). The result is the step with the lowest validation objective (fewer
+    failed or run-away validation rollouts first), the start included, so the tuner never
+    returns gains that did worse than the start on plants it did not train on."""
     if batch < 1:
         raise EhaarmError(f"--batch must be a positive number of plants, got {batch}")
     if steps < 0:
         raise EhaarmError(f"--steps must be >= 0, got {steps}")
     if not (learning_rate > 0 and math.isfinite(learning_rate)):
         raise EhaarmError(f"learning rate must be > 0, got {learning_rate}")
+    if method not in METHODS:
+        raise EhaarmError(f"--method must be one of {', '.join(METHODS)}, got {method!r}")
+    if method == "adam" and problem.engine not in ENGINES:
+        raise EhaarmError(f"unknown engine {problem.engine!r}")
+    val_batch = batch if val_batch is None else val_batch
+    if val_batch < 1:
+        raise EhaarmError(f"--val-batch must be a positive number of plants, got {val_batch}")
     param = make_param(controller, names)
     theta = initial_theta(controller, param)
-    factors = jnp.asarray(draw_plants(seed, batch, problem.perturb, factor_range))
-    opt = optax.adam(learning_rate)
-    state = opt.init(theta)
+    both = jnp.asarray(draw_plants(seed, batch + val_batch, problem.perturb, factor_range))
+    train, val = both[:batch], both[batch:]
 
-    @eqx.filter_jit
-    def step(theta, state):
-        mean, grad = batch_value_and_grad(theta, param, controller, problem, factors)
-        updates, state = opt.update(grad, state, theta)
-        return optax.apply_updates(theta, updates), state, mean
+    def evaluate_theta(th):
+        # one compiled program for both batches when they have the same size
+        return (
+            batch_loss(th, param, controller, problem, train, objective),
+            batch_loss(th, param, controller, problem, val, objective),
+        )
+
+    if method == "adam":
+        search = _adam_search(theta, param, controller, problem, train, learning_rate, objective)
+    else:
+        search = _cmaes_search(
+            theta, param, controller, problem, train, objective, population, sigma, seed
+        )
 
     history = []
     best = ((math.inf, math.inf), theta, -1)
     for k in range(steps + 1):
         t0 = time.perf_counter()
-        if k < steps:
-            new_theta, state, mean = step(theta, state)
-        else:  # the loss of the last update, without taking another
-            mean = batch_loss(theta, param, controller, problem, factors)
-            new_theta = theta
-        loss = float(mean["total"])
+        tr, va = evaluate_theta(theta)
+        new_theta = next(search) if k < steps else theta
         wall = time.perf_counter() - t0
         rec = {
             "step": k,
-            "loss": loss,
-            **{p: float(v) for p, v in mean.items() if p != "total"},
+            "loss": float(tr["total"]),
+            "val_loss": float(va["total"]),
+            **{p: float(v) for p, v in tr.items() if p != "total"},
+            "val_failed": float(va["failed"]),
+            "val_diverged": float(va["diverged"]),
             "wall_s": wall,
             "gains": _plain(param.to_gains(theta)),
         }
@@ -438,26 +535,84 @@ def tune(
         if progress is not None:
             g = ", ".join(f"{n}={_fmt(v)}" for n, v in rec["gains"].items())
             progress(
-                f"step {k:3d}/{steps}: loss {loss:.4f} deg^2 (error {rec['error']:.4f}, "
-                f"effort {rec['effort']:.4f}, saturation {rec['saturation']:.4f}, "
-                f"envelope {rec['envelope']:.4f}; min margin {rec['min_margin']:.3f}, "
-                f"{int(rec['failed'])} failed, {int(rec['diverged'])} ran away) [{wall:.1f} s]  {g}"
+                f"step {k:3d}/{steps}: loss {rec['loss']:.4f}, validation {rec['val_loss']:.4f} "
+                f"deg^2 (error {rec['error']:.4f}, effort {rec['effort']:.4f}, saturation "
+                f"{rec['saturation']:.4f}, envelope {rec['envelope']:.4f}; min margin "
+                f"{rec['min_margin']:.3f}, {int(rec['failed'])} failed, {int(rec['diverged'])} "
+                f"ran away) [{wall:.1f} s]  {g}"
             )
-        # fewer failed or run-away rollouts first (their costs are capped, so the loss
-        # alone could prefer a step that loses plants), then the lower loss
-        rank = (rec["failed"] + rec["diverged"], loss)
+        # fewer failed or run-away validation rollouts first (their costs are capped, so
+        # the loss alone could prefer a step that loses plants), then the lower loss
+        rank = (rec["val_failed"] + rec["val_diverged"], rec["val_loss"])
         if rank < best[0]:
             best = (rank, theta, k)
         theta = new_theta
-    tuned = _plain(param.to_gains(best[1]))
+    start = _plain(_gains_of(controller, param))
+    # the start itself, not exp(log(start)): the closed loop can tell 1e-16 apart (its
+    # cost moves by 1e-5 relative on some plants with stick-slip on the stops)
+    tuned = start if best[2] == 0 else _plain(param.to_gains(best[1]))
     return TuneResult(
         gains=tuned,
-        start_gains=_plain(_gains_of(controller, param)),
+        start_gains=start,
         history=history,
-        loss_before=history[0]["loss"],
-        loss_after=history[best[2]]["loss"],
+        loss_before=history[0]["val_loss"],
+        loss_after=history[best[2]]["val_loss"],
         best_step=best[2],
+        method=method,
+        best_theta=best[1],
     )
+
+
+def _adam_search(theta, param, controller, problem, train, learning_rate, objective):
+    """Adam steps on theta: yields the next theta, one per step."""
+    opt = optax.adam(learning_rate)
+    state = opt.init(theta)
+
+    @eqx.filter_jit
+    def step(theta, state):
+        _, grad = batch_value_and_grad(theta, param, controller, problem, train, objective)
+        updates, state = opt.update(grad, state, theta)
+        return optax.apply_updates(theta, updates), state
+
+    while True:
+        theta, state = step(theta, state)
+        yield theta
+
+
+def _cmaes_search(theta, param, controller, problem, train, objective, population, sigma, seed):
+    """CMA-ES (evosax) on the flattened theta: each generation's fitness is the objective
+    of every candidate on the training plants (forward rollouts, all candidates in one
+    vmapped program); yields the distribution's mean after each generation."""
+    from evosax.algorithms import CMA_ES
+    from jax.flatten_util import ravel_pytree
+
+    x0, unravel = ravel_pytree(theta)
+    n = x0.size
+    pop = population or max(8, 4 + int(3 * math.log(n)))
+    es = CMA_ES(population_size=pop, solution=x0)
+    params = es.default_params.replace(std_init=sigma)
+    key = jax.random.PRNGKey(seed)
+    key, k0 = jax.random.split(key)
+    with jax.numpy_rank_promotion("allow"):
+        state = es.init(k0, x0, params)
+
+    @eqx.filter_jit
+    def fitness(xs):
+        def one(x):
+            f = batch_loss(unravel(x), param, controller, problem, train, objective)
+            # a candidate that loses plants ranks behind any that does not
+            return f["total"] + 1e6 * (f["failed"] + f["diverged"])
+
+        return jax.vmap(one)(xs)
+
+    while True:
+        key, k1, k2 = jax.random.split(key, 3)
+        with jax.numpy_rank_promotion("allow"):  # evosax broadcasts implicitly
+            xs, state = es.ask(k1, state, params)
+        fit = fitness(xs)
+        with jax.numpy_rank_promotion("allow"):
+            state, _ = es.tell(k2, xs, fit, state, params)
+        yield unravel(state.mean)
 
 
 def _gains_of(controller, param):
@@ -534,7 +689,12 @@ def summarise(ev: dict) -> dict:
         "loss_mean": float(np.mean(tot)),
         "loss_median": float(np.median(tot)),
         "loss_p90": float(np.percentile(tot, 90)),
+        "loss_worst": float(np.max(tot)),
         "envelope_held_frac": float(np.mean(ev["envelope_held"])),
+        # exact 95 % Clopper-Pearson interval of the envelope-held rate
+        "envelope_held_ci": list(
+            clopper_pearson(int(np.sum(ev["envelope_held"])), int(tot.size), 0.95)
+        ),
         "ok_frac": float(np.mean(ok)),
         "steady_max_e_deg_median": np.nanmedian(e, axis=0).tolist() if ok.any() else [math.nan] * 2,
         "steady_max_e_deg_p90": np.nanpercentile(e, 90, axis=0).tolist()
@@ -548,14 +708,16 @@ def summarise(ev: dict) -> dict:
 def format_table(rows: dict) -> str:
     """Markdown table of held-out summaries, one row per label."""
     head = (
-        "| gains | plants | loss mean | median | p90 | envelope held | steady max e med (deg) "
-        "| p90 (deg) | peak u max (mA) | sat. frac |"
+        "| gains | plants | loss mean | median | p90 | worst | envelope held [95 % CI] "
+        "| steady max e med (deg) | p90 (deg) | peak u max (mA) | sat. frac |"
     )
-    lines = [head, "|" + "---|" * 10]
+    lines = [head, "|" + "---|" * 11]
     for label, s in rows.items():
+        lo, hi = s.get("envelope_held_ci", (math.nan, math.nan))
         lines.append(
             f"| {label} | {s['plants']} | {s['loss_mean']:.3f} | {s['loss_median']:.3f} | "
-            f"{s['loss_p90']:.3f} | {100 * s['envelope_held_frac']:.1f} % | "
+            f"{s['loss_p90']:.3f} | {s.get('loss_worst', math.nan):.3f} | "
+            f"{100 * s['envelope_held_frac']:.1f} % [{100 * lo:.1f}, {100 * hi:.1f}] | "
             f"{_fmt(s['steady_max_e_deg_median'])} | {_fmt(s['steady_max_e_deg_p90'])} | "
             f"{_fmt(s['peak_u_mA_max'])} | {s['sat_frac_mean']:.3f} |"
         )
