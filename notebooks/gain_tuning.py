@@ -8,17 +8,19 @@
 # ---
 
 # %% [markdown]
-# # Gain tuning through the differentiable closed loop
+# # Gain tuning from the paper's gains: CMA-ES and Adam side by side
 #
 # The 5 ms zero-order-hold bench (scenarios `bench-a`, `bench-b`, 20 mA saturation) cannot
 # use the paper's pressure-loop gain C3 = 2000 1/s: with the hold, the pressure error
 # z3 is multiplied each period by about 1 - C3 (1 - exp(-b0 T)) / b0 = 1 - 2000 * 3.73e-3
-# = -6.5, so the loop diverges. A hand-chosen C3 = 150 1/s gives a factor 0.44. Here we
-# tune C1, C2, C3 of the backstepping law (shared by the TBC and the ANNC) with Adam on
-# log-gains, averaged over perturbed plants, and compare before and after on held-out
-# plants. Sizes come from environment variables so that the tests can run this file
-# quickly (`EHAARM_NB_T1`, `EHAARM_NB_BATCH`, `EHAARM_NB_STEPS`, `EHAARM_NB_HELDOUT`;
-# `EHAARM_NB_CONTROLLER` = tbc (default), annc or pid).
+# = -6.5, so the loop diverges and nearly every rollout leaves the envelope. From there a
+# gradient has little to work with (the run-away rollouts' gradients are dropped), while
+# CMA-ES only needs to rank candidates. Both tune C1, C2, C3 of the backstepping law on
+# log-gains, on the same training plants, pick their best step on the same validation
+# plants, and are compared on held-out plants. Sizes come from environment variables so
+# that the tests can run this file quickly (`EHAARM_NB_T1`, `EHAARM_NB_BATCH`,
+# `EHAARM_NB_STEPS`, `EHAARM_NB_HELDOUT`; `EHAARM_NB_CONTROLLER` = tbc (default), annc or
+# pid).
 
 # %%
 import os
@@ -54,32 +56,37 @@ CONTROLLER = os.environ.get("EHAARM_NB_CONTROLLER", "tbc")
 
 # %%
 scenario = get_scenario("bench-b")
-# the hand-chosen bench set (data/bench_gains.json, "hand_chosen"); PID keeps the paper's
-hand = {"C1": 1.0, "C2": 10.0, "C3": 150.0} if CONTROLLER != "pid" else {}
 NAMES = ["C1", "C2", "C3"] if CONTROLLER != "pid" else ["kp", "ki", "kd"]
-base = {"pid": ehaarm.PID, "tbc": ehaarm.tbc, "annc": ehaarm.load_annc}[CONTROLLER]()
-ctrl = ehaarm.set_gains(base, hand)
+ctrl = {"pid": ehaarm.PID, "tbc": ehaarm.tbc, "annc": ehaarm.load_annc}[CONTROLLER]()
 if CONTROLLER == "annc":  # the 2 ms velocity filter is unstable under a 5 ms forward-Euler update
     import equinox as eqx
 
     ctrl = eqx.tree_at(lambda c: c.model.accel_tau, ctrl, jnp.asarray(scenario.sample_period))
-problem = T.make_problem(scenario, t1=T1)
+problem = T.make_problem(scenario, t1=T1)  # the fast engine: the sweep's fixed-step loop
 print(
     scenario.name,
     scenario.demand_text(),
-    f"umax {scenario.umax} mA, T = {scenario.sample_period} s",
+    f"umax {scenario.umax} mA, T = {scenario.sample_period} s; start:",
+    {k: v for k, v in ehaarm.get_gains(ctrl).items() if k in NAMES},
 )
 
 # %% [markdown]
-# ## Tune
+# ## Tune: CMA-ES and Adam from the same start
 
 # %%
-res = T.tune(
-    ctrl, problem, NAMES, batch=BATCH, steps=STEPS, seed=1, learning_rate=0.05, progress=print
-)
-print("tuned:", res.gains, f"loss {res.loss_before:.3f} -> {res.loss_after:.3f} deg^2")
+results = {}
+for method in ("cmaes", "adam"):
+    results[method] = T.tune(
+        ctrl, problem, NAMES, batch=BATCH, steps=STEPS, seed=1, method=method,
+        learning_rate=0.05,
+    )
+    r = results[method]
+    print(
+        f"{method}: validation objective {r.loss_before:.3f} -> {r.loss_after:.3f} deg^2 "
+        f"(best step {r.best_step}); gains {r.gains}"
+    )
 ehaarm.save_figure(
-    T.plot_history(res.history, title=f"{scenario.name} / {CONTROLLER}"),
+    T.plot_history(results["cmaes"].history, title=f"{scenario.name} / {CONTROLLER}, CMA-ES"),
     os.path.join(OUT, "gain_tuning_loss.png"),
 )
 
@@ -87,15 +94,11 @@ ehaarm.save_figure(
 # ## Before and after, on held-out plants (seed 0; the training plants used seed 1)
 
 # %%
-tuned = T.apply_theta(
-    ctrl,
-    T.make_param(ctrl, list(res.gains)),
-    T.make_param(ctrl, list(res.gains)).from_gains(res.gains),
-)
-rows = {
-    "hand-chosen": T.summarise(T.evaluate(ctrl, problem, n=HELDOUT, seed=0)),
-    "tuned": T.summarise(T.evaluate(tuned, problem, n=HELDOUT, seed=0)),
+tuned = {
+    m: ctrl if r.best_step == 0 else ehaarm.set_gains(ctrl, r.gains) for m, r in results.items()
 }
+rows = {"paper": T.summarise(T.evaluate(ctrl, problem, n=HELDOUT, seed=0))}
+rows.update({m: T.summarise(T.evaluate(c, problem, n=HELDOUT, seed=0)) for m, c in tuned.items()})
 print(T.format_table(rows))
 
 # %% [markdown]
@@ -105,7 +108,7 @@ print(T.format_table(rows))
 from ehaarm import signals, simulate  # noqa: E402
 
 fig, axes = plt.subplots(2, 2, figsize=(10, 6), sharex=True, constrained_layout=True)
-for label, c in (("hand-chosen", ctrl), ("tuned", tuned)):
+for label, c in (("paper's gains", ctrl), ("CMA-ES", tuned["cmaes"])):
     plant = scenario.plant()
     r = simulate(
         plant,
@@ -131,7 +134,7 @@ for j in range(2):
     axes[0, j].legend(fontsize=8)
 ehaarm.save_figure(fig, os.path.join(OUT, "gain_tuning_before_after.png"))
 print(
-    "peak |u| tuned:",
+    "peak |u| with the CMA-ES gains:",
     np.max(np.abs(np.asarray(s.u)), axis=0),
     "mA;",
     "u_max",

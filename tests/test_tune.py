@@ -293,3 +293,4 @@ def test_notebook_runs_small(tmp_path, controller):
     assert r.returncode == 0, r.stderr[-3000:]
     assert (tmp_path / "gain_tuning_loss.png").is_file()
     assert (tmp_path / "gain_tuning_before_after.png").is_file()
+    assert "cmaes: validation objective" in r.stdout and "| adam |" in r.stdout

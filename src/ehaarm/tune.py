@@ -1,8 +1,12 @@
-"""Gradient-based gain tuning through the differentiable closed loop.
+"""Gain tuning through the closed loop: Adam on the gradient (reverse mode through the
+sweep's fixed-step loop, or through diffrax with ``engine="adaptive"``) or CMA-ES (evosax,
+forward rollouts only), on log-gains, over a batch of perturbed plants; the best step is
+chosen on validation plants.
 
 A :class:`Problem` (built by :func:`make_problem` from a scenario) fixes everything a
 rollout needs except the gains and the plant; :func:`tune` runs Adam on the log-gains
-(:class:`GainParam`) over a batch of perturbed plants drawn like the sweep's, and
+(:class:`GainParam`), or CMA-ES with ``method="cmaes"``, over a batch of perturbed plants
+drawn like the sweep's, and
 :func:`evaluate` / :func:`summarise` / :func:`format_table` score a controller on held-out
 plants.
 
@@ -18,6 +22,8 @@ Example::
 
 from ._studies._tune import DEFAULT_PERTURB as DEFAULT_PERTURB
 from ._studies._tune import DEFAULT_RANGE as DEFAULT_RANGE
+from ._studies._tune import ENGINES as ENGINES
+from ._studies._tune import METHODS as METHODS
 from ._studies._tune import RHO_GAINS as RHO_GAINS
 from ._studies._tune import GainParam as GainParam
 from ._studies._tune import LossWeights as LossWeights
@@ -32,6 +38,7 @@ from ._studies._tune import format_table as format_table
 from ._studies._tune import initial_theta as initial_theta
 from ._studies._tune import make_param as make_param
 from ._studies._tune import make_problem as make_problem
+from ._studies._tune import parse_objective as parse_objective
 from ._studies._tune import plot_history as plot_history
 from ._studies._tune import rollout_cost as rollout_cost
 from ._studies._tune import summarise as summarise
@@ -39,6 +46,9 @@ from ._studies._tune import tune as tune
 
 __all__ = [
     "DEFAULT_PERTURB",
+    "ENGINES",
+    "METHODS",
+    "parse_objective",
     "DEFAULT_RANGE",
     "RHO_GAINS",
     "GainParam",

@@ -172,6 +172,14 @@ def add_parser(sub) -> None:
     p.add_argument(
         "--heldout-seed", type=integer, default=0, help="seed of the held-out plants (default 0)"
     )
+    p.add_argument(
+        "--compare",
+        action="append",
+        default=[],
+        metavar="GAINS.json",
+        help="also evaluate this gains file on the held-out plants (repeatable; e.g. the "
+        "shipped data/bench_gains.json)",
+    )
     p.add_argument("--out", required=True, metavar="GAINS.json", help="gains file to write")
     p.add_argument(
         "--plot",
@@ -264,7 +272,11 @@ def setup(args):
         raise EhaarmError(f"--out must name a .json file, got {args.out!r}")
     check_outputs(
         {"--out": args.out, "--plot": loss_plot_path(args)},
-        {"--gains": args.gains, "--w0": args.w0},
+        {
+            "--gains": args.gains,
+            "--w0": args.w0,
+            **{f"--compare ({i + 1})": c for i, c in enumerate(args.compare)},
+        },
     )
     start = load_gains_file(args.gains) if args.gains else {}
     start.update(dict(_parse_set(t) for t in args.set))
@@ -364,7 +376,7 @@ def setup(args):
 
 def run(args) -> int:
     from .. import __version__
-    from .._control._gains import get_gains, set_gains
+    from .._control._gains import get_gains, load_gains_file, set_gains
     from .._io import write_all
     from .._plots import figure_bytes
     from .._simulate._run import make_controller, w0_source
@@ -378,6 +390,9 @@ def run(args) -> int:
     )
 
     ctrl, problem, names, settings, start, frange = setup(args)
+    compare = {path: load_gains_file(path) for path in args.compare}  # checked before work
+    for g in compare.values():
+        set_gains(ctrl, g, shared=True)
     w0 = w0_source(args.controller, args.w0)  # now: the file may change during a long run
     t0 = time.perf_counter()
     res = tune(
@@ -428,6 +443,8 @@ def run(args) -> int:
         paper = set_gains(ctrl, get_gains(make_controller(args.controller)))
         if get_gains(paper) != get_gains(ctrl):
             rows = {"paper": paper, **rows}
+        for path, g in compare.items():
+            rows[f"compare {path}"] = set_gains(ctrl, g, shared=True)
         table = {}
         for label, c in rows.items():
             t0 = time.perf_counter()

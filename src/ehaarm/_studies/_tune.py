@@ -468,6 +468,7 @@ def tune(
     objective: float | None = None,
     population: int | None = None,
     sigma: float = 0.3,
+    time_limit_s: float | None = None,
 ) -> TuneResult:
     """Tune the gains ``names`` of ``controller`` on ``batch`` training plants.
 
@@ -475,6 +476,8 @@ def tune(
     closed loop) or "cmaes" (evosax's CMA-ES on the same log-gains, ``population``
     candidates per generation, initial step ``sigma`` in log-gain units, forward rollouts
     only). ``objective``: None for the mean of the plants' costs, or ALPHA for their CVaR.
+    ``time_limit_s``: stop after the step during which the wall time since the start
+    passed it (fewer than ``steps`` steps then; the history says how many ran).
 
     Bookkeeping: every loss reported or compared comes from one program,
     :func:`batch_loss`, evaluated on the training plants and on ``val_batch`` validation
@@ -516,10 +519,13 @@ def tune(
 
     history = []
     best = ((math.inf, math.inf), theta, -1)
+    t_start = time.perf_counter()
     for k in range(steps + 1):
         t0 = time.perf_counter()
         tr, va = evaluate_theta(theta)
-        new_theta = next(search) if k < steps else theta
+        out_of_time = time_limit_s is not None and t0 - t_start > time_limit_s
+        last = k == steps or out_of_time
+        new_theta = next(search) if not last else theta
         wall = time.perf_counter() - t0
         rec = {
             "step": k,
@@ -529,6 +535,7 @@ def tune(
             "val_failed": float(va["failed"]),
             "val_diverged": float(va["diverged"]),
             "wall_s": wall,
+            "elapsed_s": time.perf_counter() - t_start,
             "gains": _plain(param.to_gains(theta)),
         }
         history.append(rec)
@@ -546,7 +553,10 @@ def tune(
         rank = (rec["val_failed"] + rec["val_diverged"], rec["val_loss"])
         if rank < best[0]:
             best = (rank, theta, k)
+        rec["best_step"] = best[2]
         theta = new_theta
+        if last:
+            break
     start = _plain(_gains_of(controller, param))
     # the start itself, not exp(log(start)): the closed loop can tell 1e-16 apart (its
     # cost moves by 1e-5 relative on some plants with stick-slip on the stops)
