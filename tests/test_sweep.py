@@ -494,7 +494,7 @@ def test_resume_refuses_other_settings_and_fresh_run_refuses_used_folder(ref_run
         ["--cpu-workers", "two"],
         ["--dt", "3e-4"],
         ["--umax", "-1"],
-        ["--scenario", "bench-a"],
+        ["--scenario", "bench-a", "--dt", "1/700"],  # the 5 ms hold is not whole steps
         ["--scenario", "nope"],
         ["--t1", "0.015"],
         ["--seed", "-1"],
@@ -658,3 +658,38 @@ def test_bad_w0_or_gains_writes_nothing(what, tmp_path, capsys):
     )
     assert rc == 2 and capsys.readouterr().err.count("\n") == 1
     assert not (tmp_path / "o").exists()
+
+
+def test_sweep_runs_the_sampled_bench_scenarios(tmp_path, capsys):
+    """bench-b (5 ms zero-order hold) in the fast loop: the TBC on the shipped bench gains by
+    default, said once; sample 1's metrics equal a replay on the same engine."""
+    out = tmp_path / "bb"
+    code = main(
+        [
+            "sweep",
+            "--scenario",
+            "bench-b",
+            "--controller",
+            "tbc",
+            "--samples",
+            "3",
+            "--t1",
+            "0.3",
+            "--block",
+            "3",
+            "--cpu-workers",
+            "0",
+            "--no-progress",
+            "--out",
+            str(out),
+        ]
+    )
+    err = capsys.readouterr().err
+    assert code == 0, err
+    assert err.count("shipped bench gain set") == 1
+    st = json.loads((out / "sweep.json").read_text())["settings"]
+    assert st["scenario"] == "bench-b" and set(st["gains"]) >= {"C1", "C2", "C3"}
+    import ehaarm.sweep as sw
+
+    rep = sw.replay_sample(out, 1)
+    assert rep.equal()

@@ -220,6 +220,8 @@ def test_cli_tune_writes_gains_file(tmp_path, capsys):
             "1",
             "--t1",
             "0.5",
+            "--method",
+            "adam",
             "--engine",
             "adaptive",
             "--fixed-dt",

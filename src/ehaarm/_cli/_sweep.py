@@ -260,10 +260,9 @@ def _gains(args):
     if args.gains is not None:
         return load_gains_file(args.gains)
     if get_scenario(args.scenario).sample_period is not None:
-        print(
+        args.gains_note = (
             f"note: on the sampled scenario {args.scenario} the TBC and ANNC use the shipped "
-            "bench gain set data/bench_gains.json (--gains paper: the paper's)",
-            file=sys.stderr,
+            "bench gain set data/bench_gains.json (--gains paper: the paper's)"
         )
         return load_gains_file(bench_gains_path())
     return None
@@ -325,7 +324,7 @@ def config_from_args(args):
         raise EhaarmError(f"--t1 must be a positive number of seconds, got {args.t1!r}")
     solver = FastSolver(dt=parse_step(args.dt), dtype=args.dtype, method=args.method)
     samples = vary.design_samples or _sample_count(args, vary)
-    return SweepConfig(
+    cfg = SweepConfig(
         scenario=args.scenario,
         controllers=tuple(c.strip() for c in args.controller.split(",") if c.strip()),
         samples=samples,
@@ -340,6 +339,9 @@ def config_from_args(args):
         gains=_gains(args),
         end_stops=args.end_stops,
     )
+    if getattr(args, "gains_note", None):  # only once every setting has passed its checks
+        print(args.gains_note, file=sys.stderr)
+    return cfg
 
 
 def run(args) -> int:

@@ -27,15 +27,18 @@ def add_parser(sub) -> None:
     )
     p.add_argument("--controller", required=True, help="pid, tbc or annc")
     add_end_stops_option(p)
-    p.add_argument("--batch", type=integer, default=8, help="perturbed plants per step (default 8)")
     p.add_argument(
-        "--steps", type=integer, default=20, help="Adam steps or CMA-ES generations (default 20)"
+        "--batch", type=integer, default=48, help="training plants per step (default 48)"
+    )
+    p.add_argument(
+        "--steps", type=integer, default=40, help="CMA-ES generations or Adam steps (default 40)"
     )
     p.add_argument(
         "--method",
-        default="adam",
-        help="adam (default: gradient descent through the closed loop) or cmaes (CMA-ES, "
-        "evosax: gradient-free, forward rollouts only)",
+        default="cmaes",
+        help="cmaes (default: CMA-ES, evosax, forward rollouts only; it also moves from a "
+        "start whose rollouts all run away, e.g. the paper's gains on the 5 ms bench) or adam "
+        "(gradient descent through the closed loop, from a start that holds the envelope)",
     )
     p.add_argument(
         "--engine",

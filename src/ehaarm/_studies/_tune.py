@@ -1,7 +1,6 @@
-"""Gradient-based gain tuning through the differentiable closed loop.
-
-The tuner minimises a closed-loop cost averaged over a batch of perturbed plants with Adam
-(optax) on a parametrisation of the gains that keeps them admissible by construction:
+"""Gain tuning through the closed loop: Adam on the gradient, or CMA-ES, on a
+parametrisation of the gains that keeps them admissible by construction, over a batch of
+perturbed plants:
 
 - every gain but the envelope's rho's (C1, C2, C3 of (18), (21)/(30), (24), lambda of
   Definition 2, Gamma, eta of (29), the PID gains kp, ki, kd, and any gain a user's
@@ -13,6 +12,13 @@ The tuner minimises a closed-loop cost averaged over a batch of perturbed plants
   rho_inf = rho0 sigmoid(theta1). Clipping would leave a zero gradient on the bound; the
   sigmoid never reaches it. Tuning the rho's changes the prescribed envelope itself (the spec
   that the barrier term measures), so they are not in the default set.
+
+Two engines run the rollouts: "fast" (default), the sweep's fixed-step loop (ck45 at 1/1200
+s, float64, continuous or sampled control), and "adaptive", diffrax as in ``simulate``.
+Two methods search: "adam" (optax) on the gradient of the objective, and "cmaes" (evosax's
+CMA-ES), which ranks candidates by forward rollouts only and so also works from a start
+whose rollouts all run away (the paper's C3 = 2000 under the bench's 5 ms hold), where the
+gradient has nothing to work with.
 
 The cost of one rollout (all integrals by the rectangle rule on the save grid, divided by the
 horizon t1, so the loss is a time average in deg^2):
@@ -28,14 +34,17 @@ at m = delta and keeps growing outside the envelope (m < 0), where a log barrier
 undefined. Rollouts run with ``stop_on_violation=False``: an early stop is a discontinuity
 in t1 that gradients cannot see, so the barrier carries that information instead.
 
-Gradients: reverse mode through diffrax with ``RecursiveCheckpointAdjoint``, i.e. the exact
-gradient of the discretised solve (discretise-then-optimise), which is what a finite
-difference of the same code measures; memory is bounded by checkpointing the solver steps
-(about log2(max_steps) checkpoints per solve) instead of storing every stage. The
-continuous adjoint (BacksolveAdjoint) would only approximate the discrete gradient, and a
-backward solve of this stiff loop (C3 = 2000 1/s, friction tanh) is itself fragile. For
-sampled control the solve is a ``lax.scan`` of one diffrax solve per sample period; the scan
-stores each period's carry, and each inner solve checkpoints its own steps.
+Gradients: on the fast engine, reverse mode through the fixed-step loop in its
+checkpointed form (one scan over the save intervals, each interval's stages rematerialised
+in the backward pass), per sample under plain ``vmap``; on the adaptive engine, reverse mode
+through diffrax with ``RecursiveCheckpointAdjoint``. Both give the exact gradient of the
+discretised solve (discretise-then-optimise), which is what a finite difference of the same
+code measures. The continuous adjoint (BacksolveAdjoint) would only approximate it, and a
+backward solve of this stiff loop (C3 = 2000 1/s, friction tanh) is itself fragile.
+
+Bookkeeping: every loss the tuner reports or compares comes from one program
+(:func:`batch_loss`), on the training plants and on disjoint validation plants; the best
+step is the one with the lowest validation objective, the start included.
 
 Plant batches are drawn by the sweep's sampler (:func:`draw_plants`): independent uniform
 factors in [lo, hi] on the named parameters, per-sample keys ``fold_in(PRNGKey(seed), i)``,

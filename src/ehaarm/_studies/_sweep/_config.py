@@ -44,7 +44,10 @@ class SweepConfig:
         from ..._simulate._run import check_controller_name
         from ..._simulate._scenarios import get_scenario
 
-        get_scenario(self.scenario)
+        sc = get_scenario(self.scenario)
+        if sc.sample_period is not None:  # the hold must be whole fixed steps and save steps
+            whole_steps(sc.sample_period, self.solver.dt, "the sample period", "the step dt (--dt)")
+            whole_steps(self.solver.save_dt, sc.sample_period, "the save step", "the sample period")
         if not self.controllers:
             raise EhaarmError("name at least one controller")
         for c in self.controllers:
