@@ -87,7 +87,7 @@ def main():
     budget = a.seconds or (60.0 if quick else 420.0)
     problem_scenario = a.scenario
     sc = ea.get_scenario(a.scenario)
-    from ehaarm._control._gains import set_gains
+    set_gains = ea.set_gains
 
     ctrl = {"tbc": ea.tbc, "annc": ea.load_annc, "pid": ea.PID}[a.controller]()
     start = {k: float(v) for k, v in (t.split("=") for t in a.set)}

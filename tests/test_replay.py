@@ -71,6 +71,24 @@ def test_bad_replays_are_one_line(swept, tmp_path, capsys, extra, needle):
     assert not out.exists()
 
 
+def test_a_replay_never_writes_into_the_sweep_folder(swept, capsys):
+    before = sorted(p.name for p in swept.rglob("*"))
+    code = main(
+        [
+            "simulate",
+            "--from-sweep",
+            str(swept),
+            "--sample",
+            "1",
+            "--out",
+            str(swept / "results_tbc.npz"),
+        ]
+    )
+    err = capsys.readouterr().err
+    assert code == 2 and "inside the sweep folder" in err
+    assert sorted(p.name for p in swept.rglob("*")) == before
+
+
 def test_a_folder_that_is_not_a_sweep(tmp_path, capsys):
     out = tmp_path / "r.npz"
     code = main(["simulate", "--from-sweep", str(tmp_path), "--sample", "0", "--out", str(out)])

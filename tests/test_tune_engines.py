@@ -16,6 +16,7 @@ def _problem(scenario="sim-tbc", t1=0.5):
     return tu.make_problem(ea.get_scenario(scenario), t1=t1, engine="fast")
 
 
+@pytest.mark.slow  # 30 s on 2 cores: with the slow tests (CI runs them too)
 def test_fast_gradient_matches_central_differences():
     pr = _problem()
     ctrl = ea.tbc()

@@ -147,6 +147,15 @@ def _replay(args) -> int:
             f"{', '.join(clash)}: a replay takes these from the sweep's records; leave them out"
         )
     cfg, _ = config_from_folder(args.from_sweep)
+    import os
+
+    folder = os.path.realpath(args.from_sweep)
+    for what, path in (("--out", args.out), ("--plot", args.plot)):
+        if path is not None and os.path.realpath(path).startswith(folder + os.sep):
+            raise EhaarmError(
+                f"{what} {path!r} is inside the sweep folder {args.from_sweep!r}, whose files "
+                "the replay reads; write it elsewhere"
+            )
     check_outputs({"--out": args.out, "--plot": args.plot})
     rep = replay_sample(args.from_sweep, args.sample, args.controller, args.engine)
     if rep.arrays["t"].shape[0] < 2:
