@@ -410,6 +410,10 @@ def run(args) -> int:
         confidence=parse_float(args.confidence, "--confidence"),
     )
     if summary is not None:
+        if cfg.vary.design == "sobol":
+            from .._studies._sweep._summary import SOBOL_NOTE
+
+            print(SOBOL_NOTE)
         print(format_summary(summary, args.out))
         if cfg.vary.design == "sobol":
             import json

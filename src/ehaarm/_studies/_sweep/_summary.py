@@ -31,6 +31,11 @@ SUMMARY_METRICS = (
 )
 
 
+SOBOL_NOTE = (
+    "(a Sobol design: the samples are the design's points, not independent random draws, so "
+    "the rates and intervals below describe the design, not a probability)"
+)
+
 RATE_DENOMINATORS = {
     "envelope_held": "random samples that did not fail",
     "saturation": "random samples that did not fail",
@@ -303,7 +308,7 @@ def write_outputs(out, cfg: SweepConfig, results: dict, summary: dict) -> None:
         doc = sobol_report(results, cfg.vary, confidence=conf, seed=cfg.seed)
         atomic_write_text(out / "sobol.json", json.dumps(doc, indent=2))
         save_figure(plot_sobol(doc), out / "sobol.png")
-        text += "\n" + format_sobol(doc)
+        text = SOBOL_NOTE + "\n" + text + "\n" + format_sobol(doc)
     atomic_write_text(out / "summary.txt", text + "\n")
     save_figure(plot_distributions(results), out / "dist.png")
     save_figure(plot_drivers(results, summary, cfg.vary.names), out / "drivers.png")
