@@ -40,6 +40,7 @@ def test_fixed_replay_equals_the_sweep_bitwise(swept, tmp_path, capsys):
     assert arrays["q"].shape == (101, 2)
 
 
+@pytest.mark.slow  # an adaptive compile: with the slow tests (CI runs them)
 def test_adaptive_replay_agrees_on_ordinary_samples(swept):
     res = sw.load_results(swept, sw.SweepConfig(**CFG))["tbc"]
     ordinary = [i for i in range(1, 6) if res["min_margin"][i] > 0.3]

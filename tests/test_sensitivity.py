@@ -56,6 +56,7 @@ def test_base_samples_must_be_a_power_of_two(n):
         sw.VarySpec(paper_sample0=False, design="sobol", base_samples=n)
 
 
+@pytest.mark.slow  # a sweep: with the slow tests (CI runs them)
 def test_sobol_sweep_runs_salibs_points(tmp_path, capsys):
     from SALib.sample import sobol as salib_sobol
 

@@ -660,6 +660,7 @@ def test_bad_w0_or_gains_writes_nothing(what, tmp_path, capsys):
     assert not (tmp_path / "o").exists()
 
 
+@pytest.mark.slow  # two compiles: with the slow tests (CI runs them)
 def test_sweep_runs_the_sampled_bench_scenarios(tmp_path, capsys):
     """bench-b (5 ms zero-order hold) in the fast loop: the TBC on the shipped bench gains by
     default, said once; sample 1's metrics equal a replay on the same engine."""

@@ -50,6 +50,7 @@ def test_reported_loss_is_a_fresh_evaluation_of_the_chosen_gains():
     assert res.loss_after <= res.loss_before == res.history[0]["val_loss"]
 
 
+@pytest.mark.slow  # with the slow tests (CI runs them)
 def test_cmaes_improves_a_bad_start():
     pr = _problem("sim-pid")
     ctrl = ea.set_gains(ea.PID(), {"kp": 0.05})  # far too soft
