@@ -68,8 +68,9 @@ def add_parser(sub) -> None:
     p.add_argument(
         "--sigma",
         type=number,
-        default=0.3,
-        help="CMA-ES initial step in log-gain units (default 0.3: factors of about 1.35)",
+        default=1.0,
+        help="CMA-ES initial step in log-gain units (default 1: factors of about e; from the "
+        "paper's C3 = 2000 on the 5 ms bench the search must travel a factor of about 20)",
     )
     p.add_argument(
         "--seed", type=integer, default=1, help="seed of the training plants (default 1)"

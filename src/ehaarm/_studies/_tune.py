@@ -476,7 +476,7 @@ def tune(
     val_batch: int | None = None,
     objective: float | None = None,
     population: int | None = None,
-    sigma: float = 0.3,
+    sigma: float = 1.0,
     time_limit_s: float | None = None,
 ) -> TuneResult:
     """Tune the gains ``names`` of ``controller`` on ``batch`` training plants.
