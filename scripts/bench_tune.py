@@ -37,7 +37,7 @@ from ehaarm.tune import (  # noqa: E402
 )
 
 
-def _ratio(ctrl, problem, names, n):
+def _ratio(ctrl, problem, names, n, scenario):
     """(gradient step [s], forward batch in the sweep engine [s]) over the same n plants."""
     import ehaarm.sweep as sw
 
@@ -49,7 +49,7 @@ def _ratio(ctrl, problem, names, n):
     jax.block_until_ready(batch_value_and_grad(theta, param, ctrl, problem, f))
     t_grad = time.perf_counter() - t0
     cfg = sw.SweepConfig(
-        scenario=problem_scenario,
+        scenario=scenario,
         controllers=(("c", ctrl),),
         samples=n,
         block=n,
@@ -72,7 +72,6 @@ def _ratio(ctrl, problem, names, n):
 
 
 def main():
-    global problem_scenario
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="4 s horizon, small batches")
     ap.add_argument("--scenario", default="bench-b")
@@ -85,7 +84,6 @@ def main():
     t1 = 4.0 if quick else None
     batch, heldout = (4, 32) if quick else (16, 256)
     budget = a.seconds or (60.0 if quick else 420.0)
-    problem_scenario = a.scenario
     sc = ea.get_scenario(a.scenario)
     set_gains = ea.set_gains
 
@@ -109,7 +107,7 @@ def main():
         )
     )
     n_ratio = a.ratio_plants or (16 if quick else 64)
-    t_grad, t_fwd = _ratio(ctrl, problem, names, n_ratio)
+    t_grad, t_fwd = _ratio(ctrl, problem, names, n_ratio, a.scenario)
     print(
         f"one gradient step over {n_ratio} plants: {t_grad:.2f} s; a forward batch of the same "
         f"plants in the sweep engine (float32, batch-last, one device): {t_fwd:.2f} s; "
