@@ -490,14 +490,17 @@ def _stage_loop(
         return (y[0], y[1], p_L), sig
 
     def sample(c):
-        """At t = kT: the envelope check, the law's held current and its state's Euler step."""
-        y, ys, out, u_held, t = c
+        """At t = kT: the envelope check, the law's held current and its state's Euler step.
+        The stages integrate the plant alone, (q, qdot, p_L); the controller state is
+        constant over the hold, so it rides in the carry beside the held current instead
+        of through the stage registers (for the ANNC, its weights are most of the state)."""
+        y, ys, out, u_held, ctrl, t = c
+        full_y = y + (ctrl,)
         if stop:
-            out = out | outside(t, y)
-        law = controller(t, y[0], y[1], y[2] * p_scale, y[3], demand)
-        ctrl = jax.tree_util.tree_map(lambda a, da: a + period * da, y[3], law.state_dot)
-        y = (y[0], y[1], y[2], ctrl)
-        return y, y, out, jnp.clip(law.u, -umax, umax), t
+            out = out | outside(t, full_y)
+        law = controller(t, y[0], y[1], y[2] * p_scale, ctrl, demand)
+        ctrl = jax.tree_util.tree_map(lambda a, da: a + period * da, ctrl, law.state_dot)
+        return y, y, out, jnp.clip(law.u, -umax, umax), ctrl, t
 
     def stage(carry, j):
         """One stage of the loop, on the carry (y, Y_s, acc, status, t_stop, out, k_0,
@@ -508,15 +511,15 @@ def _stage_loop(
         last = s == n_st - 1
         c_s, t_next = method.times(coef[s])
         if sampled:
-            y, ys, out, u_held, _ = jax.lax.cond(
+            y, ys, out, u_held, ctrl, _ = jax.lax.cond(
                 (s == 0) & ((j // n_st) % m_hold == 0),
                 sample,
                 lambda c: c,
-                (y, ys, out, held[0], t),
+                (y, ys, out, held[0], held[1], t),
             )
-            held = [u_held]
+            held = [u_held, ctrl]
             dq, dqdot, dp = vector_field(plant, ys[0], ys[1], ys[2] * p_scale, u_held)
-            k = (dq, dqdot, dp / p_scale, jax.tree_util.tree_map(jnp.zeros_like, ys[3]))
+            k = (dq, dqdot, dp / p_scale)
         else:
             k = closed_loop_rhs(t + c_s * h, ys, args)
         y_new, ys, acc, f0 = method.stage(s, coef[s], last, h, y, ys, acc, f0, k)
@@ -530,7 +533,7 @@ def _stage_loop(
         # the other stages skip the finiteness check and the update of the committed state.
         def end_of_step(c):
             y, status, t_stop, out, acc = c
-            finite = _finite(y_new, batch_last=batch is not None)
+            finite = _finite((y_new, *held[1:]), batch_last=batch is not None)
             new = jnp.where(out, ENVELOPE, jnp.where(finite, OK, NONFINITE))
             running = status == OK
             advance = running & (new == OK)
@@ -547,16 +550,24 @@ def _stage_loop(
         return (y, ys, acc, status, t_stop, out, f0, *held)
 
     row0 = save(y0, jnp.asarray(0.0, dtype))
+    # sampled: the stage registers hold the plant's state only; the held current and the
+    # controller state follow them in the carry
+    y_int = y0[:3] if sampled else y0
     carry0 = (
-        y0,
-        y0,
-        jax.tree_util.tree_map(jnp.zeros_like, y0),
+        y_int,
+        y_int,
+        jax.tree_util.tree_map(jnp.zeros_like, y_int),
         jnp.full(per_sample, OK, jnp.int32),
         jnp.full(per_sample, t1, dtype),
         jnp.zeros(per_sample, bool),
-        method.init_k0(y0),
-        *([jnp.zeros_like(q0)] if sampled else []),
+        method.init_k0(y_int),
+        *([jnp.zeros_like(q0), ctrl0] if sampled else []),
     )
+
+    def state(carry):
+        """The committed closed-loop state (q, qdot, p_L, controller state) of a carry."""
+        return carry[0] + (carry[8],) if sampled else carry[0]
+
     per_save = n_st * n_sub
     if checkpoint:
         # For reverse mode: one scan over the save intervals whose body (a scan over the
@@ -567,7 +578,7 @@ def _stage_loop(
             carry, _ = jax.lax.scan(
                 lambda c, j: (stage(c, j), None), carry, i * per_save + jnp.arange(per_save)
             )
-            return carry, save(carry[0], (i + 1).astype(dtype) * jnp.asarray(solver.save_dt, dtype))
+            return carry, save(state(carry), (i + 1).astype(dtype) * jnp.asarray(solver.save_dt, dtype))
 
         carry, rows = jax.lax.scan(interval, carry0, jnp.arange(n_save, dtype=jnp.int32))
         xs, sig = jax.tree_util.tree_map(lambda a, r: jnp.concatenate([a[None], r]), row0, rows)
@@ -580,7 +591,7 @@ def _stage_loop(
             i_save = (j + 1) // per_save
 
             def write(g):
-                row = save(carry[0], i_save.astype(dtype) * jnp.asarray(solver.save_dt, dtype))
+                row = save(state(carry), i_save.astype(dtype) * jnp.asarray(solver.save_dt, dtype))
                 return jax.tree_util.tree_map(
                     lambda buf, v: jax.lax.dynamic_update_index_in_dim(buf, v, i_save, 0), g, row
                 )
@@ -593,7 +604,7 @@ def _stage_loop(
         (carry, (xs, sig)), _ = jax.lax.scan(
             flat, (carry0, grid0), jnp.arange(n_stages, dtype=jnp.int32)
         )
-    y, status, t_stop = carry[0], carry[3], carry[4]
+    y, status, t_stop = state(carry), carry[3], carry[4]
     if sampled and stop:  # the last sample instant, t1, is checked like every other one
         t_end = jnp.asarray(t1, dtype)
         end_bad = (status == OK) & outside(t_end, y)
