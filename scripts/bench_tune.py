@@ -11,6 +11,7 @@ prints the held-out mean loss and the envelope-held rate with its exact interval
     python scripts/bench_tune.py --quick            # 4 s horizon, small batches (minutes)
     python scripts/bench_tune.py                    # bench-b TBC, 20 s, 16 + 16 plants, 256 held out
     python scripts/bench_tune.py --set C3=1000      # another start
+    python scripts/bench_tune.py --ratio-only       # the gradient step's cost, both modes
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ from ehaarm.tune import (  # noqa: E402
     batch_value_and_grad,
     draw_plants,
     evaluate,
+    gradient_mode,
     initial_theta,
     make_param,
     make_problem,
@@ -38,16 +40,19 @@ from ehaarm.tune import (  # noqa: E402
 
 
 def _ratio(ctrl, problem, names, n, scenario):
-    """(gradient step [s], forward batch in the sweep engine [s]) over the same n plants."""
+    """({mode: gradient step [s]} for forward and reverse mode, forward batch in the sweep
+    engine [s]) over the same n plants, all on one device."""
     import ehaarm.sweep as sw
 
     param = make_param(ctrl, names)
     theta = initial_theta(ctrl, param)
     f = jnp.asarray(draw_plants(1, n, problem.perturb))
-    batch_value_and_grad(theta, param, ctrl, problem, f)  # compile
-    t0 = time.perf_counter()
-    jax.block_until_ready(batch_value_and_grad(theta, param, ctrl, problem, f))
-    t_grad = time.perf_counter() - t0
+    t_grad = {}
+    for mode in ("forward", "reverse"):
+        batch_value_and_grad(theta, param, ctrl, problem, f, mode=mode)  # compile
+        t0 = time.perf_counter()
+        jax.block_until_ready(batch_value_and_grad(theta, param, ctrl, problem, f, mode=mode))
+        t_grad[mode] = time.perf_counter() - t0
     cfg = sw.SweepConfig(
         scenario=scenario,
         controllers=(("c", ctrl),),
@@ -79,6 +84,7 @@ def main():
     ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE")
     ap.add_argument("--seconds", type=float, default=None, help="wall budget per method")
     ap.add_argument("--ratio-plants", type=int, default=None)
+    ap.add_argument("--ratio-only", action="store_true", help="only the gradient cost ratio")
     a = ap.parse_args()
     quick = a.quick
     t1 = 4.0 if quick else None
@@ -108,11 +114,19 @@ def main():
     )
     n_ratio = a.ratio_plants or (16 if quick else 64)
     t_grad, t_fwd = _ratio(ctrl, problem, names, n_ratio, a.scenario)
+    auto = gradient_mode(initial_theta(ctrl, make_param(ctrl, names)))
     print(
-        f"one gradient step over {n_ratio} plants: {t_grad:.2f} s; a forward batch of the same "
-        f"plants in the sweep engine (float32, batch-last, one device): {t_fwd:.2f} s; "
-        f"ratio {t_grad / t_fwd:.1f}"
+        f"a forward batch of {n_ratio} plants x {problem.t1:g} s in the sweep engine (float32, "
+        f"batch-last, one device): {t_fwd:.2f} s"
     )
+    for mode, t in t_grad.items():
+        print(
+            f"one gradient step over the same plants, {mode} mode (float64, one device): "
+            f"{t:.2f} s; ratio {t / t_fwd:.1f}"
+            + ("  <- the tuner's choice" if mode == auto else "")
+        )
+    if a.ratio_only:
+        return
     rows = []
     for method in ("adam", "cmaes"):
         res = tune(

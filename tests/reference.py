@@ -8,6 +8,7 @@ and its metrics (:func:`reference_metrics`): the reference of ``tests/test_fast_
 and of ``scripts/bench_sweep.py``'s SciPy baseline. NumPy and SciPy only, float64; nothing
 of ehaarm is called, only the fields of its objects are read."""
 
+import math
 import time
 from typing import NamedTuple
 
@@ -98,14 +99,33 @@ def contact(stops, q, qd):
     return tau
 
 
-def plant_rhs(p, q, qd, pL, u, stops=STOPS):
-    """(qdot, qddot, pLdot) of (8) with v = K_sv a0 u, and the end stops' contact."""
+def orifice(pL, u, supply, delta=None):
+    """Load flow of a symmetric four-way valve with supply pressure ``supply`` [Pa] (return
+    0), relative to its flow at pL = 0: per joint, the metering orifice that opens for the
+    sign of u sees the pressure drop supply - pL (u >= 0) or supply + pL (u < 0), and the
+    flow goes as the signed square root of the drop. ``delta``: ehaarm's regularisation
+    z (z^2 + d^2)^(-1/4) normalised to 1 at z = 1; None: the exact square root."""
+    out = np.empty(2)
+    for i in range(2):
+        drop = supply - pL[i] if u[i] >= 0 else supply + pL[i]
+        z = drop / supply
+        if delta is None:
+            out[i] = math.copysign(math.sqrt(abs(z)), z)
+        else:
+            out[i] = z * (z * z + delta * delta) ** -0.25 / (1 + delta * delta) ** -0.25
+    return out
+
+
+def plant_rhs(p, q, qd, pL, u, stops=STOPS, supply=None, delta=None):
+    """(qdot, qddot, pLdot) of (8) with v = K_sv a0 u, the end stops' contact and, with a
+    ``supply`` pressure [Pa], the valve's orifice flow (:func:`orifice`)."""
     q, qd, pL, u = map(np.asarray, (q, qd, pL, u))
     H, C, G = matrices(p, q, qd)
     l = force_arm(p, q)
     tau = pL * l * p["A_p"] + contact(stops, q, qd)
     qdd = np.linalg.solve(H, tau - friction(p, qd, l) * l - C @ qd - G)
-    pdot = p["K_sv"] * p["a0"] * u - p["b0"] * pL
+    flow = 1.0 if supply is None else orifice(pL, u, supply, delta)
+    pdot = p["K_sv"] * p["a0"] * u * flow - p["b0"] * pL
     return qd, qdd, pdot
 
 
@@ -159,6 +179,7 @@ def numpy_params(plant) -> dict:
         **_arm_dict(plant.arm),
         **_actuator_dict(plant.actuator),
         "stops": _stops_dict(plant.stops),
+        "supply": None if plant.hydraulics is None else _f64(plant.hydraulics.supply),
     }
 
 
@@ -304,7 +325,9 @@ class ClosedLoop:
         u_cmd, c_dot = self.control(t, y)
         u = np.clip(u_cmd, -self.umax, self.umax)
         q, qd, pL, _ = self.split(y)
-        dq, dqd, dp = plant_rhs(self.p, q, qd, pL, u, stops=self.p["stops"])
+        dq, dqd, dp = plant_rhs(
+            self.p, q, qd, pL, u, stops=self.p["stops"], supply=self.p.get("supply"), delta=1e-2
+        )
         return np.concatenate([dq, dqd, dp / P_SCALE, c_dot])
 
     def signals(self, ts, ys):

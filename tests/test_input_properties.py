@@ -51,7 +51,7 @@ TEXT_NUMERIC = {
         "--wait",
         "--vary",
     ],
-    "tune": ["--umax", "--sample-period", "--set", "--range"],
+    "tune": ["--umax", "--sample-period", "--set", "--range", "--cpu-devices", "--cpu-workers"],
     "pretrain": ["--nodes"],
 }
 # the base command line of each (small, so that an accepted run would be cheap anyway)

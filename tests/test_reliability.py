@@ -163,7 +163,7 @@ def test_dead_worker_is_a_fault_not_a_quiet_exit():
     cfg = sw.SweepConfig(**SMALL)
     with sw.make_runner(cfg, "pid", workers=1) as runner:
         runner.compile()
-        proc = runner._procs[0]
+        proc = runner._pool._procs[0]
         proc.kill()
         proc.join(timeout=10)
         with pytest.raises(ehaarm.EhaarmFault, match="died"):

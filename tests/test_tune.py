@@ -228,6 +228,8 @@ def test_cli_tune_writes_gains_file(tmp_path, capsys):
             "0.002",
             "--heldout",
             "2",
+            "--cpu-workers",
+            "0",
             "--out",
             str(out),
         ]

@@ -2,6 +2,7 @@
 the same objective; one evaluation program behind every reported loss; the CMA-ES path; the
 CVaR objective against NumPy; and the new options' bad input."""
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -16,14 +17,20 @@ def _problem(scenario="sim-tbc", t1=0.5):
     return tu.make_problem(ea.get_scenario(scenario), t1=t1, engine="fast")
 
 
-@pytest.mark.slow  # 30 s on 2 cores: with the slow tests (CI runs them too)
-def test_fast_gradient_matches_central_differences():
-    pr = _problem()
-    ctrl = ea.tbc()
+@pytest.mark.slow  # 30 s each on 2 cores: with the slow tests (CI runs them too)
+@pytest.mark.parametrize(
+    "scenario,mode", [("sim-tbc", "forward"), ("sim-tbc", "reverse"), ("bench-b", "forward")]
+)
+def test_fast_gradient_matches_central_differences(scenario, mode):
+    """Both differentiation modes of the fast loop, continuous and sampled (bench-b's 5 ms
+    hold, with a C3 that keeps it stable), against central differences of the objective."""
+    pr = _problem(scenario)
+    ctrl = ea.tbc() if scenario == "sim-tbc" else ea.set_gains(ea.tbc(), {"C3": 150.0})
     param = tu.make_param(ctrl, ("C1", "C2", "C3"))
     theta = tu.initial_theta(ctrl, param)
     f = jnp.asarray(tu.draw_plants(5, 2, pr.perturb))
-    val, grad = tu.batch_value_and_grad(theta, param, ctrl, pr, f)
+    assert tu.gradient_mode(theta) == "forward"  # 6 scalar gains: auto picks forward
+    val, grad = tu.batch_value_and_grad(theta, param, ctrl, pr, f, mode=mode)
     ref = tu.batch_loss(theta, param, ctrl, pr, f)
     np.testing.assert_allclose(val["total"], ref["total"], rtol=1e-9)
     eps = 1e-5
@@ -36,6 +43,46 @@ def test_fast_gradient_matches_central_differences():
                 - tu.batch_loss(dn, param, ctrl, pr, f)["total"]
             ) / (2 * eps)
             np.testing.assert_allclose(grad[name][j], fd, rtol=2e-4, atol=1e-6)
+
+
+def _pid_case(n=5):
+    pr = _problem("sim-pid", t1=0.3)
+    ctrl = ea.PID()
+    param = tu.make_param(ctrl, ("kp", "ki", "kd"))
+    theta = tu.initial_theta(ctrl, param)
+    thetas = {k: jnp.stack([v, v * 1.1]) for k, v in theta.items()}  # K = 2 sets
+    return pr, ctrl, param, thetas, jnp.asarray(tu.draw_plants(3, n, pr.perturb))
+
+
+def _direct_costs(pr, ctrl, param, thetas, f):
+    """Each set's per-plant cost by a plain vmap of the problem's cost (no blocks)."""
+    rows = []
+    for k in range(2):
+        c = tu.apply_theta(ctrl, param, {n: v[k] for n, v in thetas.items()})
+        rows.append(np.asarray(jax.vmap(lambda x, c=c: pr.cost(c, x)["total"])(f)))
+    return np.stack(rows)
+
+
+def test_plant_blocks_and_padding_leave_each_plants_cost_alone(monkeypatch):
+    pr, ctrl, param, thetas, f = _pid_case()
+    ref = _direct_costs(pr, ctrl, param, thetas, f)
+    for block in (24, 2):  # one block of 5; three blocks of 2, the last padded
+        monkeypatch.setattr(tu, "PLANT_BLOCK", block)
+        got = tu.Evaluator(param, ctrl, pr).costs(thetas, f)["total"]
+        assert got.shape == (2, 5)
+        np.testing.assert_allclose(np.asarray(got), ref, rtol=1e-12)
+    losses = tu.batch_losses(thetas, param, ctrl, pr, f)
+    np.testing.assert_allclose(np.asarray(losses["total"]), ref.mean(axis=1), rtol=1e-12)
+
+
+@pytest.mark.slow  # starts two worker processes
+def test_worker_processes_give_the_in_process_costs():
+    pr, ctrl, param, thetas, f = _pid_case()
+    ref = _direct_costs(pr, ctrl, param, thetas, f)
+    with tu.Evaluator(param, ctrl, pr, workers=2) as ev:
+        assert ev.where == "2 worker process(es)"
+        got = ev.costs(thetas, f)["total"]
+    np.testing.assert_allclose(np.asarray(got), ref, rtol=1e-9)
 
 
 def test_reported_loss_is_a_fresh_evaluation_of_the_chosen_gains():
@@ -88,6 +135,12 @@ def test_cvar_weights_against_numpy():
         (["--val-batch", "0"], "--val-batch must be"),
         (["--population", "1"], "--population must be >= 2"),
         (["--sigma", "0"], "--sigma must be"),
+        (["--method", "adam", "--gradient", "sideways"], "--gradient must be one of"),
+        (
+            ["--method", "adam", "--engine", "adaptive", "--gradient", "forward"],
+            "needs --engine fast",
+        ),
+        (["--cpu-workers", "-1"], "--cpu-workers expects"),
         (["--fixed-dt", "0.001"], "add --engine adaptive"),
         (["--tune", "C9"], "unknown gain 'C9'"),
         (["--set", "C3=inf"], "--set expects"),

@@ -1,7 +1,8 @@
-"""Gain tuning through the closed loop: Adam on the gradient (reverse mode through the
-sweep's fixed-step loop, or through diffrax with ``engine="adaptive"``) or CMA-ES (evosax,
-forward rollouts only), on log-gains, over a batch of perturbed plants; the best step is
-chosen on validation plants.
+"""Gain tuning through the closed loop: Adam on the gradient (forward or reverse mode
+through the sweep's fixed-step loop, or reverse mode through diffrax with
+``engine="adaptive"``) or CMA-ES (evosax, forward rollouts only), on log-gains, over a batch
+of perturbed plants; the best step is chosen on validation plants. An :class:`Evaluator`
+runs the rollouts in blocks on the local devices or in pinned worker processes.
 
 A :class:`Problem` (built by :func:`make_problem` from a scenario) fixes everything a
 rollout needs except the gains and the plant; :func:`tune` runs Adam on the log-gains
@@ -23,18 +24,22 @@ Example::
 from ._studies._tune import DEFAULT_PERTURB as DEFAULT_PERTURB
 from ._studies._tune import DEFAULT_RANGE as DEFAULT_RANGE
 from ._studies._tune import ENGINES as ENGINES
+from ._studies._tune import GRADIENT_MODES as GRADIENT_MODES
 from ._studies._tune import METHODS as METHODS
 from ._studies._tune import RHO_GAINS as RHO_GAINS
+from ._studies._tune import Evaluator as Evaluator
 from ._studies._tune import GainParam as GainParam
 from ._studies._tune import LossWeights as LossWeights
 from ._studies._tune import Problem as Problem
 from ._studies._tune import TuneResult as TuneResult
 from ._studies._tune import apply_theta as apply_theta
 from ._studies._tune import batch_loss as batch_loss
+from ._studies._tune import batch_losses as batch_losses
 from ._studies._tune import batch_value_and_grad as batch_value_and_grad
 from ._studies._tune import draw_plants as draw_plants
 from ._studies._tune import evaluate as evaluate
 from ._studies._tune import format_table as format_table
+from ._studies._tune import gradient_mode as gradient_mode
 from ._studies._tune import initial_theta as initial_theta
 from ._studies._tune import make_param as make_param
 from ._studies._tune import make_problem as make_problem
@@ -47,20 +52,24 @@ from ._studies._tune import tune as tune
 __all__ = [
     "DEFAULT_PERTURB",
     "ENGINES",
+    "GRADIENT_MODES",
     "METHODS",
     "parse_objective",
     "DEFAULT_RANGE",
     "RHO_GAINS",
+    "Evaluator",
     "GainParam",
     "LossWeights",
     "Problem",
     "TuneResult",
     "apply_theta",
     "batch_loss",
+    "batch_losses",
     "batch_value_and_grad",
     "draw_plants",
     "evaluate",
     "format_table",
+    "gradient_mode",
     "initial_theta",
     "make_param",
     "make_problem",

@@ -124,11 +124,52 @@ def add_end_stops_option(p) -> None:
     )
 
 
+def add_cpu_options(p) -> None:
+    """--cpu-devices and --cpu-workers: how the batches use a CPU host's cores."""
+    p.add_argument(
+        "--cpu-devices",
+        default="auto",
+        help="JAX devices to make of a CPU host's cores (default auto: one per core); "
+        "no effect on GPUs",
+    )
+    p.add_argument(
+        "--cpu-workers",
+        default="auto",
+        help="worker processes, one per core, each pinned with one JAX device (default auto: "
+        "one per core on a CPU-only host with 2+ cores, else 0 = run in this process)",
+    )
+
+
+def add_hydraulics_options(p) -> None:
+    """The hydraulics beyond the paper's model (``ehaarm.Hydraulics``), off by default."""
+    p.add_argument(
+        "--supply-bar",
+        type=number,
+        default=None,
+        metavar="BAR",
+        help="the servo valve's supply pressure in bar (orifice flow: the valve cannot drive "
+        "the load pressure beyond it; the bench's pump gives 50); default: none, the paper's "
+        "linear load-pressure model (2)-(3)",
+    )
+
+
+def hydraulics_from_args(args):
+    """The ``Hydraulics`` of --supply-bar (None without it); one line if out of range."""
+    from .._model._plant import Hydraulics
+
+    if args.supply_bar is None:
+        return None
+    if not (args.supply_bar > 0 and math.isfinite(args.supply_bar)):
+        raise EhaarmError(f"--supply-bar must be a positive number of bar, got {args.supply_bar}")
+    return Hydraulics(supply=args.supply_bar * 1e5)
+
+
 def add_common_run_options(p) -> None:
     p.add_argument(
         "--scenario", default=None, help="sim-pid, sim-tbc, sim-uncertain, bench-a, bench-b"
     )
     add_end_stops_option(p)
+    add_hydraulics_options(p)
     p.add_argument(
         "--scale",
         action="append",
@@ -219,6 +260,7 @@ def resolve_common(args) -> dict:
         "save_dt": args.save_dt,
         "leak_to": args.leak_to,
         "end_stops": args.end_stops,
+        "hydraulics": hydraulics_from_args(args),
     }
 
 

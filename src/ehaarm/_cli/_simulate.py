@@ -27,6 +27,7 @@ _FROM_SWEEP = (
     "--gains",
     "--sample-period",
     "--no-end-stops",
+    "--supply-bar",
 )
 
 
@@ -140,6 +141,7 @@ def _replay(args) -> int:
         "--gains": args.gains,
         "--sample-period": args.sample_period,
         "--no-end-stops": not args.end_stops or None,
+        "--supply-bar": args.supply_bar,
     }
     clash = [k for k in _FROM_SWEEP if given[k] is not None]
     if clash:

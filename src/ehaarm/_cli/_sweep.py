@@ -46,7 +46,7 @@ def _positive_int(text: str, what: str) -> int:
 
 
 def add_parser(sub) -> None:
-    from ._options import add_end_stops_option
+    from ._options import add_cpu_options, add_end_stops_option, add_hydraulics_options
 
     p = sub.add_parser(
         "sweep",
@@ -65,6 +65,7 @@ def add_parser(sub) -> None:
         "--controller", default="pid,tbc,annc", help="comma-separated: pid,tbc,annc (default all)"
     )
     add_end_stops_option(p)
+    add_hydraulics_options(p)
     p.add_argument(
         "--samples",
         default=None,
@@ -142,18 +143,7 @@ def add_parser(sub) -> None:
         help="samples per vmapped block on a device; chunks are padded to a multiple of "
         "block x devices (default auto: 128, or N if smaller; part of the settings, like --dt)",
     )
-    p.add_argument(
-        "--cpu-devices",
-        default="auto",
-        help="JAX devices to make of a CPU host's cores (default auto: one per core); "
-        "no effect on GPUs",
-    )
-    p.add_argument(
-        "--cpu-workers",
-        default="auto",
-        help="worker processes, one per core, each pinned with one JAX device (default auto: "
-        "one per core on a CPU-only host with 2+ cores, else 0 = run in this process)",
-    )
+    add_cpu_options(p)
     p.add_argument(
         "--method",
         default="ck45",
@@ -338,6 +328,7 @@ def config_from_args(args):
         w0=args.w0,
         gains=_gains(args),
         end_stops=args.end_stops,
+        supply_bar=args.supply_bar,
     )
     if getattr(args, "gains_note", None):  # only once every setting has passed its checks
         print(args.gains_note, file=sys.stderr)

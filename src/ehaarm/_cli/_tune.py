@@ -18,7 +18,7 @@ HELP = "tune controller gains by gradient descent through the closed loop"
 
 def add_parser(sub) -> None:
     from .._studies._tune import DEFAULT_TUNE, LossWeights
-    from ._options import add_end_stops_option
+    from ._options import add_cpu_options, add_end_stops_option, add_hydraulics_options
 
     d = LossWeights()
     p = sub.add_parser("tune", help=HELP, description=HELP)
@@ -27,6 +27,7 @@ def add_parser(sub) -> None:
     )
     p.add_argument("--controller", required=True, help="pid, tbc or annc")
     add_end_stops_option(p)
+    add_hydraulics_options(p)
     p.add_argument(
         "--batch", type=integer, default=48, help="training plants per step (default 48)"
     )
@@ -46,6 +47,14 @@ def add_parser(sub) -> None:
         help="fast (default: the sweep's fixed-step loop, ck45 at 1/1200 s, float64) or "
         "adaptive (diffrax, the simulate path)",
     )
+    p.add_argument(
+        "--gradient",
+        default="auto",
+        help="Adam's differentiation mode on the fast engine: forward (one tangent per "
+        "scalar gain), reverse (checkpointed), or auto (default: forward up to 8 scalar "
+        "gains, else reverse); the adaptive engine is differentiated in reverse mode",
+    )
+    add_cpu_options(p)
     p.add_argument(
         "--objective",
         default="mean",
@@ -240,10 +249,12 @@ def setup(args):
         DEFAULT_PERTURB,
         DEFAULT_TUNE,
         LossWeights,
+        gradient_mode,
+        initial_theta,
         make_param,
         make_problem,
     )
-    from ._options import check_outputs, parse_period, parse_umax
+    from ._options import check_outputs, hydraulics_from_args, parse_period, parse_umax
 
     scenario = get_scenario(args.scenario)
     check_controller_name(args.controller)
@@ -336,10 +347,14 @@ def setup(args):
             perturb=perturb,
             end_stops=args.end_stops,
             engine=args.engine,
+            hydraulics=hydraulics_from_args(args),
         )
     except ValueError as err:
         raise EhaarmError(str(err)) from None
     check_initial_state(ctrl.ppc, problem.demand, problem.q0)
+    grad_mode = gradient_mode(
+        initial_theta(ctrl, make_param(ctrl, names)), args.gradient, args.engine
+    )
     settings = {
         "scenario": scenario.name,
         "controller": args.controller,
@@ -361,6 +376,7 @@ def setup(args):
         },
         "perturb": perturb,
         "end_stops": args.end_stops,
+        "supply_bar": args.supply_bar,
         "factor_range": [lo, hi],
         "method": args.method,
         "engine": args.engine,
@@ -369,9 +385,11 @@ def setup(args):
         "solver": solver.to_dict()
         if args.engine == "adaptive"
         else {"fixed_step": "ck45", "dt_s": 1 / 1200, "dtype": "float64"},
-        "adjoint": "diffrax.RecursiveCheckpointAdjoint"
+        "adjoint": None
+        if args.method != "adam"
+        else "diffrax.RecursiveCheckpointAdjoint"
         if args.engine == "adaptive"
-        else "reverse mode through the checkpointed fixed-step loop",
+        else f"{grad_mode} mode through the fixed-step loop",
         "accel_tau_s": float(ctrl.model.accel_tau) if args.controller == "annc" else None,
         "start_gains_file": args.gains,
     }
@@ -384,6 +402,7 @@ def run(args) -> int:
     from .._io import write_all
     from .._plots import figure_bytes
     from .._simulate._run import make_controller, w0_source
+    from .._studies._sweep import cpu_workers, set_cpu_devices
     from .._studies._tune import (
         evaluate,
         format_table,
@@ -393,7 +412,17 @@ def run(args) -> int:
         tune,
     )
 
+    set_cpu_devices(args.cpu_devices)  # before JAX starts: the rollouts split over the cores
     ctrl, problem, names, settings, start, frange = setup(args)
+    workers = cpu_workers(args.cpu_workers)
+    if workers:
+        settings["compute"] = f"{workers} worker process(es)"
+    else:
+        import jax
+
+        devices = jax.local_devices()
+        settings["compute"] = f"{len(devices)} {devices[0].platform} device(s)"
+    print(f"rollouts on {settings['compute']}", flush=True)
     compare = {path: load_gains_file(path) for path in args.compare}  # checked before work
     for g in compare.values():
         set_gains(ctrl, g, shared=True)
@@ -414,6 +443,8 @@ def run(args) -> int:
         objective=parse_objective(args.objective),
         population=args.population,
         sigma=args.sigma,
+        gradient=args.gradient,
+        workers=workers,
     )
     tune_s = time.perf_counter() - t0
     gains = {**{k: v for k, v in start.items()}, **res.gains}

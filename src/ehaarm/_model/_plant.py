@@ -14,8 +14,9 @@ The parameters are split in two: :class:`ArmParams` holds what a user would not 
 (masses, lengths, inertias, gravity, cylinder friction); :class:`ActuatorParams` holds the
 installation geometry and hydraulic constants that every controller may use. The ANNC only
 ever sees an ``ActuatorParams``; the TBC additionally holds a nominal ``ArmParams``.
-:class:`EndStops` (the mechanical limits of the joints) belong to the simulated plant only:
-no controller model contains them.
+:class:`EndStops` (the mechanical limits of the joints) and :class:`Hydraulics` (the supply
+pressure, beyond the paper's model) belong to the simulated plant only: no controller model
+contains them.
 """
 
 from __future__ import annotations
@@ -163,13 +164,58 @@ class EndStops(eqx.Module):
             )
 
 
+# The regularisation of the orifice's square root, as a fraction of the supply pressure.
+ORIFICE_DELTA = 1e-2
+
+
+class Hydraulics(eqx.Module):
+    """Hydraulics beyond the paper's model (8), for the simulated plant only (no controller
+    model contains them). ``Plant.hydraulics=None`` is the paper's plant.
+
+    Supply pressure. The paper's load-pressure model (2)-(3), p_L' = K_sv a0 u - b0 p_L,
+    is the linearisation at p_L = 0 of a critically lapped, symmetric four-way servo valve,
+    whose load flow through its metering orifices is Q_L = K_q x_v sqrt(p_s - sgn(x_v)
+    p_L) with supply p_s and return to tank at 0 Pa. In the load pressure's continuity
+    equation (V_t / 4 beta_e) p_L' = Q_L - C_tl p_L (the paper's (2) has no piston-velocity
+    term, and neither has this), a0 K_sv = 4 beta_e K_q sqrt(p_s) / V_t and
+    b0 = 4 beta_e C_tl / V_t, so that
+
+        p_L' = K_sv a0 u s(1 - sgn(u) p_L / p_s) - b0 p_L,
+
+    with s the square root, signed so that a load that overruns the valve (p_L beyond p_s
+    in the direction it drives) reverses the flow instead of stopping the model (the arm
+    can push oil back into the supply line). As p_s -> inf it is the paper's model; the
+    valve cannot drive p_L beyond p_s. Of the two equivalences only the products are known
+    (a0, b0 from Table I); with beta_e = 0.7 GPa (mineral oil, entrained air) and V_t =
+    A_p x 80 mm of stroke (3.9e-5 m^3) they give K_q sqrt(p_s) = 3.1e-6 m^3/(s mm) and C_tl
+    = 1.7e-12 m^3/(s Pa), for reference only. ``s(z) = z (z^2 + d^2)^(-1/4) /
+    (1 + d^2)^(-1/4)`` with d = ``ORIFICE_DELTA``: the square root, smooth at z = 0 (slope
+    d^(-1/2) = 10 instead of infinite, so fixed steps and gradients pass through), equal to
+    it within 1e-4 for |z| > 0.5 and exactly 1 at p_L = 0.
+
+    Attributes:
+        supply: p_s [Pa], > 0 (``--supply-bar``; the bench's pump gives 50 bar).
+    """
+
+    supply: Float[ArrayLike, "*#batch"] = _field(5.0e6)
+
+    def __check_init__(self):
+        if isinstance(self.supply, jax.core.Tracer):
+            return
+        p_s = jax.device_get(self.supply)
+        if not ((p_s > 0).all() and math.isfinite(float(p_s.max()))):
+            raise EhaarmError(f"supply pressure must be a positive number of Pa, got {p_s}")
+
+
 class Plant(eqx.Module):
-    """The simulated plant: an arm, its two actuators and the joints' end stops
-    (``stops=None``: no end stops, the joints can pass their ranges)."""
+    """The simulated plant: an arm, its two actuators, the joints' end stops (``stops=None``:
+    no end stops, the joints can pass their ranges) and the hydraulics beyond the paper's
+    model (``hydraulics=None``, the default: the paper's (2)-(3))."""
 
     arm: ArmParams = eqx.field(default_factory=ArmParams)
     actuator: ActuatorParams = eqx.field(default_factory=ActuatorParams)
     stops: EndStops | None = eqx.field(default_factory=EndStops)
+    hydraulics: Hydraulics | None = None
 
 
 # Names a user may scale, and which of them must stay strictly positive.
@@ -189,7 +235,8 @@ _ARM_NAMES = (
     "friction_speed",
 )
 _ACT_NAMES = ("kappa", "varsigma", "eps", "A_p", "K_sv", "a0", "a1", "b0")
-SCALABLE = _ARM_NAMES + _ACT_NAMES
+_HYD_NAMES = ("supply",)  # of a plant that has Hydraulics
+SCALABLE = _ARM_NAMES + _ACT_NAMES + _HYD_NAMES
 _MAY_BE_ZERO = frozenset({"mf", "g", "mu", "viscous", "eps", "a1"})
 
 
@@ -215,6 +262,7 @@ def scale_plant(plant: Plant, factors: Mapping[str, float | ArrayLike]) -> Plant
     """
     arm = {}
     act = {}
+    hyd = {}
     for name, factor in factors.items():
         if isinstance(factor, jax.core.Tracer):  # inside vmap/jit: the name, not the value
             check_scale(name, 1.0)
@@ -222,12 +270,20 @@ def scale_plant(plant: Plant, factors: Mapping[str, float | ArrayLike]) -> Plant
             check_scale(name, float(factor))
         if name in _ARM_NAMES:
             arm[name] = getattr(plant.arm, name) * factor
+        elif name in _HYD_NAMES:
+            if plant.hydraulics is None:
+                raise EhaarmError(
+                    f"cannot scale {name!r}: the plant has no supply pressure (the paper's "
+                    "model); set one first (e.g. --supply-bar 50)"
+                )
+            hyd[name] = getattr(plant.hydraulics, name) * factor
         else:
             act[name] = getattr(plant.actuator, name) * factor
     return dataclasses.replace(
         plant,
         arm=dataclasses.replace(plant.arm, **arm),
         actuator=dataclasses.replace(plant.actuator, **act),
+        hydraulics=plant.hydraulics if not hyd else dataclasses.replace(plant.hydraulics, **hyd),
     )
 
 
@@ -238,6 +294,11 @@ def plant_to_dict(plant: Plant) -> dict:
         for f in dataclasses.fields(part):
             v = getattr(part, f.name)
             out[f.name] = v if isinstance(v, bool) else jax.device_get(v).tolist()
+    out["hydraulics"] = (
+        None
+        if plant.hydraulics is None
+        else {"supply_Pa": jax.device_get(plant.hydraulics.supply).tolist()}
+    )
     if plant.stops is None:
         out["end_stops"] = None
     else:
@@ -402,12 +463,26 @@ def current_for_drive(
     return v / (act.K_sv * act.a0)
 
 
+def orifice_factor(
+    hyd: Hydraulics, u: Float[ArrayLike, "2 *#batch"], p_L: Float[ArrayLike, "2 *#batch"]
+) -> Float[ArrayLike, "2 *#batch"]:
+    """Q_L / Q_L(p_L = 0) of the valve with supply pressure: s(1 - sgn(u) p_L / p_s), see
+    :class:`Hydraulics` (1 at p_L = 0, 0 at p_L = sgn(u) p_s, negative beyond)."""
+    z = 1.0 - jnp.where(u >= 0, p_L, -p_L) / hyd.supply
+    d2 = ORIFICE_DELTA**2
+    return z * (z * z + d2) ** -0.25 / (1.0 + d2) ** -0.25
+
+
 def vector_field(plant: Plant, q, qdot, p_L, u) -> tuple[ArrayLike, ArrayLike, ArrayLike]:
-    """The state-space model (8) with the end stops' contact torque: returns (qdot, qddot,
-    p_L dot) for valve current u [mA]."""
+    """The state-space model (8) with the end stops' contact torque and, if the plant has
+    them, the hydraulics of :class:`Hydraulics`: returns (qdot, qddot, p_L dot) for valve
+    current u [mA]."""
     tau_c = contact_torque(plant.stops, q, qdot)
     qddot = acceleration(plant.arm, plant.actuator, q, qdot, p_L, tau_c)
-    pdot = valve_drive(plant.actuator, u) - plant.actuator.b0 * p_L
+    drive = valve_drive(plant.actuator, u)
+    if plant.hydraulics is not None:
+        drive = drive * orifice_factor(plant.hydraulics, u, p_L)
+    pdot = drive - plant.actuator.b0 * p_L
     return qdot, qddot, pdot
 
 

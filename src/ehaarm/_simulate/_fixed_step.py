@@ -578,7 +578,9 @@ def _stage_loop(
             carry, _ = jax.lax.scan(
                 lambda c, j: (stage(c, j), None), carry, i * per_save + jnp.arange(per_save)
             )
-            return carry, save(state(carry), (i + 1).astype(dtype) * jnp.asarray(solver.save_dt, dtype))
+            return carry, save(
+                state(carry), (i + 1).astype(dtype) * jnp.asarray(solver.save_dt, dtype)
+            )
 
         carry, rows = jax.lax.scan(interval, carry0, jnp.arange(n_save, dtype=jnp.int32))
         xs, sig = jax.tree_util.tree_map(lambda a, r: jnp.concatenate([a[None], r]), row0, rows)

@@ -175,18 +175,20 @@ def run(
     qdot0=None,
     p0=None,
     base_plant=None,
+    hydraulics=None,
 ) -> RunResult:
     """Run one scenario with one controller. ``None`` options take the scenario's values;
     ``sample_period=None`` forces continuous control; ``end_stops=False`` removes the
     joints' end stops from the simulated plant; ``qdot0`` [rad/s] and ``p0`` [Pa] set the
     initial velocity and load pressure (default zero); ``base_plant`` replaces the nominal
-    plant that the scenario's factors multiply."""
+    plant that the scenario's factors multiply; ``hydraulics`` (:class:`ehaarm.Hydraulics`)
+    adds the supply pressure beyond the paper's model."""
     ctrl = (
         controller
         if controller is not None
         else make_controller(controller_name, w0=w0, gains=gains, leak_to=leak_to)
     )
-    plant = scenario.plant(scales, end_stops=end_stops, base=base_plant)
+    plant = scenario.plant(scales, end_stops=end_stops, base=base_plant, hydraulics=hydraulics)
     demand = scenario.demand()
     umax = scenario.umax if umax is None else umax
     if umax < 0 or math.isnan(umax):

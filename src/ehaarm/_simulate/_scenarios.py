@@ -60,17 +60,25 @@ class Scenario:
         )
 
     def plant(
-        self, extra_scales: dict | None = None, *, end_stops: bool = True, base: Plant | None = None
+        self,
+        extra_scales: dict | None = None,
+        *,
+        end_stops: bool = True,
+        base: Plant | None = None,
+        hydraulics=None,
     ) -> Plant:
         """The simulated plant: ``base`` (default: the nominal plant of Table I), times the
         scenario's factors, times any extra factors (which multiply, not replace, the
-        scenario's); ``end_stops=False`` removes the joints' end stops."""
+        scenario's); ``end_stops=False`` removes the joints' end stops; ``hydraulics`` (a
+        :class:`ehaarm.Hydraulics`) adds the hydraulics beyond the paper's model."""
         factors = dict(self.scales)
         for k, v in (extra_scales or {}).items():
             factors[k] = factors.get(k, 1.0) * v
         base = Plant() if base is None else base
         if not end_stops:
             base = dataclasses.replace(base, stops=None)
+        if hydraulics is not None:
+            base = dataclasses.replace(base, hydraulics=hydraulics)
         return scale_plant(base, factors)
 
     def q0(self) -> jnp.ndarray:

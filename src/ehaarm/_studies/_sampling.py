@@ -36,6 +36,8 @@ DISTRIBUTIONS = ("uniform", "lognormal")
 # lo and hi are the 2.5 % and 97.5 % quantiles of the lognormal: z = 1.96.
 _Z975 = 1.959963984540054
 _ARM_FIELDS = ("m1", "m2", "mf", "I1", "I2", "Lc1", "Lc2", "L1", "L2", "g", "mu", "friction_speed")
+# and, for a plant with a supply pressure (--supply-bar), the supply pressure
+_VARIABLE = _ARM_FIELDS + ("supply",)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -78,10 +80,10 @@ class VarySpec:
         if self.dist not in DISTRIBUTIONS:
             raise EhaarmError(f"unknown distribution {self.dist!r}; choose uniform or lognormal")
         for n, lo, hi in zip(self.names, self.lo, self.hi):
-            if n not in _ARM_FIELDS:
+            if n not in _VARIABLE:
                 raise EhaarmError(
                     f"cannot vary {n!r}: the sweep varies the arm's uncertain parameters "
-                    f"({', '.join(_ARM_FIELDS)})"
+                    f"({', '.join(_ARM_FIELDS)}) and, with --supply-bar, supply"
                 )
             check_scale(n, lo)
             check_scale(n, hi)

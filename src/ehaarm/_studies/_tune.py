@@ -34,12 +34,13 @@ at m = delta and keeps growing outside the envelope (m < 0), where a log barrier
 undefined. Rollouts run with ``stop_on_violation=False``: an early stop is a discontinuity
 in t1 that gradients cannot see, so the barrier carries that information instead.
 
-Gradients: on the fast engine, reverse mode through the fixed-step loop in its
-checkpointed form (one scan over the save intervals, each interval's stages rematerialised
-in the backward pass), per sample under plain ``vmap``; on the adaptive engine, reverse mode
-through diffrax with ``RecursiveCheckpointAdjoint``. Both give the exact gradient of the
-discretised solve (discretise-then-optimise), which is what a finite difference of the same
-code measures. The continuous adjoint (BacksolveAdjoint) would only approximate it, and a
+Gradients: on the fast engine, forward mode (``jacfwd``: one tangent per scalar gain,
+through the batch-last forward program) for up to ``FORWARD_MAX_PARAMS`` scalar gains, else
+reverse mode through the fixed-step loop in its checkpointed form (one scan over the save
+intervals, each interval's stages rematerialised in the backward pass), per sample under
+plain ``vmap`` (:func:`gradient_mode`); on the adaptive engine, reverse mode through diffrax
+with ``RecursiveCheckpointAdjoint``. All give the exact gradient of the discretised solve
+(discretise-then-optimise), which is what a finite difference of the same code measures. The continuous adjoint (BacksolveAdjoint) would only approximate it, and a
 backward solve of this stiff loop (C3 = 2000 1/s, friction tanh) is itself fragile.
 
 Bookkeeping: every loss the tuner reports or compares comes from one program
@@ -55,6 +56,7 @@ seed and ranges.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import time
 from collections.abc import Callable, Sequence
@@ -322,6 +324,7 @@ def make_problem(
     perturb: Sequence[str] = DEFAULT_PERTURB,
     end_stops: bool = True,
     engine: str = "fast",
+    hydraulics=None,
 ) -> Problem:
     if engine not in ENGINES:
         raise EhaarmError(f"--engine must be one of {', '.join(ENGINES)}, got {engine!r}")
@@ -332,7 +335,7 @@ def make_problem(
     whole_steps(t1, save_dt)
     umax = scenario.umax if umax is None else umax
     return Problem(
-        plant=scenario.plant(end_stops=end_stops),
+        plant=scenario.plant(end_stops=end_stops, hydraulics=hydraulics),
         demand=scenario.demand(),
         q0=scenario.q0(),
         umax=jnp.asarray(umax, dtype=float),
@@ -346,10 +349,153 @@ def make_problem(
     )
 
 
-def _batch_cost(theta, param, controller, problem, factors):
-    """Per-plant cost terms for gains theta: a dict of (B,) arrays."""
-    ctrl = apply_theta(controller, param, theta)
-    return jax.vmap(lambda f: problem.cost(ctrl, f))(factors)
+# ----------------------------------------------------------------------------- evaluation
+@eqx.filter_jit
+def _pair_costs(thetas, param, controller, problem, factors) -> dict:
+    """Per-plant cost terms of K stacked parameter sets: a dict of (K, B) arrays (one
+    program: the K x B rollouts side by side)."""
+
+    def one(theta):
+        ctrl = apply_theta(controller, param, theta)
+        return jax.vmap(lambda f: problem.cost(ctrl, f))(factors)
+
+    return jax.vmap(one)(thetas)
+
+
+@eqx.filter_jit
+def _pair_grads(theta, param, controller, problem, factors, mode: str):
+    """Per-plant cost terms (B,) and their gradients in theta (leaves (B, *leaf shape)).
+
+    ``mode`` "reverse": reverse mode per plant, through the checkpointed per-sample loop;
+    "forward": one tangent per scalar of theta (``jacfwd``) through the forward program,
+    batch-last layout included (its ``custom_vmap`` rule carries tangents)."""
+    if mode == "reverse":
+
+        def one(th, f):
+            parts = problem.cost(apply_theta(controller, param, th), f, grad=True)
+            return parts["total"], parts
+
+        (_, parts), grads = jax.vmap(jax.value_and_grad(one, has_aux=True), in_axes=(None, 0))(
+            theta, factors
+        )
+        return parts, grads
+
+    def costs(th):
+        ctrl = apply_theta(controller, param, th)
+        parts = jax.vmap(lambda f: problem.cost(ctrl, f))(factors)
+        return parts["total"], parts
+
+    grads, parts = jax.jacfwd(costs, has_aux=True)(theta)
+    return parts, grads
+
+
+PLANT_BLOCK = 24  # plants per program call (measured: 88 % of the 48-wide rate)
+
+
+def _run_job(job, param, controller, problem, factors):
+    if job[0] == "costs":
+        return _pair_costs(job[1], param, controller, problem, factors)
+    return _pair_grads(job[1], param, controller, problem, factors, job[2])
+
+
+class _WorkerJobs:
+    """The tuning jobs in a worker process (one JAX device): numpy in, numpy out."""
+
+    def __init__(self, param, controller, problem, devices):
+        self.args = (param, controller, problem)
+
+    def compile(self) -> float:
+        return 0.0  # each job shape compiles on its first call
+
+    def __call__(self, payload):
+        job, block = payload
+        return jax.device_get(_run_job(job, *self.args, jnp.asarray(block)))
+
+
+class Evaluator:
+    """The per-plant cost terms, and their gradients, of one tuning problem, in blocks of
+    ``min(PLANT_BLOCK, n)`` plants (the last padded by repeating the last plant), dealt
+    round-robin to the local devices or, with ``workers`` > 0, to that many worker
+    processes, each pinned to a core with one JAX device (as the sweep's: on a CPU host
+    they run faster than devices in one process, which share one thread pool). Every
+    plant's result comes from the same block program whatever the device count (bitwise);
+    worker processes compile it for another thread pool, which can change the last bits.
+    Use it as a context manager (it closes its workers)."""
+
+    def __init__(self, param, controller, problem, workers: int = 0):
+        self.args = (param, controller, problem)
+        self._pool = None
+        if workers > 0:
+            from ._sweep._workers import WorkerPool
+
+            self._pool = WorkerPool(
+                functools.partial(_WorkerJobs, param, controller, problem),
+                workers,
+                what="tuning",
+                rerun="nothing was written; rerun the command",
+            )
+
+    @property
+    def where(self) -> str:
+        if self._pool is not None:
+            return f"{self._pool.workers} worker process(es)"
+        devices = jax.local_devices()
+        return f"{len(devices)} {devices[0].platform} device(s)"
+
+    def costs(self, thetas, factors) -> dict:
+        """Cost terms of K stacked parameter sets (leading axis K of every leaf of
+        ``thetas``) on each plant: a dict of (K, B) arrays."""
+        return self._blocks(("costs", thetas), factors, plant_axis=1)
+
+    def grads(self, theta, factors, mode: str):
+        """(cost terms (B,), gradients with a leading B) of :func:`_pair_grads`."""
+        return self._blocks(("grads", theta, mode), factors, plant_axis=0)
+
+    def _blocks(self, job, factors, plant_axis):
+        n = factors.shape[0]
+        b = min(PLANT_BLOCK, n)
+        k = -(-n // b)
+        f = np.asarray(factors)
+        f = np.concatenate([f, np.repeat(f[-1:], k * b - n, axis=0)])
+        blocks = [f[i * b : (i + 1) * b] for i in range(k)]
+        if self._pool is not None:
+            self._pool.compile()  # the workers' "ready"
+            job = jax.device_get(job)
+            workers = self._pool.workers
+            for i, block in enumerate(blocks):
+                self._pool.send(i % workers, (job, np.ascontiguousarray(block)))
+            outs = [self._pool.receive(i % workers) for i in range(k)]
+        else:
+            devices = jax.local_devices()
+            outs = []
+            for i, block in enumerate(blocks):
+                dev = devices[i % len(devices)]
+
+                def put(tree, dev=dev):
+                    return jax.tree_util.tree_map(
+                        lambda a: jax.device_put(a, dev) if eqx.is_array(a) else a, tree
+                    )
+
+                outs.append(_run_job(put(job), *put(self.args), put(jnp.asarray(block))))
+            if k == 1:
+                return outs[0]
+            outs = jax.device_get(outs)
+
+        def join(*parts):
+            a = np.concatenate(parts, axis=plant_axis)
+            return jnp.asarray(np.take(a, np.arange(n), axis=plant_axis))
+
+        return jax.tree_util.tree_map(join, *outs)
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
 
 
 def parse_objective(text: str) -> float | None:
@@ -403,31 +549,69 @@ def _reduce(parts, ok, cvar=None):
     return out, n_ok
 
 
-@eqx.filter_jit
-def batch_loss(theta, param, controller, problem, factors, cvar=None) -> dict:
-    """The objective over the batch (failed rollouts excluded and counted): the one
-    evaluation program behind every loss the tuner reports or compares."""
-    parts = _batch_cost(theta, param, controller, problem, factors)
-    return _reduce(parts, parts["ok"], cvar)[0]
+@functools.partial(jax.jit, static_argnames="cvar")
+def _objectives(parts, cvar=None) -> dict:
+    """:func:`_reduce` of each of K parameter sets' per-plant terms ((K, B) arrays)."""
+    return jax.vmap(lambda p: _reduce(p, p["ok"], cvar)[0])(parts)
 
 
-@eqx.filter_jit
-def batch_value_and_grad(theta, param, controller, problem, factors, cvar=None):
+def batch_losses(thetas, param, controller, problem, factors, cvar=None, evaluator=None):
+    """The objective of each of K stacked parameter sets over the batch (failed rollouts
+    excluded and counted): dict of (K,) arrays. With :func:`batch_loss` (K = 1), the one
+    evaluation program behind every loss the tuner reports or compares. ``evaluator``: an
+    :class:`Evaluator` of the same problem (default: one on the local devices)."""
+    ev = evaluator or Evaluator(param, controller, problem)
+    return _objectives(ev.costs(thetas, factors), cvar)
+
+
+def batch_loss(theta, param, controller, problem, factors, cvar=None, evaluator=None) -> dict:
+    """The objective of one parameter set over the batch: :func:`batch_losses` of it."""
+    one = jax.tree_util.tree_map(lambda a: jnp.asarray(a)[None], theta)
+    out = batch_losses(one, param, controller, problem, factors, cvar, evaluator)
+    return {k: v[0] for k, v in out.items()}
+
+
+GRADIENT_MODES = ("auto", "reverse", "forward")
+FORWARD_MAX_PARAMS = 8  # "auto": forward mode up to this many scalar parameters
+
+
+def gradient_mode(theta, mode: str = "auto", engine: str = "fast") -> str:
+    """The differentiation mode for ``theta``: on the fast engine forward (one tangent per
+    scalar parameter) for a handful of gains, reverse beyond ``FORWARD_MAX_PARAMS`` of them;
+    on the adaptive engine reverse (diffrax's checkpointed adjoint has no forward mode)."""
+    if mode not in GRADIENT_MODES:
+        raise EhaarmError(f"--gradient must be one of {', '.join(GRADIENT_MODES)}, got {mode!r}")
+    if engine != "fast":
+        if mode == "forward":
+            raise EhaarmError(
+                "--gradient forward needs --engine fast (the adaptive engine differentiates "
+                "in reverse mode only)"
+            )
+        return "reverse"
+    if mode != "auto":
+        return mode
+    size = sum(int(np.size(a)) for a in jax.tree_util.tree_leaves(theta))
+    return "forward" if size <= FORWARD_MAX_PARAMS else "reverse"
+
+
+def batch_value_and_grad(
+    theta, param, controller, problem, factors, cvar=None, mode="auto", evaluator=None
+):
     """The objective (as :func:`batch_loss`, from the differentiated program) and its
-    gradient in theta.
+    gradient in theta (``mode``: see :func:`gradient_mode`; forward and reverse give the
+    same gradient up to rounding).
 
-    Per-plant gradients (vmap of grad), so that a rollout that failed or ran away
-    (margin below ``DIVERGED_MARGIN``), whose gradient is NaN or meaningless, is dropped
-    (its cost is held constant) instead of poisoning the mean."""
+    Per-plant gradients, so that a rollout that failed or ran away (margin below
+    ``DIVERGED_MARGIN``), whose gradient is NaN or meaningless, is dropped (its cost is
+    held constant) instead of poisoning the mean. The plants are split over the local
+    devices."""
+    mode = gradient_mode(theta, mode, problem.engine)
+    ev = evaluator or Evaluator(param, controller, problem)
+    return _combine_grads(*ev.grads(theta, factors, mode), cvar)
 
-    def one(th, f):
-        ctrl = apply_theta(controller, param, th)
-        parts = problem.cost(ctrl, f, grad=True)
-        return parts["total"], parts
 
-    (_, parts), grads = jax.vmap(jax.value_and_grad(one, has_aux=True), in_axes=(None, 0))(
-        theta, factors
-    )
+@functools.partial(jax.jit, static_argnames="cvar")
+def _combine_grads(parts, grads, cvar=None):
     mean, n_ok = _reduce(parts, parts["ok"], cvar)
     wts = _plant_weights(parts["total"], parts["ok"], cvar)
     gfinite = jnp.all(
@@ -478,6 +662,8 @@ def tune(
     population: int | None = None,
     sigma: float = 1.0,
     time_limit_s: float | None = None,
+    gradient: str = "auto",
+    workers: int = 0,
 ) -> TuneResult:
     """Tune the gains ``names`` of ``controller`` on ``batch`` training plants.
 
@@ -487,6 +673,9 @@ def tune(
     only). ``objective``: None for the mean of the plants' costs, or ALPHA for their CVaR.
     ``time_limit_s``: stop after the step during which the wall time since the start
     passed it (fewer than ``steps`` steps then; the history says how many ran).
+    ``gradient``: Adam's differentiation mode (:func:`gradient_mode`). The rollouts of
+    every evaluation run in blocks on the local devices or, with ``workers`` > 0, in that
+    many pinned worker processes (:class:`Evaluator`; ``ehaarm tune`` uses one per core).
 
     Bookkeeping: every loss reported or compared comes from one program,
     :func:`batch_loss`, evaluated on the training plants and on ``val_batch`` validation
@@ -509,21 +698,36 @@ def tune(
         raise EhaarmError(f"--val-batch must be a positive number of plants, got {val_batch}")
     param = make_param(controller, names)
     theta = initial_theta(controller, param)
+    if method == "adam":
+        gradient_mode(theta, gradient, problem.engine)  # a bad mode fails before any work
     both = jnp.asarray(draw_plants(seed, batch + val_batch, problem.perturb, factor_range))
     train, val = both[:batch], both[batch:]
 
+    with Evaluator(param, controller, problem, workers) as ev:
+        return _tune_loop(
+            ev, controller, problem, param, theta, train, val, method, steps, learning_rate,
+            objective, gradient, population, sigma, seed, time_limit_s, progress,
+        )  # fmt: skip
+
+
+def _tune_loop(
+    ev, controller, problem, param, theta, train, val, method, steps, learning_rate,
+    objective, gradient, population, sigma, seed, time_limit_s, progress,
+) -> TuneResult:  # fmt: skip
     def evaluate_theta(th):
         # one compiled program for both batches when they have the same size
         return (
-            batch_loss(th, param, controller, problem, train, objective),
-            batch_loss(th, param, controller, problem, val, objective),
+            batch_loss(th, param, controller, problem, train, objective, ev),
+            batch_loss(th, param, controller, problem, val, objective, ev),
         )
 
     if method == "adam":
-        search = _adam_search(theta, param, controller, problem, train, learning_rate, objective)
+        search = _adam_search(
+            theta, param, controller, problem, train, learning_rate, objective, gradient, ev
+        )
     else:
         search = _cmaes_search(
-            theta, param, controller, problem, train, objective, population, sigma, seed
+            theta, param, controller, problem, train, objective, population, sigma, seed, ev
         )
 
     history = []
@@ -582,23 +786,25 @@ def tune(
     )
 
 
-def _adam_search(theta, param, controller, problem, train, learning_rate, objective):
+def _adam_search(theta, param, controller, problem, train, learning_rate, objective, gradient, ev):
     """Adam steps on theta: yields the next theta, one per step."""
     opt = optax.adam(learning_rate)
     state = opt.init(theta)
 
-    @eqx.filter_jit
-    def step(theta, state):
-        _, grad = batch_value_and_grad(theta, param, controller, problem, train, objective)
+    @jax.jit
+    def update(grad, state, theta):
         updates, state = opt.update(grad, state, theta)
         return optax.apply_updates(theta, updates), state
 
     while True:
-        theta, state = step(theta, state)
+        _, grad = batch_value_and_grad(
+            theta, param, controller, problem, train, objective, gradient
+        )
+        theta, state = update(grad, state, theta)
         yield theta
 
 
-def _cmaes_search(theta, param, controller, problem, train, objective, population, sigma, seed):
+def _cmaes_search(theta, param, controller, problem, train, objective, population, sigma, seed, ev):
     """CMA-ES (evosax) on the flattened theta: each generation's fitness is the objective
     of every candidate on the training plants (forward rollouts, all candidates in one
     vmapped program); yields the distribution's mean after each generation."""
@@ -615,14 +821,10 @@ def _cmaes_search(theta, param, controller, problem, train, objective, populatio
     with jax.numpy_rank_promotion("allow"):
         state = es.init(k0, x0, params)
 
-    @eqx.filter_jit
     def fitness(xs):
-        def one(x):
-            f = batch_loss(unravel(x), param, controller, problem, train, objective)
-            # a candidate that loses plants ranks behind any that does not
-            return f["total"] + 1e6 * (f["failed"] + f["diverged"])
-
-        return jax.vmap(one)(xs)
+        f = batch_losses(jax.vmap(unravel)(xs), param, controller, problem, train, objective, ev)
+        # a candidate that loses plants ranks behind any that does not
+        return f["total"] + 1e6 * (f["failed"] + f["diverged"])
 
     while True:
         key, k1, k2 = jax.random.split(key, 3)

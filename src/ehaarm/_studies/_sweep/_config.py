@@ -11,7 +11,7 @@ import jax
 import numpy as np
 
 from ..._errors import EhaarmError
-from ..._model._plant import Plant
+from ..._model._plant import EndStops, Plant
 from ..._simulate._closed_loop import whole_steps
 from ..._simulate._fixed_step import FastSolver
 from .._sampling import VarySpec
@@ -39,10 +39,23 @@ class SweepConfig:
     w0: str | None = None
     gains: dict | None = None  # named gains (a gains file's "gains"), for every controller
     end_stops: bool = True  # the joints' end stops in the simulated plant
+    supply_bar: float | None = None  # the valve's supply pressure (Hydraulics); None: (2)-(3)
 
     def __post_init__(self):
         from ..._simulate._run import check_controller_name
         from ..._simulate._scenarios import get_scenario
+
+        if self.supply_bar is not None and not (
+            self.supply_bar > 0 and math.isfinite(self.supply_bar)
+        ):
+            raise EhaarmError(
+                f"--supply-bar must be a positive number of bar, got {self.supply_bar}"
+            )
+        if "supply" in self.vary.names and self.supply_bar is None:
+            raise EhaarmError(
+                "--vary supply scales the supply pressure: give it a value with --supply-bar "
+                "(e.g. --supply-bar 50 --vary supply=0.5:1.5)"
+            )
 
         sc = get_scenario(self.scenario)
         if sc.sample_period is not None:  # the hold must be whole fixed steps and save steps
@@ -169,6 +182,8 @@ class SweepConfig:
             "w0_sha256": self._w0_digest(),
             "gains": self.gains,
             "end_stops": self.end_stops,
+            # only when set, so that the settings of a sweep made before it existed still match
+            **({} if self.supply_bar is None else {"supply_bar": self.supply_bar}),
         }
 
     def _w0_digest(self) -> str | None:
@@ -182,8 +197,12 @@ class SweepConfig:
         return hashlib.sha256(path.read_bytes()).hexdigest() if path.is_file() else None
 
     def nominal_plant(self) -> Plant:
-        """The nominal plant the samples' factors multiply (with or without end stops)."""
-        return Plant() if self.end_stops else Plant(stops=None)
+        """The nominal plant the samples' factors multiply (with or without end stops, with
+        the supply pressure if one is set)."""
+        from ..._model._plant import Hydraulics
+
+        hyd = None if self.supply_bar is None else Hydraulics(supply=self.supply_bar * 1e5)
+        return Plant(stops=EndStops() if self.end_stops else None, hydraulics=hyd)
 
 
 def _label(c) -> str:

@@ -68,6 +68,7 @@ def config_from_folder(out) -> tuple[SweepConfig, dict]:
         w0=st["w0"],
         gains=st["gains"],
         end_stops=st["end_stops"],
+        supply_bar=st.get("supply_bar"),
     )
     mine = json.loads(json.dumps(cfg.to_dict()))
     theirs = {k: v for k, v in st.items() if k != "compute"}
@@ -159,6 +160,7 @@ def replay_sample(out, sample: int, controller: str | None = None, engine: str =
             w0=cfg.w0,
             gains=cfg.gains,
             end_stops=cfg.end_stops,
+            hydraulics=cfg.nominal_plant().hydraulics,
         )
         arrays = trajectory_arrays(rr)
         metrics = {

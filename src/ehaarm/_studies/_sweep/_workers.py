@@ -14,6 +14,7 @@ worker computes it and however many workers there are.
 
 from __future__ import annotations
 
+import functools
 import multiprocessing
 import os
 import pickle
@@ -33,7 +34,7 @@ def available_cores() -> list[int]:
     return list(range(os.cpu_count() or 1))
 
 
-def _worker_main(conn, core, cfg_bytes, name, jax_options, trajectory=False):
+def _worker_main(conn, core, factory_bytes, jax_options):
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent stops its workers
     try:
         if core is not None and hasattr(os, "sched_setaffinity"):
@@ -48,18 +49,17 @@ def _worker_main(conn, core, cfg_bytes, name, jax_options, trajectory=False):
         jax.config.update("jax_num_cpu_devices", 1)
         for key, value in jax_options.items():
             jax.config.update(key, value)
-        # the settings (a user's controller among them, with its arrays) are unpickled
-        # only now: unpickling a JAX array would start JAX before it is configured
-        cfg = pickle.loads(cfg_bytes)
-        runner = BatchRunner(cfg, name, jax.devices("cpu")[:1], trajectory)
+        # the work's definition (a user's controller among it, with its arrays) is
+        # unpickled only now: unpickling a JAX array would start JAX before it is configured
+        runner = pickle.loads(factory_bytes)(jax.devices("cpu")[:1])
         conn.send(("ready", runner.compile()))
         while True:
             fault_point("worker-wait")
-            factors = conn.recv()
-            if factors is None:
+            payload = conn.recv()
+            if payload is None:
                 return
             fault_point("worker-compute")
-            conn.send(("ok", runner(factors)))
+            conn.send(("ok", runner(payload)))
     except EOFError:  # the parent is gone
         return
     except BaseException as exc:  # noqa: BLE001 - reported to the parent, which raises
@@ -67,6 +67,98 @@ def _worker_main(conn, core, cfg_bytes, name, jax_options, trajectory=False):
             conn.send(("error", f"{type(exc).__name__}: {exc}"))
         except (BrokenPipeError, OSError):
             pass
+
+
+class WorkerPool:
+    """``workers`` processes, each pinned to its core with one JAX CPU device, each running
+    ``factory(devices)``: an object with ``compile()`` (its wall time [s]) and a call on a
+    payload (numpy in, numpy out). ``send(w, payload)`` / ``receive(w)``, in order per
+    worker. ``what`` names the work in errors, ``rerun`` says how to continue."""
+
+    def __init__(self, factory, workers: int, *, what: str, rerun: str, cores=None):
+        import jax
+
+        if workers < 1:
+            raise EhaarmError(f"need at least one worker process, got {workers}")
+        self.workers, self.what, self.rerun = workers, what, rerun
+        cores = available_cores() if cores is None else cores
+        jax_options = {
+            k: getattr(jax.config, k)
+            for k in ("jax_enable_x64", "jax_compilation_cache_dir")
+            if getattr(jax.config, k, None) is not None
+        }
+        factory_bytes = pickle.dumps(factory)  # the work itself travels, not a name
+        ctx = multiprocessing.get_context("spawn")
+        self._conns, self._procs = [], []
+        for w in range(workers):
+            parent, child = ctx.Pipe()
+            core = cores[w] if len(cores) >= workers else None  # else leave them unpinned
+            proc = ctx.Process(
+                target=_worker_main,
+                args=(child, core, factory_bytes, jax_options),
+                daemon=True,
+                name=f"ehaarm-{what.replace(' ', '-')}-{w}",
+            )
+            proc.start()
+            child.close()
+            self._conns.append(parent)
+            self._procs.append(proc)
+        self._compile_s = None
+        self._t0 = time.perf_counter()
+
+    def receive(self, w: int):
+        try:
+            kind, payload = self._conns[w].recv()
+        except (EOFError, OSError):
+            self._died()
+        if kind == "error":
+            self.close()
+            raise EhaarmFault(f"{self.what} worker failed: {payload}; {self.rerun}")
+        return payload
+
+    def send(self, w: int, payload) -> None:
+        try:
+            self._conns[w].send(payload)
+        except OSError:  # BrokenPipeError, ConnectionResetError: the worker is gone
+            self._died()
+
+    def _died(self):
+        self.close()
+        raise EhaarmFault(
+            f"a {self.what} worker process died (out of memory or killed?); {self.rerun}"
+        ) from None
+
+    def compile(self) -> float:
+        """Wait until every worker has compiled its programs; the wall time since the
+        workers started [s] (0 if already compiled)."""
+        if self._compile_s is not None:
+            return 0.0
+        for w in range(self.workers):
+            self.receive(w)
+        self._compile_s = time.perf_counter() - self._t0
+        return self._compile_s
+
+    def close(self) -> None:
+        for conn in self._conns:
+            try:
+                conn.send(None)
+            except (BrokenPipeError, OSError):
+                pass
+        for proc in self._procs:
+            proc.join(timeout=5)
+            if proc.is_alive():
+                proc.terminate()
+        self._conns, self._procs = [], []
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def _block_runner(cfg, name, trajectory, devices):
+    return BatchRunner(cfg, name, devices, trajectory)
 
 
 class ProcessRunner:
@@ -83,35 +175,15 @@ class ProcessRunner:
         cores: list[int] | None = None,
         trajectory: bool = False,
     ):
-        import jax
-
-        if workers < 1:
-            raise EhaarmError(f"need at least one worker process, got {workers}")
         self.cfg, self.name, self.workers = cfg, controller_name, workers
-        cores = available_cores() if cores is None else cores
-        jax_options = {
-            k: getattr(jax.config, k)
-            for k in ("jax_enable_x64", "jax_compilation_cache_dir")
-            if getattr(jax.config, k, None) is not None
-        }
-        cfg_bytes = pickle.dumps(cfg)  # the controller itself travels, not its name
-        ctx = multiprocessing.get_context("spawn")
-        self._conns, self._procs = [], []
-        for w in range(workers):
-            parent, child = ctx.Pipe()
-            core = cores[w] if len(cores) >= workers else None  # else leave them unpinned
-            proc = ctx.Process(
-                target=_worker_main,
-                args=(child, core, cfg_bytes, controller_name, jax_options, trajectory),
-                daemon=True,
-                name=f"ehaarm-sweep-{controller_name}-{w}",
-            )
-            proc.start()
-            child.close()
-            self._conns.append(parent)
-            self._procs.append(proc)
-        self._compile_s = None
-        self._t0 = time.perf_counter()
+        self._pool = WorkerPool(
+            functools.partial(_block_runner, cfg, controller_name, trajectory),
+            workers,
+            what=f"{controller_name} sweep",
+            rerun="the chunk files written so far, if any, are kept: rerun the command "
+            "(with --resume if the folder holds a sweep.json) to continue",
+            cores=cores,
+        )
 
     @property
     def where(self) -> str:
@@ -125,37 +197,10 @@ class ProcessRunner:
         g = self.group_size
         return -(-n // g) * g
 
-    def _receive(self, conn):
-        try:
-            kind, payload = conn.recv()
-        except (EOFError, OSError):
-            self._died()
-        if kind == "error":
-            self.close()
-            raise EhaarmFault(
-                f"{self.name} sweep worker failed: {payload}; the chunk files written so far, "
-                "if any, are kept: rerun the command (with --resume if the folder holds a "
-                "sweep.json) to continue"
-            )
-        return payload
-
-    def _died(self):
-        self.close()
-        raise EhaarmFault(
-            f"a {self.name} sweep worker process died (out of memory or killed?); the chunk "
-            "files written so far, if any, are kept: rerun the command (with --resume if "
-            "the folder holds a sweep.json) to continue"
-        ) from None
-
     def compile(self) -> float:
         """Wait until every worker has compiled its block program; the wall time since the
         workers started [s] (0 if already compiled)."""
-        if self._compile_s is not None:
-            return 0.0
-        for conn in self._conns:
-            self._receive(conn)
-        self._compile_s = time.perf_counter() - self._t0
-        return self._compile_s
+        return self._pool.compile()
 
     def __call__(self, factors: np.ndarray) -> dict:
         self.compile()
@@ -163,25 +208,13 @@ class ProcessRunner:
         m = self.padded(n)
         pad = pad_rows(factors, m)
         per = m // self.workers
-        for w, conn in enumerate(self._conns):
-            try:
-                conn.send(np.ascontiguousarray(pad[w * per : (w + 1) * per]))
-            except OSError:  # BrokenPipeError, ConnectionResetError: the worker is gone
-                self._died()
-        outs = [self._receive(conn) for conn in self._conns]
+        for w in range(self.workers):
+            self._pool.send(w, np.ascontiguousarray(pad[w * per : (w + 1) * per]))
+        outs = [self._pool.receive(w) for w in range(self.workers)]
         return {k: np.concatenate([o[k] for o in outs])[:n] for k in outs[0]}
 
     def close(self) -> None:
-        for conn in self._conns:
-            try:
-                conn.send(None)
-            except (BrokenPipeError, OSError):
-                pass
-        for proc in self._procs:
-            proc.join(timeout=5)
-            if proc.is_alive():
-                proc.terminate()
-        self._conns, self._procs = [], []
+        self._pool.close()
 
     def __enter__(self):
         return self
