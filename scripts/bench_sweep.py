@@ -75,7 +75,7 @@ def peak_rss_mib() -> str:
     return f"{own:.0f} MiB" + (f" (largest worker {child:.0f} MiB)" if child > 0 else "")
 
 
-def _run_batch(name, fac, t1, dt, dtype, devices, block, method, workers=0):
+def _run_batch(name, fac, t1, dt, dtype, devices, block, method, workers=0, supply_bar=None):
     """(results, wall s, compile s, config) of the sweep's batch runner on factors fac."""
     from ehaarm.sweep import FastSolver, SweepConfig, make_runner
 
@@ -87,6 +87,7 @@ def _run_batch(name, fac, t1, dt, dtype, devices, block, method, workers=0):
         block=max(1, min(block, n // (workers or len(devices)))),
         t1=t1,
         solver=FastSolver(dt=dt, dtype=dtype, method=method),
+        supply_bar=supply_bar,
     )
     with make_runner(cfg, name, devices, workers) as runner:
         tc = runner.compile()
@@ -148,6 +149,12 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--ref-samples", type=int, default=4, help="samples checked against the tight reference"
     )
+    ap.add_argument(
+        "--supply-bar",
+        type=float,
+        default=None,
+        help="also run the batch with this supply pressure and print its rate as a ratio",
+    )
     ap.add_argument("--scipy-samples", type=int, default=1)
     ap.add_argument("--scipy-rtol", type=float, default=1e-6)
     ap.add_argument("--scipy-atol", type=float, default=1e-8)
@@ -176,6 +183,15 @@ def main(argv=None) -> int:
             f"peak RSS {peak_rss_mib()}; status ok/solver/nonfinite/envelope {st.tolist()}",
             flush=True,
         )
+        if a.supply_bar is not None:  # the same batch with the valve's supply pressure
+            _, w_s, _, _ = _run_batch(
+                name, fac, a.t1, a.dt, a.dtype, devices, a.block, a.method, workers, a.supply_bar
+            )
+            print(
+                f"[{name}] with --supply-bar {a.supply_bar:g}: {a.batch / w_s:.1f} rollouts/s, "
+                f"{wall / w_s:.2f} x the plain sweep's rate",
+                flush=True,
+            )
         # the step's error over many samples: the same plants by float64 RK4 at a fine step
         if a.check_samples > 0:
             k = min(a.check_samples, a.batch)

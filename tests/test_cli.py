@@ -176,7 +176,10 @@ def test_bench_defaults_to_shipped_bench_gains(tmp_path, capsys):
         == 0
     )
     _, meta = load_trajectory(out)
-    assert meta["controller_params"]["gains"]["C3"] != [2000.0, 2000.0]
+    from ehaarm._control._gains import bench_gains_path
+
+    shipped = json.loads(bench_gains_path("tbc").read_text())["gains"]["C3"]
+    np.testing.assert_allclose(meta["controller_params"]["gains"]["C3"], shipped, rtol=1e-12)
     assert (
         main(
             [

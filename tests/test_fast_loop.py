@@ -145,10 +145,10 @@ def test_sampled_fast_loop_matches_the_adaptive_sampled_path(scenario, name):
     and dt / 16 the TBC's rms_e difference falls from 4.9e-3 to 2.2e-4 and 1.9e-5 deg). A
     hold one step too long breaks them for all three; the controller state held without its
     Euler step breaks them for the PID and the ANNC (the TBC has no state)."""
-    from ehaarm._control._gains import bench_gains_path, load_gains_file
+    from ehaarm._control._gains import bench_gains
 
     sc = ea.get_scenario(scenario)
-    gains = None if name == "pid" else load_gains_file(bench_gains_path())
+    gains = bench_gains(name)
     scales = dict(zip(sw.DEFAULT_VARY, FACTORS[0]))
     t1 = 1.5
     ref = ea.run_scenario(sc, name, scales=scales, gains=gains, t1=t1)

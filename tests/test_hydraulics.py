@@ -157,3 +157,25 @@ def test_bad_supply_input(tmp_path, capsys, argv, needle):
     err = capsys.readouterr().err
     assert code == 2 and needle in err and len(err.strip().splitlines()) == 1, err
     assert not any(tmp_path.iterdir())
+
+
+@pytest.mark.slow  # a sweep and an adaptive replay: with the slow tests (CI runs them)
+def test_sweep_varies_the_supply_and_agrees_with_the_adaptive_path(tmp_path):
+    """--supply-bar 100 --vary supply=0.5:1.5 (with m1): each sample's plant has its own
+    supply pressure, and the adaptive replay of the samples agrees with the fast loop."""
+    import ehaarm.sweep as sw
+
+    vary = sw.VarySpec(names=("m1", "supply"), lo=(0.8, 0.5), hi=(1.2, 1.5), paper_sample0=False)
+    cfg = sw.SweepConfig(
+        controllers=("tbc",), samples=3, t1=1.0, block=3, chunk=3, vary=vary, supply_bar=100.0
+    )
+    out = tmp_path / "sw"
+    sw.run_sweep(cfg, out, progress=False, log=lambda m: None)
+    res = sw.load_results(out, cfg)["tbc"]
+    supplies = set()
+    for i in range(3):
+        rep = sw.replay_sample(out, i, engine="adaptive")
+        supplies.add(round(rep.factors["supply"], 6))
+        np.testing.assert_allclose(rep.metrics["rms_e"], res["rms_e"][i], rtol=2e-3)
+        assert bool(rep.metrics["envelope_held"]) == bool(res["envelope_held"][i])
+    assert len(supplies) == 3

@@ -687,10 +687,18 @@ def test_sweep_runs_the_sampled_bench_scenarios(tmp_path, capsys):
     )
     err = capsys.readouterr().err
     assert code == 0, err
-    assert err.count("shipped bench gain set") == 1
+    assert err.count("shipped bench gain sets") == 1
     st = json.loads((out / "sweep.json").read_text())["settings"]
-    assert st["scenario"] == "bench-b" and set(st["gains"]) >= {"C1", "C2", "C3"}
-    import ehaarm.sweep as sw
+    assert st["scenario"] == "bench-b" and st["gains"] == "bench"
+    import hashlib
 
+    import ehaarm.sweep as sw
+    from ehaarm._control._gains import bench_gains, bench_gains_path, get_gains
+
+    digest = hashlib.sha256(bench_gains_path("tbc").read_bytes()).hexdigest()
+    assert st["bench_gains_sha256"] == {"tbc": digest}
+    ctrl = sw.config_from_folder(out)[0].controller("tbc")
+    for k, v in bench_gains("tbc").items():  # the TBC ran on its own shipped set
+        np.testing.assert_allclose(np.asarray(get_gains(ctrl)[k]), v, rtol=1e-12, err_msg=k)
     rep = sw.replay_sample(out, 1)
     assert rep.equal()

@@ -252,24 +252,35 @@ def test_cli_tune_writes_gains_file(tmp_path, capsys):
     assert load_gains_file(out) == doc["gains"]
 
 
-def test_shipped_bench_gains_file():
-    """The shipped bench set: readable, backstepping gains only (serves TBC and ANNC),
-    with its provenance and a sampled pressure loop that is stable by the ZOH argument."""
-    from ehaarm._control._gains import load_gains_file
+@pytest.mark.parametrize("controller,scenario", [("tbc", "bench-b"), ("annc", "bench-a")])
+def test_shipped_bench_gains_files(controller, scenario):
+    """Each shipped bench set is the tuner's own output from the paper's gains (its command
+    in the metadata, no hand-chosen start), with held-out evidence that it improved on them,
+    and a sampled pressure loop that is stable by the ZOH argument."""
+    from ehaarm._control._gains import bench_gains, bench_gains_path, get_gains
 
-    path = ROOT / "src" / "ehaarm" / "data" / "bench_gains.json"
+    path = bench_gains_path(controller)
+    assert path == ROOT / "src" / "ehaarm" / "data" / f"bench_gains_{controller}.json"
     doc = json.loads(path.read_text())
-    gains = load_gains_file(path)
-    assert set(gains) <= {"C1", "C2", "C3", "rho0", "rho_inf", "lambda"}
-    for c in ("tbc", "annc"):
-        make_controller(c, gains=gains)
-    assert doc["meta"]["command"].startswith("ehaarm tune ")
-    assert doc["loss_after"] < doc["loss_before"]
-    assert "rationale" in doc["hand_chosen"]
+    gains = bench_gains(controller)
+    make_controller(controller, gains=gains)
+    cmd = doc["meta"]["command"].split()
+    assert cmd[:2] == ["ehaarm", "tune"]
+    assert cmd[cmd.index("--scenario") + 1] == scenario
+    assert cmd[cmd.index("--controller") + 1] == controller
+    assert not {"--set", "--gains"} & set(cmd)  # started from the paper's gains
+    paper = get_gains(make_controller(controller))
+    for k, v in doc["start_gains"].items():
+        np.testing.assert_allclose(v, np.asarray(paper[k]), rtol=1e-12, err_msg=k)
+    assert doc["improved"] is True
+    held = doc["heldout"]["table"]
+    assert held["tuned"]["loss_mean"] < held["start"]["loss_mean"]
+    assert held["tuned"]["envelope_held_ci"][0] > 0.95
     # discrete pressure-loop factor 1 - C3 (1 - exp(-b0 T)) / b0 of the ZOH loop, |.| < 1
     b0, period = 124.0, 5e-3
     factor = 1 - np.asarray(gains["C3"]) * (1 - np.exp(-b0 * period)) / b0
     assert np.all(np.abs(factor) < 1)
+    assert bench_gains("pid") is None
 
 
 @pytest.mark.parametrize("controller", ["pid", pytest.param("tbc", marks=pytest.mark.slow)])

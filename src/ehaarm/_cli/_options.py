@@ -267,13 +267,13 @@ def resolve_common(args) -> dict:
 def _gains_for(args, scenario):
     """The gains a run uses: a file, the paper's ('paper'), or by default the shipped bench
     set for TBC/ANNC on a sampled scenario (the paper's C3 = 2000 is unstable at 5 ms)."""
-    from .._control._gains import bench_gains_path, load_gains_file
+    from .._control._gains import bench_gains, load_gains_file
 
     if args.gains == "paper":
         return None
     if args.gains is not None:
         return load_gains_file(args.gains)
     sampled = scenario.sample_period is not None and args.sample_period is None
-    if sampled and getattr(args, "controller", None) in ("tbc", "annc"):
-        return load_gains_file(bench_gains_path())
+    if sampled:
+        return bench_gains(getattr(args, "controller", None))
     return None

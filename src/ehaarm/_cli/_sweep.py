@@ -170,7 +170,7 @@ def add_parser(sub) -> None:
         default=None,
         metavar="FILE",
         help="controller gains JSON (from ehaarm tune), or 'paper' (default: the paper's; on "
-        "the sampled bench scenarios the shipped bench set for TBC and ANNC)",
+        "the sampled bench scenarios the TBC's and the ANNC's shipped bench sets)",
     )
     p.add_argument(
         "--out",
@@ -242,7 +242,6 @@ def _sample_count(args, vary) -> int:
 def _gains(args):
     """--gains FILE, 'paper' (the paper's), or by default on a sampled (bench) scenario the
     shipped bench set, as ehaarm simulate does (the paper's C3 = 2000 is unstable at 5 ms)."""
-    from .._control._gains import bench_gains_path
     from .._simulate._scenarios import get_scenario
 
     if args.gains == "paper":
@@ -251,10 +250,11 @@ def _gains(args):
         return load_gains_file(args.gains)
     if get_scenario(args.scenario).sample_period is not None:
         args.gains_note = (
-            f"note: on the sampled scenario {args.scenario} the TBC and ANNC use the shipped "
-            "bench gain set data/bench_gains.json (--gains paper: the paper's)"
+            f"note: on the sampled scenario {args.scenario} the TBC and ANNC use their shipped "
+            "bench gain sets data/bench_gains_tbc.json and data/bench_gains_annc.json (--gains "
+            "paper: the paper's)"
         )
-        return load_gains_file(bench_gains_path())
+        return "bench"
     return None
 
 

@@ -191,7 +191,7 @@ def add_parser(sub) -> None:
         default=[],
         metavar="GAINS.json",
         help="also evaluate this gains file on the held-out plants (repeatable; e.g. the "
-        "shipped data/bench_gains.json)",
+        "shipped src/ehaarm/data/bench_gains_tbc.json)",
     )
     p.add_argument("--out", required=True, metavar="GAINS.json", help="gains file to write")
     p.add_argument(

@@ -71,9 +71,32 @@ def applicable_gains(controller, gains: dict) -> list[str]:
     return [n for n in gains if n in table]
 
 
-def bench_gains_path() -> Path:
-    """The shipped gain set for the 5 ms sampled bench scenarios (tuned by ``ehaarm tune``)."""
-    return Path(__file__).parents[1] / "data" / "bench_gains.json"
+# the controllers with a shipped bench gain set (the PID's paper gains are stable at 5 ms)
+BENCH_CONTROLLERS = ("tbc", "annc")
+
+
+def bench_gains_path(controller: str) -> Path:
+    """The shipped gain set of the TBC or the ANNC for the 5 ms sampled bench scenarios
+    (the paper's C3 = 2000 is unstable there): tuned by ``ehaarm tune`` from the paper's
+    gains, the TBC's on bench-b, the ANNC's on bench-a; each file's metadata has its
+    command."""
+    if controller not in BENCH_CONTROLLERS:
+        raise EhaarmError(
+            f"no shipped bench gain set for {controller!r}; there is one for "
+            f"{' and '.join(BENCH_CONTROLLERS)}"
+        )
+    return Path(__file__).parents[1] / "data" / f"bench_gains_{controller}.json"
+
+
+def bench_gains(controller: str) -> dict | None:
+    """The shipped bench set of a built-in controller (a gains dict), or None for one
+    without (the PID)."""
+    if controller not in BENCH_CONTROLLERS:
+        return None
+    path = bench_gains_path(controller)
+    if not path.is_file():
+        raise EhaarmError(f"bench gain set {path} is missing; reinstall ehaarm")
+    return load_gains_file(path)
 
 
 def load_gains_file(path) -> dict:

@@ -242,7 +242,7 @@ def run_reading(r: Reading, *, t1, steady_from, bench_gains, cache: dict, log) -
         key = (label, r.affects(ctrl))
         if key not in cache:
             sc = SCENARIOS[sc_name]
-            gains = bench_gains if gset == "bench" else None
+            gains = bench_gains.get(ctrl) if gset == "bench" else None
             controller = reading_controller(r, ctrl, gains)
             # IV-C's factor on the friction coefficient applies to the viscous one too
             scales = (
@@ -286,7 +286,8 @@ def _w0_training(r: Reading) -> dict | None:
 
 def readings_study(out: Path, *, quick: bool = False, log=print) -> dict:
     """Run :func:`study_readings` into ``out``: ``readings.json`` and ``READINGS.md``."""
-    from .._control._gains import bench_gains_path, load_gains_file
+    from .._control._gains import BENCH_CONTROLLERS
+    from .._control._gains import bench_gains as shipped_bench_gains
     from .._io import atomic_write_text
     from ._claims import score_claims
 
@@ -294,7 +295,7 @@ def readings_study(out: Path, *, quick: bool = False, log=print) -> dict:
     t_start = time.perf_counter()
     t1 = QUICK_T1 if quick else 20.0
     steady_from = t1 / 2 if quick else 10.0
-    bench = load_gains_file(bench_gains_path())
+    bench = {c: shipped_bench_gains(c) for c in BENCH_CONTROLLERS}
     readings = study_readings()
     for _, r in readings:  # every W(0) the study needs, before any work
         if r.w0 != "trained":

@@ -37,7 +37,9 @@ class SweepConfig:
     t1: float | None = None  # [s]; None: the scenario's
     solver: FastSolver = FastSolver()
     w0: str | None = None
-    gains: dict | None = None  # named gains (a gains file's "gains"), for every controller
+    # named gains (a gains file's "gains") for every controller, or "bench": each built-in
+    # TBC and ANNC its shipped bench set (ehaarm.bench_gains_path)
+    gains: dict | str | None = None
     end_stops: bool = True  # the joints' end stops in the simulated plant
     supply_bar: float | None = None  # the valve's supply pressure (Hydraulics); None: (2)-(3)
 
@@ -112,13 +114,19 @@ class SweepConfig:
         gains; a user's instance is returned as given."""
         from ..._control._gains import applicable_gains, set_gains
 
-        c = self.controllers[self.labels.index(label)]
+        given = self.controllers[self.labels.index(label)]
+        c = given
         if isinstance(c, str):
             from ..._simulate._run import make_controller
 
             c = make_controller(c, w0=self.w0)
         elif isinstance(c, tuple):
             c = c[1]
+        if self.gains == "bench":  # a built-in TBC or ANNC: its own shipped set
+            from ..._control._gains import bench_gains
+
+            own = bench_gains(given) if isinstance(given, str) else None
+            return c if own is None else set_gains(c, own)
         if self.gains and applicable_gains(c, self.gains):
             c = set_gains(c, self.gains, shared=True)
         return c
@@ -126,7 +134,7 @@ class SweepConfig:
     def gains_note(self) -> str | None:
         """Refuse a gains set that no controller of the sweep takes; a note naming the
         controllers that take none of it (they run with their own gains), or None."""
-        if not self.gains:
+        if not self.gains or self.gains == "bench":
             return None
         from ..._control._gains import applicable_gains
 
@@ -181,9 +189,22 @@ class SweepConfig:
             # the contents, not the path, decide the ANNC's numbers
             "w0_sha256": self._w0_digest(),
             "gains": self.gains,
+            **({"bench_gains_sha256": self._bench_digests()} if self.gains == "bench" else {}),
             "end_stops": self.end_stops,
             # only when set, so that the settings of a sweep made before it existed still match
             **({} if self.supply_bar is None else {"supply_bar": self.supply_bar}),
+        }
+
+    def _bench_digests(self) -> dict:
+        """The SHA-256 of each shipped bench set the sweep's built-in controllers use."""
+        import hashlib
+
+        from ..._control._gains import BENCH_CONTROLLERS, bench_gains_path
+
+        return {
+            c: hashlib.sha256(bench_gains_path(c).read_bytes()).hexdigest()
+            for c in BENCH_CONTROLLERS
+            if c in self.controllers
         }
 
     def _w0_digest(self) -> str | None:

@@ -158,7 +158,7 @@ def replay_sample(out, sample: int, controller: str | None = None, engine: str =
             umax=cfg.saturation,
             t1=cfg.horizon,
             w0=cfg.w0,
-            gains=cfg.gains,
+            controller=cfg.controller(controller),  # as the sweep built it, its gains set
             end_stops=cfg.end_stops,
             hydraulics=cfg.nominal_plant().hydraulics,
         )
