@@ -131,6 +131,28 @@ def test_leak_w0_and_accel_tau_readings():
     np.testing.assert_array_equal(np.asarray(grown.model.net2.sigma2), 1.0)
 
 
+def test_supply_reading():
+    """The supply reading: the plant's valves fed at 50 bar (the orifice law of
+    tests/reference.py), every controller's runs affected; the default has none."""
+    from .reference import plant_rhs
+
+    assert reading_plant(Reading()).hydraulics is None
+    plant = reading_plant(Reading(supply="50bar"))
+    assert float(plant.hydraulics.supply) == 50e5
+    assert ("supply", "50bar") in Reading(supply="50bar").affects("pid")
+    q, qd, pL, u = (
+        np.array([1.0, 1.5]),
+        np.zeros(2),
+        np.array([20e5, -10e5]),
+        np.array([10.0, 10.0]),
+    )
+    want = plant_rhs(NOMINAL, q, qd, pL, u, supply=50e5)[2]
+    got = ea.vector_field(plant, *(jnp.asarray(a) for a in (q, qd, pL, u)))[2]
+    np.testing.assert_allclose(
+        np.asarray(got), want, atol=1e-4 * NOMINAL["K_sv"] * NOMINAL["a0"] * 10
+    )
+
+
 def test_study_changes_one_choice_at_a_time_and_declares_one_combination():
     rows = study_readings()
     assert rows[0] == ("default", Reading()) and rows[-1][1] == DECLARED

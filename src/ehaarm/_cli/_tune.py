@@ -13,7 +13,10 @@ from .._errors import EhaarmError, parse_float
 from .._io import json_default
 from ._options import integer, number
 
-HELP = "tune controller gains by gradient descent through the closed loop"
+HELP = (
+    "tune controller gains over perturbed plants: CMA-ES (default) or Adam on the gradient "
+    "through the closed loop"
+)
 
 
 def add_parser(sub) -> None:
@@ -422,11 +425,11 @@ def run(args) -> int:
 
         devices = jax.local_devices()
         settings["compute"] = f"{len(devices)} {devices[0].platform} device(s)"
-    print(f"rollouts on {settings['compute']}", flush=True)
     compare = {path: load_gains_file(path) for path in args.compare}  # checked before work
     for g in compare.values():
         set_gains(ctrl, g, shared=True)
     w0 = w0_source(args.controller, args.w0)  # now: the file may change during a long run
+    print(f"rollouts on {settings['compute']}", flush=True)
     t0 = time.perf_counter()
     res = tune(
         ctrl,

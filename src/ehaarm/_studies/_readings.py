@@ -26,7 +26,10 @@ The families (field of :class:`Reading`: default, alternatives):
 - ``accel_tau``: the time constant of the ANNC's qddot estimate, 2 ms (default), 1 ms or
   10 ms (a sampled ANNC uses max(tau, T): 5 ms on the bench for 1 and 2 ms);
 - ``qddot``: the ANNC's qddot from that "filter" or, as an upper bound, the "exact" qddot
-  of the simulated plant (an oracle no real ANNC has).
+  of the simulated plant (an oracle no real ANNC has);
+- ``supply``: the servo valves' load flow by the paper's linear model (2)-(3), "none", or
+  through orifices fed by the bench pump's "50bar" supply (:class:`ehaarm.Hydraulics`;
+  constant: the 2-5 s build-up of V-A is not modelled).
 
 The "rest" start is on the reading's own lower stops (the stroke reading starts lower); with
 ``end_stops="off"`` it is the joint ranges' lower ends, where nothing holds the arm.
@@ -51,7 +54,15 @@ import numpy as np
 
 from .._errors import EhaarmError
 from .._io import json_default
-from .._model._plant import JOINT_RANGE_DEG, EndStops, Plant, cylinder_length, force_arm, gravity
+from .._model._plant import (
+    JOINT_RANGE_DEG,
+    EndStops,
+    Hydraulics,
+    Plant,
+    cylinder_length,
+    force_arm,
+    gravity,
+)
 
 _DEG = math.pi / 180.0
 STROKE_M = 0.080  # UG1511R25/16-80: 80 mm stroke
@@ -73,6 +84,7 @@ class Reading:
     w0: str = "trained"
     accel_tau: float = 2e-3  # [s]
     qddot: str = "filter"
+    supply: str = "none"
 
     def __post_init__(self):
         for name, allowed in _ALLOWED.items():
@@ -104,8 +116,9 @@ _ALLOWED = {
     "w0": ("trained", "fixed", "incremental"),
     "accel_tau": (2e-3, 1e-3, 1e-2),
     "qddot": ("filter", "exact"),
+    "supply": ("none", "50bar"),
 }
-_ALL_CONTROLLERS = ("end_stops", "start", "friction", "friction_speed")
+_ALL_CONTROLLERS = ("end_stops", "start", "friction", "friction_speed", "supply")
 _ANNC_ONLY = ("z2_units", "leak_to", "w0", "accel_tau", "qddot")
 
 # The combination declared from the paper's text before the study was run (argued in
@@ -170,7 +183,8 @@ def reading_plant(r: Reading) -> Plant:
             arm, mu=jnp.asarray(0.0), viscous=jnp.asarray(VISCOUS_READING_NS_PER_M)
         )
     arm = dataclasses.replace(arm, friction_speed=jnp.asarray(r.friction_speed))
-    return dataclasses.replace(plant, arm=arm, stops=stops)
+    hyd = Hydraulics(supply=50e5) if r.supply == "50bar" else None
+    return dataclasses.replace(plant, arm=arm, stops=stops, hydraulics=hyd)
 
 
 def w0_path(r: Reading) -> Path:
