@@ -92,6 +92,7 @@ def test_a_large_supply_is_the_papers_model():
         )
 
 
+@pytest.mark.slow  # three integrators over 2 s (about a minute): with the slow tests (CI runs them)
 def test_closed_loop_with_supply_on_three_integrators():
     """sim-uncertain, TBC at 20 mA with a 100 bar supply (at 50 bar it leaves the
     envelope): the adaptive solve, the sweep's fixed-step loop and the NumPy/SciPy reference
