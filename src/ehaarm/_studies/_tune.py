@@ -472,6 +472,8 @@ class Evaluator:
                 dev = devices[i % len(devices)]
 
                 def put(tree, dev=dev):
+                    if len(devices) == 1:  # nothing to move: every array is already there
+                        return tree
                     return jax.tree_util.tree_map(
                         lambda a: jax.device_put(a, dev) if eqx.is_array(a) else a, tree
                     )
