@@ -152,3 +152,45 @@ def test_bad_tuner_options(tmp_path, capsys, extra, needle):
     err = capsys.readouterr().err
     assert code == 2 and needle in err and len(err.strip().splitlines()) == 1, err
     assert not any(tmp_path.iterdir())
+
+
+def test_sampled_pressure_factor_against_scipy():
+    """One period of the held pressure loop p' = v - b0 p, v = -C3 (p - a2) + b0 p(kT)
+    (24) with alpha2 held, integrated by scipy: (p(T) - a2) / (p(0) - a2) is the factor."""
+    from scipy.integrate import solve_ivp
+
+    T, a2, p0 = 0.005, 3.0e5, 1.0e5
+    ctrl = ea.set_gains(ea.tbc(), {"C3": [150.0, 2000.0]})
+    b0 = float(ctrl.actuator.b0)
+    got = np.asarray(ctrl.sampled_pressure_factor(T))
+    for j, c3 in enumerate((150.0, 2000.0)):
+        v = -c3 * (p0 - a2) + b0 * p0
+        sol = solve_ivp(lambda t, p: v - b0 * p, (0, T), [p0], rtol=1e-12, atol=1e-6)
+        np.testing.assert_allclose(got[j], (sol.y[0, -1] - a2) / (p0 - a2), rtol=1e-9)
+    assert got[0] > -1 and got[1] < -6  # C3 = 150 contracts; the paper's 2000 grows 6.45x
+
+
+def test_stability_term_value_gradient_and_place_in_the_objective():
+    """sum ln max(1, |rho|) and its gradient in log C3 against the closed form
+    d ln|1 - g C3| / d ln C3 = -g C3 / (1 - g C3); the tuner's objective is the plants'
+    mean plus w_stab times it, and a start whose loops contract adds nothing."""
+    T = 0.005
+    ctrl = ea.set_gains(ea.tbc(), {"C3": [150.0, 4000.0]})
+    b0 = float(ctrl.actuator.b0)
+    g = -np.expm1(-b0 * T) / b0
+    param = tu.make_param(ctrl, ("C3",))
+    theta = tu.initial_theta(ctrl, param)
+
+    def inst(th):
+        return tu.pressure_instability(tu.apply_theta(ctrl, param, th), T)
+
+    val, grad = jax.value_and_grad(inst)(theta)
+    np.testing.assert_allclose(val, np.log(abs(1 - g * 4000.0)), rtol=1e-12)
+    np.testing.assert_allclose(grad["C3"], [0.0, -g * 4000.0 / (1 - g * 4000.0)], rtol=1e-12)
+    assert float(tu.pressure_instability(ctrl, None)) == 0.0  # continuous control
+
+    pr = tu.make_problem(ea.get_scenario("bench-b"), t1=0.02, engine="fast")
+    f = jnp.asarray(tu.draw_plants(1, 1, pr.perturb))
+    out = tu.batch_loss(theta, param, ctrl, pr, f)
+    np.testing.assert_allclose(out["stability"], pr.weights.w_stab * val, rtol=1e-12)
+    np.testing.assert_allclose(out["total"], out["mean"] + out["stability"], rtol=1e-12)

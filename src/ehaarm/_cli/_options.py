@@ -140,8 +140,11 @@ def add_cpu_options(p) -> None:
     )
 
 
-def add_hydraulics_options(p) -> None:
-    """The hydraulics beyond the paper's model (``ehaarm.Hydraulics``), off by default."""
+def add_hydraulics_options(p, sensors: bool = True, sensor_seed: bool = True) -> None:
+    """The plant's options beyond the paper's model, off by default: the supply pressure
+    (``ehaarm.Hydraulics``) and, for sampled control, the transport delay and the sensors
+    (``ehaarm.Sensors``; ``sensors=False`` leaves the sensor options out, ``sensor_seed=False``
+    the noise's own seed: a sweep draws it from its --seed)."""
     p.add_argument(
         "--supply-bar",
         type=number,
@@ -150,6 +153,61 @@ def add_hydraulics_options(p) -> None:
         help="the servo valve's supply pressure in bar (orifice flow: the valve cannot drive "
         "the load pressure beyond it; the bench's pump gives 50); default: none, the paper's "
         "linear load-pressure model (2)-(3)",
+    )
+    p.add_argument(
+        "--delay",
+        type=number,
+        default=None,
+        metavar="SECONDS",
+        help="transport delay of the valve command, a whole number of sample periods "
+        "(sampled control only; default: the scenario's, 0 but for the -real ones)",
+    )
+    p.add_argument(
+        "--valve-hz",
+        type=number,
+        default=None,
+        metavar="HZ",
+        help="the servo valve's natural frequency in Hz: the spool as a second-order lag "
+        "(sampled control only; default: none, the static valve of (41))",
+    )
+    p.add_argument(
+        "--valve-zeta",
+        type=number,
+        default=0.7,
+        help="the servo valve's damping ratio, with --valve-hz (default 0.7)",
+    )
+    if not sensors:
+        return
+    p.add_argument(
+        "--noise-deg",
+        type=number,
+        default=0.0,
+        metavar="DEG",
+        help="standard deviation of the joint angle measurement noise in deg (sampled control "
+        "only; the law's velocity is then the measured angle's backward difference)",
+    )
+    p.add_argument(
+        "--noise-bar",
+        type=number,
+        default=0.0,
+        metavar="BAR",
+        help="standard deviation of the load pressure measurement noise in bar (sampled only)",
+    )
+    p.add_argument(
+        "--encoder-counts",
+        type=number,
+        default=None,
+        metavar="N",
+        help="quantise the measured angles to N counts per revolution (sampled only)",
+    )
+    if not sensor_seed:
+        return
+    p.add_argument(
+        "--sensor-seed",
+        type=integer,
+        default=0,
+        help="seed of the measurement noise (default 0; sample k of the run draws from "
+        "fold_in(PRNGKey(seed), k))",
     )
 
 
@@ -164,9 +222,58 @@ def hydraulics_from_args(args):
     return Hydraulics(supply=args.supply_bar * 1e5)
 
 
+def sensors_from_args(args, key=None):
+    """The ``Sensors`` of --noise-deg, --noise-bar and --encoder-counts (None when all are
+    off); ``key``: the noise's key data (default: from --sensor-seed). One line if out of
+    range."""
+    import jax
+
+    from .._model._plant import Sensors
+
+    nq, npb, counts = args.noise_deg, args.noise_bar, args.encoder_counts
+    for flag, v in (("--noise-deg", nq), ("--noise-bar", npb)):
+        if not (v >= 0 and math.isfinite(v)):
+            raise EhaarmError(f"{flag} must be a standard deviation >= 0, got {v}")
+    if counts is not None and not (counts > 0 and math.isfinite(counts)):
+        raise EhaarmError(f"--encoder-counts must be a positive number of counts, got {counts}")
+    if nq == 0 and npb == 0 and counts is None:
+        return None
+    if key is None:
+        key = jax.random.key_data(jax.random.PRNGKey(args.sensor_seed))
+    return Sensors(
+        noise_q=math.radians(nq),
+        noise_p=npb * 1e5,
+        counts=math.inf if counts is None else counts,
+        key=key,
+    )
+
+
+def valve_from_args(args):
+    """The ``Valve`` of --valve-hz and --valve-zeta (None without --valve-hz)."""
+    from .._model._plant import Valve
+
+    hz, zeta = args.valve_hz, args.valve_zeta
+    if not (zeta > 0 and math.isfinite(zeta)):
+        raise EhaarmError(f"--valve-zeta must be a positive damping ratio, got {zeta}")
+    if hz is None:
+        return None
+    if not (hz > 0 and math.isfinite(hz)):
+        raise EhaarmError(f"--valve-hz must be a positive number of Hz, got {hz}")
+    return Valve(hz=hz, zeta=zeta)
+
+
+def delay_from_args(args) -> float | None:
+    """--delay [s] (None without it: the scenario's)."""
+    if args.delay is None:
+        return None
+    if not (args.delay >= 0 and math.isfinite(args.delay)):
+        raise EhaarmError(f"--delay must be a number of seconds >= 0, got {args.delay}")
+    return float(args.delay)
+
+
 def add_common_run_options(p) -> None:
     p.add_argument(
-        "--scenario", default=None, help="sim-pid, sim-tbc, sim-uncertain, bench-a, bench-b"
+        "--scenario", default=None, help="sim-pid, sim-tbc, sim-uncertain, bench-a, bench-b, bench-a-real, bench-b-real"
     )
     add_end_stops_option(p)
     add_hydraulics_options(p)
@@ -261,7 +368,23 @@ def resolve_common(args) -> dict:
         "leak_to": args.leak_to,
         "end_stops": args.end_stops,
         "hydraulics": hydraulics_from_args(args),
+        "valve": valve_from_args(args),
+        "sensors": _sensors_for(args, scenario),
+        "delay": delay_from_args(args),
     }
+
+
+def _sensors_for(args, scenario):
+    """The sensors of the sensor options, or the scenario's own with --sensor-seed's key."""
+    import dataclasses
+
+    import jax
+
+    given = sensors_from_args(args)
+    own = scenario.plant_options().get("sensors")
+    if given is not None or own is None:
+        return given
+    return dataclasses.replace(own, key=jax.random.key_data(jax.random.PRNGKey(args.sensor_seed)))
 
 
 def _gains_for(args, scenario):

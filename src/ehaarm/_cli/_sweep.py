@@ -65,7 +65,7 @@ def add_parser(sub) -> None:
         "--controller", default="pid,tbc,annc", help="comma-separated: pid,tbc,annc (default all)"
     )
     add_end_stops_option(p)
-    add_hydraulics_options(p)
+    add_hydraulics_options(p, sensor_seed=False)
     p.add_argument(
         "--samples",
         default=None,
@@ -267,7 +267,7 @@ def config_from_args(args):
         VarySpec,
         parse_vary,
     )
-    from ._options import parse_umax
+    from ._options import delay_from_args, parse_umax, sensors_from_args, valve_from_args
 
     if args.radius is not None and args.vary:
         bad = [t for t in args.vary if "=" in t]
@@ -314,6 +314,7 @@ def config_from_args(args):
         raise EhaarmError(f"--t1 must be a positive number of seconds, got {args.t1!r}")
     solver = FastSolver(dt=parse_step(args.dt), dtype=args.dtype, method=args.method)
     samples = vary.design_samples or _sample_count(args, vary)
+    sensors_from_args(args, key=(0, 0))  # checks the values; the noise comes from --seed
     cfg = SweepConfig(
         scenario=args.scenario,
         controllers=tuple(c.strip() for c in args.controller.split(",") if c.strip()),
@@ -329,6 +330,12 @@ def config_from_args(args):
         gains=_gains(args),
         end_stops=args.end_stops,
         supply_bar=args.supply_bar,
+        delay=delay_from_args(args) or 0.0,
+        noise_deg=args.noise_deg,
+        valve_hz=None if (v := valve_from_args(args)) is None else float(v.hz),
+        valve_zeta=args.valve_zeta,
+        noise_bar=args.noise_bar,
+        encoder_counts=args.encoder_counts,
     )
     if getattr(args, "gains_note", None):  # only once every setting has passed its checks
         print(args.gains_note, file=sys.stderr)

@@ -26,11 +26,11 @@ def add_parser(sub) -> None:
     d = LossWeights()
     p = sub.add_parser("tune", help=HELP, description=HELP)
     p.add_argument(
-        "--scenario", required=True, help="sim-pid, sim-tbc, sim-uncertain, bench-a, bench-b"
+        "--scenario", required=True, help="sim-pid, sim-tbc, sim-uncertain, bench-a, bench-b, bench-a-real, bench-b-real"
     )
     p.add_argument("--controller", required=True, help="pid, tbc or annc")
     add_end_stops_option(p)
-    add_hydraulics_options(p)
+    add_hydraulics_options(p, sensors=False)
     p.add_argument(
         "--batch", type=integer, default=48, help="training plants per step (default 48)"
     )
@@ -139,6 +139,13 @@ def add_parser(sub) -> None:
         type=number,
         default=d.w_env,
         help=f"weight of the PPC envelope barrier [deg^2] (default {d.w_env:g})",
+    )
+    p.add_argument(
+        "--w-stab",
+        type=number,
+        default=d.w_stab,
+        help="weight of the sampled pressure loop's instability [deg^2 per e-fold of growth "
+        f"per period] (default {d.w_stab:g}; 0 turns it off)",
     )
     p.add_argument(
         "--delta",
@@ -257,7 +264,14 @@ def setup(args):
         make_param,
         make_problem,
     )
-    from ._options import check_outputs, hydraulics_from_args, parse_period, parse_umax
+    from ._options import (
+        check_outputs,
+        delay_from_args,
+        hydraulics_from_args,
+        valve_from_args,
+        parse_period,
+        parse_umax,
+    )
 
     scenario = get_scenario(args.scenario)
     check_controller_name(args.controller)
@@ -332,6 +346,7 @@ def setup(args):
         w_env=args.w_env,
         delta=args.delta,
         error_from=args.error_from,
+        w_stab=args.w_stab,
     ).check()
     umax = None if args.umax is None else parse_umax(args.umax)
     if args.t1 is not None and not (args.t1 > 0 and math.isfinite(args.t1)):
@@ -351,6 +366,8 @@ def setup(args):
             end_stops=args.end_stops,
             engine=args.engine,
             hydraulics=hydraulics_from_args(args),
+            delay=delay_from_args(args),
+            valve=valve_from_args(args),
         )
     except ValueError as err:
         raise EhaarmError(str(err)) from None
@@ -376,10 +393,15 @@ def setup(args):
             "w_env_deg2": weights.w_env,
             "delta": weights.delta,
             "error_from_s": weights.error_from,
+            "w_stab_deg2": weights.w_stab,
         },
         "perturb": perturb,
         "end_stops": args.end_stops,
         "supply_bar": args.supply_bar,
+        "delay_s": problem.plant.delay,
+        "scenario_options": scenario.options,
+        "valve_hz": args.valve_hz,
+        "valve_zeta": args.valve_zeta if args.valve_hz is not None else None,
         "factor_range": [lo, hi],
         "method": args.method,
         "engine": args.engine,

@@ -130,6 +130,20 @@ class Backstepping(AbstractController):
     def sampled(self, period: float) -> "Backstepping":
         return eqx.tree_at(lambda c: c.model, self, self.model.sampled(period))
 
+    def sampled_pressure_factor(self, period: float):
+        """The factor by which one period T of zero-order hold multiplies the pressure error
+        z3 = p_L - alpha2, per joint: 1 - C3 (1 - exp(-b0 T)) / b0.
+
+        Over a hold the plant's p_L' = v_k - b0 p_L of (2)-(3) integrates exactly to
+        p_L(k+1) = exp(-b0 T) p_L(k) + g v_k with g = (1 - exp(-b0 T)) / b0. The law's
+        v_k = -C3 z3(k) + b0 p_L(k) + w_k (24) then gives p_L(k+1) = p_L(k) + g (w_k - C3
+        z3(k)); w_k and alpha2 move on the arm's time scale, not the pressure loop's, so
+        z3(k+1) = (1 - g C3) z3(k) + (slow terms). A magnitude below 1 is necessary for the
+        sampled loop to be stable (rail saturation aside; the continuous law only needs
+        C3 > 0): the paper's C3 = 2000 under the bench's 5 ms hold gives -6.45."""
+        b0 = self.actuator.b0
+        return 1.0 - self.c3 * (-jnp.expm1(-b0 * period)) / b0
+
     # -- step 1 -------------------------------------------------------------------
     def alpha1(self, t, q, demand):
         """alpha1 of (18) and (z1, r) of (12), (17); a function of (t, x1) only."""

@@ -207,15 +207,146 @@ class Hydraulics(eqx.Module):
             raise EhaarmError(f"supply pressure must be a positive number of Pa, got {p_s}")
 
 
+class Valve(eqx.Module):
+    """The servo valve's spool as a second-order lag, for sampled control (the simulated
+    plant only): in place of the static gain of (41), the flow follows the spool's
+    equivalent current u_v [mA] (the current whose static flow it passes), with
+
+        u_v'' + 2 zeta omega u_v' + omega^2 u_v = omega^2 u,   omega = 2 pi ``hz``,
+
+    from rest (u_v = u_v' = 0). Under the zero-order hold u is constant over each period, so
+    the valve's state e = (u_v - u, u_v') is advanced exactly: e(s) = Phi(s) e(0) with
+    Phi(s) = exp(-zeta omega s) [C(s) I + S(s) (A + zeta omega I)], A = [[0, 1], [-omega^2,
+    -2 zeta omega]], C = cos(omega_d s), S = sin(omega_d s) / omega_d, omega_d^2 = omega^2 (1 -
+    zeta^2) (cosh and sinh for zeta > 1). No step size sees the valve's pole: a fast valve
+    costs nothing and, as hz grows, the plant is the paper's. The paper neglects the valve
+    because "the cutoff frequency of a servo valve is far greater than the control system
+    bandwidth" (III-A).
+
+    Attributes:
+        hz: natural frequency [Hz] (> 0; ``--valve-hz``).
+        zeta: damping ratio [-] (> 0; ``--valve-zeta``).
+    """
+
+    hz: Float[ArrayLike, "*#batch"] = _field(100.0)
+    zeta: Float[ArrayLike, "*#batch"] = _field(0.7)
+
+    def __check_init__(self):
+        if isinstance(self.hz, jax.core.Tracer) or isinstance(self.zeta, jax.core.Tracer):
+            return
+        hz, z = jax.device_get(self.hz), jax.device_get(self.zeta)
+        if not ((hz > 0).all() and math.isfinite(float(hz.max()))):
+            raise EhaarmError(f"--valve-hz must be a positive number of Hz, got {hz}")
+        if not ((z > 0).all() and math.isfinite(float(z.max()))):
+            raise EhaarmError(f"--valve-zeta must be a positive damping ratio, got {z}")
+
+    def transition(self, s):
+        """Phi(s) as its four entries (phi11, phi12, phi21, phi22), for s >= 0 [s]."""
+        w = 2.0 * jnp.pi * self.hz
+        zw = self.zeta * w
+        x = w * w * (1.0 - self.zeta * self.zeta) * s * s  # (omega_d s)^2, < 0 if zeta > 1
+        r = jnp.sqrt(jnp.abs(x))
+        r_safe = jnp.where(r > 1e-4, r, 1.0)
+        c = jnp.where(x >= 0, jnp.cos(r), jnp.cosh(r))
+        # S(s) / s: sin(r)/r or sinh(r)/r, 1 - x/6 near r = 0 (where both meet)
+        sr = jnp.where(
+            r > 1e-4, jnp.where(x >= 0, jnp.sin(r_safe), jnp.sinh(r_safe)) / r_safe, 1.0 - x / 6.0
+        )
+        sv = sr * s
+        decay = jnp.exp(-zw * s)
+        return (
+            decay * (c + sv * zw),
+            decay * sv,
+            decay * (-sv * w * w),
+            decay * (c - sv * zw),
+        )
+
+    def advance(self, u, e, s):
+        """The valve state e = (u_v - u, u_v') after s [s] of the held current u, and the
+        equivalent current u_v there: (e(s), u_v(s))."""
+        p11, p12, p21, p22 = self.transition(s)
+        pos = p11 * e[0] + p12 * e[1]
+        return (pos, p21 * e[0] + p22 * e[1]), u + pos
+
+
+class Sensors(eqx.Module):
+    """What a digital (sampled) controller reads, for the simulated plant only: at each
+    sample instant k the law sees
+
+        q_m(k) = Q(q(kT) + sigma_q n_q(k)),  p_m(k) = p_L(kT) + sigma_p n_p(k),
+        qdot_m(k) = (q_m(k) - q_m(k-1)) / T  (qdot_m(0) = 0: the runs start at rest),
+
+    with n ~ N(0, I) drawn from ``jax.random.fold_in(key, k)`` (so a run is reproducible
+    and a sweep's sample i, whose key is ``fold_in(PRNGKey(seed), i)``, does not depend on
+    how the sweep is chunked), and Q the encoder's quantiser: rounding to the nearest of
+    ``counts`` steps per revolution (2 pi / counts rad). The controller has no tachometer:
+    its velocity is the backward difference of the measured angle. ``Plant.sensors=None``
+    (the default) gives the law the true state, as in the paper.
+
+    Attributes:
+        noise_q: standard deviation of the angle noise [rad] (>= 0).
+        noise_p: standard deviation of the load pressure noise [Pa] (>= 0).
+        counts: encoder counts per revolution (> 0; ``inf``: no quantisation).
+        key: the run's PRNG key data (``jax.random.key_data`` of a key, shape (2,)).
+    """
+
+    noise_q: Float[ArrayLike, "*#batch"] = _field(0.0)
+    noise_p: Float[ArrayLike, "*#batch"] = _field(0.0)
+    counts: Float[ArrayLike, "*#batch"] = _field(math.inf)
+    key: ArrayLike = eqx.field(
+        converter=lambda k: jnp.asarray(k, dtype=jnp.uint32),
+        default_factory=lambda: jax.random.key_data(jax.random.PRNGKey(0)),
+    )
+
+    def __check_init__(self):
+        fields = (self.noise_q, self.noise_p, self.counts)
+        if any(isinstance(x, jax.core.Tracer) for x in fields):
+            return
+        nq, np_, c = (jax.device_get(x) for x in fields)
+        for name, v in (("angle noise", nq), ("pressure noise", np_)):
+            if not ((v >= 0).all() and math.isfinite(float(v.max()))):
+                raise EhaarmError(f"{name} must be a finite standard deviation >= 0, got {v}")
+        if not (c > 0).all():
+            raise EhaarmError(f"encoder counts per revolution must be > 0, got {c}")
+
+    def for_sample(self, i) -> "Sensors":
+        """These sensors with the key of sample i of a sweep: ``fold_in(key, i)``."""
+        key = jax.random.fold_in(jax.random.wrap_key_data(self.key), i)
+        return eqx.tree_at(lambda s: s.key, self, jax.random.key_data(key))
+
+    def read(self, k, period, q, p_L, q_prev):
+        """(q_m, qdot_m, p_m) at sample k, given the previous sample's measured angle
+        ``q_prev`` (ignored at k = 0); one sample's arrays (q, p_L: (2,))."""
+        n = jax.random.normal(
+            jax.random.fold_in(jax.random.wrap_key_data(self.key), k), (4,), q.dtype
+        )
+        step = 2.0 * jnp.pi / self.counts  # 0 for inf counts: no quantisation
+        raw = q + self.noise_q * n[:2]
+        q_m = jnp.where(step > 0, jnp.round(raw / jnp.where(step > 0, step, 1.0)) * step, raw)
+        qdot_m = jnp.where(k == 0, jnp.zeros_like(q), (q_m - q_prev) / period)
+        return q_m, qdot_m, p_L + self.noise_p * n[2:]
+
+
 class Plant(eqx.Module):
     """The simulated plant: an arm, its two actuators, the joints' end stops (``stops=None``:
     no end stops, the joints can pass their ranges) and the hydraulics beyond the paper's
-    model (``hydraulics=None``, the default: the paper's (2)-(3))."""
+    model (``hydraulics=None``, the default: the paper's (2)-(3)); for sampled control, the
+    servo valve's dynamics (``valve=None``: the static valve of (41)), the sensors the law reads (``sensors=None``: the true state) and the transport delay of the
+    valve command [s] (``delay``: a whole number of sample periods; the current applied
+    over [kT, (k+1)T) is the saturated command of sample k - delay / T, 0 before the
+    first)."""
 
     arm: ArmParams = eqx.field(default_factory=ArmParams)
     actuator: ActuatorParams = eqx.field(default_factory=ActuatorParams)
     stops: EndStops | None = eqx.field(default_factory=EndStops)
     hydraulics: Hydraulics | None = None
+    valve: Valve | None = None
+    sensors: Sensors | None = None
+    delay: float = eqx.field(static=True, default=0.0)
+
+    def __check_init__(self):
+        if not (self.delay >= 0 and math.isfinite(self.delay)):
+            raise EhaarmError(f"--delay must be a number of seconds >= 0, got {self.delay}")
 
 
 # Names a user may scale, and which of them must stay strictly positive.
@@ -298,6 +429,28 @@ def plant_to_dict(plant: Plant) -> dict:
         None
         if plant.hydraulics is None
         else {"supply_Pa": jax.device_get(plant.hydraulics.supply).tolist()}
+    )
+    sen = plant.sensors
+    out["sensors"] = (
+        None
+        if sen is None
+        else {
+            "noise_q_rad": jax.device_get(sen.noise_q).tolist(),
+            "noise_p_Pa": jax.device_get(sen.noise_p).tolist(),
+            "counts_per_rev": None  # inf: no quantisation
+            if not math.isfinite(float(jnp.max(sen.counts)))
+            else jax.device_get(sen.counts).tolist(),
+            "key": jax.device_get(sen.key).tolist(),
+        }
+    )
+    out["delay_s"] = plant.delay
+    out["valve"] = (
+        None
+        if plant.valve is None
+        else {
+            "hz": jax.device_get(plant.valve.hz).tolist(),
+            "zeta": jax.device_get(plant.valve.zeta).tolist(),
+        }
     )
     if plant.stops is None:
         out["end_stops"] = None

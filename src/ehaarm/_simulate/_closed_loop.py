@@ -8,6 +8,9 @@
 - sampled control (``sample_period=T``): the law runs at t = kT on the sampled state, its
   current is held (zero-order hold) while the plant is integrated over [kT, (k+1)T], and
   its own state advances by a forward-Euler step of length T, as a digital controller does.
+  The law reads the plant's sensors (``Plant.sensors``: noise, encoder, the measured
+  angle's backward difference for the velocity; the true state without them) and its
+  current reaches the valve after the plant's transport delay (``Plant.delay``).
 
 The solve never returns a failure as plausible numbers: ``Rollout.status`` says OK, SOLVER
 (the solver gave up: step limit, step size collapse), NONFINITE, or ENVELOPE (the error left
@@ -142,6 +145,11 @@ class Rollout(eqx.Module):
     t_stop: Float[ArrayLike, "*#batch"]
     num_steps: Int[ArrayLike, "*#batch"]
     sample_period: float | None = eqx.field(static=True, default=None)
+    # sampled control with sensors or a delay (``Plant.sensors``, ``Plant.delay``): what the
+    # law read at each saved sample instant, (q_m, qdot_m, p_m) (T, 2) each, and the
+    # current the valve got there (T, 2) [mA]; None without them
+    measured: tuple | None = None
+    u_applied: Float[ArrayLike, "T 2"] | None = None
 
 
 def whole_steps(
@@ -325,6 +333,74 @@ def _simulate_continuous(plant, controller, demand, y0, t1, umax, save_dt, solve
     )
 
 
+def delay_periods(plant: Plant, period: float | None) -> int:
+    """The plant's transport delay as a whole number of sample periods (0 without one);
+    an :class:`EhaarmError` for continuous control or a delay that is not a whole number of
+    periods, and for sensors under continuous control."""
+    if period is None:
+        if plant.delay > 0:
+            raise EhaarmError(
+                "a transport delay (--delay) needs sampled control (a scenario with a sample "
+                "period, or --sample-period)"
+            )
+        if plant.sensors is not None:
+            raise EhaarmError(
+                "sensor noise and encoder quantisation need sampled control (a scenario with "
+                "a sample period, or --sample-period)"
+            )
+        if plant.valve is not None:
+            raise EhaarmError(
+                "the servo valve's dynamics (--valve-hz) need sampled control (a scenario with "
+                "a sample period, or --sample-period): the valve is integrated exactly over "
+                "each hold"
+            )
+        return 0
+    if plant.delay == 0:
+        return 0
+    return whole_steps(plant.delay, period, "--delay", "the sample period")
+
+
+def read_sensors(plant: Plant, k, period, q, qdot, p_L, q_prev, batch=None):
+    """What the sampled law reads at sample k: (q, qdot, p_L) without ``plant.sensors``,
+    else ``Sensors.read`` (``batch``: the batch size of batch-last arrays)."""
+    sen = plant.sensors
+    if sen is None:
+        return q, qdot, p_L
+    if batch is None:
+        return sen.read(k, period, q, p_L, q_prev)
+    sen = jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, a.shape[:-1] + (batch,)), sen)
+    return jax.vmap(
+        lambda s, x, p, xp: s.read(k, period, x, p, xp), in_axes=-1, out_axes=-1
+    )(sen, q, p_L, q_prev)
+
+
+def valve_hold_start(plant: Plant, period, u_prev, e_prev, u):
+    """The valve's state at a sample instant as e0 = (u_v - u, u_v') against the current u
+    held from now, from the previous hold's current and initial state (``Valve.advance``
+    over one period); None for the static valve."""
+    if plant.valve is None:
+        return None
+    e_end, uv_end = plant.valve.advance(u_prev, e_prev, period)
+    return (uv_end - u, e_end[1])
+
+
+def valve_current(plant: Plant, u, e0, s):
+    """The current the valve passes s [s] into a hold of u that began at state e0: u itself
+    for the static valve, else the spool's equivalent current u_v."""
+    if plant.valve is None:
+        return u
+    return plant.valve.advance(u, e0, s)[1]
+
+
+def delay_line(buffer, u):
+    """(the current applied now, the next buffer) for the saturated command u of this
+    sample: the oldest of the buffer's commands (one per period of delay, oldest first),
+    or u itself without a delay (``buffer`` None)."""
+    if buffer is None:
+        return u, None
+    return buffer[0], jnp.concatenate([buffer[1:], u[None]])
+
+
 def _simulate_sampled(
     plant, controller, demand, y0, t1, umax, period, save_dt, solver, stop, adjoint
 ):
@@ -333,12 +409,14 @@ def _simulate_sampled(
     n_sub = max(1, int(math.ceil(period / solver.dt - 1e-9)))
     ts = jnp.linspace(0.0, t1, n_save + 1)
 
-    def plant_rhs(t, x, u):
+    def plant_rhs(t, x, args):
         q, qdot, p_mpa = x
-        dq, dqd, dp = vector_field(plant, q, qdot, p_mpa * _P_SCALE, u)
+        u, e0, t0 = args
+        u_v = valve_current(plant, u, e0, t - t0)
+        dq, dqd, dp = vector_field(plant, q, qdot, p_mpa * _P_SCALE, u_v)
         return dq, dqd, dp / _P_SCALE
 
-    def hold(t0, x, u):
+    def hold(t0, x, u, e0):
         sol = diffrax.diffeqsolve(
             diffrax.ODETerm(plant_rhs),
             solver.solver(),
@@ -346,7 +424,7 @@ def _simulate_sampled(
             t1=t0 + period,
             dt0=period / n_sub,
             y0=x,
-            args=u,
+            args=(u, e0, t0),
             stepsize_controller=solver.step_controller(),
             saveat=diffrax.SaveAt(t1=True),
             max_steps=max(16, 64 * n_sub),
@@ -356,15 +434,26 @@ def _simulate_sampled(
         good = sol.result == diffrax.RESULTS.successful
         return jax.tree_util.tree_map(lambda a: a[-1], sol.ys), good, sol.stats["num_steps"]
 
-    def sample_step(carry, k):
-        x, c, status, t_stop, steps = carry
+    def law(k, x, c, io):
+        """The law at sample k on what it reads: (its output, the applied current, the
+        next (previous measured angle, delay buffer), the reading)."""
         t = k * period
         q, qdot, p_mpa = x
+        q_prev, buf = io
+        seen = read_sensors(plant, k, period, q, qdot, p_mpa * _P_SCALE, q_prev)
+        out = controller(t, *seen, c, demand)
+        u, buf = delay_line(buf, jnp.clip(out.u, -umax, umax))
+        return out, u, (seen[0], buf), seen
+
+    def sample_step(carry, k):
+        x, c, status, t_stop, steps, io, (u_prev, e_prev) = carry
+        t = k * period
+        q = x[0]
         running = status == OK
         bad_env = stop & (_margin(controller, t, q, demand) <= 0)
-        out = controller(t, q, qdot, p_mpa * _P_SCALE, c, demand)
-        u = jnp.clip(out.u, -umax, umax)
-        x_new, good, nst = hold(t, x, u)
+        out, u, io_new, _ = law(k, x, c, io)
+        e0 = valve_hold_start(plant, period, u_prev, e_prev, u)
+        x_new, good, nst = hold(t, x, u, e0)
         c_new = jax.tree_util.tree_map(lambda a, da: a + period * da, c, out.state_dot)
         fin = _finite((x_new, c_new))
         new_status = jnp.where(
@@ -376,26 +465,46 @@ def _simulate_sampled(
         advance = running & (new_status == OK)
         x = jax.tree_util.tree_map(lambda a, b: jnp.where(advance, b, a), x, x_new)
         c = jax.tree_util.tree_map(lambda a, b: jnp.where(advance, b, a), c, c_new)
-        return (x, c, new_status, t_stop, steps + nst), None
+        io = jax.tree_util.tree_map(lambda a, b: jnp.where(advance, b, a), io, io_new)
+        valve = jax.tree_util.tree_map(
+            lambda a, b: jnp.where(advance, b, a), (u_prev, e_prev), (u, e0)
+        )
+        return (x, c, new_status, t_stop, steps + nst, io, valve), None
+
+    def reading(carry, k):
+        """What the law reads at sample k and the current applied there (the saved row)."""
+        _, u, _, seen = law(k, carry[0], carry[1], carry[5])
+        return seen, u
 
     def save_step(carry, j):
-        saved = (carry[0], carry[1], carry[2])
+        saved = (carry[0], carry[1], carry[2]) + ((reading(carry, j * per_save),) if io_on else ())
         carry, _ = jax.lax.scan(sample_step, carry, j * per_save + jnp.arange(per_save))
         return carry, saved
 
     q0, qdot0, p0, c0 = y0
+    m_delay = delay_periods(plant, period)
+    io_on = m_delay > 0 or plant.sensors is not None
+    buf0 = jnp.zeros((m_delay,) + q0.shape, q0.dtype) if m_delay else None
     carry0 = (
         (q0, qdot0, p0 / _P_SCALE),
         c0,
         jnp.asarray(OK, jnp.int32),
         jnp.asarray(t1, q0.dtype),
         jnp.asarray(0, jnp.int32),
+        (q0, buf0),
+        # the valve's previous hold (current, initial state): at rest before the first
+        (jnp.zeros_like(q0), None if plant.valve is None else (jnp.zeros_like(q0),) * 2),
     )
-    carry, (xs, cs, sts) = jax.lax.scan(save_step, carry0, jnp.arange(n_save))
+    carry, (xs, cs, sts, *read) = jax.lax.scan(save_step, carry0, jnp.arange(n_save))
     # the state at t1 itself
     xs = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a, b[None]]), xs, carry[0])
     cs = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a, b[None]]), cs, carry[1])
     sts = jnp.concatenate([sts, carry[2][None]])
+    measured = u_applied = None
+    if io_on:  # the reading at t1 too (the law is evaluated there for the signals)
+        measured, u_applied = jax.tree_util.tree_map(
+            lambda a, b: jnp.concatenate([a, b[None]]), read[0], reading(carry, n_save * per_save)
+        )
     status, t_stop = carry[2], carry[3]
     # the last sample's state (at t1) is checked like every other one
     q_end = carry[0][0]
@@ -417,6 +526,8 @@ def _simulate_sampled(
         t_stop=t_stop,
         num_steps=carry[4],
         sample_period=period,
+        measured=measured,
+        u_applied=u_applied,
     )
 
 
@@ -456,8 +567,10 @@ def signals(
     if rollout.sample_period is not None:
         controller = controller.sampled(rollout.sample_period)
 
-    def at(t, q, qdot, p_L, c):
-        out, base = law_signals(controller, demand, umax, t, q, qdot, p_L, c)
+    def at(t, q, qdot, p_L, c, seen=None, u_applied=None):
+        out, base = law_signals(controller, demand, umax, t, q, qdot, p_L, c, seen)
+        if u_applied is not None:
+            base["u"] = u_applied
         lo, hi = envelope(controller.ppc, t)
         if "F_hat" in out.aux:
             f_hat = out.aux["F_hat"]
@@ -475,13 +588,25 @@ def signals(
             tau_contact=contact_torque(plant.stops, q, qdot),
         )
 
-    return jax.vmap(at)(rollout.ts, rollout.q, rollout.qdot, rollout.p_L, rollout.ctrl)
+    return jax.vmap(at)(
+        rollout.ts,
+        rollout.q,
+        rollout.qdot,
+        rollout.p_L,
+        rollout.ctrl,
+        rollout.measured,
+        rollout.u_applied,
+    )
 
 
-def law_signals(controller, demand, umax, t, q, qdot, p_L, c) -> tuple[ControlOutput, dict]:
+def law_signals(
+    controller, demand, umax, t, q, qdot, p_L, c, seen=None
+) -> tuple[ControlOutput, dict]:
     """The law's output at one state and (q_d, e, u_cmd, u, margin) of :class:`Signals`
-    from it; works on batch-last arrays too (the sweep's save grid)."""
-    out = controller(t, q, qdot, p_L, c, demand)
+    from it; ``seen``: what the law reads there (q_m, qdot_m, p_m) when that is not the
+    state (sensors); works on batch-last arrays too (the sweep's save grid). The error and
+    the margin are the true ones."""
+    out = controller(t, *((q, qdot, p_L) if seen is None else seen), c, demand)
     qd = demand(t)
     return out, {
         "q_d": qd,

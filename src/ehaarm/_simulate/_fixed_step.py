@@ -41,7 +41,12 @@ from ._closed_loop import (
     Signals,
     _finite,
     closed_loop_rhs,
+    delay_line,
+    delay_periods,
     law_signals,
+    read_sensors,
+    valve_current,
+    valve_hold_start,
     whole_steps,
 )
 from ._metrics import metrics
@@ -312,7 +317,8 @@ def fast_rollout(
     plain ``vmap``.
     With ``trajectory`` a fourth item holds the save grid as the arrays of a trajectory file
     (``t``, ``q``, ``qdot``, ``p_L``, ``q_d``, ``u``, ``u_cmd``, ``e``, ``bound_lo``,
-    ``bound_hi``, ``tau_contact``; the ANNC's weights are not kept on this path).
+    ``bound_hi``, ``tau_contact``, and ``q_meas`` with sensors or a delay; the ANNC's weights
+    are not kept on this path).
     ``sample_period`` T runs the controller sampled, as ``simulate(..., sample_period=T)``
     does (zero-order hold; T a whole number of steps dt, the save step a whole number of
     periods)."""
@@ -337,6 +343,8 @@ def fast_rollout(
     traj = {"t": roll.ts, "q": roll.q, "qdot": roll.qdot, "p_L": roll.p_L}
     traj.update({"bound_lo": lo, "bound_hi": hi})
     traj.update({k: getattr(sig, k) for k in ("q_d", "u", "u_cmd", "e", "tau_contact")})
+    if roll.measured is not None:
+        traj["q_meas"] = roll.measured[0]
     return m, roll.status, roll.t_stop, traj
 
 
@@ -401,6 +409,7 @@ def fast_signals(
     else:  # per-sample layout: plain vmap batches it like any other function
         status, t_stop, xs, sig = loop(plant, controller, demand, q0, umax, batch=None)
     ts = jnp.arange(n_save + 1, dtype=dtype) * jnp.asarray(solver.save_dt, dtype)
+    measured = tuple(sig.pop(k) for k in _MEASURED) if _MEASURED[0] in sig else None
     roll = Rollout(
         ts=ts,
         q=xs[0],
@@ -411,6 +420,9 @@ def fast_signals(
         status=status,
         t_stop=t_stop,
         num_steps=jnp.int32(n_save * n_sub),
+        sample_period=sample_period,
+        measured=measured,
+        u_applied=None if measured is None else sig["u"],
     )
     nan = jnp.full_like(sig["e"], jnp.nan)  # signals nobody reads here: not computed
     sig = Signals(**{"q_d": nan, **sig}, bound_lo=nan, bound_hi=nan, F_hat=nan, F_true=nan)
@@ -419,6 +431,8 @@ def fast_signals(
 
 # the save-grid signals that metrics() reads (besides tau_contact, from the plant)
 _GRID_SIGNALS = ("e", "u_cmd", "u", "margin")
+# and with sensors or a delay, what the sampled law read (Rollout.measured)
+_MEASURED = ("q_meas", "qdot_meas", "p_meas")
 
 
 def _stage_loop(
@@ -454,6 +468,8 @@ def _stage_loop(
     args = (plant, controller, demand, umax)
     sampled = period is not None
     m_hold = whole_steps(period, solver.dt, "the sample period", "the step dt") if sampled else 0
+    m_delay = delay_periods(plant, period)
+    io_on = m_delay > 0 or plant.sensors is not None
 
     def full(a):
         return a if batch is None else jnp.broadcast_to(a, a.shape[:-1] + (batch,))
@@ -482,10 +498,19 @@ def _stage_loop(
         # NaN-safe: a non-finite q gives a NaN margin, which is not "outside"
         return envelope_margin(controller.ppc, t, y[0] - demand(t)) <= 0
 
-    def save(y, t):
+    def read(k, y, io):
+        """What the sampled law reads at sample k, from the plant state y and io =
+        (previous measured angle, delay buffer)."""
+        return read_sensors(plant, k, period, y[0], y[1], y[2] * p_scale, io[0], batch)
+
+    def save(y, t, io=None, k=None):
         p_L = y[2] * p_scale
-        _, s = law_signals(controller, demand, umax, t, y[0], y[1], p_L, y[3])
-        sig = {k: s[k] for k in keep}
+        seen = read(k, y, io) if io_on else None
+        law, s = law_signals(controller, demand, umax, t, y[0], y[1], p_L, y[3], seen)
+        if io_on:
+            s["u"], _ = delay_line(io[1], s["u"])
+            s.update(zip(_MEASURED, seen))
+        sig = {k: s[k] for k in keep + (_MEASURED if io_on else ())}
         sig["tau_contact"] = contact_torque(plant.stops, y[0], y[1])
         return (y[0], y[1], p_L), sig
 
@@ -494,13 +519,16 @@ def _stage_loop(
         The stages integrate the plant alone, (q, qdot, p_L); the controller state is
         constant over the hold, so it rides in the carry beside the held current instead
         of through the stage registers (for the ANNC, its weights are most of the state)."""
-        y, ys, out, u_held, ctrl, t = c
+        y, ys, out, u_held, ctrl, io, e_prev, t, k = c
         full_y = y + (ctrl,)
         if stop:
             out = out | outside(t, full_y)
-        law = controller(t, y[0], y[1], y[2] * p_scale, ctrl, demand)
+        seen = read(k, y, io) if io_on else (y[0], y[1], y[2] * p_scale)
+        law = controller(t, *seen, ctrl, demand)
         ctrl = jax.tree_util.tree_map(lambda a, da: a + period * da, ctrl, law.state_dot)
-        return y, y, out, jnp.clip(law.u, -umax, umax), ctrl, t
+        u, buf = delay_line(io[1], jnp.clip(law.u, -umax, umax))
+        e0 = valve_hold_start(plant, period, u_held, e_prev, u)
+        return y, y, out, u, ctrl, (seen[0], buf), e0, t, k
 
     def stage(carry, j):
         """One stage of the loop, on the carry (y, Y_s, acc, status, t_stop, out, k_0,
@@ -511,14 +539,18 @@ def _stage_loop(
         last = s == n_st - 1
         c_s, t_next = method.times(coef[s])
         if sampled:
-            y, ys, out, u_held, ctrl, _ = jax.lax.cond(
+            k_sample = (j // n_st) // m_hold
+            y, ys, out, u_held, ctrl, io, e0, *_ = jax.lax.cond(
                 (s == 0) & ((j // n_st) % m_hold == 0),
                 sample,
                 lambda c: c,
-                (y, ys, out, held[0], held[1], t),
+                (y, ys, out, *held, t, k_sample),
             )
-            held = [u_held, ctrl]
-            dq, dqdot, dp = vector_field(plant, ys[0], ys[1], ys[2] * p_scale, u_held)
+            held = [u_held, ctrl, io, e0]
+            # the valve's current at the stage's time, s into the hold that began at k T
+            s_hold = t + c_s * h - (k_sample * m_hold).astype(dtype) * h
+            u_v = valve_current(plant, u_held, e0, s_hold)
+            dq, dqdot, dp = vector_field(plant, ys[0], ys[1], ys[2] * p_scale, u_v)
             k = (dq, dqdot, dp / p_scale)
         else:
             k = closed_loop_rhs(t + c_s * h, ys, args)
@@ -533,7 +565,7 @@ def _stage_loop(
         # the other stages skip the finiteness check and the update of the committed state.
         def end_of_step(c):
             y, status, t_stop, out, acc = c
-            finite = _finite((y_new, *held[1:]), batch_last=batch is not None)
+            finite = _finite((y_new, *held[1:2]), batch_last=batch is not None)
             new = jnp.where(out, ENVELOPE, jnp.where(finite, OK, NONFINITE))
             running = status == OK
             advance = running & (new == OK)
@@ -549,7 +581,8 @@ def _stage_loop(
         )
         return (y, ys, acc, status, t_stop, out, f0, *held)
 
-    row0 = save(y0, jnp.asarray(0.0, dtype))
+    buf0 = jnp.zeros((m_delay,) + q0.shape, dtype) if m_delay else None
+    row0 = save(y0, jnp.asarray(0.0, dtype), (q0, buf0), 0) if io_on else save(y0, jnp.asarray(0.0, dtype))
     # sampled: the stage registers hold the plant's state only; the held current and the
     # controller state follow them in the carry
     y_int = y0[:3] if sampled else y0
@@ -561,12 +594,24 @@ def _stage_loop(
         jnp.full(per_sample, t1, dtype),
         jnp.zeros(per_sample, bool),
         method.init_k0(y_int),
-        *([jnp.zeros_like(q0), ctrl0] if sampled else []),
+        *(
+            [jnp.zeros_like(q0), ctrl0, (q0, buf0), None if plant.valve is None else (zero, zero)]
+            if sampled
+            else []
+        ),
     )
 
     def state(carry):
         """The committed closed-loop state (q, qdot, p_L, controller state) of a carry."""
         return carry[0] + (carry[8],) if sampled else carry[0]
+
+    def save_carry(carry, i_save):
+        """The save row at save instant i_save of a carry (sampled with sensors or a delay:
+        also what the law reads there and the current applied)."""
+        t = i_save.astype(dtype) * jnp.asarray(solver.save_dt, dtype)
+        if not io_on:
+            return save(state(carry), t)
+        return save(state(carry), t, carry[9], i_save * (per_save // (n_st * m_hold)))
 
     per_save = n_st * n_sub
     if checkpoint:
@@ -578,9 +623,7 @@ def _stage_loop(
             carry, _ = jax.lax.scan(
                 lambda c, j: (stage(c, j), None), carry, i * per_save + jnp.arange(per_save)
             )
-            return carry, save(
-                state(carry), (i + 1).astype(dtype) * jnp.asarray(solver.save_dt, dtype)
-            )
+            return carry, save_carry(carry, i + 1)
 
         carry, rows = jax.lax.scan(interval, carry0, jnp.arange(n_save, dtype=jnp.int32))
         xs, sig = jax.tree_util.tree_map(lambda a, r: jnp.concatenate([a[None], r]), row0, rows)
@@ -593,7 +636,7 @@ def _stage_loop(
             i_save = (j + 1) // per_save
 
             def write(g):
-                row = save(state(carry), i_save.astype(dtype) * jnp.asarray(solver.save_dt, dtype))
+                row = save_carry(carry, i_save)
                 return jax.tree_util.tree_map(
                     lambda buf, v: jax.lax.dynamic_update_index_in_dim(buf, v, i_save, 0), g, row
                 )

@@ -28,6 +28,7 @@ from ._closed_loop import (
     SolverOptions,
     signals,
     simulate,
+    delay_periods,
     whole_steps,
 )
 from ._metrics import Metrics, metrics
@@ -176,19 +177,32 @@ def run(
     p0=None,
     base_plant=None,
     hydraulics=None,
+    valve=None,
+    sensors=None,
+    delay: float | None = None,
 ) -> RunResult:
     """Run one scenario with one controller. ``None`` options take the scenario's values;
     ``sample_period=None`` forces continuous control; ``end_stops=False`` removes the
     joints' end stops from the simulated plant; ``qdot0`` [rad/s] and ``p0`` [Pa] set the
     initial velocity and load pressure (default zero); ``base_plant`` replaces the nominal
     plant that the scenario's factors multiply; ``hydraulics`` (:class:`ehaarm.Hydraulics`)
-    adds the supply pressure beyond the paper's model."""
+    adds the supply pressure beyond the paper's model, ``valve`` (:class:`ehaarm.Valve`) the
+    servo valve's dynamics; ``sensors`` (:class:`ehaarm.Sensors`)
+    and ``delay`` [s] give a sampled law measured inputs and a delayed valve command."""
     ctrl = (
         controller
         if controller is not None
         else make_controller(controller_name, w0=w0, gains=gains, leak_to=leak_to)
     )
-    plant = scenario.plant(scales, end_stops=end_stops, base=base_plant, hydraulics=hydraulics)
+    plant = scenario.plant(
+        scales,
+        end_stops=end_stops,
+        base=base_plant,
+        hydraulics=hydraulics,
+        valve=valve,
+        sensors=sensors,
+        delay=delay,
+    )
     demand = scenario.demand()
     umax = scenario.umax if umax is None else umax
     if umax < 0 or math.isnan(umax):
@@ -207,6 +221,7 @@ def run(
             "the sample period",
             f" (e.g. --save-dt {_save_step_hint(save_dt, period, t1):g})",
         )
+    delay_periods(plant, period)  # a delay or sensors need sampled control
     n = whole_steps(t1, save_dt)
     if n > MAX_SAVED:
         raise EhaarmError(
@@ -303,6 +318,8 @@ def trajectory_arrays(res: RunResult) -> dict:
         "bound_hi": np.asarray(s.bound_hi)[:n],
         "tau_contact": np.asarray(s.tau_contact)[:n],
     }
+    if r.measured is not None:  # what the sampled law read (sensors or a delay)
+        out["q_meas"] = np.asarray(r.measured[0])[:n]
     if isinstance(r.ctrl, dict) and "W1" in r.ctrl:
         out["F_hat"] = np.asarray(s.F_hat)[:n]
         out["F_true"] = np.asarray(s.F_true)[:n]

@@ -51,6 +51,29 @@ class Scenario:
     sample_period: float | None = None  # [s]; None: continuous-time control
     t1: float = 20.0
     q0_deg: tuple[float, float] = DEFAULT_Q0_DEG
+    # the plant's options beyond the paper's model (``REAL_BENCH``'s keys), off when absent
+    options: dict = dataclasses.field(default_factory=dict)
+
+    def plant_options(self) -> dict:
+        """The scenario's plant options as ``Plant`` fields (hydraulics, valve, sensors,
+        delay); {} for the paper's scenarios."""
+        from .._model._plant import Hydraulics, Sensors, Valve
+
+        o = self.options
+        out = {}
+        if "supply_bar" in o:
+            out["hydraulics"] = Hydraulics(supply=o["supply_bar"] * 1e5)
+        if "valve_hz" in o:
+            out["valve"] = Valve(hz=o["valve_hz"], zeta=o["valve_zeta"])
+        if {"noise_deg", "noise_bar", "encoder_counts"} & set(o):
+            out["sensors"] = Sensors(
+                noise_q=math.radians(o.get("noise_deg", 0.0)),
+                noise_p=o.get("noise_bar", 0.0) * 1e5,
+                counts=o.get("encoder_counts", math.inf),
+            )
+        if "delay" in o:
+            out["delay"] = o["delay"]
+        return out
 
     def demand(self) -> SineDemand:
         return SineDemand(
@@ -66,19 +89,28 @@ class Scenario:
         end_stops: bool = True,
         base: Plant | None = None,
         hydraulics=None,
+        valve=None,
+        sensors=None,
+        delay: float | None = None,
     ) -> Plant:
         """The simulated plant: ``base`` (default: the nominal plant of Table I), times the
         scenario's factors, times any extra factors (which multiply, not replace, the
         scenario's); ``end_stops=False`` removes the joints' end stops; ``hydraulics`` (a
-        :class:`ehaarm.Hydraulics`) adds the hydraulics beyond the paper's model."""
+        :class:`ehaarm.Hydraulics`) adds the hydraulics beyond the paper's model, ``valve``
+        (:class:`ehaarm.Valve`) the servo valve's dynamics, ``sensors``
+        (:class:`ehaarm.Sensors`) and ``delay`` [s] what a sampled law reads and the delay of
+        its command (``Plant``); each that is None takes the scenario's own
+        (:meth:`plant_options`; none for the paper's scenarios)."""
         factors = dict(self.scales)
         for k, v in (extra_scales or {}).items():
             factors[k] = factors.get(k, 1.0) * v
         base = Plant() if base is None else base
         if not end_stops:
             base = dataclasses.replace(base, stops=None)
-        if hydraulics is not None:
-            base = dataclasses.replace(base, hydraulics=hydraulics)
+        given = {"hydraulics": hydraulics, "valve": valve, "sensors": sensors, "delay": delay}
+        opts = {**self.plant_options(), **{k: v for k, v in given.items() if v is not None}}
+        if opts:
+            base = dataclasses.replace(base, **opts)
         return scale_plant(base, factors)
 
     def q0(self) -> jnp.ndarray:
@@ -93,6 +125,15 @@ class Scenario:
 
 
 _A, _O = (33.0, 34.0), (72.8, 91.9)
+# The bench beyond the paper's model (docs/model.md gives the source of each value).
+REAL_BENCH = {
+    "supply_bar": 50.0,  # V-A: the pump station's supply; the chambers stay below it
+    "valve_hz": 100.0,  # FF-102 servo valves: no data in the paper; typical, assumed
+    "valve_zeta": 0.7,
+    "delay": BENCH_PERIOD_S,  # one period: the command of sample k goes out at k + 1
+    "encoder_counts": 10000.0,  # incremental encoder: 2500 lines x 4 (assumed)
+    "noise_bar": 0.1,  # DMP 331 transducers (0.5 % of 100 bar accuracy; noise assumed 0.1)
+}
 SCENARIOS: dict[str, Scenario] = {
     s.name: s
     for s in (
@@ -101,7 +142,11 @@ SCENARIOS: dict[str, Scenario] = {
         Scenario("sim-uncertain", "IV-C", _A, (1.3, 1.5), _O, scales=IV_C_FACTORS, umax=20.0),
         Scenario("bench-a", "V-A", _A, (0.5, 1.0), _O, umax=20.0, sample_period=BENCH_PERIOD_S),
         Scenario("bench-b", "V-B", _A, (0.8, 1.0), _O, umax=20.0, sample_period=BENCH_PERIOD_S),
-    )
+        Scenario("bench-a-real", "V-A", _A, (0.5, 1.0), _O, umax=20.0,
+                 sample_period=BENCH_PERIOD_S, options=REAL_BENCH),
+        Scenario("bench-b-real", "V-B", _A, (0.8, 1.0), _O, umax=20.0,
+                 sample_period=BENCH_PERIOD_S, options=REAL_BENCH),
+    )  # fmt: skip
 }
 
 

@@ -28,6 +28,17 @@ horizon t1, so the loss is a time average in deg^2):
                + w_sat int sum_i relu(|u_cmd,i| - umax)^2 dt         (mA)
                + w_env int (relu(delta - m) / delta)^2 dt ]          (m: envelope margin)
 
+plus, for the backstepping laws under sampled control, a term of the gains alone:
+
+    + w_stab sum_i ln(max(1, |1 - C3_i (1 - exp(-b0 T)) / b0|))
+
+the e-folds by which one period of zero-order hold at least grows the pressure error z3
+when the nominal sampled pressure loop is unstable (``Backstepping.sampled_pressure_factor``),
+0 when it contracts. It gives a direction from a start whose rollouts all run away, where
+the per-plant terms have none (their gradients are dropped), and in CMA-ES's ranking it
+works as a constraint: a candidate with an unstable pressure loop ranks behind every one
+with a stable loop, whatever its rollouts did.
+
 with m the distance of e to the PPC envelope as a fraction of its half-width
 (:func:`ehaarm.envelope_margin`, as :class:`ehaarm.Signals` holds it); the last term is a smooth (C^1) barrier that starts
 at m = delta and keeps growing outside the envelope (m < 0), where a log barrier would be
@@ -71,7 +82,13 @@ from jaxtyping import ArrayLike, Float
 from .._control._gains import gain_table, set_gains
 from .._errors import EhaarmError
 from .._model._plant import Plant
-from .._simulate._closed_loop import SolverOptions, signals, simulate, whole_steps
+from .._simulate._closed_loop import (
+    SolverOptions,
+    delay_periods,
+    signals,
+    simulate,
+    whole_steps,
+)
 from .._simulate._fixed_step import FastSolver, fast_signals
 from .._simulate._metrics import metrics
 from ._sampling import DEFAULT_RANGE, DEFAULT_VARY, VarySpec, perturbed_plant, sample_factors
@@ -114,6 +131,9 @@ class LossWeights:
         delta: margin [-] (fraction of the envelope's half-width) below which the barrier
             acts; in (0, 1].
         error_from: start of the error integral [s]; 0 counts the initial transient.
+        w_stab: weight of the sampled pressure loop's instability [deg^2 per e-fold of
+            growth per period]: 1e4 makes one e-fold cost about as much as a rollout that
+            runs away on the rails (1e4-2e4 deg^2).
     """
 
     w_u: float = 1e-3
@@ -121,9 +141,10 @@ class LossWeights:
     w_env: float = 100.0
     delta: float = 0.2
     error_from: float = 0.0
+    w_stab: float = 1e4
 
     def check(self) -> "LossWeights":
-        for k in ("w_u", "w_sat", "w_env"):
+        for k in ("w_u", "w_sat", "w_env", "w_stab"):
             v = getattr(self, k)
             if not (v >= 0 and math.isfinite(v)):
                 raise EhaarmError(f"loss weight {k} must be a finite number >= 0, got {v}")
@@ -162,6 +183,16 @@ def rollout_cost(rollout, sig, controller, weights: LossWeights, umax) -> dict:
     parts["total"] = parts["error"] + parts["effort"] + parts["saturation"] + parts["envelope"]
     parts["min_margin"] = jnp.min(m_valid)
     return parts
+
+
+def pressure_instability(controller, period) -> Float[ArrayLike, ""]:
+    """sum_i ln(max(1, |rho_i|)) of the sampled pressure loop's per-period factors rho
+    (``sampled_pressure_factor``): 0 when every joint's loop contracts, or for continuous
+    control, or for a controller without that loop."""
+    factor = getattr(controller, "sampled_pressure_factor", None)
+    if period is None or factor is None:
+        return jnp.zeros(())
+    return jnp.sum(jnp.log(jnp.maximum(jnp.abs(factor(period)), 1.0)))
 
 
 # ----------------------------------------------------------------------------- gains
@@ -325,6 +356,8 @@ def make_problem(
     end_stops: bool = True,
     engine: str = "fast",
     hydraulics=None,
+    valve=None,
+    delay: float | None = None,
 ) -> Problem:
     if engine not in ENGINES:
         raise EhaarmError(f"--engine must be one of {', '.join(ENGINES)}, got {engine!r}")
@@ -334,8 +367,10 @@ def make_problem(
         save_dt = period * max(1, round(save_dt / period))
     whole_steps(t1, save_dt)
     umax = scenario.umax if umax is None else umax
+    plant = scenario.plant(end_stops=end_stops, hydraulics=hydraulics, valve=valve, delay=delay)
+    delay_periods(plant, period)  # a delay needs sampled control
     return Problem(
-        plant=scenario.plant(end_stops=end_stops, hydraulics=hydraulics),
+        plant=plant,
         demand=scenario.demand(),
         q0=scenario.q0(),
         umax=jnp.asarray(umax, dtype=float),
@@ -563,7 +598,15 @@ def batch_losses(thetas, param, controller, problem, factors, cvar=None, evaluat
     evaluation program behind every loss the tuner reports or compares. ``evaluator``: an
     :class:`Evaluator` of the same problem (default: one on the local devices)."""
     ev = evaluator or Evaluator(param, controller, problem)
-    return _objectives(ev.costs(thetas, factors), cvar)
+    out = _objectives(ev.costs(thetas, factors), cvar)
+    stab = jax.vmap(lambda th: _stability_term(th, param, controller, problem))(thetas)
+    return {**out, "stability": stab, "total": out["total"] + stab}
+
+
+def _stability_term(theta, param, controller, problem):
+    """w_stab times :func:`pressure_instability` of the gains theta."""
+    ctrl = apply_theta(controller, param, theta)
+    return problem.weights.w_stab * pressure_instability(ctrl, problem.sample_period)
 
 
 def batch_loss(theta, param, controller, problem, factors, cvar=None, evaluator=None) -> dict:
@@ -609,7 +652,10 @@ def batch_value_and_grad(
     devices."""
     mode = gradient_mode(theta, mode, problem.engine)
     ev = evaluator or Evaluator(param, controller, problem)
-    return _combine_grads(*ev.grads(theta, factors, mode), cvar)
+    out, grad = _combine_grads(*ev.grads(theta, factors, mode), cvar)
+    stab, sgrad = jax.value_and_grad(_stability_term)(theta, param, controller, problem)
+    out = {**out, "stability": stab, "total": out["total"] + stab}
+    return out, jax.tree_util.tree_map(jnp.add, grad, sgrad)
 
 
 @functools.partial(jax.jit, static_argnames="cvar")
@@ -759,7 +805,8 @@ def _tune_loop(
             progress(
                 f"step {k:3d}/{steps}: loss {rec['loss']:.4f}, validation {rec['val_loss']:.4f} "
                 f"deg^2 (error {rec['error']:.4f}, effort {rec['effort']:.4f}, saturation "
-                f"{rec['saturation']:.4f}, envelope {rec['envelope']:.4f}; min margin "
+                f"{rec['saturation']:.4f}, envelope {rec['envelope']:.4f}, stability "
+                f"{rec['stability']:.4f}; min margin "
                 f"{rec['min_margin']:.3f}, {int(rec['failed'])} failed, {int(rec['diverged'])} "
                 f"ran away) [{wall:.1f} s]  {g}"
             )
@@ -825,8 +872,13 @@ def _cmaes_search(theta, param, controller, problem, train, objective, populatio
 
     def fitness(xs):
         f = batch_losses(jax.vmap(unravel)(xs), param, controller, problem, train, objective, ev)
-        # a candidate that loses plants ranks behind any that does not
-        return f["total"] + 1e6 * (f["failed"] + f["diverged"])
+        # a candidate that loses plants ranks behind any that does not, and one whose
+        # sampled pressure loop is unstable behind any whose loop contracts (one e-fold of
+        # its growth per period counts as losing every plant)
+        w = problem.weights.w_stab
+        unstable = f["stability"] / w if w > 0 else 0.0
+        lost = f["failed"] + f["diverged"] + len(train) * unstable
+        return f["total"] + 1e6 * lost
 
     while True:
         key, k1, k2 = jax.random.split(key, 3)

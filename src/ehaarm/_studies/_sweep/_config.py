@@ -19,6 +19,8 @@ from .._sampling import VarySpec
 # ----------------------------------------------------------------------------- settings
 # The largest sweep: sample i's key is fold_in(PRNGKey(seed), i) with i a 32-bit integer.
 MAX_SAMPLES = 2**31
+# The sensor noise's stream: fold_in(PRNGKey(seed), SENSOR_STREAM) is no sample's key.
+SENSOR_STREAM = 2**32 - 1
 
 
 @dataclasses.dataclass(frozen=True)
@@ -42,6 +44,14 @@ class SweepConfig:
     gains: dict | str | None = None
     end_stops: bool = True  # the joints' end stops in the simulated plant
     supply_bar: float | None = None  # the valve's supply pressure (Hydraulics); None: (2)-(3)
+    delay: float = 0.0  # [s] transport delay of the valve command (Plant.delay), sampled only
+    valve_hz: float | None = None  # the servo valve's dynamics (Valve), sampled only
+    valve_zeta: float = 0.7
+    # the sensors of a sampled law (Sensors): noise [deg, bar], encoder counts per revolution;
+    # sample i's noise is drawn from fold_in(fold_in(PRNGKey(seed), SENSOR_STREAM), i)
+    noise_deg: float = 0.0
+    noise_bar: float = 0.0
+    encoder_counts: float | None = None
 
     def __post_init__(self):
         from ..._simulate._run import check_controller_name
@@ -53,13 +63,16 @@ class SweepConfig:
             raise EhaarmError(
                 f"--supply-bar must be a positive number of bar, got {self.supply_bar}"
             )
-        if "supply" in self.vary.names and self.supply_bar is None:
+        if "supply" in self.vary.names and self.nominal_plant().hydraulics is None:
             raise EhaarmError(
                 "--vary supply scales the supply pressure: give it a value with --supply-bar "
                 "(e.g. --supply-bar 50 --vary supply=0.5:1.5)"
             )
 
         sc = get_scenario(self.scenario)
+        from ..._simulate._closed_loop import delay_periods
+
+        delay_periods(self.nominal_plant(), sc.sample_period)  # a delay needs sampled control
         if sc.sample_period is not None:  # the hold must be whole fixed steps and save steps
             whole_steps(sc.sample_period, self.solver.dt, "the sample period", "the step dt (--dt)")
             whole_steps(self.solver.save_dt, sc.sample_period, "the save step", "the sample period")
@@ -193,7 +206,26 @@ class SweepConfig:
             "end_stops": self.end_stops,
             # only when set, so that the settings of a sweep made before it existed still match
             **({} if self.supply_bar is None else {"supply_bar": self.supply_bar}),
+            **({"delay_s": self.delay} if self.delay else {}),
+            **(
+                {"valve_hz": self.valve_hz, "valve_zeta": self.valve_zeta}
+                if self.valve_hz is not None
+                else {}
+            ),
+            **(
+                {
+                    "noise_deg": self.noise_deg,
+                    "noise_bar": self.noise_bar,
+                    "encoder_counts": self.encoder_counts,
+                }
+                if self.has_sensors
+                else {}
+            ),
         }
+
+    @property
+    def has_sensors(self) -> bool:
+        return bool(self.noise_deg or self.noise_bar or self.encoder_counts is not None)
 
     def _bench_digests(self) -> dict:
         """The SHA-256 of each shipped bench set the sweep's built-in controllers use."""
@@ -218,12 +250,37 @@ class SweepConfig:
         return hashlib.sha256(path.read_bytes()).hexdigest() if path.is_file() else None
 
     def nominal_plant(self) -> Plant:
-        """The nominal plant the samples' factors multiply (with or without end stops, with
-        the supply pressure if one is set)."""
-        from ..._model._plant import Hydraulics
+        """The nominal plant the samples' factors multiply (with or without end stops), with
+        the plant options set here or, where not, the scenario's own (the -real benches'),
+        the sensors keyed from the sweep's seed."""
+        import dataclasses
+
+        from ..._simulate._scenarios import get_scenario
+
+        from ..._model._plant import Hydraulics, Sensors, Valve
 
         hyd = None if self.supply_bar is None else Hydraulics(supply=self.supply_bar * 1e5)
-        return Plant(stops=EndStops() if self.end_stops else None, hydraulics=hyd)
+        valve = None if self.valve_hz is None else Valve(hz=self.valve_hz, zeta=self.valve_zeta)
+        sensors = None
+        if self.has_sensors:
+            key = jax.random.fold_in(jax.random.PRNGKey(self.seed), SENSOR_STREAM)
+            sensors = Sensors(
+                noise_q=math.radians(self.noise_deg),
+                noise_p=self.noise_bar * 1e5,
+                counts=math.inf if self.encoder_counts is None else self.encoder_counts,
+                key=jax.random.key_data(key),
+            )
+        own = get_scenario(self.scenario).plant_options()
+        if sensors is None and "sensors" in own:
+            key = jax.random.fold_in(jax.random.PRNGKey(self.seed), SENSOR_STREAM)
+            sensors = dataclasses.replace(own["sensors"], key=jax.random.key_data(key))
+        return Plant(
+            stops=EndStops() if self.end_stops else None,
+            hydraulics=own.get("hydraulics") if hyd is None else hyd,
+            valve=own.get("valve") if valve is None else valve,
+            sensors=sensors,
+            delay=float(self.delay or own.get("delay", 0.0)),
+        )
 
 
 def _label(c) -> str:

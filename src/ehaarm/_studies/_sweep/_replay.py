@@ -69,6 +69,12 @@ def config_from_folder(out) -> tuple[SweepConfig, dict]:
         gains=st["gains"],
         end_stops=st["end_stops"],
         supply_bar=st.get("supply_bar"),
+        delay=st.get("delay_s", 0.0),
+        valve_hz=st.get("valve_hz"),
+        valve_zeta=st.get("valve_zeta", 0.7),
+        noise_deg=st.get("noise_deg", 0.0),
+        noise_bar=st.get("noise_bar", 0.0),
+        encoder_counts=st.get("encoder_counts"),
     )
     mine = json.loads(json.dumps(cfg.to_dict()))
     theirs = {k: v for k, v in st.items() if k != "compute"}
@@ -140,7 +146,7 @@ def replay_sample(out, sample: int, controller: str | None = None, engine: str =
 
         devices = None if workers else jax.local_devices()[:1]
         with make_runner(cfg, controller, devices, workers, trajectory=True) as runner:
-            r = runner(f)
+            r = runner(f, np.array([sample]))
         n = int(np.sum(np.asarray(r["traj_t"][0]) <= r["t_stop"][0]))
         arrays = {k[5:]: np.asarray(v[0])[:n] for k, v in r.items() if k.startswith("traj_")}
         metrics = {k: np.asarray(r[k][0]) for k in METRIC_FIELDS}
@@ -151,6 +157,7 @@ def replay_sample(out, sample: int, controller: str | None = None, engine: str =
 
         # the sweep's plant is the nominal one times the sample's factors: the scenario's
         # own factors (sim-uncertain's IV-C case) are not applied on top
+        nominal = cfg.nominal_plant()
         rr = run(
             dataclasses.replace(get_scenario(cfg.scenario), scales={}),
             controller,
@@ -160,7 +167,10 @@ def replay_sample(out, sample: int, controller: str | None = None, engine: str =
             w0=cfg.w0,
             controller=cfg.controller(controller),  # as the sweep built it, its gains set
             end_stops=cfg.end_stops,
-            hydraulics=cfg.nominal_plant().hydraulics,
+            hydraulics=nominal.hydraulics,
+            valve=nominal.valve,
+            sensors=None if nominal.sensors is None else nominal.sensors.for_sample(sample),
+            delay=nominal.delay,
         )
         arrays = trajectory_arrays(rr)
         metrics = {

@@ -31,6 +31,7 @@ from __future__ import annotations
 import functools
 import time
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -124,9 +125,14 @@ class BatchRunner:
         names, t1, solver = cfg.vary.names, cfg.horizon, cfg.solver
         period = sc.sample_period  # a sampled scenario: zero-order hold, as in simulate
 
-        def one(f):
+        self._noisy = nominal.sensors is not None
+
+        def one(f, i=None):
+            plant = perturbed_plant(names, f, nominal)
+            if i is not None:  # sample i's own noise (Sensors.for_sample)
+                plant = eqx.tree_at(lambda p: p.sensors, plant, nominal.sensors.for_sample(i))
             out = fast_rollout(
-                perturbed_plant(names, f, nominal),
+                plant,
                 ctrl,
                 demand,
                 q0,
@@ -175,28 +181,43 @@ class BatchRunner:
 
         def build(d):
             with jax.enable_x64(self._x64):
-                spec = jax.ShapeDtypeStruct(
-                    (self.cfg.block, len(self.cfg.vary.names)),
-                    self.dtype,
-                    sharding=jax.sharding.SingleDeviceSharding(d),
-                )
-                return jax.jit(self._block).lower(spec).compile(compiler_options=_options(d))
+                on = jax.sharding.SingleDeviceSharding(d)
+                specs = [
+                    jax.ShapeDtypeStruct(
+                        (self.cfg.block, len(self.cfg.vary.names)), self.dtype, sharding=on
+                    )
+                ]
+                if self._noisy:  # the samples' indices, for their noise keys
+                    specs.append(jax.ShapeDtypeStruct((self.cfg.block,), jnp.uint32, sharding=on))
+                return jax.jit(self._block).lower(*specs).compile(compiler_options=_options(d))
 
         with ThreadPoolExecutor(max_workers=len(self.devices)) as pool:
             self._compiled = dict(zip(self.devices, pool.map(build, self.devices)))
         return time.perf_counter() - t0
 
-    def __call__(self, factors: np.ndarray) -> dict:
+    def __call__(self, factors, indices=None) -> dict:
+        """The metrics of the samples with these factors (rows); ``indices``: their sample
+        numbers, which a plant with sensors needs for its noise (a (factors, indices) pair
+        is accepted as the first argument, as worker processes receive it)."""
+        if isinstance(factors, tuple):
+            factors, indices = factors
+        if self._noisy and indices is None:
+            raise EhaarmError("a sweep with sensor noise needs the samples' indices")
         n = factors.shape[0]
         m, g = self.padded(n), self.group_size
         self.compile()
         pad = pad_rows(factors, m)
+        ipad = pad_rows(np.asarray(indices, np.uint32), m) if self._noisy else None
         outs = []
         with jax.enable_x64(self._x64):
             for i in range(0, m, g):
-                x = jax.device_put(np.asarray(pad[i : i + g], self.dtype), self.sharding)
-                shards = sorted(x.addressable_shards, key=lambda s: s.index[0].start or 0)
-                outs += [self._compiled[s.device](s.data) for s in shards]
+                args = [jax.device_put(np.asarray(pad[i : i + g], self.dtype), self.sharding)]
+                if self._noisy:
+                    args.append(jax.device_put(ipad[i : i + g], self.sharding))
+                per = [sorted(a.addressable_shards, key=lambda s: s.index[0].start or 0) for a in args]
+                outs += [
+                    self._compiled[sh[0].device](*(s.data for s in sh)) for sh in zip(*per)
+                ]
             outs = jax.device_get(outs)
         return {k: np.concatenate([np.asarray(o[k]) for o in outs])[:n] for k in outs[0]}
 

@@ -362,7 +362,7 @@ def _run_controller(cfg, name, out, mine, resume, progress, devices, workers, lo
                 tc = runner.compile()
                 log(f"{name}: compiled in {tc:.1f} s on {runner.where}")
             factors = sample_factors(cfg.vary, cfg.seed, idx)
-            res = runner(factors)
+            res = runner(factors, idx)
             fault_point("chunk-before-write")
             save_npz(
                 path,

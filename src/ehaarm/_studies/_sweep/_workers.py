@@ -202,14 +202,17 @@ class ProcessRunner:
         workers started [s] (0 if already compiled)."""
         return self._pool.compile()
 
-    def __call__(self, factors: np.ndarray) -> dict:
+    def __call__(self, factors: np.ndarray, indices=None) -> dict:
         self.compile()
         n = factors.shape[0]
         m = self.padded(n)
         pad = pad_rows(factors, m)
+        ipad = None if indices is None else pad_rows(np.asarray(indices, np.uint32), m)
         per = m // self.workers
         for w in range(self.workers):
-            self._pool.send(w, np.ascontiguousarray(pad[w * per : (w + 1) * per]))
+            cut = slice(w * per, (w + 1) * per)
+            rows = np.ascontiguousarray(pad[cut])
+            self._pool.send(w, (rows, None if ipad is None else np.ascontiguousarray(ipad[cut])))
         outs = [self._pool.receive(w) for w in range(self.workers)]
         return {k: np.concatenate([o[k] for o in outs])[:n] for k in outs[0]}
 

@@ -1,0 +1,273 @@
+"""Sampled control beyond the paper's ideal loop: the servo valve's dynamics, the transport
+delay of the valve command and the sensors the law reads (noise, encoder), against closed
+forms and re-derivations: the valve's transition against scipy's matrix exponential and its
+step response against the textbook formula, the load pressure behind the valve against
+scipy, a fast valve against the static one; the delayed step response of the load
+pressure, the applied current against the command m periods earlier, the noise against the
+keyed draws, the encoder's grid; the fast loop against the adaptive path with all of them
+on; and the bad input."""
+
+import dataclasses
+import math
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import ehaarm as ea
+from ehaarm import EhaarmError
+from ehaarm._cli._main import main
+from ehaarm._control._gains import bench_gains
+from ehaarm._simulate._fixed_step import FastSolver, fast_signals
+
+T = 0.005  # the bench's sample period
+
+
+class Constant(ea.AbstractController):
+    """A constant command [mA] on both joints: the valve's input alone."""
+
+    u: jnp.ndarray = eqx.field(converter=jnp.asarray, default=(3.0, -2.0))
+    ppc: ea.PPC = eqx.field(default_factory=ea.PPC)
+    batch_last_safe = True
+
+    def init_state(self, t0, q, qdot, p_L):
+        return ()
+
+    def __call__(self, t, q, qdot, p_L, state, demand):
+        return ea.ControlOutput(u=self.u + 0.0 * q, state_dot=(), aux={})
+
+
+def _bench(**plant_kw):
+    sc = ea.get_scenario("bench-b")
+    return sc, dataclasses.replace(sc.plant(), **plant_kw)
+
+
+@pytest.mark.parametrize("zeta", [0.3, 1.0, 2.5])
+def test_valve_transition_against_scipy_expm(zeta):
+    from scipy.linalg import expm
+
+    v = ea.Valve(hz=15.0, zeta=zeta)
+    w = 2 * np.pi * 15.0
+    a = np.array([[0.0, 1.0], [-(w**2), -2 * zeta * w]])
+    for s in (0.0, 1e-7, 0.003, 0.05):
+        got = np.array(v.transition(jnp.asarray(s))).reshape(2, 2)
+        np.testing.assert_allclose(got, expm(a * s), rtol=1e-10, atol=1e-12)
+
+
+def test_valve_step_response_is_the_second_order_formula():
+    """From rest, a held 1 mA: u_v(t) = 1 - exp(-zeta w t)(cos w_d t + zeta / sqrt(1 - zeta^2)
+    sin w_d t), at 15 Hz, zeta 0.4."""
+    zeta, w = 0.4, 2 * np.pi * 15.0
+    wd = w * np.sqrt(1 - zeta**2)
+    ts = np.linspace(0.0, 0.3, 61)
+    want = 1 - np.exp(-zeta * w * ts) * (np.cos(wd * ts) + zeta / np.sqrt(1 - zeta**2) * np.sin(wd * ts))
+    v = ea.Valve(hz=15.0, zeta=zeta)
+    e0 = (jnp.asarray(-1.0), jnp.asarray(0.0))  # u_v - u = -1, at rest
+    got = np.array([float(v.advance(jnp.asarray(1.0), e0, jnp.asarray(t))[1]) for t in ts])
+    np.testing.assert_allclose(got, want, atol=1e-12)
+
+
+def test_load_pressure_behind_a_slow_valve_against_scipy():
+    """A constant command through a 15 Hz valve: p_L of the sampled loops against scipy's
+    integration of the third-order linear system (valve, then (2)-(3)), which does not see
+    the arm."""
+    from scipy.integrate import solve_ivp
+
+    zeta, hz = 0.5, 15.0
+    sc, plant = _bench(valve=ea.Valve(hz=hz, zeta=zeta))
+    ctrl = Constant()
+    act = plant.actuator
+    k, b0, w = float(act.K_sv * act.a0), float(act.b0), 2 * np.pi * hz
+    u = np.asarray(ctrl.u)
+
+    def rhs(t, y):
+        uv, uvd, p = y[:2], y[2:4], y[4:]
+        return np.concatenate([uvd, w**2 * (u - uv) - 2 * zeta * w * uvd, k * uv - b0 * p])
+
+    ts = np.arange(0, 0.2 + 1e-12, T)
+    ref = solve_ivp(rhs, (0, 0.2), np.zeros(6), t_eval=ts, rtol=1e-11, atol=1e-9).y[4:].T
+    r = ea.simulate(plant, ctrl, sc.demand(), sc.q0(), t1=0.2, sample_period=T, save_dt=T,
+                    solver=ea.SolverOptions(rtol=1e-10, atol=1e-10))  # fmt: skip
+    np.testing.assert_allclose(r.p_L, ref, rtol=1e-6, atol=1.0)
+    rf, _ = fast_signals(plant, ctrl, sc.demand(), sc.q0(), jnp.inf, 0.2,
+                         FastSolver(save_dt=T, dt=T / 24, dtype="float64"), sample_period=T)  # fmt: skip
+    np.testing.assert_allclose(rf.p_L, ref, rtol=1e-6, atol=1.0)
+
+
+def test_a_fast_valve_converges_to_the_static_one():
+    """bench-b, TBC, 2 s: the angles behind a 1 kHz valve stay within 0.05 deg of the static
+    valve's after the start-up's first 0.1 s (in the saturated start-up off the stops the gap
+    peaks at 0.08 deg), and the gap falls as 1 / frequency (3 kHz: a third)."""
+    sc = ea.get_scenario("bench-b")
+    g = bench_gains("tbc")
+    ref = np.asarray(ea.run_scenario(sc, "tbc", gains=g, t1=2.0).rollout.q)
+    gaps = []
+    for hz in (1000.0, 3000.0):
+        res = ea.run_scenario(sc, "tbc", gains=g, t1=2.0, valve=ea.Valve(hz=hz, zeta=0.7))
+        gaps.append(np.degrees(np.abs(np.asarray(res.rollout.q) - ref)).max(axis=1))
+    assert gaps[0][10:].max() < 0.05, gaps[0][10:].max()
+    assert 2.5 < gaps[0].max() / gaps[1].max() < 3.6
+    assert res.meta["plant"]["valve"] == {"hz": 3000.0, "zeta": 0.7}
+
+
+def test_delayed_step_of_the_load_pressure_against_the_closed_form():
+    """p_L' = K_sv a0 u - b0 p_L (2)-(3) does not see the arm, so with the command reaching
+    the valve d = 10 ms late p_L = (K_sv a0 u / b0)(1 - exp(-b0 (t - d))) for t >= d and 0
+    before, on the adaptive path and in the fast loop."""
+    sc, plant = _bench(delay=0.01)
+    ctrl = Constant()
+    act = plant.actuator
+    ts = np.arange(0, 0.2 + 1e-12, T)
+    lag = np.clip(ts - 0.01, 0.0, None)
+    want = (float(act.K_sv * act.a0) / float(act.b0)) * np.asarray(ctrl.u)[None, :] * (
+        -np.expm1(-float(act.b0) * lag)
+    )[:, None]
+    r = ea.simulate(plant, ctrl, sc.demand(), sc.q0(), t1=0.2, sample_period=T, save_dt=T,
+                    solver=ea.SolverOptions(rtol=1e-10, atol=1e-10))  # fmt: skip
+    np.testing.assert_allclose(r.p_L, want, rtol=1e-6, atol=1.0)
+    assert np.all(np.asarray(r.p_L)[:3] == 0.0)  # nothing reaches the valve before t = d
+    np.testing.assert_allclose(r.u_applied[2:], np.broadcast_to(ctrl.u, (len(ts) - 2, 2)))
+    rf, _ = fast_signals(plant, ctrl, sc.demand(), sc.q0(), jnp.inf, 0.2,
+                         FastSolver(save_dt=T, dt=T / 24, dtype="float64"), sample_period=T)  # fmt: skip
+    np.testing.assert_allclose(rf.p_L, want, rtol=1e-6, atol=1.0)
+
+
+def test_applied_current_is_the_saturated_command_one_delay_earlier():
+    """``ehaarm.run`` with --delay 0.01 on bench-b: every applied current in the trajectory
+    file equals the saturated command saved 10 ms (one save step) earlier, 0 at t = 0."""
+    sc = ea.get_scenario("bench-b")
+    res = ea.run_scenario(sc, "tbc", gains=bench_gains("tbc"), t1=0.3, delay=0.01)
+    tr = res.trajectory()
+    np.testing.assert_array_equal(tr["u"][0], [0.0, 0.0])
+    # (u_cmd is the law re-evaluated on the save grid: equal to rounding)
+    np.testing.assert_allclose(
+        tr["u"][1:], np.clip(tr["u_cmd"][:-1], -sc.umax, sc.umax), rtol=1e-12, atol=1e-12
+    )
+    assert res.meta["plant"]["delay_s"] == 0.01
+
+
+def test_noise_is_the_keyed_draw_and_the_velocity_its_backward_difference():
+    """q_m - q at sample k is sigma_q times the first two of normal(fold_in(key, k), (4,)),
+    p_m - p_L sigma_p times the last two; qdot_m the backward difference of q_m; and the
+    noise has the size asked for."""
+    sig_q, sig_p = math.radians(0.05), 2e4
+    key = jax.random.key_data(jax.random.PRNGKey(7))
+    sc, plant = _bench(sensors=ea.Sensors(noise_q=sig_q, noise_p=sig_p, key=key))
+    ctrl = ea.set_gains(ea.tbc(), bench_gains("tbc"))
+    r = ea.simulate(plant, ctrl, sc.demand(), sc.q0(), t1=1.0, umax=sc.umax, sample_period=T,
+                    save_dt=T)  # fmt: skip
+    q_m, qdot_m, p_m = (np.asarray(a) for a in r.measured)
+    n = np.stack(
+        [np.asarray(jax.random.normal(jax.random.fold_in(jax.random.PRNGKey(7), k), (4,)))
+         for k in range(len(r.ts))]  # fmt: skip
+    )
+    np.testing.assert_allclose(q_m - np.asarray(r.q), sig_q * n[:, :2], rtol=1e-9, atol=1e-15)
+    np.testing.assert_allclose(p_m - np.asarray(r.p_L), sig_p * n[:, 2:], rtol=1e-9, atol=1e-6)
+    np.testing.assert_allclose(qdot_m[1:], np.diff(q_m, axis=0) / T, rtol=1e-9, atol=1e-9)
+    np.testing.assert_array_equal(qdot_m[0], [0.0, 0.0])
+    std = np.std(np.degrees(q_m - np.asarray(r.q)))
+    assert 0.045 < std < 0.055  # 402 draws: the standard error of the std is 3.5 %
+    # the signals are the law's on what it read: re-evaluated at the measurement
+    s = ea.signals(r, plant, ctrl, sc.demand(), sc.umax)
+    k = 40
+    out = ctrl.sampled(T)(r.ts[k], *(a[k] for a in r.measured),
+                          jax.tree_util.tree_map(lambda a: a[k], r.ctrl), sc.demand())  # fmt: skip
+    np.testing.assert_allclose(s.u_cmd[k], out.u, rtol=1e-12)
+
+
+def test_encoder_rounds_the_angle_to_its_counts():
+    counts = 4096
+    sc, plant = _bench(sensors=ea.Sensors(counts=counts))
+    ctrl = ea.set_gains(ea.tbc(), bench_gains("tbc"))
+    r = ea.simulate(plant, ctrl, sc.demand(), sc.q0(), t1=0.5, umax=sc.umax, sample_period=T,
+                    save_dt=T)  # fmt: skip
+    step = 2 * np.pi / counts
+    q_m, q = np.asarray(r.measured[0]), np.asarray(r.q)
+    np.testing.assert_allclose(q_m / step, np.round(q / step), atol=1e-9)
+    assert np.max(np.abs(q_m - q)) <= step / 2 + 1e-12
+
+
+@pytest.mark.slow  # two compilations of each loop with the options on
+def test_fast_loop_agrees_with_adaptive_path_with_every_option():
+    """Both sampled loops with a 60 Hz valve, a 10 ms delay, 0.02 deg and 0.1 bar of noise,
+    a 2^16-count encoder and a 50 bar supply: the same readings, currents and states,
+    within the integrators' errors."""
+    sen = ea.Sensors(noise_q=math.radians(0.02), noise_p=1e4, counts=2**16,
+                     key=jax.random.key_data(jax.random.PRNGKey(1)))  # fmt: skip
+    sc, plant = _bench(sensors=sen, delay=0.01, valve=ea.Valve(hz=60.0, zeta=0.7),
+                       hydraulics=ea.Hydraulics(supply=50e5))  # fmt: skip
+    ctrl = ea.set_gains(ea.tbc(), bench_gains("tbc"))
+    t1 = 0.3
+    r = ea.simulate(plant, ctrl, sc.demand(), sc.q0(), t1=t1, umax=sc.umax, sample_period=T,
+                    save_dt=0.01, solver=ea.SolverOptions(rtol=1e-10, atol=1e-10))  # fmt: skip
+    s = ea.signals(r, plant, ctrl, sc.demand(), sc.umax)
+    rf, sf = fast_signals(plant, ctrl, sc.demand(), sc.q0(), sc.umax, t1,
+                          FastSolver(save_dt=0.01, dt=T / 24, dtype="float64"), sample_period=T)  # fmt: skip
+    assert int(r.status) == int(rf.status) == 0
+    np.testing.assert_allclose(np.degrees(rf.q), np.degrees(r.q), atol=1e-4)
+    # a reading may round to the neighbouring count where the states differ by 1e-9
+    np.testing.assert_allclose(rf.measured[0], r.measured[0], atol=1.001 * 2 * np.pi / 2**16)
+    # where both loops read the same counts, the law gives the same command (a count's
+    # flip moves the backward-difference velocity by 0.02 rad/s: mA of command)
+    same = np.all(np.abs(np.asarray(rf.measured[0]) - np.asarray(r.measured[0])) < 1e-9, axis=1)
+    assert same.mean() > 0.9
+    np.testing.assert_allclose(np.asarray(sf.u_cmd)[same], np.asarray(s.u_cmd)[same], atol=1e-3)
+    np.testing.assert_allclose(sf.u[1:], s.u[1:], atol=1e-3)  # the delayed ones: 10 ms older
+
+
+@pytest.mark.parametrize(
+    "extra,needle",
+    [
+        (["--scenario", "sim-tbc", "--delay", "0.01"], "needs sampled control"),
+        (["--scenario", "sim-tbc", "--noise-deg", "0.1"], "need sampled control"),
+        (["--scenario", "bench-b", "--delay", "0.003"], "multiple of the sample period"),
+        (["--scenario", "bench-b", "--delay", "-1"], "--delay"),
+        (["--scenario", "bench-b", "--encoder-counts", "0"], "--encoder-counts"),
+        (["--scenario", "bench-b", "--noise-deg", "-0.1"], "--noise-deg"),
+        (["--scenario", "bench-b", "--noise-bar", "nan"], "--noise-bar"),
+        (["--scenario", "sim-tbc", "--valve-hz", "100"], "need sampled control"),
+        (["--scenario", "bench-b", "--valve-hz", "0"], "--valve-hz"),
+        (["--scenario", "bench-b", "--valve-hz", "100", "--valve-zeta", "-1"], "--valve-zeta"),
+    ],
+)
+def test_bad_delay_and_sensor_options_exit_2(extra, needle, tmp_path, capsys):
+    out = tmp_path / "t.npz"
+    rc = main(["simulate", "--controller", "tbc", "--t1", "0.1", "--out", str(out), *extra])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and needle in err and len(err.splitlines()) == 1, err
+    assert not out.exists()
+
+
+def test_library_refuses_a_delay_under_continuous_control():
+    with pytest.raises(EhaarmError, match="needs sampled control"):
+        ea.run_scenario(ea.get_scenario("sim-tbc"), "tbc", t1=0.1, delay=0.01)
+    with pytest.raises(EhaarmError, match="standard deviation"):
+        ea.Sensors(noise_q=-1.0)
+
+
+@pytest.mark.slow  # two sweeps and a replay: 1-2 min on 2 cores
+def test_sweep_with_sensors_is_independent_of_chunking_and_replays_bitwise(tmp_path):
+    """A bench-b sweep with noise, encoder, delay, valve and supply: the same numbers
+    bitwise in chunks of 4 and of 2; its samples' noise is their own (two samples' readings
+    differ where their plants differ only in the key); a fixed-engine replay of a sample
+    equals the sweep's metrics bitwise."""
+    import ehaarm.sweep as sw
+    from ehaarm._studies._sweep._replay import replay_sample
+
+    opts = dict(scenario="bench-b", controllers=("tbc",), samples=4, t1=0.3, block=2,
+                gains="bench", delay=0.01, valve_hz=80.0, supply_bar=50.0, noise_deg=0.05,
+                noise_bar=0.1, encoder_counts=8192.0)  # fmt: skip
+    res = []
+    for chunk in (4, 2):
+        cfg = sw.SweepConfig(chunk=chunk, **opts)
+        sw.run_sweep(cfg, tmp_path / f"c{chunk}", progress=False, log=lambda m: None)
+        res.append(sw.load_results(tmp_path / f"c{chunk}", cfg)["tbc"])
+    for k in res[0]:
+        np.testing.assert_array_equal(res[0][k], res[1][k], err_msg=k)
+    nominal = cfg.nominal_plant()
+    k0, k1 = (np.asarray(nominal.sensors.for_sample(i).key) for i in (0, 1))
+    assert not np.array_equal(k0, k1)
+    rep = replay_sample(tmp_path / "c2", 1, "tbc", engine="fixed")
+    assert rep.equal()
