@@ -70,7 +70,9 @@ def main(argv=None) -> int:
             rows[f"without {effect}"] = dataclasses.replace(real, options=opts)
         rows["none (the paper's model)"] = dataclasses.replace(real, options={})
         print(f"\n{name}, {controller.upper()} (its bench gain set), {args.t1:g} s")
-        print("| plant | envelope held | steady max e (deg) | RMS e (deg) | saturated | chatter (mA) | wall s |")
+        print(
+            "| plant | envelope held | steady max e (deg) | RMS e (deg) | saturated | chatter (mA) | wall s |"
+        )
         print("|---|---|---|---|---|---|---|")
         out[case] = {}
         for label, sc in rows.items():

@@ -62,7 +62,9 @@ def test_valve_step_response_is_the_second_order_formula():
     zeta, w = 0.4, 2 * np.pi * 15.0
     wd = w * np.sqrt(1 - zeta**2)
     ts = np.linspace(0.0, 0.3, 61)
-    want = 1 - np.exp(-zeta * w * ts) * (np.cos(wd * ts) + zeta / np.sqrt(1 - zeta**2) * np.sin(wd * ts))
+    want = 1 - np.exp(-zeta * w * ts) * (
+        np.cos(wd * ts) + zeta / np.sqrt(1 - zeta**2) * np.sin(wd * ts)
+    )
     v = ea.Valve(hz=15.0, zeta=zeta)
     e0 = (jnp.asarray(-1.0), jnp.asarray(0.0))  # u_v - u = -1, at rest
     got = np.array([float(v.advance(jnp.asarray(1.0), e0, jnp.asarray(t))[1]) for t in ts])
@@ -121,9 +123,11 @@ def test_delayed_step_of_the_load_pressure_against_the_closed_form():
     act = plant.actuator
     ts = np.arange(0, 0.2 + 1e-12, T)
     lag = np.clip(ts - 0.01, 0.0, None)
-    want = (float(act.K_sv * act.a0) / float(act.b0)) * np.asarray(ctrl.u)[None, :] * (
-        -np.expm1(-float(act.b0) * lag)
-    )[:, None]
+    want = (
+        (float(act.K_sv * act.a0) / float(act.b0))
+        * np.asarray(ctrl.u)[None, :]
+        * (-np.expm1(-float(act.b0) * lag))[:, None]
+    )
     r = ea.simulate(plant, ctrl, sc.demand(), sc.q0(), t1=0.2, sample_period=T, save_dt=T,
                     solver=ea.SolverOptions(rtol=1e-10, atol=1e-10))  # fmt: skip
     np.testing.assert_allclose(r.p_L, want, rtol=1e-6, atol=1.0)
@@ -160,8 +164,10 @@ def test_noise_is_the_keyed_draw_and_the_velocity_its_backward_difference():
                     save_dt=T)  # fmt: skip
     q_m, qdot_m, p_m = (np.asarray(a) for a in r.measured)
     n = np.stack(
-        [np.asarray(jax.random.normal(jax.random.fold_in(jax.random.PRNGKey(7), k), (4,)))
-         for k in range(len(r.ts))]  # fmt: skip
+        [
+            np.asarray(jax.random.normal(jax.random.fold_in(jax.random.PRNGKey(7), k), (4,)))
+            for k in range(len(r.ts))
+        ]  # fmt: skip
     )
     np.testing.assert_allclose(q_m - np.asarray(r.q), sig_q * n[:, :2], rtol=1e-9, atol=1e-15)
     np.testing.assert_allclose(p_m - np.asarray(r.p_L), sig_p * n[:, 2:], rtol=1e-9, atol=1e-6)

@@ -131,8 +131,9 @@ def test_perturbed_plant_is_scale_plant():
     a = plant_to_dict(perturbed_plant(DEFAULT_VARY, jnp.asarray(f)))
     b = plant_to_dict(scale_plant(Plant(), dict(zip(DEFAULT_VARY, f))))
     assert a["end_stops"] == b["end_stops"] and a["end_stops"] is not None
-    assert a["hydraulics"] is None and b["hydraulics"] is None
-    for k in a.keys() - {"end_stops", "hydraulics"}:
+    for k in ("hydraulics", "valve", "sensors"):  # the paper's plant: none of them
+        assert a[k] is None and b[k] is None
+    for k in a.keys() - {"end_stops", "hydraulics", "valve", "sensors"}:
         np.testing.assert_allclose(a[k], b[k], rtol=1e-15, err_msg=k)
 
 

@@ -165,7 +165,7 @@ def test_sampled_pressure_factor_against_scipy():
     got = np.asarray(ctrl.sampled_pressure_factor(T))
     for j, c3 in enumerate((150.0, 2000.0)):
         v = -c3 * (p0 - a2) + b0 * p0
-        sol = solve_ivp(lambda t, p: v - b0 * p, (0, T), [p0], rtol=1e-12, atol=1e-6)
+        sol = solve_ivp(lambda t, p, v=v: v - b0 * p, (0, T), [p0], rtol=1e-12, atol=1e-6)
         np.testing.assert_allclose(got[j], (sol.y[0, -1] - a2) / (p0 - a2), rtol=1e-9)
     assert got[0] > -1 and got[1] < -6  # C3 = 150 contracts; the paper's 2000 grows 6.45x
 

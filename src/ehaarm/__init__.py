@@ -41,9 +41,9 @@ from ._model._plant import ActuatorParams as ActuatorParams
 from ._model._plant import ArmParams as ArmParams
 from ._model._plant import EndStops as EndStops
 from ._model._plant import Hydraulics as Hydraulics
+from ._model._plant import Plant as Plant
 from ._model._plant import Sensors as Sensors
 from ._model._plant import Valve as Valve
-from ._model._plant import Plant as Plant
 from ._model._plant import acceleration as acceleration
 from ._model._plant import contact_torque as contact_torque
 from ._model._plant import coriolis as coriolis

@@ -273,7 +273,9 @@ def delay_from_args(args) -> float | None:
 
 def add_common_run_options(p) -> None:
     p.add_argument(
-        "--scenario", default=None, help="sim-pid, sim-tbc, sim-uncertain, bench-a, bench-b, bench-a-real, bench-b-real"
+        "--scenario",
+        default=None,
+        help="sim-pid, sim-tbc, sim-uncertain, bench-a, bench-b, bench-a-real, bench-b-real",
     )
     add_end_stops_option(p)
     add_hydraulics_options(p)

@@ -26,7 +26,9 @@ def add_parser(sub) -> None:
     d = LossWeights()
     p = sub.add_parser("tune", help=HELP, description=HELP)
     p.add_argument(
-        "--scenario", required=True, help="sim-pid, sim-tbc, sim-uncertain, bench-a, bench-b, bench-a-real, bench-b-real"
+        "--scenario",
+        required=True,
+        help="sim-pid, sim-tbc, sim-uncertain, bench-a, bench-b, bench-a-real, bench-b-real",
     )
     p.add_argument("--controller", required=True, help="pid, tbc or annc")
     add_end_stops_option(p)
@@ -268,9 +270,9 @@ def setup(args):
         check_outputs,
         delay_from_args,
         hydraulics_from_args,
-        valve_from_args,
         parse_period,
         parse_umax,
+        valve_from_args,
     )
 
     scenario = get_scenario(args.scenario)

@@ -369,9 +369,9 @@ def read_sensors(plant: Plant, k, period, q, qdot, p_L, q_prev, batch=None):
     if batch is None:
         return sen.read(k, period, q, p_L, q_prev)
     sen = jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, a.shape[:-1] + (batch,)), sen)
-    return jax.vmap(
-        lambda s, x, p, xp: s.read(k, period, x, p, xp), in_axes=-1, out_axes=-1
-    )(sen, q, p_L, q_prev)
+    return jax.vmap(lambda s, x, p, xp: s.read(k, period, x, p, xp), in_axes=-1, out_axes=-1)(
+        sen, q, p_L, q_prev
+    )
 
 
 def valve_hold_start(plant: Plant, period, u_prev, e_prev, u):

@@ -582,7 +582,11 @@ def _stage_loop(
         return (y, ys, acc, status, t_stop, out, f0, *held)
 
     buf0 = jnp.zeros((m_delay,) + q0.shape, dtype) if m_delay else None
-    row0 = save(y0, jnp.asarray(0.0, dtype), (q0, buf0), 0) if io_on else save(y0, jnp.asarray(0.0, dtype))
+    row0 = (
+        save(y0, jnp.asarray(0.0, dtype), (q0, buf0), 0)
+        if io_on
+        else save(y0, jnp.asarray(0.0, dtype))
+    )
     # sampled: the stage registers hold the plant's state only; the held current and the
     # controller state follow them in the carry
     y_int = y0[:3] if sampled else y0

@@ -26,9 +26,9 @@ from ._closed_loop import (
     Rollout,
     Signals,
     SolverOptions,
+    delay_periods,
     signals,
     simulate,
-    delay_periods,
     whole_steps,
 )
 from ._metrics import Metrics, metrics

@@ -142,10 +142,26 @@ SCENARIOS: dict[str, Scenario] = {
         Scenario("sim-uncertain", "IV-C", _A, (1.3, 1.5), _O, scales=IV_C_FACTORS, umax=20.0),
         Scenario("bench-a", "V-A", _A, (0.5, 1.0), _O, umax=20.0, sample_period=BENCH_PERIOD_S),
         Scenario("bench-b", "V-B", _A, (0.8, 1.0), _O, umax=20.0, sample_period=BENCH_PERIOD_S),
-        Scenario("bench-a-real", "V-A", _A, (0.5, 1.0), _O, umax=20.0,
-                 sample_period=BENCH_PERIOD_S, options=REAL_BENCH),
-        Scenario("bench-b-real", "V-B", _A, (0.8, 1.0), _O, umax=20.0,
-                 sample_period=BENCH_PERIOD_S, options=REAL_BENCH),
+        Scenario(
+            "bench-a-real",
+            "V-A",
+            _A,
+            (0.5, 1.0),
+            _O,
+            umax=20.0,
+            sample_period=BENCH_PERIOD_S,
+            options=REAL_BENCH,
+        ),
+        Scenario(
+            "bench-b-real",
+            "V-B",
+            _A,
+            (0.8, 1.0),
+            _O,
+            umax=20.0,
+            sample_period=BENCH_PERIOD_S,
+            options=REAL_BENCH,
+        ),
     )  # fmt: skip
 }
 

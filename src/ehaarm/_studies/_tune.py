@@ -369,6 +369,11 @@ def make_problem(
     umax = scenario.umax if umax is None else umax
     plant = scenario.plant(end_stops=end_stops, hydraulics=hydraulics, valve=valve, delay=delay)
     delay_periods(plant, period)  # a delay needs sampled control
+    if plant.sensors is not None:
+        raise EhaarmError(
+            f"the tuner does not take sensor noise ({scenario.name}'s sensors): tune on the "
+            "scenario without them, e.g. bench-b with --supply-bar, --valve-hz and --delay"
+        )
     return Problem(
         plant=plant,
         demand=scenario.demand(),

@@ -63,16 +63,47 @@ class SweepConfig:
             raise EhaarmError(
                 f"--supply-bar must be a positive number of bar, got {self.supply_bar}"
             )
-        if "supply" in self.vary.names and self.nominal_plant().hydraulics is None:
+        if (
+            "supply" in self.vary.names
+            and self.supply_bar is None
+            and "supply_bar" not in (get_scenario(self.scenario).options)
+        ):
             raise EhaarmError(
                 "--vary supply scales the supply pressure: give it a value with --supply-bar "
                 "(e.g. --supply-bar 50 --vary supply=0.5:1.5)"
             )
 
         sc = get_scenario(self.scenario)
-        from ..._simulate._closed_loop import delay_periods
-
-        delay_periods(self.nominal_plant(), sc.sample_period)  # a delay needs sampled control
+        # (plain Python: JAX must not start before a multi-process sweep's
+        # jax.distributed.initialize)
+        if sc.sample_period is None:
+            for on, what in (
+                (self.delay, "a transport delay (--delay)"),
+                (self.valve_hz is not None, "the servo valve's dynamics (--valve-hz)"),
+                (self.has_sensors, "sensor noise and encoder quantisation"),
+            ):
+                if on:
+                    raise EhaarmError(
+                        f"{what} needs sampled control: {self.scenario} runs continuous control"
+                    )
+        elif self.delay:
+            whole_steps(self.delay, sc.sample_period, "--delay", "the sample period")
+        for flag, v, ok in (
+            ("--valve-hz", self.valve_hz, self.valve_hz is None or self.valve_hz > 0),
+            ("--valve-zeta", self.valve_zeta, self.valve_zeta > 0),
+            ("--noise-deg", self.noise_deg, self.noise_deg >= 0),
+            ("--noise-bar", self.noise_bar, self.noise_bar >= 0),
+            (
+                "--encoder-counts",
+                self.encoder_counts,
+                self.encoder_counts is None or self.encoder_counts > 0,
+            ),
+        ):
+            if not (ok and (v is None or math.isfinite(v))):
+                raise EhaarmError(
+                    f"{flag} is out of range, got {v} (frequency, damping and counts must be "
+                    "finite and > 0, noise finite and >= 0)"
+                )
         if sc.sample_period is not None:  # the hold must be whole fixed steps and save steps
             whole_steps(sc.sample_period, self.solver.dt, "the sample period", "the step dt (--dt)")
             whole_steps(self.solver.save_dt, sc.sample_period, "the save step", "the sample period")
@@ -255,9 +286,8 @@ class SweepConfig:
         the sensors keyed from the sweep's seed."""
         import dataclasses
 
-        from ..._simulate._scenarios import get_scenario
-
         from ..._model._plant import Hydraulics, Sensors, Valve
+        from ..._simulate._scenarios import get_scenario
 
         hyd = None if self.supply_bar is None else Hydraulics(supply=self.supply_bar * 1e5)
         valve = None if self.valve_hz is None else Valve(hz=self.valve_hz, zeta=self.valve_zeta)

@@ -214,10 +214,10 @@ class BatchRunner:
                 args = [jax.device_put(np.asarray(pad[i : i + g], self.dtype), self.sharding)]
                 if self._noisy:
                     args.append(jax.device_put(ipad[i : i + g], self.sharding))
-                per = [sorted(a.addressable_shards, key=lambda s: s.index[0].start or 0) for a in args]
-                outs += [
-                    self._compiled[sh[0].device](*(s.data for s in sh)) for sh in zip(*per)
+                per = [
+                    sorted(a.addressable_shards, key=lambda s: s.index[0].start or 0) for a in args
                 ]
+                outs += [self._compiled[sh[0].device](*(s.data for s in sh)) for sh in zip(*per)]
             outs = jax.device_get(outs)
         return {k: np.concatenate([np.asarray(o[k]) for o in outs])[:n] for k in outs[0]}
 
