@@ -56,6 +56,20 @@ def test_valve_transition_against_scipy_expm(zeta):
         np.testing.assert_allclose(got, expm(a * s), rtol=1e-10, atol=1e-12)
 
 
+def test_valve_transition_gradient_is_finite_and_matches_differences():
+    """d Phi / d hz by jax.grad against a central difference, at s = 0 (every hold's first
+    stage), near the series' switch and beyond it."""
+    for s in (0.0, 1e-6, 0.004):
+
+        def phi11(hz, s=s):
+            return ea.Valve(hz=hz, zeta=0.6).transition(jnp.asarray(s))[0]
+
+        g = float(jax.grad(phi11)(jnp.asarray(40.0)))
+        fd = (float(phi11(40.0 + 1e-4)) - float(phi11(40.0 - 1e-4))) / 2e-4
+        assert np.isfinite(g)
+        np.testing.assert_allclose(g, fd, rtol=1e-5, atol=1e-9)
+
+
 def test_valve_step_response_is_the_second_order_formula():
     """From rest, a held 1 mA: u_v(t) = 1 - exp(-zeta w t)(cos w_d t + zeta / sqrt(1 - zeta^2)
     sin w_d t), at 15 Hz, zeta 0.4."""
@@ -255,16 +269,19 @@ def test_library_refuses_a_delay_under_continuous_control():
 
 @pytest.mark.slow  # two sweeps and a replay: 1-2 min on 2 cores
 def test_sweep_with_sensors_is_independent_of_chunking_and_replays_bitwise(tmp_path):
-    """A bench-b sweep with noise, encoder, delay, valve and supply: the same numbers
-    bitwise in chunks of 4 and of 2; its samples' noise is their own (two samples' readings
+    """A bench-b sweep with noise, encoder, delay, valve and supply, the valve's frequency and
+    the pressure noise varied over absolute ranges: the same numbers bitwise in chunks of 4
+    and of 2; its samples' noise is their own (two samples' readings
     differ where their plants differ only in the key); a fixed-engine replay of a sample
     equals the sweep's metrics bitwise."""
     import ehaarm.sweep as sw
     from ehaarm._studies._sweep._replay import replay_sample
 
+    vary = sw.VarySpec(names=("m1", "valve_hz", "noise_bar"), lo=(0.8, 40.0, 0.0),
+                       hi=(1.2, 200.0, 0.2), paper_sample0=False)  # fmt: skip
     opts = dict(scenario="bench-b", controllers=("tbc",), samples=4, t1=0.3, block=2,
                 gains="bench", delay=0.01, valve_hz=80.0, supply_bar=50.0, noise_deg=0.05,
-                noise_bar=0.1, encoder_counts=8192.0)  # fmt: skip
+                encoder_counts=8192.0, vary=vary)  # fmt: skip
     res = []
     for chunk in (4, 2):
         cfg = sw.SweepConfig(chunk=chunk, **opts)
@@ -277,3 +294,38 @@ def test_sweep_with_sensors_is_independent_of_chunking_and_replays_bitwise(tmp_p
     assert not np.array_equal(k0, k1)
     rep = replay_sample(tmp_path / "c2", 1, "tbc", engine="fixed")
     assert rep.equal()
+
+
+def test_absolute_ranges_set_the_option_and_are_checked():
+    """valve_hz, valve_zeta, noise_deg, noise_bar vary as values, not factors."""
+    from ehaarm._studies._sampling import VarySpec, perturbed_plant
+
+    base = dataclasses.replace(ea.Plant(), valve=ea.Valve(), sensors=ea.Sensors())
+    p = perturbed_plant(("m1", "valve_hz", "noise_deg", "noise_bar"),
+                        jnp.asarray([1.5, 42.0, 0.1, 0.3]), base)  # fmt: skip
+    assert float(p.valve.hz) == 42.0 and float(p.valve.zeta) == 0.7
+    np.testing.assert_allclose(float(p.sensors.noise_q), math.radians(0.1), rtol=1e-15)
+    np.testing.assert_allclose(float(p.sensors.noise_p), 0.3e5, rtol=1e-15)
+    np.testing.assert_allclose(float(p.arm.m1), 1.5 * float(base.arm.m1), rtol=1e-15)
+    with pytest.raises(EhaarmError, match="absolute range"):
+        VarySpec(names=("valve_hz",), lo=(0.0,), hi=(100.0,))
+    with pytest.raises(EhaarmError, match="absolute range"):
+        VarySpec(names=("noise_deg",), lo=(-0.1,), hi=(0.1,))
+    with pytest.raises(EhaarmError, match="no valve model"):
+        perturbed_plant(("valve_hz",), jnp.asarray([50.0]), ea.Plant())
+
+
+def test_real_bench_scenarios_carry_their_options_and_yield_to_given_ones():
+    from ehaarm._studies._tune import make_problem
+
+    sc = ea.get_scenario("bench-b-real")
+    p = sc.plant()
+    assert float(p.hydraulics.supply) == 50e5 and float(p.valve.hz) == 100.0
+    assert p.delay == T and float(p.sensors.counts) == 10000.0
+    assert float(p.sensors.noise_p) == pytest.approx(0.1e5)
+    q = sc.plant(delay=0.0, valve=ea.Valve(hz=300.0))  # given options replace the scenario's
+    assert q.delay == 0.0 and float(q.valve.hz) == 300.0
+    base = ea.get_scenario("bench-b").plant()
+    assert base.valve is None and base.sensors is None and base.delay == 0.0
+    with pytest.raises(EhaarmError, match="does not take sensor noise"):
+        make_problem(sc)

@@ -174,6 +174,7 @@ def add_hydraulics_options(p, sensors: bool = True, sensor_seed: bool = True) ->
         "--valve-zeta",
         type=number,
         default=0.7,
+        metavar="Z",
         help="the servo valve's damping ratio, with --valve-hz (default 0.7)",
     )
     if not sensors:

@@ -533,7 +533,9 @@ def run(args) -> int:
         print(f"improved ({basis})")
     plot = loss_plot_path(args)
     fig = plot_history(
-        res.history, title=f"ehaarm tune {args.scenario} / {args.controller}: {','.join(names)}"
+        res.history,
+        title=f"ehaarm tune {args.scenario} / {args.controller}: {','.join(names)}",
+        method=res.method,
     )
     text = json.dumps(doc, indent=1, default=json_default) + "\n"
     write_all({args.out: text.encode(), plot: figure_bytes(fig, plot)})  # both or neither

@@ -245,14 +245,19 @@ class Valve(eqx.Module):
         w = 2.0 * jnp.pi * self.hz
         zw = self.zeta * w
         x = w * w * (1.0 - self.zeta * self.zeta) * s * s  # (omega_d s)^2, < 0 if zeta > 1
-        r = jnp.sqrt(jnp.abs(x))
-        r_safe = jnp.where(r > 1e-4, r, 1.0)
-        c = jnp.where(x >= 0, jnp.cos(r), jnp.cosh(r))
-        # S(s) / s: sin(r)/r or sinh(r)/r, 1 - x/6 near r = 0 (where both meet)
-        sr = jnp.where(
-            r > 1e-4, jnp.where(x >= 0, jnp.sin(r_safe), jnp.sinh(r_safe)) / r_safe, 1.0 - x / 6.0
+        # cos(sqrt x) and sin(sqrt x)/sqrt x are, for x < 0, cosh and sinh(r)/r of r =
+        # sqrt(-x): one power series in x, used near x = 0 (each stage's s = 0 included)
+        # so that values and gradients stay finite there
+        small = jnp.abs(x) < 1e-6
+        xs = jnp.where(small, 1.0, x)
+        r = jnp.sqrt(jnp.abs(xs))
+        c = jnp.where(
+            small, 1.0 - x / 2.0 + x * x / 24.0, jnp.where(xs > 0, jnp.cos(r), jnp.cosh(r))
         )
-        sv = sr * s
+        sr = jnp.where(
+            small, 1.0 - x / 6.0 + x * x / 120.0, jnp.where(xs > 0, jnp.sin(r), jnp.sinh(r)) / r
+        )
+        sv = sr * s  # S(s)
         decay = jnp.exp(-zw * s)
         return (
             decay * (c + sv * zw),
@@ -276,9 +281,9 @@ class Sensors(eqx.Module):
         q_m(k) = Q(q(kT) + sigma_q n_q(k)),  p_m(k) = p_L(kT) + sigma_p n_p(k),
         qdot_m(k) = (q_m(k) - q_m(k-1)) / T  (qdot_m(0) = 0: the runs start at rest),
 
-    with n ~ N(0, I) drawn from ``jax.random.fold_in(key, k)`` (so a run is reproducible
-    and a sweep's sample i, whose key is ``fold_in(PRNGKey(seed), i)``, does not depend on
-    how the sweep is chunked), and Q the encoder's quantiser: rounding to the nearest of
+    with n ~ N(0, I) drawn from ``jax.random.fold_in(key, k)`` (so a run is reproducible,
+    and a sweep's sample i, keyed by :meth:`for_sample`, does not depend on how the sweep
+    is chunked), and Q the encoder's quantiser: rounding to the nearest of
     ``counts`` steps per revolution (2 pi / counts rad). The controller has no tachometer:
     its velocity is the backward difference of the measured angle. ``Plant.sensors=None``
     (the default) gives the law the true state, as in the paper.
@@ -331,8 +336,9 @@ class Plant(eqx.Module):
     """The simulated plant: an arm, its two actuators, the joints' end stops (``stops=None``:
     no end stops, the joints can pass their ranges) and the hydraulics beyond the paper's
     model (``hydraulics=None``, the default: the paper's (2)-(3)); for sampled control, the
-    servo valve's dynamics (``valve=None``: the static valve of (41)), the sensors the law reads (``sensors=None``: the true state) and the transport delay of the
-    valve command [s] (``delay``: a whole number of sample periods; the current applied
+    servo valve's dynamics (``valve=None``: the static valve of (41)), the sensors the law
+    reads (``sensors=None``: the true state) and the transport delay of the valve command
+    [s] (``delay``: a whole number of sample periods; the current applied
     over [kT, (k+1)T) is the saturated command of sample k - delay / T, 0 before the
     first)."""
 

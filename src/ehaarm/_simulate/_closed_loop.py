@@ -335,8 +335,9 @@ def _simulate_continuous(plant, controller, demand, y0, t1, umax, save_dt, solve
 
 def delay_periods(plant: Plant, period: float | None) -> int:
     """The plant's transport delay as a whole number of sample periods (0 without one);
-    an :class:`EhaarmError` for continuous control or a delay that is not a whole number of
-    periods, and for sensors under continuous control."""
+    an :class:`EhaarmError` for a delay that is not a whole number of periods, and for a
+    delay, sensors or the valve's dynamics under continuous control (the options that live
+    on a digital controller's hold)."""
     if period is None:
         if plant.delay > 0:
             raise EhaarmError(

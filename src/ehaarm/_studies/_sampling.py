@@ -37,7 +37,16 @@ DISTRIBUTIONS = ("uniform", "lognormal")
 _Z975 = 1.959963984540054
 _ARM_FIELDS = ("m1", "m2", "mf", "I1", "I2", "Lc1", "Lc2", "L1", "L2", "g", "mu", "friction_speed")
 # and, for a plant with a supply pressure (--supply-bar), the supply pressure
-_VARIABLE = _ARM_FIELDS + ("supply",)
+# Options whose default is none (0 or infinite) cannot be scaled: they vary over absolute
+# ranges, in their command-line units (Hz, -, deg, bar); the plant gets the option for them.
+ABSOLUTE = {
+    "valve_hz": lambda p: p.valve.hz,
+    "valve_zeta": lambda p: p.valve.zeta,
+    "noise_deg": lambda p: p.sensors.noise_q,
+    "noise_bar": lambda p: p.sensors.noise_p,
+}
+_TO_FIELD = {"noise_deg": math.pi / 180.0, "noise_bar": 1e5}  # into the field's unit
+_VARIABLE = _ARM_FIELDS + ("supply",) + tuple(ABSOLUTE)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -83,10 +92,19 @@ class VarySpec:
             if n not in _VARIABLE:
                 raise EhaarmError(
                     f"cannot vary {n!r}: the sweep varies the arm's uncertain parameters "
-                    f"({', '.join(_ARM_FIELDS)}) and, with --supply-bar, supply"
+                    f"({', '.join(_ARM_FIELDS)}) and, with --supply-bar, supply, by factors; "
+                    f"{', '.join(ABSOLUTE)} over absolute ranges"
                 )
-            check_scale(n, lo)
-            check_scale(n, hi)
+            if n in ABSOLUTE:
+                low = 0.0 if n.startswith("noise") else math.nextafter(0.0, 1.0)
+                if not (lo >= low and math.isfinite(hi)):
+                    raise EhaarmError(
+                        f"--vary {n} is an absolute range: LO must be "
+                        f"{'>= 0' if low == 0 else '> 0'}, got {lo}:{hi}"
+                    )
+            else:
+                check_scale(n, lo)
+                check_scale(n, hi)
             if not lo <= hi:
                 raise EhaarmError(f"range of {n} must have LO <= HI, got {lo}:{hi}")
             if self.dist == "lognormal" and lo <= 0:
@@ -181,7 +199,22 @@ def sample_factors(spec: VarySpec, seed: int, indices) -> np.ndarray:
 
 
 def perturbed_plant(names: tuple[str, ...], factors, nominal: Plant | None = None) -> Plant:
-    """The nominal plant with parameter names[j] multiplied by factors[j] (traceable:
-    factors may be a traced vector inside jit/vmap)."""
+    """The nominal plant with parameter names[j] multiplied by factors[j], or, for the
+    options of ``ABSOLUTE``, set to it (traceable: factors may be a traced vector inside
+    jit/vmap)."""
+    import equinox as eqx
+
     nominal = Plant() if nominal is None else nominal
-    return scale_plant(nominal, {n: factors[j] for j, n in enumerate(names)})
+    plant = scale_plant(nominal, {n: factors[j] for j, n in enumerate(names) if n not in ABSOLUTE})
+    for j, n in enumerate(names):
+        if n in ABSOLUTE:
+            value = factors[j] * _TO_FIELD.get(n, 1.0)
+            try:
+                plant = eqx.tree_at(
+                    ABSOLUTE[n], plant, jnp.asarray(value, dtype=jnp.result_type(float))
+                )
+            except AttributeError:
+                raise EhaarmError(
+                    f"cannot vary {n}: the plant has no {'valve model' if n.startswith('valve') else 'sensors'}"
+                ) from None
+    return plant

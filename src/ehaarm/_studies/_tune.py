@@ -1004,20 +1004,23 @@ def format_table(rows: dict) -> str:
     return "\n".join(lines)
 
 
-def plot_history(history: list, *, title: str = ""):
-    """Loss against step (total and its terms), log scale."""
+def plot_history(history: list, *, title: str = "", method: str = "adam"):
+    """The training objective against step (total and its terms) and the validation
+    objective, log scale; ``method`` names the x axis (Adam steps or CMA-ES generations)."""
     from .._plots import _plt
 
     plt = _plt()
     fig, ax = plt.subplots(figsize=(7, 4), constrained_layout=True)
     steps = [h["step"] for h in history]
     ax.semilogy(steps, [h["loss"] for h in history], "k-o", ms=3, label="total")
-    for p in ("error", "effort", "saturation", "envelope"):
-        vals = [max(h[p], 1e-12) for h in history]
-        if max(vals) > 1e-9:
+    ax.semilogy(steps, [h["val_loss"] for h in history], "k--", lw=1, label="validation")
+    for p in ("error", "effort", "saturation", "envelope", "stability"):
+        # a term below 1e-6 deg^2 is off the scale (a gap in its line), not a spike to 1e-12
+        vals = [h.get(p, 0.0) if h.get(p, 0.0) > 1e-6 else float("nan") for h in history]
+        if any(v == v for v in vals):
             ax.semilogy(steps, vals, lw=1, label=p)
-    ax.set_xlabel("Adam step")
-    ax.set_ylabel("batch loss [deg$^2$]")
+    ax.set_xlabel("CMA-ES generation (its mean)" if method == "cmaes" else "Adam step")
+    ax.set_ylabel("objective [deg$^2$]")
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
     if title:

@@ -79,7 +79,7 @@ class SweepConfig:
         if sc.sample_period is None:
             for on, what in (
                 (self.delay, "a transport delay (--delay)"),
-                (self.valve_hz is not None, "the servo valve's dynamics (--valve-hz)"),
+                (self.has_valve, "the servo valve's dynamics (--valve-hz)"),
                 (self.has_sensors, "sensor noise and encoder quantisation"),
             ):
                 if on:
@@ -256,7 +256,12 @@ class SweepConfig:
 
     @property
     def has_sensors(self) -> bool:
-        return bool(self.noise_deg or self.noise_bar or self.encoder_counts is not None)
+        varied = {"noise_deg", "noise_bar"} & set(self.vary.names)
+        return bool(self.noise_deg or self.noise_bar or self.encoder_counts is not None or varied)
+
+    @property
+    def has_valve(self) -> bool:
+        return self.valve_hz is not None or bool({"valve_hz", "valve_zeta"} & set(self.vary.names))
 
     def _bench_digests(self) -> dict:
         """The SHA-256 of each shipped bench set the sweep's built-in controllers use."""
@@ -290,7 +295,9 @@ class SweepConfig:
         from ..._simulate._scenarios import get_scenario
 
         hyd = None if self.supply_bar is None else Hydraulics(supply=self.supply_bar * 1e5)
-        valve = None if self.valve_hz is None else Valve(hz=self.valve_hz, zeta=self.valve_zeta)
+        valve = None
+        if self.has_valve:  # (a varied valve_hz replaces the value per sample)
+            valve = Valve(hz=self.valve_hz or 100.0, zeta=self.valve_zeta)
         sensors = None
         if self.has_sensors:
             key = jax.random.fold_in(jax.random.PRNGKey(self.seed), SENSOR_STREAM)

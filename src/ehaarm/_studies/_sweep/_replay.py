@@ -155,22 +155,24 @@ def replay_sample(out, sample: int, controller: str | None = None, engine: str =
         from ..._simulate._run import run, trajectory_arrays
         from ..._simulate._scenarios import get_scenario
 
-        # the sweep's plant is the nominal one times the sample's factors: the scenario's
-        # own factors (sim-uncertain's IV-C case) are not applied on top
+        # the sweep's plant is the nominal one times the sample's factors (its options set,
+        # the sample's noise key): the scenario's own factors (sim-uncertain's IV-C case)
+        # and options are not applied on top
+        from .._sampling import perturbed_plant
+
         nominal = cfg.nominal_plant()
+        plant = perturbed_plant(cfg.vary.names, f[0], nominal)
+        if nominal.sensors is not None:
+            plant = dataclasses.replace(plant, sensors=nominal.sensors.for_sample(sample))
         rr = run(
-            dataclasses.replace(get_scenario(cfg.scenario), scales={}),
+            dataclasses.replace(get_scenario(cfg.scenario), scales={}, options={}),
             controller,
-            scales=factors,
             umax=cfg.saturation,
             t1=cfg.horizon,
             w0=cfg.w0,
             controller=cfg.controller(controller),  # as the sweep built it, its gains set
             end_stops=cfg.end_stops,
-            hydraulics=nominal.hydraulics,
-            valve=nominal.valve,
-            sensors=None if nominal.sensors is None else nominal.sensors.for_sample(sample),
-            delay=nominal.delay,
+            base_plant=plant,
         )
         arrays = trajectory_arrays(rr)
         metrics = {
