@@ -4,9 +4,10 @@ Runs the realistic bench scenarios (``bench-a-real``, ``bench-b-real``: the benc
 with the supply pressure, the servo valve's dynamics, one period of command delay and the
 sensors of docs/model.md), then each with one effect switched off in turn, and the paper's
 ideal bench plant (``bench-a``, ``bench-b``), each controller with its shipped bench gain
-set, and prints one table per case: envelope held, steady max |e| and RMS e per joint,
-saturated fraction, and the commanded current's chatter (the RMS of its change per sample,
-mA).
+set, and prints one table per case: envelope held (or when the run left it and stopped),
+steady max |e| (t >= 10 s; none for a run that stopped before) and RMS e per joint over the
+run, saturated fraction, and the commanded current's chatter (the RMS of its change per
+saved step, mA).
 
     python scripts/ablation.py                    # 20 s runs (about 5 minutes)
     python scripts/ablation.py --t1 4 --cases bench-b-real:tbc
@@ -41,10 +42,15 @@ def run_case(sc, controller: str, t1: float) -> dict:
     tr = res.trajectory()
     du = np.diff(tr["u_cmd"], axis=0)
     steady = tr["t"] >= min(10.0, t1 / 2)
+    e_steady = np.abs(np.degrees(tr["e"][steady]))
     return {
         "status": s["status"],
+        "t_stop_s": s["t_stop_s"],
         "envelope_held": s["envelope_held"],
-        "steady_max_e_deg": np.max(np.abs(np.degrees(tr["e"][steady])), axis=0).tolist(),
+        # NaN when the run stopped (left the envelope) before the steady state
+        "steady_max_e_deg": (
+            e_steady.max(axis=0) if len(e_steady) else np.full(2, np.nan)
+        ).tolist(),
         "rms_e_deg": s["rms_e_deg"],
         "saturated_fraction": s["saturated_fraction"],
         "chatter_mA": np.sqrt(np.mean(du**2, axis=0)).tolist(),
@@ -85,7 +91,8 @@ def main(argv=None) -> int:
                 return "/".join(f"{x:.2f}" for x in v)
 
             print(
-                f"| {label} | {'yes' if r['envelope_held'] else 'no'} | "
+                f"| {label} | "
+                f"{'yes' if r['envelope_held'] else 'no, left at %.2f s' % r['t_stop_s']} | "
                 f"{pair(r['steady_max_e_deg'])} | {pair(r['rms_e_deg'])} | "
                 f"{r['saturated_fraction']:.3f} | {pair(r['chatter_mA'])} | {r['wall_s']:.0f} |",
                 flush=True,
