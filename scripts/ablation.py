@@ -25,7 +25,7 @@ import numpy as np
 jax.config.update("jax_enable_x64", True)
 
 import ehaarm as ea  # noqa: E402
-from ehaarm._control._gains import bench_gains  # noqa: E402
+from ehaarm.tune import bench_gains  # noqa: E402
 
 # each effect and the scenario options that make it
 EFFECTS = {

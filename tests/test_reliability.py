@@ -98,7 +98,7 @@ def test_damaged_chunk_is_recomputed_bitwise(done, tmp_path):
 def test_failure_before_the_first_chunk_leaves_nothing(tmp_path, monkeypatch):
     from ehaarm._studies._sweep import _runner
 
-    def boom(self, factors):
+    def boom(self, factors, indices=None):
         raise MemoryError("out of memory (injected)")
 
     monkeypatch.setattr(_runner.BatchRunner, "__call__", boom)

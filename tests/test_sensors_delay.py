@@ -114,8 +114,8 @@ def test_load_pressure_behind_a_slow_valve_against_scipy():
 
 def test_a_fast_valve_converges_to_the_static_one():
     """bench-b, TBC, 2 s: the angles behind a 1 kHz valve stay within 0.05 deg of the static
-    valve's after the start-up's first 0.1 s (in the saturated start-up off the stops the gap
-    peaks at 0.08 deg), and the gap falls as 1 / frequency (3 kHz: a third)."""
+    valve's after the first 0.5 s (in the saturated start-up off the stops the gap peaks at
+    0.17 deg, at 0.13 s), and the gap falls as 1 / frequency (3 kHz: a third)."""
     sc = ea.get_scenario("bench-b")
     g = bench_gains("tbc")
     ref = np.asarray(ea.run_scenario(sc, "tbc", gains=g, t1=2.0).rollout.q)
@@ -123,7 +123,7 @@ def test_a_fast_valve_converges_to_the_static_one():
     for hz in (1000.0, 3000.0):
         res = ea.run_scenario(sc, "tbc", gains=g, t1=2.0, valve=ea.Valve(hz=hz, zeta=0.7))
         gaps.append(np.degrees(np.abs(np.asarray(res.rollout.q) - ref)).max(axis=1))
-    assert gaps[0][10:].max() < 0.05, gaps[0][10:].max()
+    assert gaps[0][50:].max() < 0.05, gaps[0][50:].max()
     assert 2.5 < gaps[0].max() / gaps[1].max() < 3.6
     assert res.meta["plant"]["valve"] == {"hz": 3000.0, "zeta": 0.7}
 

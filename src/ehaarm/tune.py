@@ -21,6 +21,9 @@ Example::
     print(result.loss_before, "->", result.loss_after)
 """
 
+from ._control._gains import bench_gains as bench_gains
+from ._control._gains import bench_gains_path as bench_gains_path
+from ._control._gains import load_gains_file as load_gains_file
 from ._studies._tune import DEFAULT_PERTURB as DEFAULT_PERTURB
 from ._studies._tune import DEFAULT_RANGE as DEFAULT_RANGE
 from ._studies._tune import ENGINES as ENGINES
@@ -63,6 +66,9 @@ __all__ = [
     "Problem",
     "TuneResult",
     "apply_theta",
+    "bench_gains",
+    "bench_gains_path",
+    "load_gains_file",
     "batch_loss",
     "batch_losses",
     "batch_value_and_grad",
