@@ -37,7 +37,7 @@ def _rate(scenario, name, fac, t1, block, workers, devices):
         t0 = time.perf_counter()
         res = runner(fac, np.arange(n))
         wall = time.perf_counter() - t0
-    return n / wall, tc, float(np.mean(res["envelope_held"]))
+    return n / wall, tc, float(np.mean(res["envelope_held"] & (res["status"] == 0)))
 
 
 def main(argv=None) -> int:

@@ -14,7 +14,7 @@ import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import ArrayLike, Bool, Float
 
-from ._closed_loop import Rollout, Signals
+from ._closed_loop import ENVELOPE, Rollout, Signals
 from ._scenarios import STEADY_FROM_S
 
 _DEG = 180.0 / math.pi
@@ -25,8 +25,11 @@ class Metrics(eqx.Module):
     peak_u (2,) [mA] applied; peak_u_cmd (2,) [mA] commanded; sat_frac [-]: fraction of
     saved times with either current saturated; u2_int (2,) [mA^2 s]: integral of u^2;
     min_margin [-]: smallest distance to the PPC envelope as a fraction of its half-width;
-    envelope_held: the error stayed inside the envelope at every valid saved time;
-    t_violation [s]: first saved time outside the envelope (inf if none);
+    envelope_held: the error stayed inside the envelope at every valid saved time and the
+    run was not stopped for leaving it (a sampled run stops at the sample instant where it
+    left, which need not be a saved time);
+    t_violation [s]: first saved time outside the envelope, or the stop time of a run
+    stopped for leaving it (inf if neither);
     t_contact (2,) [s]: time each joint spent on an end stop (saved times with a contact
     torque, times the save step)."""
 
@@ -65,6 +68,7 @@ def metrics(
     either = jnp.any(saturated(sig.u_cmd, umax), axis=1) & valid
     margin = jnp.where(valid, sig.margin, jnp.inf)
     outside = valid & (sig.margin <= 0)
+    left = rollout.status == ENVELOPE  # stopped where it left the envelope
     # a run that stopped early has no steady state to speak of
     ran = (rollout.status == 0) & jnp.any(steady)
     return Metrics(
@@ -75,7 +79,9 @@ def metrics(
         sat_frac=jnp.sum(either) / n_valid,
         u2_int=jnp.sum(u**2, axis=0) * dt,
         min_margin=jnp.min(margin),
-        envelope_held=~jnp.any(outside),
-        t_violation=jnp.min(jnp.where(outside, ts, jnp.inf)),
+        envelope_held=~jnp.any(outside) & ~left,
+        t_violation=jnp.minimum(
+            jnp.min(jnp.where(outside, ts, jnp.inf)), jnp.where(left, rollout.t_stop, jnp.inf)
+        ),
         t_contact=jnp.sum(v2 & (sig.tau_contact != 0), axis=0) * dt,
     )
