@@ -506,7 +506,7 @@ def _stage_loop(
     def save(y, t, io=None, k=None):
         p_L = y[2] * p_scale
         seen = read(k, y, io) if io_on else None
-        law, s = law_signals(controller, demand, umax, t, y[0], y[1], p_L, y[3], seen)
+        _, s = law_signals(controller, demand, umax, t, y[0], y[1], p_L, y[3], seen)
         if io_on:
             s["u"], _ = delay_line(io[1], s["u"])
             s.update(zip(_MEASURED, seen))

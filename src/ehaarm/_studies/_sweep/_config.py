@@ -298,19 +298,17 @@ class SweepConfig:
         valve = None
         if self.has_valve:  # (a varied valve_hz replaces the value per sample)
             valve = Valve(hz=self.valve_hz or 100.0, zeta=self.valve_zeta)
-        sensors = None
-        if self.has_sensors:
-            key = jax.random.fold_in(jax.random.PRNGKey(self.seed), SENSOR_STREAM)
+        own = get_scenario(self.scenario).plant_options()
+        sensors = own.get("sensors")
+        if self.has_sensors:  # the sensor options replace the scenario's sensors
             sensors = Sensors(
                 noise_q=math.radians(self.noise_deg),
                 noise_p=self.noise_bar * 1e5,
                 counts=math.inf if self.encoder_counts is None else self.encoder_counts,
-                key=jax.random.key_data(key),
             )
-        own = get_scenario(self.scenario).plant_options()
-        if sensors is None and "sensors" in own:
+        if sensors is not None:  # keyed from the sweep's seed
             key = jax.random.fold_in(jax.random.PRNGKey(self.seed), SENSOR_STREAM)
-            sensors = dataclasses.replace(own["sensors"], key=jax.random.key_data(key))
+            sensors = dataclasses.replace(sensors, key=jax.random.key_data(key))
         return Plant(
             stops=EndStops() if self.end_stops else None,
             hydraulics=own.get("hydraulics") if hyd is None else hyd,
