@@ -99,15 +99,18 @@ def contact(stops, q, qd):
     return tau
 
 
-def orifice(pL, u, supply, delta=None):
+def orifice(pL, u, supply, delta=None, line=None):
     """Load flow of a symmetric four-way valve with supply pressure ``supply`` [Pa] (return
     0), relative to its flow at pL = 0: per joint, the metering orifice that opens for the
     sign of u sees the pressure drop supply - pL (u >= 0) or supply + pL (u < 0), and the
     flow goes as the signed square root of the drop. ``delta``: ehaarm's regularisation
-    z (z^2 + d^2)^(-1/4) normalised to 1 at z = 1; None: the exact square root."""
+    z (z^2 + d^2)^(-1/4) normalised to 1 at z = 1; None: the exact square root. ``line``:
+    the supply line's pressure while it builds up (the drop is then line -+ pL; the flow
+    stays relative to the rated one at ``supply``)."""
+    line = supply if line is None else line
     out = np.empty(2)
     for i in range(2):
-        drop = supply - pL[i] if u[i] >= 0 else supply + pL[i]
+        drop = line - pL[i] if u[i] >= 0 else line + pL[i]
         z = drop / supply
         if delta is None:
             out[i] = math.copysign(math.sqrt(abs(z)), z)
@@ -116,15 +119,16 @@ def orifice(pL, u, supply, delta=None):
     return out
 
 
-def plant_rhs(p, q, qd, pL, u, stops=STOPS, supply=None, delta=None):
+def plant_rhs(p, q, qd, pL, u, stops=STOPS, supply=None, delta=None, line=None):
     """(qdot, qddot, pLdot) of (8) with v = K_sv a0 u, the end stops' contact and, with a
-    ``supply`` pressure [Pa], the valve's orifice flow (:func:`orifice`)."""
+    ``supply`` pressure [Pa], the valve's orifice flow (:func:`orifice`; ``line``: the
+    supply line's pressure while it builds up)."""
     q, qd, pL, u = map(np.asarray, (q, qd, pL, u))
     H, C, G = matrices(p, q, qd)
     l = force_arm(p, q)
     tau = pL * l * p["A_p"] + contact(stops, q, qd)
     qdd = np.linalg.solve(H, tau - friction(p, qd, l) * l - C @ qd - G)
-    flow = 1.0 if supply is None else orifice(pL, u, supply, delta)
+    flow = 1.0 if supply is None else orifice(pL, u, supply, delta, line)
     pdot = p["K_sv"] * p["a0"] * u * flow - p["b0"] * pL
     return qd, qdd, pdot
 
@@ -180,6 +184,7 @@ def numpy_params(plant) -> dict:
         **_actuator_dict(plant.actuator),
         "stops": _stops_dict(plant.stops),
         "supply": None if plant.hydraulics is None else _f64(plant.hydraulics.supply),
+        "supply_rise": 0.0 if plant.hydraulics is None else plant.hydraulics.rise,
     }
 
 
@@ -325,8 +330,10 @@ class ClosedLoop:
         u_cmd, c_dot = self.control(t, y)
         u = np.clip(u_cmd, -self.umax, self.umax)
         q, qd, pL, _ = self.split(y)
+        supply, rise = self.p.get("supply"), self.p.get("supply_rise", 0.0)
+        line = None if not rise else supply * min(1.0, t / rise)  # the build-up, linear
         dq, dqd, dp = plant_rhs(
-            self.p, q, qd, pL, u, stops=self.p["stops"], supply=self.p.get("supply"), delta=1e-2
+            self.p, q, qd, pL, u, stops=self.p["stops"], supply=supply, delta=1e-2, line=line
         )
         return np.concatenate([dq, dqd, dp / P_SCALE, c_dot])
 

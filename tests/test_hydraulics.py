@@ -92,12 +92,42 @@ def test_a_large_supply_is_the_papers_model():
         )
 
 
+def test_supply_builds_up_linearly_from_tank_pressure():
+    """Hydraulics(rise=R): the flow of the orifices at the line pressure P(t) = p_s min(1,
+    t / R), against the reference's orifice law at that line pressure; no flow at t = 0 on
+    p_L = 0; the exact square root sqrt(P / p_s) at p_L = 0; the constant supply after R."""
+    rise = 2.0
+    plant = ea.Plant(hydraulics=ea.Hydraulics(supply=PS, rise=rise))
+    for t in (0.0, 0.3, 1.0, 2.0, 5.0):
+        line = PS * min(1.0, t / rise)
+        for q, qd, pL, u in zip(*_states(6, 0.3, seed=3)):
+            want = plant_rhs(NOMINAL, q, qd, pL, u, supply=PS, delta=1e-2, line=line)[2]
+            with jax.enable_x64(True):
+                args = (jnp.asarray(a, dtype=jnp.float64) for a in (q, qd, pL, u))
+                got = np.asarray(ea.vector_field(plant, *args, t=t)[2])
+            np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-9 * FLOW_20MA)
+    q, qd, zero, u = np.full(2, 1.0), np.zeros(2), np.zeros(2), np.array([20.0, -20.0])
+    assert np.all(_pdot_at(plant, q, qd, zero, u, 0.0) == 0.0)  # no pressure, no flow
+    ratio = _pdot_at(plant, q, qd, zero, u, 1.0) / (FLOW_20MA * np.sign(u))
+    np.testing.assert_allclose(ratio, math.sqrt(0.5), rtol=1e-4)  # sqrt(P / p_s), P = p_s / 2
+    np.testing.assert_array_equal(
+        _pdot_at(plant, q, qd, zero + 1e5, u, 3.0), _pdot(_plant(), q, qd, zero + 1e5, u)
+    )
+
+
+def _pdot_at(plant, q, qd, pL, u, t):
+    with jax.enable_x64(True):
+        args = (jnp.asarray(a, dtype=jnp.float64) for a in (q, qd, pL, u))
+        return np.asarray(ea.vector_field(plant, *args, t=t)[2])
+
+
 @pytest.mark.slow  # three integrators over 2 s (about a minute): with the slow tests (CI runs them)
-def test_closed_loop_with_supply_on_three_integrators():
+@pytest.mark.parametrize("rise", [0.0, 0.5])
+def test_closed_loop_with_supply_on_three_integrators(rise):
     """sim-uncertain, TBC at 20 mA with a 100 bar supply (at 50 bar it leaves the
-    envelope): the adaptive solve, the sweep's fixed-step loop and the NumPy/SciPy reference
-    agree; the load pressure stays below the supply pressure, and the supply changes the
-    run."""
+    envelope), constant or built up over the first 0.5 s: the adaptive solve, the sweep's
+    fixed-step loop and the NumPy/SciPy reference agree; the load pressure stays below the
+    supply pressure, and the supply changes the run."""
     from ehaarm._simulate._closed_loop import simulate
     from ehaarm._simulate._metrics import metrics
     from ehaarm._simulate._run import make_controller
@@ -108,7 +138,7 @@ def test_closed_loop_with_supply_on_three_integrators():
 
     sc = get_scenario("sim-uncertain")
     ctrl, dem, q0 = make_controller("tbc"), sc.demand(), sc.q0()
-    plant = sc.plant(hydraulics=ea.Hydraulics(supply=2 * PS))
+    plant = sc.plant(hydraulics=ea.Hydraulics(supply=2 * PS, rise=rise))
     t1, umax = 2.0, 20.0
     with jax.enable_x64(True):
         ref = simulate(plant, ctrl, dem, q0, t1=t1, umax=umax)
@@ -137,6 +167,9 @@ def test_simulate_records_the_supply(tmp_path, capsys):
     assert main([*argv, "--supply-bar", "50", "--out", str(out)]) == 0
     _, meta = ea.load_trajectory(out)
     assert meta["plant"]["hydraulics"] == {"supply_Pa": 5e6}
+    assert main([*argv, "--supply-bar", "50", "--supply-rise", "2", "--out", str(out)]) == 0
+    arrays, meta = ea.load_trajectory(out)
+    assert meta["plant"]["hydraulics"] == {"supply_Pa": 5e6, "rise_s": 2.0}
     capsys.readouterr()
 
 
@@ -148,6 +181,10 @@ def test_simulate_records_the_supply(tmp_path, capsys):
         (["tune", "--scenario", "bench-b", "--controller", "tbc", "--supply-bar", "-5"], "--supply-bar must be"),
         (["sweep", "--samples", "4", "--supply-bar", "inf"], "--supply-bar must be"),
         (["sweep", "--samples", "4", "--vary", "supply=0.5:1.5"], "give it a value with --supply-bar"),
+        (["simulate", "--scenario", "sim-tbc", "--controller", "pid", "--supply-bar", "50", "--supply-rise", "-1"], "--supply-rise must be"),
+        (["simulate", "--scenario", "bench-b", "--controller", "pid", "--supply-rise", "2"], "give it with --supply-bar"),
+        (["sweep", "--samples", "4", "--supply-bar", "50", "--supply-rise", "nan"], "--supply-rise must be"),
+        (["tune", "--scenario", "bench-b", "--controller", "tbc", "--supply-rise", "3"], "give it with --supply-bar"),
     ],
 )  # fmt: skip
 def test_bad_supply_input(tmp_path, capsys, argv, needle):

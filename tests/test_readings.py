@@ -140,6 +140,11 @@ def test_supply_reading():
     plant = reading_plant(Reading(supply="50bar"))
     assert float(plant.hydraulics.supply) == 50e5
     assert ("supply", "50bar") in Reading(supply="50bar").affects("pid")
+    # the build-up: the bench's pressure preparation, on the bench runs only
+    rise = Reading(supply="50bar-rise")
+    assert reading_plant(rise.for_scenario("bench-a")).hydraulics.rise == 3.5
+    assert rise.for_scenario("sim-tbc") == Reading()
+    assert Reading(supply="50bar").for_scenario("sim-tbc") == Reading(supply="50bar")
     q, qd, pL, u = (
         np.array([1.0, 1.5]),
         np.zeros(2),

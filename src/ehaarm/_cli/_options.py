@@ -155,6 +155,15 @@ def add_hydraulics_options(p, sensors: bool = True, sensor_seed: bool = True) ->
         "linear load-pressure model (2)-(3)",
     )
     p.add_argument(
+        "--supply-rise",
+        type=number,
+        default=0.0,
+        metavar="SECONDS",
+        help="with --supply-bar: the supply pressure builds up linearly from 0 over this "
+        "time, as the bench's pump and accumulators do (V-A: 2-5 s); default 0, the full "
+        "supply from t = 0",
+    )
+    p.add_argument(
         "--delay",
         type=number,
         default=None,
@@ -213,14 +222,14 @@ def add_hydraulics_options(p, sensors: bool = True, sensor_seed: bool = True) ->
 
 
 def hydraulics_from_args(args):
-    """The ``Hydraulics`` of --supply-bar (None without it); one line if out of range."""
-    from .._model._plant import Hydraulics
+    """The ``Hydraulics`` of --supply-bar and --supply-rise (None without a supply); one
+    line if out of range."""
+    from .._model._plant import Hydraulics, check_supply
 
+    check_supply(args.supply_bar, args.supply_rise)
     if args.supply_bar is None:
         return None
-    if not (args.supply_bar > 0 and math.isfinite(args.supply_bar)):
-        raise EhaarmError(f"--supply-bar must be a positive number of bar, got {args.supply_bar}")
-    return Hydraulics(supply=args.supply_bar * 1e5)
+    return Hydraulics(supply=args.supply_bar * 1e5, rise=float(args.supply_rise))
 
 
 def sensors_from_args(args, key=None):

@@ -28,6 +28,7 @@ _FROM_SWEEP = (
     "--sample-period",
     "--no-end-stops",
     "--supply-bar",
+    "--supply-rise",
 )
 
 
@@ -142,6 +143,7 @@ def _replay(args) -> int:
         "--sample-period": args.sample_period,
         "--no-end-stops": not args.end_stops or None,
         "--supply-bar": args.supply_bar,
+        "--supply-rise": args.supply_rise or None,
     }
     clash = [k for k in _FROM_SWEEP if given[k] is not None]
     if clash:

@@ -331,6 +331,7 @@ def config_from_args(args):
         gains=_gains(args),
         end_stops=args.end_stops,
         supply_bar=args.supply_bar,
+        supply_rise=args.supply_rise,
         delay=delay_from_args(args) or 0.0,
         noise_deg=args.noise_deg,
         valve_hz=None if (v := valve_from_args(args)) is None else float(v.hz),

@@ -400,6 +400,7 @@ def setup(args):
         "perturb": perturb,
         "end_stops": args.end_stops,
         "supply_bar": args.supply_bar,
+        "supply_rise_s": args.supply_rise,
         "delay_s": problem.plant.delay,
         "scenario_options": scenario.options,
         "valve_hz": args.valve_hz,

@@ -193,18 +193,49 @@ class Hydraulics(eqx.Module):
     d^(-1/2) = 10 instead of infinite, so fixed steps and gradients pass through), equal to
     it within 1e-4 for |z| > 0.5 and exactly 1 at p_L = 0.
 
+    Supply build-up. The bench's pump and accumulators take "approximately 2-5 s" of
+    "energy storage integrated with pressure preparation" (V-A) to reach p_s. With ``rise``
+    > 0 the supply line's pressure rises linearly from tank pressure, P(t) = p_s min(1, t /
+    rise), and the valve's flow is that of its orifices at P(t): in terms of x = P(t) -
+    sgn(u) p_L, Q_L / Q_L(p_s, p_L = 0) = x (x^2 + (d p_s)^2)^(-1/4) / (sqrt(p_s) (1 +
+    d^2)^(-1/4)), which is s(1 - sgn(u) p_L / p_s) above once P = p_s and 0 at t = 0 with
+    p_L = 0: no flow before the pump has built pressure. (K_sv a0 stays the valve's gain at
+    the rated p_s.)
+
     Attributes:
         supply: p_s [Pa], > 0 (``--supply-bar``; the bench's pump gives 50 bar).
+        rise: the build-up time [s], >= 0 (``--supply-rise``; 0: p_s from t = 0).
     """
 
     supply: Float[ArrayLike, "*#batch"] = _field(5.0e6)
+    rise: float = eqx.field(default=0.0, static=True)
 
     def __check_init__(self):
+        if not (
+            isinstance(self.rise, (int, float)) and self.rise >= 0 and math.isfinite(self.rise)
+        ):
+            raise EhaarmError(f"--supply-rise must be a number of seconds >= 0, got {self.rise}")
         if isinstance(self.supply, jax.core.Tracer):
             return
         p_s = jax.device_get(self.supply)
         if not ((p_s > 0).all() and math.isfinite(float(p_s.max()))):
             raise EhaarmError(f"supply pressure must be a positive number of Pa, got {p_s}")
+
+    def supply_at(self, t) -> Float[ArrayLike, "*#batch"]:
+        """P(t) [Pa]: the supply line's pressure at time t [s]."""
+        if self.rise == 0:
+            return self.supply
+        return self.supply * jnp.clip(t / self.rise, 0.0, 1.0)
+
+
+def check_supply(supply_bar, rise) -> None:
+    """One line if --supply-bar or --supply-rise is out of range or the rise has no supply."""
+    if supply_bar is not None and not (supply_bar > 0 and math.isfinite(supply_bar)):
+        raise EhaarmError(f"--supply-bar must be a positive number of bar, got {supply_bar}")
+    if not (rise >= 0 and math.isfinite(rise)):
+        raise EhaarmError(f"--supply-rise must be a number of seconds >= 0, got {rise}")
+    if rise and supply_bar is None:
+        raise EhaarmError("--supply-rise builds up a supply pressure: give it with --supply-bar")
 
 
 class Valve(eqx.Module):
@@ -434,7 +465,10 @@ def plant_to_dict(plant: Plant) -> dict:
     out["hydraulics"] = (
         None
         if plant.hydraulics is None
-        else {"supply_Pa": jax.device_get(plant.hydraulics.supply).tolist()}
+        else {
+            "supply_Pa": jax.device_get(plant.hydraulics.supply).tolist(),
+            **({"rise_s": plant.hydraulics.rise} if plant.hydraulics.rise else {}),
+        }
     )
     sen = plant.sensors
     out["sensors"] = (
@@ -623,24 +657,33 @@ def current_for_drive(
 
 
 def orifice_factor(
-    hyd: Hydraulics, u: Float[ArrayLike, "2 *#batch"], p_L: Float[ArrayLike, "2 *#batch"]
+    hyd: Hydraulics,
+    u: Float[ArrayLike, "2 *#batch"],
+    p_L: Float[ArrayLike, "2 *#batch"],
+    t: Float[ArrayLike, "*#batch"] = 0.0,
 ) -> Float[ArrayLike, "2 *#batch"]:
     """Q_L / Q_L(p_L = 0) of the valve with supply pressure: s(1 - sgn(u) p_L / p_s), see
-    :class:`Hydraulics` (1 at p_L = 0, 0 at p_L = sgn(u) p_s, negative beyond)."""
-    z = 1.0 - jnp.where(u >= 0, p_L, -p_L) / hyd.supply
+    :class:`Hydraulics` (1 at p_L = 0, 0 at p_L = sgn(u) p_s, negative beyond); during the
+    supply's build-up (``hyd.rise`` > 0), the flow at the line pressure P(t) < p_s."""
     d2 = ORIFICE_DELTA**2
-    return z * (z * z + d2) ** -0.25 / (1.0 + d2) ** -0.25
+    if hyd.rise == 0:
+        z = 1.0 - jnp.where(u >= 0, p_L, -p_L) / hyd.supply
+        return z * (z * z + d2) ** -0.25 / (1.0 + d2) ** -0.25
+    x = (hyd.supply_at(t) - jnp.where(u >= 0, p_L, -p_L)) / hyd.supply  # x / p_s
+    return x * (x * x + d2) ** -0.25 / (1.0 + d2) ** -0.25
 
 
-def vector_field(plant: Plant, q, qdot, p_L, u) -> tuple[ArrayLike, ArrayLike, ArrayLike]:
+def vector_field(
+    plant: Plant, q, qdot, p_L, u, t: Float[ArrayLike, "*#batch"] = 0.0
+) -> tuple[ArrayLike, ArrayLike, ArrayLike]:
     """The state-space model (8) with the end stops' contact torque and, if the plant has
     them, the hydraulics of :class:`Hydraulics`: returns (qdot, qddot, p_L dot) for valve
-    current u [mA]."""
+    current u [mA] at time t [s] (which only a supply build-up reads)."""
     tau_c = contact_torque(plant.stops, q, qdot)
     qddot = acceleration(plant.arm, plant.actuator, q, qdot, p_L, tau_c)
     drive = valve_drive(plant.actuator, u)
     if plant.hydraulics is not None:
-        drive = drive * orifice_factor(plant.hydraulics, u, p_L)
+        drive = drive * orifice_factor(plant.hydraulics, u, p_L, t)
     pdot = drive - plant.actuator.b0 * p_L
     return qdot, qddot, pdot
 

@@ -204,7 +204,7 @@ def closed_loop_rhs(t, y, args):
     p_L = p_mpa * _P_SCALE
     out = controller(t, q, qdot, p_L, c, demand)
     u = jnp.clip(out.u, -umax, umax)
-    dq, dqdot, dp = vector_field(plant, q, qdot, p_L, u)
+    dq, dqdot, dp = vector_field(plant, q, qdot, p_L, u, t)
     return dq, dqdot, dp / _P_SCALE, out.state_dot
 
 
@@ -414,7 +414,7 @@ def _simulate_sampled(
         q, qdot, p_mpa = x
         u, e0, t0 = args
         u_v = valve_current(plant, u, e0, t - t0)
-        dq, dqd, dp = vector_field(plant, q, qdot, p_mpa * _P_SCALE, u_v)
+        dq, dqd, dp = vector_field(plant, q, qdot, p_mpa * _P_SCALE, u_v, t)
         return dq, dqd, dp / _P_SCALE
 
     def hold(t0, x, u, e0):

@@ -550,7 +550,7 @@ def _stage_loop(
             # the valve's current at the stage's time, s into the hold that began at k T
             s_hold = t + c_s * h - (k_sample * m_hold).astype(dtype) * h
             u_v = valve_current(plant, u_held, e0, s_hold)
-            dq, dqdot, dp = vector_field(plant, ys[0], ys[1], ys[2] * p_scale, u_v)
+            dq, dqdot, dp = vector_field(plant, ys[0], ys[1], ys[2] * p_scale, u_v, t + c_s * h)
             k = (dq, dqdot, dp / p_scale)
         else:
             k = closed_loop_rhs(t + c_s * h, ys, args)

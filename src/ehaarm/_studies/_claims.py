@@ -1152,8 +1152,9 @@ _null(
     runs=(),
     measure="-",
     threshold="-",
-    unscorable="hardware: energy storage and pressure preparation are not simulated (the load "
-    "pressure follows (2) from t = 0)",
+    unscorable="hardware: the duration of the bench's pressure preparation is an input of a "
+    "simulation, not an outcome (the readings study's supply=50bar-rise builds the supply up "
+    "over 3.5 s on the bench runs; by default the load pressure follows (2) from t = 0)",
 )
 
 
@@ -1166,7 +1167,8 @@ _null(
     where="V-A, Fig. 19",
     runs=(_BA,),
     measure="fraction of the saved times in the initial response with bench-a ANNC |u_cmd_i| > "
-    "umax, each joint (the effect only: its cause, pressure preparation, is not simulated)",
+    "umax, each joint (the effect; its cause, the pressure preparation, is simulated only in the "
+    "readings study's supply=50bar-rise)",
     threshold=f"> {SAT_EMERGES_FRAC:g} on at least one joint",
     window=_w_initial,
 )

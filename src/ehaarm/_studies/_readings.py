@@ -28,8 +28,9 @@ The families (field of :class:`Reading`: default, alternatives):
 - ``qddot``: the ANNC's qddot from that "filter" or, as an upper bound, the "exact" qddot
   of the simulated plant (an oracle no real ANNC has);
 - ``supply``: the servo valves' load flow by the paper's linear model (2)-(3), "none", or
-  through orifices fed by the bench pump's "50bar" supply (:class:`ehaarm.Hydraulics`;
-  constant: the 2-5 s build-up of V-A is not modelled).
+  through orifices fed by the bench pump's "50bar" supply (:class:`ehaarm.Hydraulics`),
+  constant from t = 0 or, "50bar-rise", built up linearly from 0 over ``SUPPLY_RISE_S``
+  (3.5 s, the middle of V-A's "approximately 2-5 s" of pressure preparation).
 
 The "rest" start is on the reading's own lower stops (the stroke reading starts lower); with
 ``end_stops="off"`` it is the joint ranges' lower ends, where nothing holds the arm.
@@ -66,6 +67,7 @@ from .._model._plant import (
 
 _DEG = math.pi / 180.0
 STROKE_M = 0.080  # UG1511R25/16-80: 80 mm stroke
+SUPPLY_RISE_S = 3.5  # V-A: "approximately 2-5 s" of energy storage and pressure preparation
 VISCOUS_READING_NS_PER_M = 500.0  # Table I's mu = 500 "s/m", read as a viscous coefficient
 
 QUICK_T1 = 4.0
@@ -100,6 +102,14 @@ class Reading:
             if getattr(self, f.name) != getattr(d, f.name)
         }
 
+    def for_scenario(self, scenario: str) -> "Reading":
+        """The reading of a run of ``scenario``: the supply's build-up is the bench's pressure
+        preparation (V-A), so the simulation scenarios (sim-*) run without a supply under it
+        (their unsaturated laws, facing no pressure, would command unbounded currents)."""
+        if self.supply == "50bar-rise" and not scenario.startswith("bench"):
+            return dataclasses.replace(self, supply="none")
+        return self
+
     def affects(self, controller: str) -> tuple:
         """The part of this reading that changes a run of ``controller`` (its cache key)."""
         fields = _ALL_CONTROLLERS + (_ANNC_ONLY if controller == "annc" else ())
@@ -116,7 +126,7 @@ _ALLOWED = {
     "w0": ("trained", "fixed", "incremental"),
     "accel_tau": (2e-3, 1e-3, 1e-2),
     "qddot": ("filter", "exact"),
-    "supply": ("none", "50bar"),
+    "supply": ("none", "50bar", "50bar-rise"),
 }
 _ALL_CONTROLLERS = ("end_stops", "start", "friction", "friction_speed", "supply")
 _ANNC_ONLY = ("z2_units", "leak_to", "w0", "accel_tau", "qddot")
@@ -183,7 +193,11 @@ def reading_plant(r: Reading) -> Plant:
             arm, mu=jnp.asarray(0.0), viscous=jnp.asarray(VISCOUS_READING_NS_PER_M)
         )
     arm = dataclasses.replace(arm, friction_speed=jnp.asarray(r.friction_speed))
-    hyd = Hydraulics(supply=50e5) if r.supply == "50bar" else None
+    hyd = {
+        "none": None,
+        "50bar": Hydraulics(supply=50e5),
+        "50bar-rise": Hydraulics(supply=50e5, rise=SUPPLY_RISE_S),
+    }[r.supply]
     return dataclasses.replace(plant, arm=arm, stops=stops, hydraulics=hyd)
 
 
@@ -250,14 +264,15 @@ def run_reading(r: Reading, *, t1, steady_from, bench_gains, cache: dict, log) -
     from ._reproduce import COMPARISONS, scored_arrays
 
     trajs = {}
-    base = reading_plant(r)
     for sc_name, ctrl, gset in COMPARISONS:
         label = f"{sc_name}_{ctrl}"
-        key = (label, r.affects(ctrl))
+        rs = r.for_scenario(sc_name)
+        base = reading_plant(rs)
+        key = (label, rs.affects(ctrl))
         if key not in cache:
             sc = SCENARIOS[sc_name]
             gains = bench_gains.get(ctrl) if gset == "bench" else None
-            controller = reading_controller(r, ctrl, gains)
+            controller = reading_controller(rs, ctrl, gains)
             # IV-C's factor on the friction coefficient applies to the viscous one too
             scales = (
                 {"viscous": sc.scales["mu"]}

@@ -44,6 +44,7 @@ class SweepConfig:
     gains: dict | str | None = None
     end_stops: bool = True  # the joints' end stops in the simulated plant
     supply_bar: float | None = None  # the valve's supply pressure (Hydraulics); None: (2)-(3)
+    supply_rise: float = 0.0  # [s] its build-up from 0 (Hydraulics.rise)
     delay: float = 0.0  # [s] transport delay of the valve command (Plant.delay), sampled only
     valve_hz: float | None = None  # the servo valve's dynamics (Valve), sampled only
     valve_zeta: float = 0.7
@@ -54,15 +55,11 @@ class SweepConfig:
     encoder_counts: float | None = None
 
     def __post_init__(self):
+        from ..._model._plant import check_supply
         from ..._simulate._run import check_controller_name
         from ..._simulate._scenarios import get_scenario
 
-        if self.supply_bar is not None and not (
-            self.supply_bar > 0 and math.isfinite(self.supply_bar)
-        ):
-            raise EhaarmError(
-                f"--supply-bar must be a positive number of bar, got {self.supply_bar}"
-            )
+        check_supply(self.supply_bar, self.supply_rise)
         if (
             "supply" in self.vary.names
             and self.supply_bar is None
@@ -237,6 +234,7 @@ class SweepConfig:
             "end_stops": self.end_stops,
             # only when set, so that the settings of a sweep made before it existed still match
             **({} if self.supply_bar is None else {"supply_bar": self.supply_bar}),
+            **({"supply_rise_s": self.supply_rise} if self.supply_rise else {}),
             **({"delay_s": self.delay} if self.delay else {}),
             **(
                 {"valve_hz": self.valve_hz, "valve_zeta": self.valve_zeta}
@@ -294,7 +292,9 @@ class SweepConfig:
         from ..._model._plant import Hydraulics, Sensors, Valve
         from ..._simulate._scenarios import get_scenario
 
-        hyd = None if self.supply_bar is None else Hydraulics(supply=self.supply_bar * 1e5)
+        hyd = None
+        if self.supply_bar is not None:
+            hyd = Hydraulics(supply=self.supply_bar * 1e5, rise=float(self.supply_rise))
         valve = None
         if self.has_valve:  # (a varied valve_hz replaces the value per sample)
             valve = Valve(hz=self.valve_hz or 100.0, zeta=self.valve_zeta)

@@ -69,6 +69,7 @@ def config_from_folder(out) -> tuple[SweepConfig, dict]:
         gains=st["gains"],
         end_stops=st["end_stops"],
         supply_bar=st.get("supply_bar"),
+        supply_rise=st.get("supply_rise_s", 0.0),
         delay=st.get("delay_s", 0.0),
         valve_hz=st.get("valve_hz"),
         valve_zeta=st.get("valve_zeta", 0.7),
