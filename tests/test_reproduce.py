@@ -8,7 +8,16 @@ import numpy as np
 import ehaarm._studies._reproduce as R
 from ehaarm._cli._main import main
 from ehaarm._io import load_trajectory
-from ehaarm._studies._reproduce import ESTIMATES, FIGURES, RUNS, _label, reproduce
+from ehaarm._simulate._scenarios import REAL_EFFECTS, SCENARIOS
+from ehaarm._studies._reproduce import (
+    ESTIMATES,
+    FIGURES,
+    REAL_RUNS,
+    RUNS,
+    _label,
+    ablation_label,
+    reproduce,
+)
 
 K = 100 * math.pi / 180  # the envelope's k
 
@@ -22,9 +31,12 @@ def test_reproduce_quick(tmp_path, capsys, monkeypatch):
         return res
 
     monkeypatch.setattr(R, "reproduce", spy)
+    case = ("bench-b-real", "tbc")
+    monkeypatch.setattr(R, "ABLATION", (case,))  # one ablation case keeps the test short
     assert main(["reproduce", "--quick", "--out", str(out)]) == 0
     log = capsys.readouterr().out
-    assert log.count(f"/{len(RUNS)}]") == len(RUNS) == 15
+    n = len(RUNS) + len(REAL_RUNS) + len(REAL_EFFECTS)
+    assert log.count(f"/{n}]") == n == 15 + 4 + 4
     claims = json.loads((out / "claims.json").read_text())
     assert [c["id"] for c in claims] == [1, 2, 3, 4, 5, 6]
     for c in claims:
@@ -32,7 +44,7 @@ def test_reproduce_quick(tmp_path, capsys, monkeypatch):
         assert c["statements"] and all(s["quote"] and "holds" in s for s in c["statements"])
     for fname, *_ in FIGURES + ESTIMATES:
         assert (out / fname).stat().st_size > 10_000
-    for sc, ctrl, gset, *variant in RUNS:
+    for sc, ctrl, gset, *variant in RUNS + REAL_RUNS:
         arrays, meta = load_trajectory(out / f"{_label(sc, ctrl, gset, *variant)}.npz")
         assert meta["scenario"] == sc and meta["controller"] == ctrl
         assert "law_F" not in arrays  # the scorer's extra keys stay out of the files
@@ -47,6 +59,30 @@ def test_reproduce_quick(tmp_path, capsys, monkeypatch):
         assert np.all(q <= np.array([115.76, 135.92]) + bound), (sc, ctrl, q.max(0))
     report = (out / "REPORT.md").read_text()
     assert "| sim-uncertain | TBC |" in report and "## Claims" in report
+    # the realistic bench: claim 6 re-scored on the -real runs, and the ablation
+    real = json.loads((out / "bench_real.json").read_text())
+    assert [s["quote"] for s in real["claim"]["statements"]] == [
+        s["quote"] for s in claims[5]["statements"]
+    ]
+    assert real["options"] == SCENARIOS["bench-b-real"].options
+    rows = real["ablation"]["bench-b-real:tbc"]
+    assert list(rows) == ["all effects"] + [f"without {e}" for e in REAL_EFFECTS] + ["none"]
+    for v, row in rows.items():
+        _, meta = load_trajectory(out / f"{ablation_label(case, v)}.npz")
+        assert row["envelope_held"] == meta["summary"]["envelope_held"]
+        # each variant's plant has exactly the options left on (None: off)
+        plant = meta["plant"]
+        on = {k for k in ("hydraulics", "valve", "sensors") if plant.get(k) is not None}
+        on |= {"delay"} if plant["delay_s"] > 0 else set()
+        want = {"hydraulics", "valve", "sensors", "delay"} if v != "none" else set()
+        want -= {
+            "without supply pressure": {"hydraulics"},
+            "without valve dynamics": {"valve"},
+            "without command delay": {"delay"},
+            "without sensors": {"sensors"},
+        }.get(v, set())
+        assert on == want, (v, plant)
+    assert "## The realistic bench" in report and "### Claim 6 on the realistic bench" in report
     assert "### Claim 6" in report and "| S6.1 |" in report
     # the law's terms, re-evaluated on the saved grid, against independent computations
     trajs = res["trajs"]

@@ -75,6 +75,20 @@ class Scenario:
             out["delay"] = o["delay"]
         return out
 
+    def ablation(self) -> dict[str, "Scenario"]:
+        """This scenario with each effect of :data:`REAL_EFFECTS` that it has switched off in
+        turn ("without <effect>"), and with none of them ("none"), keyed by those labels;
+        {} for a scenario without plant options."""
+        if not self.options:
+            return {}
+        out = {}
+        for effect, keys in REAL_EFFECTS.items():
+            if set(keys) & set(self.options):
+                opts = {k: v for k, v in self.options.items() if k not in keys}
+                out[f"without {effect}"] = dataclasses.replace(self, options=opts)
+        out["none"] = dataclasses.replace(self, options={})
+        return out
+
     def demand(self) -> SineDemand:
         return SineDemand(
             amplitude=np.multiply(self.amplitude_deg, _DEG),
@@ -133,6 +147,13 @@ REAL_BENCH = {
     "delay": BENCH_PERIOD_S,  # one period: the command of sample k goes out at k + 1
     "encoder_counts": 10000.0,  # incremental encoder: 2500 lines x 4 (assumed)
     "noise_bar": 0.1,  # DMP 331 transducers (0.5 % of 100 bar accuracy; noise assumed 0.1)
+}
+# each effect of the realistic bench and the scenario options that make it (the ablation)
+REAL_EFFECTS = {
+    "supply pressure": ("supply_bar",),
+    "valve dynamics": ("valve_hz", "valve_zeta"),
+    "command delay": ("delay",),
+    "sensors": ("encoder_counts", "noise_bar", "noise_deg"),
 }
 SCENARIOS: dict[str, Scenario] = {
     s.name: s

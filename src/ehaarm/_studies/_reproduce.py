@@ -22,7 +22,7 @@ from .._control._gains import (
     load_gains_file,
 )
 from .._errors import EhaarmError
-from .._io import atomic_write_text, load_npz, save_trajectory, shipped_weights_path
+from .._io import atomic_write_text, json_default, load_npz, save_trajectory, shipped_weights_path
 from .._plots import plot_estimates, plot_pressures, plot_tracking, save_figure
 from .._simulate._run import make_controller, run, summary_dict, trajectory_arrays
 from .._simulate._scenarios import SCENARIOS, STEADY_FROM_S
@@ -52,6 +52,15 @@ RUNS = COMPARISONS + (
     # diagnosis of claim 5: the ANNC with its weights leaking towards W(0) instead of zero
     ("sim-tbc", "annc", "paper", "rest", "prior"),
 )
+# the paper's bench comparisons (claim 6) on the realistic bench (docs/model.md's options)
+REAL_RUNS = (
+    ("bench-a-real", "annc", "bench"),
+    ("bench-b-real", "pid", "paper"),
+    ("bench-b-real", "tbc", "bench"),
+    ("bench-b-real", "annc", "bench"),
+)
+# (realistic scenario, controller): each effect switched off in turn (Scenario.ablation)
+ABLATION = (("bench-b-real", "tbc"), ("bench-a-real", "annc"))
 QUICK_T1 = 4.0
 
 
@@ -105,14 +114,73 @@ def scored_arrays(arrays: dict, ctrl, res, scenario) -> dict:
     }
 
 
-def _label(scenario, ctrl, gains, start="rest", leak="zero"):
+def _label(scenario, ctrl, gains, start="rest", leak="zero", variant=""):
     paper_at_bench = gains == "paper" and scenario.startswith("bench") and ctrl != "pid"
     return (
         f"{scenario}_{ctrl}"
         + ("_paper-gains" if paper_at_bench else "")
         + ("_from-demand" if start == "demand" else "")
         + ("_leak-prior" if leak == "prior" else "")
+        + (f"_{variant.replace(' ', '-')}" if variant else "")
     )
+
+
+def _plan_runs() -> list:
+    """(scenario, controller, gain set, start, leak, label) of every run: :data:`RUNS`, :data:`REAL_RUNS` and the ablation's variants (its "none"
+    variant is the paper's bench run of :data:`RUNS`, not run again)."""
+    plan = []
+    for sc_name, ctrl, gset, *variant in RUNS + REAL_RUNS:
+        start, leak = (list(variant) + ["rest", "zero"][len(variant) :])[:2]
+        label = _label(sc_name, ctrl, gset, start, leak)
+        plan.append((SCENARIOS[sc_name], ctrl, gset, start, leak, label))
+    for sc_name, ctrl in ABLATION:
+        for v, sc in SCENARIOS[sc_name].ablation().items():
+            if v != "none":
+                label = _label(sc_name, ctrl, "bench", variant=v)
+                plan.append((sc, ctrl, "bench", "rest", "zero", label))
+    return plan
+
+
+def ablation_label(case, variant: str) -> str:
+    """The run label of an ablation variant ("all effects", "without ...", "none")."""
+    sc_name, ctrl = case
+    if variant == "all effects":
+        return _label(sc_name, ctrl, "bench")
+    if variant == "none":
+        return _label(sc_name.removesuffix("-real"), ctrl, "bench")
+    return _label(sc_name, ctrl, "bench", variant=variant)
+
+
+def ablation_row(summary: dict, traj: dict) -> dict:
+    """One ablation row: the run's summary figures and the commanded current's chatter (the
+    RMS of its change per saved step [mA], per joint)."""
+    du = np.diff(np.asarray(traj["u_cmd"]), axis=0)
+    return {
+        "status": summary["status"],
+        "t_stop_s": summary["t_stop_s"],
+        "envelope_held": summary["envelope_held"],
+        "steady_max_abs_e_deg": summary["steady_max_abs_e_deg"],
+        "rms_e_deg": summary["rms_e_deg"],
+        "saturated_fraction": summary["saturated_fraction"],
+        "chatter_mA": np.sqrt(np.mean(du**2, axis=0)).tolist() if len(du) else [0.0, 0.0],
+    }
+
+
+def real_bench_claim(trajs: dict, *, t1: float, steady_from: float):
+    """Claim 6's statements scored on the realistic bench runs (:data:`REAL_RUNS`), which
+    stand in for the paper's bench runs of the same controllers."""
+    runs = {
+        _label(sc, ctrl, g).replace("-real", ""): trajs[_label(sc, ctrl, g)]
+        for sc, ctrl, g in REAL_RUNS
+    }
+    claims = C.score_claims(
+        runs,
+        t1=t1,
+        steady_from=steady_from,
+        training=None,
+        umax=float(SCENARIOS["bench-a-real"].umax),
+    )
+    return next(c for c in claims if c.id == 6)
 
 
 def reproduce(out: Path, *, quick: bool = False, log=print, w0=None, gains=None) -> dict:
@@ -131,9 +199,7 @@ def reproduce(out: Path, *, quick: bool = False, log=print, w0=None, gains=None)
     from .. import __version__
 
     plan = []
-    for sc_name, ctrl, gset, *variant in RUNS:
-        start, leak = (list(variant) + ["rest", "zero"][len(variant) :])[:2]
-        label = _label(sc_name, ctrl, gset, start, leak)
+    for sc, ctrl, gset, start, leak, label in _plan_runs():
         # the user's gains replace the set of every run whose controller they apply to
         if (
             user is not None
@@ -141,17 +207,8 @@ def reproduce(out: Path, *, quick: bool = False, log=print, w0=None, gains=None)
             and applicable_gains(make_controller(ctrl, w0=w0), user)
         ):
             gset = "user"
-        plan.append(
-            (
-                sc_name,
-                ctrl,
-                gset,
-                start,
-                leak,
-                label,
-                {"bench": bench.get(ctrl), "user": user}.get(gset),
-            )
-        )
+        g = {"bench": bench.get(ctrl), "user": user}.get(gset)
+        plan.append((sc, ctrl, gset, start, leak, label, g))
     if user is not None and not any(p[2] == "user" for p in plan):
         raise EhaarmError(
             f"none of the gains in {str(gains)!r} ({', '.join(user)}) is a gain of PID, TBC "
@@ -162,9 +219,8 @@ def reproduce(out: Path, *, quick: bool = False, log=print, w0=None, gains=None)
         make_controller(ctrl, w0=w0, gains=g, leak_to=leak)
     out.mkdir(parents=True, exist_ok=True)
 
-    trajs, summaries = {}, {}
-    for i, (sc_name, ctrl, gset, start, leak, label, gains) in enumerate(plan, start=1):
-        sc = SCENARIOS[sc_name]
+    trajs, summaries, variants = {}, {}, {}
+    for i, (sc, ctrl, gset, start, leak, label, gains) in enumerate(plan, start=1):
         q0 = None if start == "rest" else (np.asarray(sc.demand()(0.0)) * 180 / math.pi).tolist()
         controller = make_controller(ctrl, w0=w0, gains=gains, leak_to=leak)
         res = run(
@@ -189,9 +245,12 @@ def reproduce(out: Path, *, quick: bool = False, log=print, w0=None, gains=None)
         save_trajectory(out / f"{label}.npz", arrays, meta)
         trajs[label] = scored_arrays(arrays, controller, res, sc)
         d = summary_dict(res)
-        summaries[label] = (res, d, gset, start if leak == "zero" else f"{start}, leak to W(0)")
+        if sc.name in SCENARIOS and sc == SCENARIOS[sc.name]:
+            summaries[label] = (res, d, gset, start if leak == "zero" else f"{start}, leak to W(0)")
+        else:  # an ablation variant: its own table
+            variants[label] = d
         log(
-            f"[{i:2d}/{len(RUNS)}] {label:28s} {d['status']:22s} steady |e| "
+            f"[{i:2d}/{len(plan)}] {label:44s} {d['status']:22s} steady |e| "
             f"{d['steady_max_abs_e_deg'][0]:7.3f} {d['steady_max_abs_e_deg'][1]:7.3f} deg, "
             f"peak u {d['peak_u_mA'][0]:7.1f} {d['peak_u_mA'][1]:7.1f} mA  "
             f"({res.wall_s:.1f} s + compile {res.compile_s:.1f} s)"
@@ -207,6 +266,30 @@ def reproduce(out: Path, *, quick: bool = False, log=print, w0=None, gains=None)
     atomic_write_text(
         out / "claims.json", json.dumps([c.to_json() for c in claims], indent=2) + "\n"
     )
+    real = real_bench_claim(trajs, t1=t1, steady_from=steady_from)
+    done = {**{k: v[1] for k, v in summaries.items()}, **variants}
+    ablation = {
+        f"{sc_name}:{ctrl}": {
+            v: ablation_row(
+                done[ablation_label((sc_name, ctrl), v)], trajs[ablation_label((sc_name, ctrl), v)]
+            )
+            for v in ["all effects", *SCENARIOS[sc_name].ablation()]
+        }
+        for sc_name, ctrl in ABLATION
+    }
+    atomic_write_text(
+        out / "bench_real.json",
+        json.dumps(
+            {
+                "options": SCENARIOS["bench-b-real"].options,
+                "claim": real.to_json(),
+                "ablation": ablation,
+            },
+            indent=2,
+            default=json_default,
+        )
+        + "\n",
+    )
     figures = write_figures(out, trajs)
     elapsed = time.perf_counter() - t_start
     report = render_report(
@@ -214,6 +297,8 @@ def reproduce(out: Path, *, quick: bool = False, log=print, w0=None, gains=None)
         claims,
         figures,
         bench_docs,
+        real=real,
+        ablation=ablation,
         quick=quick,
         t1=t1,
         steady_from=steady_from,
@@ -259,6 +344,12 @@ FIGURES = (
         20.0,
     ),
     (
+        "fig21-23_bench-b-real.png",
+        ("bench-b-real_pid", "bench-b-real_tbc", "bench-b-real_annc"),
+        "bench-b-real: PID, TBC, ANNC on the realistic bench (supply, valve, delay, sensors)",
+        20.0,
+    ),
+    (
         "bench_paper-gains.png",
         ("bench-a_annc_paper-gains", "bench-b_tbc_paper-gains"),
         "The paper's simulation gains at 5 ms (C3 T = 10)",
@@ -298,7 +389,7 @@ def _fmt_pair(x, nd):
 
 
 def render_report(
-    summaries, claims, figures, bench_docs, *, quick, t1, steady_from, elapsed
+    summaries, claims, figures, bench_docs, *, real, ablation, quick, t1, steady_from, elapsed
 ) -> str:
     lines = ["# Reproduction report", ""]
     lines += [
@@ -352,8 +443,52 @@ def render_report(
             )
             + "."
         )
+    lines += ["", *render_real_bench(real, ablation, t1=t1, steady_from=steady_from)]
     lines += ["", "## Figures", ""] + [f"- `{f}`" for f in figures] + [""]
     return "\n".join(lines)
+
+
+def render_real_bench(real, ablation: dict, *, t1: float, steady_from: float) -> list:
+    """The realistic bench's section: claim 6's statements on the ``-real`` runs and the
+    ablation table (each effect switched off in turn)."""
+    opts = SCENARIOS["bench-b-real"].options
+    lines = [
+        "## The realistic bench",
+        "",
+        "`bench-a-real` and `bench-b-real` are the bench scenarios with the plant options of "
+        "docs/model.md: "
+        + ", ".join(f"{k} = {v:g}" for k, v in opts.items())
+        + ". The paper's bench statements (claim 6) scored on them, each controller with the "
+        "gains of its bench row above:",
+        "",
+        *render_claims([real], summary=False, where=" on the realistic bench"),
+        "",
+        "### Ablation",
+        "",
+        f"Each effect switched off in turn ({t1:g} s runs; steady state t >= {steady_from:g} s; "
+        "'-' where the run stopped before it; chatter: the RMS of the commanded current's "
+        "change per saved step). 'none' is the paper's bench plant.",
+    ]
+    for case, rows in ablation.items():
+        sc_name, ctrl = case.split(":")
+        lines += [
+            "",
+            f"{sc_name}, {ctrl.upper()}:",
+            "",
+            "| effects | envelope held | steady max abs e (deg) | RMS e (deg) | saturated | "
+            "chatter (mA) |",
+            "|---|---|---|---|---|---|",
+        ]
+        for v, r in rows.items():
+            held = "yes" if r["envelope_held"] else f"no, left at {r['t_stop_s']:.2f} s"
+            if not r["envelope_held"] and r["status"] == "ok":
+                held = "no"
+            lines.append(
+                f"| {v} | {held} | {_fmt_pair(r['steady_max_abs_e_deg'], 3)} | "
+                f"{_fmt_pair(r['rms_e_deg'], 3)} | {100 * r['saturated_fraction']:.1f} % | "
+                f"{_fmt_pair(r['chatter_mA'], 3)} |"
+            )
+    return lines
 
 
 def _tuning_command(command: str) -> str:
@@ -385,28 +520,33 @@ def _cell(x) -> str:
     return str(x)
 
 
-def render_claims(claims) -> list:
-    """The claims summary and, per claim, its statement table."""
+def render_claims(claims, summary: bool = True, where: str = "") -> list:
+    """The claims summary (``summary``) and, per claim, its statement table; ``where``
+    follows the claim's number in its heading (e.g. " on the realistic bench")."""
 
     def row(cells):
         return (
             "| " + " | ".join(str(x).replace("|", "\\|").replace("\n", " ") for x in cells) + " |"
         )
 
-    lines = [
-        "## Claims",
-        "",
-        "Each claim is split into the statements the paper makes for it (quoted word for word). "
-        "A claim is reproduced when every scorable statement holds (n/a: none scorable); a "
-        "statement is n/a where it cannot be scored (its reason says why). Failing statements "
-        "show evidence computed from the trajectories: saturated time (|u_cmd| > umax), time "
-        "on the end stops, the envelope margin, and the RMS of the three terms of alpha2 in "
-        "(21)/(30) (-r z1, F, -C2 z2, in N m).",
-        "",
-        "| # | claim | paper | statements held / scorable / all | reproduced |",
-        "|---|---|---|---|---|",
-    ]
-    for c in claims:
+    lines = (
+        []
+        if not summary
+        else [
+            "## Claims",
+            "",
+            "Each claim is split into the statements the paper makes for it (quoted word for word). "
+            "A claim is reproduced when every scorable statement holds (n/a: none scorable); a "
+            "statement is n/a where it cannot be scored (its reason says why). Failing statements "
+            "show evidence computed from the trajectories: saturated time (|u_cmd| > umax), time "
+            "on the end stops, the envelope margin, and the RMS of the three terms of alpha2 in "
+            "(21)/(30) (-r z1, F, -C2 z2, in N m).",
+            "",
+            "| # | claim | paper | statements held / scorable / all | reproduced |",
+            "|---|---|---|---|---|",
+        ]
+    )
+    for c in claims if summary else ():
         sts = c.statements
         scored = [s for s in sts if s.holds is not None]
         held = sum(1 for s in scored if s.holds)
@@ -424,7 +564,7 @@ def render_claims(claims) -> list:
     for c in claims:
         lines += [
             "",
-            f"### Claim {c.id} ({c.paper_section}): {_VERDICT[c.reproduced]}",
+            f"### Claim {c.id}{where} ({c.paper_section}): {_VERDICT[c.reproduced]}",
             "",
             c.text,
             "",
