@@ -260,6 +260,22 @@ def test_bad_delay_and_sensor_options_exit_2(extra, needle, tmp_path, capsys):
     assert not out.exists()
 
 
+@pytest.mark.parametrize(
+    "extra,needle",
+    [
+        (["--scenario", "sim-tbc", "--noise-bar", "0.1"], "need sampled control"),
+        (["--scenario", "bench-b", "--encoder-counts", "-5"], "--encoder-counts"),
+        (["--scenario", "bench-b-real", "--noise-deg", "inf"], "--noise-deg"),
+    ],
+)
+def test_tune_checks_its_sensor_options(extra, needle, tmp_path, capsys):
+    out = tmp_path / "g.json"
+    rc = main(["tune", "--controller", "tbc", "--steps", "1", "--out", str(out), *extra])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and needle in err and len(err.splitlines()) == 1, err
+    assert not out.exists()
+
+
 def test_library_refuses_a_delay_under_continuous_control():
     with pytest.raises(EhaarmError, match="needs sampled control"):
         ea.run_scenario(ea.get_scenario("sim-tbc"), "tbc", t1=0.1, delay=0.01)
@@ -327,5 +343,59 @@ def test_real_bench_scenarios_carry_their_options_and_yield_to_given_ones():
     assert q.delay == 0.0 and float(q.valve.hz) == 300.0
     base = ea.get_scenario("bench-b").plant()
     assert base.valve is None and base.sensors is None and base.delay == 0.0
-    with pytest.raises(EhaarmError, match="does not take sensor noise"):
-        make_problem(sc)
+    problem = make_problem(sc)  # the tuner takes the scenario's sensors
+    assert float(problem.plant.sensors.counts) == 10000.0
+
+
+def test_tuner_keys_each_plants_noise_by_the_plant():
+    """A tuning plant's noise follows the plant (its factors), not its place in a batch:
+    the same plant in two batches of different sizes and orders reads the same noise, and
+    two plants read different noise; the keys are the factors' float32 bits folded in."""
+    from ehaarm._studies._tune import draw_plants, make_problem
+
+    problem = make_problem(ea.get_scenario("bench-b-real"), t1=0.1)
+    f = jnp.asarray(draw_plants(3, 3, problem.perturb))
+    ctrl = ea.tbc()
+
+    def noise(factors):  # the pressure noise the law read: p_m - p_L at the saved instants
+        def one(x):
+            r = problem.rollout(ctrl, x)[1]
+            return r.measured[2] - r.p_L
+
+        return np.asarray(jax.vmap(one)(factors))
+
+    a, b = noise(f), noise(f[::-1][:2])
+    np.testing.assert_array_equal(a[2], b[0])
+    np.testing.assert_array_equal(a[1], b[1])
+    assert np.std(a[0]) > 0.05e5 and not np.allclose(a[0], a[1], atol=0.01e5)
+    # the key, re-derived: fold_in of each factor's float32 bits, in order
+    s = problem.plant.sensors
+    key = jax.random.wrap_key_data(s.key)
+    for x in np.asarray(f[0], dtype=np.float32).view(np.uint32):
+        key = jax.random.fold_in(key, int(x))
+    np.testing.assert_array_equal(
+        np.asarray(s.for_plant(f[0]).key), np.asarray(jax.random.key_data(key))
+    )
+
+
+def test_ablation_switches_each_effect_off_and_none_is_the_paper_bench():
+    real = ea.get_scenario("bench-b-real")
+    var = real.ablation()
+    assert list(var) == [
+        "without supply pressure",
+        "without valve dynamics",
+        "without command delay",
+        "without sensors",
+        "none",
+    ]
+    p = var["without valve dynamics"].plant()
+    assert p.valve is None and p.delay == T and float(p.hydraulics.supply) == 50e5
+    assert var["without command delay"].plant().delay == 0.0
+    assert var["without sensors"].plant().sensors is None
+    assert var["without supply pressure"].plant().hydraulics is None
+    # with every effect off the plant is the paper's bench plant, leaf for leaf
+    none, paper = var["none"].plant(), ea.get_scenario("bench-b").plant()
+    assert jax.tree.structure(none) == jax.tree.structure(paper)
+    for a, b in zip(jax.tree.leaves(none), jax.tree.leaves(paper)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert ea.get_scenario("bench-b").ablation() == {}

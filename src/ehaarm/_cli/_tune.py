@@ -32,7 +32,7 @@ def add_parser(sub) -> None:
     )
     p.add_argument("--controller", required=True, help="pid, tbc or annc")
     add_end_stops_option(p)
-    add_hydraulics_options(p, sensors=False)
+    add_hydraulics_options(p)
     p.add_argument(
         "--batch", type=integer, default=48, help="training plants per step (default 48)"
     )
@@ -272,6 +272,7 @@ def setup(args):
         hydraulics_from_args,
         parse_period,
         parse_umax,
+        sensors_from_args,
         valve_from_args,
     )
 
@@ -370,6 +371,7 @@ def setup(args):
             hydraulics=hydraulics_from_args(args),
             delay=delay_from_args(args),
             valve=valve_from_args(args),
+            sensors=sensors_from_args(args),
         )
     except ValueError as err:
         raise EhaarmError(str(err)) from None
@@ -401,6 +403,14 @@ def setup(args):
         "end_stops": args.end_stops,
         "supply_bar": args.supply_bar,
         "supply_rise_s": args.supply_rise,
+        "sensors": None
+        if problem.plant.sensors is None
+        else {
+            "noise_deg": math.degrees(float(problem.plant.sensors.noise_q)),
+            "noise_bar": float(problem.plant.sensors.noise_p) / 1e5,
+            "encoder_counts": float(problem.plant.sensors.counts),
+            "sensor_seed": args.sensor_seed,
+        },
         "delay_s": problem.plant.delay,
         "scenario_options": scenario.options,
         "valve_hz": args.valve_hz,

@@ -350,6 +350,17 @@ class Sensors(eqx.Module):
         key = jax.random.fold_in(jax.random.wrap_key_data(self.key), i)
         return eqx.tree_at(lambda s: s.key, self, jax.random.key_data(key))
 
+    def for_plant(self, factors) -> "Sensors":
+        """These sensors keyed by a perturbed plant itself (the tuner's plants): the key
+        with the bits of each of the plant's factors (as float32) folded in, in order. A
+        plant's noise is then the same in whichever batch, block or worker it runs, and
+        distinct plants draw distinct noise."""
+        bits = jax.lax.bitcast_convert_type(jnp.asarray(factors, jnp.float32), jnp.uint32)
+        key = jax.random.wrap_key_data(self.key)
+        for b in jnp.atleast_1d(bits):
+            key = jax.random.fold_in(key, b)
+        return eqx.tree_at(lambda s: s.key, self, jax.random.key_data(key))
+
     def read(self, k, period, q, p_L, q_prev):
         """(q_m, qdot_m, p_m) at sample k, given the previous sample's measured angle
         ``q_prev`` (ignored at k = 0); one sample's arrays (q, p_L: (2,))."""

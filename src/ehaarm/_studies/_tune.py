@@ -307,6 +307,8 @@ class Problem(eqx.Module):
         """(plant, Rollout, Signals) of one perturbed plant; ``grad``: the program that
         reverse mode differentiates (per-sample layout, checkpointed), else the forward one."""
         plant = perturbed_plant(self.perturb, factors, self.plant)
+        if plant.sensors is not None:  # each plant its own noise (Sensors.for_plant)
+            plant = dataclasses.replace(plant, sensors=plant.sensors.for_plant(factors))
         if self.engine == "fast":
             r, s = fast_signals(
                 plant,
@@ -358,6 +360,7 @@ def make_problem(
     hydraulics=None,
     valve=None,
     delay: float | None = None,
+    sensors=None,
 ) -> Problem:
     if engine not in ENGINES:
         raise EhaarmError(f"--engine must be one of {', '.join(ENGINES)}, got {engine!r}")
@@ -367,13 +370,10 @@ def make_problem(
         save_dt = period * max(1, round(save_dt / period))
     whole_steps(t1, save_dt)
     umax = scenario.umax if umax is None else umax
-    plant = scenario.plant(end_stops=end_stops, hydraulics=hydraulics, valve=valve, delay=delay)
-    delay_periods(plant, period)  # a delay needs sampled control
-    if plant.sensors is not None:
-        raise EhaarmError(
-            f"the tuner does not take sensor noise ({scenario.name}'s sensors): tune on the "
-            "scenario without them, e.g. bench-b with --supply-bar, --valve-hz and --delay"
-        )
+    plant = scenario.plant(
+        end_stops=end_stops, hydraulics=hydraulics, valve=valve, delay=delay, sensors=sensors
+    )
+    delay_periods(plant, period)  # a delay or sensors need sampled control
     return Problem(
         plant=plant,
         demand=scenario.demand(),
