@@ -315,3 +315,35 @@ def test_fast_loop_agrees_with_the_adaptive_path_on_a_run_that_rests_on_a_stop()
     ref = reference_metrics(loop, r)
     np.testing.assert_allclose(np.asarray(m.rms_e), ref["rms_e"], atol=2e-3)
     np.testing.assert_allclose(np.asarray(m.t_contact), ref["t_contact"], atol=0.011)
+
+
+def test_sim_tbc_penetration_comes_from_the_tbcs_contact_free_qddot():
+    """The unsaturated TBC of sim-tbc drives the elbow about 1.5 deg past its lower stop near
+    t = 1 s, at any stop stiffness: its qddot estimate (inside alpha2-dot) is the nominal
+    model's, which has no contact, so on the blocked elbow the law keeps driving p_L against
+    the stop. The same law with the stops' contact in that estimate stays within the 0.5 deg
+    bound: the stop holds, the law's model is what pushes."""
+    import equinox as eqx
+
+    from ehaarm._control._backstepping import NominalModel
+    from ehaarm._model._plant import acceleration
+
+    class KnowsStops(NominalModel):  # a diagnosis only: no controller sees the stops
+        stops: ea.EndStops
+
+        def acceleration_estimate(self, q, qdot, p_L, state):
+            tau_c = contact_torque(self.stops, q, qdot)
+            return acceleration(self.arm, self.actuator, q, qdot, p_L, tau_c)
+
+    sc = ea.get_scenario("sim-tbc")
+    tbc = ea.tbc()
+    knows = eqx.tree_at(
+        lambda c: c.model, tbc, KnowsStops(tbc.model.arm, tbc.model.actuator, ea.EndStops())
+    )
+    lower = np.array([STOPS["lower"][0], STOPS["lower"][1]]) / DEG
+    depth = {}
+    for name, c in (("free", tbc), ("knows", knows)):
+        r = ea.run_scenario(sc, "tbc", controller=c, t1=1.3, save_dt=0.002)
+        depth[name] = lower - np.degrees(np.asarray(r.rollout.q)).min(axis=0)
+    assert depth["free"][1] > 1.2  # the elbow, past the bound
+    assert np.all(depth["knows"] < 0.5) and depth["knows"][1] < depth["free"][1] / 10

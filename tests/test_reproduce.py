@@ -52,7 +52,8 @@ def test_reproduce_quick(tmp_path, capsys, monkeypatch):
         # the end stops' penetration bound of 0.5 deg (the start-up transients included),
         # except the unsaturated TBC of sim-tbc: blocked by the elbow's stop near t = 1 s it
         # commands about -900 mA (-1400 bar) into it, about 1.5 deg deep whatever the stop's
-        # stiffness (its law, not the stop, sets the depth)
+        # stiffness: its contact-free qddot estimate, not the stop, sets the depth (see
+        # test_end_stops.py::test_sim_tbc_penetration_comes_from_the_tbcs_contact_free_qddot)
         bound = 2.0 if (sc, ctrl) == ("sim-tbc", "tbc") else 0.5
         q = np.degrees(arrays["q"])
         assert np.all(q >= np.array([29.84, 47.85]) - bound), (sc, ctrl, q.min(0))

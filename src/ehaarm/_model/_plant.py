@@ -676,12 +676,15 @@ def orifice_factor(
     """Q_L / Q_L(p_L = 0) of the valve with supply pressure: s(1 - sgn(u) p_L / p_s), see
     :class:`Hydraulics` (1 at p_L = 0, 0 at p_L = sgn(u) p_s, negative beyond); during the
     supply's build-up (``hyd.rise`` > 0), the flow at the line pressure P(t) < p_s."""
-    d2 = ORIFICE_DELTA**2
     if hyd.rise == 0:
-        z = 1.0 - jnp.where(u >= 0, p_L, -p_L) / hyd.supply
-        return z * (z * z + d2) ** -0.25 / (1.0 + d2) ** -0.25
-    x = (hyd.supply_at(t) - jnp.where(u >= 0, p_L, -p_L)) / hyd.supply  # x / p_s
-    return x * (x * x + d2) ** -0.25 / (1.0 + d2) ** -0.25
+        return _orifice_root(1.0 - jnp.where(u >= 0, p_L, -p_L) / hyd.supply)
+    return _orifice_root((hyd.supply_at(t) - jnp.where(u >= 0, p_L, -p_L)) / hyd.supply)
+
+
+def _orifice_root(z):
+    """s(z) of :class:`Hydraulics`: the signed square root, regularised by ORIFICE_DELTA."""
+    d2 = ORIFICE_DELTA**2
+    return z * (z * z + d2) ** -0.25 / (1.0 + d2) ** -0.25
 
 
 def vector_field(

@@ -126,8 +126,9 @@ def _label(scenario, ctrl, gains, start="rest", leak="zero", variant=""):
 
 
 def _plan_runs() -> list:
-    """(scenario, controller, gain set, start, leak, label) of every run: :data:`RUNS`, :data:`REAL_RUNS` and the ablation's variants (its "none"
-    variant is the paper's bench run of :data:`RUNS`, not run again)."""
+    """(scenario, controller, gain set, start, leak, label) of every run: :data:`RUNS`,
+    :data:`REAL_RUNS` and the ablation's variants (its "none" variant is the paper's bench
+    run of :data:`RUNS`, not run again)."""
     plan = []
     for sc_name, ctrl, gset, *variant in RUNS + REAL_RUNS:
         start, leak = (list(variant) + ["rest", "zero"][len(variant) :])[:2]
