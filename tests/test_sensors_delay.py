@@ -399,3 +399,23 @@ def test_ablation_switches_each_effect_off_and_none_is_the_paper_bench():
     for a, b in zip(jax.tree.leaves(none), jax.tree.leaves(paper)):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     assert ea.get_scenario("bench-b").ablation() == {}
+
+
+def test_tune_keys_the_scenarios_sensors_with_the_sensor_seed():
+    """ehaarm tune --scenario bench-b-real --sensor-seed 5: the real bench's sensors, keyed
+    by PRNGKey(5) (each plant then folds in its own factors), recorded in the settings."""
+    import argparse
+
+    from ehaarm._cli._tune import add_parser, setup
+
+    parser = argparse.ArgumentParser()
+    add_parser(parser.add_subparsers())
+    args = parser.parse_args(
+        ["tune", "--scenario", "bench-b-real", "--controller", "tbc", "--sensor-seed", "5",
+         "--out", "g.json"]
+    )  # fmt: skip
+    _, problem, _, settings, *_ = setup(args)
+    want = jax.random.key_data(jax.random.PRNGKey(5))
+    np.testing.assert_array_equal(np.asarray(problem.plant.sensors.key), np.asarray(want))
+    assert settings["sensors"]["sensor_seed"] == 5
+    assert settings["sensors"]["encoder_counts"] == 10000.0

@@ -381,12 +381,12 @@ def resolve_common(args) -> dict:
         "end_stops": args.end_stops,
         "hydraulics": hydraulics_from_args(args),
         "valve": valve_from_args(args),
-        "sensors": _sensors_for(args, scenario),
+        "sensors": sensors_for(args, scenario),
         "delay": delay_from_args(args),
     }
 
 
-def _sensors_for(args, scenario):
+def sensors_for(args, scenario):
     """The sensors of the sensor options, or the scenario's own with --sensor-seed's key."""
     import dataclasses
 

@@ -272,7 +272,7 @@ def setup(args):
         hydraulics_from_args,
         parse_period,
         parse_umax,
-        sensors_from_args,
+        sensors_for,
         valve_from_args,
     )
 
@@ -371,7 +371,7 @@ def setup(args):
             hydraulics=hydraulics_from_args(args),
             delay=delay_from_args(args),
             valve=valve_from_args(args),
-            sensors=sensors_from_args(args),
+            sensors=sensors_for(args, scenario),
         )
     except ValueError as err:
         raise EhaarmError(str(err)) from None
