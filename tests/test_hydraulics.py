@@ -184,6 +184,8 @@ def test_simulate_records_the_supply(tmp_path, capsys):
         (["simulate", "--scenario", "sim-tbc", "--controller", "pid", "--supply-bar", "50", "--supply-rise", "-1"], "--supply-rise must be"),
         (["simulate", "--scenario", "bench-b", "--controller", "pid", "--supply-rise", "2"], "give it with --supply-bar"),
         (["sweep", "--samples", "4", "--supply-bar", "50", "--supply-rise", "nan"], "--supply-rise must be"),
+        (["sweep", "--samples", "4", "--vary", "supply_rise=1:3"], "give it with --supply-bar"),
+        (["sweep", "--samples", "4", "--supply-bar", "50", "--vary", "supply_rise=-1:3"], "absolute range"),
         (["tune", "--scenario", "bench-b", "--controller", "tbc", "--supply-rise", "3"], "give it with --supply-bar"),
     ],
 )  # fmt: skip
@@ -199,11 +201,13 @@ def test_bad_supply_input(tmp_path, capsys, argv, needle):
 
 @pytest.mark.slow  # a sweep and an adaptive replay: with the slow tests (CI runs them)
 def test_sweep_varies_the_supply_and_agrees_with_the_adaptive_path(tmp_path):
-    """--supply-bar 100 --vary supply=0.5:1.5 (with m1): each sample's plant has its own
-    supply pressure, and the adaptive replay of the samples agrees with the fast loop."""
+    """--supply-bar 100 --vary supply=0.5:1.5 --vary supply_rise=0:0.5 (with m1): each
+    sample's plant has its own supply pressure and build-up, and the adaptive replay of the
+    samples agrees with the fast loop."""
     import ehaarm.sweep as sw
 
-    vary = sw.VarySpec(names=("m1", "supply"), lo=(0.8, 0.5), hi=(1.2, 1.5), paper_sample0=False)
+    vary = sw.VarySpec(names=("m1", "supply", "supply_rise"), lo=(0.8, 0.5, 0.0),
+                       hi=(1.2, 1.5, 0.5), paper_sample0=False)  # fmt: skip
     cfg = sw.SweepConfig(
         controllers=("tbc",), samples=3, t1=1.0, block=3, chunk=3, vary=vary, supply_bar=100.0
     )
@@ -214,6 +218,7 @@ def test_sweep_varies_the_supply_and_agrees_with_the_adaptive_path(tmp_path):
     for i in range(3):
         rep = sw.replay_sample(out, i, engine="adaptive")
         supplies.add(round(rep.factors["supply"], 6))
+        assert 0.0 <= rep.factors["supply_rise"] <= 0.5
         np.testing.assert_allclose(rep.metrics["rms_e"], res["rms_e"][i], rtol=2e-3)
         assert bool(rep.metrics["envelope_held"]) == bool(res["envelope_held"][i])
     assert len(supplies) == 3

@@ -329,6 +329,11 @@ def test_absolute_ranges_set_the_option_and_are_checked():
         VarySpec(names=("noise_deg",), lo=(-0.1,), hi=(0.1,))
     with pytest.raises(EhaarmError, match="no valve model"):
         perturbed_plant(("valve_hz",), jnp.asarray([50.0]), ea.Plant())
+    with pytest.raises(EhaarmError, match="no supply pressure"):
+        perturbed_plant(("supply_rise",), jnp.asarray([2.0]), ea.Plant())
+    hyd = dataclasses.replace(ea.Plant(), hydraulics=ea.Hydraulics(supply=50e5))
+    p = perturbed_plant(("supply_rise",), jnp.asarray([2.5]), hyd)
+    assert float(p.hydraulics.rise) == 2.5 and float(p.hydraulics.supply) == 50e5
 
 
 def test_real_bench_scenarios_carry_their_options_and_yield_to_given_ones():

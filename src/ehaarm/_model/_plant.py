@@ -208,24 +208,25 @@ class Hydraulics(eqx.Module):
     """
 
     supply: Float[ArrayLike, "*#batch"] = _field(5.0e6)
-    rise: float = eqx.field(default=0.0, static=True)
+    rise: Float[ArrayLike, "*#batch"] = _field(0.0)
 
     def __check_init__(self):
-        if not (
-            isinstance(self.rise, (int, float)) and self.rise >= 0 and math.isfinite(self.rise)
-        ):
-            raise EhaarmError(f"--supply-rise must be a number of seconds >= 0, got {self.rise}")
-        if isinstance(self.supply, jax.core.Tracer):
+        if isinstance(self.supply, jax.core.Tracer) or isinstance(self.rise, jax.core.Tracer):
             return
-        p_s = jax.device_get(self.supply)
+        p_s, rise = jax.device_get(self.supply), jax.device_get(self.rise)
         if not ((p_s > 0).all() and math.isfinite(float(p_s.max()))):
             raise EhaarmError(f"supply pressure must be a positive number of Pa, got {p_s}")
+        if not ((rise >= 0).all() and math.isfinite(float(rise.max()))):
+            raise EhaarmError(f"--supply-rise must be a number of seconds >= 0, got {rise}")
+
+    def fraction(self, t) -> Float[ArrayLike, "*#batch"]:
+        """P(t) / p_s at time t [s]: min(1, t / rise), exactly 1 without a build-up."""
+        on = self.rise > 0
+        return jnp.where(on, jnp.clip(t / jnp.where(on, self.rise, 1.0), 0.0, 1.0), 1.0)
 
     def supply_at(self, t) -> Float[ArrayLike, "*#batch"]:
         """P(t) [Pa]: the supply line's pressure at time t [s]."""
-        if self.rise == 0:
-            return self.supply
-        return self.supply * jnp.clip(t / self.rise, 0.0, 1.0)
+        return self.supply * self.fraction(t)
 
 
 def check_supply(supply_bar, rise) -> None:
@@ -478,7 +479,11 @@ def plant_to_dict(plant: Plant) -> dict:
         if plant.hydraulics is None
         else {
             "supply_Pa": jax.device_get(plant.hydraulics.supply).tolist(),
-            **({"rise_s": plant.hydraulics.rise} if plant.hydraulics.rise else {}),
+            **(
+                {"rise_s": jax.device_get(plant.hydraulics.rise).tolist()}
+                if jax.device_get(plant.hydraulics.rise).any()
+                else {}
+            ),
         }
     )
     sen = plant.sensors
@@ -676,9 +681,8 @@ def orifice_factor(
     """Q_L / Q_L(p_L = 0) of the valve with supply pressure: s(1 - sgn(u) p_L / p_s), see
     :class:`Hydraulics` (1 at p_L = 0, 0 at p_L = sgn(u) p_s, negative beyond); during the
     supply's build-up (``hyd.rise`` > 0), the flow at the line pressure P(t) < p_s."""
-    if hyd.rise == 0:
-        return _orifice_root(1.0 - jnp.where(u >= 0, p_L, -p_L) / hyd.supply)
-    return _orifice_root((hyd.supply_at(t) - jnp.where(u >= 0, p_L, -p_L)) / hyd.supply)
+    # (P(t) - sgn(u) p_L) / p_s, with P(t) / p_s exactly 1 once the supply is up
+    return _orifice_root(hyd.fraction(t) - jnp.where(u >= 0, p_L, -p_L) / hyd.supply)
 
 
 def _orifice_root(z):

@@ -44,6 +44,7 @@ ABSOLUTE = {
     "valve_zeta": lambda p: p.valve.zeta,
     "noise_deg": lambda p: p.sensors.noise_q,
     "noise_bar": lambda p: p.sensors.noise_p,
+    "supply_rise": lambda p: p.hydraulics.rise,
 }
 _TO_FIELD = {"noise_deg": math.pi / 180.0, "noise_bar": 1e5}  # into the field's unit
 _VARIABLE = _ARM_FIELDS + ("supply",) + tuple(ABSOLUTE)
@@ -96,7 +97,8 @@ class VarySpec:
                     f"{', '.join(ABSOLUTE)} over absolute ranges"
                 )
             if n in ABSOLUTE:
-                low = 0.0 if n.startswith("noise") else math.nextafter(0.0, 1.0)
+                zero_ok = n.startswith("noise") or n == "supply_rise"
+                low = 0.0 if zero_ok else math.nextafter(0.0, 1.0)
                 if not (lo >= low and math.isfinite(hi)):
                     raise EhaarmError(
                         f"--vary {n} is an absolute range: LO must be "
@@ -215,6 +217,9 @@ def perturbed_plant(names: tuple[str, ...], factors, nominal: Plant | None = Non
                 )
             except AttributeError:
                 raise EhaarmError(
-                    f"cannot vary {n}: the plant has no {'valve model' if n.startswith('valve') else 'sensors'}"
+                    f"cannot vary {n}: the plant has no "
+                    + {"valve": "valve model", "noise": "sensors", "supply": "supply pressure"}[
+                        n.split("_")[0]
+                    ]
                 ) from None
     return plant

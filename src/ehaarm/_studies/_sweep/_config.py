@@ -69,6 +69,11 @@ class SweepConfig:
                 "--vary supply scales the supply pressure: give it a value with --supply-bar "
                 "(e.g. --supply-bar 50 --vary supply=0.5:1.5)"
             )
+        if "supply_rise" in self.vary.names and self.supply_bar is None:
+            raise EhaarmError(
+                "--vary supply_rise builds up a supply pressure: give it with --supply-bar "
+                "(e.g. --supply-bar 50 --vary supply_rise=2:5)"
+            )
 
         sc = get_scenario(self.scenario)
         # (plain Python: JAX must not start before a multi-process sweep's
