@@ -424,3 +424,67 @@ def test_tune_keys_the_scenarios_sensors_with_the_sensor_seed():
     np.testing.assert_array_equal(np.asarray(problem.plant.sensors.key), np.asarray(want))
     assert settings["sensors"]["sensor_seed"] == 5
     assert settings["sensors"]["encoder_counts"] == 10000.0
+
+
+def test_a_varied_delay_selects_its_command_from_a_longer_buffer():
+    """Plant(delay=0.02, delay_varied=0.01): the buffer holds four periods, the applied
+    current is the command two periods old; both sampled loops give the run of delay=0.01
+    (to rounding: another program), and 0 and the full buffer give delay=0 and 0.02."""
+    from ehaarm._studies._sweep import FastSolver, fast_rollout
+
+    sc = ea.get_scenario("bench-b")
+    ctrl = ea.set_gains(ea.tbc(), bench_gains("tbc"))
+    args = (ctrl, sc.demand(), sc.q0())
+
+    def runs(plant):
+        a = ea.simulate(plant, *args, t1=0.2, umax=sc.umax, sample_period=T, save_dt=T)
+        f, _, _ = fast_rollout(plant, *args, jnp.asarray(sc.umax), 0.2,
+                               FastSolver(save_dt=T, dtype="float64"), sample_period=T)  # fmt: skip
+        u = None if a.u_applied is None else np.asarray(a.u_applied)  # None without a delay
+        return np.asarray(a.q), u, np.asarray(f.rms_e)
+
+    for varied, fixed in ((0.01, 0.01), (0.0, 0.0), (0.02, 0.02)):
+        got = runs(dataclasses.replace(sc.plant(), delay=0.02, delay_varied=jnp.asarray(varied)))
+        want = runs(dataclasses.replace(sc.plant(), delay=fixed))
+        for g, w in zip(got, want):
+            if w is not None:
+                np.testing.assert_allclose(g, w, rtol=1e-10, atol=1e-10)
+    with pytest.raises(EhaarmError, match="varied delay must lie"):
+        dataclasses.replace(sc.plant(), delay=0.01, delay_varied=jnp.asarray(0.02))
+
+
+@pytest.mark.parametrize(
+    "extra,needle",
+    [
+        (["--scenario", "sim-uncertain", "--vary", "delay=0:0.01"], "needs sampled control"),
+        (["--scenario", "bench-b", "--delay", "0.005", "--vary", "delay=0:0.01"], "leave out --delay"),
+        (["--scenario", "bench-b", "--vary", "delay=-0.01:0.01"], "absolute range"),
+    ],
+)  # fmt: skip
+def test_bad_delay_ranges_exit_2(extra, needle, tmp_path, capsys):
+    out = tmp_path / "sw"
+    rc = main(["sweep", "--samples", "4", "--controller", "tbc", "--out", str(out), *extra])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and needle in err and len(err.splitlines()) == 1, err
+    assert not out.exists()
+
+
+@pytest.mark.slow  # a sweep and adaptive replays: about a minute on 2 cores
+def test_sweep_varies_the_delay_and_agrees_with_the_adaptive_path(tmp_path):
+    """--vary delay=0:0.02 on bench-b: each sample gets its delay in whole periods of one
+    four-period buffer; the adaptive replay of each sample agrees with the fast loop."""
+    import ehaarm.sweep as sw
+
+    vary = sw.VarySpec(names=("m1", "delay"), lo=(0.8, 0.0), hi=(1.2, 0.02), paper_sample0=False)
+    cfg = sw.SweepConfig(scenario="bench-b", controllers=("tbc",), samples=3, t1=0.5, block=3,
+                         chunk=3, vary=vary, gains="bench")  # fmt: skip
+    assert cfg.nominal_plant().delay == pytest.approx(0.02)
+    out = tmp_path / "sw"
+    sw.run_sweep(cfg, out, progress=False, log=lambda m: None)
+    res = sw.load_results(out, cfg)["tbc"]
+    delays = set()
+    for i in range(3):
+        rep = sw.replay_sample(out, i, engine="adaptive")
+        delays.add(round(rep.factors["delay"] / T))
+        np.testing.assert_allclose(rep.metrics["rms_e"], res["rms_e"][i], rtol=2e-3)
+    assert len(delays) >= 2

@@ -383,7 +383,9 @@ class Plant(eqx.Module):
     reads (``sensors=None``: the true state) and the transport delay of the valve command
     [s] (``delay``: a whole number of sample periods; the current applied
     over [kT, (k+1)T) is the saturated command of sample k - delay / T, 0 before the
-    first)."""
+    first). ``delay_varied`` [s], for a sweep that varies the delay in one program: the
+    delay that applies, rounded to whole periods and at most ``delay`` (then the length of
+    the command buffer); None: ``delay``."""
 
     arm: ArmParams = eqx.field(default_factory=ArmParams)
     actuator: ActuatorParams = eqx.field(default_factory=ActuatorParams)
@@ -392,10 +394,19 @@ class Plant(eqx.Module):
     valve: Valve | None = None
     sensors: Sensors | None = None
     delay: float = eqx.field(static=True, default=0.0)
+    delay_varied: Float[ArrayLike, "*#batch"] | None = None
 
     def __check_init__(self):
         if not (self.delay >= 0 and math.isfinite(self.delay)):
             raise EhaarmError(f"--delay must be a number of seconds >= 0, got {self.delay}")
+        d = self.delay_varied
+        if d is not None and not isinstance(d, jax.core.Tracer):
+            d = jax.device_get(d)
+            if not ((d >= 0).all() and (d <= self.delay * (1 + 1e-9)).all()):
+                raise EhaarmError(
+                    f"a varied delay must lie in [0, {self.delay}] s (the plant's delay, the "
+                    f"buffer's length), got {d}"
+                )
 
 
 # Names a user may scale, and which of them must stay strictly positive.
@@ -499,7 +510,9 @@ def plant_to_dict(plant: Plant) -> dict:
             "key": jax.device_get(sen.key).tolist(),
         }
     )
-    out["delay_s"] = plant.delay
+    out["delay_s"] = (
+        plant.delay if plant.delay_varied is None else jax.device_get(plant.delay_varied).tolist()
+    )
     out["valve"] = (
         None
         if plant.valve is None

@@ -393,13 +393,27 @@ def valve_current(plant: Plant, u, e0, s):
     return plant.valve.advance(u, e0, s)[1]
 
 
-def delay_line(buffer, u):
+def delay_line(buffer, u, steps=None):
     """(the current applied now, the next buffer) for the saturated command u of this
     sample: the oldest of the buffer's commands (one per period of delay, oldest first),
-    or u itself without a delay (``buffer`` None)."""
+    or u itself without a delay (``buffer`` None); with ``steps`` (a traced whole number
+    of periods, 0..len(buffer): a varied delay), the command of ``steps`` samples ago."""
     if buffer is None:
         return u, None
-    return buffer[0], jnp.concatenate([buffer[1:], u[None]])
+    if steps is None:
+        return buffer[0], jnp.concatenate([buffer[1:], u[None]])
+    full = jnp.concatenate([buffer, u[None]])  # oldest first, u last
+    # per element (a batch-last layout carries one delay per trailing batch index)
+    idx = jnp.broadcast_to(buffer.shape[0] - steps, full.shape[1:])[None]
+    return jnp.take_along_axis(full, idx, axis=0)[0], full[1:]
+
+
+def varied_delay_steps(plant: Plant, period: float | None, m_delay: int):
+    """``Plant.delay_varied`` as whole periods, 0..m_delay (None without one)."""
+    if plant.delay_varied is None or period is None:
+        return None
+    steps = jnp.round(jnp.asarray(plant.delay_varied) / period).astype(jnp.int32)
+    return jnp.clip(steps, 0, m_delay)
 
 
 def _simulate_sampled(
@@ -443,7 +457,7 @@ def _simulate_sampled(
         q_prev, buf = io
         seen = read_sensors(plant, k, period, q, qdot, p_mpa * _P_SCALE, q_prev)
         out = controller(t, *seen, c, demand)
-        u, buf = delay_line(buf, jnp.clip(out.u, -umax, umax))
+        u, buf = delay_line(buf, jnp.clip(out.u, -umax, umax), d_steps)
         return out, u, (seen[0], buf), seen
 
     def sample_step(carry, k):
@@ -484,6 +498,7 @@ def _simulate_sampled(
 
     q0, qdot0, p0, c0 = y0
     m_delay = delay_periods(plant, period)
+    d_steps = varied_delay_steps(plant, period, m_delay)
     io_on = m_delay > 0 or plant.sensors is not None
     buf0 = jnp.zeros((m_delay,) + q0.shape, q0.dtype) if m_delay else None
     carry0 = (

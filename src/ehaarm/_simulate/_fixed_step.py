@@ -47,6 +47,7 @@ from ._closed_loop import (
     read_sensors,
     valve_current,
     valve_hold_start,
+    varied_delay_steps,
     whole_steps,
 )
 from ._metrics import metrics
@@ -469,6 +470,7 @@ def _stage_loop(
     sampled = period is not None
     m_hold = whole_steps(period, solver.dt, "the sample period", "the step dt") if sampled else 0
     m_delay = delay_periods(plant, period)
+    d_steps = varied_delay_steps(plant, period, m_delay)
     io_on = m_delay > 0 or plant.sensors is not None
 
     def full(a):
@@ -508,7 +510,7 @@ def _stage_loop(
         seen = read(k, y, io) if io_on else None
         _, s = law_signals(controller, demand, umax, t, y[0], y[1], p_L, y[3], seen)
         if io_on:
-            s["u"], _ = delay_line(io[1], s["u"])
+            s["u"], _ = delay_line(io[1], s["u"], d_steps)
             s.update(zip(_MEASURED, seen))
         sig = {k: s[k] for k in keep + (_MEASURED if io_on else ())}
         sig["tau_contact"] = contact_torque(plant.stops, y[0], y[1])
@@ -526,7 +528,7 @@ def _stage_loop(
         seen = read(k, y, io) if io_on else (y[0], y[1], y[2] * p_scale)
         law = controller(t, *seen, ctrl, demand)
         ctrl = jax.tree_util.tree_map(lambda a, da: a + period * da, ctrl, law.state_dot)
-        u, buf = delay_line(io[1], jnp.clip(law.u, -umax, umax))
+        u, buf = delay_line(io[1], jnp.clip(law.u, -umax, umax), d_steps)
         e0 = valve_hold_start(plant, period, u_held, e_prev, u)
         return y, y, out, u, ctrl, (seen[0], buf), e0, t, k
 

@@ -45,6 +45,7 @@ ABSOLUTE = {
     "noise_deg": lambda p: p.sensors.noise_q,
     "noise_bar": lambda p: p.sensors.noise_p,
     "supply_rise": lambda p: p.hydraulics.rise,
+    "delay": lambda p: p.delay_varied,  # [s]: whole periods up to the buffer's length
 }
 _TO_FIELD = {"noise_deg": math.pi / 180.0, "noise_bar": 1e5}  # into the field's unit
 _VARIABLE = _ARM_FIELDS + ("supply",) + tuple(ABSOLUTE)
@@ -97,7 +98,7 @@ class VarySpec:
                     f"{', '.join(ABSOLUTE)} over absolute ranges"
                 )
             if n in ABSOLUTE:
-                zero_ok = n.startswith("noise") or n == "supply_rise"
+                zero_ok = n.startswith("noise") or n in ("supply_rise", "delay")
                 low = 0.0 if zero_ok else math.nextafter(0.0, 1.0)
                 if not (lo >= low and math.isfinite(hi)):
                     raise EhaarmError(
@@ -218,8 +219,11 @@ def perturbed_plant(names: tuple[str, ...], factors, nominal: Plant | None = Non
             except AttributeError:
                 raise EhaarmError(
                     f"cannot vary {n}: the plant has no "
-                    + {"valve": "valve model", "noise": "sensors", "supply": "supply pressure"}[
-                        n.split("_")[0]
-                    ]
+                    + {
+                        "valve": "valve model",
+                        "noise": "sensors",
+                        "supply": "supply pressure",
+                        "delay": "varied delay (give the sweep --vary delay)",
+                    }[n.split("_")[0]]
                 ) from None
     return plant

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import equinox as eqx
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from ..._errors import EhaarmError
@@ -80,7 +81,7 @@ class SweepConfig:
         # jax.distributed.initialize)
         if sc.sample_period is None:
             for on, what in (
-                (self.delay, "a transport delay (--delay)"),
+                (self.delay or "delay" in self.vary.names, "a transport delay (--delay)"),
                 (self.has_valve, "the servo valve's dynamics (--valve-hz)"),
                 (self.has_sensors, "sensor noise and encoder quantisation"),
             ):
@@ -90,6 +91,11 @@ class SweepConfig:
                     )
         elif self.delay:
             whole_steps(self.delay, sc.sample_period, "--delay", "the sample period")
+        if "delay" in self.vary.names and self.delay:
+            raise EhaarmError(
+                "--vary delay sets the delay per sample: leave out --delay (or fix the delay "
+                "with --delay and do not vary it)"
+            )
         for flag, v, ok in (
             ("--valve-hz", self.valve_hz, self.valve_hz is None or self.valve_hz > 0),
             ("--valve-zeta", self.valve_zeta, self.valve_zeta > 0),
@@ -319,8 +325,21 @@ class SweepConfig:
             hydraulics=own.get("hydraulics") if hyd is None else hyd,
             valve=own.get("valve") if valve is None else valve,
             sensors=sensors,
-            delay=float(self.delay or own.get("delay", 0.0)),
+            **self._delay(own.get("delay", 0.0)),
         )
+
+    def _delay(self, own: float) -> dict:
+        """The Plant's delay fields: the sweep's or the scenario's delay or, with --vary
+        delay, a buffer of the range's whole periods (its HI rounded up) and the varied
+        delay (per sample, set from the sample's value)."""
+        if "delay" not in self.vary.names:
+            return {"delay": float(self.delay or own)}
+        from ..._simulate._scenarios import get_scenario
+
+        period = get_scenario(self.scenario).sample_period
+        hi = self.vary.hi[self.vary.names.index("delay")]
+        buffer = math.ceil(hi / period - 1e-9) * period
+        return {"delay": buffer, "delay_varied": jnp.asarray(buffer)}
 
 
 def _label(c) -> str:
