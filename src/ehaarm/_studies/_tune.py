@@ -813,7 +813,8 @@ def _tune_loop(
                 f"{rec['saturation']:.4f}, envelope {rec['envelope']:.4f}, stability "
                 f"{rec['stability']:.4f}; min margin "
                 f"{rec['min_margin']:.3f}, {int(rec['failed'])} failed, {int(rec['diverged'])} "
-                f"ran away) [{wall:.1f} s]  {g}"
+                f"ran away; validation {int(rec['val_failed'])} failed, "
+                f"{int(rec['val_diverged'])} ran away) [{wall:.1f} s]  {g}"
             )
         # fewer failed or run-away validation rollouts first (their costs are capped, so
         # the loss alone could prefer a step that loses plants), then the lower loss
