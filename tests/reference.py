@@ -469,9 +469,9 @@ def reference_metrics(loop, roll, steady_from=10.0) -> dict:
         sat_frac=np.mean(np.any(np.abs(sig["u_cmd"]) > loop.umax * (1 + 1e-12), axis=1)),
         u2_int=np.sum(sig["u"] ** 2, axis=0) * dt,
         min_margin=np.min(sig["margin"]),
-        # a run stopped where it left the envelope did not hold it, even if the event fell
-        # between two saved times
-        envelope_held=not outside.any() and roll.status != ENVELOPE,
+        # a run stopped where it left the envelope (even between two saved times), or by a
+        # solver failure, did not hold it
+        envelope_held=not outside.any() and roll.status == 0,
         t_violation=ts[outside][0]
         if outside.any()
         else (roll.t_stop if roll.status == ENVELOPE else np.inf),

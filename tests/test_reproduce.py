@@ -68,9 +68,14 @@ def test_reproduce_quick(tmp_path, capsys, monkeypatch):
     assert real["options"] == SCENARIOS["bench-b-real"].options
     rows = real["ablation"]["bench-b-real:tbc"]
     assert list(rows) == ["all effects"] + [f"without {e}" for e in REAL_EFFECTS] + ["none"]
+    assert all(s["id"] == f"S6.{k}" for k, s in enumerate(real["claim"]["statements"], 1))
+    assert "bench-b-real TBC" in json.dumps(real["claim"]) and "bench-b TBC" not in json.dumps(
+        real["claim"]
+    )
     for v, row in rows.items():
         _, meta = load_trajectory(out / f"{ablation_label(case, v)}.npz")
         assert row["envelope_held"] == meta["summary"]["envelope_held"]
+        assert meta.get("ablation") == (v if v.startswith("without") else None)
         # each variant's plant has exactly the options left on (None: off)
         plant = meta["plant"]
         on = {k for k in ("hydraulics", "valve", "sensors") if plant.get(k) is not None}

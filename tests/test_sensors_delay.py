@@ -266,6 +266,9 @@ def test_bad_delay_and_sensor_options_exit_2(extra, needle, tmp_path, capsys):
         (["--scenario", "sim-tbc", "--noise-bar", "0.1"], "need sampled control"),
         (["--scenario", "bench-b", "--encoder-counts", "-5"], "--encoder-counts"),
         (["--scenario", "bench-b-real", "--noise-deg", "inf"], "--noise-deg"),
+        (["--scenario", "bench-b", "--encoder-counts", "0.5"], "whole number of counts"),
+        (["--scenario", "bench-b-real", "--sensor-seed", "99999999999999999999"], "[0, 2^32)"),
+        (["--scenario", "bench-b-real", "--sensor-seed", "-1"], "[0, 2^32)"),
     ],
 )
 def test_tune_checks_its_sensor_options(extra, needle, tmp_path, capsys):
@@ -488,3 +491,25 @@ def test_sweep_varies_the_delay_and_agrees_with_the_adaptive_path(tmp_path):
         delays.add(round(rep.factors["delay"] / T))
         np.testing.assert_allclose(rep.metrics["rms_e"], res["rms_e"][i], rtol=2e-3)
     assert len(delays) >= 2
+
+
+def test_a_sensor_option_replaces_only_its_part_of_a_real_scenarios_sensors(tmp_path, capsys):
+    """simulate --scenario bench-a-real --noise-deg 0.01: the angle noise is the option's, the
+    pressure noise and the encoder stay the scenario's."""
+    out = tmp_path / "t.npz"
+    argv = ["simulate", "--scenario", "bench-a-real", "--controller", "tbc", "--t1", "0.05"]
+    assert main([*argv, "--noise-deg", "0.01", "--out", str(out)]) == 0
+    _, meta = ea.load_trajectory(out)
+    sen = meta["plant"]["sensors"]
+    assert sen["noise_q_rad"] == pytest.approx(math.radians(0.01))
+    assert sen["noise_p_Pa"] == pytest.approx(0.1e5) and sen["counts_per_rev"] == 10000.0
+    capsys.readouterr()
+
+
+def test_sweep_delay_0_removes_a_real_scenarios_delay():
+    import ehaarm.sweep as sw
+
+    own = sw.SweepConfig(scenario="bench-b-real", controllers=("tbc",), samples=2)
+    off = sw.SweepConfig(scenario="bench-b-real", controllers=("tbc",), samples=2, delay=0.0)
+    assert own.nominal_plant().delay == T and off.nominal_plant().delay == 0.0
+    assert "delay_s" not in own.to_dict() and off.to_dict()["delay_s"] == 0.0

@@ -151,13 +151,13 @@ def add_hydraulics_options(p, sensors: bool = True, sensor_seed: bool = True) ->
         default=None,
         metavar="BAR",
         help="the servo valve's supply pressure in bar (orifice flow: the valve cannot drive "
-        "the load pressure beyond it; the bench's pump gives 50); default: none, the paper's "
-        "linear load-pressure model (2)-(3)",
+        "the load pressure beyond it; the bench's pump gives 50); default: the scenario's, "
+        "none (the paper's linear load-pressure model (2)-(3)) but for the -real ones (50)",
     )
     p.add_argument(
         "--supply-rise",
         type=number,
-        default=0.0,
+        default=None,
         metavar="SECONDS",
         help="with --supply-bar: the supply pressure builds up linearly from 0 over this "
         "time, as the bench's pump and accumulators do (V-A: 2-5 s); default 0, the full "
@@ -177,12 +177,13 @@ def add_hydraulics_options(p, sensors: bool = True, sensor_seed: bool = True) ->
         default=None,
         metavar="HZ",
         help="the servo valve's natural frequency in Hz: the spool as a second-order lag "
-        "(sampled control only; default: none, the static valve of (41))",
+        "(sampled control only; default: the scenario's, none (the static valve of (41)) but "
+        "for the -real ones (100))",
     )
     p.add_argument(
         "--valve-zeta",
         type=number,
-        default=0.7,
+        default=None,
         metavar="Z",
         help="the servo valve's damping ratio, with --valve-hz (default 0.7)",
     )
@@ -191,32 +192,37 @@ def add_hydraulics_options(p, sensors: bool = True, sensor_seed: bool = True) ->
     p.add_argument(
         "--noise-deg",
         type=number,
-        default=0.0,
+        default=None,
         metavar="DEG",
         help="standard deviation of the joint angle measurement noise in deg (sampled control "
-        "only; the law's velocity is then the measured angle's backward difference)",
+        "only; the law's velocity is then the measured angle's backward difference; default: "
+        "the scenario's, 0; each sensor option replaces only its own part of a -real "
+        "scenario's sensors)",
     )
     p.add_argument(
         "--noise-bar",
         type=number,
-        default=0.0,
+        default=None,
         metavar="BAR",
-        help="standard deviation of the load pressure measurement noise in bar (sampled only)",
+        help="standard deviation of the load pressure measurement noise in bar (sampled only; "
+        "default: the scenario's, 0 but for the -real ones (0.1))",
     )
     p.add_argument(
         "--encoder-counts",
         type=number,
         default=None,
         metavar="N",
-        help="quantise the measured angles to N counts per revolution (sampled only)",
+        help="quantise the measured angles to N counts per revolution, a whole number >= 1 "
+        "(sampled only; default: the scenario's, none but for the -real ones (10000))",
     )
     if not sensor_seed:
         return
     p.add_argument(
         "--sensor-seed",
         type=integer,
-        default=0,
-        help="seed of the measurement noise (default 0; sample k of the run draws from "
+        default=None,
+        help="seed of the measurement noise, an integer in [0, 2^32) (default 0; sample k of "
+        "a run draws from "
         "fold_in(PRNGKey(seed), k))",
     )
 
@@ -226,10 +232,21 @@ def hydraulics_from_args(args):
     line if out of range."""
     from .._model._plant import Hydraulics, check_supply
 
-    check_supply(args.supply_bar, args.supply_rise)
+    rise = 0.0 if args.supply_rise is None else args.supply_rise
+    check_supply(args.supply_bar, rise)
     if args.supply_bar is None:
         return None
-    return Hydraulics(supply=args.supply_bar * 1e5, rise=float(args.supply_rise))
+    return Hydraulics(supply=args.supply_bar * 1e5, rise=float(rise))
+
+
+def sensor_seed(args) -> int:
+    """--sensor-seed (default 0), checked to [0, 2^32): PRNGKey takes 32 bits, so seeds
+    beyond would alias."""
+    seed = getattr(args, "sensor_seed", None)
+    seed = 0 if seed is None else seed
+    if not 0 <= seed < 2**32:
+        raise EhaarmError(f"--sensor-seed must be an integer in [0, 2^32), got {seed}")
+    return seed
 
 
 def sensors_from_args(args, key=None):
@@ -240,16 +257,12 @@ def sensors_from_args(args, key=None):
 
     from .._model._plant import Sensors
 
-    nq, npb, counts = args.noise_deg, args.noise_bar, args.encoder_counts
-    for flag, v in (("--noise-deg", nq), ("--noise-bar", npb)):
-        if not (v >= 0 and math.isfinite(v)):
-            raise EhaarmError(f"{flag} must be a standard deviation >= 0, got {v}")
-    if counts is not None and not (counts > 0 and math.isfinite(counts)):
-        raise EhaarmError(f"--encoder-counts must be a positive number of counts, got {counts}")
+    check_sensor_options(args)
+    nq, npb, counts = args.noise_deg or 0.0, args.noise_bar or 0.0, args.encoder_counts
     if nq == 0 and npb == 0 and counts is None:
         return None
     if key is None:
-        key = jax.random.key_data(jax.random.PRNGKey(args.sensor_seed))
+        key = jax.random.key_data(jax.random.PRNGKey(sensor_seed(args)))
     return Sensors(
         noise_q=math.radians(nq),
         noise_p=npb * 1e5,
@@ -262,7 +275,7 @@ def valve_from_args(args):
     """The ``Valve`` of --valve-hz and --valve-zeta (None without --valve-hz)."""
     from .._model._plant import Valve
 
-    hz, zeta = args.valve_hz, args.valve_zeta
+    hz, zeta = args.valve_hz, 0.7 if args.valve_zeta is None else args.valve_zeta
     if not (zeta > 0 and math.isfinite(zeta)):
         raise EhaarmError(f"--valve-zeta must be a positive damping ratio, got {zeta}")
     if hz is None:
@@ -386,17 +399,34 @@ def resolve_common(args) -> dict:
     }
 
 
-def sensors_for(args, scenario):
-    """The sensors of the sensor options, or the scenario's own with --sensor-seed's key."""
-    import dataclasses
+def check_sensor_options(args) -> None:
+    """One line if --noise-deg, --noise-bar or --encoder-counts is out of range."""
+    for flag, v in (("--noise-deg", args.noise_deg), ("--noise-bar", args.noise_bar)):
+        if v is not None and not (v >= 0 and math.isfinite(v)):
+            raise EhaarmError(f"{flag} must be a standard deviation >= 0, got {v}")
+    c = args.encoder_counts
+    if c is not None and not (c >= 1 and math.isfinite(c) and c == int(c)):
+        raise EhaarmError(f"--encoder-counts must be a whole number of counts >= 1, got {c}")
 
+
+def sensors_for(args, scenario):
+    """The sensors of a run: the scenario's own (a -real one's) with each sensor option
+    that is given replacing its own part, keyed by --sensor-seed; None when neither has any."""
     import jax
 
-    given = sensors_from_args(args)
+    from .._model._plant import Sensors
+
     own = scenario.plant_options().get("sensors")
-    if given is not None or own is None:
-        return given
-    return dataclasses.replace(own, key=jax.random.key_data(jax.random.PRNGKey(args.sensor_seed)))
+    if own is None:
+        return sensors_from_args(args)
+    check_sensor_options(args)
+    nq, npb, counts = args.noise_deg, args.noise_bar, args.encoder_counts
+    return Sensors(
+        noise_q=own.noise_q if nq is None else math.radians(nq),
+        noise_p=own.noise_p if npb is None else npb * 1e5,
+        counts=own.counts if counts is None else counts,
+        key=jax.random.key_data(jax.random.PRNGKey(sensor_seed(args))),
+    )
 
 
 def _gains_for(args, scenario):

@@ -40,6 +40,19 @@ def run(args) -> int:
         from .._errors import check_input_file
 
         check_input_file(Path(args.w0), "W(0) file")
+    import os
+
+    folder = os.path.realpath(args.out)
+    for what, path in (("--w0", args.w0), ("--gains", args.gains)):
+        if (
+            path is not None
+            and path != "paper"
+            and os.path.realpath(path).startswith(folder + os.sep)
+        ):
+            raise EhaarmError(
+                f"{what} {path!r} is inside the output folder {args.out!r}, whose files "
+                "reproduce writes; keep the inputs elsewhere"
+            )
     if args.readings:
         if args.w0 is not None or args.gains is not None:
             raise EhaarmError(

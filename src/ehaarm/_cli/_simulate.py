@@ -29,6 +29,13 @@ _FROM_SWEEP = (
     "--no-end-stops",
     "--supply-bar",
     "--supply-rise",
+    "--delay",
+    "--valve-hz",
+    "--valve-zeta",
+    "--noise-deg",
+    "--noise-bar",
+    "--encoder-counts",
+    "--sensor-seed",
 )
 
 
@@ -143,7 +150,14 @@ def _replay(args) -> int:
         "--sample-period": args.sample_period,
         "--no-end-stops": not args.end_stops or None,
         "--supply-bar": args.supply_bar,
-        "--supply-rise": args.supply_rise or None,
+        "--supply-rise": args.supply_rise,
+        "--delay": args.delay,
+        "--valve-hz": args.valve_hz,
+        "--valve-zeta": args.valve_zeta,
+        "--noise-deg": args.noise_deg,
+        "--noise-bar": args.noise_bar,
+        "--encoder-counts": args.encoder_counts,
+        "--sensor-seed": args.sensor_seed,
     }
     clash = [k for k in _FROM_SWEEP if given[k] is not None]
     if clash:

@@ -331,12 +331,12 @@ def config_from_args(args):
         gains=_gains(args),
         end_stops=args.end_stops,
         supply_bar=args.supply_bar,
-        supply_rise=args.supply_rise,
-        delay=delay_from_args(args) or 0.0,
-        noise_deg=args.noise_deg,
+        supply_rise=args.supply_rise or 0.0,
+        delay=delay_from_args(args),
+        noise_deg=args.noise_deg or 0.0,
         valve_hz=None if (v := valve_from_args(args)) is None else float(v.hz),
-        valve_zeta=args.valve_zeta,
-        noise_bar=args.noise_bar,
+        valve_zeta=0.7 if args.valve_zeta is None else args.valve_zeta,
+        noise_bar=args.noise_bar or 0.0,
         encoder_counts=args.encoder_counts,
     )
     if getattr(args, "gains_note", None):  # only once every setting has passed its checks

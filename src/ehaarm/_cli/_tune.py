@@ -272,6 +272,7 @@ def setup(args):
         hydraulics_from_args,
         parse_period,
         parse_umax,
+        sensor_seed,
         sensors_for,
         valve_from_args,
     )
@@ -402,19 +403,25 @@ def setup(args):
         "perturb": perturb,
         "end_stops": args.end_stops,
         "supply_bar": args.supply_bar,
-        "supply_rise_s": args.supply_rise,
+        "supply_rise_s": args.supply_rise or 0.0,
         "sensors": None
         if problem.plant.sensors is None
         else {
             "noise_deg": math.degrees(float(problem.plant.sensors.noise_q)),
             "noise_bar": float(problem.plant.sensors.noise_p) / 1e5,
-            "encoder_counts": float(problem.plant.sensors.counts),
-            "sensor_seed": args.sensor_seed,
+            "encoder_counts": (
+                None
+                if math.isinf(c := float(problem.plant.sensors.counts))
+                else c  # (strict JSON has no Infinity)
+            ),
+            "sensor_seed": sensor_seed(args),
         },
         "delay_s": problem.plant.delay,
         "scenario_options": scenario.options,
         "valve_hz": args.valve_hz,
-        "valve_zeta": args.valve_zeta if args.valve_hz is not None else None,
+        "valve_zeta": (0.7 if args.valve_zeta is None else args.valve_zeta)
+        if args.valve_hz is not None
+        else None,
         "factor_range": [lo, hi],
         "method": args.method,
         "engine": args.engine,

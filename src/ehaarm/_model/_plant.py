@@ -236,7 +236,10 @@ def check_supply(supply_bar, rise) -> None:
     if not (rise >= 0 and math.isfinite(rise)):
         raise EhaarmError(f"--supply-rise must be a number of seconds >= 0, got {rise}")
     if rise and supply_bar is None:
-        raise EhaarmError("--supply-rise builds up a supply pressure: give it with --supply-bar")
+        raise EhaarmError(
+            "--supply-rise builds up a supply pressure: give it with --supply-bar (the -real "
+            "scenarios' is 50)"
+        )
 
 
 class Valve(eqx.Module):

@@ -341,13 +341,14 @@ def delay_periods(plant: Plant, period: float | None) -> int:
     if period is None:
         if plant.delay > 0:
             raise EhaarmError(
-                "a transport delay (--delay) needs sampled control (a scenario with a sample "
-                "period, or --sample-period)"
+                "a transport delay (--delay, or a -real scenario's own) needs sampled control "
+                "(a scenario with a sample period, or --sample-period; bench-a and bench-b are "
+                "the -real ones without their options)"
             )
         if plant.sensors is not None:
             raise EhaarmError(
-                "sensor noise and encoder quantisation need sampled control (a scenario with "
-                "a sample period, or --sample-period)"
+                "sensor noise and encoder quantisation (the options, or a -real scenario's "
+                "own) need sampled control (a scenario with a sample period, or --sample-period)"
             )
         if plant.valve is not None:
             raise EhaarmError(

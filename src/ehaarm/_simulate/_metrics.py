@@ -25,9 +25,9 @@ class Metrics(eqx.Module):
     peak_u (2,) [mA] applied; peak_u_cmd (2,) [mA] commanded; sat_frac [-]: fraction of
     saved times with either current saturated; u2_int (2,) [mA^2 s]: integral of u^2;
     min_margin [-]: smallest distance to the PPC envelope as a fraction of its half-width;
-    envelope_held: the error stayed inside the envelope at every valid saved time and the
-    run was not stopped for leaving it (a sampled run stops at the sample instant where it
-    left, which need not be a saved time);
+    envelope_held: the run reached its end (status OK: not stopped for leaving the envelope,
+    at the sample instant where it left, which need not be a saved time, nor for a solver
+    failure) with the error inside the envelope at every saved time;
     t_violation [s]: first saved time outside the envelope, or the stop time of a run
     stopped for leaving it (inf if neither);
     t_contact (2,) [s]: time each joint spent on an end stop (saved times with a contact
@@ -79,7 +79,7 @@ def metrics(
         sat_frac=jnp.sum(either) / n_valid,
         u2_int=jnp.sum(u**2, axis=0) * dt,
         min_margin=jnp.min(margin),
-        envelope_held=~jnp.any(outside) & ~left,
+        envelope_held=~jnp.any(outside) & (rollout.status == 0),
         t_violation=jnp.minimum(
             jnp.min(jnp.where(outside, ts, jnp.inf)), jnp.where(left, rollout.t_stop, jnp.inf)
         ),

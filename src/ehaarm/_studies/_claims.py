@@ -162,7 +162,10 @@ class Claim:
             "text": self.text,
             "paper_section": self.paper_section,
             "reproduced": self.reproduced,
-            "statements": [s.to_json() for s in self.statements],
+            "statements": [
+                {"id": f"S{self.id}.{k}", **s.to_json()}
+                for k, s in enumerate(self.statements, start=1)
+            ],
         }
 
 
@@ -1141,7 +1144,8 @@ _null(
     runs=(),
     measure="-",
     threshold="-",
-    unscorable="hardware: the simulated EHA (1)-(2) has no accumulators, pump or supply line",
+    unscorable="hardware: the simulated EHA has no accumulators or pump (a supply pressure, where "
+    "one is modelled, is a given constant)",
 )
 _null(
     claim=6,
@@ -1154,7 +1158,7 @@ _null(
     threshold="-",
     unscorable="hardware: the duration of the bench's pressure preparation is an input of a "
     "simulation, not an outcome (the readings study's supply=50bar-rise builds the supply up "
-    "over 3.5 s on the bench runs; by default the load pressure follows (2) from t = 0)",
+    "over 3.5 s on the bench runs)",
 )
 
 

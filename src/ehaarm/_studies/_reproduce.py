@@ -126,19 +126,20 @@ def _label(scenario, ctrl, gains, start="rest", leak="zero", variant=""):
 
 
 def _plan_runs() -> list:
-    """(scenario, controller, gain set, start, leak, label) of every run: :data:`RUNS`,
+    """(scenario, controller, gain set, start, leak, label, ablation variant or "") of every
+    run: :data:`RUNS`,
     :data:`REAL_RUNS` and the ablation's variants (its "none" variant is the paper's bench
     run of :data:`RUNS`, not run again)."""
     plan = []
     for sc_name, ctrl, gset, *variant in RUNS + REAL_RUNS:
         start, leak = (list(variant) + ["rest", "zero"][len(variant) :])[:2]
         label = _label(sc_name, ctrl, gset, start, leak)
-        plan.append((SCENARIOS[sc_name], ctrl, gset, start, leak, label))
+        plan.append((SCENARIOS[sc_name], ctrl, gset, start, leak, label, ""))
     for sc_name, ctrl in ABLATION:
         for v, sc in SCENARIOS[sc_name].ablation().items():
             if v != "none":
                 label = _label(sc_name, ctrl, "bench", variant=v)
-                plan.append((sc, ctrl, "bench", "rest", "zero", label))
+                plan.append((sc, ctrl, "bench", "rest", "zero", label, v))
     return plan
 
 
@@ -181,7 +182,24 @@ def real_bench_claim(trajs: dict, *, t1: float, steady_from: float):
         training=None,
         umax=float(SCENARIOS["bench-a-real"].umax),
     )
-    return next(c for c in claims if c.id == 6)
+    claim = next(c for c in claims if c.id == 6)
+    for st in claim.statements:  # name the runs it was scored on
+        for field in ("measure", "reason", "value", "evidence"):
+            setattr(st, field, _real_names(getattr(st, field)))
+    return claim
+
+
+def _real_names(x):
+    """``x`` (text, or a dict / list of them) with the bench runs' names as the -real ones."""
+    import re
+
+    if isinstance(x, str):
+        return re.sub(r"\bbench-([ab])\b(?!-real)", r"bench-\1-real", x)
+    if isinstance(x, dict):
+        return {_real_names(k): _real_names(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return type(x)(_real_names(v) for v in x)
+    return x
 
 
 def reproduce(out: Path, *, quick: bool = False, log=print, w0=None, gains=None) -> dict:
@@ -200,7 +218,7 @@ def reproduce(out: Path, *, quick: bool = False, log=print, w0=None, gains=None)
     from .. import __version__
 
     plan = []
-    for sc, ctrl, gset, start, leak, label in _plan_runs():
+    for sc, ctrl, gset, start, leak, label, variant in _plan_runs():
         # the user's gains replace the set of every run whose controller they apply to
         if (
             user is not None
@@ -209,19 +227,19 @@ def reproduce(out: Path, *, quick: bool = False, log=print, w0=None, gains=None)
         ):
             gset = "user"
         g = {"bench": bench.get(ctrl), "user": user}.get(gset)
-        plan.append((sc, ctrl, gset, start, leak, label, g))
+        plan.append((sc, ctrl, gset, start, leak, label, g, variant))
     if user is not None and not any(p[2] == "user" for p in plan):
         raise EhaarmError(
             f"none of the gains in {str(gains)!r} ({', '.join(user)}) is a gain of PID, TBC "
             "or ANNC; give a gains file from ehaarm tune"
         )
     # refuse a bad W(0) or gains file before anything is written
-    for _, ctrl, _, _, leak, _, g in plan:
+    for _, ctrl, _, _, leak, _, g, _ in plan:
         make_controller(ctrl, w0=w0, gains=g, leak_to=leak)
     out.mkdir(parents=True, exist_ok=True)
 
     trajs, summaries, variants = {}, {}, {}
-    for i, (sc, ctrl, gset, start, leak, label, gains) in enumerate(plan, start=1):
+    for i, (sc, ctrl, gset, start, leak, label, gains, variant) in enumerate(plan, start=1):
         q0 = None if start == "rest" else (np.asarray(sc.demand()(0.0)) * 180 / math.pi).tolist()
         controller = make_controller(ctrl, w0=w0, gains=gains, leak_to=leak)
         res = run(
@@ -242,11 +260,12 @@ def reproduce(out: Path, *, quick: bool = False, log=print, w0=None, gains=None)
             gain_set=gset,
             summary=summary_dict(res),
             command="ehaarm reproduce" + (" --quick" if quick else ""),
+            **({"ablation": variant} if variant else {}),
         )
         save_trajectory(out / f"{label}.npz", arrays, meta)
         trajs[label] = scored_arrays(arrays, controller, res, sc)
         d = summary_dict(res)
-        if sc.name in SCENARIOS and sc == SCENARIOS[sc.name]:
+        if not variant:
             summaries[label] = (res, d, gset, start if leak == "zero" else f"{start}, leak to W(0)")
         else:  # an ablation variant: its own table
             variants[label] = d

@@ -46,7 +46,9 @@ class SweepConfig:
     end_stops: bool = True  # the joints' end stops in the simulated plant
     supply_bar: float | None = None  # the valve's supply pressure (Hydraulics); None: (2)-(3)
     supply_rise: float = 0.0  # [s] its build-up from 0 (Hydraulics.rise)
-    delay: float = 0.0  # [s] transport delay of the valve command (Plant.delay), sampled only
+    # [s] transport delay of the valve command (Plant.delay), sampled only; None: the
+    # scenario's (0 but for the -real ones)
+    delay: float | None = None
     valve_hz: float | None = None  # the servo valve's dynamics (Valve), sampled only
     valve_zeta: float = 0.7
     # the sensors of a sampled law (Sensors): noise [deg, bar], encoder counts per revolution;
@@ -246,7 +248,7 @@ class SweepConfig:
             # only when set, so that the settings of a sweep made before it existed still match
             **({} if self.supply_bar is None else {"supply_bar": self.supply_bar}),
             **({"supply_rise_s": self.supply_rise} if self.supply_rise else {}),
-            **({"delay_s": self.delay} if self.delay else {}),
+            **({"delay_s": self.delay} if self._delay_recorded() else {}),
             **(
                 {"valve_hz": self.valve_hz, "valve_zeta": self.valve_zeta}
                 if self.valve_hz is not None
@@ -328,12 +330,21 @@ class SweepConfig:
             **self._delay(own.get("delay", 0.0)),
         )
 
+    def _delay_recorded(self) -> bool:
+        """Whether sweep.json records the delay: a nonzero one, or 0 in place of a -real
+        scenario's own (a sweep made before the option existed records none)."""
+        from ..._simulate._scenarios import get_scenario
+
+        if self.delay is None:
+            return False
+        return bool(self.delay) or bool(get_scenario(self.scenario).options.get("delay"))
+
     def _delay(self, own: float) -> dict:
         """The Plant's delay fields: the sweep's or the scenario's delay or, with --vary
         delay, a buffer of the range's whole periods (its HI rounded up) and the varied
         delay (per sample, set from the sample's value)."""
         if "delay" not in self.vary.names:
-            return {"delay": float(self.delay or own)}
+            return {"delay": float(own if self.delay is None else self.delay)}
         from ..._simulate._scenarios import get_scenario
 
         period = get_scenario(self.scenario).sample_period

@@ -70,7 +70,7 @@ def config_from_folder(out) -> tuple[SweepConfig, dict]:
         end_stops=st["end_stops"],
         supply_bar=st.get("supply_bar"),
         supply_rise=st.get("supply_rise_s", 0.0),
-        delay=st.get("delay_s", 0.0),
+        delay=st.get("delay_s"),
         valve_hz=st.get("valve_hz"),
         valve_zeta=st.get("valve_zeta", 0.7),
         noise_deg=st.get("noise_deg", 0.0),
