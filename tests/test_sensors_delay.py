@@ -513,3 +513,15 @@ def test_sweep_delay_0_removes_a_real_scenarios_delay():
     off = sw.SweepConfig(scenario="bench-b-real", controllers=("tbc",), samples=2, delay=0.0)
     assert own.nominal_plant().delay == T and off.nominal_plant().delay == 0.0
     assert "delay_s" not in own.to_dict() and off.to_dict()["delay_s"] == 0.0
+
+
+def test_a_sweeps_sensor_option_replaces_only_its_part():
+    import ehaarm.sweep as sw
+
+    cfg = sw.SweepConfig(scenario="bench-b-real", controllers=("tbc",), samples=2, noise_deg=0.01)
+    sen = cfg.nominal_plant().sensors
+    assert float(sen.noise_q) == pytest.approx(math.radians(0.01))
+    assert float(sen.noise_p) == pytest.approx(0.1e5) and float(sen.counts) == 10000.0
+    plain = sw.SweepConfig(scenario="bench-b", controllers=("tbc",), samples=2, noise_bar=0.2)
+    sen = plain.nominal_plant().sensors
+    assert float(sen.noise_q) == 0.0 and float(sen.counts) == math.inf

@@ -333,10 +333,10 @@ def config_from_args(args):
         supply_bar=args.supply_bar,
         supply_rise=args.supply_rise or 0.0,
         delay=delay_from_args(args),
-        noise_deg=args.noise_deg or 0.0,
+        noise_deg=args.noise_deg,
         valve_hz=None if (v := valve_from_args(args)) is None else float(v.hz),
         valve_zeta=0.7 if args.valve_zeta is None else args.valve_zeta,
-        noise_bar=args.noise_bar or 0.0,
+        noise_bar=args.noise_bar,
         encoder_counts=args.encoder_counts,
     )
     if getattr(args, "gains_note", None):  # only once every setting has passed its checks

@@ -53,8 +53,9 @@ class SweepConfig:
     valve_zeta: float = 0.7
     # the sensors of a sampled law (Sensors): noise [deg, bar], encoder counts per revolution;
     # sample i's noise is drawn from fold_in(fold_in(PRNGKey(seed), SENSOR_STREAM), i)
-    noise_deg: float = 0.0
-    noise_bar: float = 0.0
+    # (None: the scenario's own, none but on the -real ones; each replaces only its part)
+    noise_deg: float | None = None
+    noise_bar: float | None = None
     encoder_counts: float | None = None
 
     def __post_init__(self):
@@ -101,8 +102,8 @@ class SweepConfig:
         for flag, v, ok in (
             ("--valve-hz", self.valve_hz, self.valve_hz is None or self.valve_hz > 0),
             ("--valve-zeta", self.valve_zeta, self.valve_zeta > 0),
-            ("--noise-deg", self.noise_deg, self.noise_deg >= 0),
-            ("--noise-bar", self.noise_bar, self.noise_bar >= 0),
+            ("--noise-deg", self.noise_deg, self.noise_deg is None or self.noise_deg >= 0),
+            ("--noise-bar", self.noise_bar, self.noise_bar is None or self.noise_bar >= 0),
             (
                 "--encoder-counts",
                 self.encoder_counts,
@@ -268,7 +269,8 @@ class SweepConfig:
     @property
     def has_sensors(self) -> bool:
         varied = {"noise_deg", "noise_bar"} & set(self.vary.names)
-        return bool(self.noise_deg or self.noise_bar or self.encoder_counts is not None or varied)
+        given = (self.noise_deg, self.noise_bar, self.encoder_counts)
+        return any(v is not None for v in given) or bool(varied)
 
     @property
     def has_valve(self) -> bool:
@@ -313,11 +315,13 @@ class SweepConfig:
             valve = Valve(hz=self.valve_hz or 100.0, zeta=self.valve_zeta)
         own = get_scenario(self.scenario).plant_options()
         sensors = own.get("sensors")
-        if self.has_sensors:  # the sensor options replace the scenario's sensors
+        if self.has_sensors:  # each sensor option replaces its part of the scenario's
+            base = sensors if sensors is not None else Sensors()
+            nq, npb, c = self.noise_deg, self.noise_bar, self.encoder_counts
             sensors = Sensors(
-                noise_q=math.radians(self.noise_deg),
-                noise_p=self.noise_bar * 1e5,
-                counts=math.inf if self.encoder_counts is None else self.encoder_counts,
+                noise_q=base.noise_q if nq is None else math.radians(nq),
+                noise_p=base.noise_p if npb is None else npb * 1e5,
+                counts=base.counts if c is None else c,
             )
         if sensors is not None:  # keyed from the sweep's seed
             key = jax.random.fold_in(jax.random.PRNGKey(self.seed), SENSOR_STREAM)

@@ -73,8 +73,8 @@ def config_from_folder(out) -> tuple[SweepConfig, dict]:
         delay=st.get("delay_s"),
         valve_hz=st.get("valve_hz"),
         valve_zeta=st.get("valve_zeta", 0.7),
-        noise_deg=st.get("noise_deg", 0.0),
-        noise_bar=st.get("noise_bar", 0.0),
+        noise_deg=st.get("noise_deg"),
+        noise_bar=st.get("noise_bar"),
         encoder_counts=st.get("encoder_counts"),
     )
     mine = json.loads(json.dumps(cfg.to_dict()))
