@@ -170,6 +170,16 @@ def test_simulate_records_the_supply(tmp_path, capsys):
     assert main([*argv, "--supply-bar", "50", "--supply-rise", "2", "--out", str(out)]) == 0
     arrays, meta = ea.load_trajectory(out)
     assert meta["plant"]["hydraulics"] == {"supply_Pa": 5e6, "rise_s": 2.0}
+    # a rise alone builds up a -real scenario's own supply
+    real = ["simulate", "--scenario", "bench-a-real", "--controller", "pid", "--t1", "0.05"]
+    assert main([*real, "--supply-rise", "2", "--out", str(out)]) == 0
+    _, meta = ea.load_trajectory(out)
+    assert meta["plant"]["hydraulics"] == {"supply_Pa": 5e6, "rise_s": 2.0}
+    import ehaarm.sweep as sw
+
+    cfg = sw.SweepConfig(scenario="bench-b-real", controllers=("tbc",), samples=2, supply_rise=2.0)
+    hyd = cfg.nominal_plant().hydraulics
+    assert float(hyd.supply) == 5e6 and float(hyd.rise) == 2.0
     capsys.readouterr()
 
 

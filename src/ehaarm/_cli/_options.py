@@ -159,9 +159,9 @@ def add_hydraulics_options(p, sensors: bool = True, sensor_seed: bool = True) ->
         type=number,
         default=None,
         metavar="SECONDS",
-        help="with --supply-bar: the supply pressure builds up linearly from 0 over this "
-        "time, as the bench's pump and accumulators do (V-A: 2-5 s); default 0, the full "
-        "supply from t = 0",
+        help="with --supply-bar (or a -real scenario's own supply): the supply pressure builds "
+        "up linearly from 0 over this time, as the bench's pump and accumulators do (V-A: "
+        "2-5 s); default 0, the full supply from t = 0",
     )
     p.add_argument(
         "--delay",
@@ -227,16 +227,19 @@ def add_hydraulics_options(p, sensors: bool = True, sensor_seed: bool = True) ->
     )
 
 
-def hydraulics_from_args(args):
-    """The ``Hydraulics`` of --supply-bar and --supply-rise (None without a supply); one
-    line if out of range."""
+def hydraulics_from_args(args, scenario=None):
+    """The ``Hydraulics`` of --supply-bar and --supply-rise (None without them: the
+    scenario's own); a rise alone builds up the ``scenario``'s own supply (a -real one's).
+    One line if out of range."""
     from .._model._plant import Hydraulics, check_supply
 
     rise = 0.0 if args.supply_rise is None else args.supply_rise
-    check_supply(args.supply_bar, rise)
-    if args.supply_bar is None:
+    own = None if scenario is None else scenario.options.get("supply_bar")
+    check_supply(args.supply_bar, rise, own)
+    bar = args.supply_bar if args.supply_bar is not None else (own if rise else None)
+    if bar is None:
         return None
-    return Hydraulics(supply=args.supply_bar * 1e5, rise=float(rise))
+    return Hydraulics(supply=bar * 1e5, rise=float(rise))
 
 
 def sensor_seed(args) -> int:
@@ -392,7 +395,7 @@ def resolve_common(args) -> dict:
         "save_dt": args.save_dt,
         "leak_to": args.leak_to,
         "end_stops": args.end_stops,
-        "hydraulics": hydraulics_from_args(args),
+        "hydraulics": hydraulics_from_args(args, scenario),
         "valve": valve_from_args(args),
         "sensors": sensors_for(args, scenario),
         "delay": delay_from_args(args),

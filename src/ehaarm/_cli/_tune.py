@@ -369,7 +369,7 @@ def setup(args):
             perturb=perturb,
             end_stops=args.end_stops,
             engine=args.engine,
-            hydraulics=hydraulics_from_args(args),
+            hydraulics=hydraulics_from_args(args, scenario),
             delay=delay_from_args(args),
             valve=valve_from_args(args),
             sensors=sensors_for(args, scenario),

@@ -229,16 +229,17 @@ class Hydraulics(eqx.Module):
         return self.supply * self.fraction(t)
 
 
-def check_supply(supply_bar, rise) -> None:
-    """One line if --supply-bar or --supply-rise is out of range or the rise has no supply."""
+def check_supply(supply_bar, rise, own_bar=None) -> None:
+    """One line if --supply-bar or --supply-rise is out of range or the rise has no supply
+    (``own_bar``: the scenario's own supply, which a rise may build up)."""
     if supply_bar is not None and not (supply_bar > 0 and math.isfinite(supply_bar)):
         raise EhaarmError(f"--supply-bar must be a positive number of bar, got {supply_bar}")
     if not (rise >= 0 and math.isfinite(rise)):
         raise EhaarmError(f"--supply-rise must be a number of seconds >= 0, got {rise}")
-    if rise and supply_bar is None:
+    if rise and supply_bar is None and own_bar is None:
         raise EhaarmError(
-            "--supply-rise builds up a supply pressure: give it with --supply-bar (the -real "
-            "scenarios' is 50)"
+            "--supply-rise builds up a supply pressure: give it with --supply-bar (e.g. 50, the "
+            "bench's), or use a -real scenario, which has one"
         )
 
 

@@ -63,7 +63,8 @@ class SweepConfig:
         from ..._simulate._run import check_controller_name
         from ..._simulate._scenarios import get_scenario
 
-        check_supply(self.supply_bar, self.supply_rise)
+        own_bar = get_scenario(self.scenario).options.get("supply_bar")
+        check_supply(self.supply_bar, self.supply_rise, own_bar)
         if (
             "supply" in self.vary.names
             and self.supply_bar is None
@@ -73,7 +74,7 @@ class SweepConfig:
                 "--vary supply scales the supply pressure: give it a value with --supply-bar "
                 "(e.g. --supply-bar 50 --vary supply=0.5:1.5)"
             )
-        if "supply_rise" in self.vary.names and self.supply_bar is None:
+        if "supply_rise" in self.vary.names and self.supply_bar is None and own_bar is None:
             raise EhaarmError(
                 "--vary supply_rise builds up a supply pressure: give it with --supply-bar "
                 "(e.g. --supply-bar 50 --vary supply_rise=2:5)"
@@ -307,9 +308,12 @@ class SweepConfig:
         from ..._model._plant import Hydraulics, Sensors, Valve
         from ..._simulate._scenarios import get_scenario
 
+        own = get_scenario(self.scenario).options.get("supply_bar")
+        rise = self.supply_rise or "supply_rise" in self.vary.names
+        bar = self.supply_bar if self.supply_bar is not None else (own if rise else None)
         hyd = None
-        if self.supply_bar is not None:
-            hyd = Hydraulics(supply=self.supply_bar * 1e5, rise=float(self.supply_rise))
+        if bar is not None:  # (a rise alone builds up the scenario's own supply)
+            hyd = Hydraulics(supply=bar * 1e5, rise=float(self.supply_rise))
         valve = None
         if self.has_valve:  # (a varied valve_hz replaces the value per sample)
             valve = Valve(hz=self.valve_hz or 100.0, zeta=self.valve_zeta)
