@@ -372,9 +372,9 @@ def test_tuner_keys_each_plants_noise_by_the_plant():
 
         return np.asarray(jax.vmap(one)(factors))
 
-    a, b = noise(f), noise(f[::-1][:2])
+    a, b = noise(f), noise(f[::-1])  # (one batch size: one compilation)
     np.testing.assert_array_equal(a[2], b[0])
-    np.testing.assert_array_equal(a[1], b[1])
+    np.testing.assert_array_equal(a[0], b[2])
     assert np.std(a[0]) > 0.05e5 and not np.allclose(a[0], a[1], atol=0.01e5)
     # the key, re-derived: fold_in of each factor's float32 bits, in order
     s = problem.plant.sensors
@@ -431,20 +431,17 @@ def test_tune_keys_the_scenarios_sensors_with_the_sensor_seed():
 
 def test_a_varied_delay_selects_its_command_from_a_longer_buffer():
     """Plant(delay=0.02, delay_varied=0.01): the buffer holds four periods, the applied
-    current is the command two periods old; both sampled loops give the run of delay=0.01
-    (to rounding: another program), and 0 and the full buffer give delay=0 and 0.02."""
-    from ehaarm._studies._sweep import FastSolver, fast_rollout
-
+    current is the command two periods old; the sampled loop gives the run of delay=0.01
+    (to rounding: another program), and 0 and the full buffer give delay=0 and 0.02. (The
+    fast loop's varied delay: test_sweep_varies_the_delay_and_agrees_with_the_adaptive_path.)"""
     sc = ea.get_scenario("bench-b")
     ctrl = ea.set_gains(ea.tbc(), bench_gains("tbc"))
     args = (ctrl, sc.demand(), sc.q0())
 
     def runs(plant):
         a = ea.simulate(plant, *args, t1=0.2, umax=sc.umax, sample_period=T, save_dt=T)
-        f, _, _ = fast_rollout(plant, *args, jnp.asarray(sc.umax), 0.2,
-                               FastSolver(save_dt=T, dtype="float64"), sample_period=T)  # fmt: skip
         u = None if a.u_applied is None else np.asarray(a.u_applied)  # None without a delay
-        return np.asarray(a.q), u, np.asarray(f.rms_e)
+        return np.asarray(a.q), u
 
     for varied, fixed in ((0.01, 0.01), (0.0, 0.0), (0.02, 0.02)):
         got = runs(dataclasses.replace(sc.plant(), delay=0.02, delay_varied=jnp.asarray(varied)))
