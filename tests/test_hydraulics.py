@@ -37,10 +37,10 @@ def _states(n, p_frac, seed=0):
     )
 
 
-def _pdot(plant, q, qd, pL, u):
+def _pdot(plant, q, qd, pL, u, t=0.0):
     with jax.enable_x64(True):
         args = (jnp.asarray(a, dtype=jnp.float64) for a in (q, qd, pL, u))
-        return np.asarray(ea.vector_field(plant, *args)[2])
+        return np.asarray(ea.vector_field(plant, *args, t=t)[2])
 
 
 def test_orifice_flow_follows_the_square_root_law():
@@ -102,23 +102,15 @@ def test_supply_builds_up_linearly_from_tank_pressure():
         line = PS * min(1.0, t / rise)
         for q, qd, pL, u in zip(*_states(6, 0.3, seed=3)):
             want = plant_rhs(NOMINAL, q, qd, pL, u, supply=PS, delta=1e-2, line=line)[2]
-            with jax.enable_x64(True):
-                args = (jnp.asarray(a, dtype=jnp.float64) for a in (q, qd, pL, u))
-                got = np.asarray(ea.vector_field(plant, *args, t=t)[2])
+            got = _pdot(plant, q, qd, pL, u, t)
             np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-9 * FLOW_20MA)
     q, qd, zero, u = np.full(2, 1.0), np.zeros(2), np.zeros(2), np.array([20.0, -20.0])
-    assert np.all(_pdot_at(plant, q, qd, zero, u, 0.0) == 0.0)  # no pressure, no flow
-    ratio = _pdot_at(plant, q, qd, zero, u, 1.0) / (FLOW_20MA * np.sign(u))
+    assert np.all(_pdot(plant, q, qd, zero, u, 0.0) == 0.0)  # no pressure, no flow
+    ratio = _pdot(plant, q, qd, zero, u, 1.0) / (FLOW_20MA * np.sign(u))
     np.testing.assert_allclose(ratio, math.sqrt(0.5), rtol=1e-4)  # sqrt(P / p_s), P = p_s / 2
     np.testing.assert_array_equal(
-        _pdot_at(plant, q, qd, zero + 1e5, u, 3.0), _pdot(_plant(), q, qd, zero + 1e5, u)
+        _pdot(plant, q, qd, zero + 1e5, u, 3.0), _pdot(_plant(), q, qd, zero + 1e5, u)
     )
-
-
-def _pdot_at(plant, q, qd, pL, u, t):
-    with jax.enable_x64(True):
-        args = (jnp.asarray(a, dtype=jnp.float64) for a in (q, qd, pL, u))
-        return np.asarray(ea.vector_field(plant, *args, t=t)[2])
 
 
 @pytest.mark.slow  # three integrators over 2 s (about a minute): with the slow tests (CI runs them)

@@ -261,17 +261,11 @@ def sensors_from_args(args, key=None):
     from .._model._plant import Sensors
 
     check_sensor_options(args)
-    nq, npb, counts = args.noise_deg or 0.0, args.noise_bar or 0.0, args.encoder_counts
-    if nq == 0 and npb == 0 and counts is None:
+    if not (args.noise_deg or args.noise_bar or args.encoder_counts is not None):
         return None
     if key is None:
         key = jax.random.key_data(jax.random.PRNGKey(sensor_seed(args)))
-    return Sensors(
-        noise_q=math.radians(nq),
-        noise_p=npb * 1e5,
-        counts=math.inf if counts is None else counts,
-        key=key,
-    )
+    return Sensors(key=key).with_options(args.noise_deg, args.noise_bar, args.encoder_counts)
 
 
 def valve_from_args(args):
@@ -415,20 +409,17 @@ def check_sensor_options(args) -> None:
 def sensors_for(args, scenario):
     """The sensors of a run: the scenario's own (a -real one's) with each sensor option
     that is given replacing its own part, keyed by --sensor-seed; None when neither has any."""
-    import jax
+    import dataclasses
 
-    from .._model._plant import Sensors
+    import jax
 
     own = scenario.plant_options().get("sensors")
     if own is None:
         return sensors_from_args(args)
     check_sensor_options(args)
-    nq, npb, counts = args.noise_deg, args.noise_bar, args.encoder_counts
-    return Sensors(
-        noise_q=own.noise_q if nq is None else math.radians(nq),
-        noise_p=own.noise_p if npb is None else npb * 1e5,
-        counts=own.counts if counts is None else counts,
-        key=jax.random.key_data(jax.random.PRNGKey(sensor_seed(args))),
+    key = jax.random.key_data(jax.random.PRNGKey(sensor_seed(args)))
+    return dataclasses.replace(own, key=key).with_options(
+        args.noise_deg, args.noise_bar, args.encoder_counts
     )
 
 

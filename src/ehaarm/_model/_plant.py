@@ -355,6 +355,16 @@ class Sensors(eqx.Module):
         key = jax.random.fold_in(jax.random.wrap_key_data(self.key), i)
         return eqx.tree_at(lambda s: s.key, self, jax.random.key_data(key))
 
+    def with_options(self, noise_deg=None, noise_bar=None, counts=None) -> "Sensors":
+        """These sensors with each option that is given (not None) replacing its part:
+        angle noise [deg], pressure noise [bar], encoder counts per revolution."""
+        return Sensors(
+            noise_q=self.noise_q if noise_deg is None else math.radians(noise_deg),
+            noise_p=self.noise_p if noise_bar is None else noise_bar * 1e5,
+            counts=self.counts if counts is None else counts,
+            key=self.key,
+        )
+
     def for_plant(self, factors) -> "Sensors":
         """These sensors keyed by a perturbed plant itself (the tuner's plants): the key
         with the bits of each of the plant's factors (as float32) folded in, in order. A

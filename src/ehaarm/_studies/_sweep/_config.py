@@ -308,25 +308,21 @@ class SweepConfig:
         from ..._model._plant import Hydraulics, Sensors, Valve
         from ..._simulate._scenarios import get_scenario
 
-        own = get_scenario(self.scenario).options.get("supply_bar")
+        sc = get_scenario(self.scenario)
+        own = sc.plant_options()
         rise = self.supply_rise or "supply_rise" in self.vary.names
-        bar = self.supply_bar if self.supply_bar is not None else (own if rise else None)
+        own_bar = sc.options.get("supply_bar") if rise else None
+        bar = self.supply_bar if self.supply_bar is not None else own_bar
         hyd = None
         if bar is not None:  # (a rise alone builds up the scenario's own supply)
             hyd = Hydraulics(supply=bar * 1e5, rise=float(self.supply_rise))
         valve = None
         if self.has_valve:  # (a varied valve_hz replaces the value per sample)
             valve = Valve(hz=self.valve_hz or 100.0, zeta=self.valve_zeta)
-        own = get_scenario(self.scenario).plant_options()
         sensors = own.get("sensors")
         if self.has_sensors:  # each sensor option replaces its part of the scenario's
             base = sensors if sensors is not None else Sensors()
-            nq, npb, c = self.noise_deg, self.noise_bar, self.encoder_counts
-            sensors = Sensors(
-                noise_q=base.noise_q if nq is None else math.radians(nq),
-                noise_p=base.noise_p if npb is None else npb * 1e5,
-                counts=base.counts if c is None else c,
-            )
+            sensors = base.with_options(self.noise_deg, self.noise_bar, self.encoder_counts)
         if sensors is not None:  # keyed from the sweep's seed
             key = jax.random.fold_in(jax.random.PRNGKey(self.seed), SENSOR_STREAM)
             sensors = dataclasses.replace(sensors, key=jax.random.key_data(key))
@@ -335,7 +331,7 @@ class SweepConfig:
             hydraulics=own.get("hydraulics") if hyd is None else hyd,
             valve=own.get("valve") if valve is None else valve,
             sensors=sensors,
-            **self._delay(own.get("delay", 0.0)),
+            **self._delay(own.get("delay", 0.0), sc.sample_period),
         )
 
     def _delay_recorded(self) -> bool:
@@ -347,15 +343,12 @@ class SweepConfig:
             return False
         return bool(self.delay) or bool(get_scenario(self.scenario).options.get("delay"))
 
-    def _delay(self, own: float) -> dict:
+    def _delay(self, own: float, period: float | None) -> dict:
         """The Plant's delay fields: the sweep's or the scenario's delay or, with --vary
         delay, a buffer of the range's whole periods (its HI rounded up) and the varied
         delay (per sample, set from the sample's value)."""
         if "delay" not in self.vary.names:
             return {"delay": float(own if self.delay is None else self.delay)}
-        from ..._simulate._scenarios import get_scenario
-
-        period = get_scenario(self.scenario).sample_period
         hi = self.vary.hi[self.vary.names.index("delay")]
         buffer = math.ceil(hi / period - 1e-9) * period
         return {"delay": buffer, "delay_varied": jnp.asarray(buffer)}
