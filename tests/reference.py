@@ -185,6 +185,7 @@ def numpy_params(plant) -> dict:
         "stops": _stops_dict(plant.stops),
         "supply": None if plant.hydraulics is None else _f64(plant.hydraulics.supply),
         "supply_rise": 0.0 if plant.hydraulics is None else plant.hydraulics.rise,
+        "delay": float(plant.delay),
     }
 
 
@@ -213,6 +214,7 @@ class ClosedLoop:
         self.umax = float(umax)
         self.ppc = ppc
         self.uses_ppc = self.kind != "pid"
+        self.delayed = plant.get("delay", 0.0) > 0
 
     # -- demand and envelope ----------------------------------------------------------
     def demand(self, t):
@@ -285,8 +287,9 @@ class ClosedLoop:
         return (-r * z1 + F - c2 * z2) / (act["A_p"] * l), (z2, l, S)
 
     def split(self, y):
-        """(q, qdot, p_L [Pa], controller state) of the ODE state."""
-        q, qd, pL, c = y[0:2], y[2:4], y[4:6] * P_SCALE, y[6:]
+        """(q, qdot, p_L [Pa], controller state) of the ODE state (whose last two entries,
+        with a transport delay, are the state of its Padé approximation)."""
+        q, qd, pL, c = y[0:2], y[2:4], y[4:6] * P_SCALE, y[6 : len(y) - 2 * self.delayed]
         if self.kind == "annc":
             k1 = self.law["w1_0"].shape[0]
             c = (c[:k1], c[k1:-2], c[-2:])  # W1, W2, velocity filter
@@ -326,16 +329,25 @@ class ClosedLoop:
         v = -law["c3"] * z3 - act["A_p"] * l * z2 + act["b0"] * pL + a2_dot  # (24)
         return v / (act["K_sv"] * act["a0"]), c_dot  # (41)
 
+    def applied(self, y, u):
+        """(the current the valve gets, the Padé state's rate) for the saturated command u:
+        u itself, or, with a delay T, e^(-sT) ~ (1 - sT/2) / (1 + sT/2) realised as
+        u_a = 2 x - u (within the rails), x' = (u - x) / (T / 2)."""
+        if not self.delayed:
+            return u, np.zeros(0)
+        x, half = y[-2:], self.p["delay"] / 2
+        return np.clip(2 * x - u, -self.umax, self.umax), (u - x) / half
+
     def rhs(self, t, y):
         u_cmd, c_dot = self.control(t, y)
-        u = np.clip(u_cmd, -self.umax, self.umax)
+        u, x_dot = self.applied(y, np.clip(u_cmd, -self.umax, self.umax))
         q, qd, pL, _ = self.split(y)
         supply, rise = self.p.get("supply"), self.p.get("supply_rise", 0.0)
         line = None if not rise else supply * min(1.0, t / rise)  # the build-up, linear
         dq, dqd, dp = plant_rhs(
             self.p, q, qd, pL, u, stops=self.p["stops"], supply=supply, delta=1e-2, line=line
         )
-        return np.concatenate([dq, dqd, dp / P_SCALE, c_dot])
+        return np.concatenate([dq, dqd, dp / P_SCALE, c_dot, x_dot])
 
     def signals(self, ts, ys):
         """On saved states ys (T, n) at ts (T,): e [rad], u_cmd, u [mA], margin [-] and the
@@ -346,7 +358,7 @@ class ClosedLoop:
             u_cmd = self.control(t, y)[0]
             out["e"].append(q - self.demand(t)[0])
             out["u_cmd"].append(u_cmd)
-            out["u"].append(np.clip(u_cmd, -self.umax, self.umax))
+            out["u"].append(self.applied(y, np.clip(u_cmd, -self.umax, self.umax))[0])
             out["margin"].append(self.margin(t, q))
             out["tau_contact"].append(contact(self.p["stops"], q, qd))
         return {k: np.array(v) for k, v in out.items()}
@@ -398,7 +410,12 @@ def numpy_loop_for(ctrl, plant, demand, q0, umax):
         else:
             law.update(kind="tbc", model={**_arm_dict(m.arm), **_actuator_dict(m.actuator)})
     dem = (demand.amplitude, demand.omega, demand.offset)
-    return ClosedLoop(law, numpy_params(plant), dem, umax, ppc), np.concatenate(y0)
+    loop = ClosedLoop(law, numpy_params(plant), dem, umax, ppc)
+    if loop.delayed:  # the Padé state starts where the applied current is 0: x = u(0) / 2
+        y0.append(np.zeros(2))
+        u0 = loop.control(0.0, np.concatenate(y0))[0]
+        y0[-1] = np.clip(u0, -loop.umax, loop.umax) / 2
+    return loop, np.concatenate(y0)
 
 
 class RefRollout(NamedTuple):

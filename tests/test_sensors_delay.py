@@ -240,7 +240,6 @@ def test_fast_loop_agrees_with_adaptive_path_with_every_option():
 @pytest.mark.parametrize(
     "extra,needle",
     [
-        (["--scenario", "sim-tbc", "--delay", "0.01"], "needs sampled control"),
         (["--scenario", "sim-tbc", "--noise-deg", "0.1"], "need sampled control"),
         (["--scenario", "bench-b", "--delay", "0.003"], "multiple of the sample period"),
         (["--scenario", "bench-b", "--delay", "-1"], "--delay"),
@@ -269,6 +268,7 @@ def test_bad_delay_and_sensor_options_exit_2(extra, needle, tmp_path, capsys):
         (["--scenario", "bench-b", "--encoder-counts", "0.5"], "whole number of counts"),
         (["--scenario", "bench-b-real", "--sensor-seed", "99999999999999999999"], "[0, 2^32)"),
         (["--scenario", "bench-b-real", "--sensor-seed", "-1"], "[0, 2^32)"),
+        (["--scenario", "sim-uncertain", "--delay", "0.001"], "or --engine adaptive"),
     ],
 )
 def test_tune_checks_its_sensor_options(extra, needle, tmp_path, capsys):
@@ -279,11 +279,102 @@ def test_tune_checks_its_sensor_options(extra, needle, tmp_path, capsys):
     assert not out.exists()
 
 
-def test_library_refuses_a_delay_under_continuous_control():
-    with pytest.raises(EhaarmError, match="needs sampled control"):
-        ea.run_scenario(ea.get_scenario("sim-tbc"), "tbc", t1=0.1, delay=0.01)
+def test_library_checks_the_sensors():
     with pytest.raises(EhaarmError, match="standard deviation"):
         ea.Sensors(noise_q=-1.0)
+
+
+class Sine(ea.AbstractController):
+    """An open-loop command u = a sin(w t) [mA] on both joints."""
+
+    a: float = 2.0
+    w: float = 2 * math.pi * 5.0
+    ppc: ea.PPC = eqx.field(default_factory=ea.PPC)
+    batch_last_safe = True
+
+    def init_state(self, t0, q, qdot, p_L):
+        return ()
+
+    def __call__(self, t, q, qdot, p_L, state, demand):
+        return ea.ControlOutput(u=self.a * jnp.sin(self.w * t) + 0.0 * q, state_dot=(), aux={})
+
+
+def _continuous(ctrl, delay, t1, save_dt=1e-3):
+    sc = ea.get_scenario("sim-tbc")
+    plant = dataclasses.replace(sc.plant(), delay=delay)
+    with jax.enable_x64(True):
+        r = ea.simulate(plant, ctrl, sc.demand(), sc.q0(), t1=t1, save_dt=save_dt, umax=20.0,
+                        solver=ea.SolverOptions(rtol=1e-10, atol=1e-10))  # fmt: skip
+    assert int(r.status) == 0
+    return np.asarray(r.ts), np.asarray(r.u_applied)
+
+
+def test_continuous_delay_follows_a_held_command_as_the_pade_closed_form():
+    """Under continuous control the delay is e^(-sT) ~ (1 - sT/2) / (1 + sT/2): from rest
+    the applied current starts at 0 and follows a held command u as u (1 - e^(-2t/T))."""
+    T = 0.01
+    ts, ua = _continuous(Constant(), T, 0.05)
+    want = np.array([3.0, -2.0])[None] * (1 - np.exp(-2 * ts / T))[:, None]
+    np.testing.assert_allclose(ua, want, atol=1e-7)
+
+
+def test_continuous_delay_passes_a_sine_with_unit_gain_and_the_pade_phase():
+    """A 5 Hz command through T = 20 ms: gain 1 and the phase lag 2 atan(wT/2) = 0.6088 rad
+    (the exact delay's wT = 0.6283, 1.1 deg more): fitted by least squares after the start's transient
+    (e^(-2t/T) < 1e-13 after 0.3 s)."""
+    T, ctrl = 0.02, Sine()
+    ts, ua = _continuous(ctrl, T, 0.6)
+    m = ts >= 0.3
+    basis = np.stack([np.sin(ctrl.w * ts[m]), np.cos(ctrl.w * ts[m])], axis=1)
+    (c_sin, c_cos), *_ = np.linalg.lstsq(basis, ua[m, 0], rcond=None)
+    np.testing.assert_allclose(math.hypot(c_sin, c_cos), ctrl.a, rtol=1e-6)
+    lag = -math.atan2(c_cos, c_sin)
+    np.testing.assert_allclose(lag, 2 * math.atan(ctrl.w * T / 2), atol=1e-6)
+    assert abs(lag - ctrl.w * T) > 0.015  # the approximation's stated phase error
+
+
+@pytest.mark.slow  # three integrators over 1 s: about a minute on 2 cores
+def test_continuous_delay_closed_loop_on_three_integrators():
+    """sim-uncertain, TBC at 20 mA with a 1 ms command delay (Padé): the adaptive solve, the
+    sweep's fixed-step loop and the NumPy/SciPy reference (tests/reference.py's own Padé
+    state) agree; and the delay changes the run."""
+    from ehaarm._simulate._metrics import metrics
+    from ehaarm._simulate._run import make_controller
+    from ehaarm._studies._sweep import fast_rollout
+
+    from .reference import numpy_loop_for, reference_metrics, scipy_rollout
+
+    sc = ea.get_scenario("sim-uncertain")
+    ctrl, dem, q0 = make_controller("tbc"), sc.demand(), sc.q0()
+    plant = dataclasses.replace(sc.plant(), delay=0.001)
+    t1, umax = 1.0, 20.0
+    with jax.enable_x64(True):
+        ref = ea.simulate(plant, ctrl, dem, q0, t1=t1, umax=umax)
+        m = metrics(ref, ea.signals(ref, plant, ctrl, dem, umax), umax)
+        free = ea.simulate(sc.plant(), ctrl, dem, q0, t1=t1, umax=umax)
+        m_free = metrics(free, ea.signals(free, sc.plant(), ctrl, dem, umax), umax)
+        fast, status, _ = jax.jit(
+            lambda: fast_rollout(
+                plant,
+                ctrl,
+                dem,
+                q0,
+                jnp.asarray(umax),
+                t1,
+                FastSolver(dt=1 / 2400, dtype="float64"),
+            )
+        )()
+    assert int(ref.status) == 0 and int(status) == 0
+    assert np.max(np.abs(np.asarray(m.u2_int) / np.asarray(m_free.u2_int) - 1)) > 0.03
+    # (the step that resolves the Padé pole 2 / T = 2000 1/s: delay = 2.4 dt)
+    np.testing.assert_allclose(np.asarray(fast.rms_e), np.asarray(m.rms_e), rtol=1e-4)
+    np.testing.assert_allclose(np.asarray(fast.u2_int), np.asarray(m.u2_int), rtol=5e-3)
+    loop, y0 = numpy_loop_for(ctrl, plant, dem, q0, umax)
+    r = scipy_rollout(loop, y0, t1, 0.01, rtol=1e-7, atol=1e-9)
+    assert r.status == 0
+    want = reference_metrics(loop, r)
+    np.testing.assert_allclose(np.asarray(m.rms_e), want["rms_e"], atol=2e-3)
+    np.testing.assert_allclose(np.asarray(m.u2_int), want["u2_int"], rtol=2e-3)
 
 
 @pytest.mark.slow  # two sweeps and a replay: 1-2 min on 2 cores
@@ -456,7 +547,8 @@ def test_a_varied_delay_selects_its_command_from_a_longer_buffer():
 @pytest.mark.parametrize(
     "extra,needle",
     [
-        (["--scenario", "sim-uncertain", "--vary", "delay=0:0.01"], "needs sampled control"),
+        (["--scenario", "sim-uncertain", "--vary", "delay=0:0.01"], "needs delay >= 2 dt"),
+        (["--scenario", "sim-uncertain", "--delay", "0.001"], "use --dt 0.0005 or less"),
         (["--scenario", "bench-b", "--delay", "0.005", "--vary", "delay=0:0.01"], "leave out --delay"),
         (["--scenario", "bench-b", "--vary", "delay=-0.01:0.01"], "absolute range"),
     ],

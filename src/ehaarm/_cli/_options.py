@@ -168,8 +168,9 @@ def add_hydraulics_options(p, sensors: bool = True, sensor_seed: bool = True) ->
         type=number,
         default=None,
         metavar="SECONDS",
-        help="transport delay of the valve command, a whole number of sample periods "
-        "(sampled control only; default: the scenario's, 0 but for the -real ones)",
+        help="transport delay of the valve command: under sampled control a whole number of "
+        "sample periods (exact), under continuous control a first-order Pade approximation "
+        "(docs/model.md states its error); default: the scenario's, 0 but for the -real ones",
     )
     p.add_argument(
         "--valve-hz",

@@ -394,11 +394,12 @@ class Plant(eqx.Module):
     no end stops, the joints can pass their ranges) and the hydraulics beyond the paper's
     model (``hydraulics=None``, the default: the paper's (2)-(3)); for sampled control, the
     servo valve's dynamics (``valve=None``: the static valve of (41)), the sensors the law
-    reads (``sensors=None``: the true state) and the transport delay of the valve command
-    [s] (``delay``: a whole number of sample periods; the current applied
+    reads (``sensors=None``: the true state); and the transport delay of the valve command
+    [s] (``delay``; sampled control: a whole number of sample periods, the current applied
     over [kT, (k+1)T) is the saturated command of sample k - delay / T, 0 before the
-    first). ``delay_varied`` [s], for a sweep that varies the delay in one program: the
-    delay that applies, rounded to whole periods and at most ``delay`` (then the length of
+    first; continuous control: a first-order Padé approximation, ``pade_delay``).
+    ``delay_varied`` [s], for a sweep that varies the delay in one program: the delay that
+    applies, at most ``delay`` (sampled: rounded to whole periods, ``delay`` the length of
     the command buffer); None: ``delay``."""
 
     arm: ArmParams = eqx.field(default_factory=ArmParams)

@@ -4,7 +4,8 @@
 ``eqx.filter_jit`` / ``eqx.filter_vmap``). Two modes:
 
 - continuous-time control (default): the controller's law is part of the ODE's vector
-  field; its states (PID integral, ANNC weights, filters) are ODE states;
+  field; its states (PID integral, ANNC weights, filters) are ODE states, and so is the
+  Padé approximation of the plant's transport delay (:func:`pade_delay`);
 - sampled control (``sample_period=T``): the law runs at t = kT on the sampled state, its
   current is held (zero-order hold) while the plant is integrated over [kT, (k+1)T], and
   its own state advances by a forward-Euler step of length T, as a digital controller does.
@@ -147,7 +148,8 @@ class Rollout(eqx.Module):
     sample_period: float | None = eqx.field(static=True, default=None)
     # sampled control with sensors or a delay (``Plant.sensors``, ``Plant.delay``): what the
     # law read at each saved sample instant, (q_m, qdot_m, p_m) (T, 2) each, and the
-    # current the valve got there (T, 2) [mA]; None without them
+    # current the valve got there (T, 2) [mA] (continuous control with a delay: that
+    # current alone); None without them
     measured: tuple | None = None
     u_applied: Float[ArrayLike, "T 2"] | None = None
 
@@ -198,14 +200,44 @@ def _finite(tree, batch_last: bool = False) -> Bool[ArrayLike, "*#batch"]:
 
 def closed_loop_rhs(t, y, args):
     """Vector field of the continuous-time closed loop on the solver's state
-    (q, qdot, p_L / 1e6, controller state)."""
+    (q, qdot, p_L / 1e6, controller state), followed, on a plant with a transport delay,
+    by the state of its Padé approximation (:func:`pade_delay`)."""
     plant, controller, demand, umax = args
-    q, qdot, p_mpa, c = y
+    q, qdot, p_mpa, c = y[:4]
     p_L = p_mpa * _P_SCALE
     out = controller(t, q, qdot, p_L, c, demand)
     u = jnp.clip(out.u, -umax, umax)
+    delayed = ()
+    if plant.delay > 0:
+        u, x_dot = pade_delay(plant, y[4], u, umax)
+        delayed = (x_dot,)
     dq, dqdot, dp = vector_field(plant, q, qdot, p_L, u, t)
-    return dq, dqdot, dp / _P_SCALE, out.state_dot
+    return (dq, dqdot, dp / _P_SCALE, out.state_dot) + delayed
+
+
+def pade_delay(plant: Plant, x, u, umax):
+    """The plant's transport delay T of the saturated command u under continuous control,
+    by the first-order Padé approximation exp(-s T) ~ (1 - s T / 2) / (1 + s T / 2):
+    returns (the applied current, x'), with x [mA] the approximation's state,
+
+        u_a = clip(2 x - u, -umax, umax),   x' = 2 (u - x) / T
+
+    (T: ``Plant.delay_varied`` where a sweep varies it, else ``Plant.delay``). The clip is
+    the card's rails: 2 x - u can leave them where u moves fast. The approximation passes
+    every frequency with gain 1 and lags it by 2 atan(w T / 2) instead of w T: within 1 deg
+    of phase for w T < 0.59 (below 9.4 Hz at T = 10 ms). From x(0) = u(0) / 2
+    (:func:`pade_start`) the applied current starts at 0, as the exact delay's does, and
+    follows a held command as u (1 - exp(-2 t / T)), where the exact delay holds 0 until T
+    and then steps."""
+    T = plant.delay if plant.delay_varied is None else plant.delay_varied
+    return jnp.clip(2.0 * x - u, -umax, umax), 2.0 * (u - x) / T
+
+
+def pade_start(controller, demand, umax, q0, qdot0, p0, c0):
+    """x(0) of :func:`pade_delay`: half the saturated command at t = 0, so that the applied
+    current starts at 0."""
+    u0 = controller(jnp.zeros((), q0.dtype), q0, qdot0, p0, c0, demand).u
+    return 0.5 * jnp.clip(u0, -umax, umax)
 
 
 def simulate(
@@ -248,11 +280,14 @@ def simulate(
     adjoint = diffrax.RecursiveCheckpointAdjoint() if adjoint is None else adjoint
     c0 = controller.init_state(0.0, q0, qdot0, p0)
     if sample_period is None:
+        delayed = ()
+        if plant.delay > 0:
+            delayed = (pade_start(controller, demand, umax, q0, qdot0, p0, c0),)
         return _simulate_continuous(
             plant,
             controller,
             demand,
-            (q0, qdot0, p0 / _P_SCALE, c0),
+            (q0, qdot0, p0 / _P_SCALE, c0) + delayed,
             t1,
             umax,
             save_dt,
@@ -280,6 +315,17 @@ def _simulate_continuous(plant, controller, demand, y0, t1, umax, save_dt, solve
     n = whole_steps(t1, save_dt)
     ts = jnp.linspace(0.0, t1, n + 1)
     args = (plant, controller, demand, umax)
+    rhs = closed_loop_rhs
+    stateless = not jax.tree_util.tree_leaves(y0[3])
+    if stateless:
+        # diffrax's Runge-Kutta stages cannot carry an empty subtree: the state of a
+        # controller without one rides through the solve as a zero-length array
+        c_empty = y0[3]
+        y0 = y0[:3] + (jnp.zeros((0,), y0[0].dtype),) + y0[4:]
+
+        def rhs(t, y, args):
+            d = closed_loop_rhs(t, y[:3] + (c_empty,) + y[4:], args)
+            return d[:3] + (y[3],) + d[4:]
 
     def violated(t, y, args, **kw):
         bad = ~_finite(y)
@@ -288,7 +334,7 @@ def _simulate_continuous(plant, controller, demand, y0, t1, umax, save_dt, solve
         return bad
 
     sol = diffrax.diffeqsolve(
-        diffrax.ODETerm(closed_loop_rhs),
+        diffrax.ODETerm(rhs),
         solver.solver(),
         t0=0.0,
         t1=t1,
@@ -319,7 +365,17 @@ def _simulate_continuous(plant, controller, demand, y0, t1, umax, save_dt, solve
     )
     # a solver failure on a non-finite state is reported as such
     status = jnp.where((status == SOLVER) & ~_finite(y_end), NONFINITE, status)
-    q, qdot, p_mpa, c = grid
+    if stateless:
+        grid = grid[:3] + (c_empty,) + grid[4:]
+    q, qdot, p_mpa, c = grid[:4]
+    u_applied = None
+    if plant.delay > 0:  # the Padé approximation's output on the grid
+
+        def applied(t, q, qdot, p_mpa, c, x):
+            u = jnp.clip(controller(t, q, qdot, p_mpa * _P_SCALE, c, demand).u, -umax, umax)
+            return pade_delay(plant, x, u, umax)[0]
+
+        u_applied = jax.vmap(applied)(ts, *grid)
     return Rollout(
         ts=ts,
         q=q,
@@ -330,21 +386,17 @@ def _simulate_continuous(plant, controller, demand, y0, t1, umax, save_dt, solve
         status=status.astype(jnp.int32),
         t_stop=t_stop,
         num_steps=sol.stats["num_steps"],
+        u_applied=u_applied,
     )
 
 
 def delay_periods(plant: Plant, period: float | None) -> int:
-    """The plant's transport delay as a whole number of sample periods (0 without one);
-    an :class:`EhaarmError` for a delay that is not a whole number of periods, and for a
-    delay, sensors or the valve's dynamics under continuous control (the options that live
-    on a digital controller's hold)."""
+    """The plant's transport delay as a whole number of sample periods (0 without one,
+    and under continuous control, where :func:`pade_delay` approximates it); an
+    :class:`EhaarmError` for a delay that is not a whole number of periods, and for sensors
+    or the valve's dynamics under continuous control (the options that live on a digital
+    controller's hold)."""
     if period is None:
-        if plant.delay > 0:
-            raise EhaarmError(
-                "a transport delay (--delay, or a -real scenario's own) needs sampled control "
-                "(a scenario with a sample period, or --sample-period; bench-a and bench-b are "
-                "the -real ones without their options)"
-            )
         if plant.sensors is not None:
             raise EhaarmError(
                 "sensor noise and encoder quantisation (the options, or a -real scenario's "

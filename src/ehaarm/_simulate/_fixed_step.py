@@ -44,6 +44,8 @@ from ._closed_loop import (
     delay_line,
     delay_periods,
     law_signals,
+    pade_delay,
+    pade_start,
     read_sensors,
     valve_current,
     valve_hold_start,
@@ -213,6 +215,21 @@ def stage_method(method: str) -> AbstractStageMethod:
     raise EhaarmError(
         f"method must be one of {', '.join(METHODS)} or rkcS (S = 2..64 stages), got {method!r}"
     )
+
+
+def check_pade_step(delay: float, dt: float, fix: str | None = None) -> None:
+    """One line if the fixed step ``dt`` does not resolve the Padé state of a
+    continuous-control delay (``pade_delay``, pole -2 / delay): the step must keep
+    |lambda dt| <= 1, i.e. delay >= 2 dt. (Stability alone would allow 2.3 times more with
+    ck45, but at |lambda dt| = 1.67 the applied current's integral of u^2 is 3.5 % off on
+    sim-uncertain's TBC with 1 ms of delay; at 0.83, 0.2 %.) ``fix``: how to mend it
+    (default: a smaller --dt or a longer delay)."""
+    if delay < 2.0 * dt * (1 - 1e-9):
+        fix = fix or f"use --dt {delay / 2:.4g} or less, or a longer delay"
+        raise EhaarmError(
+            f"a delay of {delay:g} s under continuous control (a Padé state with pole 2 / "
+            f"delay) needs delay >= 2 dt = {2.0 * dt:.4g} s at the fixed step {dt:.4g} s; {fix}"
+        )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -483,6 +500,11 @@ def _stage_loop(
     # the solver's state of closed_loop_rhs: (q, qdot, p_L [MPa], controller state)
     ctrl0 = jax.tree_util.tree_map(full, controller.init_state(0.0, q0, zero, zero))
     y0 = (q0, zero, zero, ctrl0)
+    pade = plant.delay > 0 and not sampled  # continuous control: the delay's Padé state
+    if pade:
+        if plant.delay_varied is None:  # (a varied delay's range is checked by the sweep)
+            check_pade_step(plant.delay, solver.dt)
+        y0 = y0 + (pade_start(controller, demand, umax, q0, zero, zero, ctrl0),)
     p_scale = 1e6
     h = jnp.asarray(solver.dt, dtype)
 
@@ -512,6 +534,8 @@ def _stage_loop(
         if io_on:
             s["u"], _ = delay_line(io[1], s["u"], d_steps)
             s.update(zip(_MEASURED, seen))
+        if pade:
+            s["u"] = pade_delay(plant, y[4], s["u"], umax)[0]
         sig = {k: s[k] for k in keep + (_MEASURED if io_on else ())}
         sig["tau_contact"] = contact_torque(plant.stops, y[0], y[1])
         return (y[0], y[1], p_L), sig

@@ -89,7 +89,7 @@ from .._simulate._closed_loop import (
     simulate,
     whole_steps,
 )
-from .._simulate._fixed_step import FastSolver, fast_signals
+from .._simulate._fixed_step import FastSolver, check_pade_step, fast_signals
 from .._simulate._metrics import metrics
 from ._sampling import DEFAULT_RANGE, DEFAULT_VARY, VarySpec, perturbed_plant, sample_factors
 from ._stats import clopper_pearson
@@ -373,7 +373,10 @@ def make_problem(
     plant = scenario.plant(
         end_stops=end_stops, hydraulics=hydraulics, valve=valve, delay=delay, sensors=sensors
     )
-    delay_periods(plant, period)  # a delay or sensors need sampled control
+    delay_periods(plant, period)  # sensors need sampled control, a delay whole periods
+    if engine == "fast" and period is None and plant.delay > 0:
+        dt = FastSolver().dt  # the fast engine's fixed step
+        check_pade_step(plant.delay, dt, f"use --delay {2 * dt:.4g} or more, or --engine adaptive")
     return Problem(
         plant=plant,
         demand=scenario.demand(),

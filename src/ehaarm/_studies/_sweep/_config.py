@@ -46,8 +46,8 @@ class SweepConfig:
     end_stops: bool = True  # the joints' end stops in the simulated plant
     supply_bar: float | None = None  # the valve's supply pressure (Hydraulics); None: (2)-(3)
     supply_rise: float = 0.0  # [s] its build-up from 0 (Hydraulics.rise)
-    # [s] transport delay of the valve command (Plant.delay), sampled only; None: the
-    # scenario's (0 but for the -real ones)
+    # [s] transport delay of the valve command (Plant.delay; a Padé approximation under
+    # continuous control); None: the scenario's (0 but for the -real ones)
     delay: float | None = None
     valve_hz: float | None = None  # the servo valve's dynamics (Valve), sampled only
     valve_zeta: float = 0.7
@@ -84,8 +84,14 @@ class SweepConfig:
         # (plain Python: JAX must not start before a multi-process sweep's
         # jax.distributed.initialize)
         if sc.sample_period is None:
+            from ..._simulate._fixed_step import check_pade_step
+
+            # continuous control: the fixed step must resolve the delay's Padé state
+            if self.delay:
+                check_pade_step(self.delay, self.solver.dt)
+            if "delay" in self.vary.names:
+                check_pade_step(self.vary.lo[self.vary.names.index("delay")], self.solver.dt)
             for on, what in (
-                (self.delay or "delay" in self.vary.names, "a transport delay (--delay)"),
                 (self.has_valve, "the servo valve's dynamics (--valve-hz)"),
                 (self.has_sensors, "sensor noise and encoder quantisation"),
             ):
@@ -345,12 +351,13 @@ class SweepConfig:
 
     def _delay(self, own: float, period: float | None) -> dict:
         """The Plant's delay fields: the sweep's or the scenario's delay or, with --vary
-        delay, a buffer of the range's whole periods (its HI rounded up) and the varied
-        delay (per sample, set from the sample's value)."""
+        delay, a buffer of the range's whole periods (its HI rounded up; under continuous
+        control the range's HI) and the varied delay (per sample, set from the sample's
+        value)."""
         if "delay" not in self.vary.names:
             return {"delay": float(own if self.delay is None else self.delay)}
         hi = self.vary.hi[self.vary.names.index("delay")]
-        buffer = math.ceil(hi / period - 1e-9) * period
+        buffer = hi if period is None else math.ceil(hi / period - 1e-9) * period
         return {"delay": buffer, "delay_varied": jnp.asarray(buffer)}
 
 
