@@ -133,6 +133,46 @@ def plant_rhs(p, q, qd, pL, u, stops=STOPS, supply=None, delta=None, line=None):
     return qd, qdd, pdot
 
 
+# Chambers of a single-rod cylinder, in physical units: an assumed bulk modulus and
+# mid-stroke volumes, whose products with the valve's and the leakage's coefficients are
+# fixed by a0 and b0 through the symmetric cylinder's load-pressure model.
+BETA = 0.7e9  # [Pa]
+STROKE = 0.08  # [m]
+
+
+def chamber_rhs(p, pa, pb, u, supply, alpha, line=None, delta=1e-2):
+    """(p_a', p_b') [Pa/s] of the bore (a) and annulus (b) chambers: V_i / beta p_i' =
+    flow_i -+ C_i (p_a - p_b), V_a = A_p L / 2, V_b = alpha V_a; the valve's four orifices
+    Q = K_o u sqrt(drop) (supply into a and b to tank for u >= 0, the reverse for u < 0),
+    with K_o and C_i from the symmetric cylinder: there, at p_a = p_b = p_s / 2, p_L' =
+    (2 beta / V_a) (K_o u sqrt(p_s / 2) - C_i p_L) must be (8)'s K_sv a0 u - b0 p_L."""
+    line = supply if line is None else line
+    va = p["A_p"] * STROKE / 2
+    k_o = p["K_sv"] * p["a0"] * va / (2 * BETA * math.sqrt(supply / 2))
+    c_i = p["b0"] * va / (2 * BETA)
+
+    def root(drop):  # ehaarm's regularised signed root of the drop over supply, in Pa^(1/2)
+        z = drop / supply
+        return math.sqrt(supply) * z * (z * z + delta * delta) ** -0.25 / (1 + delta**2) ** -0.25
+
+    dpa, dpb = np.empty(2), np.empty(2)
+    for i in range(2):
+        if u[i] >= 0:
+            qa, qb = k_o * u[i] * root(line - pa[i]), k_o * u[i] * root(pb[i])
+        else:
+            qa, qb = k_o * u[i] * root(pa[i]), k_o * u[i] * root(line - pb[i])
+        leak = c_i * (pa[i] - pb[i])
+        dpa[i] = BETA / va * (qa - leak)
+        dpb[i] = BETA / (alpha * va) * (-qb + leak)
+    return dpa, dpb
+
+
+def chamber_null(supply, alpha):
+    """(p_a, p_b) at the valve's null with no load: p_a + p_b = supply (equal drops over
+    the two metering orifices) and p_a - alpha p_b = 0 (no force)."""
+    return np.linalg.solve([[1.0, 1.0], [1.0, -alpha]], [supply, 0.0])
+
+
 # ============================================================================= closed loop
 # An independent NumPy closed loop of PID, TBC and ANNC on the plant above (plant_rhs, with
 # the end stops), for the tests and scripts/bench_sweep.py: the laws are written here from
@@ -186,6 +226,10 @@ def numpy_params(plant) -> dict:
         "supply": None if plant.hydraulics is None else _f64(plant.hydraulics.supply),
         "supply_rise": 0.0 if plant.hydraulics is None else plant.hydraulics.rise,
         "delay": float(plant.delay),
+        # the chambers' area ratio A_b / A_p from the rod: (D^2 - d^2) / D^2, D the bore
+        "alpha": None
+        if plant.hydraulics is None or plant.hydraulics.rod is None
+        else 1 - _f64(plant.hydraulics.rod) ** 2 / (4 * _f64(plant.actuator.A_p) / math.pi),
     }
 
 
@@ -215,6 +259,7 @@ class ClosedLoop:
         self.ppc = ppc
         self.uses_ppc = self.kind != "pid"
         self.delayed = plant.get("delay", 0.0) > 0
+        self.alpha = plant.get("alpha")  # chambers: y[4:6] holds p_a, the last two p_b
 
     # -- demand and envelope ----------------------------------------------------------
     def demand(self, t):
@@ -289,7 +334,10 @@ class ClosedLoop:
     def split(self, y):
         """(q, qdot, p_L [Pa], controller state) of the ODE state (whose last two entries,
         with a transport delay, are the state of its Padé approximation)."""
-        q, qd, pL, c = y[0:2], y[2:4], y[4:6] * P_SCALE, y[6 : len(y) - 2 * self.delayed]
+        n_extra = 2 * self.delayed + 2 * (self.alpha is not None)
+        q, qd, pL, c = y[0:2], y[2:4], y[4:6] * P_SCALE, y[6 : len(y) - n_extra]
+        if self.alpha is not None:  # the force's load pressure of the two chambers
+            pL = pL - self.alpha * y[-2:] * P_SCALE
         if self.kind == "annc":
             k1 = self.law["w1_0"].shape[0]
             c = (c[:k1], c[k1:-2], c[-2:])  # W1, W2, velocity filter
@@ -298,6 +346,8 @@ class ClosedLoop:
     def control(self, t, y):
         """(commanded current u [mA], d(controller state)/dt) at state y."""
         q, qd, pL, c = self.split(y)
+        if self.alpha is not None:  # the law reads the transducers' p_a - p_b
+            pL = (y[4:6] - y[-2:]) * P_SCALE
         law = self.law
         if self.kind == "pid":
             x1d, x1d_dot, _ = self.demand(t)
@@ -335,7 +385,8 @@ class ClosedLoop:
         u_a = 2 x - u (within the rails), x' = (u - x) / (T / 2)."""
         if not self.delayed:
             return u, np.zeros(0)
-        x, half = y[-2:], self.p["delay"] / 2
+        end = len(y) - 2 * (self.alpha is not None)  # the Padé state sits before p_b
+        x, half = y[end - 2 : end], self.p["delay"] / 2
         return np.clip(2 * x - u, -self.umax, self.umax), (u - x) / half
 
     def rhs(self, t, y):
@@ -347,7 +398,11 @@ class ClosedLoop:
         dq, dqd, dp = plant_rhs(
             self.p, q, qd, pL, u, stops=self.p["stops"], supply=supply, delta=1e-2, line=line
         )
-        return np.concatenate([dq, dqd, dp / P_SCALE, c_dot, x_dot])
+        if self.alpha is None:
+            return np.concatenate([dq, dqd, dp / P_SCALE, c_dot, x_dot])
+        pa, pb = y[4:6] * P_SCALE, y[-2:] * P_SCALE
+        dpa, dpb = chamber_rhs(self.p, pa, pb, u, supply, self.alpha, line)
+        return np.concatenate([dq, dqd, dpa / P_SCALE, c_dot, x_dot, dpb / P_SCALE])
 
     def signals(self, ts, ys):
         """On saved states ys (T, n) at ts (T,): e [rad], u_cmd, u [mA], margin [-] and the
@@ -411,10 +466,18 @@ def numpy_loop_for(ctrl, plant, demand, q0, umax):
             law.update(kind="tbc", model={**_arm_dict(m.arm), **_actuator_dict(m.actuator)})
     dem = (demand.amplitude, demand.omega, demand.offset)
     loop = ClosedLoop(law, numpy_params(plant), dem, umax, ppc)
+    if loop.alpha is not None:  # from rest at the valve's null: p_a in y[4:6], p_b last
+        if plant.hydraulics.rise:
+            raise NotImplementedError("chambers with a supply build-up")
+        pa, pb = chamber_null(loop.p["supply"], loop.alpha)
+        y0[1] = np.array([0.0, 0.0, pa / P_SCALE, pa / P_SCALE])
     if loop.delayed:  # the Padé state starts where the applied current is 0: x = u(0) / 2
         y0.append(np.zeros(2))
+    if loop.alpha is not None:
+        y0.append(np.full(2, pb / P_SCALE))
+    if loop.delayed:
         u0 = loop.control(0.0, np.concatenate(y0))[0]
-        y0[-1] = np.clip(u0, -loop.umax, loop.umax) / 2
+        y0[-1 - (loop.alpha is not None)] = np.clip(u0, -loop.umax, loop.umax) / 2
     return loop, np.concatenate(y0)
 
 

@@ -162,11 +162,15 @@ def test_simulate_records_the_supply(tmp_path, capsys):
     assert main([*argv, "--supply-bar", "50", "--supply-rise", "2", "--out", str(out)]) == 0
     arrays, meta = ea.load_trajectory(out)
     assert meta["plant"]["hydraulics"] == {"supply_Pa": 5e6, "rise_s": 2.0}
-    # a rise alone builds up a -real scenario's own supply
+    # a rise alone builds up a -real scenario's own supply (and keeps its chambers)
     real = ["simulate", "--scenario", "bench-a-real", "--controller", "pid", "--t1", "0.05"]
     assert main([*real, "--supply-rise", "2", "--out", str(out)]) == 0
     _, meta = ea.load_trajectory(out)
-    assert meta["plant"]["hydraulics"] == {"supply_Pa": 5e6, "rise_s": 2.0}
+    hyd = meta["plant"]["hydraulics"]
+    assert (hyd["supply_Pa"], hyd["rise_s"], hyd["rod_m"]) == (5e6, 2.0, 0.016)
+    assert main([*real, "--supply-bar", "60", "--out", str(out)]) == 0  # the rod stays too
+    _, meta = ea.load_trajectory(out)
+    assert meta["plant"]["hydraulics"]["rod_m"] == 0.016
     import ehaarm.sweep as sw
 
     cfg = sw.SweepConfig(scenario="bench-b-real", controllers=("tbc",), samples=2, supply_rise=2.0)

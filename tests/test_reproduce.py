@@ -36,7 +36,7 @@ def test_reproduce_quick(tmp_path, capsys, monkeypatch):
     assert main(["reproduce", "--quick", "--out", str(out)]) == 0
     log = capsys.readouterr().out
     n = len(RUNS) + len(REAL_RUNS) + len(REAL_EFFECTS)
-    assert log.count(f"/{n}]") == n == 15 + 4 + 4
+    assert log.count(f"/{n}]") == n == 15 + 4 + 5
     claims = json.loads((out / "claims.json").read_text())
     assert [c["id"] for c in claims] == [1, 2, 3, 4, 5, 6]
     for c in claims:

@@ -482,6 +482,7 @@ def test_ablation_switches_each_effect_off_and_none_is_the_paper_bench():
     var = real.ablation()
     assert list(var) == [
         "without supply pressure",
+        "without asymmetric cylinder",
         "without valve dynamics",
         "without command delay",
         "without sensors",
@@ -491,7 +492,10 @@ def test_ablation_switches_each_effect_off_and_none_is_the_paper_bench():
     assert p.valve is None and p.delay == T and float(p.hydraulics.supply) == 50e5
     assert var["without command delay"].plant().delay == 0.0
     assert var["without sensors"].plant().sensors is None
-    assert var["without supply pressure"].plant().hydraulics is None
+    assert var["without supply pressure"].plant().hydraulics is None  # (and so no chambers)
+    hyd = var["without asymmetric cylinder"].plant().hydraulics
+    assert hyd.rod is None and float(hyd.supply) == 50e5
+    assert float(real.plant().hydraulics.rod) == 0.016
     # with every effect off the plant is the paper's bench plant, leaf for leaf
     none, paper = var["none"].plant(), ea.get_scenario("bench-b").plant()
     assert jax.tree.structure(none) == jax.tree.structure(paper)

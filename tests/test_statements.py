@@ -404,11 +404,25 @@ def test_bench_a_periodic_current():
     assert s.holds is None and "period" in s.reason
 
 
-def test_chamber_pressures_not_scored():
+def test_chamber_pressures():
+    """Without chambers not scored (the peak |p_L| for reference); with p_a, p_b recorded,
+    scored on both against 50 bar."""
     tr = mk()
     s = score("chamber_pressures", {"bench-a_annc": tr})
     assert s.holds is None and "not simulated" in s.reason
     close(s.value, np.abs(tr["p_L"]).max(axis=0) / 1e5, atol=0.01)
+    t = tr["t"][:, None]
+    tr = {
+        **tr,
+        "p_a": 20e5 + 5e5 * np.sin(t) + np.zeros((1, 2)),
+        "p_b": np.full_like(tr["p_L"], 31e5),
+    }
+    s = score("chamber_pressures", {"bench-a_annc": tr})
+    assert s.holds is True
+    close(s.value["p_a"], np.max(tr["p_a"], axis=0) / 1e5, atol=0.01)
+    tr["p_b"] = tr["p_b"] + np.array([0.0, 20e5])  # the elbow's annulus at 51 bar
+    s = score("chamber_pressures", {"bench-a_annc": tr})
+    assert s.holds is False and "51.00 bar" in s.reason
 
 
 def test_bench_b_pid_steady_least():

@@ -19,7 +19,7 @@ import numpy as np
 from ._errors import EhaarmError, check_input_file
 
 # One version number per file format (see docs/formats.md); a reader refuses other versions.
-FORMAT_VERSIONS = {"trajectory": 3, "weights": 1, "sweep chunk": 3, "sweep results": 2}
+FORMAT_VERSIONS = {"trajectory": 4, "weights": 1, "sweep chunk": 3, "sweep results": 2}
 
 TRAJECTORY_KEYS = (
     "t",
@@ -139,13 +139,15 @@ def load_npz(path, what: str) -> tuple[dict, dict]:
 # ----------------------------------------------------------------------------- trajectory
 def trajectory_bytes(arrays: dict, meta: dict) -> bytes:
     """The bytes of a trajectory file with exactly the keys of :data:`TRAJECTORY_KEYS`
-    (plus :data:`ANNC_KEYS` for the ANNC, and ``q_meas`` for sampled control with sensors
-    or a delay)."""
+    (plus :data:`ANNC_KEYS` for the ANNC, ``q_meas`` for sampled control with sensors
+    or a delay, and ``p_a``, ``p_b`` for a plant with chambers)."""
     keys = set(TRAJECTORY_KEYS)
     if "F_hat" in arrays:
         keys |= set(ANNC_KEYS)
     if "q_meas" in arrays:
         keys.add("q_meas")
+    if "p_b" in arrays or "p_a" in arrays:
+        keys |= {"p_a", "p_b"}
     missing = keys - set(arrays)
     extra = set(arrays) - keys
     if missing or extra:
@@ -177,7 +179,7 @@ def load_trajectory(path) -> tuple[dict, dict]:
             raise EhaarmError(
                 f"trajectory file {str(path)!r}: {k} has shape {arrays[k].shape}, expected ({n}, nodes)"
             )
-    optional = tuple(k for k in ("F_hat", "F_true", "q_meas") if k in arrays)
+    optional = tuple(k for k in ("F_hat", "F_true", "q_meas", "p_a", "p_b") if k in arrays)
     for k in TRAJECTORY_KEYS[1:] + optional:
         if arrays[k].shape != (n, 2):
             raise EhaarmError(

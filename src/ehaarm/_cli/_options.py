@@ -164,6 +164,16 @@ def add_hydraulics_options(p, sensors: bool = True, sensor_seed: bool = True) ->
         "2-5 s); default 0, the full supply from t = 0",
     )
     p.add_argument(
+        "--rod-mm",
+        type=number,
+        default=None,
+        metavar="MM",
+        help="with a supply pressure: the cylinders' rod diameter in mm, modelling the two "
+        "chamber pressures p_a, p_b with the bore's and the annulus' areas (the bench's "
+        "UG1511R25/16-80: 16); 0: the symmetric load-pressure model; default: the "
+        "scenario's, none but for the -real ones (16)",
+    )
+    p.add_argument(
         "--delay",
         type=number,
         default=None,
@@ -228,19 +238,12 @@ def add_hydraulics_options(p, sensors: bool = True, sensor_seed: bool = True) ->
     )
 
 
-def hydraulics_from_args(args, scenario=None):
-    """The ``Hydraulics`` of --supply-bar and --supply-rise (None without them: the
-    scenario's own); a rise alone builds up the ``scenario``'s own supply (a -real one's).
-    One line if out of range."""
-    from .._model._plant import Hydraulics, check_supply
-
+def hydraulics_from_args(args, scenario):
+    """The ``Hydraulics`` of --supply-bar, --supply-rise and --rod-mm (None without them:
+    the scenario's own), each replacing its own part of the ``scenario``'s
+    (``Scenario.hydraulics``). One line if out of range."""
     rise = 0.0 if args.supply_rise is None else args.supply_rise
-    own = None if scenario is None else scenario.options.get("supply_bar")
-    check_supply(args.supply_bar, rise, own)
-    bar = args.supply_bar if args.supply_bar is not None else (own if rise else None)
-    if bar is None:
-        return None
-    return Hydraulics(supply=bar * 1e5, rise=float(rise))
+    return scenario.hydraulics(args.supply_bar, rise, getattr(args, "rod_mm", None))
 
 
 def sensor_seed(args) -> int:

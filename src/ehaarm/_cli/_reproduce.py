@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import sys
+
 HELP = "run every scenario of the paper, write figures, claims.json and REPORT.md"
 
 
@@ -58,6 +60,16 @@ def run(args) -> int:
             raise EhaarmError(
                 "--readings uses the shipped W(0) files and bench gains; drop --w0/--gains"
             )
+    # an earlier study's report in the folder is replaced: say so before the work starts
+    report = Path(args.out) / ("READINGS.md" if args.readings else "REPORT.md")
+    if report.is_file():
+        print(
+            f"note: {args.out} holds an earlier {'readings study' if args.readings else 'reproduction'}"
+            f"; its files are replaced (use another --out to keep them)",
+            file=sys.stderr,
+            flush=True,
+        )
+    if args.readings:
         from .._studies._readings import readings_study
 
         readings_study(Path(args.out), quick=args.quick, log=lambda s: print(s, flush=True))

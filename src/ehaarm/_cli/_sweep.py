@@ -92,7 +92,7 @@ def add_parser(sub) -> None:
         default=None,
         metavar="NAME=LO:HI",
         help="vary an arm parameter (or, with --supply-bar, supply) by a factor in [LO, HI], "
-        "or valve_hz, valve_zeta, noise_deg, noise_bar, supply_rise, delay over absolute values "
+        "or valve_hz, valve_zeta, noise_deg, noise_bar, supply_rise, delay, rod_mm over absolute values "
         "(repeatable; default: each of m1, m2, mf, I1, I2, L1, L2, mu in [0.5, 1.5])",
     )
     p.add_argument(
@@ -332,6 +332,7 @@ def config_from_args(args):
         end_stops=args.end_stops,
         supply_bar=args.supply_bar,
         supply_rise=args.supply_rise or 0.0,
+        rod_mm=args.rod_mm,
         delay=delay_from_args(args),
         noise_deg=args.noise_deg,
         valve_hz=None if (v := valve_from_args(args)) is None else float(v.hz),

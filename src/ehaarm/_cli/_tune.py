@@ -402,8 +402,12 @@ def setup(args):
         },
         "perturb": perturb,
         "end_stops": args.end_stops,
-        "supply_bar": args.supply_bar,
-        "supply_rise_s": args.supply_rise or 0.0,
+        # the plant options as tuned on: given or the scenario's own
+        "supply_bar": None
+        if (hyd := problem.plant.hydraulics) is None
+        else float(hyd.supply) / 1e5,
+        "supply_rise_s": 0.0 if hyd is None else float(hyd.rise),
+        "rod_mm": None if hyd is None or hyd.rod is None else float(hyd.rod) * 1e3,
         "sensors": None
         if problem.plant.sensors is None
         else {
@@ -418,10 +422,8 @@ def setup(args):
         },
         "delay_s": problem.plant.delay,
         "scenario_options": scenario.options,
-        "valve_hz": args.valve_hz,
-        "valve_zeta": (0.7 if args.valve_zeta is None else args.valve_zeta)
-        if args.valve_hz is not None
-        else None,
+        "valve_hz": None if (valve := problem.plant.valve) is None else float(valve.hz),
+        "valve_zeta": None if valve is None else float(valve.zeta),
         "factor_range": [lo, hi],
         "method": args.method,
         "engine": args.engine,

@@ -202,22 +202,60 @@ class Hydraulics(eqx.Module):
     p_L = 0: no flow before the pump has built pressure. (K_sv a0 stays the valve's gain at
     the rated p_s.)
 
+    Chambers. With ``rod`` (the rod diameter of single-rod cylinders [m]) the plant models
+    the two chamber pressures in place of p_L alone: the bore side a, of area A_p (the
+    paper's, 25 mm of bore), and the annulus b, of area A_b = A_p - pi rod^2 / 4 (area ratio
+    alpha = A_b / A_p; the bench's UG1511R25/16-80 cylinders, 16 mm of rod: 0.59). The piston
+    force is A_p (p_a - alpha p_b), so the state keeps the force's load pressure p_L = p_a -
+    alpha p_b, which the arm's equation (5) uses, and adds p_b. The controllers read what the
+    bench's two transducers give and the paper calls the load pressure, p_a - p_b (Fig. 20),
+    = p_L - (1 - alpha) p_b (:func:`read_pressure`): their models take it for the force's. The
+    valve meters the supply line into one chamber and the other to tank, by sgn(u): for u >=
+    0, Q_a = K x sqrt(P - p_a) and Q_b = K x sqrt(p_b); for u < 0, Q_a = K x sqrt(p_a) and
+    Q_b = K x sqrt(P - p_b). Each chamber's continuity equation, (V / beta_e) p' = its flow
+    - the internal leakage C_i (p_a - p_b), with the mid-stroke volumes V_a = A_p L / 2 and
+    V_b = A_b L / 2 (chamber b is 1 / alpha times stiffer) and, as in (2), no
+    piston-velocity term, gives
+
+        p_a' = v s_a / sqrt(2) - (b0 / 2) (p_a - p_b),
+        p_b' = (-v s_b / sqrt(2) + (b0 / 2) (p_a - p_b)) / alpha,
+
+    with v = K_sv a0 u and s_a, s_b the regularised roots of the drops over p_s ((P - p_a) /
+    p_s and p_b / p_s for u >= 0, p_a / p_s and (P - p_b) / p_s for u < 0). For alpha = 1 at
+    the symmetric null p_a = p_b = p_s / 2 this is the load-pressure model above, p_L' = v
+    s(1 - sgn(u) p_L / p_s) - b0 p_L (to the regularisation), so a0 and b0 keep their
+    meaning: K sqrt(p_s / 2) and C_i are the orifice's and the leakage's coefficients per
+    chamber. A run starts at the valve's null with its p_L(0): equal drops over the two
+    metering orifices, p_a + p_b = P(0), so p_b(0) = (P(0) - p_L(0)) / (1 + alpha) (kept
+    >= 0 with p_a >= 0; 0 at the start of a supply build-up). The cylinder pushes (p_L > 0)
+    up to p_L = P but pulls only to -alpha P: the annulus' smaller area.
+
     Attributes:
         supply: p_s [Pa], > 0 (``--supply-bar``; the bench's pump gives 50 bar).
         rise: the build-up time [s], >= 0 (``--supply-rise``; 0: p_s from t = 0).
+        rod: the cylinders' rod diameter [m] (``--rod-mm``), in [0, the bore) with the
+            bore from A_p; None: the load-pressure model of a symmetric cylinder.
     """
 
     supply: Float[ArrayLike, "*#batch"] = _field(5.0e6)
     rise: Float[ArrayLike, "*#batch"] = _field(0.0)
+    rod: Float[ArrayLike, "*#batch"] | None = eqx.field(
+        converter=lambda x: None if x is None else _arr(x), default=None
+    )
 
     def __check_init__(self):
-        if isinstance(self.supply, jax.core.Tracer) or isinstance(self.rise, jax.core.Tracer):
+        fields = (self.supply, self.rise, self.rod)
+        if any(isinstance(x, jax.core.Tracer) for x in fields):
             return
         p_s, rise = jax.device_get(self.supply), jax.device_get(self.rise)
         if not ((p_s > 0).all() and math.isfinite(float(p_s.max()))):
             raise EhaarmError(f"supply pressure must be a positive number of Pa, got {p_s}")
         if not ((rise >= 0).all() and math.isfinite(float(rise.max()))):
             raise EhaarmError(f"--supply-rise must be a number of seconds >= 0, got {rise}")
+        if self.rod is not None:
+            rod = jax.device_get(self.rod)
+            if not ((rod > 0).all() and math.isfinite(float(rod.max()))):
+                raise EhaarmError(f"--rod-mm must be a positive rod diameter, got {rod * 1e3} mm")
 
     def fraction(self, t) -> Float[ArrayLike, "*#batch"]:
         """P(t) / p_s at time t [s]: min(1, t / rise), exactly 1 without a build-up."""
@@ -510,6 +548,14 @@ def plant_to_dict(plant: Plant) -> dict:
                 if jax.device_get(plant.hydraulics.rise).any()
                 else {}
             ),
+            **(
+                {
+                    "rod_m": jax.device_get(plant.hydraulics.rod).tolist(),
+                    "area_ratio": jax.device_get(area_ratio(plant)).tolist(),
+                }
+                if plant.hydraulics.rod is not None
+                else {}
+            ),
         }
     )
     sen = plant.sensors
@@ -719,14 +765,76 @@ def _orifice_root(z):
     return z * (z * z + d2) ** -0.25 / (1.0 + d2) ** -0.25
 
 
+def has_chambers(plant: Plant) -> bool:
+    """Whether the plant models the two chamber pressures (``Hydraulics.rod``): its state
+    then carries p_b beside p_L."""
+    return plant.hydraulics is not None and plant.hydraulics.rod is not None
+
+
+def area_ratio(plant: Plant) -> Float[ArrayLike, "*#batch"]:
+    """alpha = A_b / A_p of the chambers' cylinders: 1 - pi rod^2 / (4 A_p)."""
+    return 1.0 - jnp.pi * plant.hydraulics.rod**2 / (4.0 * plant.actuator.A_p)
+
+
+def check_rod(rod_mm: float | None, act: ActuatorParams | None = None) -> None:
+    """One line if --rod-mm is not in [0, the bore) (the bore from A_p; 0: no chambers)."""
+    if rod_mm is None:
+        return
+    a_p = float(jnp.max(jnp.asarray((act or ActuatorParams()).A_p)))
+    bore_mm = 2e3 * math.sqrt(a_p / math.pi)
+    if not (0 <= rod_mm < bore_mm and math.isfinite(rod_mm)):
+        raise EhaarmError(
+            f"--rod-mm must be a rod diameter in [0, {bore_mm:.1f}) mm (the bore, from A_p; 0: "
+            f"the symmetric load-pressure model), got {rod_mm}"
+        )
+
+
+def read_pressure(plant: Plant, p_L, p_b=None):
+    """The load pressure a controller reads [Pa]: p_L itself or, with chambers, the paper's
+    p_L = p_a - p_b of its two transducers (Fig. 20's caption), which is not the force's
+    p_a - alpha p_b: p_L - (1 - alpha) p_b."""
+    if p_b is None:
+        return p_L
+    return p_L - (1.0 - area_ratio(plant)) * p_b
+
+
+def chamber_start(plant: Plant, p_L, t=0.0):
+    """p_b at the start of a run with load pressure p_L [Pa]: the valve's null, p_a + p_b =
+    P(t), kept >= 0 with p_a = p_L + alpha p_b >= 0 (see :class:`Hydraulics`)."""
+    alpha = area_ratio(plant)
+    null = (plant.hydraulics.supply_at(t) - p_L) / (1.0 + alpha)
+    return jnp.maximum(jnp.maximum(null, -p_L / alpha), 0.0)
+
+
+def chamber_rates(plant: Plant, u, p_L, p_b, t):
+    """(p_L', p_b') [Pa/s] of the chambers (:class:`Hydraulics`)."""
+    hyd, act = plant.hydraulics, plant.actuator
+    alpha = area_ratio(plant)
+    p_a = p_L + alpha * p_b
+    line = hyd.supply_at(t)
+    fwd = u >= 0
+    s_a = _orifice_root(jnp.where(fwd, line - p_a, p_a) / hyd.supply)
+    s_b = _orifice_root(jnp.where(fwd, p_b, line - p_b) / hyd.supply)
+    flow = valve_drive(act, u) / math.sqrt(2.0)
+    leak = 0.5 * act.b0 * (p_a - p_b)
+    pa_dot = flow * s_a - leak
+    pb_dot = (leak - flow * s_b) / alpha
+    return pa_dot - alpha * pb_dot, pb_dot
+
+
 def vector_field(
-    plant: Plant, q, qdot, p_L, u, t: Float[ArrayLike, "*#batch"] = 0.0
-) -> tuple[ArrayLike, ArrayLike, ArrayLike]:
+    plant: Plant, q, qdot, p_L, u, t: Float[ArrayLike, "*#batch"] = 0.0, p_b=None
+) -> tuple[ArrayLike, ...]:
     """The state-space model (8) with the end stops' contact torque and, if the plant has
     them, the hydraulics of :class:`Hydraulics`: returns (qdot, qddot, p_L dot) for valve
-    current u [mA] at time t [s] (which only a supply build-up reads)."""
+    current u [mA] at time t [s] (which only a supply build-up reads); a plant with chambers
+    (:func:`has_chambers`) takes p_b [Pa] and returns p_b dot after them."""
     tau_c = contact_torque(plant.stops, q, qdot)
     qddot = acceleration(plant.arm, plant.actuator, q, qdot, p_L, tau_c)
+    if has_chambers(plant):
+        if p_b is None:
+            raise ValueError("a plant with chambers needs p_b")
+        return (qdot, qddot) + chamber_rates(plant, u, p_L, p_b, t)
     drive = valve_drive(plant.actuator, u)
     if plant.hydraulics is not None:
         drive = drive * orifice_factor(plant.hydraulics, u, p_L, t)

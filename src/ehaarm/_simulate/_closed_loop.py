@@ -33,7 +33,7 @@ from jaxtyping import ArrayLike, Bool, Float, Int, PyTree
 from .._control._controller import AbstractController, ControlOutput
 from .._control._ppc import envelope_margin
 from .._errors import EhaarmError
-from .._model._plant import Plant, vector_field
+from .._model._plant import Plant, chamber_start, has_chambers, read_pressure, vector_field
 
 
 class Status(enum.IntEnum):
@@ -131,7 +131,8 @@ _METHODS = {
 class Rollout(eqx.Module):
     """One simulated run on a uniform save grid.
 
-    ts (T,) [s]; q, qdot (T, 2) [rad, rad/s]; p_L (T, 2) [Pa]; ctrl: the controller state
+    ts (T,) [s]; q, qdot (T, 2) [rad, rad/s]; p_L (T, 2) [Pa] (with chambers, the force's
+    p_a - alpha p_b); ctrl: the controller state
     with a leading time axis; valid (T,): saved times up to the stop; status, t_stop,
     num_steps: as described in the module docstring.
     """
@@ -152,6 +153,9 @@ class Rollout(eqx.Module):
     # current alone); None without them
     measured: tuple | None = None
     u_applied: Float[ArrayLike, "T 2"] | None = None
+    # a plant with chambers (``Hydraulics.rod``): the annulus' pressure p_b (T, 2) [Pa]
+    # (p_a = p_L + alpha p_b); None without them
+    p_b: Float[ArrayLike, "T 2"] | None = None
 
 
 def whole_steps(
@@ -200,19 +204,38 @@ def _finite(tree, batch_last: bool = False) -> Bool[ArrayLike, "*#batch"]:
 
 def closed_loop_rhs(t, y, args):
     """Vector field of the continuous-time closed loop on the solver's state
-    (q, qdot, p_L / 1e6, controller state), followed, on a plant with a transport delay,
-    by the state of its Padé approximation (:func:`pade_delay`)."""
+    (q, qdot, p_L / 1e6, controller state), followed, where the plant has any, by a dict
+    of its own further states (:func:`plant_extras`): "pade", the state of the transport
+    delay's Padé approximation (:func:`pade_delay`), and "p_b", the annulus chambers'
+    pressure / 1e6 (:class:`ehaarm.Hydraulics`)."""
     plant, controller, demand, umax = args
     q, qdot, p_mpa, c = y[:4]
+    extra = y[4] if len(y) > 4 else {}
     p_L = p_mpa * _P_SCALE
-    out = controller(t, q, qdot, p_L, c, demand)
+    p_b = extra["p_b"] * _P_SCALE if "p_b" in extra else None
+    out = controller(t, q, qdot, read_pressure(plant, p_L, p_b), c, demand)
     u = jnp.clip(out.u, -umax, umax)
-    delayed = ()
-    if plant.delay > 0:
-        u, x_dot = pade_delay(plant, y[4], u, umax)
-        delayed = (x_dot,)
-    dq, dqdot, dp = vector_field(plant, q, qdot, p_L, u, t)
-    return (dq, dqdot, dp / _P_SCALE, out.state_dot) + delayed
+    d_extra = {}
+    if "pade" in extra:
+        u, d_extra["pade"] = pade_delay(plant, extra["pade"], u, umax)
+    dq, dqdot, dp, *d_pb = vector_field(plant, q, qdot, p_L, u, t, p_b)
+    if d_pb:
+        d_extra["p_b"] = d_pb[0] / _P_SCALE
+    return (dq, dqdot, dp / _P_SCALE, out.state_dot) + ((d_extra,) if d_extra else ())
+
+
+def plant_extras(plant, controller, demand, umax, q0, qdot0, p0, c0, continuous=True) -> dict:
+    """The initial values of the closed loop's further states (see :func:`closed_loop_rhs`):
+    the Padé state of a continuous-control delay and the chambers' p_b; {} for the
+    paper's plant."""
+    extra, p_b = {}, None
+    if has_chambers(plant):
+        p_b = chamber_start(plant, p0)
+        extra["p_b"] = p_b / _P_SCALE
+    if continuous and plant.delay > 0:
+        p_seen = read_pressure(plant, p0, p_b)
+        extra["pade"] = pade_start(controller, demand, umax, q0, qdot0, p_seen, c0)
+    return extra
 
 
 def pade_delay(plant: Plant, x, u, umax):
@@ -279,15 +302,15 @@ def simulate(
     stop = controller.uses_ppc if stop_on_violation is None else stop_on_violation
     adjoint = diffrax.RecursiveCheckpointAdjoint() if adjoint is None else adjoint
     c0 = controller.init_state(0.0, q0, qdot0, p0)
+    extra = plant_extras(
+        plant, controller, demand, umax, q0, qdot0, p0, c0, continuous=sample_period is None
+    )
     if sample_period is None:
-        delayed = ()
-        if plant.delay > 0:
-            delayed = (pade_start(controller, demand, umax, q0, qdot0, p0, c0),)
         return _simulate_continuous(
             plant,
             controller,
             demand,
-            (q0, qdot0, p0 / _P_SCALE, c0) + delayed,
+            (q0, qdot0, p0 / _P_SCALE, c0) + ((extra,) if extra else ()),
             t1,
             umax,
             save_dt,
@@ -300,7 +323,7 @@ def simulate(
         plant,
         controller,
         demand,
-        (q0, qdot0, p0, c0),
+        (q0, qdot0, p0, c0, extra.get("p_b")),
         t1,
         umax,
         float(sample_period),
@@ -368,14 +391,17 @@ def _simulate_continuous(plant, controller, demand, y0, t1, umax, save_dt, solve
     if stateless:
         grid = grid[:3] + (c_empty,) + grid[4:]
     q, qdot, p_mpa, c = grid[:4]
+    extra = grid[4] if len(grid) > 4 else {}
     u_applied = None
-    if plant.delay > 0:  # the Padé approximation's output on the grid
+    if "pade" in extra:  # the Padé approximation's output on the grid
 
-        def applied(t, q, qdot, p_mpa, c, x):
-            u = jnp.clip(controller(t, q, qdot, p_mpa * _P_SCALE, c, demand).u, -umax, umax)
+        def applied(t, q, qdot, p_mpa, c, x, p_b):
+            p_seen = read_pressure(plant, p_mpa * _P_SCALE, p_b)
+            u = jnp.clip(controller(t, q, qdot, p_seen, c, demand).u, -umax, umax)
             return pade_delay(plant, x, u, umax)[0]
 
-        u_applied = jax.vmap(applied)(ts, *grid)
+        p_b = extra["p_b"] * _P_SCALE if "p_b" in extra else None
+        u_applied = jax.vmap(applied)(ts, q, qdot, p_mpa, c, extra["pade"], p_b)
     return Rollout(
         ts=ts,
         q=q,
@@ -387,6 +413,7 @@ def _simulate_continuous(plant, controller, demand, y0, t1, umax, save_dt, solve
         t_stop=t_stop,
         num_steps=sol.stats["num_steps"],
         u_applied=u_applied,
+        p_b=extra["p_b"] * _P_SCALE if "p_b" in extra else None,
     )
 
 
@@ -478,11 +505,12 @@ def _simulate_sampled(
     ts = jnp.linspace(0.0, t1, n_save + 1)
 
     def plant_rhs(t, x, args):
-        q, qdot, p_mpa = x
+        q, qdot, p_mpa = x[:3]  # (and p_b / 1e6 with chambers)
         u, e0, t0 = args
         u_v = valve_current(plant, u, e0, t - t0)
-        dq, dqd, dp = vector_field(plant, q, qdot, p_mpa * _P_SCALE, u_v, t)
-        return dq, dqd, dp / _P_SCALE
+        p_b = x[3] * _P_SCALE if len(x) > 3 else None
+        d = vector_field(plant, q, qdot, p_mpa * _P_SCALE, u_v, t, p_b)
+        return (d[0], d[1]) + tuple(v / _P_SCALE for v in d[2:])
 
     def hold(t0, x, u, e0):
         sol = diffrax.diffeqsolve(
@@ -506,9 +534,10 @@ def _simulate_sampled(
         """The law at sample k on what it reads: (its output, the applied current, the
         next (previous measured angle, delay buffer), the reading)."""
         t = k * period
-        q, qdot, p_mpa = x
+        q, qdot, p_mpa = x[:3]
         q_prev, buf = io
-        seen = read_sensors(plant, k, period, q, qdot, p_mpa * _P_SCALE, q_prev)
+        p_seen = read_pressure(plant, p_mpa * _P_SCALE, x[3] * _P_SCALE if len(x) > 3 else None)
+        seen = read_sensors(plant, k, period, q, qdot, p_seen, q_prev)
         out = controller(t, *seen, c, demand)
         u, buf = delay_line(buf, jnp.clip(out.u, -umax, umax), d_steps)
         return out, u, (seen[0], buf), seen
@@ -549,13 +578,13 @@ def _simulate_sampled(
         carry, _ = jax.lax.scan(sample_step, carry, j * per_save + jnp.arange(per_save))
         return carry, saved
 
-    q0, qdot0, p0, c0 = y0
+    q0, qdot0, p0, c0, p_b0 = y0
     m_delay = delay_periods(plant, period)
     d_steps = varied_delay_steps(plant, period, m_delay)
     io_on = m_delay > 0 or plant.sensors is not None
     buf0 = jnp.zeros((m_delay,) + q0.shape, q0.dtype) if m_delay else None
     carry0 = (
-        (q0, qdot0, p0 / _P_SCALE),
+        (q0, qdot0, p0 / _P_SCALE) + (() if p_b0 is None else (p_b0,)),
         c0,
         jnp.asarray(OK, jnp.int32),
         jnp.asarray(t1, q0.dtype),
@@ -583,7 +612,7 @@ def _simulate_sampled(
     t_stop = jnp.where(end_bad, t1, t_stop)
     # as in the continuous solve, the state where the run stopped is not a valid result
     valid = jnp.where(status == OK, ts <= t1, ts < t_stop)
-    q, qdot, p_mpa = xs
+    q, qdot, p_mpa = xs[:3]
     return Rollout(
         ts=ts,
         q=q,
@@ -597,6 +626,7 @@ def _simulate_sampled(
         sample_period=period,
         measured=measured,
         u_applied=u_applied,
+        p_b=xs[3] * _P_SCALE if len(xs) > 3 else None,
     )
 
 
@@ -636,8 +666,9 @@ def signals(
     if rollout.sample_period is not None:
         controller = controller.sampled(rollout.sample_period)
 
-    def at(t, q, qdot, p_L, c, seen=None, u_applied=None):
-        out, base = law_signals(controller, demand, umax, t, q, qdot, p_L, c, seen)
+    def at(t, q, qdot, p_L, c, seen=None, u_applied=None, p_b=None):
+        p_seen = read_pressure(plant, p_L, p_b)  # (with chambers: p_a - p_b)
+        out, base = law_signals(controller, demand, umax, t, q, qdot, p_seen, c, seen)
         if u_applied is not None:
             base["u"] = u_applied
         lo, hi = envelope(controller.ppc, t)
@@ -665,6 +696,7 @@ def signals(
         rollout.ctrl,
         rollout.measured,
         rollout.u_applied,
+        rollout.p_b,
     )
 
 

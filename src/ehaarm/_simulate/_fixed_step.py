@@ -32,7 +32,7 @@ import numpy as np
 
 from .._control._ppc import envelope_margin
 from .._errors import EhaarmError
-from .._model._plant import contact_torque, vector_field
+from .._model._plant import contact_torque, read_pressure, vector_field
 from ._closed_loop import (
     ENVELOPE,
     NONFINITE,
@@ -45,7 +45,7 @@ from ._closed_loop import (
     delay_periods,
     law_signals,
     pade_delay,
-    pade_start,
+    plant_extras,
     read_sensors,
     valve_current,
     valve_hold_start,
@@ -501,10 +501,10 @@ def _stage_loop(
     ctrl0 = jax.tree_util.tree_map(full, controller.init_state(0.0, q0, zero, zero))
     y0 = (q0, zero, zero, ctrl0)
     pade = plant.delay > 0 and not sampled  # continuous control: the delay's Padé state
-    if pade:
-        if plant.delay_varied is None:  # (a varied delay's range is checked by the sweep)
-            check_pade_step(plant.delay, solver.dt)
-        y0 = y0 + (pade_start(controller, demand, umax, q0, zero, zero, ctrl0),)
+    if pade and plant.delay_varied is None:  # (a varied delay's range is checked by the sweep)
+        check_pade_step(plant.delay, solver.dt)
+    # the further states (the Padé state, the chambers' p_b): a dict after the controller's
+    extra = plant_extras(plant, controller, demand, umax, q0, zero, zero, ctrl0, not sampled)
     p_scale = 1e6
     h = jnp.asarray(solver.dt, dtype)
 
@@ -522,20 +522,25 @@ def _stage_loop(
         # NaN-safe: a non-finite q gives a NaN margin, which is not "outside"
         return envelope_margin(controller.ppc, t, y[0] - demand(t)) <= 0
 
-    def read(k, y, io):
-        """What the sampled law reads at sample k, from the plant state y and io =
+    def pressure_seen(p_mpa, p_b_mpa):
+        """The load pressure the law reads (with chambers: p_a - p_b, ``read_pressure``)."""
+        return read_pressure(plant, p_mpa * p_scale, None if p_b_mpa is None else p_b_mpa * p_scale)
+
+    def read(k, q, qdot, p_seen, io):
+        """What the sampled law reads at sample k, from the plant state and io =
         (previous measured angle, delay buffer)."""
-        return read_sensors(plant, k, period, y[0], y[1], y[2] * p_scale, io[0], batch)
+        return read_sensors(plant, k, period, q, qdot, p_seen, io[0], batch)
 
     def save(y, t, io=None, k=None):
         p_L = y[2] * p_scale
-        seen = read(k, y, io) if io_on else None
-        _, s = law_signals(controller, demand, umax, t, y[0], y[1], p_L, y[3], seen)
+        p_seen = pressure_seen(y[2], y[4].get("p_b") if len(y) > 4 else None)
+        seen = read(k, y[0], y[1], p_seen, io) if io_on else None
+        _, s = law_signals(controller, demand, umax, t, y[0], y[1], p_seen, y[3], seen)
         if io_on:
             s["u"], _ = delay_line(io[1], s["u"], d_steps)
             s.update(zip(_MEASURED, seen))
         if pade:
-            s["u"] = pade_delay(plant, y[4], s["u"], umax)[0]
+            s["u"] = pade_delay(plant, y[4]["pade"], s["u"], umax)[0]
         sig = {k: s[k] for k in keep + (_MEASURED if io_on else ())}
         sig["tau_contact"] = contact_torque(plant.stops, y[0], y[1])
         return (y[0], y[1], p_L), sig
@@ -549,7 +554,8 @@ def _stage_loop(
         full_y = y + (ctrl,)
         if stop:
             out = out | outside(t, full_y)
-        seen = read(k, y, io) if io_on else (y[0], y[1], y[2] * p_scale)
+        p_seen = pressure_seen(y[2], y[3] if len(y) > 3 else None)
+        seen = read(k, y[0], y[1], p_seen, io) if io_on else (y[0], y[1], p_seen)
         law = controller(t, *seen, ctrl, demand)
         ctrl = jax.tree_util.tree_map(lambda a, da: a + period * da, ctrl, law.state_dot)
         u, buf = delay_line(io[1], jnp.clip(law.u, -umax, umax), d_steps)
@@ -576,8 +582,9 @@ def _stage_loop(
             # the valve's current at the stage's time, s into the hold that began at k T
             s_hold = t + c_s * h - (k_sample * m_hold).astype(dtype) * h
             u_v = valve_current(plant, u_held, e0, s_hold)
-            dq, dqdot, dp = vector_field(plant, ys[0], ys[1], ys[2] * p_scale, u_v, t + c_s * h)
-            k = (dq, dqdot, dp / p_scale)
+            p_b = ys[3] * p_scale if len(ys) > 3 else None
+            d = vector_field(plant, ys[0], ys[1], ys[2] * p_scale, u_v, t + c_s * h, p_b)
+            k = tuple(v if i < 2 else v / p_scale for i, v in enumerate(d))
         else:
             k = closed_loop_rhs(t + c_s * h, ys, args)
         y_new, ys, acc, f0 = method.stage(s, coef[s], last, h, y, ys, acc, f0, k)
@@ -608,14 +615,18 @@ def _stage_loop(
         return (y, ys, acc, status, t_stop, out, f0, *held)
 
     buf0 = jnp.zeros((m_delay,) + q0.shape, dtype) if m_delay else None
+    y_save0 = y0 + ((extra,) if extra else ())  # (sampled: the chambers' p_b only)
     row0 = (
-        save(y0, jnp.asarray(0.0, dtype), (q0, buf0), 0)
+        save(y_save0, jnp.asarray(0.0, dtype), (q0, buf0), 0)
         if io_on
-        else save(y0, jnp.asarray(0.0, dtype))
+        else save(y_save0, jnp.asarray(0.0, dtype))
     )
-    # sampled: the stage registers hold the plant's state only; the held current and the
-    # controller state follow them in the carry
-    y_int = y0[:3] if sampled else y0
+    # sampled: the stage registers hold the plant's state only (with the chambers' p_b
+    # after p_L); the held current and the controller state follow them in the carry
+    if sampled:
+        y_int = y0[:3] + ((extra["p_b"],) if extra else ())
+    else:
+        y_int = y0 + ((extra,) if extra else ())
     carry0 = (
         y_int,
         y_int,
@@ -633,7 +644,10 @@ def _stage_loop(
 
     def state(carry):
         """The committed closed-loop state (q, qdot, p_L, controller state) of a carry."""
-        return carry[0] + (carry[8],) if sampled else carry[0]
+        if not sampled:
+            return carry[0]
+        chambers = ({"p_b": carry[0][3]},) if len(carry[0]) > 3 else ()
+        return carry[0][:3] + (carry[8],) + chambers
 
     def save_carry(carry, i_save):
         """The save row at save instant i_save of a carry (sampled with sensors or a delay:

@@ -320,6 +320,10 @@ def trajectory_arrays(res: RunResult) -> dict:
     }
     if r.measured is not None:  # what the sampled law read (sensors or a delay)
         out["q_meas"] = np.asarray(r.measured[0])[:n]
+    if r.p_b is not None:  # the chambers: p_a = p_L + alpha p_b
+        alpha = float(res.meta["plant"]["hydraulics"]["area_ratio"])
+        out["p_b"] = np.asarray(r.p_b)[:n]
+        out["p_a"] = out["p_L"] + alpha * out["p_b"]
     if isinstance(r.ctrl, dict) and "W1" in r.ctrl:
         out["F_hat"] = np.asarray(s.F_hat)[:n]
         out["F_true"] = np.asarray(s.F_true)[:n]

@@ -62,7 +62,10 @@ class Scenario:
         o = self.options
         out = {}
         if "supply_bar" in o:
-            out["hydraulics"] = Hydraulics(supply=o["supply_bar"] * 1e5)
+            rod = o.get("rod_mm")
+            out["hydraulics"] = Hydraulics(
+                supply=o["supply_bar"] * 1e5, rod=None if rod is None else rod * 1e-3
+            )
         if "valve_hz" in o:
             out["valve"] = Valve(hz=o["valve_hz"], zeta=o["valve_zeta"])
         if {"noise_deg", "noise_bar", "encoder_counts"} & set(o):
@@ -74,6 +77,31 @@ class Scenario:
         if "delay" in o:
             out["delay"] = o["delay"]
         return out
+
+    def hydraulics(
+        self, supply_bar: float | None = None, rise: float = 0.0, rod_mm: float | None = None
+    ):
+        """The :class:`ehaarm.Hydraulics` of --supply-bar, --supply-rise and --rod-mm, each
+        replacing only its own part of the scenario's own (a -real one's: its supply and its
+        cylinders' rod); None when none is given (the scenario's own then apply). One line if
+        one is out of range, or a rise or a rod has no supply to work with (``rod_mm`` 0: the
+        symmetric load-pressure model, without chambers)."""
+        from .._model._plant import Hydraulics, check_rod, check_supply
+
+        own_bar = self.options.get("supply_bar")
+        check_supply(supply_bar, rise, own_bar)
+        check_rod(rod_mm)
+        if supply_bar is None and not rise and rod_mm is None:
+            return None
+        bar = own_bar if supply_bar is None else supply_bar
+        if bar is None:
+            raise EhaarmError(
+                "--rod-mm models the two chambers between the supply and the tank: give a "
+                "supply pressure with --supply-bar (e.g. 50, the bench's), or use a -real "
+                "scenario, which has one"
+            )
+        rod = self.options.get("rod_mm") if rod_mm is None else rod_mm
+        return Hydraulics(supply=bar * 1e5, rise=float(rise), rod=rod * 1e-3 if rod else None)
 
     def ablation(self) -> dict[str, "Scenario"]:
         """This scenario with each effect of :data:`REAL_EFFECTS` that it has switched off in
@@ -142,6 +170,7 @@ _A, _O = (33.0, 34.0), (72.8, 91.9)
 # The bench beyond the paper's model (docs/model.md gives the source of each value).
 REAL_BENCH = {
     "supply_bar": 50.0,  # V-A: the pump station's supply; the chambers stay below it
+    "rod_mm": 16.0,  # UG1511R25/16-80 cylinders: 25 mm bore (A_p), 16 mm rod
     "valve_hz": 100.0,  # FF-102 servo valves: no data in the paper; typical, assumed
     "valve_zeta": 0.7,
     "delay": BENCH_PERIOD_S,  # one period: the command of sample k goes out at k + 1
@@ -150,7 +179,8 @@ REAL_BENCH = {
 }
 # each effect of the realistic bench and the scenario options that make it (the ablation)
 REAL_EFFECTS = {
-    "supply pressure": ("supply_bar",),
+    "supply pressure": ("supply_bar", "rod_mm"),  # (the chambers need the supply)
+    "asymmetric cylinder": ("rod_mm",),
     "valve dynamics": ("valve_hz", "valve_zeta"),
     "command delay": ("delay",),
     "sensors": ("encoder_counts", "noise_bar", "noise_deg"),

@@ -80,7 +80,7 @@ INITIAL_RESPONSE_S = 5.0
 # (33 sin(0.5 pi t), 34 sin(pi t)), has an RMS below 0.2 of u's RMS.
 BENCH_A_PERIOD_S = 4.0
 PERIODIC_REL = 0.2
-# V-A: "the cylinder chamber pressures ... are less than 50 bar" (not simulated; reference).
+# V-A: "the cylinder chamber pressures ... are less than 50 bar" (with chambers, --rod-mm).
 CHAMBER_BAR = 50.0
 # V-B: "some angle chatters emerge in two joint responses" and "some control chatters also
 # emerges in PID rather than the other two controllers": chatter = the RMS of a signal's
@@ -1233,16 +1233,29 @@ def _s6_periodic(runs, w, ctx):
     "less than 50 bar, which are constrained by the supply pressure p_s of the pump station.",
     where="V-A, Fig. 20",
     runs=(_BA,),
-    measure="bench-a ANNC peak |p_Li| [bar] over the run, for reference only",
-    threshold=f"p_a, p_b < {CHAMBER_BAR:g} bar (not scored)",
+    measure="bench-a ANNC peak p_ai and p_bi [bar] over the run, each joint (a plant with "
+    "chambers, --rod-mm; without them the peak |p_Li|, for reference only)",
+    threshold=f"p_a, p_b < {CHAMBER_BAR:g} bar on both joints",
     window=_w_run,
-    unscorable="the chamber pressures p_a, p_b are not simulated (the plant models p_L = p_a - "
-    "p_b only); the value is the peak |p_L|, for which |p_L| < 50 bar is necessary, not sufficient",
 )
 def _s6_chamber(runs, w, ctx):
     a, b, _ = w
     tr = runs[_BA]
-    return _r([x / 1e5 for x in peak(tr["p_L"], mask(tr, a, b))], 2), None, "", {}
+    m = mask(tr, a, b)
+    if "p_a" not in tr:
+        return (
+            _r([x / 1e5 for x in peak(tr["p_L"], m)], 2),
+            None,
+            "the run models p_L only (no --rod-mm): its chamber pressures p_a, p_b are not "
+            "simulated; the value is the peak |p_L|, for which |p_L| < 50 bar is necessary, "
+            "not sufficient",
+            {},
+        )
+    v = {k: _r([x / 1e5 for x in peak(tr[k], m)], 2) for k in ("p_a", "p_b")}
+    worst = max(max(v["p_a"]), max(v["p_b"]))
+    if worst < CHAMBER_BAR:
+        return v, True, "", {}
+    return v, False, f"a chamber reaches {worst:.2f} bar", {}
 
 
 @_spec(

@@ -46,8 +46,9 @@ ABSOLUTE = {
     "noise_bar": lambda p: p.sensors.noise_p,
     "supply_rise": lambda p: p.hydraulics.rise,
     "delay": lambda p: p.delay_varied,  # [s]: whole periods up to the buffer's length
+    "rod_mm": lambda p: p.hydraulics.rod,  # the chambers' rod (with a supply)
 }
-_TO_FIELD = {"noise_deg": math.pi / 180.0, "noise_bar": 1e5}  # into the field's unit
+_TO_FIELD = {"noise_deg": math.pi / 180.0, "noise_bar": 1e5, "rod_mm": 1e-3}  # the field's unit
 _VARIABLE = _ARM_FIELDS + ("supply",) + tuple(ABSOLUTE)
 
 
@@ -224,6 +225,7 @@ def perturbed_plant(names: tuple[str, ...], factors, nominal: Plant | None = Non
                         "noise": "sensors",
                         "supply": "supply pressure",
                         "delay": "varied delay (give the sweep --vary delay)",
+                        "rod": "chambers (give the sweep a supply pressure)",
                     }[n.split("_")[0]]
                 ) from None
     return plant

@@ -46,6 +46,9 @@ class SweepConfig:
     end_stops: bool = True  # the joints' end stops in the simulated plant
     supply_bar: float | None = None  # the valve's supply pressure (Hydraulics); None: (2)-(3)
     supply_rise: float = 0.0  # [s] its build-up from 0 (Hydraulics.rise)
+    # [mm] the cylinders' rod: the two chamber pressures (Hydraulics.rod); None: the
+    # scenario's (none but for the -real ones), 0: no chambers
+    rod_mm: float | None = None
     # [s] transport delay of the valve command (Plant.delay; a Padé approximation under
     # continuous control); None: the scenario's (0 but for the -real ones)
     delay: float | None = None
@@ -59,12 +62,23 @@ class SweepConfig:
     encoder_counts: float | None = None
 
     def __post_init__(self):
-        from ..._model._plant import check_supply
+        from ..._model._plant import check_rod, check_supply
         from ..._simulate._run import check_controller_name
         from ..._simulate._scenarios import get_scenario
 
         own_bar = get_scenario(self.scenario).options.get("supply_bar")
         check_supply(self.supply_bar, self.supply_rise, own_bar)
+        get_scenario(self.scenario).hydraulics(self.supply_bar, self.supply_rise, self.rod_mm)
+        if "rod_mm" in self.vary.names:
+            if self.supply_bar is None and own_bar is None:
+                raise EhaarmError(
+                    "--vary rod_mm sets the chambers' rod: give a supply with --supply-bar "
+                    "(e.g. --supply-bar 50 --vary rod_mm=12:20)"
+                )
+            if self.rod_mm is not None:
+                raise EhaarmError("--vary rod_mm sets the rod per sample: leave out --rod-mm")
+            for end in (self.vary.lo, self.vary.hi):  # (LO > 0: the sampling checks it)
+                check_rod(end[self.vary.names.index("rod_mm")])
         if (
             "supply" in self.vary.names
             and self.supply_bar is None
@@ -256,6 +270,7 @@ class SweepConfig:
             # only when set, so that the settings of a sweep made before it existed still match
             **({} if self.supply_bar is None else {"supply_bar": self.supply_bar}),
             **({"supply_rise_s": self.supply_rise} if self.supply_rise else {}),
+            **({} if self.rod_mm is None else {"rod_mm": self.rod_mm}),
             **({"delay_s": self.delay} if self._delay_recorded() else {}),
             **(
                 {"valve_hz": self.valve_hz, "valve_zeta": self.valve_zeta}
@@ -311,17 +326,16 @@ class SweepConfig:
         the sensors keyed from the sweep's seed."""
         import dataclasses
 
-        from ..._model._plant import Hydraulics, Sensors, Valve
+        from ..._model._plant import Sensors, Valve
         from ..._simulate._scenarios import get_scenario
 
         sc = get_scenario(self.scenario)
         own = sc.plant_options()
-        rise = self.supply_rise or "supply_rise" in self.vary.names
-        own_bar = sc.options.get("supply_bar") if rise else None
-        bar = self.supply_bar if self.supply_bar is not None else own_bar
-        hyd = None
-        if bar is not None:  # (a rise alone builds up the scenario's own supply)
-            hyd = Hydraulics(supply=bar * 1e5, rise=float(self.supply_rise))
+        rod = self.rod_mm
+        if "rod_mm" in self.vary.names:  # (a placeholder: each sample sets its own)
+            rod = self.vary.hi[self.vary.names.index("rod_mm")]
+        # each option replaces its part of the scenario's (a rise alone builds up its supply)
+        hyd = sc.hydraulics(self.supply_bar, float(self.supply_rise), rod)
         valve = None
         if self.has_valve:  # (a varied valve_hz replaces the value per sample)
             valve = Valve(hz=self.valve_hz or 100.0, zeta=self.valve_zeta)

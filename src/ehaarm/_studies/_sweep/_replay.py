@@ -70,6 +70,7 @@ def config_from_folder(out) -> tuple[SweepConfig, dict]:
         end_stops=st["end_stops"],
         supply_bar=st.get("supply_bar"),
         supply_rise=st.get("supply_rise_s", 0.0),
+        rod_mm=st.get("rod_mm"),
         delay=st.get("delay_s"),
         valve_hz=st.get("valve_hz"),
         valve_zeta=st.get("valve_zeta", 0.7),

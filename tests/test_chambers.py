@@ -1,0 +1,214 @@
+"""The two chamber pressures of single-rod cylinders (``Hydraulics(rod=...)``, ``--rod-mm``):
+the vector field against tests/reference.py's chambers written in physical units (volumes,
+bulk modulus, orifice and leakage coefficients), the symmetric limit against the load-pressure
+model, no flow into a chamber at the supply pressure, the start at the valve's null, what
+the law reads (the transducers' p_a - p_b), the closed loop on three integrators, and bad
+input."""
+
+import dataclasses
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import ehaarm as ea
+from ehaarm._cli._main import main
+from ehaarm._model._plant import area_ratio, chamber_start, read_pressure
+
+from .reference import DEG, NOMINAL, chamber_null, chamber_rhs
+
+PS = 50e5
+ROD = 0.016  # the bench's UG1511R25/16-80
+
+
+def _plant(rod=ROD, supply=PS, rise=0.0):
+    return ea.Plant(hydraulics=ea.Hydraulics(supply=supply, rise=rise, rod=rod))
+
+
+def _rates(plant, q, qd, pL, u, pb, t=0.0):
+    with jax.enable_x64(True):
+        args = (jnp.asarray(a, dtype=jnp.float64) for a in (q, qd, pL, u))
+        d = ea.vector_field(plant, *args, t=t, p_b=jnp.asarray(pb, dtype=jnp.float64))
+        return np.asarray(d[2]), np.asarray(d[3])
+
+
+def test_area_ratio_is_the_annulus_over_the_bore():
+    bore = 2 * math.sqrt(NOMINAL["A_p"] / math.pi)  # 25.0 mm
+    np.testing.assert_allclose(bore, 0.025, rtol=1e-3)
+    with jax.enable_x64(True):
+        got = float(area_ratio(_plant()))
+    np.testing.assert_allclose(got, (bore**2 - ROD**2) / bore**2, rtol=1e-12)
+    assert 0.58 < got < 0.60
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_chamber_rates_match_the_reference_in_physical_units(seed):
+    """Random chamber pressures in [0, p_s], currents of both signs, with and without a
+    supply build-up: p_L' = p_a' - alpha p_b' and p_b' against the reference's (V/beta) p' =
+    Q -+ C_i (p_a - p_b) with its own volumes and coefficients."""
+    rng = np.random.default_rng(seed)
+    plant = _plant(rise=2.0)
+    with jax.enable_x64(True):
+        alpha = float(area_ratio(plant))
+    for t in (0.5, 3.0):
+        line = PS * min(1.0, t / 2.0)
+        for _ in range(20):
+            q = np.array([rng.uniform(35, 110), rng.uniform(55, 130)]) * DEG
+            pa, pb = rng.uniform(0, PS, 2), rng.uniform(0, PS, 2)
+            u = rng.uniform(-20, 20, 2)
+            d_pl, d_pb = _rates(plant, q, np.zeros(2), pa - alpha * pb, u, pb, t)
+            want_a, want_b = chamber_rhs(NOMINAL, pa, pb, u, PS, alpha, line)
+            np.testing.assert_allclose(d_pb, want_b, rtol=1e-9, atol=1e-3)
+            np.testing.assert_allclose(d_pl, want_a - alpha * want_b, rtol=1e-9, atol=1e-3)
+
+
+def test_a_thin_rod_at_the_symmetric_null_is_the_load_pressure_model():
+    """rod -> 0 (alpha -> 1) with p_a, p_b = (p_s +- p_L) / 2: p_L' equals the supply model's
+    v s(1 - sgn(u) p_L / p_s) - b0 p_L, away from the roots' regularised neighbourhoods."""
+    thin, sym = _plant(rod=1e-5), ea.Plant(hydraulics=ea.Hydraulics(supply=PS))
+    q, qd = np.array([0.8, 1.2]), np.zeros(2)
+    for pl in (0.0, -2e6, 3.5e6):
+        for u in (5.0, -5.0):
+            pa, pb = (PS + pl) / 2, (PS - pl) / 2
+            with jax.enable_x64(True):
+                alpha = float(area_ratio(thin))
+                want = np.asarray(ea.vector_field(sym, q, qd, jnp.full(2, pl), jnp.full(2, u))[2])
+            got, _ = _rates(thin, q, qd, np.full(2, pa - alpha * pb), np.full(2, u), np.full(2, pb))
+            np.testing.assert_allclose(got, want, rtol=3e-4)
+
+
+def test_no_flow_into_a_chamber_at_the_supply_pressure():
+    """u > 0 with p_a = p_s and u < 0 with p_b = p_s: the filling orifice sees no drop, so
+    the chamber changes by the leakage alone."""
+    plant = _plant()
+    with jax.enable_x64(True):
+        alpha = float(area_ratio(plant))
+    q, qd = np.array([0.8, 1.2]), np.zeros(2)
+    pb = np.full(2, 2e6)
+    b0 = NOMINAL["b0"]
+    d_pl, d_pb = _rates(plant, q, qd, PS - alpha * pb, np.full(2, 10.0), pb)
+    leak = 0.5 * b0 * (PS - pb)
+    np.testing.assert_allclose(d_pl + alpha * d_pb, -leak, rtol=1e-9)  # p_a' = -leak
+    pa = np.full(2, 1e6)
+    d_pl, d_pb = _rates(plant, q, qd, pa - alpha * PS, np.full(2, -10.0), np.full(2, PS))
+    np.testing.assert_allclose(d_pb, 0.5 * b0 * (pa - PS) / alpha, rtol=1e-9)
+
+
+def test_runs_start_at_the_valves_null():
+    plant = _plant()
+    with jax.enable_x64(True):
+        alpha = float(area_ratio(plant))
+        pb = np.asarray(chamber_start(plant, jnp.zeros(2)))
+        held = np.asarray(chamber_start(plant, jnp.full(2, 1e6)))
+        rising = np.asarray(chamber_start(_plant(rise=3.0), jnp.zeros(2)))
+    np.testing.assert_allclose(pb, chamber_null(PS, alpha)[1], rtol=1e-12)
+    np.testing.assert_allclose(held + (1e6 + alpha * held), PS, rtol=1e-12)  # p_a + p_b = P
+    np.testing.assert_array_equal(rising, 0.0)  # no pressure before the pump's
+
+
+def test_the_law_reads_the_transducers_p_a_minus_p_b():
+    """On a recorded run with chambers, the command in the file is the law's at the state's
+    p_a - p_b (not at the force's p_L)."""
+    sc = ea.get_scenario("bench-b")
+    plant = dataclasses.replace(sc.plant(), hydraulics=ea.Hydraulics(supply=PS, rod=ROD))
+    ctrl = ea.tbc()
+    with jax.enable_x64(True):
+        r = ea.simulate(plant, ctrl, sc.demand(), sc.q0(), t1=0.2, umax=20.0,
+                        sample_period=0.005, save_dt=0.01)  # fmt: skip
+        s = ea.signals(r, plant, ctrl, sc.demand(), 20.0)
+        ctrl_s = ctrl.sampled(0.005)
+        i = 7
+        p_ab = np.asarray(r.p_L[i]) - (1 - float(area_ratio(plant))) * np.asarray(r.p_b[i])
+        c = jax.tree_util.tree_map(lambda a: a[i], r.ctrl)
+        want = ctrl_s(r.ts[i], r.q[i], r.qdot[i], jnp.asarray(p_ab), c, sc.demand()).u
+        force = ctrl_s(r.ts[i], r.q[i], r.qdot[i], r.p_L[i], c, sc.demand()).u
+    np.testing.assert_allclose(np.asarray(s.u_cmd[i]), np.asarray(want), rtol=1e-12)
+    assert np.max(np.abs(np.asarray(force) - np.asarray(want))) > 1e-3
+    np.testing.assert_allclose(
+        np.asarray(read_pressure(plant, r.p_L[i], r.p_b[i])), p_ab, rtol=1e-12
+    )
+
+
+@pytest.mark.slow  # three integrators over 2 s (about a minute): with the slow tests (CI runs them)
+def test_closed_loop_with_chambers_on_three_integrators():
+    """sim-uncertain, PID at 20 mA, 50 bar supply and 16 mm rods over 2 s: the adaptive
+    solve, the sweep's fixed-step loop and the NumPy/SciPy reference (its chambers in
+    physical units) agree; the chamber pressures stay within [0, p_s] up to the roots'
+    regularisation, and the chambers change the run. (PID reads no pressure; the
+    backstepping laws, which take the transducers' p_a - p_b for the force's, leave the
+    envelope within a second on this plant, where integrators part exponentially.)"""
+    from ehaarm._simulate._metrics import metrics
+    from ehaarm._simulate._run import make_controller
+    from ehaarm._studies._sweep import FastSolver, fast_rollout
+
+    from .reference import numpy_loop_for, reference_metrics, scipy_rollout
+
+    sc = ea.get_scenario("sim-uncertain")
+    ctrl, dem, q0 = make_controller("pid"), sc.demand(), sc.q0()
+    hyd = ea.Hydraulics(supply=PS)
+    plant = sc.plant(hydraulics=dataclasses.replace(hyd, rod=jnp.asarray(ROD)))
+    t1, umax = 2.0, 20.0
+    with jax.enable_x64(True):
+        ref = ea.simulate(plant, ctrl, dem, q0, t1=t1, umax=umax)
+        m = metrics(ref, ea.signals(ref, plant, ctrl, dem, umax), umax)
+        sym = sc.plant(hydraulics=hyd)
+        free = ea.simulate(sym, ctrl, dem, q0, t1=t1, umax=umax)
+        m_free = metrics(free, ea.signals(free, sym, ctrl, dem, umax), umax)
+        fast, status, _ = jax.jit(
+            lambda: fast_rollout(
+                plant, ctrl, dem, q0, jnp.asarray(umax), t1, FastSolver(dtype="float64")
+            )
+        )()
+        alpha = float(area_ratio(plant))
+    assert int(ref.status) == 0 and int(status) == 0
+    pb = np.asarray(ref.p_b)
+    pa = np.asarray(ref.p_L) + alpha * pb
+    for p in (pa, pb):
+        assert p.min() > -0.01 * PS and p.max() < 1.01 * PS
+    assert np.max(np.abs(np.asarray(m.rms_e) - np.asarray(m_free.rms_e))) > 0.05
+    np.testing.assert_allclose(np.asarray(fast.rms_e), np.asarray(m.rms_e), rtol=5e-4)
+    np.testing.assert_allclose(np.asarray(fast.u2_int), np.asarray(m.u2_int), rtol=5e-4)
+    loop, y0 = numpy_loop_for(ctrl, plant, dem, q0, umax)
+    r = scipy_rollout(loop, y0, t1, 0.01, rtol=1e-7, atol=1e-9)
+    assert r.status == 0
+    want = reference_metrics(loop, r)
+    np.testing.assert_allclose(np.asarray(m.rms_e), want["rms_e"], rtol=2e-4)
+    np.testing.assert_allclose(np.asarray(m.u2_int), want["u2_int"], rtol=2e-4)
+
+
+def test_simulate_records_the_chambers(tmp_path, capsys):
+    out = tmp_path / "r.npz"
+    argv = ["simulate", "--scenario", "bench-b-real", "--controller", "pid", "--t1", "0.2"]
+    assert main([*argv, "--out", str(out)]) == 0
+    arrays, meta = ea.load_trajectory(out)
+    hyd = meta["plant"]["hydraulics"]
+    assert hyd["rod_m"] == pytest.approx(ROD)
+    np.testing.assert_allclose(arrays["p_a"], arrays["p_L"] + hyd["area_ratio"] * arrays["p_b"])
+    np.testing.assert_allclose(arrays["p_b"][0], PS / (1 + hyd["area_ratio"]), rtol=1e-9)
+    assert main([*argv, "--rod-mm", "0", "--out", str(tmp_path / "s.npz")]) == 0
+    arrays, meta = ea.load_trajectory(tmp_path / "s.npz")
+    assert "p_b" not in arrays and "rod_m" not in meta["plant"]["hydraulics"]
+
+
+@pytest.mark.parametrize(
+    "argv,needle",
+    [
+        (["simulate", "--scenario", "sim-tbc", "--rod-mm", "16"], "give a supply pressure"),
+        (["simulate", "--scenario", "bench-b-real", "--rod-mm", "25.1"], "[0, 25.0) mm"),
+        (["simulate", "--scenario", "bench-b-real", "--rod-mm", "-1"], "--rod-mm"),
+        (["simulate", "--scenario", "bench-b-real", "--rod-mm", "nan"], "--rod-mm"),
+        (["sweep", "--scenario", "bench-b", "--vary", "rod_mm=10:20"], "give a supply"),
+        (["sweep", "--scenario", "bench-b-real", "--vary", "rod_mm=0:20"], "LO must be > 0"),
+        (["sweep", "--scenario", "bench-b-real", "--vary", "rod_mm=10:30"], "--rod-mm"),
+        (["tune", "--scenario", "bench-b", "--rod-mm", "16", "--steps", "1"], "give a supply"),
+    ],
+)
+def test_bad_rod_input_exits_2(argv, needle, tmp_path, capsys):
+    out = tmp_path / ("sw" if argv[0] == "sweep" else "r.json" if argv[0] == "tune" else "r.npz")
+    extra = ["--samples", "4"] if argv[0] == "sweep" else []
+    rc = main([*argv, "--controller", "tbc", *extra, "--out", str(out)])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and needle in err and len(err.splitlines()) == 1, err
+    assert not out.exists()
