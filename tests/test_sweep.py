@@ -475,6 +475,20 @@ def test_resume_refuses_other_settings_and_fresh_run_refuses_used_folder(ref_run
     assert "settings differ" in capsys.readouterr().err
 
 
+def test_resume_refusal_on_a_bench_scenario_is_one_line(tmp_path, capsys):
+    """A --resume of other settings on a sampled scenario, whose TBC takes the shipped bench
+    gains with a note: the refusal is the only line (the note waits for the work)."""
+    import json
+
+    out = tmp_path / "sw"
+    out.mkdir()
+    (out / "sweep.json").write_text(json.dumps({"settings": {"scenario": "other"}}))
+    argv = ["sweep", "--scenario", "bench-b", "--controller", "tbc", "--samples", "2"]
+    assert main([*argv, "--resume", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "settings differ" in err and len(err.splitlines()) == 1, err
+
+
 @pytest.mark.parametrize(
     "extra",
     [

@@ -340,8 +340,6 @@ def config_from_args(args):
         noise_bar=args.noise_bar,
         encoder_counts=args.encoder_counts,
     )
-    if getattr(args, "gains_note", None):  # only once every setting has passed its checks
-        print(args.gains_note, file=sys.stderr)
     return cfg
 
 
@@ -357,6 +355,15 @@ def run(args) -> int:
     set_cpu_devices(args.cpu_devices)
     workers = cpu_workers(args.cpu_workers)
     cfg = config_from_args(args)
+    # the gains note goes out with the first message of the work, once the folder's checks
+    # (a --resume of other settings) have passed: a refusal stays one line
+    pending = [args.gains_note] if getattr(args, "gains_note", None) else []
+
+    def log(message):
+        while pending:
+            print(pending.pop(), file=sys.stderr)
+        print(message, file=sys.stderr)
+
     nproc = (
         None if args.num_processes is None else _positive_int(args.num_processes, "--num-processes")
     )
@@ -391,7 +398,7 @@ def run(args) -> int:
             requirements=requirements,
             risk=risk,
             confidence=parse_float(args.confidence, "--confidence"),
-            log=lambda m: print(m, file=sys.stderr),
+            log=log,
             resume=args.resume,
             progress=not args.no_progress,
             workers=workers,
@@ -408,6 +415,7 @@ def run(args) -> int:
         progress=not args.no_progress,
         wait_s=wait,
         workers=workers,
+        log=log,
         confidence=parse_float(args.confidence, "--confidence"),
     )
     if summary is not None:

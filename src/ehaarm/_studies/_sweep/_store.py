@@ -212,9 +212,6 @@ def run_sweep(
     out = Path(out)
     for name in cfg.labels:  # bad W(0) or gains: refuse before anything is written
         cfg.controller(name)
-    note = cfg.gains_note()
-    if note:
-        log(note)
     made = [d for d in (out, *out.parents) if not d.exists()]
     try:
         with RunLock(out, process_index) as lock:
@@ -299,6 +296,9 @@ def _run_locked(
             }
             atomic_write_text(spath, json.dumps(doc, indent=2))
             created = True
+    note = cfg.gains_note()  # (after the folder's checks: a refusal stays one line)
+    if note:
+        log(note)
     if not math.isfinite(cfg.saturation) and cfg.end_stops:
         log(
             "note: without current saturation a controller can push a joint into its end stop "
