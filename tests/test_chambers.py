@@ -139,30 +139,20 @@ def test_closed_loop_with_chambers_on_three_integrators():
     regularisation, and the chambers change the run. (PID reads no pressure; the
     backstepping laws, which take the transducers' p_a - p_b for the force's, leave the
     envelope within a second on this plant, where integrators part exponentially.)"""
-    from ehaarm._simulate._metrics import metrics
     from ehaarm._simulate._run import make_controller
-    from ehaarm._studies._sweep import FastSolver, fast_rollout
 
-    from .reference import numpy_loop_for, reference_metrics, scipy_rollout
+    from .loops import adaptive_metrics, three_integrators
 
     sc = ea.get_scenario("sim-uncertain")
     ctrl, dem, q0 = make_controller("pid"), sc.demand(), sc.q0()
     hyd = ea.Hydraulics(supply=PS)
     plant = sc.plant(hydraulics=dataclasses.replace(hyd, rod=jnp.asarray(ROD)))
     t1, umax = 2.0, 20.0
+    ref, m, (fast, status), (want, ref_status) = three_integrators(plant, ctrl, dem, q0, umax, t1)
+    m_free = adaptive_metrics(sc.plant(hydraulics=hyd), ctrl, dem, q0, umax, t1)
+    assert int(ref.status) == status == ref_status == 0
     with jax.enable_x64(True):
-        ref = ea.simulate(plant, ctrl, dem, q0, t1=t1, umax=umax)
-        m = metrics(ref, ea.signals(ref, plant, ctrl, dem, umax), umax)
-        sym = sc.plant(hydraulics=hyd)
-        free = ea.simulate(sym, ctrl, dem, q0, t1=t1, umax=umax)
-        m_free = metrics(free, ea.signals(free, sym, ctrl, dem, umax), umax)
-        fast, status, _ = jax.jit(
-            lambda: fast_rollout(
-                plant, ctrl, dem, q0, jnp.asarray(umax), t1, FastSolver(dtype="float64")
-            )
-        )()
         alpha = float(area_ratio(plant))
-    assert int(ref.status) == 0 and int(status) == 0
     pb = np.asarray(ref.p_b)
     pa = np.asarray(ref.p_L) + alpha * pb
     for p in (pa, pb):
@@ -170,10 +160,6 @@ def test_closed_loop_with_chambers_on_three_integrators():
     assert np.max(np.abs(np.asarray(m.rms_e) - np.asarray(m_free.rms_e))) > 0.05
     np.testing.assert_allclose(np.asarray(fast.rms_e), np.asarray(m.rms_e), rtol=5e-4)
     np.testing.assert_allclose(np.asarray(fast.u2_int), np.asarray(m.u2_int), rtol=5e-4)
-    loop, y0 = numpy_loop_for(ctrl, plant, dem, q0, umax)
-    r = scipy_rollout(loop, y0, t1, 0.01, rtol=1e-7, atol=1e-9)
-    assert r.status == 0
-    want = reference_metrics(loop, r)
     np.testing.assert_allclose(np.asarray(m.rms_e), want["rms_e"], rtol=2e-4)
     np.testing.assert_allclose(np.asarray(m.u2_int), want["u2_int"], rtol=2e-4)
 

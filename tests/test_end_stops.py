@@ -284,37 +284,23 @@ def test_fast_loop_agrees_with_the_adaptive_path_on_a_run_that_rests_on_a_stop()
     rests on its lower stop. The sweep's fixed-step loop (default method and step) and the
     adaptive solve agree on the time in contact and the tracking; so does the independent
     NumPy/SciPy closed loop."""
-    from ehaarm._simulate._closed_loop import simulate
-    from ehaarm._simulate._metrics import metrics
     from ehaarm._simulate._run import make_controller
     from ehaarm._simulate._scenarios import get_scenario
-    from ehaarm._studies._sweep import FastSolver, fast_rollout
 
-    from .reference import numpy_loop_for, reference_metrics, scipy_rollout
+    from .loops import three_integrators
 
     sc = get_scenario("sim-uncertain")
     ctrl, plant, dem, q0 = make_controller("tbc"), sc.plant(), sc.demand(), sc.q0()
     t1, umax = 2.0, 20.0
-    with jax.enable_x64(True):
-        ref = simulate(plant, ctrl, dem, q0, t1=t1, umax=umax)
-        m = metrics(ref, ea.signals(ref, plant, ctrl, dem, umax), umax)
-        fast, status, _ = jax.jit(
-            lambda: fast_rollout(
-                plant, ctrl, dem, q0, jnp.asarray(umax), t1, FastSolver(dtype="float64")
-            )
-        )()
-    assert int(ref.status) == 0 and int(status) == 0
+    ref, m, (fast, status), (want, ref_status) = three_integrators(plant, ctrl, dem, q0, umax, t1)
+    assert int(ref.status) == status == ref_status == 0
     assert float(m.t_contact[0]) > 0.2  # the run really rests on the shoulder's stop
     assert np.min(np.asarray(ref.q)[:, 0] - LOWER[0]) > -PENETRATION_BOUND
     np.testing.assert_allclose(np.asarray(fast.t_contact), np.asarray(m.t_contact), atol=0.011)
     np.testing.assert_allclose(np.asarray(fast.rms_e), np.asarray(m.rms_e), atol=2e-3)
     np.testing.assert_allclose(np.asarray(fast.peak_u), np.asarray(m.peak_u), atol=1e-3)
-    loop, y0 = numpy_loop_for(ctrl, plant, dem, q0, umax)
-    r = scipy_rollout(loop, y0, t1, 0.01, rtol=1e-7, atol=1e-9)
-    assert r.status == 0
-    ref = reference_metrics(loop, r)
-    np.testing.assert_allclose(np.asarray(m.rms_e), ref["rms_e"], atol=2e-3)
-    np.testing.assert_allclose(np.asarray(m.t_contact), ref["t_contact"], atol=0.011)
+    np.testing.assert_allclose(np.asarray(m.rms_e), want["rms_e"], atol=2e-3)
+    np.testing.assert_allclose(np.asarray(m.t_contact), want["t_contact"], atol=0.011)
 
 
 def test_sim_tbc_penetration_comes_from_the_tbcs_contact_free_qddot():

@@ -120,37 +120,22 @@ def test_closed_loop_with_supply_on_three_integrators(rise):
     envelope), constant or built up over the first 0.5 s: the adaptive solve, the sweep's
     fixed-step loop and the NumPy/SciPy reference agree; the load pressure stays below the
     supply pressure, and the supply changes the run."""
-    from ehaarm._simulate._closed_loop import simulate
-    from ehaarm._simulate._metrics import metrics
     from ehaarm._simulate._run import make_controller
-    from ehaarm._simulate._scenarios import get_scenario
-    from ehaarm._studies._sweep import FastSolver, fast_rollout
 
-    from .reference import numpy_loop_for, reference_metrics, scipy_rollout
+    from .loops import adaptive_metrics, three_integrators
 
-    sc = get_scenario("sim-uncertain")
+    sc = ea.get_scenario("sim-uncertain")
     ctrl, dem, q0 = make_controller("tbc"), sc.demand(), sc.q0()
     plant = sc.plant(hydraulics=ea.Hydraulics(supply=2 * PS, rise=rise))
     t1, umax = 2.0, 20.0
-    with jax.enable_x64(True):
-        ref = simulate(plant, ctrl, dem, q0, t1=t1, umax=umax)
-        m = metrics(ref, ea.signals(ref, plant, ctrl, dem, umax), umax)
-        free = simulate(sc.plant(), ctrl, dem, q0, t1=t1, umax=umax)
-        m_free = metrics(free, ea.signals(free, sc.plant(), ctrl, dem, umax), umax)
-        fast, status, _ = jax.jit(
-            lambda: fast_rollout(
-                plant, ctrl, dem, q0, jnp.asarray(umax), t1, FastSolver(dtype="float64")
-            )
-        )()
-    assert int(ref.status) == 0 and int(status) == 0
+    ref, m, (fast, status), (want, ref_status) = three_integrators(plant, ctrl, dem, q0, umax, t1)
+    m_free = adaptive_metrics(sc.plant(), ctrl, dem, q0, umax, t1)
+    assert int(ref.status) == status == ref_status == 0
     assert np.max(np.abs(np.asarray(ref.p_L))) < 2 * PS
     assert np.max(np.abs(np.asarray(m.rms_e) - np.asarray(m_free.rms_e))) > 0.05
     np.testing.assert_allclose(np.asarray(fast.rms_e), np.asarray(m.rms_e), atol=2e-3)
     np.testing.assert_allclose(np.asarray(fast.peak_u), np.asarray(m.peak_u), atol=1e-3)
-    loop, y0 = numpy_loop_for(ctrl, plant, dem, q0, umax)
-    r = scipy_rollout(loop, y0, t1, 0.01, rtol=1e-7, atol=1e-9)
-    assert r.status == 0
-    np.testing.assert_allclose(np.asarray(m.rms_e), reference_metrics(loop, r)["rms_e"], atol=2e-3)
+    np.testing.assert_allclose(np.asarray(m.rms_e), want["rms_e"], atol=2e-3)
 
 
 def test_simulate_records_the_supply(tmp_path, capsys):

@@ -338,41 +338,23 @@ def test_continuous_delay_closed_loop_on_three_integrators():
     """sim-uncertain, TBC at 20 mA with a 1 ms command delay (Padé): the adaptive solve, the
     sweep's fixed-step loop and the NumPy/SciPy reference (tests/reference.py's own Padé
     state) agree; and the delay changes the run."""
-    from ehaarm._simulate._metrics import metrics
     from ehaarm._simulate._run import make_controller
-    from ehaarm._studies._sweep import fast_rollout
 
-    from .reference import numpy_loop_for, reference_metrics, scipy_rollout
+    from .loops import adaptive_metrics, three_integrators
 
     sc = ea.get_scenario("sim-uncertain")
     ctrl, dem, q0 = make_controller("tbc"), sc.demand(), sc.q0()
     plant = dataclasses.replace(sc.plant(), delay=0.001)
     t1, umax = 1.0, 20.0
-    with jax.enable_x64(True):
-        ref = ea.simulate(plant, ctrl, dem, q0, t1=t1, umax=umax)
-        m = metrics(ref, ea.signals(ref, plant, ctrl, dem, umax), umax)
-        free = ea.simulate(sc.plant(), ctrl, dem, q0, t1=t1, umax=umax)
-        m_free = metrics(free, ea.signals(free, sc.plant(), ctrl, dem, umax), umax)
-        fast, status, _ = jax.jit(
-            lambda: fast_rollout(
-                plant,
-                ctrl,
-                dem,
-                q0,
-                jnp.asarray(umax),
-                t1,
-                FastSolver(dt=1 / 2400, dtype="float64"),
-            )
-        )()
-    assert int(ref.status) == 0 and int(status) == 0
+    # (the fast step that resolves the Padé pole 2 / T = 2000 1/s: delay = 2.4 dt)
+    ref, m, (fast, status), (want, ref_status) = three_integrators(
+        plant, ctrl, dem, q0, umax, t1, fast_dt=1 / 2400
+    )
+    m_free = adaptive_metrics(sc.plant(), ctrl, dem, q0, umax, t1)
+    assert int(ref.status) == status == ref_status == 0
     assert np.max(np.abs(np.asarray(m.u2_int) / np.asarray(m_free.u2_int) - 1)) > 0.03
-    # (the step that resolves the Padé pole 2 / T = 2000 1/s: delay = 2.4 dt)
     np.testing.assert_allclose(np.asarray(fast.rms_e), np.asarray(m.rms_e), rtol=1e-4)
     np.testing.assert_allclose(np.asarray(fast.u2_int), np.asarray(m.u2_int), rtol=5e-3)
-    loop, y0 = numpy_loop_for(ctrl, plant, dem, q0, umax)
-    r = scipy_rollout(loop, y0, t1, 0.01, rtol=1e-7, atol=1e-9)
-    assert r.status == 0
-    want = reference_metrics(loop, r)
     np.testing.assert_allclose(np.asarray(m.rms_e), want["rms_e"], atol=2e-3)
     np.testing.assert_allclose(np.asarray(m.u2_int), want["u2_int"], rtol=2e-3)
 

@@ -1,0 +1,37 @@
+"""One closed loop on the three integrators the tests compare: the adaptive solve
+(``ehaarm.simulate``), the sweep's fixed-step loop (``fast_rollout``, float64) and the
+independent NumPy/SciPy closed loop of tests/reference.py."""
+
+import jax
+import jax.numpy as jnp
+
+import ehaarm as ea
+
+from .reference import numpy_loop_for, reference_metrics, scipy_rollout
+
+
+def three_integrators(plant, ctrl, demand, q0, umax, t1, fast_dt=1 / 1200):
+    """(the adaptive rollout, its Metrics, the fast loop's metrics and status, the
+    reference's metrics dict and status) of ``ctrl`` on ``plant``."""
+    from ehaarm._simulate._metrics import metrics
+    from ehaarm._studies._sweep import FastSolver, fast_rollout
+
+    with jax.enable_x64(True):
+        ref = ea.simulate(plant, ctrl, demand, q0, t1=t1, umax=umax)
+        m = metrics(ref, ea.signals(ref, plant, ctrl, demand, umax), umax)
+        solver = FastSolver(dt=fast_dt, dtype="float64")
+        fast, status, _ = jax.jit(
+            lambda: fast_rollout(plant, ctrl, demand, q0, jnp.asarray(umax), t1, solver)
+        )()
+    loop, y0 = numpy_loop_for(ctrl, plant, demand, q0, umax)
+    r = scipy_rollout(loop, y0, t1, 0.01, rtol=1e-7, atol=1e-9)
+    return ref, m, (fast, int(status)), (reference_metrics(loop, r), r.status)
+
+
+def adaptive_metrics(plant, ctrl, demand, q0, umax, t1):
+    """The adaptive solve's Metrics alone (a run to compare against)."""
+    from ehaarm._simulate._metrics import metrics
+
+    with jax.enable_x64(True):
+        r = ea.simulate(plant, ctrl, demand, q0, t1=t1, umax=umax)
+        return metrics(r, ea.signals(r, plant, ctrl, demand, umax), umax)
