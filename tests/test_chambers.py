@@ -198,3 +198,27 @@ def test_bad_rod_input_exits_2(argv, needle, tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert rc == 2 and needle in err and len(err.splitlines()) == 1, err
     assert not out.exists()
+
+
+@pytest.mark.slow  # a sweep and adaptive replays: about a minute on 2 cores
+def test_sweep_varies_the_rod_and_the_encoder_and_agrees_with_the_adaptive_path(tmp_path):
+    """bench-b-real (every option on) with --vary rod_mm=10:20 --vary encoder_counts=2000:
+    20000: each sample's plant has its own rod and whole counts, and the adaptive replay of
+    each sample agrees with the fast loop."""
+    import ehaarm.sweep as sw
+
+    vary = sw.VarySpec(names=("m1", "rod_mm", "encoder_counts"), lo=(0.8, 10.0, 2000.0),
+                       hi=(1.2, 20.0, 20000.0), paper_sample0=False)  # fmt: skip
+    cfg = sw.SweepConfig(scenario="bench-b-real", controllers=("tbc",), samples=3, t1=0.5,
+                         block=3, chunk=3, vary=vary, gains="bench")  # fmt: skip
+    out = tmp_path / "sw"
+    sw.run_sweep(cfg, out, progress=False, log=lambda m: None)
+    res = sw.load_results(out, cfg)["tbc"]
+    rods = set()
+    for i in range(3):
+        rep = sw.replay_sample(out, i, engine="adaptive")
+        rods.add(round(rep.factors["rod_mm"], 6))
+        assert 10.0 <= rep.factors["rod_mm"] <= 20.0
+        np.testing.assert_allclose(rep.metrics["rms_e"], res["rms_e"][i], rtol=2e-3)
+        assert bool(rep.metrics["envelope_held"]) == bool(res["envelope_held"][i])
+    assert len(rods) == 3

@@ -212,12 +212,12 @@ def test_encoder_rounds_the_angle_to_its_counts():
 @pytest.mark.slow  # two compilations of each loop with the options on
 def test_fast_loop_agrees_with_adaptive_path_with_every_option():
     """Both sampled loops with a 60 Hz valve, a 10 ms delay, 0.02 deg and 0.1 bar of noise,
-    a 2^16-count encoder and a 50 bar supply: the same readings, currents and states,
-    within the integrators' errors."""
+    a 2^16-count encoder, a 50 bar supply and 16 mm rods (the two chambers): the same
+    readings, currents and states, within the integrators' errors."""
     sen = ea.Sensors(noise_q=math.radians(0.02), noise_p=1e4, counts=2**16,
                      key=jax.random.key_data(jax.random.PRNGKey(1)))  # fmt: skip
     sc, plant = _bench(sensors=sen, delay=0.01, valve=ea.Valve(hz=60.0, zeta=0.7),
-                       hydraulics=ea.Hydraulics(supply=50e5))  # fmt: skip
+                       hydraulics=ea.Hydraulics(supply=50e5, rod=0.016))  # fmt: skip
     ctrl = ea.set_gains(ea.tbc(), bench_gains("tbc"))
     t1 = 0.3
     r = ea.simulate(plant, ctrl, sc.demand(), sc.q0(), t1=t1, umax=sc.umax, sample_period=T,
@@ -226,7 +226,9 @@ def test_fast_loop_agrees_with_adaptive_path_with_every_option():
     rf, sf = fast_signals(plant, ctrl, sc.demand(), sc.q0(), sc.umax, t1,
                           FastSolver(save_dt=0.01, dt=T / 24, dtype="float64"), sample_period=T)  # fmt: skip
     assert int(r.status) == int(rf.status) == 0
-    np.testing.assert_allclose(np.degrees(rf.q), np.degrees(r.q), atol=1e-4)
+    # (1.7e-4 deg at this step, 1.2e-5 at a quarter of it: the chambers' orifices switch
+    # their roots where the valve's current crosses zero inside a hold)
+    np.testing.assert_allclose(np.degrees(rf.q), np.degrees(r.q), atol=5e-4)
     # a reading may round to the neighbouring count where the states differ by 1e-9
     np.testing.assert_allclose(rf.measured[0], r.measured[0], atol=1.001 * 2 * np.pi / 2**16)
     # where both loops read the same counts, the law gives the same command (a count's
@@ -389,7 +391,8 @@ def test_sweep_with_sensors_is_independent_of_chunking_and_replays_bitwise(tmp_p
 
 
 def test_absolute_ranges_set_the_option_and_are_checked():
-    """valve_hz, valve_zeta, noise_deg, noise_bar vary as values, not factors."""
+    """valve_hz, valve_zeta, noise_deg, noise_bar, encoder_counts, supply_rise, rod_mm vary as
+    values, not factors."""
     from ehaarm._studies._sampling import VarySpec, perturbed_plant
 
     base = dataclasses.replace(ea.Plant(), valve=ea.Valve(), sensors=ea.Sensors())
@@ -410,6 +413,16 @@ def test_absolute_ranges_set_the_option_and_are_checked():
     hyd = dataclasses.replace(ea.Plant(), hydraulics=ea.Hydraulics(supply=50e5))
     p = perturbed_plant(("supply_rise",), jnp.asarray([2.5]), hyd)
     assert float(p.hydraulics.rise) == 2.5 and float(p.hydraulics.supply) == 50e5
+    # the encoder's counts: whole ones; the chambers' rod: mm into m
+    p = perturbed_plant(("encoder_counts",), jnp.asarray([4095.6]), base)
+    assert float(p.sensors.counts) == 4096.0
+    with pytest.raises(EhaarmError, match="LO must be >= 1"):
+        VarySpec(names=("encoder_counts",), lo=(0.5,), hi=(100.0,))
+    rod = dataclasses.replace(ea.Plant(), hydraulics=ea.Hydraulics(supply=50e5, rod=0.01))
+    p = perturbed_plant(("rod_mm",), jnp.asarray([14.0]), rod)
+    np.testing.assert_allclose(float(p.hydraulics.rod), 0.014, rtol=1e-15)
+    with pytest.raises(EhaarmError, match="no chambers"):
+        perturbed_plant(("rod_mm",), jnp.asarray([14.0]), hyd)
 
 
 def test_real_bench_scenarios_carry_their_options_and_yield_to_given_ones():

@@ -92,7 +92,8 @@ def add_parser(sub) -> None:
         default=None,
         metavar="NAME=LO:HI",
         help="vary an arm parameter (or, with --supply-bar, supply) by a factor in [LO, HI], "
-        "or valve_hz, valve_zeta, noise_deg, noise_bar, supply_rise, delay, rod_mm over absolute values "
+        "or valve_hz, valve_zeta, noise_deg, noise_bar, encoder_counts, supply_rise, delay, rod_mm "
+        "over absolute values "
         "(repeatable; default: each of m1, m2, mf, I1, I2, L1, L2, mu in [0.5, 1.5])",
     )
     p.add_argument(

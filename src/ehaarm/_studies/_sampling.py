@@ -47,6 +47,7 @@ ABSOLUTE = {
     "supply_rise": lambda p: p.hydraulics.rise,
     "delay": lambda p: p.delay_varied,  # [s]: whole periods up to the buffer's length
     "rod_mm": lambda p: p.hydraulics.rod,  # the chambers' rod (with a supply)
+    "encoder_counts": lambda p: p.sensors.counts,  # rounded to whole counts per revolution
 }
 _TO_FIELD = {"noise_deg": math.pi / 180.0, "noise_bar": 1e5, "rod_mm": 1e-3}  # the field's unit
 _VARIABLE = _ARM_FIELDS + ("supply",) + tuple(ABSOLUTE)
@@ -101,10 +102,12 @@ class VarySpec:
             if n in ABSOLUTE:
                 zero_ok = n.startswith("noise") or n in ("supply_rise", "delay")
                 low = 0.0 if zero_ok else math.nextafter(0.0, 1.0)
+                if n == "encoder_counts":
+                    low = 1.0  # at least one count (whole counts, after rounding)
                 if not (lo >= low and math.isfinite(hi)):
                     raise EhaarmError(
                         f"--vary {n} is an absolute range: LO must be "
-                        f"{'>= 0' if low == 0 else '> 0'}, got {lo}:{hi}"
+                        f"{'>= 0' if low == 0 else '>= 1' if low == 1 else '> 0'}, got {lo}:{hi}"
                     )
             else:
                 check_scale(n, lo)
@@ -213,7 +216,11 @@ def perturbed_plant(names: tuple[str, ...], factors, nominal: Plant | None = Non
     for j, n in enumerate(names):
         if n in ABSOLUTE:
             value = factors[j] * _TO_FIELD.get(n, 1.0)
+            if n == "encoder_counts":  # an encoder has a whole number of counts
+                value = jnp.round(value)
             try:
+                if ABSOLUTE[n](plant) is None:  # (the option's field is off on this plant)
+                    raise AttributeError(n)
                 plant = eqx.tree_at(
                     ABSOLUTE[n], plant, jnp.asarray(value, dtype=jnp.result_type(float))
                 )
@@ -223,9 +230,10 @@ def perturbed_plant(names: tuple[str, ...], factors, nominal: Plant | None = Non
                     + {
                         "valve": "valve model",
                         "noise": "sensors",
+                        "encoder": "sensors",
                         "supply": "supply pressure",
                         "delay": "varied delay (give the sweep --vary delay)",
-                        "rod": "chambers (give the sweep a supply pressure)",
+                        "rod": "chambers (give the sweep --rod-mm or a -real scenario)",
                     }[n.split("_")[0]]
                 ) from None
     return plant

@@ -290,7 +290,7 @@ class SweepConfig:
 
     @property
     def has_sensors(self) -> bool:
-        varied = {"noise_deg", "noise_bar"} & set(self.vary.names)
+        varied = {"noise_deg", "noise_bar", "encoder_counts"} & set(self.vary.names)
         given = (self.noise_deg, self.noise_bar, self.encoder_counts)
         return any(v is not None for v in given) or bool(varied)
 
