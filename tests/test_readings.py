@@ -158,6 +158,22 @@ def test_supply_reading():
     )
 
 
+def test_real_bench_reading():
+    """bench=real: the bench runs take their -real twins (supply, chambers, valve, delay,
+    sensors), every controller's runs are affected, the sim-* runs keep the default."""
+    from ehaarm._studies._readings import reading_scenario
+
+    real = Reading(bench="real")
+    assert ("bench", "real") in real.affects("pid")
+    assert real.for_scenario("sim-tbc") == Reading()
+    assert reading_scenario(real, "sim-tbc").name == "sim-tbc"
+    assert reading_scenario(Reading(), "bench-b").name == "bench-b"
+    sc = reading_scenario(real, "bench-b")
+    plant = sc.plant(base=reading_plant(real))
+    assert sc.name == "bench-b-real" and plant.delay == 0.005 and plant.valve is not None
+    assert float(plant.hydraulics.rod) == 0.016 and plant.sensors is not None
+
+
 def test_study_changes_one_choice_at_a_time_and_declares_one_combination():
     rows = study_readings()
     assert rows[0] == ("default", Reading()) and rows[-1][1] == DECLARED

@@ -30,7 +30,10 @@ The families (field of :class:`Reading`: default, alternatives):
 - ``supply``: the servo valves' load flow by the paper's linear model (2)-(3), "none", or
   through orifices fed by the bench pump's "50bar" supply (:class:`ehaarm.Hydraulics`),
   constant from t = 0 or, "50bar-rise", built up linearly from 0 over ``SUPPLY_RISE_S``
-  (3.5 s, the middle of V-A's "approximately 2-5 s" of pressure preparation).
+  (3.5 s, the middle of V-A's "approximately 2-5 s" of pressure preparation);
+- ``bench``: the bench runs on the "paper"'s plant, or on the "real" bench's (the options of
+  ``bench-a-real`` and ``bench-b-real``: supply, chambers, valve dynamics, command delay,
+  sensors; the sim-* runs keep the default).
 
 The "rest" start is on the reading's own lower stops (the stroke reading starts lower); with
 ``end_stops="off"`` it is the joint ranges' lower ends, where nothing holds the arm.
@@ -87,6 +90,7 @@ class Reading:
     accel_tau: float = 2e-3  # [s]
     qddot: str = "filter"
     supply: str = "none"
+    bench: str = "paper"
 
     def __post_init__(self):
         for name, allowed in _ALLOWED.items():
@@ -105,9 +109,12 @@ class Reading:
     def for_scenario(self, scenario: str) -> "Reading":
         """The reading of a run of ``scenario``: the supply's build-up is the bench's pressure
         preparation (V-A), so the simulation scenarios (sim-*) run without a supply under it
-        (their unsaturated laws, facing no pressure, would command unbounded currents)."""
+        (their unsaturated laws, facing no pressure, would command unbounded currents); the
+        real bench's effects belong to the bench runs only."""
         if self.supply == "50bar-rise" and not scenario.startswith("bench"):
             return dataclasses.replace(self, supply="none")
+        if self.bench == "real" and not scenario.startswith("bench"):
+            return dataclasses.replace(self, bench="paper")
         return self
 
     def affects(self, controller: str) -> tuple:
@@ -127,8 +134,9 @@ _ALLOWED = {
     "accel_tau": (2e-3, 1e-3, 1e-2),
     "qddot": ("filter", "exact"),
     "supply": ("none", "50bar", "50bar-rise"),
+    "bench": ("paper", "real"),
 }
-_ALL_CONTROLLERS = ("end_stops", "start", "friction", "friction_speed", "supply")
+_ALL_CONTROLLERS = ("end_stops", "start", "friction", "friction_speed", "supply", "bench")
 _ANNC_ONLY = ("z2_units", "leak_to", "w0", "accel_tau", "qddot")
 
 # The combination declared from the paper's text before the study was run (argued in
@@ -201,6 +209,15 @@ def reading_plant(r: Reading) -> Plant:
     return dataclasses.replace(plant, arm=arm, stops=stops, hydraulics=hyd)
 
 
+def reading_scenario(r: Reading, name: str):
+    """The scenario a run of ``name`` takes under reading ``r``: on the real bench, the
+    bench's ``-real`` twin, whose plant options (its own supply and chambers among them)
+    replace the reading's hydraulics."""
+    from .._simulate._scenarios import SCENARIOS
+
+    return SCENARIOS[name + "-real" if r.for_scenario(name).bench == "real" else name]
+
+
 def w0_path(r: Reading) -> Path:
     """The shipped W(0) file of a reading."""
     from .._io import shipped_weights_path
@@ -260,7 +277,6 @@ def run_reading(r: Reading, *, t1, steady_from, bench_gains, cache: dict, log) -
     only the runs whose reading differs from one already in ``cache``."""
     from .._simulate._closed_loop import SolverOptions
     from .._simulate._run import run, trajectory_arrays
-    from .._simulate._scenarios import SCENARIOS
     from ._reproduce import COMPARISONS, scored_arrays
 
     trajs = {}
@@ -270,7 +286,7 @@ def run_reading(r: Reading, *, t1, steady_from, bench_gains, cache: dict, log) -
         base = reading_plant(rs)
         key = (label, rs.affects(ctrl))
         if key not in cache:
-            sc = SCENARIOS[sc_name]
+            sc = reading_scenario(rs, sc_name)
             gains = bench_gains.get(ctrl) if gset == "bench" else None
             controller = reading_controller(rs, ctrl, gains)
             # IV-C's factor on the friction coefficient applies to the viscous one too
