@@ -182,7 +182,8 @@ def test_simulate_records_the_chambers(tmp_path, capsys):
     "argv,needle",
     [
         (["simulate", "--scenario", "sim-tbc", "--rod-mm", "16"], "give a supply pressure"),
-        (["simulate", "--scenario", "bench-b-real", "--rod-mm", "25.1"], "[0, 25.0) mm"),
+        (["simulate", "--scenario", "bench-b-real", "--rod-mm", "25.1"], "[0, 21.7] mm"),
+        (["simulate", "--scenario", "bench-b-real", "--rod-mm", "21.8"], "annulus of at least"),
         (["simulate", "--scenario", "bench-b-real", "--rod-mm", "-1"], "--rod-mm"),
         (["simulate", "--scenario", "bench-b-real", "--rod-mm", "nan"], "--rod-mm"),
         (["sweep", "--scenario", "bench-b", "--vary", "rod_mm=10:20"], "give a supply"),
@@ -203,12 +204,14 @@ def test_bad_rod_input_exits_2(argv, needle, tmp_path, capsys):
 @pytest.mark.slow  # a sweep and adaptive replays: about a minute on 2 cores
 def test_sweep_varies_the_rod_and_the_encoder_and_agrees_with_the_adaptive_path(tmp_path):
     """bench-b-real (every option on) with --vary rod_mm=10:20 --vary encoder_counts=2000:
-    20000: each sample's plant has its own rod and whole counts, and the adaptive replay of
+    20000 --vary noise_deg=0.01:0.05: each sample's plant has its own rod, whole counts and
+    angle noise (the readings of the fixed loop scatter by them), and the adaptive replay of
     each sample agrees with the fast loop."""
     import ehaarm.sweep as sw
 
-    vary = sw.VarySpec(names=("m1", "rod_mm", "encoder_counts"), lo=(0.8, 10.0, 2000.0),
-                       hi=(1.2, 20.0, 20000.0), paper_sample0=False)  # fmt: skip
+    vary = sw.VarySpec(names=("m1", "rod_mm", "encoder_counts", "noise_deg"),
+                       lo=(0.8, 10.0, 2000.0, 0.01), hi=(1.2, 20.0, 20000.0, 0.05),
+                       paper_sample0=False)  # fmt: skip
     cfg = sw.SweepConfig(scenario="bench-b-real", controllers=("tbc",), samples=3, t1=0.5,
                          block=3, chunk=3, vary=vary, gains="bench")  # fmt: skip
     out = tmp_path / "sw"
@@ -219,6 +222,44 @@ def test_sweep_varies_the_rod_and_the_encoder_and_agrees_with_the_adaptive_path(
         rep = sw.replay_sample(out, i, engine="adaptive")
         rods.add(round(rep.factors["rod_mm"], 6))
         assert 10.0 <= rep.factors["rod_mm"] <= 20.0
-        np.testing.assert_allclose(rep.metrics["rms_e"], res["rms_e"][i], rtol=2e-3)
+        # (float32 against float64 on a law that differentiates noisy, quantised angles: a
+        # reading that rounds to the neighbouring count moves the command)
+        np.testing.assert_allclose(rep.metrics["rms_e"], res["rms_e"][i], rtol=1e-2)
         assert bool(rep.metrics["envelope_held"]) == bool(res["envelope_held"][i])
+        # both engines record the sample's plant and its chamber pressures
+        fixed = sw.replay_sample(out, i)
+        assert fixed.equal()
+        for r in (rep, fixed):
+            hyd = r.plant["hydraulics"]
+            assert hyd["rod_m"] == pytest.approx(rep.factors["rod_mm"] * 1e-3)
+            assert r.plant["sensors"]["counts_per_rev"] == round(rep.factors["encoder_counts"])
+            np.testing.assert_allclose(
+                r.arrays["p_a"], r.arrays["p_L"] + hyd["area_ratio"] * r.arrays["p_b"], rtol=1e-6
+            )
+        np.testing.assert_allclose(fixed.arrays["p_b"][0], rep.arrays["p_b"][0], rtol=1e-6)
+        # the sample's own noise and counts: the reading's scatter about the truth
+        step = 360.0 / round(rep.factors["encoder_counts"])
+        want = math.hypot(rep.factors["noise_deg"], step / math.sqrt(12.0))
+        got = np.std(np.degrees(fixed.arrays["q_meas"] - fixed.arrays["q"]))
+        np.testing.assert_allclose(got, want, rtol=0.35)
     assert len(rods) == 3
+
+
+@pytest.mark.parametrize(
+    "value,needle", [("abc", "malformed settings"), (30.0, "no sweep can have")]
+)
+def test_a_damaged_sweep_json_is_one_line(tmp_path, value, needle):
+    """A replay of a folder whose sweep.json holds a rod no sweep can have, or one of the
+    wrong type: one line that names the file, not the user's --rod-mm."""
+    import json
+
+    import ehaarm.sweep as sw
+    from ehaarm._studies._sweep._replay import config_from_folder
+
+    cfg = sw.SweepConfig(scenario="bench-b-real", controllers=("tbc",), samples=2, gains="bench")
+    st = json.loads(json.dumps(cfg.to_dict()))
+    st["rod_mm"] = value
+    (tmp_path / "sweep.json").write_text(json.dumps({"settings": st}))
+    with pytest.raises(ea.EhaarmError, match=needle) as err:
+        config_from_folder(tmp_path)
+    assert "sweep.json" in str(err.value) and "\n" not in str(err.value)

@@ -68,6 +68,8 @@ def test_adaptive_replay_agrees_on_ordinary_samples(swept):
             "--valve-hz, --encoder-counts: a replay",
         ),
         (["--sample", "1", "--sensor-seed", "5"], "--sensor-seed: a replay takes these"),
+        (["--sample", "1", "--rod-mm", "16"], "--rod-mm: a replay takes these"),
+        (["--sample", "1", "--save-dt", "0.002"], "a replay saves on the sweep's grid"),
         (["--sample", "1", "--engine", "euler"], "--engine must be one of fixed, adaptive"),
         ([], "needs both --from-sweep DIR and --sample I"),
     ],

@@ -113,18 +113,23 @@ def test_load_pressure_behind_a_slow_valve_against_scipy():
 
 
 def test_a_fast_valve_converges_to_the_static_one():
-    """bench-b, TBC, 2 s: the angles behind a 1 kHz valve stay within 0.05 deg of the static
-    valve's after the first 0.5 s (in the saturated start-up off the stops the gap peaks at
-    0.17 deg, at 0.13 s), and the gap falls as 1 / frequency (3 kHz: a third)."""
+    """bench-b, TBC, 2 s: from rest on the demand the angles behind a 1 kHz valve stay
+    within 0.05 deg of the static valve's over the whole run (0.011 deg); from the default
+    start too after the first 0.5 s (in the saturated start-up off the stops the gap peaks
+    at 0.17 deg, at 0.13 s); the gap falls as 1 / frequency (3 kHz: a third)."""
     sc = ea.get_scenario("bench-b")
     g = bench_gains("tbc")
-    ref = np.asarray(ea.run_scenario(sc, "tbc", gains=g, t1=2.0).rollout.q)
-    gaps = []
-    for hz in (1000.0, 3000.0):
-        res = ea.run_scenario(sc, "tbc", gains=g, t1=2.0, valve=ea.Valve(hz=hz, zeta=0.7))
-        gaps.append(np.degrees(np.abs(np.asarray(res.rollout.q) - ref)).max(axis=1))
-    assert gaps[0][50:].max() < 0.05, gaps[0][50:].max()
-    assert 2.5 < gaps[0].max() / gaps[1].max() < 3.6
+    on_demand = np.degrees(np.asarray(sc.demand()(0.0))).tolist()
+    for kw in ({"q0_deg": on_demand}, {}):
+        ref = np.asarray(ea.run_scenario(sc, "tbc", gains=g, t1=2.0, **kw).rollout.q)
+        gaps = []
+        for hz in (1000.0, 3000.0):
+            valve = ea.Valve(hz=hz, zeta=0.7)
+            res = ea.run_scenario(sc, "tbc", gains=g, t1=2.0, valve=valve, **kw)
+            gaps.append(np.degrees(np.abs(np.asarray(res.rollout.q) - ref)).max(axis=1))
+        after = 0 if kw else 50  # (the default start: after its saturated start-up)
+        assert gaps[0][after:].max() < 0.05, gaps[0][after:].max()
+        assert 2.5 < gaps[0].max() / gaps[1].max() < 3.6
     assert res.meta["plant"]["valve"] == {"hz": 3000.0, "zeta": 0.7}
 
 
@@ -271,6 +276,20 @@ def test_bad_delay_and_sensor_options_exit_2(extra, needle, tmp_path, capsys):
         (["--scenario", "bench-b-real", "--sensor-seed", "99999999999999999999"], "[0, 2^32)"),
         (["--scenario", "bench-b-real", "--sensor-seed", "-1"], "[0, 2^32)"),
         (["--scenario", "sim-uncertain", "--delay", "0.001"], "or --engine adaptive"),
+        (
+            [
+                "--scenario",
+                "sim-uncertain",
+                "--delay",
+                "0.0001",
+                "--engine",
+                "adaptive",
+                "--fixed-dt",
+                "0.001",
+            ],
+            "use --fixed-dt 5e-05 or less",
+        ),
+        (["--scenario", "sim-uncertain", "--delay", "30"], "not shorter than the run"),
     ],
 )
 def test_tune_checks_its_sensor_options(extra, needle, tmp_path, capsys):
@@ -547,7 +566,11 @@ def test_a_varied_delay_selects_its_command_from_a_longer_buffer():
     "extra,needle",
     [
         (["--scenario", "sim-uncertain", "--vary", "delay=0:0.01"], "needs delay >= 2 dt"),
-        (["--scenario", "sim-uncertain", "--delay", "0.001"], "use --dt 0.0005 or less"),
+        (["--scenario", "sim-uncertain", "--delay", "0.001"], "use --dt 0.01/20 or a longer"),
+        (["--scenario", "sim-uncertain", "--vary", "delay=0:0.01"], "raise it to 0.001667 s"),
+        (["--scenario", "sim-uncertain", "--delay", "1", "--t1", "0.5"], "not shorter than the run"),
+        (["--scenario", "bench-b", "--vary", "delay=0:1", "--t1", "0.5"], "--vary delay's HI"),
+        (["--scenario", "bench-b", "--vary", "delay", "--radius", "0.1"], "absolute ranges"),
         (["--scenario", "bench-b", "--delay", "0.005", "--vary", "delay=0:0.01"], "leave out --delay"),
         (["--scenario", "bench-b", "--vary", "delay=-0.01:0.01"], "absolute range"),
     ],
@@ -613,3 +636,33 @@ def test_a_sweeps_sensor_option_replaces_only_its_part():
     plain = sw.SweepConfig(scenario="bench-b", controllers=("tbc",), samples=2, noise_bar=0.2)
     sen = plain.nominal_plant().sensors
     assert float(sen.noise_q) == 0.0 and float(sen.counts) == math.inf
+
+
+def test_the_papers_case_has_no_absolute_range_options():
+    """Sample 0 is the paper's case only where every varied parameter has the paper's value:
+    the library refuses it with options varied over absolute ranges."""
+    from ehaarm._studies._sampling import VarySpec
+
+    with pytest.raises(EhaarmError, match="the paper's case"):
+        VarySpec(names=("m1", "delay"), lo=(0.8, 0.0), hi=(1.2, 0.01))
+    assert not VarySpec(names=("delay",), lo=(0.0,), hi=(0.01,), paper_sample0=False).paper_sample0
+
+
+def test_simulate_refuses_a_delay_as_long_as_the_run(tmp_path, capsys):
+    out = tmp_path / "r.npz"
+    argv = ["simulate", "--scenario", "sim-tbc", "--controller", "pid", "--t1", "0.5"]
+    assert main([*argv, "--delay", "0.5", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "not shorter than the run" in err and len(err.splitlines()) == 1 and not out.exists()
+
+
+def test_a_tuner_whose_rollouts_all_failed_reports_no_cost():
+    """The objective of a batch whose rollouts all failed is inf (no cost to report), not 0."""
+    from ehaarm._studies._tune import _reduce
+
+    parts = {k: jnp.asarray([1.0, 2.0]) for k in ("total", "error", "min_margin")}
+    out, _ = _reduce(parts, jnp.asarray([False, False]))
+    assert float(out["total"]) == math.inf and float(out["error"]) == math.inf
+    assert int(out["failed"]) == 2
+    out, _ = _reduce(parts, jnp.asarray([True, False]))
+    assert float(out["total"]) == 1.0

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import io
 import json
+import math
 import os
 import tempfile
 import zipfile
@@ -93,6 +94,18 @@ def npz_bytes(arrays: dict, meta: dict, what: str) -> bytes:
 def save_npz(path, arrays: dict, meta: dict, what: str) -> None:
     """Atomically write ``arrays`` and ``meta`` to an ``.npz`` file (see :func:`npz_bytes`)."""
     atomic_write_bytes(path, npz_bytes(arrays, meta, what))
+
+
+def strict_json(x):
+    """``x`` with every non-finite float (inf: no rollout ran, NaN: no value) as None, so
+    that ``json.dumps`` writes strict JSON (which has no Infinity or NaN)."""
+    if isinstance(x, dict):
+        return {k: strict_json(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [strict_json(v) for v in x]
+    if isinstance(x, (float, np.floating)) and not math.isfinite(float(x)):
+        return None
+    return x
 
 
 def json_default(x):

@@ -167,6 +167,11 @@ def _replay(args) -> int:
             f"{', '.join(clash)}: a replay takes these from the sweep's records; leave them out"
         )
     cfg, _ = config_from_folder(args.from_sweep)
+    if args.save_dt != cfg.solver.save_dt:  # (its default is a number, so compare)
+        raise EhaarmError(
+            f"--save-dt {args.save_dt:g}: a replay saves on the sweep's grid "
+            f"({cfg.solver.save_dt:g} s); leave it out"
+        )
     import os
 
     folder = os.path.realpath(args.from_sweep)
@@ -190,6 +195,7 @@ def _replay(args) -> int:
         "status": rep.status,
         "t_stop_s": rep.t_stop,
         "umax_mA": cfg.saturation,
+        "plant": rep.plant,
         "replay": {
             "sweep": str(args.from_sweep),
             "sample": rep.sample,

@@ -307,9 +307,13 @@ def config_from_args(args):
     elif args.design != "random":
         raise EhaarmError(f"--design must be random or sobol, got {args.design!r}")
     else:
-        vary = VarySpec(
-            names=names, lo=lo, hi=hi, dist=args.dist, paper_sample0=not args.no_paper_sample
-        )
+        from .._studies._sampling import ABSOLUTE, check_radius_names
+
+        if args.radius is not None:
+            check_radius_names(names)
+        # the paper's case has none of the options that vary over absolute ranges
+        paper = not args.no_paper_sample and not any(n in ABSOLUTE for n in names)
+        vary = VarySpec(names=names, lo=lo, hi=hi, dist=args.dist, paper_sample0=paper)
     seed = parse_int(args.seed, "--seed")
     t1 = None if args.t1 is None else parse_float(args.t1, "--t1")
     if t1 is not None and not (t1 > 0 and math.isfinite(t1)):

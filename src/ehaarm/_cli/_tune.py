@@ -10,7 +10,7 @@ import sys
 import time
 
 from .._errors import EhaarmError, parse_float
-from .._io import json_default
+from .._io import json_default, strict_json
 from ._options import integer, number
 
 HELP = (
@@ -557,7 +557,7 @@ def run(args) -> int:
         title=f"ehaarm tune {args.scenario} / {args.controller}: {','.join(names)}",
         method=res.method,
     )
-    text = json.dumps(doc, indent=1, default=json_default) + "\n"
+    text = json.dumps(strict_json(doc), indent=1, default=json_default) + "\n"
     write_all({args.out: text.encode(), plot: figure_bytes(fig, plot)})  # both or neither
     print(f"wrote {args.out}")
     print(f"wrote {plot}")

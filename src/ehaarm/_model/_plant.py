@@ -233,8 +233,9 @@ class Hydraulics(eqx.Module):
     Attributes:
         supply: p_s [Pa], > 0 (``--supply-bar``; the bench's pump gives 50 bar).
         rise: the build-up time [s], >= 0 (``--supply-rise``; 0: p_s from t = 0).
-        rod: the cylinders' rod diameter [m] (``--rod-mm``), in [0, the bore) with the
-            bore from A_p; None: the load-pressure model of a symmetric cylinder.
+        rod: the cylinders' rod diameter [m] (``--rod-mm``; > 0, the command line keeps it
+            to an annulus of at least MIN_AREA_RATIO of the bore); None: the load-pressure
+            model of a symmetric cylinder.
     """
 
     supply: Float[ArrayLike, "*#batch"] = _field(5.0e6)
@@ -776,16 +777,26 @@ def area_ratio(plant: Plant) -> Float[ArrayLike, "*#batch"]:
     return 1.0 - jnp.pi * plant.hydraulics.rod**2 / (4.0 * plant.actuator.A_p)
 
 
+# The smallest area ratio A_b / A_p a rod may leave: chamber b's pressure rate goes as
+# 1 / alpha, so thinner annuli are stiff modes (an annulus of a quarter of the bore's area
+# already makes it 4 times the bore side's); differential cylinders have 0.5 and more.
+MIN_AREA_RATIO = 0.25
+
+
 def check_rod(rod_mm: float | None, act: ActuatorParams | None = None) -> None:
-    """One line if --rod-mm is not in [0, the bore) (the bore from A_p; 0: no chambers)."""
+    """One line if --rod-mm is not a number in [0, the largest rod] (0: no chambers), the
+    largest rod leaving an annulus of MIN_AREA_RATIO of the bore's area (the bore from A_p;
+    21.7 mm for the paper's 25 mm bore)."""
     if rod_mm is None:
         return
     a_p = float(jnp.max(jnp.asarray((act or ActuatorParams()).A_p)))
     bore_mm = 2e3 * math.sqrt(a_p / math.pi)
-    if not (0 <= rod_mm < bore_mm and math.isfinite(rod_mm)):
+    largest = bore_mm * math.sqrt(1.0 - MIN_AREA_RATIO)
+    if not (isinstance(rod_mm, (int, float)) and 0 <= rod_mm <= largest):
         raise EhaarmError(
-            f"--rod-mm must be a rod diameter in [0, {bore_mm:.1f}) mm (the bore, from A_p; 0: "
-            f"the symmetric load-pressure model), got {rod_mm}"
+            f"--rod-mm must be a rod diameter in [0, {largest:.1f}] mm (an annulus of at least "
+            f"{MIN_AREA_RATIO:g} of the {bore_mm:.1f} mm bore's area, the bore from A_p; 0: the "
+            f"symmetric load-pressure model), got {rod_mm}"
         )
 
 

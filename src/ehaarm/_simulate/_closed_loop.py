@@ -417,6 +417,16 @@ def _simulate_continuous(plant, controller, demand, y0, t1, umax, save_dt, solve
     )
 
 
+def check_delay_horizon(delay: float, t1: float, flag: str = "--delay") -> None:
+    """One line if a transport delay is not shorter than the run: its valve would never get
+    a command."""
+    if delay >= t1:
+        raise EhaarmError(
+            f"{flag} {delay:g} s is not shorter than the run ({t1:g} s): the valve would never "
+            "get a command; choose a delay below the horizon"
+        )
+
+
 def delay_periods(plant: Plant, period: float | None) -> int:
     """The plant's transport delay as a whole number of sample periods (0 without one,
     and under continuous control, where :func:`pade_delay` approximates it); an

@@ -32,7 +32,7 @@ import numpy as np
 
 from .._control._ppc import envelope_margin
 from .._errors import EhaarmError
-from .._model._plant import contact_torque, read_pressure, vector_field
+from .._model._plant import area_ratio, contact_torque, read_pressure, vector_field
 from ._closed_loop import (
     ENVELOPE,
     NONFINITE,
@@ -217,18 +217,26 @@ def stage_method(method: str) -> AbstractStageMethod:
     )
 
 
-def check_pade_step(delay: float, dt: float, fix: str | None = None) -> None:
+def check_pade_step(
+    delay: float, dt: float, fix: str | None = None, save_dt: float = 0.01, what: str = ""
+) -> None:
     """One line if the fixed step ``dt`` does not resolve the Padé state of a
     continuous-control delay (``pade_delay``, pole -2 / delay): the step must keep
     |lambda dt| <= 1, i.e. delay >= 2 dt. (Stability alone would allow 2.3 times more with
     ck45, but at |lambda dt| = 1.67 the applied current's integral of u^2 is 3.5 % off on
     sim-uncertain's TBC with 1 ms of delay; at 0.83, 0.2 %.) ``fix``: how to mend it
-    (default: a smaller --dt or a longer delay)."""
+    (default: a --dt that divides the save step ``save_dt`` and resolves it, or a longer
+    delay); ``what``: the delay's name in the message (default: "a delay of D s")."""
     if delay < 2.0 * dt * (1 - 1e-9):
-        fix = fix or f"use --dt {delay / 2:.4g} or less, or a longer delay"
+        if fix is None and delay > 0:
+            n = math.ceil(save_dt / (delay / 2.0) - 1e-9)  # steps per save step
+            fix = f"use --dt {save_dt:g}/{n} or a longer delay"
+        elif fix is None:
+            fix = f"raise it to {2.0 * dt:.4g} s or more"
         raise EhaarmError(
-            f"a delay of {delay:g} s under continuous control (a Padé state with pole 2 / "
-            f"delay) needs delay >= 2 dt = {2.0 * dt:.4g} s at the fixed step {dt:.4g} s; {fix}"
+            f"{what or f'a delay of {delay:g} s'} under continuous control (a Padé state with "
+            f"pole 2 / delay) needs delay >= 2 dt = {2.0 * dt:.4g} s at the fixed step "
+            f"{dt:.4g} s; {fix}"
         )
 
 
@@ -363,6 +371,9 @@ def fast_rollout(
     traj.update({k: getattr(sig, k) for k in ("q_d", "u", "u_cmd", "e", "tau_contact")})
     if roll.measured is not None:
         traj["q_meas"] = roll.measured[0]
+    if roll.p_b is not None:  # the chambers: p_a = p_L + alpha p_b
+        traj["p_b"] = roll.p_b
+        traj["p_a"] = roll.p_L + area_ratio(plant) * roll.p_b
     return m, roll.status, roll.t_stop, traj
 
 
@@ -441,6 +452,7 @@ def fast_signals(
         sample_period=sample_period,
         measured=measured,
         u_applied=None if measured is None else sig["u"],
+        p_b=xs[3] if len(xs) > 3 else None,
     )
     nan = jnp.full_like(sig["e"], jnp.nan)  # signals nobody reads here: not computed
     sig = Signals(**{"q_d": nan, **sig}, bound_lo=nan, bound_hi=nan, F_hat=nan, F_true=nan)
@@ -479,7 +491,8 @@ def _stage_loop(
     own state advances by a forward-Euler step of length T; the envelope is checked at the
     sample instants (and at t1), where the law is evaluated.
 
-    Returns (status, t_stop, (q, qdot, p_L) on the save grid, the grid's signals)."""
+    Returns (status, t_stop, (q, qdot, p_L[, p_b with chambers]) on the save grid, the grid's
+    signals)."""
     method = stage_method(solver.method)
     n_st = method.stages
     n_stages = n_st * n_sub * n_save  # loop iterations: one stage each
@@ -533,7 +546,8 @@ def _stage_loop(
 
     def save(y, t, io=None, k=None):
         p_L = y[2] * p_scale
-        p_seen = pressure_seen(y[2], y[4].get("p_b") if len(y) > 4 else None)
+        p_b = y[4].get("p_b") if len(y) > 4 else None
+        p_seen = pressure_seen(y[2], p_b)
         seen = read(k, y[0], y[1], p_seen, io) if io_on else None
         _, s = law_signals(controller, demand, umax, t, y[0], y[1], p_seen, y[3], seen)
         if io_on:
@@ -543,7 +557,7 @@ def _stage_loop(
             s["u"] = pade_delay(plant, y[4]["pade"], s["u"], umax)[0]
         sig = {k: s[k] for k in keep + (_MEASURED if io_on else ())}
         sig["tau_contact"] = contact_torque(plant.stops, y[0], y[1])
-        return (y[0], y[1], p_L), sig
+        return (y[0], y[1], p_L) + (() if p_b is None else (p_b * p_scale,)), sig
 
     def sample(c):
         """At t = kT: the envelope check, the law's held current and its state's Euler step.

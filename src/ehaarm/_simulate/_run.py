@@ -26,6 +26,7 @@ from ._closed_loop import (
     Rollout,
     Signals,
     SolverOptions,
+    check_delay_horizon,
     delay_periods,
     signals,
     simulate,
@@ -221,7 +222,8 @@ def run(
             "the sample period",
             f" (e.g. --save-dt {_save_step_hint(save_dt, period, t1):g})",
         )
-    delay_periods(plant, period)  # a delay or sensors need sampled control
+    delay_periods(plant, period)  # sensors need sampled control, a delay whole periods
+    check_delay_horizon(plant.delay, t1)
     n = whole_steps(t1, save_dt)
     if n > MAX_SAVED:
         raise EhaarmError(

@@ -53,6 +53,17 @@ _TO_FIELD = {"noise_deg": math.pi / 180.0, "noise_bar": 1e5, "rod_mm": 1e-3}  # 
 _VARIABLE = _ARM_FIELDS + ("supply",) + tuple(ABSOLUTE)
 
 
+def check_radius_names(names) -> None:
+    """One line if a degradation curve (``--radius``, which scales factors around 1) would
+    vary an option of :data:`ABSOLUTE` (absolute ranges, no nominal factor)."""
+    absolute = [n for n in names if n in ABSOLUTE]
+    if absolute:
+        raise EhaarmError(
+            f"--radius scales factors around 1, and {', '.join(absolute)} vary over absolute "
+            "ranges: vary them in a plain sweep (--vary NAME=LO:HI, no --radius)"
+        )
+
+
 @dataclasses.dataclass(frozen=True)
 class VarySpec:
     """Which plant parameters vary, over which ranges of factors, by which distribution."""
@@ -73,6 +84,8 @@ class VarySpec:
     def __post_init__(self):
         if self.radius is not None and not (0.0 < self.radius < 1.0):
             raise EhaarmError(f"a radius must be in (0, 1), got {self.radius!r}")
+        if self.radius is not None:
+            check_radius_names(self.names)
         if self.design not in ("random", "sobol"):
             raise EhaarmError(f"--design must be random or sobol, got {self.design!r}")
         if self.design == "sobol":
@@ -116,6 +129,12 @@ class VarySpec:
                 raise EhaarmError(f"range of {n} must have LO <= HI, got {lo}:{hi}")
             if self.dist == "lognormal" and lo <= 0:
                 raise EhaarmError(f"lognormal range of {n} needs LO > 0, got {lo}")
+        absolute = [n for n in self.names if n in ABSOLUTE]
+        if absolute and self.paper_sample0:
+            raise EhaarmError(
+                f"the paper's case (sample 0) has no {', '.join(absolute)}: vary them with "
+                "paper_sample0=False (the command line leaves the paper's case out by itself)"
+            )
 
     def to_dict(self) -> dict:
         return {

@@ -84,6 +84,7 @@ from .._errors import EhaarmError
 from .._model._plant import Plant
 from .._simulate._closed_loop import (
     SolverOptions,
+    check_delay_horizon,
     delay_periods,
     signals,
     simulate,
@@ -374,9 +375,19 @@ def make_problem(
         end_stops=end_stops, hydraulics=hydraulics, valve=valve, delay=delay, sensors=sensors
     )
     delay_periods(plant, period)  # sensors need sampled control, a delay whole periods
-    if engine == "fast" and period is None and plant.delay > 0:
-        dt = FastSolver().dt  # the fast engine's fixed step
-        check_pade_step(plant.delay, dt, f"use --delay {2 * dt:.4g} or more, or --engine adaptive")
+    check_delay_horizon(plant.delay, t1)
+    if period is None and plant.delay > 0:  # the fixed steps must resolve the Padé state
+        if engine == "fast":
+            dt = FastSolver().dt
+            check_pade_step(
+                plant.delay, dt, f"use --delay {2 * dt:.4g} or more, or --engine adaptive"
+            )
+        elif solver is not None and solver.fixed:
+            check_pade_step(
+                plant.delay,
+                solver.dt,
+                f"use --fixed-dt {plant.delay / 2:.4g} or less, or adaptive steps (no --fixed-dt)",
+            )
     return Problem(
         plant=plant,
         demand=scenario.demand(),
@@ -588,6 +599,10 @@ def _reduce(parts, ok, cvar=None):
         _plant_weights(parts["total"], ok, cvar) * jnp.where(ok, parts["total"], 0.0)
     )
     out["worst"] = jnp.max(jnp.where(ok, parts["total"], -jnp.inf))
+    # no rollout ran: no cost to report (not a zero one)
+    none = ~jnp.any(ok)
+    for k in [k for k in out if k not in ("min_margin",)]:
+        out[k] = jnp.where(none, jnp.inf, out[k])
     out["min_margin"] = jnp.min(jnp.where(ok, parts["min_margin"], jnp.inf))
     out["failed"] = jnp.sum(~ok)
     out["diverged"] = jnp.sum(ok & (parts["min_margin"] < DIVERGED_MARGIN))

@@ -102,9 +102,11 @@ class SweepConfig:
 
             # continuous control: the fixed step must resolve the delay's Padé state
             if self.delay:
-                check_pade_step(self.delay, self.solver.dt)
+                check_pade_step(self.delay, self.solver.dt, save_dt=self.solver.save_dt)
             if "delay" in self.vary.names:
-                check_pade_step(self.vary.lo[self.vary.names.index("delay")], self.solver.dt)
+                lo = self.vary.lo[self.vary.names.index("delay")]
+                check_pade_step(lo, self.solver.dt, save_dt=self.solver.save_dt,
+                                what=f"--vary delay's LO = {lo:g} s")  # fmt: skip
             for on, what in (
                 (self.has_valve, "the servo valve's dynamics (--valve-hz)"),
                 (self.has_sensors, "sensor noise and encoder quantisation"),
@@ -178,6 +180,13 @@ class SweepConfig:
                 "keys); split the study into sweeps with different --seed"
             )
         whole_steps(self.horizon, self.solver.save_dt)
+        from ..._simulate._closed_loop import check_delay_horizon
+
+        if self.delay:
+            check_delay_horizon(self.delay, self.horizon)
+        if "delay" in self.vary.names:
+            hi = self.vary.hi[self.vary.names.index("delay")]
+            check_delay_horizon(hi, self.horizon, "--vary delay's HI")
 
     @property
     def labels(self) -> tuple[str, ...]:

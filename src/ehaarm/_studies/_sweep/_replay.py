@@ -54,7 +54,32 @@ def config_from_folder(out) -> tuple[SweepConfig, dict]:
             f"the sweep in {str(out)!r} ran a user's controller instance, which the command "
             "line cannot rebuild; replay it in Python (ehaarm.sweep.replay_sample)"
         )
-    cfg = SweepConfig(
+    try:
+        cfg = _config(st, names, vary, solver)
+    except EhaarmError as err:  # a value no sweep can have: not the user's options
+        raise EhaarmError(
+            f"{str(spath)!r} holds settings no sweep can have ({err}); it was edited or damaged"
+        ) from None
+    except (TypeError, ValueError, KeyError):
+        raise EhaarmError(
+            f"{str(spath)!r} holds malformed settings (a value of the wrong type or a missing "
+            "key); it was edited or damaged"
+        ) from None
+    mine = json.loads(json.dumps(cfg.to_dict()))
+    theirs = {k: v for k, v in st.items() if k != "compute"}
+    if mine != theirs:
+        keys = sorted(k for k in set(mine) | set(theirs) if mine.get(k) != theirs.get(k))
+        hint = " (the W(0) file changed since the sweep)" if "w0_sha256" in keys else ""
+        raise EhaarmError(
+            f"the settings rebuilt from {str(spath)!r} differ in: {', '.join(keys)}{hint}; "
+            "the sample cannot be replayed as it was run"
+        )
+    return cfg, st
+
+
+def _config(st: dict, names, vary: VarySpec, solver: FastSolver) -> SweepConfig:
+    """The :class:`SweepConfig` of a sweep.json's settings."""
+    return SweepConfig(
         scenario=st["scenario"],
         controllers=tuple(names),
         samples=st["samples"],
@@ -78,22 +103,13 @@ def config_from_folder(out) -> tuple[SweepConfig, dict]:
         noise_bar=st.get("noise_bar"),
         encoder_counts=st.get("encoder_counts"),
     )
-    mine = json.loads(json.dumps(cfg.to_dict()))
-    theirs = {k: v for k, v in st.items() if k != "compute"}
-    if mine != theirs:
-        keys = sorted(k for k in set(mine) | set(theirs) if mine.get(k) != theirs.get(k))
-        hint = " (the W(0) file changed since the sweep)" if "w0_sha256" in keys else ""
-        raise EhaarmError(
-            f"the settings rebuilt from {str(spath)!r} differ in: {', '.join(keys)}{hint}; "
-            "the sample cannot be replayed as it was run"
-        )
-    return cfg, st
 
 
 @dataclasses.dataclass
 class Replay:
     """One replayed sample: its factors, the trajectory-file arrays, status and t_stop, its
-    metrics (a dict of the sweep's metric fields) and the sweep's own metrics for it."""
+    metrics (a dict of the sweep's metric fields), the sweep's own metrics for it and the
+    record of the plant it ran on (as trajectory files' meta has it)."""
 
     sample: int
     controller: str
@@ -104,6 +120,7 @@ class Replay:
     t_stop: float
     metrics: dict
     sweep_metrics: dict
+    plant: dict = dataclasses.field(default_factory=dict)
 
     def comparison(self) -> list[tuple[str, np.ndarray, np.ndarray]]:
         return [(k, self.metrics[k], self.sweep_metrics[k]) for k in METRIC_FIELDS]
@@ -140,6 +157,16 @@ def replay_sample(out, sample: int, controller: str | None = None, engine: str =
     sweep_metrics = {k: np.asarray(res[k][sample]) for k in METRIC_FIELDS}
     f = sample_factors(cfg.vary, cfg.seed, np.array([sample]))
     factors = dict(zip(cfg.vary.names, f[0].tolist()))
+    # the sweep's plant is the nominal one times the sample's factors (its options set, the
+    # sample's noise key): the scenario's own factors (sim-uncertain's IV-C case) and options
+    # are not applied on top
+    from ..._model._plant import plant_to_dict
+    from .._sampling import perturbed_plant
+
+    nominal = cfg.nominal_plant()
+    plant = perturbed_plant(cfg.vary.names, f[0], nominal)
+    if nominal.sensors is not None:
+        plant = dataclasses.replace(plant, sensors=plant.sensors.for_sample(sample))
     if engine == "fixed":
         from ._workers import make_runner
 
@@ -157,15 +184,6 @@ def replay_sample(out, sample: int, controller: str | None = None, engine: str =
         from ..._simulate._run import run, trajectory_arrays
         from ..._simulate._scenarios import get_scenario
 
-        # the sweep's plant is the nominal one times the sample's factors (its options set,
-        # the sample's noise key): the scenario's own factors (sim-uncertain's IV-C case)
-        # and options are not applied on top
-        from .._sampling import perturbed_plant
-
-        nominal = cfg.nominal_plant()
-        plant = perturbed_plant(cfg.vary.names, f[0], nominal)
-        if nominal.sensors is not None:
-            plant = dataclasses.replace(plant, sensors=nominal.sensors.for_sample(sample))
         rr = run(
             dataclasses.replace(get_scenario(cfg.scenario), scales={}, options={}),
             controller,
@@ -192,6 +210,7 @@ def replay_sample(out, sample: int, controller: str | None = None, engine: str =
         t_stop=t_stop,
         metrics=metrics,
         sweep_metrics=sweep_metrics,
+        plant=plant_to_dict(plant),
     )
 
 

@@ -129,8 +129,8 @@ class BatchRunner:
 
         def one(f, i=None):
             plant = perturbed_plant(names, f, nominal)
-            if i is not None:  # sample i's own noise (Sensors.for_sample)
-                plant = eqx.tree_at(lambda p: p.sensors, plant, nominal.sensors.for_sample(i))
+            if i is not None:  # sample i's own noise (Sensors.for_sample), its varied parts kept
+                plant = eqx.tree_at(lambda p: p.sensors, plant, plant.sensors.for_sample(i))
             out = fast_rollout(
                 plant,
                 ctrl,

@@ -212,6 +212,7 @@ def run_sweep(
     out = Path(out)
     for name in cfg.labels:  # bad W(0) or gains: refuse before anything is written
         cfg.controller(name)
+    note = cfg.gains_note()  # (said once the folder's checks have passed)
     made = [d for d in (out, *out.parents) if not d.exists()]
     try:
         with RunLock(out, process_index) as lock:
@@ -228,6 +229,7 @@ def run_sweep(
                 workers,
                 log,
                 confidence,
+                note,
             )
     finally:
         for d in made:  # a run refused or failed before its first file leaves no folders
@@ -248,6 +250,7 @@ def _run_locked(
     workers,
     log,
     confidence,
+    note=None,
 ):
     from ..._io import atomic_write_text
 
@@ -296,9 +299,16 @@ def _run_locked(
             }
             atomic_write_text(spath, json.dumps(doc, indent=2))
             created = True
-    note = cfg.gains_note()  # (after the folder's checks: a refusal stays one line)
-    if note:
+    if note:  # (after the folder's checks: a refusal stays one line)
         log(note)
+    delayed = bool(cfg.delay) or "delay" in cfg.vary.names
+    if delayed and cfg.scenario_obj.sample_period is None:
+        log(
+            "note: under continuous control the command delay is a Padé state, which the fixed "
+            "step follows only roughly where a law chatters on its rails (its integral of u^2 "
+            "3-16 % off the adaptive path's at 3-12 steps per delay; docs/model.md); check "
+            "such samples with ehaarm simulate --from-sweep ... --engine adaptive"
+        )
     if not math.isfinite(cfg.saturation) and cfg.end_stops:
         log(
             "note: without current saturation a controller can push a joint into its end stop "
