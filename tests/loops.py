@@ -35,3 +35,23 @@ def adaptive_metrics(plant, ctrl, demand, q0, umax, t1):
     with jax.enable_x64(True):
         r = ea.simulate(plant, ctrl, demand, q0, t1=t1, umax=umax)
         return metrics(r, ea.signals(r, plant, ctrl, demand, umax), umax)
+
+
+def sweep_and_replays(cfg, out, rtol=2e-3):
+    """Run the sweep ``cfg`` (one controller) into ``out`` and replay each of its samples on
+    the adaptive path; each replay's RMS error and envelope verdict must agree with the
+    sweep's. Returns the adaptive replays."""
+    import numpy as np
+
+    import ehaarm.sweep as sw
+
+    (name,) = cfg.controllers
+    sw.run_sweep(cfg, out, progress=False, log=lambda m: None)
+    res = sw.load_results(out, cfg)[name]
+    reps = []
+    for i in range(cfg.samples):
+        rep = sw.replay_sample(out, i, engine="adaptive")
+        np.testing.assert_allclose(rep.metrics["rms_e"], res["rms_e"][i], rtol=rtol)
+        assert bool(rep.metrics["envelope_held"]) == bool(res["envelope_held"][i])
+        reps.append(rep)
+    return reps

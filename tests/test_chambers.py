@@ -214,18 +214,16 @@ def test_sweep_varies_the_rod_and_the_encoder_and_agrees_with_the_adaptive_path(
                        paper_sample0=False)  # fmt: skip
     cfg = sw.SweepConfig(scenario="bench-b-real", controllers=("tbc",), samples=3, t1=0.5,
                          block=3, chunk=3, vary=vary, gains="bench")  # fmt: skip
+    from .loops import sweep_and_replays
+
     out = tmp_path / "sw"
-    sw.run_sweep(cfg, out, progress=False, log=lambda m: None)
-    res = sw.load_results(out, cfg)["tbc"]
+    # (float32 against float64 on a law that differentiates noisy, quantised angles: a
+    # reading that rounds to the neighbouring count moves the command)
+    reps = sweep_and_replays(cfg, out, rtol=1e-2)
     rods = set()
-    for i in range(3):
-        rep = sw.replay_sample(out, i, engine="adaptive")
+    for i, rep in enumerate(reps):
         rods.add(round(rep.factors["rod_mm"], 6))
         assert 10.0 <= rep.factors["rod_mm"] <= 20.0
-        # (float32 against float64 on a law that differentiates noisy, quantised angles: a
-        # reading that rounds to the neighbouring count moves the command)
-        np.testing.assert_allclose(rep.metrics["rms_e"], res["rms_e"][i], rtol=1e-2)
-        assert bool(rep.metrics["envelope_held"]) == bool(res["envelope_held"][i])
         # both engines record the sample's plant and its chamber pressures
         fixed = sw.replay_sample(out, i)
         assert fixed.equal()

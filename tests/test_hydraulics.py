@@ -202,14 +202,8 @@ def test_sweep_varies_the_supply_and_agrees_with_the_adaptive_path(tmp_path):
     cfg = sw.SweepConfig(
         controllers=("tbc",), samples=3, t1=1.0, block=3, chunk=3, vary=vary, supply_bar=100.0
     )
-    out = tmp_path / "sw"
-    sw.run_sweep(cfg, out, progress=False, log=lambda m: None)
-    res = sw.load_results(out, cfg)["tbc"]
-    supplies = set()
-    for i in range(3):
-        rep = sw.replay_sample(out, i, engine="adaptive")
-        supplies.add(round(rep.factors["supply"], 6))
-        assert 0.0 <= rep.factors["supply_rise"] <= 0.5
-        np.testing.assert_allclose(rep.metrics["rms_e"], res["rms_e"][i], rtol=2e-3)
-        assert bool(rep.metrics["envelope_held"]) == bool(res["envelope_held"][i])
-    assert len(supplies) == 3
+    from .loops import sweep_and_replays
+
+    reps = sweep_and_replays(cfg, tmp_path / "sw")
+    assert all(0.0 <= rep.factors["supply_rise"] <= 0.5 for rep in reps)
+    assert len({round(rep.factors["supply"], 6) for rep in reps}) == 3

@@ -593,15 +593,10 @@ def test_sweep_varies_the_delay_and_agrees_with_the_adaptive_path(tmp_path):
     cfg = sw.SweepConfig(scenario="bench-b", controllers=("tbc",), samples=3, t1=0.5, block=3,
                          chunk=3, vary=vary, gains="bench")  # fmt: skip
     assert cfg.nominal_plant().delay == pytest.approx(0.02)
-    out = tmp_path / "sw"
-    sw.run_sweep(cfg, out, progress=False, log=lambda m: None)
-    res = sw.load_results(out, cfg)["tbc"]
-    delays = set()
-    for i in range(3):
-        rep = sw.replay_sample(out, i, engine="adaptive")
-        delays.add(round(rep.factors["delay"] / T))
-        np.testing.assert_allclose(rep.metrics["rms_e"], res["rms_e"][i], rtol=2e-3)
-    assert len(delays) >= 2
+    from .loops import sweep_and_replays
+
+    reps = sweep_and_replays(cfg, tmp_path / "sw")
+    assert len({round(rep.factors["delay"] / T) for rep in reps}) >= 2
 
 
 def test_a_sensor_option_replaces_only_its_part_of_a_real_scenarios_sensors(tmp_path, capsys):
