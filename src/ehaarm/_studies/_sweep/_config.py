@@ -62,12 +62,12 @@ class SweepConfig:
     encoder_counts: float | None = None
 
     def __post_init__(self):
-        from ..._model._plant import check_rod, check_supply
+        from ..._model._plant import check_rod
         from ..._simulate._run import check_controller_name
         from ..._simulate._scenarios import get_scenario
 
         own_bar = get_scenario(self.scenario).options.get("supply_bar")
-        check_supply(self.supply_bar, self.supply_rise, own_bar)
+        # (the supply, its rise and the rod, checked as the nominal plant will build them)
         get_scenario(self.scenario).hydraulics(self.supply_bar, self.supply_rise, self.rod_mm)
         if "rod_mm" in self.vary.names:
             if self.supply_bar is None and own_bar is None:
