@@ -12,6 +12,8 @@ dirty-derivative estimate of qddot).
 
     python scripts/bench_sweep.py                 # batch 1024, 20 s rollouts (minutes)
     python scripts/bench_sweep.py --batch 64 --t1 2 --ref-samples 2 --check-samples 16
+    python scripts/bench_sweep.py --end-stops-ab 3 --scipy-samples 0 --ref-samples 0 \
+        --check-samples 0             # the cost of the end stops, as a ratio
 
 The batch runs as ``ehaarm sweep`` runs it: on a CPU-only host in one pinned worker process
 per core (``--cpu-workers``, default auto), else on all local devices (``--cpu-workers 0``
@@ -75,7 +77,9 @@ def peak_rss_mib() -> str:
     return f"{own:.0f} MiB" + (f" (largest worker {child:.0f} MiB)" if child > 0 else "")
 
 
-def _run_batch(name, fac, t1, dt, dtype, devices, block, method, workers=0, supply_bar=None):
+def _run_batch(
+    name, fac, t1, dt, dtype, devices, block, method, workers=0, supply_bar=None, end_stops=True
+):
     """(results, wall s, compile s, config) of the sweep's batch runner on factors fac."""
     from ehaarm.sweep import FastSolver, SweepConfig, make_runner
 
@@ -88,6 +92,7 @@ def _run_batch(name, fac, t1, dt, dtype, devices, block, method, workers=0, supp
         t1=t1,
         solver=FastSolver(dt=dt, dtype=dtype, method=method),
         supply_bar=supply_bar,
+        end_stops=end_stops,
     )
     with make_runner(cfg, name, devices, workers) as runner:
         tc = runner.compile()
@@ -155,6 +160,14 @@ def main(argv=None) -> int:
         default=None,
         help="also run the batch with this supply pressure and print its rate as a ratio",
     )
+    ap.add_argument(
+        "--end-stops-ab",
+        type=int,
+        default=0,
+        metavar="ROUNDS",
+        help="also time the batch on the plant without end stops, interleaved with the "
+        "default plant for ROUNDS rounds each, and print the ratio of the median rates",
+    )
     ap.add_argument("--scipy-samples", type=int, default=1)
     ap.add_argument("--scipy-rtol", type=float, default=1e-6)
     ap.add_argument("--scipy-atol", type=float, default=1e-8)
@@ -190,6 +203,18 @@ def main(argv=None) -> int:
             print(
                 f"[{name}] with --supply-bar {a.supply_bar:g}: {a.batch / w_s:.1f} rollouts/s, "
                 f"{wall / w_s:.2f} x the plain sweep's rate",
+                flush=True,
+            )
+        if a.end_stops_ab > 0:  # interleaved, so the machine's drift falls on both alike
+            args = (name, fac, a.t1, a.dt, a.dtype, devices, a.block, a.method, workers)
+            walls = {True: [], False: []}
+            for _ in range(a.end_stops_ab):
+                for stops in (False, True):
+                    walls[stops].append(_run_batch(*args, end_stops=stops)[1])
+            on, off = (a.batch / np.median(walls[k]) for k in (True, False))
+            print(
+                f"[{name}] end stops A/B, {a.end_stops_ab} interleaved rounds: without "
+                f"{off:.1f}, with {on:.1f} rollouts/s (medians); with/without {on / off:.2f}",
                 flush=True,
             )
         # the step's error over many samples: the same plants by float64 RK4 at a fine step

@@ -317,7 +317,9 @@ class ClosedLoop:
             nom = law["model"]
             H, C, G = matrices(nom, q, qd)
             l = force_arm(nom, q)
-            return H @ a1_dot + C @ a1 + G + friction(nom, qd, l) * l, None
+            # the friction at the virtual velocity alpha1 (the default) or at qdot
+            v = a1 if law["friction_at"] == "alpha1" else qd
+            return H @ a1_dot + C @ a1 + G + friction(nom, v, l) * l, None
         X = np.concatenate([q, qd, a1, a1_dot])
         S1, S2 = (rbf_features(n, X) for n in law["nets"])
         return np.array([W[0] @ S1, W[1] @ S2]), (S1, S2)
@@ -463,7 +465,11 @@ def numpy_loop_for(ctrl, plant, demand, q0, umax):
             )
             y0 += [_f64(m.w1_0), _f64(m.w2_0), np.zeros(2)]  # the filter starts at qdot(0)
         else:
-            law.update(kind="tbc", model={**_arm_dict(m.arm), **_actuator_dict(m.actuator)})
+            law.update(
+                kind="tbc",
+                model={**_arm_dict(m.arm), **_actuator_dict(m.actuator)},
+                friction_at=m.friction_at,
+            )
     dem = (demand.amplitude, demand.omega, demand.offset)
     loop = ClosedLoop(law, numpy_params(plant), dem, umax, ppc)
     if loop.alpha is not None:  # from rest at the valve's null: p_a in y[4:6], p_b last

@@ -6,6 +6,10 @@ import numpy as np
 
 import ehaarm as ea
 
+from .reference import force_arm as reference_force_arm
+from .reference import friction as reference_friction
+from .reference import numpy_params
+
 DEG = np.pi / 180
 DEMAND = ea.SineDemand(
     amplitude=np.array([33, 34]) * DEG,
@@ -26,7 +30,8 @@ def _random_state(rng, ctrl, t):
 
 
 def _v3dot_and_bound(plant, ctrl):
-    """(dV3/dt by autodiff along the closed loop, -(z1'C1z1 + z2'C2z2 + z3'C3z3)), jitted."""
+    """(dV3/dt by autodiff along the closed loop, -(z1'C1z1 + z2'C2z2 + z3'C3z3), z2,
+    alpha1), jitted."""
     args = (plant, ctrl, DEMAND, jnp.inf)
 
     def v3(t, y):
@@ -40,24 +45,46 @@ def _v3dot_and_bound(plant, ctrl):
         _, v3dot = jax.jvp(v3, (t, y), (jnp.ones_like(t), f))
         aux = ctrl(t, q, qd, p, y[3], DEMAND).aux
         z1, z2, z3 = aux["z1"], aux["z2"], aux["z3"]
-        return v3dot, -(z1 @ (ctrl.c1 * z1) + z2 @ (ctrl.c2 * z2) + z3 @ (ctrl.c3 * z3))
+        bound = -(z1 @ (ctrl.c1 * z1) + z2 @ (ctrl.c2 * z2) + z3 @ (ctrl.c3 * z3))
+        return v3dot, bound, z2, aux["alpha1"]
 
     return check
 
 
+def _friction_residual(plant, q, qd, a1):
+    """z2'((f_v(alpha1) - f_v(x2)) l), computed in NumPy from the reference plant: what
+    compensating the friction at alpha1 adds to (25)."""
+    p = numpy_params(plant)
+    l = reference_force_arm(p, np.asarray(q))
+    qd, a1 = np.asarray(qd), np.asarray(a1)
+    return float((qd - a1) @ ((reference_friction(p, a1, l) - reference_friction(p, qd, l)) * l))
+
+
 def test_tbc_lyapunov_identity_eq25():
-    """On the exact model, dV3/dt along the closed loop = -(z1'C1z1 + z2'C2z2 + z3'C3z3).
-    The random states reach past the joint ranges, where the end stops are a torque the
-    model does not know: the exact model is the arm without them."""
+    """On the exact model, dV3/dt along the closed loop = -(z1'C1z1 + z2'C2z2 + z3'C3z3)
+    for the friction compensated at qdot as (21) prints it; compensated at alpha1 (the
+    default), it gains z2'((f_v(alpha1) - f_v(x2)) l), never positive (the friction rises
+    with the velocity), so (25) holds as an inequality. The random states reach past the
+    joint ranges, where the end stops are a torque the model does not know: the exact
+    model is the arm without them."""
     plant = ea.Plant(stops=None)
-    ctrl = ea.tbc(plant.arm, plant.actuator)
-    check = _v3dot_and_bound(plant, ctrl)
+    printed = _v3dot_and_bound(plant, ea.tbc(plant.arm, plant.actuator, friction_at="qdot"))
+    default = _v3dot_and_bound(plant, ea.tbc(plant.arm, plant.actuator))
     rng = np.random.default_rng(1)
+    residuals = []
     for _ in range(25):
         t = float(rng.uniform(0, 10))
-        q, qd, p = _random_state(rng, ctrl, t)
-        v3dot, want = check(jnp.asarray(t), q, qd, p)
+        q, qd, p = _random_state(rng, ea.tbc(), t)
+        # half the states near rest, where the tanh of the friction is steep
+        qd = qd * (0.05 if rng.uniform() < 0.5 else 1.0)
+        v3dot, want, _, _ = printed(jnp.asarray(t), q, qd, p)
         np.testing.assert_allclose(float(v3dot), float(want), rtol=1e-6)
+        v3dot, want, z2, a1 = default(jnp.asarray(t), q, qd, p)
+        res = _friction_residual(plant, q, qd, a1)
+        np.testing.assert_allclose(float(v3dot), float(want) + res, rtol=1e-6)
+        assert res <= 1e-12
+        residuals.append(res)
+    assert min(residuals) < -1e-3  # the residual is not trivially zero
 
 
 def test_identity_fails_on_a_wrong_model():
@@ -66,7 +93,7 @@ def test_identity_fails_on_a_wrong_model():
     ctrl = ea.tbc()  # nominal model
     check = _v3dot_and_bound(plant, ctrl)
     q, qd, p = _random_state(np.random.default_rng(2), ctrl, 2.0)
-    v3dot, want = check(jnp.asarray(2.0), q, qd, p)
+    v3dot, want, _, _ = check(jnp.asarray(2.0), q, qd, p)
     assert abs(float(v3dot) - float(want)) > 1e-4 * abs(float(want))
 
 

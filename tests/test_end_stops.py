@@ -279,57 +279,71 @@ def test_the_numpy_closed_loop_runs_on_the_reference_plant_and_its_model_has_no_
         assert np.any(ydot[2:4] != free.rhs(t, y)[2:4]) == touching
 
 
-def test_fast_loop_agrees_with_the_adaptive_path_on_a_run_that_rests_on_a_stop():
-    """sim-uncertain, TBC: at 20 mA the shoulder cannot lift the heavier arm at first and
-    rests on its lower stop. The sweep's fixed-step loop (default method and step) and the
-    adaptive solve agree on the time in contact and the tracking; so does the independent
-    NumPy/SciPy closed loop."""
-    from ehaarm._simulate._run import make_controller
-    from ehaarm._simulate._scenarios import get_scenario
-
+@pytest.mark.parametrize(
+    "scenario, umax, t1, joint, held_s, rms_atol, peak_tol",
+    [
+        # at 20 mA the shoulder cannot lift the heavier arm at first and rests on its stop
+        ("sim-uncertain", 20.0, 2.0, 0, 0.2, 2e-3, dict(atol=1e-3, rtol=0)),
+        # without saturation the elbow meets its stop near t = 1 s, held with some 200 mA
+        pytest.param(
+            "sim-tbc", np.inf, 1.5, 1, 0.05, 2e-2, dict(rtol=1e-4), marks=pytest.mark.slow
+        ),
+    ],
+)
+def test_fast_loop_agrees_with_the_adaptive_path_on_a_run_held_on_a_stop(
+    scenario, umax, t1, joint, held_s, rms_atol, peak_tol
+):
+    """A TBC run that one joint's stop holds for a while: the sweep's fixed-step loop
+    (default method and step) and the adaptive solve agree on the time in contact and the
+    tracking; so does the independent NumPy/SciPy closed loop."""
     from .loops import three_integrators
 
-    sc = get_scenario("sim-uncertain")
-    ctrl, plant, dem, q0 = make_controller("tbc"), sc.plant(), sc.demand(), sc.q0()
-    t1, umax = 2.0, 20.0
-    ref, m, (fast, status), (want, ref_status) = three_integrators(plant, ctrl, dem, q0, umax, t1)
+    sc = ea.get_scenario(scenario)
+    ref, m, (fast, status), (want, ref_status) = three_integrators(
+        sc.plant(), ea.tbc(), sc.demand(), sc.q0(), umax, t1
+    )
     assert int(ref.status) == status == ref_status == 0
-    assert float(m.t_contact[0]) > 0.2  # the run really rests on the shoulder's stop
-    assert np.min(np.asarray(ref.q)[:, 0] - LOWER[0]) > -PENETRATION_BOUND
+    assert float(m.t_contact[joint]) > held_s  # the run really is held on that stop
+    q = np.asarray(ref.q)
+    assert np.all(LOWER - q.min(axis=0) < PENETRATION_BOUND)
     np.testing.assert_allclose(np.asarray(fast.t_contact), np.asarray(m.t_contact), atol=0.011)
-    np.testing.assert_allclose(np.asarray(fast.rms_e), np.asarray(m.rms_e), atol=2e-3)
-    np.testing.assert_allclose(np.asarray(fast.peak_u), np.asarray(m.peak_u), atol=1e-3)
+    np.testing.assert_allclose(np.asarray(fast.rms_e), np.asarray(m.rms_e), atol=rms_atol)
+    np.testing.assert_allclose(np.asarray(fast.peak_u), np.asarray(m.peak_u), **peak_tol)
     np.testing.assert_allclose(np.asarray(m.rms_e), want["rms_e"], atol=2e-3)
     np.testing.assert_allclose(np.asarray(m.t_contact), want["t_contact"], atol=0.011)
 
 
-def test_sim_tbc_penetration_comes_from_the_tbcs_contact_free_qddot():
-    """The unsaturated TBC of sim-tbc drives the elbow about 1.5 deg past its lower stop near
-    t = 1 s, at any stop stiffness: its qddot estimate (inside alpha2-dot) is the nominal
-    model's, which has no contact, so on the blocked elbow the law keeps driving p_L against
-    the stop. The same law with the stops' contact in that estimate stays within the 0.5 deg
-    bound: the stop holds, the law's model is what pushes."""
-    import equinox as eqx
-
-    from ehaarm._control._backstepping import NominalModel
-    from ehaarm._model._plant import acceleration
-
-    class KnowsStops(NominalModel):  # a diagnosis only: no controller sees the stops
-        stops: ea.EndStops
-
-        def acceleration_estimate(self, q, qdot, p_L, state):
-            tau_c = contact_torque(self.stops, q, qdot)
-            return acceleration(self.arm, self.actuator, q, qdot, p_L, tau_c)
-
+@pytest.mark.slow
+def test_sim_tbc_stays_within_the_bound_and_the_printed_friction_does_not():
+    """The unsaturated TBC of sim-tbc, which the elbow's lower stop blocks near t = 1 s:
+    with the friction compensated at alpha1 (the default) both joints stay within the
+    0.5 deg bound; compensated at qdot as (21) prints it, alpha2dot carries the nominal
+    qddot times the friction tanh's slope, and on the blocked elbow the law drives p_L
+    against the stop, more than 1.2 deg deep, with some 900 mA."""
     sc = ea.get_scenario("sim-tbc")
-    tbc = ea.tbc()
-    knows = eqx.tree_at(
-        lambda c: c.model, tbc, KnowsStops(tbc.model.arm, tbc.model.actuator, ea.EndStops())
-    )
-    lower = np.array([STOPS["lower"][0], STOPS["lower"][1]]) / DEG
-    depth = {}
-    for name, c in (("free", tbc), ("knows", knows)):
-        r = ea.run_scenario(sc, "tbc", controller=c, t1=1.3, save_dt=0.002)
-        depth[name] = lower - np.degrees(np.asarray(r.rollout.q)).min(axis=0)
-    assert depth["free"][1] > 1.2  # the elbow, past the bound
-    assert np.all(depth["knows"] < 0.5) and depth["knows"][1] < depth["free"][1] / 10
+    depth, peak = {}, {}
+    for at in ("alpha1", "qdot"):
+        r = ea.run_scenario(sc, "tbc", controller=ea.tbc(friction_at=at), t1=1.3, save_dt=0.002)
+        q = np.asarray(r.rollout.q)
+        depth[at] = np.maximum(LOWER - q.min(axis=0), q.max(axis=0) - UPPER) / DEG
+        peak[at] = np.abs(np.asarray(r.trajectory()["u"])).max(axis=0)
+    assert np.all(depth["alpha1"] < PENETRATION_BOUND / DEG)
+    assert depth["qdot"][1] > 1.2
+    assert peak["qdot"][1] > 3 * peak["alpha1"][1]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scenario", sorted(ea.SCENARIOS))
+def test_every_scenario_keeps_the_joints_within_the_bound(scenario):
+    """From each scenario's default start, each of its controllers (the bench runs on the
+    shipped gain sets) keeps both joints within the stops' penetration bound over the
+    whole run (or until the run leaves the envelope)."""
+    from ehaarm._control._gains import bench_gains
+
+    sc = ea.get_scenario(scenario)
+    for ctrl in ("pid", "tbc", "annc"):
+        gains = bench_gains(ctrl) if scenario.startswith("bench") and ctrl != "pid" else None
+        r = ea.run_scenario(sc, ctrl, gains=gains)
+        q = np.asarray(r.rollout.q)[np.asarray(r.rollout.valid)]
+        depth = np.maximum(LOWER - q.min(axis=0), q.max(axis=0) - UPPER)
+        assert np.all(depth < PENETRATION_BOUND), (ctrl, depth / DEG)

@@ -50,7 +50,7 @@ CONTROLLERS = {"pid": ea.PID, "tbc": ea.tbc, "annc": ea.load_annc}
 TOL = {
     "pid": dict(rms_e=3e-4, peak_u_cmd=1e-2, u2_int=1e-2, min_margin=5e-6),
     "tbc": dict(rms_e=1e-2, peak_u_cmd=6.0, u2_int=2.5, min_margin=5e-6),
-    # the ANNC's peak command: 2e-4 mA apart on the sampled bench-a case with its shipped
+    # the ANNC's peak command: 3.5e-4 mA apart on the sampled bench-a case with its shipped
     # bench set (C1 up to 50 amplifies the step's error), within 1e-6 on the continuous ones
     "annc": dict(rms_e=1e-3, peak_u_cmd=1e-3, u2_int=3e-3, min_margin=1.5e-5),
 }
@@ -153,7 +153,10 @@ def test_sampled_fast_loop_matches_the_adaptive_sampled_path(scenario, name):
     gains = bench_gains(name)
     scales = dict(zip(sw.DEFAULT_VARY, FACTORS[0]))
     t1 = 1.5
-    ref = ea.run_scenario(sc, name, scales=scales, gains=gains, t1=t1)
+    # the adaptive path at tighter tolerances than its default 1e-6, whose own error in
+    # u2_int (5e-3 mA^2 s on the ANNC's case) is larger than the fixed step's (2.7e-4)
+    tight = ea.SolverOptions(rtol=1e-8, atol=1e-8)
+    ref = ea.run_scenario(sc, name, scales=scales, gains=gains, t1=t1, solver=tight)
     assert ref.meta["status"] == "ok"
     from ehaarm._simulate._run import make_controller
 

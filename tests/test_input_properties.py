@@ -184,3 +184,15 @@ def test_base_command_lines_reach_the_work(tmp_path, cmd):
     """The sentinels are where the work starts: the base lines pass every check."""
     with pytest.raises(_Accepted):
         main(BASE[cmd] + ["--out", str(tmp_path / OUT[cmd])])
+
+
+def test_a_double_dash_as_a_value_is_refused_for_every_option(tmp_path, capsys):
+    """--option=-- (which argparse turns into an empty list) exits 2 with one line naming
+    the option, before any work, for every numeric option of every command."""
+    for cmd, option in OPTIONS:
+        with pytest.raises(SystemExit) as exc:
+            main(BASE[cmd] + [f"{option}=--", "--out", str(tmp_path / OUT[cmd])])
+        assert exc.value.code == 2
+        err = capsys.readouterr().err.strip()
+        assert err.endswith(f"{option}: '--' is not a value; give a number or a name"), err
+        assert not any(tmp_path.iterdir())

@@ -174,6 +174,32 @@ def test_real_bench_reading():
     assert float(plant.hydraulics.rod) == 0.016 and plant.sensors is not None
 
 
+def test_tbc_friction_reading():
+    """tbc_friction=qdot: the TBC's F compensates the friction at the measured velocity, as
+    (21) prints it; the default at alpha1. F checked in NumPy against the reference model;
+    only the TBC's runs are affected."""
+    r = Reading(tbc_friction="qdot")
+    assert ("tbc_friction", "qdot") in r.affects("tbc")
+    assert all(f != "tbc_friction" for f, _ in r.affects("annc") + r.affects("pid"))
+    q, qd = np.array([1.0, 1.5]), np.array([0.03, -0.4])
+    a1, a1d = np.array([0.2, -0.1]), np.array([0.5, 0.4])
+    l = force_arm(NOMINAL, q)
+    H, C, G = matrices(NOMINAL, q, qd)
+    for reading, v in ((Reading(), a1), (r, qd)):
+        ctrl = reading_controller(reading, "tbc", None)
+        got = ctrl.model.estimate(*(jnp.asarray(x) for x in (q, qd, a1, a1d)), None)
+        want = H @ a1d + C @ a1 + G + friction(NOMINAL, v, l) * l
+        np.testing.assert_allclose(np.asarray(got), want, rtol=1e-12)
+    with pytest.raises(ea.EhaarmError, match="friction_at"):
+        ea.tbc(friction_at="alpha2")
+    # the run's metadata says which law ran
+    from ehaarm._simulate._run import controller_params
+
+    assert controller_params(ctrl)["friction_at"] == "qdot"
+    assert controller_params(ea.tbc())["friction_at"] == "alpha1"
+    assert "friction_at" not in controller_params(ea.PID())
+
+
 def test_study_changes_one_choice_at_a_time_and_declares_one_combination():
     rows = study_readings()
     assert rows[0] == ("default", Reading()) and rows[-1][1] == DECLARED

@@ -85,6 +85,21 @@ def test_resume_in_another_compute_mode_names_the_setting(done, tmp_path):
         _sweep(sw.SweepConfig(**SMALL), out, resume=True, workers=1)
 
 
+def test_sweep_of_another_law_revision_refuses_to_resume_and_replay(done, tmp_path, monkeypatch):
+    """A sweep whose built-in law changed since (its revision raised): resuming it or
+    replaying a sample refuses, naming law_revisions, instead of mixing two laws."""
+    from ehaarm._simulate import _run
+
+    out = _copy(done, tmp_path)
+    monkeypatch.setitem(_run.LAW_REVISIONS, "pid", _run.LAW_REVISIONS["pid"] + 1)
+    with pytest.raises(ehaarm.EhaarmError, match="differ .* in: law_revisions"):
+        _sweep(sw.SweepConfig(**SMALL), out, resume=True)
+    with pytest.raises(ehaarm.EhaarmError, match="law_revisions"):
+        sw.replay_sample(out, 1)
+    with pytest.raises(ehaarm.EhaarmError, match="other settings"):
+        sw.load_results(out, sw.SweepConfig(**SMALL))
+
+
 def test_damaged_chunk_is_recomputed_bitwise(done, tmp_path):
     out = _copy(done, tmp_path)
     ref = sw.load_results(done, sw.SweepConfig(**SMALL))

@@ -49,12 +49,8 @@ def test_reproduce_quick(tmp_path, capsys, monkeypatch):
         assert meta["scenario"] == sc and meta["controller"] == ctrl
         assert "law_F" not in arrays  # the scorer's extra keys stay out of the files
         # from the default start every run keeps both joints within their ranges, less
-        # the end stops' penetration bound of 0.5 deg (the start-up transients included),
-        # except the unsaturated TBC of sim-tbc: blocked by the elbow's stop near t = 1 s it
-        # commands about -900 mA (-1400 bar) into it, about 1.5 deg deep whatever the stop's
-        # stiffness: its contact-free qddot estimate, not the stop, sets the depth (see
-        # test_end_stops.py::test_sim_tbc_penetration_comes_from_the_tbcs_contact_free_qddot)
-        bound = 2.0 if (sc, ctrl) == ("sim-tbc", "tbc") else 0.5
+        # the end stops' penetration bound of 0.5 deg (the start-up transients included)
+        bound = 0.5
         q = np.degrees(arrays["q"])
         assert np.all(q >= np.array([29.84, 47.85]) - bound), (sc, ctrl, q.min(0))
         assert np.all(q <= np.array([115.76, 135.92]) + bound), (sc, ctrl, q.max(0))

@@ -367,9 +367,10 @@ def test_continuous_delay_closed_loop_on_three_integrators():
     ctrl, dem, q0 = make_controller("tbc"), sc.demand(), sc.q0()
     plant = dataclasses.replace(sc.plant(), delay=0.001)
     t1, umax = 1.0, 20.0
-    # (the fast step that resolves the Padé pole 2 / T = 2000 1/s: delay = 2.4 dt)
+    # (a fast step that resolves the Padé pole 2 / T = 2000 1/s well: delay = 4.8 dt, where
+    # the elbow's u2_int is 5e-4 off the converged value; 1.2e-2 at 2.4 dt, 2.5e-3 at 3.6 dt)
     ref, m, (fast, status), (want, ref_status) = three_integrators(
-        plant, ctrl, dem, q0, umax, t1, fast_dt=1 / 2400
+        plant, ctrl, dem, q0, umax, t1, fast_dt=1 / 4800
     )
     m_free = adaptive_metrics(sc.plant(), ctrl, dem, q0, umax, t1)
     assert int(ref.status) == status == ref_status == 0

@@ -411,6 +411,11 @@ def test_chamber_pressures():
     s = score("chamber_pressures", {"bench-a_annc": tr})
     assert s.holds is None and "not simulated" in s.reason
     close(s.value, np.abs(tr["p_L"]).max(axis=0) / 1e5, atol=0.01)
+    # a run without chambers that stopped early is not scorable either: a stop is no
+    # evidence about pressures that were never simulated
+    stopped = {**mk(t_end=T1 / 2), "status": "PPC envelope violated"}
+    s = score("chamber_pressures", {"bench-a_annc": stopped})
+    assert s.holds is None and "not simulated" in s.reason
     t = tr["t"][:, None]
     tr = {
         **tr,

@@ -86,6 +86,20 @@ def ref_run(tmp_path_factory):
     return cfg, out, load_results(out, cfg)
 
 
+def test_a_printed_friction_compensation_gets_a_note_before_the_sweep():
+    """A TBC compensating its friction at qdot, on a plant with end stops, is named in a note
+    to check its samples on the adaptive path; the default law and a plant without stops get
+    none."""
+    import ehaarm as ea
+    from ehaarm._studies._sweep._store import accuracy_notes
+
+    printed = ("printed", ea.tbc(friction_at="qdot"))
+    (note,) = accuracy_notes(SweepConfig(controllers=(printed, "tbc", "pid")))
+    assert note.startswith("note: printed compensates the friction at qdot")
+    assert accuracy_notes(SweepConfig(controllers=("tbc", "annc"))) == []
+    assert accuracy_notes(SweepConfig(controllers=(printed,), end_stops=False)) == []
+
+
 # ----------------------------------------------------------------------------- sampling
 def test_factors_depend_only_on_index():
     spec = VarySpec()

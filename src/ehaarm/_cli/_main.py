@@ -22,6 +22,14 @@ class _Parser(argparse.ArgumentParser):
     def error(self, message):  # one line, exit code 2
         self.exit(2, f"{self.prog}: error: {message}\n")
 
+    def parse_known_args(self, args=None, namespace=None):
+        # argparse (3.11) drops a value "--" given as --option=--, and hands the option an
+        # empty list instead of an error: refuse it here, for every option of every command
+        for a in sys.argv[1:] if args is None else args:
+            if isinstance(a, str) and a.startswith("--") and a.endswith("=--"):
+                self.error(f"{a.split('=', 1)[0]}: '--' is not a value; give a number or a name")
+        return super().parse_known_args(args, namespace)
+
 
 def setup_jax() -> None:
     """64-bit floats, and a persistent compilation cache so that repeated runs skip XLA."""

@@ -23,6 +23,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import ArrayLike, Float, PyTree
 
+from .._errors import EhaarmError
 from .._model._plant import (
     ActuatorParams,
     ArmParams,
@@ -67,11 +68,41 @@ class AbstractModelTerm(eqx.Module):
         return {}
 
 
+FRICTION_AT = ("alpha1", "qdot")
+
+
 class NominalModel(AbstractModelTerm):
-    """TBC's model term: the nominal arm, (21). Model-based by design."""
+    """TBC's model term: the nominal arm, (21). Model-based by design.
+
+    F = H alpha1dot + C(x1, x2) alpha1 + G + f_v l, with the cylinder friction f_v of (5)
+    evaluated at the velocity ``friction_at`` names:
+
+    - ``"alpha1"`` (default): at the virtual velocity alpha1, the velocity the law asks for.
+      Step 2 of the design then keeps a residual: with H z2dot = A_p l z3 - R z1 - (C2 + C)
+      z2 + (f_v(alpha1) - f_v(x2)) l, dV3/dt of (25) gains z2'((f_v(alpha1) - f_v(x2)) l),
+      which is never positive because the friction is a non-decreasing function of the
+      velocity and z2 = x2 - alpha1 (l > 0). So (25) holds as an inequality, and the errors
+      still converge. The friction's slope then no longer enters F's derivative with
+      respect to x2, so alpha2dot does not multiply the controller's qddot estimate by it.
+    - ``"qdot"``: at the measured velocity x2, as (21) prints it; (25) is then an identity
+      on the exact model. (5)'s friction is mu sgn(cdot), which the plant smooths by a tanh
+      of width ``friction_speed`` (0.1 rad/s); the exact derivative of that tanh puts the
+      nominal qddot times its slope, mu l^2 / friction_speed, into alpha2dot. On a joint
+      that rests against an end stop (the controller does not know the stops) the nominal
+      qddot is that of a free arm, and the pressure loop runs away against the stop: in
+      sim-tbc the unsaturated law drives the elbow with -1400 bar about 1.5 deg into its
+      stop (docs/model.md).
+    """
 
     arm: ArmParams
     actuator: ActuatorParams
+    friction_at: str = eqx.field(static=True, default="alpha1")
+
+    def __check_init__(self):
+        if self.friction_at not in FRICTION_AT:
+            raise EhaarmError(
+                f"friction_at={self.friction_at!r}: choose from {', '.join(FRICTION_AT)}"
+            )
 
     def init_state(self, q, qdot):
         # an empty array rather than (): diffrax's save buffers need array leaves (with
@@ -79,7 +110,10 @@ class NominalModel(AbstractModelTerm):
         return jnp.zeros((0,) + q.shape[1:], dtype=q.dtype)
 
     def estimate(self, q, qdot, alpha1, alpha1dot, state):
-        return model_torque(self.arm, self.actuator, q, qdot, alpha1dot, alpha1)
+        v = alpha1 if self.friction_at == "alpha1" else None
+        return model_torque(
+            self.arm, self.actuator, q, qdot, alpha1dot, alpha1, friction_velocity=v
+        )
 
     def state_rate(self, q, qdot, alpha1, alpha1dot, z2, state):
         return jnp.zeros_like(state)
@@ -201,9 +235,15 @@ def lyapunov_v3(ctrl: Backstepping, arm_true: ArmParams, t, q, qdot, p_L, state,
 
 
 def tbc(
-    arm: ArmParams | None = None, actuator: ActuatorParams | None = None, **gains
+    arm: ArmParams | None = None,
+    actuator: ActuatorParams | None = None,
+    *,
+    friction_at: str = "alpha1",
+    **gains,
 ) -> Backstepping:
-    """The traditional backstepping controller of (18), (21), (24), (41) on a nominal model."""
+    """The traditional backstepping controller of (18), (21), (24), (41) on a nominal model;
+    ``friction_at`` as in :class:`NominalModel`."""
     arm = ArmParams() if arm is None else arm
     actuator = ActuatorParams() if actuator is None else actuator
-    return Backstepping(actuator=actuator, model=NominalModel(arm=arm, actuator=actuator), **gains)
+    model = NominalModel(arm=arm, actuator=actuator, friction_at=friction_at)
+    return Backstepping(actuator=actuator, model=model, **gains)

@@ -134,8 +134,9 @@ class EndStops(eqx.Module):
         stiffness: k [N m/rad], per joint (2,). 1.5e5 N m/rad holds the unsaturated PID of
             sim-pid, which pushes the shoulder into its stop with about 0.4 kN m at the
             start, within 0.17 deg (a 20 mA current pushes at most about 110 N m, held
-            within 0.04 deg). See docs/model.md for the unsaturated TBC of sim-tbc, which
-            drives the elbow about 1.5 deg past its stop whatever k.
+            within 0.04 deg). How deep a controller presses a joint it does not know
+            to be blocked depends on its law as well (docs/model.md: the TBC's friction
+            compensation).
         damping: c [N m s/rad], per joint (2,): about 0.15 of critical damping of the
             contact mode for the inertias the joints present at their stops (shoulder about
             0.6, elbow about 0.08 kg m^2), a restitution of about 0.6 in a fast impact, as
@@ -675,16 +676,19 @@ def friction(
 
 
 def model_torque(
-    arm: ArmParams, act: ActuatorParams, q, qdot, qddot_ref, qdot_ref
+    arm: ArmParams, act: ActuatorParams, q, qdot, qddot_ref, qdot_ref, *, friction_velocity=None
 ) -> Float[ArrayLike, "2 *#batch"]:
     """H qddot_ref + C(q, qdot) qdot_ref + G + f_v(qdot) l: the left side of (5) and, with
-    (qddot_ref, qdot_ref) = (alpha1dot, alpha1), the model term F of (28)."""
+    (qddot_ref, qdot_ref) = (alpha1dot, alpha1), the model term F of (21)/(28).
+    ``friction_velocity`` [rad/s] evaluates the friction f_v at that joint velocity instead
+    of qdot (the TBC's compensation at alpha1, see :class:`~ehaarm.NominalModel`)."""
     l = force_arm(act, q)
+    v = qdot if friction_velocity is None else friction_velocity
     return (
         matvec2(inertia(arm, q), qddot_ref)
         + matvec2(coriolis(arm, q, qdot), qdot_ref)
         + gravity(arm, q)
-        + friction(arm, qdot, l) * l
+        + friction(arm, v, l) * l
     )
 
 

@@ -223,10 +223,10 @@ def check_pade_step(
     """One line if the fixed step ``dt`` does not resolve the Padé state of a
     continuous-control delay (``pade_delay``, pole -2 / delay): the step must keep
     |lambda dt| <= 1, i.e. delay >= 2 dt. (Stability alone would allow 2.3 times more with
-    ck45, but at |lambda dt| = 1.67 the applied current's integral of u^2 is 3.5 % off on
-    sim-uncertain's TBC with 1 ms of delay; at 0.83, 0.2 %.) ``fix``: how to mend it
-    (default: a --dt that divides the save step ``save_dt`` and resolves it, or a longer
-    delay); ``what``: the delay's name in the message (default: "a delay of D s")."""
+    ck45, but at |lambda dt| = 1.67 the applied current's integral of u^2 is 9.7 % off on
+    sim-uncertain's TBC with 1 ms of delay; at 0.83, 1.2 %; at 0.42, 0.05 %.) ``fix``: how
+    to mend it (default: a --dt that divides the save step ``save_dt`` and resolves it, or a
+    longer delay); ``what``: the delay's name in the message (default: "a delay of D s")."""
     if delay < 2.0 * dt * (1 - 1e-9):
         if fix is None and delay > 0:
             n = math.ceil(save_dt / (delay / 2.0) - 1e-9)  # steps per save step

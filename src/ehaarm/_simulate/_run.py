@@ -36,6 +36,10 @@ from ._metrics import Metrics, metrics
 from ._scenarios import STEADY_FROM_S, Scenario, check_initial_state
 
 CONTROLLERS = ("pid", "tbc", "annc")
+# The revision of each built-in law, raised whenever its equations change (the TBC's 2:
+# friction compensated at alpha1), so that a sweep run with another revision refuses to
+# resume or to be replayed instead of mixing two laws.
+LAW_REVISIONS = {"pid": 1, "tbc": 2, "annc": 1}
 # The saved grid lives in memory (the ANNC's 125 weights at every saved time among it).
 MAX_SAVED = 200_000
 _DEG = math.pi / 180.0
@@ -296,6 +300,8 @@ def controller_params(ctrl) -> dict:
             "k_hi_deg": (np.asarray(ctrl.ppc.k_hi) / _DEG).tolist(),
         }
         out["model_term"] = type(ctrl.model).__name__
+        if hasattr(ctrl.model, "friction_at"):  # the TBC's friction compensation
+            out["friction_at"] = ctrl.model.friction_at
         if hasattr(ctrl.model, "accel_tau"):
             out["accel_tau_s"] = float(ctrl.model.accel_tau)
             out["nodes"] = [ctrl.model.net1.nodes, ctrl.model.net2.nodes]

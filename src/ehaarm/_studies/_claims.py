@@ -410,6 +410,9 @@ class Spec:
     diagnosis: tuple = ()  # optional runs reported beside the verdict
     needs_training: bool = False
     window_text: Callable | None = None  # when the window's text is not (a, b)
+    # signals a run must record for the statement to be scorable at all (else ``score``
+    # gives its own reason, whether or not the run stopped)
+    needs_signals: tuple = ()
 
 
 def _w_run(c):
@@ -1237,6 +1240,7 @@ def _s6_periodic(runs, w, ctx):
     "chambers, --rod-mm; without them the peak |p_Li|, for reference only)",
     threshold=f"p_a, p_b < {CHAMBER_BAR:g} bar on both joints",
     window=_w_run,
+    needs_signals=("p_a", "p_b"),
 )
 def _s6_chamber(runs, w, ctx):
     a, b, _ = w
@@ -1477,6 +1481,10 @@ def score_statement(spec: Spec, trajs: dict, ctx: Context) -> Statement:
         return st
     if spec.needs_training and not ctx.training:
         st.reason = "no W(0) training record in this study"
+        return st
+    if any(k not in trajs[lab] for lab in spec.runs for k in spec.needs_signals):
+        # not scorable on these runs, stopped or not: the score says why
+        st.value, st.holds, st.reason, st.evidence = spec.score(trajs, win, ctx)
         return st
     if win is not None:
         a, b, ro = win

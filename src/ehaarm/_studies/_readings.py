@@ -33,7 +33,10 @@ The families (field of :class:`Reading`: default, alternatives):
   (3.5 s, the middle of V-A's "approximately 2-5 s" of pressure preparation);
 - ``bench``: the bench runs on the "paper"'s plant, or on the "real" bench's (the options of
   ``bench-a-real`` and ``bench-b-real``: supply, chambers, valve dynamics, command delay,
-  sensors; the sim-* runs keep the default).
+  sensors; the sim-* runs keep the default);
+- ``tbc_friction``: the TBC compensates the cylinder friction at the virtual velocity
+  "alpha1" (default) or at the measured "qdot", as (21) prints it (see
+  :class:`ehaarm.NominalModel`); the ANNC's W(0) is the default one throughout.
 
 The "rest" start is on the reading's own lower stops (the stroke reading starts lower); with
 ``end_stops="off"`` it is the joint ranges' lower ends, where nothing holds the arm.
@@ -91,6 +94,7 @@ class Reading:
     qddot: str = "filter"
     supply: str = "none"
     bench: str = "paper"
+    tbc_friction: str = "alpha1"
 
     def __post_init__(self):
         for name, allowed in _ALLOWED.items():
@@ -119,7 +123,8 @@ class Reading:
 
     def affects(self, controller: str) -> tuple:
         """The part of this reading that changes a run of ``controller`` (its cache key)."""
-        fields = _ALL_CONTROLLERS + (_ANNC_ONLY if controller == "annc" else ())
+        own = {"annc": _ANNC_ONLY, "tbc": _TBC_ONLY}.get(controller, ())
+        fields = _ALL_CONTROLLERS + own
         return tuple((f, getattr(self, f)) for f in fields)
 
 
@@ -135,9 +140,11 @@ _ALLOWED = {
     "qddot": ("filter", "exact"),
     "supply": ("none", "50bar", "50bar-rise"),
     "bench": ("paper", "real"),
+    "tbc_friction": ("alpha1", "qdot"),
 }
 _ALL_CONTROLLERS = ("end_stops", "start", "friction", "friction_speed", "supply", "bench")
 _ANNC_ONLY = ("z2_units", "leak_to", "w0", "accel_tau", "qddot")
+_TBC_ONLY = ("tbc_friction",)
 
 # The combination declared from the paper's text before the study was run (argued in
 # docs/readings.md): stops at the stated joint ranges, the large initial error that Fig. 5's
@@ -241,7 +248,12 @@ def reading_controller(r: Reading, name: str, gains):
         name, w0=w0, gains=gains, leak_to=r.leak_to if name == "annc" else "zero"
     )
     if name == "tbc":  # the exact nominal model of this reading's arm
-        ctrl = eqx.tree_at(lambda c: c.model.arm, ctrl, reading_plant(r).arm)
+        from .._control._backstepping import NominalModel
+
+        model = NominalModel(
+            arm=reading_plant(r).arm, actuator=ctrl.actuator, friction_at=r.tbc_friction
+        )
+        ctrl = eqx.tree_at(lambda c: c.model, ctrl, model)
     if name == "annc":
         scale = 180.0 / math.pi if r.z2_units == "deg" else 1.0
         m = ctrl.model

@@ -259,9 +259,19 @@ class SweepConfig:
         return np.arange(k * self.chunk, min((k + 1) * self.chunk, self.samples))
 
     def to_dict(self) -> dict:
+        from ..._simulate._run import LAW_REVISIONS
+
+        # the built-in laws revised since the first (only those, so that a sweep of a law
+        # that never changed still matches its settings)
+        revised = {
+            c: LAW_REVISIONS[c]
+            for c in self.controllers
+            if isinstance(c, str) and LAW_REVISIONS[c] > 1
+        }
         return {
             "scenario": self.scenario,
             "controllers": [_controller_record(c) for c in self.controllers],
+            **({"law_revisions": revised} if revised else {}),
             "samples": self.samples,
             "seed": self.seed,
             "vary": self.vary.to_dict(),

@@ -301,20 +301,8 @@ def _run_locked(
             created = True
     if note:  # (after the folder's checks: a refusal stays one line)
         log(note)
-    delayed = bool(cfg.delay) or "delay" in cfg.vary.names
-    if delayed and cfg.scenario_obj.sample_period is None:
-        log(
-            "note: under continuous control the command delay is a Padé state, which the fixed "
-            "step follows only roughly where a law chatters on its rails (its integral of u^2 "
-            "3-16 % off the adaptive path's at 3-12 steps per delay; docs/model.md); check "
-            "such samples with ehaarm simulate --from-sweep ... --engine adaptive"
-        )
-    if not math.isfinite(cfg.saturation) and cfg.end_stops:
-        log(
-            "note: without current saturation a controller can push a joint into its end stop "
-            "harder than the fixed step resolves (docs/performance.md); check such samples "
-            "on the adaptive path (ehaarm simulate)"
-        )
+    for line in accuracy_notes(cfg):
+        log(line)
     mine = owned_chunks(cfg.n_chunks, process_index, process_count)
     try:
         for name in cfg.labels:
@@ -445,3 +433,31 @@ def _load(out: Path, cfg: SweepConfig, digest: str) -> dict:
             raise EhaarmError(f"{name}: sample indices are not exactly 0..{cfg.samples - 1}")
         results[name] = merged
     return results
+
+
+def accuracy_notes(cfg: SweepConfig) -> list[str]:
+    """Notes on samples that the fixed step follows less well than the adaptive path, to be
+    checked there (printed before a sweep runs)."""
+    notes = []
+    delayed = bool(cfg.delay) or "delay" in cfg.vary.names
+    if delayed and cfg.scenario_obj.sample_period is None:
+        notes.append(
+            "note: under continuous control the command delay is a Padé state, which the fixed "
+            "step follows only roughly where a law chatters on its rails (its integral of u^2 "
+            "3-16 % off the adaptive path's at 3-12 steps per delay; docs/model.md); check "
+            "such samples with ehaarm simulate --from-sweep ... --engine adaptive"
+        )
+    # a built-in TBC compensates at alpha1; only a user's instance can hold the printed form
+    printed = []
+    for lab, c in zip(cfg.labels, cfg.controllers):
+        model = getattr(c[1] if isinstance(c, tuple) else c, "model", None)
+        if getattr(model, "friction_at", None) == "qdot":
+            printed.append(lab)
+    if printed and cfg.end_stops:
+        notes.append(
+            f"note: {', '.join(printed)} compensates the friction at qdot, as (21) prints it; "
+            "where that law presses a joint into its end stop the fixed step resolves it less "
+            "well (whole-run RMS error up to 2 deg off float64 RK4; docs/performance.md): "
+            "check such samples on the adaptive path (ehaarm.simulate)"
+        )
+    return notes
