@@ -183,7 +183,8 @@ def test_jit_vmap_grad_and_no_recompile():
     assert np.all(np.isfinite(np.asarray(g))) and np.any(np.asarray(g) != 0)
     # and it agrees with a central difference
     h = 1e-4
-    fd = (cost(jnp.array([1.0 + h, 1.0])) - cost(jnp.array([1.0 - h, 1.0]))) / (2 * h)
+    jcost = eqx.filter_jit(cost)  # (one compilation for both evaluations)
+    fd = (jcost(jnp.array([1.0 + h, 1.0])) - jcost(jnp.array([1.0 - h, 1.0]))) / (2 * h)
     assert float(g[0]) == pytest.approx(float(fd), rel=1e-3)
 
 

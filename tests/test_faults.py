@@ -85,7 +85,10 @@ def test_parent_killed_then_resumed_equals_uninterrupted(
 
 @pytest.mark.parametrize(
     "fault",
-    ["worker-compute:2", pytest.param("worker-wait:3", marks=pytest.mark.slow)],
+    [  # slow: the parent's faults are the default suite's resume test
+        pytest.param("worker-compute:2", marks=pytest.mark.slow),
+        pytest.param("worker-wait:3", marks=pytest.mark.slow),
+    ],
 )
 def test_worker_killed_is_a_fault_and_resumable(tmp_path, cache, reference, fault):
     """A worker dying while it computes its second block (or waits for its third): the

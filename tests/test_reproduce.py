@@ -4,7 +4,9 @@ import json
 import math
 
 import numpy as np
+import pytest
 
+import ehaarm._simulate._scenarios as S
 import ehaarm._studies._reproduce as R
 from ehaarm._cli._main import main
 from ehaarm._io import load_trajectory
@@ -22,6 +24,7 @@ from ehaarm._studies._reproduce import (
 K = 100 * math.pi / 180  # the envelope's k
 
 
+@pytest.mark.slow  # 21 runs, each its own compilation: 2-2.5 min on 2 cores
 def test_reproduce_quick(tmp_path, capsys, monkeypatch):
     out = tmp_path / "out"
     res = {}
@@ -33,10 +36,13 @@ def test_reproduce_quick(tmp_path, capsys, monkeypatch):
     monkeypatch.setattr(R, "reproduce", spy)
     case = ("bench-b-real", "tbc")
     monkeypatch.setattr(R, "ABLATION", (case,))  # one ablation case keeps the test short
+    # and two of its effects (Scenario.ablation over all of them: tests/test_sensors_delay.py)
+    effects = {k: REAL_EFFECTS[k] for k in ("supply pressure", "sensors")}
+    monkeypatch.setattr(S, "REAL_EFFECTS", effects)
     assert main(["reproduce", "--quick", "--out", str(out)]) == 0
     log = capsys.readouterr().out
-    n = len(RUNS) + len(REAL_RUNS) + len(REAL_EFFECTS)
-    assert log.count(f"/{n}]") == n == 15 + 4 + 5
+    n = len(RUNS) + len(REAL_RUNS) + len(effects)
+    assert log.count(f"/{n}]") == n == 15 + 4 + 2
     claims = json.loads((out / "claims.json").read_text())
     assert [c["id"] for c in claims] == [1, 2, 3, 4, 5, 6]
     for c in claims:
@@ -63,7 +69,7 @@ def test_reproduce_quick(tmp_path, capsys, monkeypatch):
     ]
     assert real["options"] == SCENARIOS["bench-b-real"].options
     rows = real["ablation"]["bench-b-real:tbc"]
-    assert list(rows) == ["all effects"] + [f"without {e}" for e in REAL_EFFECTS] + ["none"]
+    assert list(rows) == ["all effects"] + [f"without {e}" for e in effects] + ["none"]
     assert all(s["id"] == f"S6.{k}" for k, s in enumerate(real["claim"]["statements"], 1))
     assert "bench-b-real TBC" in json.dumps(real["claim"]) and "bench-b TBC" not in json.dumps(
         real["claim"]

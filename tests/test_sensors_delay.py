@@ -461,6 +461,7 @@ def test_real_bench_scenarios_carry_their_options_and_yield_to_given_ones():
     assert float(problem.plant.sensors.counts) == 10000.0
 
 
+@pytest.mark.slow  # four tuner programs, about 30 s
 def test_tuner_keys_each_plants_noise_by_the_plant():
     """A tuning plant's noise follows the plant (its factors), not its place in a batch:
     the same plant in two batches of different sizes and orders reads the same noise, and
@@ -539,6 +540,7 @@ def test_tune_keys_the_scenarios_sensors_with_the_sensor_seed():
     assert settings["sensors"]["encoder_counts"] == 10000.0
 
 
+@pytest.mark.slow  # four sampled-loop programs, about 30 s
 def test_a_varied_delay_selects_its_command_from_a_longer_buffer():
     """Plant(delay=0.02, delay_varied=0.01): the buffer holds four periods, the applied
     current is the command two periods old; the sampled loop gives the run of delay=0.01

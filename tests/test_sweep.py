@@ -409,6 +409,7 @@ def test_two_processes_with_jax_distributed_give_identical_results(ref_run, tmp_
     _same(ref, load_results(tmp_path, cfg))
 
 
+@pytest.mark.slow  # two sweeps in worker processes, each compiling its own program
 def test_worker_processes_give_the_same_results_for_any_worker_count(tmp_path):
     """Pinned worker processes (the CPU default of the CLI): every block is computed by the
     same single-device program, so one worker and two agree bitwise, for every chunk."""
@@ -420,6 +421,7 @@ def test_worker_processes_give_the_same_results_for_any_worker_count(tmp_path):
     assert np.all(one["tbc"]["status"] == 0) and np.all(np.isfinite(one["tbc"]["rms_e"]))
 
 
+@pytest.mark.slow  # a real SIGKILL; the default suite resumes after a fault: test_faults.py
 def test_sigkill_and_resume_give_the_uninterrupted_results(tmp_path, cache):
     cfg = SweepConfig(controllers=("pid",), samples=12, chunk=2, block=2, t1=2.0)
     ref_dir = tmp_path / "ref"
@@ -640,6 +642,7 @@ def test_parquet_table_loads_in_pandas(ref_run):
 
 
 # ----------------------------------------------------------------------------- notebook
+@pytest.mark.slow  # the whole notebook in a subprocess, about 50 s
 def test_notebook_runs(tmp_path, cache):
     import jupytext
 

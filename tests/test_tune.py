@@ -205,7 +205,18 @@ def test_cli_bad_options_exit_2(extra, message, capsys, tmp_path):
     assert len(err.strip().splitlines()) == 1
 
 
-def test_cli_tune_writes_gains_file(tmp_path, capsys):
+@pytest.mark.parametrize(
+    "engine",
+    [
+        ["--engine", "fast", "--method", "cmaes"],  # the defaults
+        pytest.param(
+            ["--engine", "adaptive", "--method", "adam", "--fixed-dt", "0.002"],
+            marks=pytest.mark.slow,  # reverse mode through diffrax: 30 s of compilation
+        ),
+    ],
+    ids=["fast-cmaes", "adaptive-adam"],
+)
+def test_cli_tune_writes_gains_file(tmp_path, capsys, engine):
     out = tmp_path / "g.json"
     rc = main(
         [
@@ -220,12 +231,7 @@ def test_cli_tune_writes_gains_file(tmp_path, capsys):
             "1",
             "--t1",
             "0.5",
-            "--method",
-            "adam",
-            "--engine",
-            "adaptive",
-            "--fixed-dt",
-            "0.002",
+            *engine,
             "--heldout",
             "2",
             "--cpu-workers",
@@ -238,7 +244,7 @@ def test_cli_tune_writes_gains_file(tmp_path, capsys):
     text = capsys.readouterr().out
     assert "step   0/1: loss" in text and "| tuned |" in text
     doc = json.loads(out.read_text())
-    assert isinstance(doc["improved"], bool) and doc["settings"]["engine"] == "adaptive"
+    assert isinstance(doc["improved"], bool) and doc["settings"]["engine"] == engine[1]
     if not doc["improved"]:
         assert "no improvement" in text and doc["gains"] == {
             k: v for k, v in doc["start_gains"].items()
@@ -283,7 +289,8 @@ def test_shipped_bench_gains_files(controller, scenario):
     assert bench_gains("pid") is None
 
 
-@pytest.mark.parametrize("controller", ["pid", pytest.param("tbc", marks=pytest.mark.slow)])
+@pytest.mark.slow  # the whole notebook in a subprocess, 40 s or more
+@pytest.mark.parametrize("controller", ["pid", "tbc"])
 def test_notebook_runs_small(tmp_path, controller):
     """The notebook end to end at small sizes (PID in the fast suite: the backstepping
     gradient's compilation alone takes about a minute on a 2-core machine)."""
