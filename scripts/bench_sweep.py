@@ -1,4 +1,4 @@
-"""Benchmark of the sweep's batched closed loop (issue 5).
+"""Benchmark of the sweep's batched closed loop.
 
 Prints, per controller (TBC, ANNC; PID on request) at --batch samples of --t1 s:
 rollouts/s after compilation, compile time, peak memory, the accuracy of the steady max |e|

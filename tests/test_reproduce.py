@@ -9,6 +9,7 @@ import pytest
 import ehaarm._simulate._scenarios as S
 import ehaarm._studies._reproduce as R
 from ehaarm._cli._main import main
+from ehaarm._errors import EhaarmError
 from ehaarm._io import load_trajectory
 from ehaarm._simulate._scenarios import REAL_EFFECTS, SCENARIOS
 from ehaarm._studies._reproduce import (
@@ -113,3 +114,52 @@ def test_reproduce_refuses_bad_gains_before_writing(tmp_path, capsys):
     assert main(["reproduce", "--quick", "--gains", str(bad), "--out", str(tmp_path / "o")]) == 2
     assert "rho0" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
+
+
+def test_run_many_keeps_the_order_and_shares_one_compilation(monkeypatch):
+    """Jobs on threads: results in the jobs' order, on_done once per job, a job's error
+    raised; concurrent requests for one signature compile it once; runs on threads equal
+    the same runs one after another, bitwise."""
+    import threading
+    import time
+
+    import jax.numpy as jnp
+
+    import ehaarm._simulate._run as RUN
+
+    seen = []
+    jobs = [lambda i=i: (time.sleep(0.05 * (3 - i)), i)[1] for i in range(4)]
+    assert RUN.run_many(jobs, threads=3, on_done=lambda i, r: seen.append((i, r))) == [0, 1, 2, 3]
+    assert sorted(seen) == [(i, i) for i in range(4)]
+
+    def bad():
+        raise EhaarmError("job failed")
+
+    with pytest.raises(EhaarmError, match="job failed"):
+        RUN.run_many([bad, lambda: 1], threads=2)
+
+    compiles = []
+
+    class Lowered:
+        def compile(self):
+            compiles.append(threading.get_ident())
+            time.sleep(0.2)  # long enough for the other threads to ask meanwhile
+            return "executable"
+
+    class FakeJit:
+        def lower(self, *args):
+            return Lowered()
+
+    monkeypatch.setattr(RUN, "_COMPILED", {})
+    monkeypatch.setattr(RUN, "_run_jit", FakeJit())
+    args = (jnp.ones(2), 1.0)
+    got = RUN.run_many([lambda: RUN._compiled(args)] * 4, threads=4)
+    assert len(compiles) == 1 and [g[0] for g in got] == ["executable"] * 4
+    assert sorted(g[1] > 0 for g in got) == [False, False, False, True]
+    monkeypatch.undo()
+
+    sc = SCENARIOS["sim-pid"]
+    runs = [lambda c=c: RUN.run(sc, c, t1=0.2) for c in ("pid", "tbc")]
+    for a, b in zip(RUN.run_many(runs, threads=2), [r() for r in runs]):
+        np.testing.assert_array_equal(np.asarray(a.rollout.q), np.asarray(b.rollout.q))
+        np.testing.assert_array_equal(np.asarray(a.signals.u), np.asarray(b.signals.u))

@@ -3,8 +3,11 @@ metrics, and lay out the trajectory file. Shared by ``ehaarm simulate`` and ``re
 
 from __future__ import annotations
 
+import concurrent.futures
 import dataclasses
 import math
+import os
+import threading
 import time
 from pathlib import Path
 
@@ -143,21 +146,69 @@ def _run_jit(
     return r, s, metrics(r, s, umax, steady_from)
 
 
-_COMPILED: dict = {}
+_COMPILED: dict = {}  # signature -> Future of the compiled rollout
+_COMPILED_LOCK = threading.Lock()
 
 
 def _compiled(args):
     """The compiled rollout for this argument signature (shapes, dtypes, static values),
-    compiled once per process; returns (compiled, seconds spent compiling now)."""
+    compiled once per process, also when several threads ask for it at once (the others
+    wait for the first); returns (compiled, seconds spent compiling it in this call)."""
     dyn, stat = eqx.partition(args, eqx.is_array)
     leaves, tdef = jax.tree_util.tree_flatten(dyn)
     sleaves, sdef = jax.tree_util.tree_flatten(stat)
     key = (tdef, tuple((x.shape, str(x.dtype)) for x in leaves), sdef, tuple(sleaves))
-    if key in _COMPILED:
-        return _COMPILED[key], 0.0
+    with _COMPILED_LOCK:
+        future = _COMPILED.get(key)
+        mine = future is None
+        if mine:
+            future = _COMPILED[key] = concurrent.futures.Future()
+    if not mine:
+        return future.result(), 0.0
     t0 = time.perf_counter()
-    _COMPILED[key] = _run_jit.lower(*args).compile()
-    return _COMPILED[key], time.perf_counter() - t0
+    try:
+        compiled = _run_jit.lower(*args).compile()
+    except BaseException as exc:  # the next caller tries again; this one sees the error
+        with _COMPILED_LOCK:
+            del _COMPILED[key]
+        future.set_exception(exc)
+        raise
+    future.set_result(compiled)
+    return compiled, time.perf_counter() - t0
+
+
+def run_threads() -> int:
+    """How many runs :func:`run_many` keeps in flight: one per core, at most 4."""
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        cores = os.cpu_count() or 1
+    return max(1, min(4, cores))
+
+
+def run_many(jobs: list, *, threads: int | None = None, on_done=None) -> list:
+    """Call each of ``jobs`` (functions of no arguments, e.g. a :func:`run`) on a pool of
+    ``threads`` (default :func:`run_threads`) and return their results in the order of
+    ``jobs``. JAX compiles and runs outside the GIL, so runs of different programs compile
+    side by side; runs of one program share one compilation (:func:`_compiled`), and each
+    result is what the job gives alone. ``on_done(index, result)`` is called in this
+    thread as each job finishes. The first error raised by a job is raised here, after the
+    jobs already started have finished (none is started after it)."""
+    threads = run_threads() if threads is None else threads
+    results: list = [None] * len(jobs)
+    with concurrent.futures.ThreadPoolExecutor(max_workers=threads) as pool:
+        pending = {pool.submit(job): i for i, job in enumerate(jobs)}
+        try:
+            for future in concurrent.futures.as_completed(pending):
+                i = pending[future]
+                results[i] = future.result()
+                if on_done is not None:
+                    on_done(i, results[i])
+        except BaseException:
+            for future in pending:
+                future.cancel()
+            raise
+    return results
 
 
 def run(

@@ -50,6 +50,7 @@ it changes: the ANNC-only families reuse the default PID and TBC runs.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import math
 import time
@@ -284,53 +285,54 @@ def _start(r: Reading, scenario, plant: Plant):
     return (lower / _DEG).tolist(), np.asarray(p0).tolist()
 
 
-def run_reading(r: Reading, *, t1, steady_from, bench_gains, cache: dict, log) -> dict:
-    """The study's trajectories under reading ``r`` (label -> trajectory dict), computing
-    only the runs whose reading differs from one already in ``cache``."""
+def reading_runs(r: Reading, *, t1, steady_from, bench_gains) -> list:
+    """(label, key, job) of each of the study's runs under reading ``r``: ``key`` is the
+    part of the reading that the run depends on (equal keys, equal runs), ``job()`` runs it
+    and returns (its scored trajectory, its status, its seconds)."""
     from .._simulate._closed_loop import SolverOptions
     from .._simulate._run import run, trajectory_arrays
     from ._reproduce import COMPARISONS, scored_arrays
 
-    trajs = {}
-    for sc_name, ctrl, gset in COMPARISONS:
-        label = f"{sc_name}_{ctrl}"
-        rs = r.for_scenario(sc_name)
+    def job(rs, sc_name, ctrl, gset):
+        sc = reading_scenario(rs, sc_name)
         base = reading_plant(rs)
-        key = (label, rs.affects(ctrl))
-        if key not in cache:
-            sc = reading_scenario(rs, sc_name)
-            gains = bench_gains.get(ctrl) if gset == "bench" else None
-            controller = reading_controller(rs, ctrl, gains)
-            # IV-C's factor on the friction coefficient applies to the viscous one too
-            scales = (
-                {"viscous": sc.scales["mu"]}
-                if r.friction == "viscous" and "mu" in sc.scales
-                else None
+        gains = bench_gains.get(ctrl) if gset == "bench" else None
+        controller = reading_controller(rs, ctrl, gains)
+        # IV-C's factor on the friction coefficient applies to the viscous one too
+        scales = (
+            {"viscous": sc.scales["mu"]} if rs.friction == "viscous" and "mu" in sc.scales else None
+        )
+        plant = sc.plant(scales, base=base)
+        if ctrl == "annc" and rs.qddot == "exact":  # the upper bound: the plant's own qddot
+            controller = eqx.tree_at(
+                lambda c: c.model.oracle, controller, plant, is_leaf=lambda x: x is None
             )
-            plant = sc.plant(scales, base=base)
-            if ctrl == "annc" and r.qddot == "exact":  # the upper bound: the plant's own qddot
-                controller = eqx.tree_at(
-                    lambda c: c.model.oracle, controller, plant, is_leaf=lambda x: x is None
-                )
-            q0, p0 = _start(r, sc, plant)
-            res = run(
-                sc,
-                ctrl,
-                controller=controller,
-                scales=scales,
-                t1=t1,
-                q0_deg=q0,
-                p0=p0,
-                steady_from=steady_from,
-                base_plant=base,
-                end_stops=base.stops is not None,
-                # the sharpest friction tanh (0.01 rad/s) is stiff: up to ~3e4 1/s
-                solver=SolverOptions(max_steps=2_000_000),
-            )
-            cache[key] = scored_arrays(trajectory_arrays(res), controller, res, sc)
-            log(f"    {label:22s} {res.meta['status']:22s} ({res.wall_s + res.compile_s:.1f} s)")
-        trajs[label] = cache[key]
-    return trajs
+        q0, p0 = _start(rs, sc, plant)
+        res = run(
+            sc,
+            ctrl,
+            controller=controller,
+            scales=scales,
+            t1=t1,
+            q0_deg=q0,
+            p0=p0,
+            steady_from=steady_from,
+            base_plant=base,
+            end_stops=base.stops is not None,
+            # the sharpest friction tanh (0.01 rad/s) is stiff: up to ~3e4 1/s
+            solver=SolverOptions(max_steps=2_000_000),
+        )
+        scored = scored_arrays(trajectory_arrays(res), controller, res, sc)
+        return scored, res.meta["status"], res.wall_s + res.compile_s
+
+    out = []
+    for sc_name, ctrl, gset in COMPARISONS:
+        rs = r.for_scenario(sc_name)
+        label = f"{sc_name}_{ctrl}"
+        out.append(
+            (label, (label, rs.affects(ctrl)), functools.partial(job, rs, sc_name, ctrl, gset))
+        )
+    return out
 
 
 def _w0_training(r: Reading) -> dict | None:
@@ -346,6 +348,7 @@ def readings_study(out: Path, *, quick: bool = False, log=print) -> dict:
     from .._control._gains import BENCH_CONTROLLERS
     from .._control._gains import bench_gains as shipped_bench_gains
     from .._io import atomic_write_text
+    from .._simulate._run import run_many, run_threads
     from ._claims import score_claims
 
     out = Path(out)
@@ -358,13 +361,29 @@ def readings_study(out: Path, *, quick: bool = False, log=print) -> dict:
         if r.w0 != "trained":
             reading_controller(r, "annc", None)
     out.mkdir(parents=True, exist_ok=True)
-    cache: dict = {}
-    rows = []
-    for i, (name, r) in enumerate(readings, start=1):
-        log(f"[{i:2d}/{len(readings)}] {name}")
-        trajs = run_reading(
-            r, t1=t1, steady_from=steady_from, bench_gains=bench, cache=cache, log=log
+    runs = [
+        (name, r, reading_runs(r, t1=t1, steady_from=steady_from, bench_gains=bench))
+        for name, r in readings
+    ]
+    jobs: dict = {}  # key -> (reading, label, job): each distinct run once
+    for name, _, rr in runs:
+        for label, key, job in rr:
+            jobs.setdefault(key, (name, label, job))
+    keys = list(jobs)
+    finished = []
+
+    def done(i, result):
+        finished.append(i)
+        name, label, _ = jobs[keys[i]]
+        log(
+            f"[{len(finished):3d}/{len(keys)}] {name}: {label:20s} {result[1]:22s} ({result[2]:.1f} s)"
         )
+
+    log(f"{len(readings)} readings, {len(keys)} distinct runs on {run_threads()} thread(s)")
+    results = dict(zip(keys, run_many([j for _, _, j in jobs.values()], on_done=done)))
+    rows = []
+    for name, r, rr in runs:
+        trajs = {label: results[key][0] for label, key, _ in rr}
         claims = score_claims(
             trajs, t1=t1, steady_from=steady_from, training=_w0_training(r), umax=20.0
         )

@@ -3,6 +3,7 @@ the figures, ``claims.json`` and ``REPORT.md``."""
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import sys
@@ -24,7 +25,7 @@ from .._control._gains import (
 from .._errors import EhaarmError
 from .._io import atomic_write_text, json_default, load_npz, save_trajectory, shipped_weights_path
 from .._plots import plot_estimates, plot_pressures, plot_tracking, save_figure
-from .._simulate._run import make_controller, run, summary_dict, trajectory_arrays
+from .._simulate._run import make_controller, run, run_many, summary_dict, trajectory_arrays
 from .._simulate._scenarios import SCENARIOS, STEADY_FROM_S
 from . import _claims as C
 
@@ -238,8 +239,7 @@ def reproduce(out: Path, *, quick: bool = False, log=print, w0=None, gains=None)
         make_controller(ctrl, w0=w0, gains=g, leak_to=leak)
     out.mkdir(parents=True, exist_ok=True)
 
-    trajs, summaries, variants = {}, {}, {}
-    for i, (sc, ctrl, gset, start, leak, label, gains, variant) in enumerate(plan, start=1):
+    def job(sc, ctrl, start, leak, gains):
         q0 = None if start == "rest" else (np.asarray(sc.demand()(0.0)) * 180 / math.pi).tolist()
         controller = make_controller(ctrl, w0=w0, gains=gains, leak_to=leak)
         res = run(
@@ -253,6 +253,29 @@ def reproduce(out: Path, *, quick: bool = False, log=print, w0=None, gains=None)
             q0_deg=q0,
             leak_to=leak,
         )
+        return res, controller
+
+    finished = []
+
+    def done(i, result):
+        res, d = result[0], summary_dict(result[0])
+        finished.append(i)
+        log(
+            f"[{len(finished):2d}/{len(plan)}] {plan[i][5]:44s} {d['status']:22s} steady |e| "
+            f"{d['steady_max_abs_e_deg'][0]:7.3f} {d['steady_max_abs_e_deg'][1]:7.3f} deg, "
+            f"peak u {d['peak_u_mA'][0]:7.1f} {d['peak_u_mA'][1]:7.1f} mA  "
+            f"({res.wall_s:.1f} s + compile {res.compile_s:.1f} s)"
+        )
+
+    results = run_many(
+        [
+            functools.partial(job, sc, ctrl, start, leak, gains)
+            for sc, ctrl, _, start, leak, _, gains, _ in plan
+        ],
+        on_done=done,
+    )
+    trajs, summaries, variants = {}, {}, {}
+    for (sc, _, gset, start, leak, label, _, variant), (res, controller) in zip(plan, results):
         arrays = trajectory_arrays(res)
         meta = dict(
             res.meta,
@@ -269,12 +292,6 @@ def reproduce(out: Path, *, quick: bool = False, log=print, w0=None, gains=None)
             summaries[label] = (res, d, gset, start if leak == "zero" else f"{start}, leak to W(0)")
         else:  # an ablation variant: its own table
             variants[label] = d
-        log(
-            f"[{i:2d}/{len(plan)}] {label:44s} {d['status']:22s} steady |e| "
-            f"{d['steady_max_abs_e_deg'][0]:7.3f} {d['steady_max_abs_e_deg'][1]:7.3f} deg, "
-            f"peak u {d['peak_u_mA'][0]:7.1f} {d['peak_u_mA'][1]:7.1f} mA  "
-            f"({res.wall_s:.1f} s + compile {res.compile_s:.1f} s)"
-        )
 
     claims = C.score_claims(
         trajs,
