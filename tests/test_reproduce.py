@@ -158,8 +158,7 @@ def test_run_many_keeps_the_order_and_shares_one_compilation(monkeypatch):
     assert sorted(g[1] > 0 for g in got) == [False, False, False, True]
     monkeypatch.undo()
 
-    sc = SCENARIOS["sim-pid"]
-    runs = [lambda c=c: RUN.run(sc, c, t1=0.2) for c in ("pid", "tbc")]
+    runs = [lambda n=n: RUN.run(SCENARIOS[n], "pid", t1=0.2) for n in ("sim-pid", "sim-tbc")]
     for a, b in zip(RUN.run_many(runs, threads=2), [r() for r in runs]):
         np.testing.assert_array_equal(np.asarray(a.rollout.q), np.asarray(b.rollout.q))
         np.testing.assert_array_equal(np.asarray(a.signals.u), np.asarray(b.signals.u))

@@ -346,6 +346,7 @@ def test_two_devices_give_identical_results(ref_run, tmp_path, cache):
     _same(ref, load_results(tmp_path, cfg))
 
 
+@pytest.mark.slow  # two processes, each compiling the sweep
 def test_two_processes_with_jax_distributed_give_identical_results(ref_run, tmp_path, cache):
     """Two processes joined by jax.distributed (the multi-host path, here on one machine):
     each computes and writes its own chunks, process 0 collects them."""

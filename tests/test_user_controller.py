@@ -64,6 +64,7 @@ def test_user_controller_swept_like_the_builtin(tmp_path):
     assert not np.allclose(other["pd"]["rms_e"], a["rms_e"])
 
 
+@pytest.mark.slow  # worker processes, each compiling the sweep
 def test_user_controller_in_worker_processes_and_settings(tmp_path):
     """Workers receive the controller itself: one worker process gives the in-process
     numbers bitwise; sweep.json records the controller's class and digest, and a resume
