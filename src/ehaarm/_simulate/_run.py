@@ -177,13 +177,16 @@ def _compiled(args):
     return compiled, time.perf_counter() - t0
 
 
+def available_cores() -> list[int]:
+    """The cores this process may run on."""
+    if hasattr(os, "sched_getaffinity"):
+        return sorted(os.sched_getaffinity(0))
+    return list(range(os.cpu_count() or 1))
+
+
 def run_threads() -> int:
     """How many runs :func:`run_many` keeps in flight: one per core, at most 4."""
-    try:
-        cores = len(os.sched_getaffinity(0))
-    except AttributeError:  # not on Linux
-        cores = os.cpu_count() or 1
-    return max(1, min(4, cores))
+    return max(1, min(4, len(available_cores())))
 
 
 def run_many(jobs: list, *, threads: int | None = None, on_done=None) -> list:
@@ -191,9 +194,10 @@ def run_many(jobs: list, *, threads: int | None = None, on_done=None) -> list:
     ``threads`` (default :func:`run_threads`) and return their results in the order of
     ``jobs``. XLA compiles and runs outside Python's lock (tracing holds it), so runs of
     different programs overlap; runs of one program share one compilation
-    (:func:`_compiled`), and each result is what the job gives alone. ``on_done(index, result)`` is called in this
-    thread as each job finishes. The first error raised by a job is raised here, after the
-    jobs already started have finished (none is started after it)."""
+    (:func:`_compiled`), and each result is what the job gives alone.
+    ``on_done(index, result)`` is called in this thread as each job finishes. The first
+    error raised by a job is raised here, after the jobs already started have finished
+    (none is started after it)."""
     threads = run_threads() if threads is None else threads
     results: list = [None] * len(jobs)
     with concurrent.futures.ThreadPoolExecutor(max_workers=threads) as pool:
@@ -205,8 +209,7 @@ def run_many(jobs: list, *, threads: int | None = None, on_done=None) -> list:
                 if on_done is not None:
                     on_done(i, results[i])
         except BaseException:
-            for future in pending:
-                future.cancel()
+            pool.shutdown(cancel_futures=True)
             raise
     return results
 

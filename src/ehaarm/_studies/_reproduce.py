@@ -253,12 +253,12 @@ def reproduce(out: Path, *, quick: bool = False, log=print, w0=None, gains=None)
             q0_deg=q0,
             leak_to=leak,
         )
-        return res, controller
+        return res, controller, summary_dict(res)
 
     finished = []
 
     def done(i, result):
-        res, d = result[0], summary_dict(result[0])
+        res, _, d = result
         finished.append(i)
         log(
             f"[{len(finished):2d}/{len(plan)}] {plan[i][5]:44s} {d['status']:22s} steady |e| "
@@ -275,19 +275,18 @@ def reproduce(out: Path, *, quick: bool = False, log=print, w0=None, gains=None)
         on_done=done,
     )
     trajs, summaries, variants = {}, {}, {}
-    for (sc, _, gset, start, leak, label, _, variant), (res, controller) in zip(plan, results):
+    for (sc, _, gset, start, leak, label, _, variant), (res, controller, d) in zip(plan, results):
         arrays = trajectory_arrays(res)
         meta = dict(
             res.meta,
             package_version=__version__,
             gain_set=gset,
-            summary=summary_dict(res),
+            summary=d,
             command="ehaarm reproduce" + (" --quick" if quick else ""),
             **({"ablation": variant} if variant else {}),
         )
         save_trajectory(out / f"{label}.npz", arrays, meta)
         trajs[label] = scored_arrays(arrays, controller, res, sc)
-        d = summary_dict(res)
         if not variant:
             summaries[label] = (res, d, gset, start if leak == "zero" else f"{start}, leak to W(0)")
         else:  # an ablation variant: its own table

@@ -24,14 +24,8 @@ import time
 import numpy as np
 
 from ..._errors import EhaarmError, EhaarmFault, fault_point
+from ..._simulate._run import available_cores
 from ._runner import BatchRunner, pad_rows
-
-
-def available_cores() -> list[int]:
-    """The cores this process may run on."""
-    if hasattr(os, "sched_getaffinity"):
-        return sorted(os.sched_getaffinity(0))
-    return list(range(os.cpu_count() or 1))
 
 
 def _worker_main(conn, core, factory_bytes, jax_options):
@@ -253,8 +247,7 @@ def set_cpu_devices(text: str) -> None:
     if text == "auto":
         if "xla_force_host_platform_device_count" in os.environ.get("XLA_FLAGS", ""):
             return
-        n = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
-        n = max(1, n or 1)
+        n = len(available_cores())
     else:
         n = _count(text, 1, "--cpu-devices", "a positive integer")
     try:
