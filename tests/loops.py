@@ -14,7 +14,7 @@ def three_integrators(plant, ctrl, demand, q0, umax, t1, fast_dt=1 / 1200):
     """(the adaptive rollout, its Metrics, the fast loop's metrics and status, the
     reference's metrics dict and status) of ``ctrl`` on ``plant``."""
     from ehaarm._simulate._metrics import metrics
-    from ehaarm._studies._sweep import FastSolver, fast_rollout
+    from ehaarm._studies._robustness import FastSolver, fast_rollout
 
     with jax.enable_x64(True):
         ref = ea.simulate(plant, ctrl, demand, q0, t1=t1, umax=umax)

@@ -252,7 +252,7 @@ def test_a_damaged_sweep_json_is_one_line(tmp_path, value, needle):
     import json
 
     import ehaarm.sweep as sw
-    from ehaarm._studies._sweep._replay import config_from_folder
+    from ehaarm._studies._robustness._replay import config_from_folder
 
     cfg = sw.SweepConfig(scenario="bench-b-real", controllers=("tbc",), samples=2, gains="bench")
     st = json.loads(json.dumps(cfg.to_dict()))

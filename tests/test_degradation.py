@@ -12,7 +12,7 @@ from scipy.stats import binom, norm
 import ehaarm.sweep as sw
 from ehaarm import EhaarmError
 from ehaarm._cli._main import main
-from ehaarm._studies._sweep._degradation import samples_to_certify
+from ehaarm._studies._robustness._degradation import samples_to_certify
 
 
 def _w(seed, idx, d):
@@ -156,7 +156,7 @@ def test_accuracy_plans_the_hoeffding_count(capsys):
 def test_failure_maps_count_violations_per_bin():
     """Binned counts against np.histogram; sample 0 (the paper's case) left out; the 2-D
     map over the two parameters whose bins differ most (here b, where violations live)."""
-    from ehaarm._studies._sweep._summary import failure_maps
+    from ehaarm._studies._robustness._summary import failure_maps
 
     rng = np.random.default_rng(3)
     n = 400

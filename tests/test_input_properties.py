@@ -15,7 +15,7 @@ from hypothesis import strategies as st
 from ehaarm._cli._main import build_parser, main
 from ehaarm._simulate import _run
 from ehaarm._studies import _pretrain, _tune
-from ehaarm._studies._sweep import _store
+from ehaarm._studies._robustness import _store
 
 
 class _Accepted(Exception):

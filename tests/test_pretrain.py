@@ -16,7 +16,7 @@ from ehaarm._control._rbf import RBFNet
 from ehaarm._errors import EhaarmError
 from ehaarm._io import FORMAT_VERSIONS, load_weights, save_weights, shipped_weights_path
 from ehaarm._model._plant import JOINT_RANGE_DEG
-from ehaarm._studies._pretrain import (
+from ehaarm._studies._pretraining._pretrain import (
     TRACE_COUNTS,
     DataConfig,
     collect,
@@ -315,7 +315,7 @@ def test_incremental_design_grows_until_the_goal():
     """The newrb-like design: the training MSE never rises as nodes are added (nested least
     squares), a target made of three of the samples' own Gaussians is found exactly with
     three nodes, and a goal out of reach stops at max_nodes."""
-    from ehaarm._studies._pretrain import incremental_design
+    from ehaarm._studies._pretraining._pretrain import incremental_design
 
     rng = np.random.default_rng(5)
     X = rng.uniform(-1, 1, (400, 8))

@@ -8,7 +8,7 @@ import pytest
 
 import ehaarm as ea
 from ehaarm._simulate._scenarios import get_scenario
-from ehaarm._studies._readings import (
+from ehaarm._studies._paper._readings import (
     DECLARED,
     STROKE_M,
     Reading,
@@ -123,7 +123,7 @@ def test_leak_w0_and_accel_tau_readings():
     trained = reading_controller(Reading(), "annc", None)
     assert not np.allclose(np.asarray(trained.model.net1.sigma2), 1.0)
     # the incremental (newrb-like) design: sigma^2 = 1, as many nodes as it grew
-    from ehaarm._studies._readings import w0_path
+    from ehaarm._studies._paper._readings import w0_path
 
     grown = reading_controller(Reading(w0="incremental"), "annc", None)
     _, _, meta = ea.load_weights(w0_path(Reading(w0="incremental")))
@@ -161,7 +161,7 @@ def test_supply_reading():
 def test_real_bench_reading():
     """bench=real: the bench runs take their -real twins (supply, chambers, valve, delay,
     sensors), every controller's runs are affected, the sim-* runs keep the default."""
-    from ehaarm._studies._readings import reading_scenario
+    from ehaarm._studies._paper._readings import reading_scenario
 
     real = Reading(bench="real")
     assert ("bench", "real") in real.affects("pid")

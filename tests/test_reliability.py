@@ -111,7 +111,7 @@ def test_damaged_chunk_is_recomputed_bitwise(done, tmp_path):
 
 
 def test_failure_before_the_first_chunk_leaves_nothing(tmp_path, monkeypatch):
-    from ehaarm._studies._sweep import _runner
+    from ehaarm._studies._robustness import _runner
 
     def boom(self, factors, indices=None):
         raise MemoryError("out of memory (injected)")
@@ -131,7 +131,7 @@ def test_second_independent_sweep_into_one_folder_is_refused(done, tmp_path):
     independent sweep into it is refused, with or without --resume, and touches nothing;
     the run's id is in every chunk it wrote."""
     from ehaarm._io import load_npz
-    from ehaarm._studies._sweep._store import RunLock
+    from ehaarm._studies._robustness._store import RunLock
 
     out = _copy(done, tmp_path)
     before = {p.name: p.read_bytes() for p in (out / "chunks").iterdir()}

@@ -7,12 +7,12 @@ import numpy as np
 import pytest
 
 import ehaarm._simulate._scenarios as S
-import ehaarm._studies._reproduce as R
+import ehaarm._studies._paper._reproduce as R
 from ehaarm._cli._main import main
 from ehaarm._errors import EhaarmError
 from ehaarm._io import load_trajectory
 from ehaarm._simulate._scenarios import REAL_EFFECTS, SCENARIOS
-from ehaarm._studies._reproduce import (
+from ehaarm._studies._paper._reproduce import (
     ESTIMATES,
     FIGURES,
     REAL_RUNS,

@@ -389,7 +389,7 @@ def test_sweep_with_sensors_is_independent_of_chunking_and_replays_bitwise(tmp_p
     differ where their plants differ only in the key); a fixed-engine replay of a sample
     equals the sweep's metrics bitwise."""
     import ehaarm.sweep as sw
-    from ehaarm._studies._sweep._replay import replay_sample
+    from ehaarm._studies._robustness._replay import replay_sample
 
     vary = sw.VarySpec(names=("m1", "valve_hz", "noise_bar"), lo=(0.8, 40.0, 0.0),
                        hi=(1.2, 200.0, 0.2), paper_sample0=False)  # fmt: skip
@@ -413,7 +413,7 @@ def test_sweep_with_sensors_is_independent_of_chunking_and_replays_bitwise(tmp_p
 def test_absolute_ranges_set_the_option_and_are_checked():
     """valve_hz, valve_zeta, noise_deg, noise_bar, encoder_counts, supply_rise, rod_mm vary as
     values, not factors."""
-    from ehaarm._studies._sampling import VarySpec, perturbed_plant
+    from ehaarm._studies._robustness._sampling import VarySpec, perturbed_plant
 
     base = dataclasses.replace(ea.Plant(), valve=ea.Valve(), sensors=ea.Sensors())
     p = perturbed_plant(("m1", "valve_hz", "noise_deg", "noise_bar"),
@@ -446,7 +446,7 @@ def test_absolute_ranges_set_the_option_and_are_checked():
 
 
 def test_real_bench_scenarios_carry_their_options_and_yield_to_given_ones():
-    from ehaarm._studies._tune import make_problem
+    from ehaarm._studies._tuning._tune import make_problem
 
     sc = ea.get_scenario("bench-b-real")
     p = sc.plant()
@@ -466,7 +466,7 @@ def test_tuner_keys_each_plants_noise_by_the_plant():
     """A tuning plant's noise follows the plant (its factors), not its place in a batch:
     the same plant in two batches of different sizes and orders reads the same noise, and
     two plants read different noise; the keys are the factors' float32 bits folded in."""
-    from ehaarm._studies._tune import draw_plants, make_problem
+    from ehaarm._studies._tuning._tune import draw_plants, make_problem
 
     problem = make_problem(ea.get_scenario("bench-b-real"), t1=0.1)
     f = jnp.asarray(draw_plants(3, 3, problem.perturb))
@@ -639,7 +639,7 @@ def test_a_sweeps_sensor_option_replaces_only_its_part():
 def test_the_papers_case_has_no_absolute_range_options():
     """Sample 0 is the paper's case only where every varied parameter has the paper's value:
     the library refuses it with options varied over absolute ranges."""
-    from ehaarm._studies._sampling import VarySpec
+    from ehaarm._studies._robustness._sampling import VarySpec
 
     with pytest.raises(EhaarmError, match="the paper's case"):
         VarySpec(names=("m1", "delay"), lo=(0.8, 0.0), hi=(1.2, 0.01))
@@ -656,7 +656,7 @@ def test_simulate_refuses_a_delay_as_long_as_the_run(tmp_path, capsys):
 
 def test_a_tuner_whose_rollouts_all_failed_reports_no_cost():
     """The objective of a batch whose rollouts all failed is inf (no cost to report), not 0."""
-    from ehaarm._studies._tune import _reduce
+    from ehaarm._studies._tuning._tune import _reduce
 
     parts = {k: jnp.asarray([1.0, 2.0]) for k in ("total", "error", "min_margin")}
     out, _ = _reduce(parts, jnp.asarray([False, False]))

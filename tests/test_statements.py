@@ -1,4 +1,4 @@
-"""Every statement scorer of ``ehaarm._studies._claims``: a synthetic trajectory where it holds and one
+"""Every statement scorer of ``ehaarm._studies._paper._claims``: a synthetic trajectory where it holds and one
 where it fails, the verdict and the value checked against an independent NumPy computation."""
 
 import math

@@ -9,7 +9,7 @@ import pytest
 from scipy.stats import binom
 
 from ehaarm import EhaarmError
-from ehaarm._studies._stats import clopper_pearson, hoeffding_samples, lower_bound, rate
+from ehaarm._studies._robustness._stats import clopper_pearson, hoeffding_samples, lower_bound, rate
 
 
 @pytest.mark.parametrize("k,n", [(1, 10), (5, 10), (9, 10), (37, 1024), (900, 1023), (3, 7)])

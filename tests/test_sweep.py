@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from ehaarm._cli._main import main
-from ehaarm._studies._sweep import (
+from ehaarm._studies._robustness import (
     DEFAULT_VARY,
     ENVELOPE,
     NONFINITE,
@@ -91,7 +91,7 @@ def test_a_printed_friction_compensation_gets_a_note_before_the_sweep():
     to check its samples on the adaptive path; the default law and a plant without stops get
     none."""
     import ehaarm as ea
-    from ehaarm._studies._sweep._store import accuracy_notes
+    from ehaarm._studies._robustness._store import accuracy_notes
 
     printed = ("printed", ea.tbc(friction_at="qdot"))
     (note,) = accuracy_notes(SweepConfig(controllers=(printed, "tbc", "pid")))
@@ -184,7 +184,7 @@ def test_fast_loop_matches_independent_numpy_scipy_tbc(method):
         solver=FastSolver(dt=2.5e-4, dtype="float64", method=method),
         vary=VarySpec(paper_sample0=False),
     )
-    from ehaarm._studies._sweep import BatchRunner
+    from ehaarm._studies._robustness import BatchRunner
 
     fac = sample_factors(cfg.vary, 3, [1])
     res = BatchRunner(cfg, "tbc")(fac)
@@ -206,7 +206,7 @@ def test_fast_loop_stops_at_the_envelope_violation_the_adaptive_solver_finds(uma
     from ehaarm._simulate._closed_loop import ENVELOPE, simulate
     from ehaarm._simulate._run import make_controller
     from ehaarm._simulate._scenarios import get_scenario
-    from ehaarm._studies._sweep import fast_rollout
+    from ehaarm._studies._robustness import fast_rollout
 
     sc = get_scenario("sim-uncertain")
     ctrl, plant, dem, q0 = make_controller("tbc"), sc.plant(), sc.demand(), sc.q0()
@@ -272,7 +272,7 @@ def test_chebyshev_rows_give_the_rkc_polynomial_second_order_and_damped_stabilit
     order, and stay within |R| <= 1 down to z = -0.6 s^2 (the interval grows as ~0.65 s^2)."""
     from numpy.polynomial import chebyshev as C
 
-    from ehaarm._studies._sweep import rkc_rows
+    from ehaarm._studies._robustness import rkc_rows
 
     rows = np.array(rkc_rows(stages))
     assert rows.shape == (stages, 7)

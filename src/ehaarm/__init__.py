@@ -78,7 +78,7 @@ from ._simulate._run import run as run_scenario  # noqa: F401  (public name)
 from ._simulate._scenarios import SCENARIOS as SCENARIOS
 from ._simulate._scenarios import Scenario as Scenario
 from ._simulate._scenarios import get_scenario as get_scenario
-from ._studies._pretrain import incremental_design as incremental_design
-from ._studies._pretrain import pretrain_incremental as pretrain_incremental
+from ._studies._pretraining._pretrain import incremental_design as incremental_design
+from ._studies._pretraining._pretrain import pretrain_incremental as pretrain_incremental
 
 __version__ = "0.1.0"

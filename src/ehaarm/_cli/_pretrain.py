@@ -92,7 +92,7 @@ def run(args) -> int:
 
     from .. import __version__
     from .._io import weights_bytes, write_all
-    from .._studies._pretrain import DataConfig, pretrain
+    from .._studies._pretraining._pretrain import DataConfig, pretrain
     from ._options import check_outputs
 
     if not args.out.endswith(".npz"):
@@ -146,7 +146,7 @@ def run(args) -> int:
     files = {args.out: weights_bytes(res.nets, res.weights, meta)}
     if args.plot:
         from .._plots import figure_bytes
-        from .._studies._pretrain import plot_training
+        from .._studies._pretraining._pretrain import plot_training
 
         title = (
             f"W(0) pretraining on {res.meta['provenance']['rollouts']} TBC rollouts (seed "

@@ -36,7 +36,7 @@ def run(args) -> int:
     from pathlib import Path
 
     from .._errors import EhaarmError
-    from .._studies._reproduce import main_cli
+    from .._studies._paper._reproduce import main_cli
 
     if args.w0 is not None:
         from .._errors import check_input_file
@@ -70,7 +70,7 @@ def run(args) -> int:
             flush=True,
         )
     if args.readings:
-        from .._studies._readings import readings_study
+        from .._studies._paper._readings import readings_study
 
         readings_study(Path(args.out), quick=args.quick, log=lambda s: print(s, flush=True))
         return 0

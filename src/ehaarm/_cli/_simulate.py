@@ -136,7 +136,7 @@ def _replay(args) -> int:
     from .. import __version__
     from .._io import trajectory_bytes, write_all
     from .._plots import figure_bytes, plot_tracking
-    from .._studies._sweep._replay import config_from_folder, format_replay, replay_sample
+    from .._studies._robustness._replay import config_from_folder, format_replay, replay_sample
 
     if args.from_sweep is None or args.sample is None:
         raise EhaarmError("a replay needs both --from-sweep DIR and --sample I")

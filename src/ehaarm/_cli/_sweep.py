@@ -214,8 +214,8 @@ def parse_step(text):
 def _sample_count(args, vary) -> int:
     """--samples, or the count --accuracy plans (the random samples N, plus the paper's
     case when sample 0 is it)."""
-    from .._studies._stats import check_confidence, hoeffding_samples
-    from .._studies._sweep._config import MAX_SAMPLES
+    from .._studies._robustness._config import MAX_SAMPLES
+    from .._studies._robustness._stats import check_confidence, hoeffding_samples
 
     check_confidence(parse_float(args.confidence, "--confidence"))
     if args.accuracy is None:
@@ -261,7 +261,7 @@ def _gains(args):
 
 
 def config_from_args(args):
-    from .._studies._sweep import (
+    from .._studies._robustness import (
         DEFAULT_RANGE,
         DEFAULT_VARY,
         FastSolver,
@@ -307,7 +307,7 @@ def config_from_args(args):
     elif args.design != "random":
         raise EhaarmError(f"--design must be random or sobol, got {args.design!r}")
     else:
-        from .._studies._sampling import ABSOLUTE, check_radius_names
+        from .._studies._robustness._sampling import ABSOLUTE, check_radius_names
 
         if args.radius is not None:
             check_radius_names(names)
@@ -349,7 +349,7 @@ def config_from_args(args):
 
 
 def run(args) -> int:
-    from .._studies._sweep import (
+    from .._studies._robustness import (
         cpu_workers,
         format_summary,
         init_distributed,
@@ -381,7 +381,7 @@ def run(args) -> int:
         raise EhaarmError(f"--wait must be a finite number of seconds >= 0, got {args.wait!r}")
     radii = requirements = risk = None
     if args.radius is not None:
-        from .._studies._sweep._degradation import Requirement, parse_radii
+        from .._studies._robustness._degradation import Requirement, parse_radii
 
         radii = parse_radii(args.radius)
         requirements = [Requirement(t).text for t in args.require]
@@ -392,7 +392,7 @@ def run(args) -> int:
         raise EhaarmError("--require applies to a degradation curve: add --radius R1,R2,...")
     index, count = init_distributed(args.coordinator, nproc, pid)
     if radii is not None:
-        from .._studies._sweep._degradation import format_degradation, run_degradation
+        from .._studies._robustness._degradation import format_degradation, run_degradation
 
         if count > 1:
             raise EhaarmError("--radius runs on one host; run its radii as separate sweeps")
@@ -425,7 +425,7 @@ def run(args) -> int:
     )
     if summary is not None:
         if cfg.vary.design == "sobol":
-            from .._studies._sweep._summary import SOBOL_NOTE
+            from .._studies._robustness._summary import SOBOL_NOTE
 
             print(SOBOL_NOTE)
         print(format_summary(summary, args.out))
@@ -433,7 +433,7 @@ def run(args) -> int:
             import json
             from pathlib import Path
 
-            from .._studies._sweep._sobol import format_sobol
+            from .._studies._robustness._sobol import format_sobol
 
             print(format_sobol(json.loads((Path(args.out) / "sobol.json").read_text())))
         print(

@@ -20,7 +20,7 @@ HELP = (
 
 
 def add_parser(sub) -> None:
-    from .._studies._tune import DEFAULT_TUNE, LossWeights
+    from .._studies._tuning._tune import DEFAULT_TUNE, LossWeights
     from ._options import add_cpu_options, add_end_stops_option, add_hydraulics_options
 
     d = LossWeights()
@@ -257,7 +257,7 @@ def setup(args):
     from .._simulate._closed_loop import SolverOptions
     from .._simulate._run import check_controller_name, make_controller
     from .._simulate._scenarios import check_initial_state, get_scenario
-    from .._studies._tune import (
+    from .._studies._tuning._tune import (
         DEFAULT_PERTURB,
         DEFAULT_TUNE,
         LossWeights,
@@ -289,7 +289,7 @@ def setup(args):
         raise EhaarmError("--heldout-seed must differ from --seed (held-out plants must be new)")
     if not (args.lr > 0 and math.isfinite(args.lr)):
         raise EhaarmError(f"--lr must be a positive number, got {args.lr}")
-    from .._studies._tune import ENGINES, METHODS, parse_objective
+    from .._studies._tuning._tune import ENGINES, METHODS, parse_objective
 
     if args.method not in METHODS:
         raise EhaarmError(f"--method must be one of {', '.join(METHODS)}, got {args.method!r}")
@@ -449,8 +449,8 @@ def run(args) -> int:
     from .._io import write_all
     from .._plots import figure_bytes
     from .._simulate._run import make_controller, w0_source
-    from .._studies._sweep import cpu_workers, set_cpu_devices
-    from .._studies._tune import (
+    from .._studies._robustness import cpu_workers, set_cpu_devices
+    from .._studies._tuning._tune import (
         evaluate,
         format_table,
         parse_objective,

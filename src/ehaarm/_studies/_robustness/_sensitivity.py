@@ -14,7 +14,7 @@ import functools
 
 import numpy as np
 
-from .._errors import EhaarmError
+from ..._errors import EhaarmError
 
 
 def check_base_samples(n: int) -> int:

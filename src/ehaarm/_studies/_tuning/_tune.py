@@ -79,10 +79,10 @@ import numpy as np
 import optax
 from jaxtyping import ArrayLike, Float
 
-from .._control._gains import gain_table, set_gains
-from .._errors import EhaarmError
-from .._model._plant import Plant
-from .._simulate._closed_loop import (
+from ..._control._gains import gain_table, set_gains
+from ..._errors import EhaarmError
+from ..._model._plant import Plant
+from ..._simulate._closed_loop import (
     SolverOptions,
     check_delay_horizon,
     delay_periods,
@@ -90,10 +90,16 @@ from .._simulate._closed_loop import (
     simulate,
     whole_steps,
 )
-from .._simulate._fixed_step import FastSolver, check_pade_step, fast_signals
-from .._simulate._metrics import metrics
-from ._sampling import DEFAULT_RANGE, DEFAULT_VARY, VarySpec, perturbed_plant, sample_factors
-from ._stats import clopper_pearson
+from ..._simulate._fixed_step import FastSolver, check_pade_step, fast_signals
+from ..._simulate._metrics import metrics
+from .._robustness._sampling import (
+    DEFAULT_RANGE,
+    DEFAULT_VARY,
+    VarySpec,
+    perturbed_plant,
+    sample_factors,
+)
+from .._robustness._stats import clopper_pearson
 
 _DEG = 180.0 / math.pi
 
@@ -480,7 +486,7 @@ class Evaluator:
         self.args = (param, controller, problem)
         self._pool = None
         if workers > 0:
-            from ._sweep._workers import WorkerPool
+            from .._robustness._workers import WorkerPool
 
             self._pool = WorkerPool(
                 functools.partial(_WorkerJobs, param, controller, problem),
@@ -1026,7 +1032,7 @@ def format_table(rows: dict) -> str:
 def plot_history(history: list, *, title: str = "", method: str = "adam"):
     """The training objective against step (total and its terms) and the validation
     objective, log scale; ``method`` names the x axis (Adam steps or CMA-ES generations)."""
-    from .._plots import _plt
+    from ..._plots import _plt
 
     plt = _plt()
     fig, ax = plt.subplots(figsize=(7, 4), constrained_layout=True)

@@ -10,8 +10,8 @@ import numpy as np
 
 from ..._simulate._closed_loop import ENVELOPE, OK, STATUS_NAMES
 from ..._simulate._fixed_step import METRIC_FIELDS
-from .._stats import DEFAULT_CONFIDENCE, format_rate, rate
 from ._config import SweepConfig
+from ._stats import DEFAULT_CONFIDENCE, format_rate, rate
 
 # ----------------------------------------------------------------------------- summary
 # (label, function of the results dict -> per-sample scalar, unit)
@@ -333,7 +333,7 @@ def failure_maps(
     its Clopper-Pearson interval, and a 2-D map over the two parameters whose binned
     probabilities spread most. Over the random samples (sample 0, the paper's case, is
     left out)."""
-    from .._stats import clopper_pearson
+    from ._stats import clopper_pearson
 
     doc = {"names": list(vary.names), "confidence": confidence, "controllers": {}}
     for ctrl, r in results.items():

@@ -15,7 +15,7 @@ from ..._errors import EhaarmError
 from ..._model._plant import EndStops, Plant
 from ..._simulate._closed_loop import whole_steps
 from ..._simulate._fixed_step import FastSolver
-from .._sampling import VarySpec
+from ._sampling import VarySpec
 
 # ----------------------------------------------------------------------------- settings
 # The largest sweep: sample i's key is fold_in(PRNGKey(seed), i) with i a 32-bit integer.

@@ -19,9 +19,9 @@ import numpy as np
 
 from ..._errors import EhaarmError, fault_point
 from ..._io import FORMAT_VERSIONS
-from .._sampling import sample_factors
-from .._stats import DEFAULT_CONFIDENCE, check_confidence
 from ._config import SweepConfig
+from ._sampling import sample_factors
+from ._stats import DEFAULT_CONFIDENCE, check_confidence
 from ._summary import summarize, write_outputs
 from ._workers import make_runner
 

@@ -60,9 +60,9 @@ import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 
-from .._errors import EhaarmError
-from .._io import json_default
-from .._model._plant import (
+from ..._errors import EhaarmError
+from ..._io import json_default
+from ..._model._plant import (
     JOINT_RANGE_DEG,
     EndStops,
     Hydraulics,
@@ -221,14 +221,14 @@ def reading_scenario(r: Reading, name: str):
     """The scenario a run of ``name`` takes under reading ``r``: on the real bench, the
     bench's ``-real`` twin, whose plant options (its own supply and chambers among them)
     replace the reading's hydraulics."""
-    from .._simulate._scenarios import SCENARIOS
+    from ..._simulate._scenarios import SCENARIOS
 
     return SCENARIOS[name + "-real" if r.for_scenario(name).bench == "real" else name]
 
 
 def w0_path(r: Reading) -> Path:
     """The shipped W(0) file of a reading."""
-    from .._io import shipped_weights_path
+    from ..._io import shipped_weights_path
 
     return shipped_weights_path().with_name(
         {"trained": "w0.npz", "fixed": "w0_fixed.npz", "incremental": "w0_incremental.npz"}[r.w0]
@@ -237,8 +237,8 @@ def w0_path(r: Reading) -> Path:
 
 def reading_controller(r: Reading, name: str, gains):
     """The controller of one run under reading ``r``."""
-    from .._control._gains import set_gains
-    from .._simulate._run import make_controller
+    from ..._control._gains import set_gains
+    from ..._simulate._run import make_controller
 
     w0 = None
     if name == "annc" and r.w0 != "trained":
@@ -249,7 +249,7 @@ def reading_controller(r: Reading, name: str, gains):
         name, w0=w0, gains=gains, leak_to=r.leak_to if name == "annc" else "zero"
     )
     if name == "tbc":  # the exact nominal model of this reading's arm
-        from .._control._backstepping import NominalModel
+        from ..._control._backstepping import NominalModel
 
         model = NominalModel(
             arm=reading_plant(r).arm, actuator=ctrl.actuator, friction_at=r.tbc_friction
@@ -289,8 +289,8 @@ def reading_runs(r: Reading, *, t1, steady_from, bench_gains) -> list:
     """(label, key, job) of each of the study's runs under reading ``r``: ``key`` is the
     part of the reading that the run depends on (equal keys, equal runs), ``job()`` runs it
     and returns (its scored trajectory, its status, its seconds)."""
-    from .._simulate._closed_loop import SolverOptions
-    from .._simulate._run import run, trajectory_arrays
+    from ..._simulate._closed_loop import SolverOptions
+    from ..._simulate._run import run, trajectory_arrays
     from ._reproduce import COMPARISONS, scored_arrays
 
     def job(rs, sc_name, ctrl, gset):
@@ -336,7 +336,7 @@ def reading_runs(r: Reading, *, t1, steady_from, bench_gains) -> list:
 
 
 def _w0_training(r: Reading) -> dict | None:
-    from .._io import load_npz
+    from ..._io import load_npz
     from ._reproduce import training_record
 
     path = w0_path(r)
@@ -345,10 +345,10 @@ def _w0_training(r: Reading) -> dict | None:
 
 def readings_study(out: Path, *, quick: bool = False, log=print) -> dict:
     """Run :func:`study_readings` into ``out``: ``readings.json`` and ``READINGS.md``."""
-    from .._control._gains import BENCH_CONTROLLERS
-    from .._control._gains import bench_gains as shipped_bench_gains
-    from .._io import atomic_write_text
-    from .._simulate._run import run_many, run_threads
+    from ..._control._gains import BENCH_CONTROLLERS
+    from ..._control._gains import bench_gains as shipped_bench_gains
+    from ..._io import atomic_write_text
+    from ..._simulate._run import run_many, run_threads
     from ._claims import score_claims
 
     out = Path(out)

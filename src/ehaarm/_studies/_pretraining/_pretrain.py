@@ -44,13 +44,13 @@ import numpy as np
 import optax
 from jaxtyping import Array, ArrayLike, Float
 
-from .._control._backstepping import tbc
-from .._control._demand import SineDemand
-from .._control._rbf import DEFAULT_NODES, RBFNet, gaussian_features, halton_centres, rbf_input
-from .._errors import EhaarmError
-from .._model._plant import JOINT_RANGE_DEG, Plant, model_torque
-from .._simulate._closed_loop import OK, SolverOptions, simulate
-from .._simulate._scenarios import SCENARIOS
+from ..._control._backstepping import tbc
+from ..._control._demand import SineDemand
+from ..._control._rbf import DEFAULT_NODES, RBFNet, gaussian_features, halton_centres, rbf_input
+from ..._errors import EhaarmError
+from ..._model._plant import JOINT_RANGE_DEG, Plant, model_torque
+from ..._simulate._closed_loop import OK, SolverOptions, simulate
+from ..._simulate._scenarios import SCENARIOS
 
 _DEG = math.pi / 180.0
 
@@ -564,7 +564,7 @@ def pretrain(
 def plot_training(res: PretrainResult, *, title: str = ""):
     """Fig. 6: the normalised MSE against the epoch (log y), with the goals and the
     least-squares optimum."""
-    from .._plots import _plt
+    from ..._plots import _plt
 
     plt = _plt()
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), constrained_layout=True)

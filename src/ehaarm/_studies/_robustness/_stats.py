@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import math
 
-from .._errors import EhaarmError
+from ..._errors import EhaarmError
 
 DEFAULT_CONFIDENCE = 0.95
 

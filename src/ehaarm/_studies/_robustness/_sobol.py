@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..._simulate._closed_loop import OK
-from .._sensitivity import indices
+from ._sensitivity import indices
 
 SOBOL_OUTPUTS = {
     "violation": lambda r: 1.0 - ((r["status"] == OK) & r["envelope_held"].astype(bool)),

@@ -25,8 +25,8 @@ from collections.abc import Callable
 
 import numpy as np
 
-from .._control._ppc import margin_within
-from .._simulate._metrics import saturated
+from ..._control._ppc import margin_within
+from ..._simulate._metrics import saturated
 
 _DEG = 180.0 / math.pi
 

@@ -23,9 +23,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._errors import EhaarmError, parse_float
-from .._model._plant import Plant, check_scale, scale_plant
-from .._simulate._scenarios import IV_C_FACTORS
+from ..._errors import EhaarmError, parse_float
+from ..._model._plant import Plant, check_scale, scale_plant
+from ..._simulate._scenarios import IV_C_FACTORS
 
 # ----------------------------------------------------------------------------- sampling
 DEFAULT_VARY = ("m1", "m2", "mf", "I1", "I2", "L1", "L2", "mu")

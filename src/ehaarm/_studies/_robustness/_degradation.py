@@ -23,9 +23,9 @@ import numpy as np
 
 from ..._errors import EhaarmError
 from ..._simulate._closed_loop import OK
-from .._sampling import VarySpec
-from .._stats import DEFAULT_CONFIDENCE, clopper_pearson, lower_bound
 from ._config import SweepConfig
+from ._sampling import VarySpec
+from ._stats import DEFAULT_CONFIDENCE, clopper_pearson, lower_bound
 
 # per-sample quantities a requirement may bound: (description, unit, function of results)
 REQUIREMENT_METRICS = {

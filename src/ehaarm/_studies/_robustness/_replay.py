@@ -19,8 +19,8 @@ import numpy as np
 
 from ..._errors import EhaarmError
 from ..._simulate._fixed_step import METRIC_FIELDS, FastSolver
-from .._sampling import VarySpec, sample_factors
 from ._config import SweepConfig
+from ._sampling import VarySpec, sample_factors
 
 ENGINES = ("fixed", "adaptive")
 
@@ -161,7 +161,7 @@ def replay_sample(out, sample: int, controller: str | None = None, engine: str =
     # sample's noise key): the scenario's own factors (sim-uncertain's IV-C case) and options
     # are not applied on top
     from ..._model._plant import plant_to_dict
-    from .._sampling import perturbed_plant
+    from ._sampling import perturbed_plant
 
     nominal = cfg.nominal_plant()
     plant = perturbed_plant(cfg.vary.names, f[0], nominal)

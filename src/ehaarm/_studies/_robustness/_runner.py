@@ -38,8 +38,8 @@ import numpy as np
 
 from ..._errors import EhaarmError
 from ..._simulate._fixed_step import METRIC_FIELDS, _cast, fast_rollout
-from .._sampling import perturbed_plant
 from ._config import SweepConfig
+from ._sampling import perturbed_plant
 
 
 # ----------------------------------------------------------------------------- batches
