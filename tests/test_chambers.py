@@ -15,7 +15,7 @@ import pytest
 
 import ehaarm as ea
 from ehaarm._cli._main import main
-from ehaarm._model._plant import area_ratio, chamber_start, read_pressure
+from ehaarm._model import area_ratio, chamber_start, read_pressure
 
 from .reference import DEG, NOMINAL, chamber_null, chamber_rhs
 
@@ -139,7 +139,7 @@ def test_closed_loop_with_chambers_on_three_integrators():
     regularisation, and the chambers change the run. (PID reads no pressure; the
     backstepping laws, which take the transducers' p_a - p_b for the force's, leave the
     envelope within a second on this plant, where integrators part exponentially.)"""
-    from ehaarm._simulate._run import make_controller
+    from ehaarm._registry import make_controller
 
     from .loops import adaptive_metrics, three_integrators
 

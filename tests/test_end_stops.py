@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import ehaarm as ea
-from ehaarm._model._plant import contact_torque
+from ehaarm._model import contact_torque
 
 from .reference import DEG, NOMINAL, STOPS, contact, force_arm, matrices, plant_rhs
 
@@ -214,7 +214,7 @@ def test_controllers_never_see_the_contact():
     """The TBC's nominal qddot and the ANNC's training target F_true are contact-free:
     identical with and without stops at a state past a stop, where the plant's own
     acceleration differs."""
-    from ehaarm._simulate._run import make_controller
+    from ehaarm._registry import make_controller
     from ehaarm._simulate._scenarios import get_scenario
 
     sc = get_scenario("sim-tbc")

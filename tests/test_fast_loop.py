@@ -158,7 +158,7 @@ def test_sampled_fast_loop_matches_the_adaptive_sampled_path(scenario, name):
     tight = ea.SolverOptions(rtol=1e-8, atol=1e-8)
     ref = ea.run_scenario(sc, name, scales=scales, gains=gains, t1=t1, solver=tight)
     assert ref.meta["status"] == "ok"
-    from ehaarm._simulate._run import make_controller
+    from ehaarm._registry import make_controller
 
     ctrl = make_controller(name, gains=gains)
     plant = sc.plant(scales)

@@ -120,7 +120,7 @@ def test_closed_loop_with_supply_on_three_integrators(rise):
     envelope), constant or built up over the first 0.5 s: the adaptive solve, the sweep's
     fixed-step loop and the NumPy/SciPy reference agree; the load pressure stays below the
     supply pressure, and the supply changes the run."""
-    from ehaarm._simulate._run import make_controller
+    from ehaarm._registry import make_controller
 
     from .loops import adaptive_metrics, three_integrators
 

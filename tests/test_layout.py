@@ -14,10 +14,14 @@ ROOT = Path(__file__).resolve().parents[1]
 SRC = ROOT / "src" / "ehaarm"
 # A module may import from its own family and from families of lower rank only.
 RANK = {
+    "_units": 0,
+    "_version": 0,
     "_errors": 0,
+    "_compute": 1,
     "_model": 1,
     "_control": 2,
     "_io": 3,
+    "_registry": 4,
     "_plots": 4,
     "_simulate": 5,
     "_studies": 6,
@@ -73,8 +77,6 @@ def test_families_import_downwards_only():
     bad = []
     for module, targets in _graph().items():
         for target in targets:
-            if target == "ehaarm":
-                continue
             a, b = _family(module), _family(target)
             if RANK[b] > RANK[a]:
                 bad.append(f"{module} imports {target}")
@@ -83,8 +85,6 @@ def test_families_import_downwards_only():
 
 def test_no_import_cycles():
     graph = _graph()
-    for targets in graph.values():
-        targets.discard("ehaarm")  # the package's __init__ (only the public modules use it)
     state, stack, cycles = {}, [], []
 
     def visit(m):
@@ -128,3 +128,71 @@ def test_users_code_uses_public_names_only(path):
     text = path.read_text()
     private = re.findall(r"ehaarm\._\w+|from ehaarm import _\w+|import ehaarm\._\w+", text)
     assert not private, f"{path.name} uses private names: {sorted(set(private))}"
+
+
+def _assigned_names(path: Path):
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Assign):
+            for target in node.targets:
+                for n in ast.walk(target):
+                    if isinstance(n, ast.Name):
+                        yield n.id, node
+        elif isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name):
+            yield node.target.id, node
+
+
+def _converts_degrees(node) -> bool:
+    """Whether an assignment's value is a degree factor: pi/180 or 180/pi in any spelling."""
+    if node.value is None:
+        return False
+    text = ast.unparse(node.value).replace(" ", "")
+    return any(
+        s in text
+        for s in (
+            "pi/180",
+            "180/math.pi",
+            "180/np.pi",
+            "180.0/math.pi",
+            "180.0/np.pi",
+            "180/jnp.pi",
+            "180.0/jnp.pi",
+        )
+    )
+
+
+def test_units_are_defined_in_the_units_module_only():
+    """One DEG, BAR and P_SCALE (in ``_units``), and no other module assigns a degree factor
+    (pi/180 or 180/pi) to a name, under any name."""
+    bad = []
+    for path in SRC.rglob("*.py"):
+        if path.name == "_units.py":
+            continue
+        for name, node in _assigned_names(path):
+            if name.lstrip("_") in ("DEG", "BAR", "MM", "P_SCALE") or _converts_degrees(node):
+                bad.append(f"{path.relative_to(SRC)}:{node.lineno} {name}")
+    assert not bad, bad
+    units = {name for name, _ in _assigned_names(SRC / "_units.py")}
+    assert {"DEG", "BAR", "MM", "P_SCALE"} <= units
+
+
+def test_the_units_test_finds_a_second_degree_constant(tmp_path):
+    """The check above is not vacuous: both spellings of a degree factor are caught."""
+    for text in ("_DEG = 180.0 / math.pi\n", "TO_RAD = math.pi / 180\n", "DEG = 0.0174\n"):
+        f = tmp_path / "m.py"
+        f.write_text(text)
+        hits = [
+            n
+            for n, node in _assigned_names(f)
+            if n.lstrip("_") in ("DEG", "BAR", "MM", "P_SCALE") or _converts_degrees(node)
+        ]
+        assert hits, text
+
+
+def test_the_public_modules_are_attributes_of_the_package():
+    r = subprocess.run(
+        [sys.executable, "-c", "import ehaarm; print(ehaarm.sweep.run_sweep, ehaarm.tune.tune)"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert r.returncode == 0, r.stderr

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import ehaarm as ea
-from ehaarm._model._plant import acceleration, check_scale
+from ehaarm._model import acceleration, check_scale
 
 from .reference import DEG, NOMINAL, plant_rhs
 

@@ -15,7 +15,7 @@ from ehaarm._cli._main import main
 from ehaarm._control._rbf import RBFNet
 from ehaarm._errors import EhaarmError
 from ehaarm._io import FORMAT_VERSIONS, load_weights, save_weights, shipped_weights_path
-from ehaarm._model._plant import JOINT_RANGE_DEG
+from ehaarm._model import JOINT_RANGE_DEG
 from ehaarm._studies._pretraining._pretrain import (
     TRACE_COUNTS,
     DataConfig,

@@ -125,18 +125,24 @@ def test_run_many_keeps_the_order_and_shares_one_compilation(monkeypatch):
 
     import jax.numpy as jnp
 
+    import ehaarm._compute as COMPUTE
     import ehaarm._simulate._run as RUN
 
     seen = []
     jobs = [lambda i=i: (time.sleep(0.05 * (3 - i)), i)[1] for i in range(4)]
-    assert RUN.run_many(jobs, threads=3, on_done=lambda i, r: seen.append((i, r))) == [0, 1, 2, 3]
+    assert COMPUTE.run_many(jobs, threads=3, on_done=lambda i, r: seen.append((i, r))) == [
+        0,
+        1,
+        2,
+        3,
+    ]
     assert sorted(seen) == [(i, i) for i in range(4)]
 
     def bad():
         raise EhaarmError("job failed")
 
     with pytest.raises(EhaarmError, match="job failed"):
-        RUN.run_many([bad, lambda: 1], threads=2)
+        COMPUTE.run_many([bad, lambda: 1], threads=2)
 
     compiles = []
 
@@ -153,12 +159,12 @@ def test_run_many_keeps_the_order_and_shares_one_compilation(monkeypatch):
     monkeypatch.setattr(RUN, "_COMPILED", {})
     monkeypatch.setattr(RUN, "_run_jit", FakeJit())
     args = (jnp.ones(2), 1.0)
-    got = RUN.run_many([lambda: RUN._compiled(args)] * 4, threads=4)
+    got = COMPUTE.run_many([lambda: RUN._compiled(args)] * 4, threads=4)
     assert len(compiles) == 1 and [g[0] for g in got] == ["executable"] * 4
     assert sorted(g[1] > 0 for g in got) == [False, False, False, True]
     monkeypatch.undo()
 
     runs = [lambda n=n: RUN.run(SCENARIOS[n], "pid", t1=0.2) for n in ("sim-pid", "sim-tbc")]
-    for a, b in zip(RUN.run_many(runs, threads=2), [r() for r in runs]):
+    for a, b in zip(COMPUTE.run_many(runs, threads=2), [r() for r in runs]):
         np.testing.assert_array_equal(np.asarray(a.rollout.q), np.asarray(b.rollout.q))
         np.testing.assert_array_equal(np.asarray(a.signals.u), np.asarray(b.signals.u))

@@ -359,7 +359,7 @@ def test_continuous_delay_closed_loop_on_three_integrators():
     """sim-uncertain, TBC at 20 mA with a 1 ms command delay (Padé): the adaptive solve, the
     sweep's fixed-step loop and the NumPy/SciPy reference (tests/reference.py's own Padé
     state) agree; and the delay changes the run."""
-    from ehaarm._simulate._run import make_controller
+    from ehaarm._registry import make_controller
 
     from .loops import adaptive_metrics, three_integrators
 

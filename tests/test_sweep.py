@@ -139,7 +139,7 @@ def test_uniform_and_lognormal_distributions():
 def test_perturbed_plant_is_scale_plant():
     import jax.numpy as jnp
 
-    from ehaarm._model._plant import Plant, plant_to_dict, scale_plant
+    from ehaarm._model import Plant, plant_to_dict, scale_plant
 
     f = np.array([1.2, 0.8, 1.1, 0.9, 1.3, 0.7, 1.05, 1.4])
     a = plant_to_dict(perturbed_plant(DEFAULT_VARY, jnp.asarray(f)))
@@ -203,8 +203,8 @@ def test_fast_loop_stops_at_the_envelope_violation_the_adaptive_solver_finds(uma
     import jax
     import jax.numpy as jnp
 
+    from ehaarm._registry import make_controller
     from ehaarm._simulate._closed_loop import ENVELOPE, simulate
-    from ehaarm._simulate._run import make_controller
     from ehaarm._simulate._scenarios import get_scenario
     from ehaarm._studies._robustness import fast_rollout
 

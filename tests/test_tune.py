@@ -16,8 +16,8 @@ import pytest
 import ehaarm
 from ehaarm._cli._main import main
 from ehaarm._control._gains import gain_table
+from ehaarm._registry import make_controller
 from ehaarm._simulate._closed_loop import SolverOptions
-from ehaarm._simulate._run import make_controller
 from ehaarm._simulate._scenarios import get_scenario
 from ehaarm._studies import _tune as T
 

@@ -5,6 +5,9 @@ Importing the package changes no global JAX state; turn on 64-bit floats yoursel
 (``jax.config.update("jax_enable_x64", True)``) as the CLI and the tests do.
 """
 
+# the public submodules, as attributes of the package (``ehaarm.sweep.run_sweep``)
+from . import sweep as sweep  # noqa: E402
+from . import tune as tune  # noqa: E402
 from ._control._annc import NeuralModel as NeuralModel
 from ._control._annc import annc as annc
 from ._control._backstepping import AbstractModelTerm as AbstractModelTerm
@@ -36,28 +39,29 @@ from ._io import load_trajectory as load_trajectory
 from ._io import load_weights as load_weights
 from ._io import save_trajectory as save_trajectory
 from ._io import save_weights as save_weights
-from ._model._plant import SCALABLE as SCALABLE
-from ._model._plant import ActuatorParams as ActuatorParams
-from ._model._plant import ArmParams as ArmParams
-from ._model._plant import EndStops as EndStops
-from ._model._plant import Hydraulics as Hydraulics
-from ._model._plant import Plant as Plant
-from ._model._plant import Sensors as Sensors
-from ._model._plant import Valve as Valve
-from ._model._plant import acceleration as acceleration
-from ._model._plant import contact_torque as contact_torque
-from ._model._plant import coriolis as coriolis
-from ._model._plant import cylinder_length as cylinder_length
-from ._model._plant import force_arm as force_arm
-from ._model._plant import friction as friction
-from ._model._plant import gravity as gravity
-from ._model._plant import inertia as inertia
-from ._model._plant import kinetic_energy as kinetic_energy
-from ._model._plant import model_torque as model_torque
-from ._model._plant import scale_plant as scale_plant
-from ._model._plant import vector_field as vector_field
+from ._model import SCALABLE as SCALABLE
+from ._model import ActuatorParams as ActuatorParams
+from ._model import ArmParams as ArmParams
+from ._model import EndStops as EndStops
+from ._model import Hydraulics as Hydraulics
+from ._model import Plant as Plant
+from ._model import Sensors as Sensors
+from ._model import Valve as Valve
+from ._model import acceleration as acceleration
+from ._model import contact_torque as contact_torque
+from ._model import coriolis as coriolis
+from ._model import cylinder_length as cylinder_length
+from ._model import force_arm as force_arm
+from ._model import friction as friction
+from ._model import gravity as gravity
+from ._model import inertia as inertia
+from ._model import kinetic_energy as kinetic_energy
+from ._model import model_torque as model_torque
+from ._model import scale_plant as scale_plant
+from ._model import vector_field as vector_field
 from ._plots import plot_tracking as plot_tracking
 from ._plots import save_figure as save_figure
+from ._registry import load_annc as load_annc
 from ._simulate._closed_loop import ENVELOPE as ENVELOPE
 from ._simulate._closed_loop import NONFINITE as NONFINITE
 from ._simulate._closed_loop import OK as OK
@@ -73,12 +77,10 @@ from ._simulate._closed_loop import simulate as simulate
 from ._simulate._metrics import Metrics as Metrics
 from ._simulate._metrics import metrics as metrics
 from ._simulate._run import RunResult as RunResult
-from ._simulate._run import load_annc as load_annc
 from ._simulate._run import run as run_scenario  # noqa: F401  (public name)
 from ._simulate._scenarios import SCENARIOS as SCENARIOS
 from ._simulate._scenarios import Scenario as Scenario
 from ._simulate._scenarios import get_scenario as get_scenario
 from ._studies._pretraining._pretrain import incremental_design as incremental_design
 from ._studies._pretraining._pretrain import pretrain_incremental as pretrain_incremental
-
-__version__ = "0.1.0"
+from ._version import __version__ as __version__

@@ -8,8 +8,7 @@ import math
 import numpy as np
 
 from ._errors import EhaarmError
-
-_DEG = 180.0 / math.pi
+from ._units import BAR, DEG
 
 
 def _plt():
@@ -33,24 +32,24 @@ def plot_tracking(runs: dict, *, title: str = "", umax: float | None = None):
     t0 = first["t"]
     for j in range(2):
         ax = axes[0, j]
-        ax.plot(t0, first["q_d"][:, j] * _DEG, "k--", lw=1.2, label="demand")
+        ax.plot(t0, first["q_d"][:, j] / DEG, "k--", lw=1.2, label="demand")
         for label, tr in runs.items():
-            ax.plot(tr["t"], tr["q"][:, j] * _DEG, lw=1.0, label=label)
+            ax.plot(tr["t"], tr["q"][:, j] / DEG, lw=1.0, label=label)
         ax.set_ylabel(f"q{j + 1} [deg]")
         ax.set_title(f"{'shoulder' if j == 0 else 'elbow'} joint {j + 1}")
         ax.legend(loc="upper right", fontsize=8)
         ax = axes[1, j]
         ax.fill_between(
             t0,
-            first["bound_lo"][:, j] * _DEG,
-            first["bound_hi"][:, j] * _DEG,
+            first["bound_lo"][:, j] / DEG,
+            first["bound_hi"][:, j] / DEG,
             color="0.9",
             label="PPC envelope",
         )
-        ax.plot(t0, first["bound_lo"][:, j] * _DEG, "0.5", lw=0.8)
-        ax.plot(t0, first["bound_hi"][:, j] * _DEG, "0.5", lw=0.8)
+        ax.plot(t0, first["bound_lo"][:, j] / DEG, "0.5", lw=0.8)
+        ax.plot(t0, first["bound_hi"][:, j] / DEG, "0.5", lw=0.8)
         for label, tr in runs.items():
-            ax.plot(tr["t"], tr["e"][:, j] * _DEG, lw=1.0, label=label)
+            ax.plot(tr["t"], tr["e"][:, j] / DEG, lw=1.0, label=label)
         ax.set_ylabel(f"e{j + 1} = q{j + 1} - q{j + 1}d [deg]")
         ax.set_ylim(-15, 15)
         ax.legend(loc="upper right", fontsize=8)
@@ -107,7 +106,7 @@ def plot_pressures(runs: dict, *, title: str = ""):
     fig, axes = plt.subplots(1, 2, figsize=(11, 3.5), sharex=True, constrained_layout=True)
     for j in range(2):
         for label, tr in runs.items():
-            axes[j].plot(tr["t"], tr["p_L"][:, j] / 1e5, lw=1.0, label=label)
+            axes[j].plot(tr["t"], tr["p_L"][:, j] / BAR, lw=1.0, label=label)
         axes[j].set_ylabel(f"p_L{j + 1} [bar]")
         axes[j].set_xlabel("t [s]")
         axes[j].legend(loc="upper right", fontsize=8)

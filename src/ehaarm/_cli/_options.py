@@ -19,7 +19,7 @@ def integer(text: str) -> int:
 
 
 def parse_scale(text: str) -> tuple[str, float]:
-    from .._model._plant import check_scale
+    from .._model import check_scale
 
     name, sep, value = text.partition("=")
     if not sep or not name:
@@ -262,7 +262,7 @@ def sensors_from_args(args, key=None):
     range."""
     import jax
 
-    from .._model._plant import Sensors
+    from .._model import Sensors
 
     check_sensor_options(args)
     if not (args.noise_deg or args.noise_bar or args.encoder_counts is not None):
@@ -274,7 +274,7 @@ def sensors_from_args(args, key=None):
 
 def valve_from_args(args):
     """The ``Valve`` of --valve-hz and --valve-zeta (None without --valve-hz)."""
-    from .._model._plant import Valve
+    from .._model import Valve
 
     hz, zeta = args.valve_hz, 0.7 if args.valve_zeta is None else args.valve_zeta
     if not (zeta > 0 and math.isfinite(zeta)):
@@ -360,7 +360,7 @@ def resolve_common(args) -> dict:
     from pathlib import Path
 
     from .._errors import check_input_file
-    from .._simulate._run import check_controller_name
+    from .._registry import check_controller_name
     from .._simulate._scenarios import get_scenario
 
     scenario = get_scenario(args.scenario)

@@ -7,6 +7,7 @@ import sys
 import time
 
 from .._errors import EhaarmError, parse_int
+from .._version import __version__
 from ._options import integer, number
 
 HELP = "pretrain the ANNC's RBF weights W(0) on TBC rollouts"
@@ -90,7 +91,6 @@ class _Progress:
 def run(args) -> int:
     import math
 
-    from .. import __version__
     from .._io import weights_bytes, write_all
     from .._studies._pretraining._pretrain import DataConfig, pretrain
     from ._options import check_outputs

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from .._errors import EhaarmError
+from .._version import __version__
 from ._options import add_common_run_options, check_outputs, integer, resolve_common
 
 HELP = "simulate one scenario with one controller"
@@ -110,8 +111,6 @@ def run(args) -> int:
             "its second saved time: nothing to save (are the --scale factors physical?)"
         )
     meta = dict(res.meta)
-    from .. import __version__
-
     meta["package_version"] = __version__
     meta["summary"] = summary_dict(res)
     files = {args.out: trajectory_bytes(arrays, meta)}
@@ -133,7 +132,6 @@ def run(args) -> int:
 
 def _replay(args) -> int:
     """``--from-sweep DIR --sample I``: one sample of a sweep, re-simulated."""
-    from .. import __version__
     from .._io import trajectory_bytes, write_all
     from .._plots import figure_bytes, plot_tracking
     from .._studies._robustness._replay import config_from_folder, format_replay, replay_sample

@@ -11,6 +11,8 @@ import time
 
 from .._errors import EhaarmError, parse_float
 from .._io import json_default, strict_json
+from .._units import BAR, DEG
+from .._version import __version__
 from ._options import integer, number
 
 HELP = (
@@ -253,9 +255,9 @@ def setup(args):
     import jax.numpy as jnp
 
     from .._control._gains import load_gains_file
-    from .._model._plant import check_scale
+    from .._model import check_scale
+    from .._registry import check_controller_name, make_controller
     from .._simulate._closed_loop import SolverOptions
-    from .._simulate._run import check_controller_name, make_controller
     from .._simulate._scenarios import check_initial_state, get_scenario
     from .._studies._tuning._tune import (
         DEFAULT_PERTURB,
@@ -405,14 +407,14 @@ def setup(args):
         # the plant options as tuned on: given or the scenario's own
         "supply_bar": None
         if (hyd := problem.plant.hydraulics) is None
-        else float(hyd.supply) / 1e5,
+        else float(hyd.supply) / BAR,
         "supply_rise_s": 0.0 if hyd is None else float(hyd.rise),
         "rod_mm": None if hyd is None or hyd.rod is None else float(hyd.rod) * 1e3,
         "sensors": None
         if problem.plant.sensors is None
         else {
-            "noise_deg": math.degrees(float(problem.plant.sensors.noise_q)),
-            "noise_bar": float(problem.plant.sensors.noise_p) / 1e5,
+            "noise_deg": float(problem.plant.sensors.noise_q) / DEG,
+            "noise_bar": float(problem.plant.sensors.noise_p) / BAR,
             "encoder_counts": (
                 None
                 if math.isinf(c := float(problem.plant.sensors.counts))
@@ -444,11 +446,10 @@ def setup(args):
 
 
 def run(args) -> int:
-    from .. import __version__
     from .._control._gains import get_gains, load_gains_file, set_gains
     from .._io import write_all
     from .._plots import figure_bytes
-    from .._simulate._run import make_controller, w0_source
+    from .._registry import make_controller, w0_source
     from .._studies._robustness import cpu_workers, set_cpu_devices
     from .._studies._tuning._tune import (
         evaluate,

@@ -19,7 +19,7 @@ import jax.numpy as jnp
 from jaxtyping import ArrayLike, Float
 
 from .._errors import EhaarmError
-from .._model._plant import ActuatorParams, Plant, acceleration, contact_torque
+from .._model import ActuatorParams, Plant, acceleration, contact_torque
 from ._backstepping import AbstractModelTerm, Backstepping
 from ._rbf import DEFAULT_NODES, RBFNet, default_net, rbf_input
 

@@ -8,15 +8,13 @@ so the envelope is k rho(t) in rad.
 
 from __future__ import annotations
 
-import math
-
 import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import ArrayLike, Float
 
 from .._errors import EhaarmError
+from .._units import DEG
 
-_DEG = math.pi / 180.0
 # How close to the envelope the transform is evaluated before it is clamped, as a fraction
 # of the envelope's width: keeps (12) finite so that a violation is reported by the
 # simulation's status instead of surfacing as NaN.
@@ -38,11 +36,9 @@ class PPC(eqx.Module):
     """
 
     k_lo: Float[ArrayLike, "2 *#batch"] = eqx.field(
-        converter=_arr, default=(-100 * _DEG, -100 * _DEG)
+        converter=_arr, default=(-100 * DEG, -100 * DEG)
     )
-    k_hi: Float[ArrayLike, "2 *#batch"] = eqx.field(
-        converter=_arr, default=(100 * _DEG, 100 * _DEG)
-    )
+    k_hi: Float[ArrayLike, "2 *#batch"] = eqx.field(converter=_arr, default=(100 * DEG, 100 * DEG))
     rho0: Float[ArrayLike, "2 *#batch"] = eqx.field(converter=_arr, default=(0.95, 0.95))
     rho_inf: Float[ArrayLike, "2 *#batch"] = eqx.field(converter=_arr, default=(0.02, 0.02))
     lam: Float[ArrayLike, "*#batch"] = eqx.field(converter=_arr, default=0.5)

@@ -13,13 +13,16 @@ import numpy as np
 from jax.custom_derivatives import SymbolicZero
 from jaxtyping import ArrayLike, Float
 
+from .._model import JOINT_RANGE_DEG
+from .._units import DEG
+
 INPUT_DIM = 8
 DEFAULT_NODES = (68, 57)
 # Default input ranges, used until a pretraining run measures the data: the joint ranges of
 # section IV for x1 [rad], +-4 rad/s for x2 and alpha1 (the demands peak near 1.8 rad/s),
 # +-30 rad/s^2 for alpha1dot.
-_Q_LO = np.deg2rad([29.84, 47.85])
-_Q_HI = np.deg2rad([115.76, 135.92])
+_Q_LO = np.array([lo for lo, _ in JOINT_RANGE_DEG]) * DEG
+_Q_HI = np.array([hi for _, hi in JOINT_RANGE_DEG]) * DEG
 DEFAULT_IN_LO = np.concatenate([_Q_LO, [-4.0, -4.0], [-4.0, -4.0], [-30.0, -30.0]])
 DEFAULT_IN_HI = np.concatenate([_Q_HI, [4.0, 4.0], [4.0, 4.0], [30.0, 30.0]])
 

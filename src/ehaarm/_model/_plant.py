@@ -31,9 +31,8 @@ import jax.numpy as jnp
 from jaxtyping import ArrayLike, Float
 
 from .._errors import EhaarmError
+from .._units import BAR, DEG
 from ._trig import cos, sin, sincos
-
-_DEG = math.pi / 180.0
 
 # Joint ranges of section IV [deg]: the rod travel of the cylinders between their stops.
 JOINT_RANGE_DEG = ((29.84, 115.76), (47.85, 135.92))
@@ -106,7 +105,7 @@ class ActuatorParams(eqx.Module):
 
     kappa: Float[ArrayLike, "2 *#batch"] = _field((0.403, 0.403))
     varsigma: Float[ArrayLike, "2 *#batch"] = _field((0.055, 0.055))
-    eps: Float[ArrayLike, "2 *#batch"] = _field((6.1 * _DEG, 13.8 * _DEG))
+    eps: Float[ArrayLike, "2 *#batch"] = _field((6.1 * DEG, 13.8 * DEG))
     A_p: Float[ArrayLike, "*#batch"] = _field(4.91e-4)
     K_sv: Float[ArrayLike, "*#batch"] = _field(0.125)
     a0: Float[ArrayLike, "*#batch"] = _field(2.2e8)
@@ -146,8 +145,8 @@ class EndStops(eqx.Module):
         engage: delta_c [rad], the penetration over which the damper engages.
     """
 
-    lower: Float[ArrayLike, "2 *#batch"] = _field(tuple(r[0] * _DEG for r in JOINT_RANGE_DEG))
-    upper: Float[ArrayLike, "2 *#batch"] = _field(tuple(r[1] * _DEG for r in JOINT_RANGE_DEG))
+    lower: Float[ArrayLike, "2 *#batch"] = _field(tuple(r[0] * DEG for r in JOINT_RANGE_DEG))
+    upper: Float[ArrayLike, "2 *#batch"] = _field(tuple(r[1] * DEG for r in JOINT_RANGE_DEG))
     stiffness: Float[ArrayLike, "2 *#batch"] = _field((1.5e5, 1.5e5))
     damping: Float[ArrayLike, "2 *#batch"] = _field((100.0, 30.0))
     engage: Float[ArrayLike, "*#batch"] = _field(1e-4)
@@ -399,8 +398,8 @@ class Sensors(eqx.Module):
         """These sensors with each option that is given (not None) replacing its part:
         angle noise [deg], pressure noise [bar], encoder counts per revolution."""
         return Sensors(
-            noise_q=self.noise_q if noise_deg is None else math.radians(noise_deg),
-            noise_p=self.noise_p if noise_bar is None else noise_bar * 1e5,
+            noise_q=self.noise_q if noise_deg is None else noise_deg * DEG,
+            noise_p=self.noise_p if noise_bar is None else noise_bar * BAR,
             counts=self.counts if counts is None else counts,
             key=self.key,
         )
@@ -866,8 +865,8 @@ def joint_range_error(q_deg, stops: EndStops | None = None) -> str | None:
     """Why the joint angles ``q_deg`` [deg] lie outside the stops' range (None if inside);
     ``stops=None`` checks against the default joint ranges."""
     stops = EndStops() if stops is None else stops
-    lo = jax.device_get(stops.lower) / _DEG
-    hi = jax.device_get(stops.upper) / _DEG
+    lo = jax.device_get(stops.lower) / DEG
+    hi = jax.device_get(stops.upper) / DEG
     for i, q in enumerate(q_deg):
         if not (lo[i] - 1e-9 <= q <= hi[i] + 1e-9):
             return (

@@ -33,7 +33,8 @@ from jaxtyping import ArrayLike, Bool, Float, Int, PyTree
 from .._control._controller import AbstractController, ControlOutput
 from .._control._ppc import envelope_margin
 from .._errors import EhaarmError
-from .._model._plant import Plant, chamber_start, has_chambers, read_pressure, vector_field
+from .._model import Plant, chamber_start, has_chambers, read_pressure, vector_field
+from .._units import P_SCALE
 
 
 class Status(enum.IntEnum):
@@ -65,10 +66,6 @@ STATUS_NAMES = {
     Status.NONFINITE: "non-finite state",
     Status.ENVELOPE: "PPC envelope violated",
 }
-
-# The ODE state carries p_L in MPa: the step-size controller's tolerance atol + rtol |y| is
-# one scalar pair for all components, and p_L [Pa] is 1e6 times larger than the angles.
-_P_SCALE = 1e6
 
 
 class SolverOptions(eqx.Module):
@@ -211,8 +208,8 @@ def closed_loop_rhs(t, y, args):
     plant, controller, demand, umax = args
     q, qdot, p_mpa, c = y[:4]
     extra = y[4] if len(y) > 4 else {}
-    p_L = p_mpa * _P_SCALE
-    p_b = extra["p_b"] * _P_SCALE if "p_b" in extra else None
+    p_L = p_mpa * P_SCALE
+    p_b = extra["p_b"] * P_SCALE if "p_b" in extra else None
     out = controller(t, q, qdot, read_pressure(plant, p_L, p_b), c, demand)
     u = jnp.clip(out.u, -umax, umax)
     d_extra = {}
@@ -220,8 +217,8 @@ def closed_loop_rhs(t, y, args):
         u, d_extra["pade"] = pade_delay(plant, extra["pade"], u, umax)
     dq, dqdot, dp, *d_pb = vector_field(plant, q, qdot, p_L, u, t, p_b)
     if d_pb:
-        d_extra["p_b"] = d_pb[0] / _P_SCALE
-    return (dq, dqdot, dp / _P_SCALE, out.state_dot) + ((d_extra,) if d_extra else ())
+        d_extra["p_b"] = d_pb[0] / P_SCALE
+    return (dq, dqdot, dp / P_SCALE, out.state_dot) + ((d_extra,) if d_extra else ())
 
 
 def plant_extras(plant, controller, demand, umax, q0, qdot0, p0, c0, continuous=True) -> dict:
@@ -231,7 +228,7 @@ def plant_extras(plant, controller, demand, umax, q0, qdot0, p0, c0, continuous=
     extra, p_b = {}, None
     if has_chambers(plant):
         p_b = chamber_start(plant, p0)
-        extra["p_b"] = p_b / _P_SCALE
+        extra["p_b"] = p_b / P_SCALE
     if continuous and plant.delay > 0:
         p_seen = read_pressure(plant, p0, p_b)
         extra["pade"] = pade_start(controller, demand, umax, q0, qdot0, p_seen, c0)
@@ -310,7 +307,7 @@ def simulate(
             plant,
             controller,
             demand,
-            (q0, qdot0, p0 / _P_SCALE, c0) + ((extra,) if extra else ()),
+            (q0, qdot0, p0 / P_SCALE, c0) + ((extra,) if extra else ()),
             t1,
             umax,
             save_dt,
@@ -396,24 +393,24 @@ def _simulate_continuous(plant, controller, demand, y0, t1, umax, save_dt, solve
     if "pade" in extra:  # the Padé approximation's output on the grid
 
         def applied(t, q, qdot, p_mpa, c, x, p_b):
-            p_seen = read_pressure(plant, p_mpa * _P_SCALE, p_b)
+            p_seen = read_pressure(plant, p_mpa * P_SCALE, p_b)
             u = jnp.clip(controller(t, q, qdot, p_seen, c, demand).u, -umax, umax)
             return pade_delay(plant, x, u, umax)[0]
 
-        p_b = extra["p_b"] * _P_SCALE if "p_b" in extra else None
+        p_b = extra["p_b"] * P_SCALE if "p_b" in extra else None
         u_applied = jax.vmap(applied)(ts, q, qdot, p_mpa, c, extra["pade"], p_b)
     return Rollout(
         ts=ts,
         q=q,
         qdot=qdot,
-        p_L=p_mpa * _P_SCALE,
+        p_L=p_mpa * P_SCALE,
         ctrl=c,
         valid=valid,
         status=status.astype(jnp.int32),
         t_stop=t_stop,
         num_steps=sol.stats["num_steps"],
         u_applied=u_applied,
-        p_b=extra["p_b"] * _P_SCALE if "p_b" in extra else None,
+        p_b=extra["p_b"] * P_SCALE if "p_b" in extra else None,
     )
 
 
@@ -518,9 +515,9 @@ def _simulate_sampled(
         q, qdot, p_mpa = x[:3]  # (and p_b / 1e6 with chambers)
         u, e0, t0 = args
         u_v = valve_current(plant, u, e0, t - t0)
-        p_b = x[3] * _P_SCALE if len(x) > 3 else None
-        d = vector_field(plant, q, qdot, p_mpa * _P_SCALE, u_v, t, p_b)
-        return (d[0], d[1]) + tuple(v / _P_SCALE for v in d[2:])
+        p_b = x[3] * P_SCALE if len(x) > 3 else None
+        d = vector_field(plant, q, qdot, p_mpa * P_SCALE, u_v, t, p_b)
+        return (d[0], d[1]) + tuple(v / P_SCALE for v in d[2:])
 
     def hold(t0, x, u, e0):
         sol = diffrax.diffeqsolve(
@@ -546,7 +543,7 @@ def _simulate_sampled(
         t = k * period
         q, qdot, p_mpa = x[:3]
         q_prev, buf = io
-        p_seen = read_pressure(plant, p_mpa * _P_SCALE, x[3] * _P_SCALE if len(x) > 3 else None)
+        p_seen = read_pressure(plant, p_mpa * P_SCALE, x[3] * P_SCALE if len(x) > 3 else None)
         seen = read_sensors(plant, k, period, q, qdot, p_seen, q_prev)
         out = controller(t, *seen, c, demand)
         u, buf = delay_line(buf, jnp.clip(out.u, -umax, umax), d_steps)
@@ -594,7 +591,7 @@ def _simulate_sampled(
     io_on = m_delay > 0 or plant.sensors is not None
     buf0 = jnp.zeros((m_delay,) + q0.shape, q0.dtype) if m_delay else None
     carry0 = (
-        (q0, qdot0, p0 / _P_SCALE) + (() if p_b0 is None else (p_b0,)),
+        (q0, qdot0, p0 / P_SCALE) + (() if p_b0 is None else (p_b0,)),
         c0,
         jnp.asarray(OK, jnp.int32),
         jnp.asarray(t1, q0.dtype),
@@ -627,7 +624,7 @@ def _simulate_sampled(
         ts=ts,
         q=q,
         qdot=qdot,
-        p_L=p_mpa * _P_SCALE,
+        p_L=p_mpa * P_SCALE,
         ctrl=cs,
         valid=valid,
         status=status,
@@ -636,7 +633,7 @@ def _simulate_sampled(
         sample_period=period,
         measured=measured,
         u_applied=u_applied,
-        p_b=xs[3] * _P_SCALE if len(xs) > 3 else None,
+        p_b=xs[3] * P_SCALE if len(xs) > 3 else None,
     )
 
 
@@ -670,7 +667,7 @@ def signals(
     For a sampled controller the grid is made of sample instants, so these are exactly
     the held currents."""
     from .._control._ppc import envelope
-    from .._model._plant import contact_torque, model_torque
+    from .._model import contact_torque, model_torque
 
     umax = jnp.asarray(umax, dtype=rollout.q.dtype)
     if rollout.sample_period is not None:

@@ -32,7 +32,7 @@ import numpy as np
 
 from .._control._ppc import envelope_margin
 from .._errors import EhaarmError
-from .._model._plant import area_ratio, contact_torque, read_pressure, vector_field
+from .._model import area_ratio, contact_torque, read_pressure, vector_field
 from ._closed_loop import (
     ENVELOPE,
     NONFINITE,

@@ -8,16 +8,13 @@ that it stopped.
 
 from __future__ import annotations
 
-import math
-
 import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import ArrayLike, Bool, Float
 
+from .._units import DEG
 from ._closed_loop import ENVELOPE, Rollout, Signals
 from ._scenarios import STEADY_FROM_S
-
-_DEG = 180.0 / math.pi
 
 
 class Metrics(eqx.Module):
@@ -72,8 +69,8 @@ def metrics(
     # a run that stopped early has no steady state to speak of
     ran = (rollout.status == 0) & jnp.any(steady)
     return Metrics(
-        steady_max_e=jnp.where(ran, jnp.max(jnp.where(steady, absE, 0.0), axis=0) * _DEG, jnp.nan),
-        rms_e=jnp.sqrt(jnp.sum(absE**2, axis=0) / n_valid) * _DEG,
+        steady_max_e=jnp.where(ran, jnp.max(jnp.where(steady, absE, 0.0), axis=0) / DEG, jnp.nan),
+        rms_e=jnp.sqrt(jnp.sum(absE**2, axis=0) / n_valid) / DEG,
         peak_u=jnp.max(jnp.abs(u), axis=0),
         peak_u_cmd=jnp.max(jnp.where(v2, jnp.abs(sig.u_cmd), 0.0), axis=0),
         sat_frac=jnp.sum(either) / n_valid,

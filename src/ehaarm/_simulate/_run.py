@@ -6,24 +6,20 @@ from __future__ import annotations
 import concurrent.futures
 import dataclasses
 import math
-import os
 import threading
 import time
-from pathlib import Path
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._control._annc import annc
-from .._control._backstepping import Backstepping, tbc
-from .._control._gains import get_gains, set_gains
-from .._control._pid import PID
-from .._control._rbf import DEFAULT_NODES
+from .._control._backstepping import Backstepping
+from .._control._gains import get_gains
 from .._errors import EhaarmError
-from .._io import load_weights, shipped_weights_path
-from .._model._plant import joint_range_error, plant_to_dict
+from .._model import joint_range_error, plant_to_dict
+from .._registry import make_controller, w0_source
+from .._units import DEG
 from ._closed_loop import (
     STATUS_NAMES,
     Rollout,
@@ -38,14 +34,8 @@ from ._closed_loop import (
 from ._metrics import Metrics, metrics
 from ._scenarios import STEADY_FROM_S, Scenario, check_initial_state
 
-CONTROLLERS = ("pid", "tbc", "annc")
-# The revision of each built-in law, raised whenever its equations change (the TBC's 2:
-# friction compensated at alpha1), so that a sweep run with another revision refuses to
-# resume or to be replayed instead of mixing two laws.
-LAW_REVISIONS = {"pid": 1, "tbc": 2, "annc": 1}
 # The saved grid lives in memory (the ANNC's 125 weights at every saved time among it).
 MAX_SAVED = 200_000
-_DEG = math.pi / 180.0
 
 
 def _save_step_hint(save_dt: float, period: float, t1: float) -> float:
@@ -55,53 +45,6 @@ def _save_step_hint(save_dt: float, period: float, t1: float) -> float:
     while k > 1 and abs(round(t1 / (k * period)) * k * period - t1) > 1e-9 * max(1.0, t1):
         k -= 1
     return k * period
-
-
-def check_controller_name(name: str) -> str:
-    """``name`` if it names a built-in controller, else an :class:`EhaarmError`."""
-    if name not in CONTROLLERS:
-        raise EhaarmError(f"unknown controller {name!r}; choose one of {', '.join(CONTROLLERS)}")
-    return name
-
-
-def make_controller(
-    name: str, *, w0: str | Path | None = None, gains: dict | None = None, leak_to: str = "zero"
-):
-    """PID, TBC (nominal model) or ANNC (W(0) from ``w0``, else the shipped ``data/w0.npz``;
-    ``leak_to`` selects the ANNC's leakage, see :class:`~ehaarm.NeuralModel`)."""
-    if name == "pid":
-        ctrl = PID()
-    elif name == "tbc":
-        ctrl = tbc()
-    elif name == "annc":
-        path = Path(w0) if w0 is not None else shipped_weights_path()
-        if w0 is None and not path.is_file():
-            ctrl = annc(leak_to=leak_to)  # untrained networks, W(0) = 0
-        else:
-            (n1, n2), (w1, w2), _ = load_weights(path, nodes=DEFAULT_NODES if w0 is None else None)
-            ctrl = annc(n1, n2, w1, w2, leak_to=leak_to)
-    else:
-        check_controller_name(name)
-    if gains:
-        ctrl = set_gains(ctrl, gains, shared=True)
-    if isinstance(ctrl, Backstepping):
-        ctrl.ppc.check()
-    return ctrl
-
-
-def load_annc(path: str | Path | None = None, *, leak_to: str = "zero"):
-    """The ANNC with its initial weights W(0) from the weights file ``path`` (default: the
-    shipped ``data/w0.npz``, 68 + 57 nodes); ``leak_to`` as in :class:`~ehaarm.NeuralModel`."""
-    return make_controller("annc", w0=path, leak_to=leak_to)
-
-
-def w0_source(name: str, w0) -> str | None:
-    if name != "annc":
-        return None
-    if w0 is not None:
-        return str(w0)
-    p = shipped_weights_path()
-    return str(p) if p.is_file() else "zeros (no data/w0.npz shipped)"
 
 
 @dataclasses.dataclass
@@ -177,43 +120,6 @@ def _compiled(args):
     return compiled, time.perf_counter() - t0
 
 
-def available_cores() -> list[int]:
-    """The cores this process may run on."""
-    if hasattr(os, "sched_getaffinity"):
-        return sorted(os.sched_getaffinity(0))
-    return list(range(os.cpu_count() or 1))
-
-
-def run_threads() -> int:
-    """How many runs :func:`run_many` keeps in flight: one per core, at most 4."""
-    return max(1, min(4, len(available_cores())))
-
-
-def run_many(jobs: list, *, threads: int | None = None, on_done=None) -> list:
-    """Call each of ``jobs`` (functions of no arguments, e.g. a :func:`run`) on a pool of
-    ``threads`` (default :func:`run_threads`) and return their results in the order of
-    ``jobs``. XLA compiles and runs outside Python's lock (tracing holds it), so runs of
-    different programs overlap; runs of one program share one compilation
-    (:func:`_compiled`), and each result is what the job gives alone.
-    ``on_done(index, result)`` is called in this thread as each job finishes. The first
-    error raised by a job is raised here, after the jobs already started have finished
-    (none is started after it)."""
-    threads = run_threads() if threads is None else threads
-    results: list = [None] * len(jobs)
-    with concurrent.futures.ThreadPoolExecutor(max_workers=threads) as pool:
-        pending = {pool.submit(job): i for i, job in enumerate(jobs)}
-        try:
-            for future in concurrent.futures.as_completed(pending):
-                i = pending[future]
-                results[i] = future.result()
-                if on_done is not None:
-                    on_done(i, results[i])
-        except BaseException:
-            pool.shutdown(cancel_futures=True)
-            raise
-    return results
-
-
 def run(
     scenario: Scenario,
     controller_name: str,
@@ -287,9 +193,9 @@ def run(
         raise EhaarmError(
             f"t1 / save step = {n} saved times is more than {MAX_SAVED}; use a larger --save-dt"
         )
-    q0 = scenario.q0() if q0_deg is None else jnp.asarray(np.multiply(q0_deg, _DEG))
+    q0 = scenario.q0() if q0_deg is None else jnp.asarray(np.multiply(q0_deg, DEG))
     if plant.stops is not None:
-        why = joint_range_error(np.asarray(q0) / _DEG, plant.stops)
+        why = joint_range_error(np.asarray(q0) / DEG, plant.stops)
         if why:
             raise EhaarmError(f"initial state: {why} (or run without end stops)")
     check_initial_state(ctrl.ppc, demand, q0)
@@ -327,7 +233,7 @@ def run(
         "w0": w0_source(controller_name, w0),
         "umax_mA": umax,
         "t1_s": t1,
-        "q0_deg": (np.asarray(q0) / _DEG).tolist(),
+        "q0_deg": (np.asarray(q0) / DEG).tolist(),
         "qdot0_rad_s": np.asarray(qdot0).tolist(),
         "p0_Pa": np.asarray(p0).tolist(),
         "end_stops": plant.stops is not None,
@@ -350,8 +256,8 @@ def controller_params(ctrl) -> dict:
     out = {"type": type(ctrl).__name__, "gains": get_gains(ctrl)}
     if isinstance(ctrl, Backstepping):
         out["ppc"] = {
-            "k_lo_deg": (np.asarray(ctrl.ppc.k_lo) / _DEG).tolist(),
-            "k_hi_deg": (np.asarray(ctrl.ppc.k_hi) / _DEG).tolist(),
+            "k_lo_deg": (np.asarray(ctrl.ppc.k_lo) / DEG).tolist(),
+            "k_hi_deg": (np.asarray(ctrl.ppc.k_hi) / DEG).tolist(),
         }
         out["model_term"] = type(ctrl.model).__name__
         if hasattr(ctrl.model, "friction_at"):  # the TBC's friction compensation

@@ -11,9 +11,8 @@ import numpy as np
 from .._control._demand import SineDemand
 from .._control._ppc import PPC, envelope_margin
 from .._errors import EhaarmError
-from .._model._plant import Plant, scale_plant
-
-_DEG = math.pi / 180.0
+from .._model import Plant, scale_plant
+from .._units import BAR, DEG, MM
 
 # The paper gives no initial state; default: at rest on the lower end stops, p_L = 0 (an
 # equilibrium because the stops carry the arm's weight).
@@ -57,21 +56,21 @@ class Scenario:
     def plant_options(self) -> dict:
         """The scenario's plant options as ``Plant`` fields (hydraulics, valve, sensors,
         delay); {} for the paper's scenarios."""
-        from .._model._plant import Hydraulics, Sensors, Valve
+        from .._model import Hydraulics, Sensors, Valve
 
         o = self.options
         out = {}
         if "supply_bar" in o:
             rod = o.get("rod_mm")
             out["hydraulics"] = Hydraulics(
-                supply=o["supply_bar"] * 1e5, rod=None if rod is None else rod * 1e-3
+                supply=o["supply_bar"] * BAR, rod=None if rod is None else rod * MM
             )
         if "valve_hz" in o:
             out["valve"] = Valve(hz=o["valve_hz"], zeta=o["valve_zeta"])
         if {"noise_deg", "noise_bar", "encoder_counts"} & set(o):
             out["sensors"] = Sensors(
-                noise_q=math.radians(o.get("noise_deg", 0.0)),
-                noise_p=o.get("noise_bar", 0.0) * 1e5,
+                noise_q=o.get("noise_deg", 0.0) * DEG,
+                noise_p=o.get("noise_bar", 0.0) * BAR,
                 counts=o.get("encoder_counts", math.inf),
             )
         if "delay" in o:
@@ -86,7 +85,7 @@ class Scenario:
         cylinders' rod); None when none is given (the scenario's own then apply). One line if
         one is out of range, or a rise or a rod has no supply to work with (``rod_mm`` 0: the
         symmetric load-pressure model, without chambers)."""
-        from .._model._plant import Hydraulics, check_rod, check_supply
+        from .._model import Hydraulics, check_rod, check_supply
 
         own_bar = self.options.get("supply_bar")
         check_supply(supply_bar, rise, own_bar)
@@ -101,7 +100,7 @@ class Scenario:
                 "scenario, which has one"
             )
         rod = self.options.get("rod_mm") if rod_mm is None else rod_mm
-        return Hydraulics(supply=bar * 1e5, rise=float(rise), rod=rod * 1e-3 if rod else None)
+        return Hydraulics(supply=bar * BAR, rise=float(rise), rod=rod * MM if rod else None)
 
     def ablation(self) -> dict[str, "Scenario"]:
         """This scenario with each effect of :data:`REAL_EFFECTS` that it has switched off in
@@ -119,9 +118,9 @@ class Scenario:
 
     def demand(self) -> SineDemand:
         return SineDemand(
-            amplitude=np.multiply(self.amplitude_deg, _DEG),
+            amplitude=np.multiply(self.amplitude_deg, DEG),
             omega=np.multiply(self.freq_pi, math.pi),
-            offset=np.multiply(self.offset_deg, _DEG),
+            offset=np.multiply(self.offset_deg, DEG),
         )
 
     def plant(
@@ -156,7 +155,7 @@ class Scenario:
         return scale_plant(base, factors)
 
     def q0(self) -> jnp.ndarray:
-        return jnp.asarray(np.multiply(self.q0_deg, _DEG))
+        return jnp.asarray(np.multiply(self.q0_deg, DEG))
 
     def demand_text(self) -> str:
         a, f, o = self.amplitude_deg, self.freq_pi, self.offset_deg
@@ -231,10 +230,10 @@ def check_initial_state(ppc: PPC, demand, q0) -> None:
     q0 = jnp.asarray(q0, dtype=float)
     e0 = q0 - demand(0.0)
     if float(envelope_margin(ppc, 0.0, e0)) <= 0:
-        lo = np.asarray(ppc.k_lo * ppc.rho0) / _DEG
-        hi = np.asarray(ppc.k_hi * ppc.rho0) / _DEG
+        lo = np.asarray(ppc.k_lo * ppc.rho0) / DEG
+        hi = np.asarray(ppc.k_hi * ppc.rho0) / DEG
         raise EhaarmError(
-            f"initial state q0 = {np.round(np.asarray(q0) / _DEG, 2).tolist()} deg gives error "
-            f"{np.round(np.asarray(e0) / _DEG, 2).tolist()} deg, outside the PPC envelope at t = 0 "
+            f"initial state q0 = {np.round(np.asarray(q0) / DEG, 2).tolist()} deg gives error "
+            f"{np.round(np.asarray(e0) / DEG, 2).tolist()} deg, outside the PPC envelope at t = 0 "
             f"({lo.round(1).tolist()} .. {hi.round(1).tolist()} deg); choose q0 closer to the demand"
         )

@@ -27,8 +27,7 @@ import numpy as np
 
 from ..._control._ppc import margin_within
 from ..._simulate._metrics import saturated
-
-_DEG = 180.0 / math.pi
+from ..._units import BAR, DEG
 
 # ----------------------------------------------------------------------------- thresholds
 # Each threshold is fixed by the sentence it is taken from, before any run was scored; the
@@ -241,11 +240,11 @@ def peak(x, m) -> list:
 
 
 def rms_e_deg(tr, m) -> list:
-    return [v * _DEG for v in rms(tr["e"], m)]
+    return [v / DEG for v in rms(tr["e"], m)]
 
 
 def max_e_deg(tr, m) -> list:
-    return [v * _DEG for v in peak(tr["e"], m)]
+    return [v / DEG for v in peak(tr["e"], m)]
 
 
 def saturated_fraction(tr, umax, m) -> list:
@@ -594,7 +593,7 @@ def _s1_100(runs, w, ctx):
     bad = [not (x > PID_START_MA) for x in v]
     if any(bad):
         ev = window_evidence(tr, _P1, a, b, _umax(_P1, tr, ctx))
-        e0 = np.abs(tr["e"][0]) * _DEG
+        e0 = np.abs(tr["e"][0]) / DEG
         return (
             _r(v, 1),
             False,
@@ -1103,7 +1102,7 @@ def _s6_a4(runs, w, ctx):
 def _s6_pl(runs, w, ctx):
     a, b, _ = w
     tr = runs[_BA]
-    v = [x / 1e5 for x in rms(tr["p_L"], mask(tr, a, b))]
+    v = [x / BAR for x in rms(tr["p_L"], mask(tr, a, b))]
     if not v[0] > v[1]:
         return (
             _r(v, 2),
@@ -1127,7 +1126,7 @@ def _s6_pl(runs, w, ctx):
 )
 def _s6_slow(runs, w, ctx):
     tr = runs[_BA]
-    v = settle_time(tr, BENCH_STEADY_DEG / _DEG)
+    v = settle_time(tr, BENCH_STEADY_DEG * DEG)
     if not (v[0] > v[1]):
         why = (
             "neither joint settles within the band"
@@ -1248,14 +1247,14 @@ def _s6_chamber(runs, w, ctx):
     m = mask(tr, a, b)
     if "p_a" not in tr:
         return (
-            _r([x / 1e5 for x in peak(tr["p_L"], m)], 2),
+            _r([x / BAR for x in peak(tr["p_L"], m)], 2),
             None,
             "the run models p_L only (no --rod-mm): its chamber pressures p_a, p_b are not "
             "simulated; the value is the peak |p_L|, for which |p_L| < 50 bar is necessary, "
             "not sufficient",
             {},
         )
-    v = {k: _r([x / 1e5 for x in peak(tr[k], m)], 2) for k in ("p_a", "p_b")}
+    v = {k: _r([x / BAR for x in peak(tr[k], m)], 2) for k in ("p_a", "p_b")}
     worst = max(max(v["p_a"]), max(v["p_b"]))
     if worst < CHAMBER_BAR:
         return v, True, "", {}
@@ -1300,7 +1299,7 @@ def _chatter(tr, key, m, scale):
 def _s6_angle_chatter(runs, w, ctx):
     a, b, _ = w
     tr = runs[_BP]
-    v = _chatter(tr, "e", mask(tr, a, b), _DEG)
+    v = _chatter(tr, "e", mask(tr, a, b), 1.0 / DEG)
     bad = [not (x > ANGLE_CHATTER_DEG) for x in v]
     if any(bad):
         ev = window_evidence(tr, _BP, a, b, _umax(_BP, tr, ctx))

@@ -62,7 +62,7 @@ import numpy as np
 
 from ..._errors import EhaarmError
 from ..._io import json_default
-from ..._model._plant import (
+from ..._model import (
     JOINT_RANGE_DEG,
     EndStops,
     Hydraulics,
@@ -71,8 +71,8 @@ from ..._model._plant import (
     force_arm,
     gravity,
 )
+from ..._units import DEG
 
-_DEG = math.pi / 180.0
 STROKE_M = 0.080  # UG1511R25/16-80: 80 mm stroke
 SUPPLY_RISE_S = 3.5  # V-A: "approximately 2-5 s" of energy storage and pressure preparation
 VISCOUS_READING_NS_PER_M = 500.0  # Table I's mu = 500 "s/m", read as a viscous coefficient
@@ -185,7 +185,7 @@ def stroke_stops(stroke: float = STROKE_M) -> EndStops:
 
     lower, upper = [], []
     for j, (lo_deg, hi_deg) in enumerate(JOINT_RANGE_DEG):
-        lo, hi = lo_deg * _DEG, hi_deg * _DEG
+        lo, hi = lo_deg * DEG, hi_deg * DEG
         extra = (stroke - (length(hi, j) - length(lo, j))) / 2
         if extra < 0:
             raise EhaarmError(f"stroke {stroke} m is shorter than joint {j + 1}'s rod travel")
@@ -238,7 +238,7 @@ def w0_path(r: Reading) -> Path:
 def reading_controller(r: Reading, name: str, gains):
     """The controller of one run under reading ``r``."""
     from ..._control._gains import set_gains
-    from ..._simulate._run import make_controller
+    from ..._registry import make_controller
 
     w0 = None
     if name == "annc" and r.w0 != "trained":
@@ -256,7 +256,7 @@ def reading_controller(r: Reading, name: str, gains):
         )
         ctrl = eqx.tree_at(lambda c: c.model, ctrl, model)
     if name == "annc":
-        scale = 180.0 / math.pi if r.z2_units == "deg" else 1.0
+        scale = 1.0 / DEG if r.z2_units == "deg" else 1.0
         m = ctrl.model
         ctrl = set_gains(
             ctrl,
@@ -272,17 +272,17 @@ def reading_controller(r: Reading, name: str, gains):
 def _start(r: Reading, scenario, plant: Plant):
     """(q0 [deg], p0 [Pa]) of a run."""
     if r.start == "demand":
-        return (np.asarray(scenario.demand()(0.0)) / _DEG).tolist(), None
+        return (np.asarray(scenario.demand()(0.0)) / DEG).tolist(), None
     lower = (
         np.asarray(plant.stops.lower)
         if plant.stops is not None
-        else np.asarray([lo for lo, _ in JOINT_RANGE_DEG]) * _DEG
+        else np.asarray([lo for lo, _ in JOINT_RANGE_DEG]) * DEG
     )
     if r.start == "rest":
-        return (lower / _DEG).tolist(), None
+        return (lower / DEG).tolist(), None
     q = jnp.asarray(lower)
     p0 = gravity(plant.arm, q) / (force_arm(plant.actuator, q) * plant.actuator.A_p)
-    return (lower / _DEG).tolist(), np.asarray(p0).tolist()
+    return (lower / DEG).tolist(), np.asarray(p0).tolist()
 
 
 def reading_runs(r: Reading, *, t1, steady_from, bench_gains) -> list:
@@ -345,10 +345,10 @@ def _w0_training(r: Reading) -> dict | None:
 
 def readings_study(out: Path, *, quick: bool = False, log=print) -> dict:
     """Run :func:`study_readings` into ``out``: ``readings.json`` and ``READINGS.md``."""
+    from ..._compute import run_many, run_threads
     from ..._control._gains import BENCH_CONTROLLERS
     from ..._control._gains import bench_gains as shipped_bench_gains
     from ..._io import atomic_write_text
-    from ..._simulate._run import run_many, run_threads
     from ._claims import score_claims
 
     out = Path(out)

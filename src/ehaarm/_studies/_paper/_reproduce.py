@@ -14,6 +14,7 @@ import equinox as eqx
 import jax
 import numpy as np
 
+from ..._compute import run_many
 from ..._control._backstepping import Backstepping
 from ..._control._gains import (
     BENCH_CONTROLLERS,
@@ -25,8 +26,11 @@ from ..._control._gains import (
 from ..._errors import EhaarmError
 from ..._io import atomic_write_text, json_default, load_npz, save_trajectory, shipped_weights_path
 from ..._plots import plot_estimates, plot_pressures, plot_tracking, save_figure
-from ..._simulate._run import make_controller, run, run_many, summary_dict, trajectory_arrays
+from ..._registry import make_controller
+from ..._simulate._run import run, summary_dict, trajectory_arrays
 from ..._simulate._scenarios import SCENARIOS, STEADY_FROM_S
+from ..._units import DEG
+from ..._version import __version__
 from . import _claims as C
 
 # (scenario, controller, gain set) of the paper's comparisons, in its order; "bench" is the
@@ -216,8 +220,6 @@ def reproduce(out: Path, *, quick: bool = False, log=print, w0=None, gains=None)
     w0_meta = load_npz(w0_path, "weights")[1] if w0_path.is_file() else None
     t1 = QUICK_T1 if quick else 20.0
     steady_from = t1 / 2 if quick else STEADY_FROM_S
-    from ... import __version__
-
     plan = []
     for sc, ctrl, gset, start, leak, label, variant in _plan_runs():
         # the user's gains replace the set of every run whose controller they apply to
@@ -240,7 +242,7 @@ def reproduce(out: Path, *, quick: bool = False, log=print, w0=None, gains=None)
     out.mkdir(parents=True, exist_ok=True)
 
     def job(sc, ctrl, start, leak, gains):
-        q0 = None if start == "rest" else (np.asarray(sc.demand()(0.0)) * 180 / math.pi).tolist()
+        q0 = None if start == "rest" else (np.asarray(sc.demand()(0.0)) / DEG).tolist()
         controller = make_controller(ctrl, w0=w0, gains=gains, leak_to=leak)
         res = run(
             sc,

@@ -48,11 +48,10 @@ from ..._control._backstepping import tbc
 from ..._control._demand import SineDemand
 from ..._control._rbf import DEFAULT_NODES, RBFNet, gaussian_features, halton_centres, rbf_input
 from ..._errors import EhaarmError
-from ..._model._plant import JOINT_RANGE_DEG, Plant, model_torque
+from ..._model import JOINT_RANGE_DEG, Plant, model_torque
 from ..._simulate._closed_loop import OK, SolverOptions, simulate
 from ..._simulate._scenarios import SCENARIOS
-
-_DEG = math.pi / 180.0
+from ..._units import DEG
 
 # The scenarios whose demands are always part of the training set (sim-pid = sim-tbc).
 SCENARIO_DEMANDS = ("sim-tbc", "sim-uncertain", "bench-a", "bench-b")
@@ -162,10 +161,10 @@ def demand_set(cfg: DataConfig) -> dict:
     if not hold.any():  # tiny sets: hold out the last random rollout
         hold[-1] = True
     return {
-        "amplitude": np.asarray(amp, float) * _DEG,
+        "amplitude": np.asarray(amp, float) * DEG,
         "omega": np.asarray(om, float),
-        "offset": np.asarray(off, float) * _DEG,
-        "q0": np.asarray(q0, float) * _DEG,
+        "offset": np.asarray(off, float) * DEG,
+        "q0": np.asarray(q0, float) * DEG,
         "qdot0": np.asarray(qd0, float),
         "holdout": hold,
     }
@@ -514,10 +513,10 @@ def pretrain(
                 f"the joint ranges, qdot0 in +-{QDOT0_MAX} rad/s",
             },
             "demands": {
-                "amplitude_deg": (np.asarray(ds.amplitude) / _DEG).round(4).tolist(),
+                "amplitude_deg": (np.asarray(ds.amplitude) / DEG).round(4).tolist(),
                 "omega_over_pi": (np.asarray(ds.omega) / math.pi).round(4).tolist(),
-                "offset_deg": (np.asarray(ds.offset) / _DEG).round(4).tolist(),
-                "q0_deg": (np.asarray(ds.q0) / _DEG).round(4).tolist(),
+                "offset_deg": (np.asarray(ds.offset) / DEG).round(4).tolist(),
+                "q0_deg": (np.asarray(ds.q0) / DEG).round(4).tolist(),
                 "qdot0": np.asarray(ds.qdot0).round(4).tolist(),
             },
             "horizon_s": data.t1,

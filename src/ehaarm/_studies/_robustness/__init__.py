@@ -9,6 +9,10 @@ scenario's own ``scales`` are not applied: the sweep's factors replace them). Th
 supplies the demands, the initial state, the horizon and the saturation.
 """
 
+from ..._compute import available_cores as available_cores
+from ..._compute import cpu_workers as cpu_workers
+from ..._compute import init_distributed as init_distributed
+from ..._compute import set_cpu_devices as set_cpu_devices
 from ..._simulate._closed_loop import ENVELOPE as ENVELOPE
 from ..._simulate._closed_loop import NONFINITE as NONFINITE
 from ..._simulate._closed_loop import OK as OK
@@ -34,7 +38,6 @@ from ._replay import Replay as Replay
 from ._replay import config_from_folder as config_from_folder
 from ._replay import replay_sample as replay_sample
 from ._runner import BatchRunner as BatchRunner
-from ._runner import init_distributed as init_distributed
 from ._runner import pad_rows as pad_rows
 from ._sampling import DEFAULT_RANGE as DEFAULT_RANGE
 from ._sampling import DEFAULT_VARY as DEFAULT_VARY
@@ -57,7 +60,4 @@ from ._summary import results_table as results_table
 from ._summary import summarize as summarize
 from ._summary import write_outputs as write_outputs
 from ._workers import ProcessRunner as ProcessRunner
-from ._workers import available_cores as available_cores
-from ._workers import cpu_workers as cpu_workers
 from ._workers import make_runner as make_runner
-from ._workers import set_cpu_devices as set_cpu_devices

@@ -12,7 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..._errors import EhaarmError
-from ..._model._plant import EndStops, Plant
+from ..._model import EndStops, Plant
 from ..._simulate._closed_loop import whole_steps
 from ..._simulate._fixed_step import FastSolver
 from ._sampling import VarySpec
@@ -62,8 +62,8 @@ class SweepConfig:
     encoder_counts: float | None = None
 
     def __post_init__(self):
-        from ..._model._plant import check_rod
-        from ..._simulate._run import check_controller_name
+        from ..._model import check_rod
+        from ..._registry import check_controller_name
         from ..._simulate._scenarios import get_scenario
 
         own_bar = get_scenario(self.scenario).options.get("supply_bar")
@@ -202,7 +202,7 @@ class SweepConfig:
         given = self.controllers[self.labels.index(label)]
         c = given
         if isinstance(c, str):
-            from ..._simulate._run import make_controller
+            from ..._registry import make_controller
 
             c = make_controller(c, w0=self.w0)
         elif isinstance(c, tuple):
@@ -259,7 +259,7 @@ class SweepConfig:
         return np.arange(k * self.chunk, min((k + 1) * self.chunk, self.samples))
 
     def to_dict(self) -> dict:
-        from ..._simulate._run import LAW_REVISIONS
+        from ..._registry import LAW_REVISIONS
 
         # the built-in laws revised since the first (only those, so that a sweep of a law
         # that never changed still matches its settings)
@@ -345,7 +345,7 @@ class SweepConfig:
         the sensors keyed from the sweep's seed."""
         import dataclasses
 
-        from ..._model._plant import Sensors, Valve
+        from ..._model import Sensors, Valve
         from ..._simulate._scenarios import get_scenario
 
         sc = get_scenario(self.scenario)

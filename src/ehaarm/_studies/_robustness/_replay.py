@@ -160,7 +160,7 @@ def replay_sample(out, sample: int, controller: str | None = None, engine: str =
     # the sweep's plant is the nominal one times the sample's factors (its options set, the
     # sample's noise key): the scenario's own factors (sim-uncertain's IV-C case) and options
     # are not applied on top
-    from ..._model._plant import plant_to_dict
+    from ..._model import plant_to_dict
     from ._sampling import perturbed_plant
 
     nominal = cfg.nominal_plant()

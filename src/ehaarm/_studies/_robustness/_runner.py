@@ -28,7 +28,6 @@
 
 from __future__ import annotations
 
-import functools
 import time
 
 import equinox as eqx
@@ -36,6 +35,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..._compute import cpu_compiler_options
 from ..._errors import EhaarmError
 from ..._simulate._fixed_step import METRIC_FIELDS, _cast, fast_rollout
 from ._config import SweepConfig
@@ -48,36 +48,6 @@ def pad_rows(factors: np.ndarray, m: int) -> np.ndarray:
     dropped)."""
     n = factors.shape[0]
     return np.concatenate([factors, np.repeat(factors[-1:], m - n, axis=0)]) if m > n else factors
-
-
-@functools.cache
-def _host_has_avx512() -> bool:
-    """Whether this host's CPU has AVX-512F (Linux: the flags in /proc/cpuinfo; elsewhere
-    False)."""
-    try:
-        with open("/proc/cpuinfo") as f:
-            return any(ln.startswith("flags") and " avx512f" in ln for ln in f)
-    except OSError:
-        return False
-
-
-def _options(device) -> dict:
-    """XLA options of the block program, on a CPU:
-
-    - no YNNPACK library fusions: they took the RBF features' small products and reductions
-      (68 x 8 by 8 x 128) out of XLA's own fused loops, and one core ran the ANNC's stage at
-      849 ns per sample with them against 675 ns without;
-    - on a CPU with AVX-512, LLVM's preferred vector width at 512 bits instead of XLA's
-      default of 256 (kept low for CPUs that slow their clock on 512-bit code): one pinned
-      core ran the stage per sample in 478 against 592 ns (ANNC, results bitwise
-      unchanged) and 96 against 104 ns (TBC), measured on an AMD EPYC with AVX-512.
-    """
-    if device.platform != "cpu":
-        return {}
-    options = {"xla_cpu_experimental_ynn_fusion_type": ""}
-    if _host_has_avx512():
-        options["xla_cpu_prefer_vector_width"] = 512
-    return options
 
 
 class BatchRunner:
@@ -189,7 +159,11 @@ class BatchRunner:
                 ]
                 if self._noisy:  # the samples' indices, for their noise keys
                     specs.append(jax.ShapeDtypeStruct((self.cfg.block,), jnp.uint32, sharding=on))
-                return jax.jit(self._block).lower(*specs).compile(compiler_options=_options(d))
+                return (
+                    jax.jit(self._block)
+                    .lower(*specs)
+                    .compile(compiler_options=cpu_compiler_options(d))
+                )
 
         with ThreadPoolExecutor(max_workers=len(self.devices)) as pool:
             self._compiled = dict(zip(self.devices, pool.map(build, self.devices)))
@@ -220,21 +194,3 @@ class BatchRunner:
                 outs += [self._compiled[sh[0].device](*(s.data for s in sh)) for sh in zip(*per)]
             outs = jax.device_get(outs)
         return {k: np.concatenate([np.asarray(o[k]) for o in outs])[:n] for k in outs[0]}
-
-
-def init_distributed(coordinator: str | None, num_processes: int | None, process_id: int | None):
-    """(process_index, process_count). With a coordinator, through jax.distributed
-    (``auto``: let JAX detect the cluster); without one, an explicit manual slice."""
-    if coordinator:
-        if coordinator == "auto":
-            jax.distributed.initialize()
-        else:
-            jax.distributed.initialize(
-                coordinator_address=coordinator, num_processes=num_processes, process_id=process_id
-            )
-        return jax.process_index(), jax.process_count()
-    count = 1 if num_processes is None else num_processes
-    index = 0 if process_id is None else process_id
-    if count < 1 or not 0 <= index < count:
-        raise EhaarmError(f"--process-id must be in [0, --num-processes), got {index} of {count}")
-    return index, count

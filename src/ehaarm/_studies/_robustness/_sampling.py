@@ -24,8 +24,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..._errors import EhaarmError, parse_float
-from ..._model._plant import Plant, check_scale, scale_plant
+from ..._model import Plant, check_scale, scale_plant
 from ..._simulate._scenarios import IV_C_FACTORS
+from ..._units import BAR, DEG, MM
 
 # ----------------------------------------------------------------------------- sampling
 DEFAULT_VARY = ("m1", "m2", "mf", "I1", "I2", "L1", "L2", "mu")
@@ -49,7 +50,7 @@ ABSOLUTE = {
     "rod_mm": lambda p: p.hydraulics.rod,  # the chambers' rod (with a supply)
     "encoder_counts": lambda p: p.sensors.counts,  # rounded to whole counts per revolution
 }
-_TO_FIELD = {"noise_deg": math.pi / 180.0, "noise_bar": 1e5, "rod_mm": 1e-3}  # the field's unit
+_TO_FIELD = {"noise_deg": DEG, "noise_bar": BAR, "rod_mm": MM}  # the field's unit
 _VARIABLE = _ARM_FIELDS + ("supply",) + tuple(ABSOLUTE)
 
 

@@ -79,9 +79,10 @@ import numpy as np
 import optax
 from jaxtyping import ArrayLike, Float
 
+from ..._compute import WorkerPool
 from ..._control._gains import gain_table, set_gains
 from ..._errors import EhaarmError
-from ..._model._plant import Plant
+from ..._model import Plant
 from ..._simulate._closed_loop import (
     SolverOptions,
     check_delay_horizon,
@@ -92,6 +93,7 @@ from ..._simulate._closed_loop import (
 )
 from ..._simulate._fixed_step import FastSolver, check_pade_step, fast_signals
 from ..._simulate._metrics import metrics
+from ..._units import DEG
 from .._robustness._sampling import (
     DEFAULT_RANGE,
     DEFAULT_VARY,
@@ -100,8 +102,6 @@ from .._robustness._sampling import (
     sample_factors,
 )
 from .._robustness._stats import clopper_pearson
-
-_DEG = 180.0 / math.pi
 
 # The sweep's default uncertain parameters and factor range.
 DEFAULT_PERTURB = DEFAULT_VARY
@@ -171,7 +171,7 @@ def rollout_cost(rollout, sig, controller, weights: LossWeights, umax) -> dict:
     w = jnp.where(valid, dt, 0.0)
     # Caps keep the cost of a rollout that ran away (left the envelope, where the law's
     # transform is clamped) large but finite; inside the caps the cost is the plain one.
-    e_deg = jnp.clip(sig.e * _DEG, -E_CAP_DEG, E_CAP_DEG)
+    e_deg = jnp.clip(sig.e / DEG, -E_CAP_DEG, E_CAP_DEG)
     err = jnp.sum(jnp.where(ts >= weights.error_from, w, 0.0) * jnp.sum(e_deg**2, axis=1))
     energy = jnp.sum(w * jnp.sum(sig.u**2, axis=1))
     umax = jnp.asarray(umax, dtype=ts.dtype)
@@ -486,8 +486,6 @@ class Evaluator:
         self.args = (param, controller, problem)
         self._pool = None
         if workers > 0:
-            from .._robustness._workers import WorkerPool
-
             self._pool = WorkerPool(
                 functools.partial(_WorkerJobs, param, controller, problem),
                 workers,

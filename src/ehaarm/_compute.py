@@ -1,0 +1,268 @@
+"""Compute resources, in one place: the cores this process may use, a pool of threads for
+independent runs, pinned worker processes (one per core, one JAX CPU device each), the CPU
+device and worker counts of the command line, XLA's CPU options, and several hosts
+(``jax.distributed``)."""
+
+from __future__ import annotations
+
+import concurrent.futures
+import functools
+import multiprocessing
+import os
+import pickle
+import signal
+import time
+
+import jax
+
+from ._errors import EhaarmError, EhaarmFault, fault_point
+
+
+# ----------------------------------------------------------------------------- cores and threads
+def available_cores() -> list[int]:
+    """The cores this process may run on."""
+    if hasattr(os, "sched_getaffinity"):
+        return sorted(os.sched_getaffinity(0))
+    return list(range(os.cpu_count() or 1))
+
+
+def run_threads() -> int:
+    """How many runs :func:`run_many` keeps in flight: one per core, at most 4."""
+    return max(1, min(4, len(available_cores())))
+
+
+def run_many(jobs: list, *, threads: int | None = None, on_done=None) -> list:
+    """Call each of ``jobs`` (functions of no arguments, e.g. a :func:`run`) on a pool of
+    ``threads`` (default :func:`run_threads`) and return their results in the order of
+    ``jobs``. XLA compiles and runs outside Python's lock (tracing holds it), so runs of
+    different programs overlap; runs of one program share one compilation
+    (:func:`_compiled`), and each result is what the job gives alone.
+    ``on_done(index, result)`` is called in this thread as each job finishes. The first
+    error raised by a job is raised here, after the jobs already started have finished
+    (none is started after it)."""
+    threads = run_threads() if threads is None else threads
+    results: list = [None] * len(jobs)
+    with concurrent.futures.ThreadPoolExecutor(max_workers=threads) as pool:
+        pending = {pool.submit(job): i for i, job in enumerate(jobs)}
+        try:
+            for future in concurrent.futures.as_completed(pending):
+                i = pending[future]
+                results[i] = future.result()
+                if on_done is not None:
+                    on_done(i, results[i])
+        except BaseException:
+            pool.shutdown(cancel_futures=True)
+            raise
+    return results
+
+
+# ----------------------------------------------------------------------------- worker processes
+def _worker_main(conn, core, factory_bytes, jax_options):
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent stops its workers
+    try:
+        if core is not None and hasattr(os, "sched_setaffinity"):
+            os.sched_setaffinity(0, {core})  # before JAX sizes its thread pool
+        flags = os.environ.get("XLA_FLAGS", "").split()
+        os.environ["XLA_FLAGS"] = " ".join(
+            f for f in flags if "xla_force_host_platform_device_count" not in f
+        )
+
+        jax.config.update("jax_platforms", "cpu")
+        jax.config.update("jax_num_cpu_devices", 1)
+        for key, value in jax_options.items():
+            jax.config.update(key, value)
+        # the work's definition (a user's controller among it, with its arrays) is
+        # unpickled only now: unpickling a JAX array would start JAX before it is configured
+        runner = pickle.loads(factory_bytes)(jax.devices("cpu")[:1])
+        conn.send(("ready", runner.compile()))
+        while True:
+            fault_point("worker-wait")
+            payload = conn.recv()
+            if payload is None:
+                return
+            fault_point("worker-compute")
+            conn.send(("ok", runner(payload)))
+    except EOFError:  # the parent is gone
+        return
+    except BaseException as exc:  # noqa: BLE001 - reported to the parent, which raises
+        try:
+            conn.send(("error", f"{type(exc).__name__}: {exc}"))
+        except (BrokenPipeError, OSError):
+            pass
+
+
+class WorkerPool:
+    """``workers`` processes, each pinned to its core with one JAX CPU device, each running
+    ``factory(devices)``: an object with ``compile()`` (its wall time [s]) and a call on a
+    payload (numpy in, numpy out). ``send(w, payload)`` / ``receive(w)``, in order per
+    worker. ``what`` names the work in errors, ``rerun`` says how to continue."""
+
+    def __init__(self, factory, workers: int, *, what: str, rerun: str, cores=None):
+
+        if workers < 1:
+            raise EhaarmError(f"need at least one worker process, got {workers}")
+        self.workers, self.what, self.rerun = workers, what, rerun
+        cores = available_cores() if cores is None else cores
+        jax_options = {
+            k: getattr(jax.config, k)
+            for k in ("jax_enable_x64", "jax_compilation_cache_dir")
+            if getattr(jax.config, k, None) is not None
+        }
+        factory_bytes = pickle.dumps(factory)  # the work itself travels, not a name
+        ctx = multiprocessing.get_context("spawn")
+        self._conns, self._procs = [], []
+        for w in range(workers):
+            parent, child = ctx.Pipe()
+            core = cores[w] if len(cores) >= workers else None  # else leave them unpinned
+            proc = ctx.Process(
+                target=_worker_main,
+                args=(child, core, factory_bytes, jax_options),
+                daemon=True,
+                name=f"ehaarm-{what.replace(' ', '-')}-{w}",
+            )
+            proc.start()
+            child.close()
+            self._conns.append(parent)
+            self._procs.append(proc)
+        self._compile_s = None
+        self._t0 = time.perf_counter()
+
+    def receive(self, w: int):
+        try:
+            kind, payload = self._conns[w].recv()
+        except (EOFError, OSError):
+            self._died()
+        if kind == "error":
+            self.close()
+            raise EhaarmFault(f"{self.what} worker failed: {payload}; {self.rerun}")
+        return payload
+
+    def send(self, w: int, payload) -> None:
+        try:
+            self._conns[w].send(payload)
+        except OSError:  # BrokenPipeError, ConnectionResetError: the worker is gone
+            self._died()
+
+    def _died(self):
+        self.close()
+        raise EhaarmFault(
+            f"a {self.what} worker process died (out of memory or killed?); {self.rerun}"
+        ) from None
+
+    def compile(self) -> float:
+        """Wait until every worker has compiled its programs; the wall time since the
+        workers started [s] (0 if already compiled)."""
+        if self._compile_s is not None:
+            return 0.0
+        for w in range(self.workers):
+            self.receive(w)
+        self._compile_s = time.perf_counter() - self._t0
+        return self._compile_s
+
+    def close(self) -> None:
+        for conn in self._conns:
+            try:
+                conn.send(None)
+            except (BrokenPipeError, OSError):
+                pass
+        for proc in self._procs:
+            proc.join(timeout=5)
+            if proc.is_alive():
+                proc.terminate()
+        self._conns, self._procs = [], []
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+# ----------------------------------------------------------------------------- devices and hosts
+def _count(text: str, least: int, what: str, expected: str) -> int:
+    """An integer >= least for an option that also takes "auto"."""
+    try:
+        n = int(text)
+    except ValueError:
+        n = least - 1
+    if n < least:
+        raise EhaarmError(f"{what} expects 'auto' or {expected}, got {text!r}")
+    return n
+
+
+def set_cpu_devices(text: str) -> None:
+    """One JAX CPU device per core ("auto") or N of them; before JAX starts its backends."""
+
+    if text == "auto":
+        if "xla_force_host_platform_device_count" in os.environ.get("XLA_FLAGS", ""):
+            return
+        n = len(available_cores())
+    else:
+        n = _count(text, 1, "--cpu-devices", "a positive integer")
+    try:
+        jax.config.update("jax_num_cpu_devices", n)
+    except RuntimeError:  # JAX already started in this process (e.g. called from Python)
+        have = len(jax.devices("cpu"))
+        if text != "auto" and have != n:
+            raise EhaarmError(
+                f"--cpu-devices {n}: JAX already runs with {have} CPU device(s) in this "
+                "process; run ehaarm sweep in a fresh process"
+            ) from None
+
+
+def cpu_workers(text: str) -> int:
+    """Worker processes for --cpu-workers: "auto" is one per core on a CPU-only host with
+    2 or more cores, else 0 (the blocks run in this process)."""
+
+    if text == "auto":
+        cores = len(available_cores())
+        return cores if cores >= 2 and jax.default_backend() == "cpu" else 0
+    return _count(text, 0, "--cpu-workers", "an integer >= 0")
+
+
+@functools.cache
+def _host_has_avx512() -> bool:
+    """Whether this host's CPU has AVX-512F (Linux: the flags in /proc/cpuinfo; elsewhere
+    False)."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            return any(ln.startswith("flags") and " avx512f" in ln for ln in f)
+    except OSError:
+        return False
+
+
+def cpu_compiler_options(device) -> dict:
+    """XLA options of the block program, on a CPU:
+
+    - no YNNPACK library fusions: they took the RBF features' small products and reductions
+      (68 x 8 by 8 x 128) out of XLA's own fused loops, and one core ran the ANNC's stage at
+      849 ns per sample with them against 675 ns without;
+    - on a CPU with AVX-512, LLVM's preferred vector width at 512 bits instead of XLA's
+      default of 256 (kept low for CPUs that slow their clock on 512-bit code): one pinned
+      core ran the stage per sample in 478 against 592 ns (ANNC, results bitwise
+      unchanged) and 96 against 104 ns (TBC), measured on an AMD EPYC with AVX-512.
+    """
+    if device.platform != "cpu":
+        return {}
+    options = {"xla_cpu_experimental_ynn_fusion_type": ""}
+    if _host_has_avx512():
+        options["xla_cpu_prefer_vector_width"] = 512
+    return options
+
+
+def init_distributed(coordinator: str | None, num_processes: int | None, process_id: int | None):
+    """(process_index, process_count). With a coordinator, through jax.distributed
+    (``auto``: let JAX detect the cluster); without one, an explicit manual slice."""
+    if coordinator:
+        if coordinator == "auto":
+            jax.distributed.initialize()
+        else:
+            jax.distributed.initialize(
+                coordinator_address=coordinator, num_processes=num_processes, process_id=process_id
+            )
+        return jax.process_index(), jax.process_count()
+    count = 1 if num_processes is None else num_processes
+    index = 0 if process_id is None else process_id
+    if count < 1 or not 0 <= index < count:
+        raise EhaarmError(f"--process-id must be in [0, --num-processes), got {index} of {count}")
+    return index, count
