@@ -13,7 +13,7 @@ from .reference import numpy_loop_for, reference_metrics, scipy_rollout
 def three_integrators(plant, ctrl, demand, q0, umax, t1, fast_dt=1 / 1200):
     """(the adaptive rollout, its Metrics, the fast loop's metrics and status, the
     reference's metrics dict and status) of ``ctrl`` on ``plant``."""
-    from ehaarm._simulate._metrics import metrics
+    from ehaarm._simulate import metrics
     from ehaarm._studies._robustness import FastSolver, fast_rollout
 
     with jax.enable_x64(True):
@@ -30,7 +30,7 @@ def three_integrators(plant, ctrl, demand, q0, umax, t1, fast_dt=1 / 1200):
 
 def adaptive_metrics(plant, ctrl, demand, q0, umax, t1):
     """The adaptive solve's Metrics alone (a run to compare against)."""
-    from ehaarm._simulate._metrics import metrics
+    from ehaarm._simulate import metrics
 
     with jax.enable_x64(True):
         r = ea.simulate(plant, ctrl, demand, q0, t1=t1, umax=umax)

@@ -10,8 +10,7 @@ from scipy.integrate import solve_ivp
 
 import ehaarm as ea
 from ehaarm._io import TRAJECTORY_KEYS
-from ehaarm._simulate._run import run, trajectory_arrays
-from ehaarm._simulate._scenarios import get_scenario
+from ehaarm._simulate import get_scenario, run, trajectory_arrays
 
 from .reference import DEG, NOMINAL, plant_rhs
 

@@ -215,7 +215,7 @@ def test_controllers_never_see_the_contact():
     identical with and without stops at a state past a stop, where the plant's own
     acceleration differs."""
     from ehaarm._registry import make_controller
-    from ehaarm._simulate._scenarios import get_scenario
+    from ehaarm._simulate import get_scenario
 
     sc = get_scenario("sim-tbc")
     dem = sc.demand()
@@ -252,7 +252,7 @@ def test_the_numpy_closed_loop_runs_on_the_reference_plant_and_its_model_has_no_
     """The NumPy closed loop of tests/reference.py reads this file's NOMINAL and STOPS from
     ea.Plant(), integrates the reference plant with the stops (plant_rhs, with the current
     it applies), and its TBC's model, like the package's, knows no stops."""
-    from ehaarm._simulate._scenarios import get_scenario
+    from ehaarm._simulate import get_scenario
 
     from .reference import P_SCALE, numpy_loop_for, numpy_params
 

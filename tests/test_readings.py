@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import ehaarm as ea
-from ehaarm._simulate._scenarios import get_scenario
+from ehaarm._simulate import get_scenario
 from ehaarm._studies._paper._readings import (
     DECLARED,
     STROKE_M,
@@ -193,7 +193,7 @@ def test_tbc_friction_reading():
     with pytest.raises(ea.EhaarmError, match="friction_at"):
         ea.tbc(friction_at="alpha2")
     # the run's metadata says which law ran
-    from ehaarm._simulate._run import controller_params
+    from ehaarm._simulate import controller_params
 
     assert controller_params(ctrl)["friction_at"] == "qdot"
     assert controller_params(ea.tbc())["friction_at"] == "alpha1"

@@ -11,7 +11,7 @@ import ehaarm._studies._paper._reproduce as R
 from ehaarm._cli._main import main
 from ehaarm._errors import EhaarmError
 from ehaarm._io import load_trajectory
-from ehaarm._simulate._scenarios import REAL_EFFECTS, SCENARIOS
+from ehaarm._simulate import REAL_EFFECTS, SCENARIOS
 from ehaarm._studies._paper._reproduce import (
     ESTIMATES,
     FIGURES,

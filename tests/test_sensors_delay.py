@@ -20,7 +20,7 @@ import ehaarm as ea
 from ehaarm import EhaarmError
 from ehaarm._cli._main import main
 from ehaarm._control._gains import bench_gains
-from ehaarm._simulate._fixed_step import FastSolver, fast_signals
+from ehaarm._simulate import FastSolver, fast_signals
 
 T = 0.005  # the bench's sample period
 

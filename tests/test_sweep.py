@@ -204,8 +204,7 @@ def test_fast_loop_stops_at_the_envelope_violation_the_adaptive_solver_finds(uma
     import jax.numpy as jnp
 
     from ehaarm._registry import make_controller
-    from ehaarm._simulate._closed_loop import ENVELOPE, simulate
-    from ehaarm._simulate._scenarios import get_scenario
+    from ehaarm._simulate import ENVELOPE, get_scenario, simulate
     from ehaarm._studies._robustness import fast_rollout
 
     sc = get_scenario("sim-uncertain")

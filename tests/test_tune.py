@@ -17,8 +17,7 @@ import ehaarm
 from ehaarm._cli._main import main
 from ehaarm._control._gains import gain_table
 from ehaarm._registry import make_controller
-from ehaarm._simulate._closed_loop import SolverOptions
-from ehaarm._simulate._scenarios import get_scenario
+from ehaarm._simulate import SolverOptions, get_scenario
 from ehaarm._studies import _tune as T
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -120,7 +119,7 @@ def test_plants_drawn_like_the_sweep():
 
 def test_cost_terms_against_numpy():
     """The cost on a hand-made rollout, recomputed in NumPy from its definition."""
-    from ehaarm._simulate._closed_loop import Rollout, Signals
+    from ehaarm._simulate import Rollout, Signals
 
     ctrl = make_controller("tbc")
     ts = np.linspace(0.0, 1.0, 11)

@@ -361,7 +361,7 @@ def resolve_common(args) -> dict:
 
     from .._errors import check_input_file
     from .._registry import check_controller_name
-    from .._simulate._scenarios import get_scenario
+    from .._simulate import get_scenario
 
     scenario = get_scenario(args.scenario)
     ctrl = getattr(args, "controller", None)

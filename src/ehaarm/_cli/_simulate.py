@@ -79,8 +79,8 @@ def add_parser(sub) -> None:
 def run(args) -> int:
     from .._io import trajectory_bytes, write_all
     from .._plots import figure_bytes, plot_estimates, plot_tracking
-    from .._simulate._run import format_summary, summary_dict, trajectory_arrays
-    from .._simulate._run import run as run_scenario
+    from .._simulate import format_run_summary, summary_dict, trajectory_arrays
+    from .._simulate import run as run_scenario
 
     if not args.out.endswith(".npz"):
         raise EhaarmError(f"--out must name a .npz file, got {args.out!r}")
@@ -124,7 +124,7 @@ def run(args) -> int:
             fig = plot_estimates(arrays, title=f"{scenario.name}: ANNC model estimate")
             files[est] = figure_bytes(fig, est)
     write_all(files)  # all of them or none
-    print(format_summary(res))
+    print(format_run_summary(res))
     for path in files:
         print(f"  wrote {path}")
     return 0

@@ -244,7 +244,7 @@ def _sample_count(args, vary) -> int:
 def _gains(args):
     """--gains FILE, 'paper' (the paper's), or by default on a sampled (bench) scenario the
     shipped bench set, as ehaarm simulate does (the paper's C3 = 2000 is unstable at 5 ms)."""
-    from .._simulate._scenarios import get_scenario
+    from .._simulate import get_scenario
 
     if args.gains == "paper":
         return None

@@ -257,8 +257,7 @@ def setup(args):
     from .._control._gains import load_gains_file
     from .._model import check_scale
     from .._registry import check_controller_name, make_controller
-    from .._simulate._closed_loop import SolverOptions
-    from .._simulate._scenarios import check_initial_state, get_scenario
+    from .._simulate import SolverOptions, check_initial_state, get_scenario
     from .._studies._tuning._tune import (
         DEFAULT_PERTURB,
         DEFAULT_TUNE,

@@ -730,7 +730,9 @@ METRIC_FIELDS = (
 )
 
 
-def _cast(tree, dtype):
+def cast_floats(tree, dtype):
+    """``tree`` with every floating-point array as ``dtype`` (a float32 sweep casts its
+    controller, demand, start and plants once, before tracing)."""
     return jax.tree_util.tree_map(
         lambda a: jnp.asarray(np.asarray(a), dtype) if eqx.is_inexact_array(a) else a, tree
     )

@@ -320,7 +320,7 @@ def summary_dict(res: RunResult) -> dict:
     }
 
 
-def format_summary(res: RunResult) -> str:
+def format_run_summary(res: RunResult) -> str:
     d = summary_dict(res)
     e, u, uc = d["steady_max_abs_e_deg"], d["peak_u_mA"], d["peak_u_cmd_mA"]
     lines = [

@@ -3,7 +3,7 @@ each scored by code from trajectories.
 
 A claim is the conjunction of its statements. Each statement quotes the paper word for word
 (sections IV-V of the paper, text and figure captions), and carries its own measure (a
-function of the trajectory dicts of :func:`ehaarm._simulate._run.trajectory_arrays`), time window,
+function of the trajectory dicts of :func:`ehaarm._simulate.trajectory_arrays`), time window,
 threshold (a named constant below, whose comment cites the sentence it comes from), measured
 value and verdict: ``holds`` True, False, or None where it cannot be scored (a quantity we do
 not simulate, a counterfactual run the study does not make, a run that is not in the study).
@@ -26,7 +26,7 @@ from collections.abc import Callable
 import numpy as np
 
 from ..._control._ppc import margin_within
-from ..._simulate._metrics import saturated
+from ..._simulate import saturated
 from ..._units import BAR, DEG
 
 # ----------------------------------------------------------------------------- thresholds
@@ -1558,7 +1558,7 @@ def score_claims(
     trajs: dict, *, t1: float, steady_from: float, training: dict | None, umax: float
 ) -> list:
     """Every statement of the six claims scored from ``trajs`` (run label -> trajectory dict,
-    the arrays of :func:`ehaarm._simulate._run.trajectory_arrays`, optionally with the extra keys
+    the arrays of :func:`ehaarm._simulate.trajectory_arrays`, optionally with the extra keys
     ``law_rz1``, ``law_F``, ``law_c2z2`` (the terms -r z1, F, -C2 z2 of alpha2, N m),
     ``status`` and ``umax``). ``t1``: the study's horizon [s]; ``steady_from``: start of the
     steady window [s]; ``training``: the W(0) training record (or None); ``umax``: the current

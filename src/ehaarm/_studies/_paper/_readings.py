@@ -221,7 +221,7 @@ def reading_scenario(r: Reading, name: str):
     """The scenario a run of ``name`` takes under reading ``r``: on the real bench, the
     bench's ``-real`` twin, whose plant options (its own supply and chambers among them)
     replace the reading's hydraulics."""
-    from ..._simulate._scenarios import SCENARIOS
+    from ..._simulate import SCENARIOS
 
     return SCENARIOS[name + "-real" if r.for_scenario(name).bench == "real" else name]
 
@@ -289,8 +289,7 @@ def reading_runs(r: Reading, *, t1, steady_from, bench_gains) -> list:
     """(label, key, job) of each of the study's runs under reading ``r``: ``key`` is the
     part of the reading that the run depends on (equal keys, equal runs), ``job()`` runs it
     and returns (its scored trajectory, its status, its seconds)."""
-    from ..._simulate._closed_loop import SolverOptions
-    from ..._simulate._run import run, trajectory_arrays
+    from ..._simulate import SolverOptions, run, trajectory_arrays
     from ._reproduce import COMPARISONS, scored_arrays
 
     def job(rs, sc_name, ctrl, gset):

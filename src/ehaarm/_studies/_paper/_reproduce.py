@@ -27,8 +27,7 @@ from ..._errors import EhaarmError
 from ..._io import atomic_write_text, json_default, load_npz, save_trajectory, shipped_weights_path
 from ..._plots import plot_estimates, plot_pressures, plot_tracking, save_figure
 from ..._registry import make_controller
-from ..._simulate._run import run, summary_dict, trajectory_arrays
-from ..._simulate._scenarios import SCENARIOS, STEADY_FROM_S
+from ..._simulate import SCENARIOS, STEADY_FROM_S, run, summary_dict, trajectory_arrays
 from ..._units import DEG
 from ..._version import __version__
 from . import _claims as C

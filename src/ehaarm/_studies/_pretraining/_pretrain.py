@@ -49,8 +49,7 @@ from ..._control._demand import SineDemand
 from ..._control._rbf import DEFAULT_NODES, RBFNet, gaussian_features, halton_centres, rbf_input
 from ..._errors import EhaarmError
 from ..._model import JOINT_RANGE_DEG, Plant, model_torque
-from ..._simulate._closed_loop import OK, SolverOptions, simulate
-from ..._simulate._scenarios import SCENARIOS
+from ..._simulate import OK, SCENARIOS, SolverOptions, simulate
 from ..._units import DEG
 
 # The scenarios whose demands are always part of the training set (sim-pid = sim-tbc).

@@ -13,8 +13,7 @@ import numpy as np
 
 from ..._errors import EhaarmError
 from ..._model import EndStops, Plant
-from ..._simulate._closed_loop import whole_steps
-from ..._simulate._fixed_step import FastSolver
+from ..._simulate import FastSolver, whole_steps
 from ._sampling import VarySpec
 
 # ----------------------------------------------------------------------------- settings
@@ -64,7 +63,7 @@ class SweepConfig:
     def __post_init__(self):
         from ..._model import check_rod
         from ..._registry import check_controller_name
-        from ..._simulate._scenarios import get_scenario
+        from ..._simulate import get_scenario
 
         own_bar = get_scenario(self.scenario).options.get("supply_bar")
         # (the supply, its rise and the rod, checked as the nominal plant will build them)
@@ -98,7 +97,7 @@ class SweepConfig:
         # (plain Python: JAX must not start before a multi-process sweep's
         # jax.distributed.initialize)
         if sc.sample_period is None:
-            from ..._simulate._fixed_step import check_pade_step
+            from ..._simulate import check_pade_step
 
             # continuous control: the fixed step must resolve the delay's Padé state
             if self.delay:
@@ -180,7 +179,7 @@ class SweepConfig:
                 "keys); split the study into sweeps with different --seed"
             )
         whole_steps(self.horizon, self.solver.save_dt)
-        from ..._simulate._closed_loop import check_delay_horizon
+        from ..._simulate import check_delay_horizon
 
         if self.delay:
             check_delay_horizon(self.delay, self.horizon)
@@ -239,7 +238,7 @@ class SweepConfig:
 
     @property
     def scenario_obj(self):
-        from ..._simulate._scenarios import get_scenario
+        from ..._simulate import get_scenario
 
         return get_scenario(self.scenario)
 
@@ -346,7 +345,7 @@ class SweepConfig:
         import dataclasses
 
         from ..._model import Sensors, Valve
-        from ..._simulate._scenarios import get_scenario
+        from ..._simulate import get_scenario
 
         sc = get_scenario(self.scenario)
         own = sc.plant_options()
@@ -376,7 +375,7 @@ class SweepConfig:
     def _delay_recorded(self) -> bool:
         """Whether sweep.json records the delay: a nonzero one, or 0 in place of a -real
         scenario's own (a sweep made before the option existed records none)."""
-        from ..._simulate._scenarios import get_scenario
+        from ..._simulate import get_scenario
 
         if self.delay is None:
             return False

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from ..._errors import EhaarmError
-from ..._simulate._closed_loop import OK
+from ..._simulate import OK
 from ._config import SweepConfig
 from ._sampling import VarySpec
 from ._stats import DEFAULT_CONFIDENCE, clopper_pearson, lower_bound

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from ..._errors import EhaarmError
-from ..._simulate._fixed_step import METRIC_FIELDS, FastSolver
+from ..._simulate import METRIC_FIELDS, FastSolver
 from ._config import SweepConfig
 from ._sampling import VarySpec, sample_factors
 
@@ -132,7 +132,7 @@ class Replay:
 
 def replay_sample(out, sample: int, controller: str | None = None, engine: str = "fixed"):
     """Re-simulate sample ``sample`` of the sweep in folder ``out`` (see the module)."""
-    from ..._simulate._closed_loop import STATUS_NAMES
+    from ..._simulate import STATUS_NAMES
     from ._store import load_results
 
     cfg, st = config_from_folder(out)
@@ -181,8 +181,7 @@ def replay_sample(out, sample: int, controller: str | None = None, engine: str =
         metrics = {k: np.asarray(r[k][0]) for k in METRIC_FIELDS}
         status, t_stop = STATUS_NAMES[int(r["status"][0])], float(r["t_stop"][0])
     else:
-        from ..._simulate._run import run, trajectory_arrays
-        from ..._simulate._scenarios import get_scenario
+        from ..._simulate import get_scenario, run, trajectory_arrays
 
         rr = run(
             dataclasses.replace(get_scenario(cfg.scenario), scales={}, options={}),

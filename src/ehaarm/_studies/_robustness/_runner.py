@@ -37,7 +37,7 @@ import numpy as np
 
 from ..._compute import cpu_compiler_options
 from ..._errors import EhaarmError
-from ..._simulate._fixed_step import METRIC_FIELDS, _cast, fast_rollout
+from ..._simulate import METRIC_FIELDS, cast_floats, fast_rollout
 from ._config import SweepConfig
 from ._sampling import perturbed_plant
 
@@ -67,7 +67,7 @@ class BatchRunner:
     def __init__(
         self, cfg: SweepConfig, controller_name: str, devices=None, trajectory: bool = False
     ):
-        from ..._simulate._scenarios import check_initial_state
+        from ..._simulate import check_initial_state
 
         self.cfg = cfg
         self.name = controller_name
@@ -82,11 +82,11 @@ class BatchRunner:
         # the nominal model into the loop (TBC: 1.3x faster per step than with them as
         # arguments, measured on one core; ANNC: no change).
         with jax.enable_x64(self._x64):
-            ctrl = _cast(ctrl, self.dtype)
-            demand = _cast(sc.demand(), self.dtype)
-            q0 = _cast(sc.q0(), self.dtype)
+            ctrl = cast_floats(ctrl, self.dtype)
+            demand = cast_floats(sc.demand(), self.dtype)
+            q0 = cast_floats(sc.q0(), self.dtype)
             umax = jnp.asarray(cfg.saturation, self.dtype)
-            nominal = _cast(cfg.nominal_plant(), self.dtype)
+            nominal = cast_floats(cfg.nominal_plant(), self.dtype)
         from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
         self.mesh = Mesh(np.array(self.devices), ("batch",))

@@ -25,7 +25,7 @@ import numpy as np
 
 from ..._errors import EhaarmError, parse_float
 from ..._model import Plant, check_scale, scale_plant
-from ..._simulate._scenarios import IV_C_FACTORS
+from ..._simulate import IV_C_FACTORS
 from ..._units import BAR, DEG, MM
 
 # ----------------------------------------------------------------------------- sampling

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..._simulate._closed_loop import OK
+from ..._simulate import OK
 from ._sensitivity import indices
 
 SOBOL_OUTPUTS = {

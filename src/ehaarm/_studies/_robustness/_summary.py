@@ -8,8 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..._simulate._closed_loop import ENVELOPE, OK, STATUS_NAMES
-from ..._simulate._fixed_step import METRIC_FIELDS
+from ..._simulate import ENVELOPE, METRIC_FIELDS, OK, STATUS_NAMES
 from ._config import SweepConfig
 from ._stats import DEFAULT_CONFIDENCE, format_rate, rate
 

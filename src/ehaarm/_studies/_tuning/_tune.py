@@ -83,16 +83,18 @@ from ..._compute import WorkerPool
 from ..._control._gains import gain_table, set_gains
 from ..._errors import EhaarmError
 from ..._model import Plant
-from ..._simulate._closed_loop import (
+from ..._simulate import (
+    FastSolver,
     SolverOptions,
     check_delay_horizon,
+    check_pade_step,
     delay_periods,
+    fast_signals,
+    metrics,
     signals,
     simulate,
     whole_steps,
 )
-from ..._simulate._fixed_step import FastSolver, check_pade_step, fast_signals
-from ..._simulate._metrics import metrics
 from ..._units import DEG
 from .._robustness._sampling import (
     DEFAULT_RANGE,
