@@ -13,6 +13,8 @@ import importlib
 import os
 import sys
 
+import jax
+
 from .._errors import EhaarmError, EhaarmFault
 
 COMMANDS = ("simulate", "pretrain", "reproduce", "sweep", "tune")
@@ -33,7 +35,6 @@ class _Parser(argparse.ArgumentParser):
 
 def setup_jax() -> None:
     """64-bit floats, and a persistent compilation cache so that repeated runs skip XLA."""
-    import jax
 
     jax.config.update("jax_enable_x64", True)
     cache = os.environ.get(

@@ -3,9 +3,19 @@ parsing, and the planning of output files (checked before any work)."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import os
+from pathlib import Path
 
-from .._errors import EhaarmError, parse_float, parse_int
+import jax
+
+from .._control._gains import bench_gains, load_gains_file
+from .._errors import EhaarmError, check_input_file, parse_float, parse_int
+from .._model import Sensors, Valve, check_scale
+from .._plots import FIGURE_FORMATS
+from .._registry import check_controller_name
+from .._simulate import get_scenario
 
 
 def number(text: str) -> float:
@@ -19,7 +29,6 @@ def integer(text: str) -> int:
 
 
 def parse_scale(text: str) -> tuple[str, float]:
-    from .._model import check_scale
 
     name, sep, value = text.partition("=")
     if not sep or not name:
@@ -67,10 +76,6 @@ def check_outputs(outputs: dict, inputs: dict | None = None) -> None:
     fail at the end: a folder or an unwritable folder, two outputs at one path, an output
     that is one of the command's inputs ({option: path or None}), a figure whose suffix
     matplotlib does not write."""
-    import os
-    from pathlib import Path
-
-    from .._plots import FIGURE_FORMATS
 
     seen = {}
     for what, path in outputs.items():
@@ -102,8 +107,6 @@ def check_outputs(outputs: dict, inputs: dict | None = None) -> None:
 def check_output_path(path: str, what: str) -> None:
     """Refuse, before any work, an output path that is a folder or whose folder cannot be
     made."""
-    import os
-    from pathlib import Path
 
     p = Path(path)
     if p.is_dir():
@@ -260,9 +263,6 @@ def sensors_from_args(args, key=None):
     """The ``Sensors`` of --noise-deg, --noise-bar and --encoder-counts (None when all are
     off); ``key``: the noise's key data (default: from --sensor-seed). One line if out of
     range."""
-    import jax
-
-    from .._model import Sensors
 
     check_sensor_options(args)
     if not (args.noise_deg or args.noise_bar or args.encoder_counts is not None):
@@ -274,7 +274,6 @@ def sensors_from_args(args, key=None):
 
 def valve_from_args(args):
     """The ``Valve`` of --valve-hz and --valve-zeta (None without --valve-hz)."""
-    from .._model import Valve
 
     hz, zeta = args.valve_hz, 0.7 if args.valve_zeta is None else args.valve_zeta
     if not (zeta > 0 and math.isfinite(zeta)):
@@ -357,11 +356,6 @@ def add_common_run_options(p) -> None:
 
 def resolve_common(args) -> dict:
     """Validate the shared options; raises EhaarmError on the first problem."""
-    from pathlib import Path
-
-    from .._errors import check_input_file
-    from .._registry import check_controller_name
-    from .._simulate import get_scenario
 
     scenario = get_scenario(args.scenario)
     ctrl = getattr(args, "controller", None)
@@ -413,9 +407,6 @@ def check_sensor_options(args) -> None:
 def sensors_for(args, scenario):
     """The sensors of a run: the scenario's own (a -real one's) with each sensor option
     that is given replacing its own part, keyed by --sensor-seed; None when neither has any."""
-    import dataclasses
-
-    import jax
 
     own = scenario.plant_options().get("sensors")
     if own is None:
@@ -430,7 +421,6 @@ def sensors_for(args, scenario):
 def _gains_for(args, scenario):
     """The gains a run uses: a file, the paper's ('paper'), or by default the shipped bench
     set for TBC/ANNC on a sampled scenario (the paper's C3 = 2000 is unstable at 5 ms)."""
-    from .._control._gains import bench_gains, load_gains_file
 
     if args.gains == "paper":
         return None

@@ -2,13 +2,17 @@
 
 from __future__ import annotations
 
+import math
 import shlex
 import sys
 import time
 
 from .._errors import EhaarmError, parse_int
+from .._io import weights_bytes, write_all
+from .._plots import figure_bytes
+from .._studies._pretraining._pretrain import DataConfig, plot_training, pretrain
 from .._version import __version__
-from ._options import integer, number
+from ._options import add_end_stops_option, check_outputs, integer, number
 
 HELP = "pretrain the ANNC's RBF weights W(0) on TBC rollouts"
 
@@ -61,7 +65,6 @@ def add_parser(sub) -> None:
         "--plot", default=None, metavar="FILE.png", help="also write the training curve (Fig. 6)"
     )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    from ._options import add_end_stops_option
 
     add_end_stops_option(p)
     p.set_defaults(func=run)
@@ -89,11 +92,6 @@ class _Progress:
 
 
 def run(args) -> int:
-    import math
-
-    from .._io import weights_bytes, write_all
-    from .._studies._pretraining._pretrain import DataConfig, pretrain
-    from ._options import check_outputs
 
     if not args.out.endswith(".npz"):
         raise EhaarmError(f"--out must name a .npz file, got {args.out!r}")
@@ -145,9 +143,6 @@ def run(args) -> int:
     meta["training"]["total_wall_s"] = total
     files = {args.out: weights_bytes(res.nets, res.weights, meta)}
     if args.plot:
-        from .._plots import figure_bytes
-        from .._studies._pretraining._pretrain import plot_training
-
         title = (
             f"W(0) pretraining on {res.meta['provenance']['rollouts']} TBC rollouts (seed "
             f"{args.seed}); MSE of F_i / std(F_i)"

@@ -2,7 +2,15 @@
 
 from __future__ import annotations
 
+import argparse
+import os
+
 from .._errors import EhaarmError
+from .._io import trajectory_bytes, write_all
+from .._plots import figure_bytes, plot_estimates, plot_tracking
+from .._simulate import format_run_summary, summary_dict, trajectory_arrays
+from .._simulate import run as run_scenario
+from .._studies._robustness._replay import config_from_folder, format_replay, replay_sample
 from .._version import __version__
 from ._options import add_common_run_options, check_outputs, integer, resolve_common
 
@@ -42,7 +50,6 @@ _FROM_SWEEP = (
 
 
 def add_parser(sub) -> None:
-    import argparse
 
     p = sub.add_parser(
         "simulate",
@@ -77,10 +84,6 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
-    from .._io import trajectory_bytes, write_all
-    from .._plots import figure_bytes, plot_estimates, plot_tracking
-    from .._simulate import format_run_summary, summary_dict, trajectory_arrays
-    from .._simulate import run as run_scenario
 
     if not args.out.endswith(".npz"):
         raise EhaarmError(f"--out must name a .npz file, got {args.out!r}")
@@ -132,9 +135,6 @@ def run(args) -> int:
 
 def _replay(args) -> int:
     """``--from-sweep DIR --sample I``: one sample of a sweep, re-simulated."""
-    from .._io import trajectory_bytes, write_all
-    from .._plots import figure_bytes, plot_tracking
-    from .._studies._robustness._replay import config_from_folder, format_replay, replay_sample
 
     if args.from_sweep is None or args.sample is None:
         raise EhaarmError("a replay needs both --from-sweep DIR and --sample I")
@@ -170,7 +170,6 @@ def _replay(args) -> int:
             f"--save-dt {args.save_dt:g}: a replay saves on the sweep's grid "
             f"({cfg.solver.save_dt:g} s); leave it out"
         )
-    import os
 
     folder = os.path.realpath(args.from_sweep)
     for what, path in (("--out", args.out), ("--plot", args.plot)):

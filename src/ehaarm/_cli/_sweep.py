@@ -3,11 +3,47 @@
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import sys
+from pathlib import Path
 
 from .._control._gains import load_gains_file
 from .._errors import EhaarmError, parse_float, parse_int
+from .._simulate import get_scenario
+from .._studies._robustness import (
+    DEFAULT_RANGE,
+    DEFAULT_VARY,
+    FastSolver,
+    SweepConfig,
+    VarySpec,
+    cpu_workers,
+    format_summary,
+    init_distributed,
+    parse_vary,
+    run_sweep,
+    set_cpu_devices,
+)
+from .._studies._robustness._config import MAX_SAMPLES
+from .._studies._robustness._degradation import (
+    Requirement,
+    format_degradation,
+    parse_radii,
+    run_degradation,
+)
+from .._studies._robustness._sampling import ABSOLUTE, check_radius_names
+from .._studies._robustness._sobol import format_sobol
+from .._studies._robustness._stats import check_confidence, hoeffding_samples
+from .._studies._robustness._summary import SOBOL_NOTE
+from ._options import (
+    add_cpu_options,
+    add_end_stops_option,
+    add_hydraulics_options,
+    delay_from_args,
+    parse_umax,
+    sensors_from_args,
+    valve_from_args,
+)
 
 HELP = "Monte Carlo robustness sweep over parametric uncertainty"
 
@@ -46,7 +82,6 @@ def _positive_int(text: str, what: str) -> int:
 
 
 def add_parser(sub) -> None:
-    from ._options import add_cpu_options, add_end_stops_option, add_hydraulics_options
 
     p = sub.add_parser(
         "sweep",
@@ -214,8 +249,6 @@ def parse_step(text):
 def _sample_count(args, vary) -> int:
     """--samples, or the count --accuracy plans (the random samples N, plus the paper's
     case when sample 0 is it)."""
-    from .._studies._robustness._config import MAX_SAMPLES
-    from .._studies._robustness._stats import check_confidence, hoeffding_samples
 
     check_confidence(parse_float(args.confidence, "--confidence"))
     if args.accuracy is None:
@@ -244,7 +277,6 @@ def _sample_count(args, vary) -> int:
 def _gains(args):
     """--gains FILE, 'paper' (the paper's), or by default on a sampled (bench) scenario the
     shipped bench set, as ehaarm simulate does (the paper's C3 = 2000 is unstable at 5 ms)."""
-    from .._simulate import get_scenario
 
     if args.gains == "paper":
         return None
@@ -261,15 +293,6 @@ def _gains(args):
 
 
 def config_from_args(args):
-    from .._studies._robustness import (
-        DEFAULT_RANGE,
-        DEFAULT_VARY,
-        FastSolver,
-        SweepConfig,
-        VarySpec,
-        parse_vary,
-    )
-    from ._options import delay_from_args, parse_umax, sensors_from_args, valve_from_args
 
     if args.radius is not None and args.vary:
         bad = [t for t in args.vary if "=" in t]
@@ -307,8 +330,6 @@ def config_from_args(args):
     elif args.design != "random":
         raise EhaarmError(f"--design must be random or sobol, got {args.design!r}")
     else:
-        from .._studies._robustness._sampling import ABSOLUTE, check_radius_names
-
         if args.radius is not None:
             check_radius_names(names)
         # the paper's case has none of the options that vary over absolute ranges
@@ -349,13 +370,6 @@ def config_from_args(args):
 
 
 def run(args) -> int:
-    from .._studies._robustness import (
-        cpu_workers,
-        format_summary,
-        init_distributed,
-        run_sweep,
-        set_cpu_devices,
-    )
 
     set_cpu_devices(args.cpu_devices)
     workers = cpu_workers(args.cpu_workers)
@@ -381,8 +395,6 @@ def run(args) -> int:
         raise EhaarmError(f"--wait must be a finite number of seconds >= 0, got {args.wait!r}")
     radii = requirements = risk = None
     if args.radius is not None:
-        from .._studies._robustness._degradation import Requirement, parse_radii
-
         radii = parse_radii(args.radius)
         requirements = [Requirement(t).text for t in args.require]
         risk = parse_float(args.risk, "--risk")
@@ -392,8 +404,6 @@ def run(args) -> int:
         raise EhaarmError("--require applies to a degradation curve: add --radius R1,R2,...")
     index, count = init_distributed(args.coordinator, nproc, pid)
     if radii is not None:
-        from .._studies._robustness._degradation import format_degradation, run_degradation
-
         if count > 1:
             raise EhaarmError("--radius runs on one host; run its radii as separate sweeps")
         doc = run_degradation(
@@ -425,16 +435,9 @@ def run(args) -> int:
     )
     if summary is not None:
         if cfg.vary.design == "sobol":
-            from .._studies._robustness._summary import SOBOL_NOTE
-
             print(SOBOL_NOTE)
         print(format_summary(summary, args.out))
         if cfg.vary.design == "sobol":
-            import json
-            from pathlib import Path
-
-            from .._studies._robustness._sobol import format_sobol
-
             print(format_sobol(json.loads((Path(args.out) / "sobol.json").read_text())))
         print(
             f"  wrote {args.out}/summary.txt, summary.json, results_*.npz, results.parquet, "

@@ -49,6 +49,7 @@ from ..._control._demand import SineDemand
 from ..._control._rbf import DEFAULT_NODES, RBFNet, gaussian_features, halton_centres, rbf_input
 from ..._errors import EhaarmError
 from ..._model import JOINT_RANGE_DEG, Plant, model_torque
+from ..._plots import _plt
 from ..._simulate import OK, SCENARIOS, SolverOptions, simulate
 from ..._units import DEG
 
@@ -562,7 +563,6 @@ def pretrain(
 def plot_training(res: PretrainResult, *, title: str = ""):
     """Fig. 6: the normalised MSE against the epoch (log y), with the goals and the
     least-squares optimum."""
-    from ..._plots import _plt
 
     plt = _plt()
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), constrained_layout=True)

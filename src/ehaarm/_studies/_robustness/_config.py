@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import math
 from pathlib import Path
 
@@ -11,9 +12,19 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..._errors import EhaarmError
-from ..._model import EndStops, Plant
-from ..._simulate import FastSolver, whole_steps
+from ..._control._controller import AbstractController
+from ..._control._gains import (
+    BENCH_CONTROLLERS,
+    applicable_gains,
+    bench_gains,
+    bench_gains_path,
+    set_gains,
+)
+from ..._errors import EhaarmError, check_input_file
+from ..._io import shipped_weights_path
+from ..._model import EndStops, Plant, Sensors, Valve, check_rod
+from ..._registry import LAW_REVISIONS, check_controller_name, make_controller
+from ..._simulate import FastSolver, check_delay_horizon, check_pade_step, get_scenario, whole_steps
 from ._sampling import VarySpec
 
 # ----------------------------------------------------------------------------- settings
@@ -61,9 +72,6 @@ class SweepConfig:
     encoder_counts: float | None = None
 
     def __post_init__(self):
-        from ..._model import check_rod
-        from ..._registry import check_controller_name
-        from ..._simulate import get_scenario
 
         own_bar = get_scenario(self.scenario).options.get("supply_bar")
         # (the supply, its rise and the rod, checked as the nominal plant will build them)
@@ -97,8 +105,6 @@ class SweepConfig:
         # (plain Python: JAX must not start before a multi-process sweep's
         # jax.distributed.initialize)
         if sc.sample_period is None:
-            from ..._simulate import check_pade_step
-
             # continuous control: the fixed step must resolve the delay's Padé state
             if self.delay:
                 check_pade_step(self.delay, self.solver.dt, save_dt=self.solver.save_dt)
@@ -164,8 +170,6 @@ class SweepConfig:
         if self.t1 is not None and not (self.t1 > 0 and math.isfinite(self.t1)):
             raise EhaarmError(f"--t1 must be a positive number of seconds, got {self.t1}")
         if self.w0 is not None:
-            from ..._errors import check_input_file
-
             check_input_file(self.w0, "W(0) file")
         want = self.vary.design_samples
         if want is not None and self.samples != want:
@@ -179,7 +183,6 @@ class SweepConfig:
                 "keys); split the study into sweeps with different --seed"
             )
         whole_steps(self.horizon, self.solver.save_dt)
-        from ..._simulate import check_delay_horizon
 
         if self.delay:
             check_delay_horizon(self.delay, self.horizon)
@@ -196,19 +199,14 @@ class SweepConfig:
     def controller(self, label: str):
         """The controller of ``label``: a built-in one is built with this sweep's W(0) and
         gains; a user's instance is returned as given."""
-        from ..._control._gains import applicable_gains, set_gains
 
         given = self.controllers[self.labels.index(label)]
         c = given
         if isinstance(c, str):
-            from ..._registry import make_controller
-
             c = make_controller(c, w0=self.w0)
         elif isinstance(c, tuple):
             c = c[1]
         if self.gains == "bench":  # a built-in TBC or ANNC: its own shipped set
-            from ..._control._gains import bench_gains
-
             own = bench_gains(given) if isinstance(given, str) else None
             return c if own is None else set_gains(c, own)
         if self.gains and applicable_gains(c, self.gains):
@@ -220,7 +218,6 @@ class SweepConfig:
         controllers that take none of it (they run with their own gains), or None."""
         if not self.gains or self.gains == "bench":
             return None
-        from ..._control._gains import applicable_gains
 
         none = [lb for lb in self.labels if not applicable_gains(self.controller(lb), self.gains)]
         if len(none) == len(self.labels):
@@ -238,7 +235,6 @@ class SweepConfig:
 
     @property
     def scenario_obj(self):
-        from ..._simulate import get_scenario
 
         return get_scenario(self.scenario)
 
@@ -258,7 +254,6 @@ class SweepConfig:
         return np.arange(k * self.chunk, min((k + 1) * self.chunk, self.samples))
 
     def to_dict(self) -> dict:
-        from ..._registry import LAW_REVISIONS
 
         # the built-in laws revised since the first (only those, so that a sweep of a law
         # that never changed still matches its settings)
@@ -318,9 +313,6 @@ class SweepConfig:
 
     def _bench_digests(self) -> dict:
         """The SHA-256 of each shipped bench set the sweep's built-in controllers use."""
-        import hashlib
-
-        from ..._control._gains import BENCH_CONTROLLERS, bench_gains_path
 
         return {
             c: hashlib.sha256(bench_gains_path(c).read_bytes()).hexdigest()
@@ -329,9 +321,6 @@ class SweepConfig:
         }
 
     def _w0_digest(self) -> str | None:
-        import hashlib
-
-        from ..._io import shipped_weights_path
 
         if "annc" not in self.controllers:
             return None
@@ -342,10 +331,6 @@ class SweepConfig:
         """The nominal plant the samples' factors multiply (with or without end stops), with
         the plant options set here or, where not, the scenario's own (the -real benches'),
         the sensors keyed from the sweep's seed."""
-        import dataclasses
-
-        from ..._model import Sensors, Valve
-        from ..._simulate import get_scenario
 
         sc = get_scenario(self.scenario)
         own = sc.plant_options()
@@ -375,7 +360,6 @@ class SweepConfig:
     def _delay_recorded(self) -> bool:
         """Whether sweep.json records the delay: a nonzero one, or 0 in place of a -real
         scenario's own (a sweep made before the option existed records none)."""
-        from ..._simulate import get_scenario
 
         if self.delay is None:
             return False
@@ -394,7 +378,6 @@ class SweepConfig:
 
 
 def _label(c) -> str:
-    from ..._control._controller import AbstractController
 
     if isinstance(c, str):
         return c
@@ -415,7 +398,6 @@ def _label(c) -> str:
 def controller_digest(controller) -> str:
     """A digest of a controller's structure (its classes and static fields) and of every
     array it holds: two controllers with equal digests compute the same rollouts."""
-    import hashlib
 
     leaves, treedef = jax.tree_util.tree_flatten(controller)
     h = hashlib.sha256(str(treedef).encode())

@@ -21,11 +21,14 @@ from pathlib import Path
 
 import numpy as np
 
-from ..._errors import EhaarmError
+from ..._errors import EhaarmError, parse_float
+from ..._io import atomic_write_text
+from ..._plots import _plt, save_figure
 from ..._simulate import OK
 from ._config import SweepConfig
 from ._sampling import VarySpec
 from ._stats import DEFAULT_CONFIDENCE, clopper_pearson, lower_bound
+from ._store import load_results, run_sweep
 
 # per-sample quantities a requirement may bound: (description, unit, function of results)
 REQUIREMENT_METRICS = {
@@ -52,7 +55,6 @@ class Requirement:
         if self.text == "envelope":
             return
         m = _REQ.fullmatch(self.text)
-        from ..._errors import parse_float
 
         if not m or m.group(1) not in REQUIREMENT_METRICS:
             raise EhaarmError(
@@ -81,7 +83,6 @@ class Requirement:
 
 
 def parse_radii(text: str) -> tuple[float, ...]:
-    from ..._errors import parse_float
 
     radii = tuple(parse_float(t, "--radius") for t in text.split(","))
     if not radii or not all(0.0 < r < 1.0 for r in radii):
@@ -199,7 +200,6 @@ def format_degradation(doc: dict) -> str:
 
 
 def plot_degradation(doc: dict):
-    from ..._plots import _plt
 
     reqs = list(next(iter(doc["controllers"].values())))
     fig, axes = _plt().subplots(
@@ -248,9 +248,6 @@ def run_degradation(
 ) -> dict:
     """One sweep per radius into ``out/radius_<r>`` (each resumable), then
     ``degradation.json`` and ``degradation.png`` in ``out``."""
-    from ..._io import atomic_write_text
-    from ..._plots import save_figure
-    from ._store import load_results, run_sweep
 
     if not (0.0 < risk < 1.0):
         raise EhaarmError(f"--risk must be in (0, 1), e.g. 0.05; got {risk!r}")

@@ -15,12 +15,23 @@ import dataclasses
 import json
 from pathlib import Path
 
+import jax
 import numpy as np
 
 from ..._errors import EhaarmError
-from ..._simulate import METRIC_FIELDS, FastSolver
+from ..._model import plant_to_dict
+from ..._simulate import (
+    METRIC_FIELDS,
+    STATUS_NAMES,
+    FastSolver,
+    get_scenario,
+    run,
+    trajectory_arrays,
+)
 from ._config import SweepConfig
-from ._sampling import VarySpec, sample_factors
+from ._sampling import VarySpec, perturbed_plant, sample_factors
+from ._store import load_results
+from ._workers import make_runner
 
 ENGINES = ("fixed", "adaptive")
 
@@ -132,8 +143,6 @@ class Replay:
 
 def replay_sample(out, sample: int, controller: str | None = None, engine: str = "fixed"):
     """Re-simulate sample ``sample`` of the sweep in folder ``out`` (see the module)."""
-    from ..._simulate import STATUS_NAMES
-    from ._store import load_results
 
     cfg, st = config_from_folder(out)
     if engine not in ENGINES:
@@ -160,18 +169,13 @@ def replay_sample(out, sample: int, controller: str | None = None, engine: str =
     # the sweep's plant is the nominal one times the sample's factors (its options set, the
     # sample's noise key): the scenario's own factors (sim-uncertain's IV-C case) and options
     # are not applied on top
-    from ..._model import plant_to_dict
-    from ._sampling import perturbed_plant
 
     nominal = cfg.nominal_plant()
     plant = perturbed_plant(cfg.vary.names, f[0], nominal)
     if nominal.sensors is not None:
         plant = dataclasses.replace(plant, sensors=plant.sensors.for_sample(sample))
     if engine == "fixed":
-        from ._workers import make_runner
-
         workers = 1 if st.get("compute") == "cpu worker processes" else 0
-        import jax
 
         devices = None if workers else jax.local_devices()[:1]
         with make_runner(cfg, controller, devices, workers, trajectory=True) as runner:
@@ -181,8 +185,6 @@ def replay_sample(out, sample: int, controller: str | None = None, engine: str =
         metrics = {k: np.asarray(r[k][0]) for k in METRIC_FIELDS}
         status, t_stop = STATUS_NAMES[int(r["status"][0])], float(r["t_stop"][0])
     else:
-        from ..._simulate import get_scenario, run, trajectory_arrays
-
         rr = run(
             dataclasses.replace(get_scenario(cfg.scenario), scales={}, options={}),
             controller,

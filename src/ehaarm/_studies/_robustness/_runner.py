@@ -29,15 +29,17 @@
 from __future__ import annotations
 
 import time
+from concurrent.futures import ThreadPoolExecutor
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from ..._compute import cpu_compiler_options
 from ..._errors import EhaarmError
-from ..._simulate import METRIC_FIELDS, cast_floats, fast_rollout
+from ..._simulate import METRIC_FIELDS, cast_floats, check_initial_state, fast_rollout
 from ._config import SweepConfig
 from ._sampling import perturbed_plant
 
@@ -67,7 +69,6 @@ class BatchRunner:
     def __init__(
         self, cfg: SweepConfig, controller_name: str, devices=None, trajectory: bool = False
     ):
-        from ..._simulate import check_initial_state
 
         self.cfg = cfg
         self.name = controller_name
@@ -87,7 +88,6 @@ class BatchRunner:
             q0 = cast_floats(sc.q0(), self.dtype)
             umax = jnp.asarray(cfg.saturation, self.dtype)
             nominal = cast_floats(cfg.nominal_plant(), self.dtype)
-        from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
         self.mesh = Mesh(np.array(self.devices), ("batch",))
         self.sharding = NamedSharding(self.mesh, PartitionSpec("batch"))
@@ -145,7 +145,6 @@ class BatchRunner:
         wall time [s], 0 if already compiled. One program serves every chunk size."""
         if self._compiled:
             return 0.0
-        from concurrent.futures import ThreadPoolExecutor
 
         t0 = time.perf_counter()
 

@@ -19,6 +19,7 @@ from __future__ import annotations
 import dataclasses
 import math
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -27,6 +28,7 @@ from ..._errors import EhaarmError, parse_float
 from ..._model import Plant, check_scale, scale_plant
 from ..._simulate import IV_C_FACTORS
 from ..._units import BAR, DEG, MM
+from ._sensitivity import check_base_samples, design
 
 # ----------------------------------------------------------------------------- sampling
 DEFAULT_VARY = ("m1", "m2", "mf", "I1", "I2", "L1", "L2", "mu")
@@ -90,8 +92,6 @@ class VarySpec:
         if self.design not in ("random", "sobol"):
             raise EhaarmError(f"--design must be random or sobol, got {self.design!r}")
         if self.design == "sobol":
-            from ._sensitivity import check_base_samples
-
             check_base_samples(self.base_samples)
             if self.dist != "uniform" or self.radius is not None or self.paper_sample0:
                 raise EhaarmError(
@@ -187,14 +187,14 @@ def sample_factors(spec: VarySpec, seed: int, indices) -> np.ndarray:
     uint32 and mapped to (0, 1) in NumPy float64, so the factors are the same with and
     without jax_enable_x64.
     """
+    # scipy is imported where it is used: scipy.special/stats add 2-3.5 s to the start of
+    # every command, and only the sweep's samplers need it
     from scipy.special import ndtri
 
     idx = np.asarray(indices, dtype=np.int64)
     if idx.size == 0:
         return np.zeros((0, len(spec.names)))
     if spec.design == "sobol":
-        from ._sensitivity import design
-
         x = design(spec.names, spec.lo, spec.hi, spec.base_samples, int(seed))
         if np.any(idx >= x.shape[0]) or np.any(idx < 0):
             raise EhaarmError(f"the Sobol design has {x.shape[0]} samples; index out of range")
@@ -229,7 +229,6 @@ def perturbed_plant(names: tuple[str, ...], factors, nominal: Plant | None = Non
     """The nominal plant with parameter names[j] multiplied by factors[j], or, for the
     options of ``ABSOLUTE``, set to it (traceable: factors may be a traced vector inside
     jit/vmap)."""
-    import equinox as eqx
 
     nominal = Plant() if nominal is None else nominal
     plant = scale_plant(nominal, {n: factors[j] for j, n in enumerate(names) if n not in ABSOLUTE})

@@ -37,6 +37,7 @@ def problem(names, lo, hi) -> dict:
 @functools.lru_cache(maxsize=8)
 def design(names: tuple, lo: tuple, hi: tuple, n_base: int, seed: int) -> np.ndarray:
     """The N (D + 2) x D design points, in the order SALib's analysis expects."""
+    # SALib adds 2.8 s to every command's start; only a Sobol design needs it
     from SALib.sample import sobol as sobol_sample
 
     check_base_samples(n_base)
@@ -55,6 +56,7 @@ def indices(names, lo, hi, y, *, confidence: float = 0.95, seed: int = 0) -> dic
     with its bootstrap interval half-width at ``confidence``: {"S1", "S1_conf", "ST",
     "ST_conf"} as lists in the order of ``names``. A constant output has no variance to
     share out: its indices are NaN, and ``note`` says so."""
+    # (SALib: 2.8 s at import, see above)
     from SALib.analyze import sobol as sobol_analyze
 
     y = np.asarray(y, dtype=float)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..._plots import _plt
 from ..._simulate import OK
 from ._sensitivity import indices
 
@@ -64,7 +65,6 @@ def format_sobol(doc: dict) -> str:
 
 
 def plot_sobol(doc: dict):
-    from ..._plots import _plt
 
     ctrls = list(doc["controllers"])
     outs = list(next(iter(doc["controllers"].values())))

@@ -33,6 +33,7 @@ def check_confidence(c: float, what: str = "--confidence") -> float:
 def clopper_pearson(k: int, n: int, confidence: float = DEFAULT_CONFIDENCE) -> tuple[float, float]:
     """The exact two-sided interval [lo, hi] of a binomial rate, k successes in n draws.
     With n = 0 nothing is known: [0, 1]."""
+    # scipy.stats adds 3.5 s to every command's start; only a sweep's summary needs it
     from scipy.stats import beta
 
     k, n = int(k), int(n)
@@ -49,6 +50,7 @@ def clopper_pearson(k: int, n: int, confidence: float = DEFAULT_CONFIDENCE) -> t
 def lower_bound(k: int, n: int, confidence: float) -> float:
     """The exact one-sided lower confidence bound of a binomial rate: the p below which
     observing k or more successes has probability at most 1 - confidence."""
+    # scipy.stats adds 3.5 s to every command's start; only a sweep's summary needs it
     from scipy.stats import beta
 
     k, n = int(k), int(n)

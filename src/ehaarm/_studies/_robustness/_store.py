@@ -9,16 +9,21 @@ wrote it), ``run-<p>.lock`` while process p of a run writes into the folder, and
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import json
 import math
+import os
+import socket
 import sys
 import time
+import uuid
 from pathlib import Path
 
+import jax
 import numpy as np
 
 from ..._errors import EhaarmError, fault_point
-from ..._io import FORMAT_VERSIONS
+from ..._io import FORMAT_VERSIONS, atomic_write_text, load_npz, save_npz
 from ._config import SweepConfig
 from ._sampling import sample_factors
 from ._stats import DEFAULT_CONFIDENCE, check_confidence
@@ -33,7 +38,6 @@ def _chunk_path(out: Path, ctrl: str, k: int) -> Path:
 
 def settings_digest(settings: dict) -> str:
     """SHA-256 of the settings' canonical JSON: what every chunk file is bound to."""
-    import hashlib
 
     return hashlib.sha256(json.dumps(settings, sort_keys=True).encode()).hexdigest()
 
@@ -42,7 +46,6 @@ def _read_chunk(path: Path, cfg: SweepConfig, k: int, name: str, digest: str) ->
     """A finished chunk's arrays, or None if the file is missing or unreadable (it is then
     recomputed). A readable chunk that another sweep, controller or chunk index wrote is
     refused: reusing it would return another sweep's numbers under these settings."""
-    from ..._io import load_npz
 
     if not path.is_file():
         return None
@@ -69,9 +72,6 @@ class RunLock:
     from another host cannot be checked, and the message says how to clear it."""
 
     def __init__(self, out: Path, index: int):
-        import os
-        import socket
-        import uuid
 
         self.path = out / f"run-{index}.lock"
         self.run_id = uuid.uuid4().hex[:16]
@@ -84,8 +84,6 @@ class RunLock:
         }
 
     def _stale(self) -> bool:
-        import os
-        import socket
 
         try:
             held = json.loads(self.path.read_text())
@@ -103,7 +101,6 @@ class RunLock:
         return False
 
     def __enter__(self):
-        import os
 
         self.path.parent.mkdir(parents=True, exist_ok=True)
         for _ in range(2):
@@ -252,7 +249,6 @@ def _run_locked(
     confidence,
     note=None,
 ):
-    from ..._io import atomic_write_text
 
     # Chunks computed in worker processes and in this process are not bitwise alike
     # (another compiled program), so the compute mode is part of the settings.
@@ -328,7 +324,6 @@ def _run_locked(
 
 def compute_mode(devices, workers: int) -> str:
     """How the blocks are computed, as recorded in the settings."""
-    import jax
 
     if workers > 0:
         return "cpu worker processes"
@@ -339,7 +334,6 @@ def compute_mode(devices, workers: int) -> str:
 def _run_controller(cfg, name, out, mine, resume, progress, devices, workers, log, digest, run_id):
     """The chunks ``mine`` of one controller; the runner is made at the first chunk to
     compute and closed at the end."""
-    from ..._io import save_npz
 
     bar = (
         _Progress(len(mine), sum(len(cfg.chunk_indices(k)) for k in mine), name)

@@ -8,9 +8,12 @@ from pathlib import Path
 
 import numpy as np
 
+from ..._io import atomic_write_bytes, atomic_write_text, save_npz
+from ..._plots import _plt, save_figure
 from ..._simulate import ENVELOPE, METRIC_FIELDS, OK, STATUS_NAMES
 from ._config import SweepConfig
-from ._stats import DEFAULT_CONFIDENCE, format_rate, rate
+from ._sobol import format_sobol, plot_sobol, sobol_report
+from ._stats import DEFAULT_CONFIDENCE, clopper_pearson, format_rate, rate
 
 # ----------------------------------------------------------------------------- summary
 # (label, function of the results dict -> per-sample scalar, unit)
@@ -52,6 +55,7 @@ def summarize(
     metric, the varied parameter with the largest |Spearman rank correlation|; and the five
     samples with the smallest envelope margin. With ``paper_sample`` sample 0 is the paper's
     case, not a random draw: it is left out of every statistic and reported on its own."""
+    # scipy.stats: 3.5 s at import, only here (see _stats.py)
     from scipy.stats import spearmanr
 
     summary = {}
@@ -185,7 +189,6 @@ def format_summary(summary: dict, out=None) -> str:
 
 def _metric_panels():
     """A figure with one panel per summary metric, five to a row."""
-    from ..._plots import _plt
 
     n, cols = len(SUMMARY_METRICS), 5
     rows = -(-n // cols)
@@ -245,6 +248,7 @@ def results_table(results: dict, names) -> "pyarrow.Table":  # noqa: F821
     """One row per sample and controller: ``controller``, ``sample``, the factor of each
     varied parameter (``factor_<name>``), ``status`` (its name) and every metric, a
     per-joint metric as ``<metric>_1`` / ``<metric>_2`` (units as in docs/formats.md)."""
+    # pyarrow: 0.5 s at import, only for the Parquet table
     import pyarrow as pa
 
     cols: dict = {}
@@ -272,6 +276,7 @@ def results_table(results: dict, names) -> "pyarrow.Table":  # noqa: F821
 
 
 def parquet_bytes(table) -> bytes:
+    # pyarrow: 0.5 s at import, only for the Parquet table
     import pyarrow as pa
     import pyarrow.parquet as pq
 
@@ -281,8 +286,6 @@ def parquet_bytes(table) -> bytes:
 
 
 def write_outputs(out, cfg: SweepConfig, results: dict, summary: dict) -> None:
-    from ..._io import atomic_write_bytes, atomic_write_text, save_npz
-    from ..._plots import save_figure
 
     out = Path(out)
     for ctrl, r in results.items():
@@ -302,8 +305,6 @@ def write_outputs(out, cfg: SweepConfig, results: dict, summary: dict) -> None:
     atomic_write_text(out / "failures.json", json.dumps(fm, indent=2))
     save_figure(plot_failure_maps(fm), out / "failures.png")
     if cfg.vary.design == "sobol":
-        from ._sobol import format_sobol, plot_sobol, sobol_report
-
         doc = sobol_report(results, cfg.vary, confidence=conf, seed=cfg.seed)
         atomic_write_text(out / "sobol.json", json.dumps(doc, indent=2))
         save_figure(plot_sobol(doc), out / "sobol.png")
@@ -332,7 +333,6 @@ def failure_maps(
     its Clopper-Pearson interval, and a 2-D map over the two parameters whose binned
     probabilities spread most. Over the random samples (sample 0, the paper's case, is
     left out)."""
-    from ._stats import clopper_pearson
 
     doc = {"names": list(vary.names), "confidence": confidence, "controllers": {}}
     for ctrl, r in results.items():
@@ -390,7 +390,6 @@ def failure_maps(
 def plot_failure_maps(doc: dict):
     """Per controller (a row): the violation probability against each parameter, with its
     intervals, and the 2-D map over the two parameters that matter most."""
-    from ..._plots import _plt
 
     names, ctrls = doc["names"], list(doc["controllers"])
     panels = len(names) + (1 if len(names) > 1 else 0)
