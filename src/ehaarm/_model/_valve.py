@@ -1,0 +1,98 @@
+"""The servo valves: the static valve of the paper's model, v = K_sv a0 u of (8) and
+its inverse (41) (:func:`valve_drive`, :func:`current_for_drive`), and, for sampled
+control in the simulated plant only, the spool's dynamics as a second-order lag
+(:class:`Valve`), which the paper neglects (III-A)."""
+
+from __future__ import annotations
+
+import math
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+from jaxtyping import ArrayLike, Float
+
+from .._errors import EhaarmError
+from ._actuator import ActuatorParams
+from ._fields import array_field
+
+
+def valve_drive(
+    act: ActuatorParams, u: Float[ArrayLike, "2 *#batch"]
+) -> Float[ArrayLike, "2 *#batch"]:
+    """v = K_sv a0 u [Pa/s] for u in mA: (8) with (41)'s negligible a1 zero dropped."""
+    return act.K_sv * act.a0 * u
+
+
+def current_for_drive(
+    act: ActuatorParams, v: Float[ArrayLike, "2 *#batch"]
+) -> Float[ArrayLike, "2 *#batch"]:
+    """u = v / (K_sv a0) [mA]: (41), exact to numerical precision (pole a0/a1 = 3.1e7 rad/s)."""
+    return v / (act.K_sv * act.a0)
+
+
+class Valve(eqx.Module):
+    """The servo valve's spool as a second-order lag, for sampled control (the simulated
+    plant only): in place of the static gain of (41), the flow follows the spool's
+    equivalent current u_v [mA] (the current whose static flow it passes), with
+
+        u_v'' + 2 zeta omega u_v' + omega^2 u_v = omega^2 u,   omega = 2 pi ``hz``,
+
+    from rest (u_v = u_v' = 0). Under the zero-order hold u is constant over each period, so
+    the valve's state e = (u_v - u, u_v') is advanced exactly: e(s) = Phi(s) e(0) with
+    Phi(s) = exp(-zeta omega s) [C(s) I + S(s) (A + zeta omega I)], A = [[0, 1], [-omega^2,
+    -2 zeta omega]], C = cos(omega_d s), S = sin(omega_d s) / omega_d, omega_d^2 = omega^2 (1 -
+    zeta^2) (cosh and sinh for zeta > 1). No step size sees the valve's pole: a fast valve
+    costs nothing and, as hz grows, the plant is the paper's. The paper neglects the valve
+    because "the cutoff frequency of a servo valve is far greater than the control system
+    bandwidth" (III-A).
+
+    Attributes:
+        hz: natural frequency [Hz] (> 0; ``--valve-hz``).
+        zeta: damping ratio [-] (> 0; ``--valve-zeta``).
+    """
+
+    hz: Float[ArrayLike, "*#batch"] = array_field(100.0)
+    zeta: Float[ArrayLike, "*#batch"] = array_field(0.7)
+
+    def __check_init__(self):
+        if isinstance(self.hz, jax.core.Tracer) or isinstance(self.zeta, jax.core.Tracer):
+            return
+        hz, z = jax.device_get(self.hz), jax.device_get(self.zeta)
+        if not ((hz > 0).all() and math.isfinite(float(hz.max()))):
+            raise EhaarmError(f"--valve-hz must be a positive number of Hz, got {hz}")
+        if not ((z > 0).all() and math.isfinite(float(z.max()))):
+            raise EhaarmError(f"--valve-zeta must be a positive damping ratio, got {z}")
+
+    def transition(self, s):
+        """Phi(s) as its four entries (phi11, phi12, phi21, phi22), for s >= 0 [s]."""
+        w = 2.0 * jnp.pi * self.hz
+        zw = self.zeta * w
+        x = w * w * (1.0 - self.zeta * self.zeta) * s * s  # (omega_d s)^2, < 0 if zeta > 1
+        # cos(sqrt x) and sin(sqrt x)/sqrt x are, for x < 0, cosh and sinh(r)/r of r =
+        # sqrt(-x): one power series in x, used near x = 0 (each stage's s = 0 included)
+        # so that values and gradients stay finite there
+        small = jnp.abs(x) < 1e-6
+        xs = jnp.where(small, 1.0, x)
+        r = jnp.sqrt(jnp.abs(xs))
+        c = jnp.where(
+            small, 1.0 - x / 2.0 + x * x / 24.0, jnp.where(xs > 0, jnp.cos(r), jnp.cosh(r))
+        )
+        sr = jnp.where(
+            small, 1.0 - x / 6.0 + x * x / 120.0, jnp.where(xs > 0, jnp.sin(r), jnp.sinh(r)) / r
+        )
+        sv = sr * s  # S(s)
+        decay = jnp.exp(-zw * s)
+        return (
+            decay * (c + sv * zw),
+            decay * sv,
+            decay * (-sv * w * w),
+            decay * (c - sv * zw),
+        )
+
+    def advance(self, u, e, s):
+        """The valve state e = (u_v - u, u_v') after s [s] of the held current u, and the
+        equivalent current u_v there: (e(s), u_v(s))."""
+        p11, p12, p21, p22 = self.transition(s)
+        pos = p11 * e[0] + p12 * e[1]
+        return (pos, p21 * e[0] + p22 * e[1]), u + pos
