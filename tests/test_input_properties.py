@@ -12,9 +12,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from ehaarm._cli import _pretrain as cli_pretrain
 from ehaarm._cli._main import build_parser, main
 from ehaarm._simulate import _run
-from ehaarm._studies import _pretrain, _tune
+from ehaarm._studies._tuning import _study
 from ehaarm._studies._robustness import _store
 
 
@@ -29,8 +30,8 @@ def _no_work(monkeypatch):
 
     monkeypatch.setattr(_run, "_compiled", accepted)
     monkeypatch.setattr(_store, "make_runner", accepted)
-    monkeypatch.setattr(_tune, "tune", accepted)
-    monkeypatch.setattr(_pretrain, "pretrain", accepted)
+    monkeypatch.setattr(_study, "tune", accepted)  # where tune_study looks it up
+    monkeypatch.setattr(cli_pretrain, "pretrain", accepted)  # where the command looks it up
 
 
 # the options of each command that take a number (or numbers) as text

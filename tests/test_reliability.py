@@ -238,12 +238,12 @@ def test_plot_format_follows_the_suffix(tmp_path, capsys):
 
 def test_all_outputs_or_none(tmp_path, monkeypatch, capsys):
     """If the figure cannot be rendered, the trajectory is not written either."""
-    from ehaarm import _plots
+    from ehaarm._cli import _simulate as cli_simulate
 
     def broken(fig, path):
         raise OSError(28, "No space left on device", str(path))
 
-    monkeypatch.setattr(_plots, "figure_bytes", broken)
+    monkeypatch.setattr(cli_simulate, "figure_bytes", broken)  # where the command looks it up
     out = tmp_path / "a.npz"
     code = main(SIM + ["--out", str(out), "--plot", str(tmp_path / "a.png")])
     _one_line_exit(code, capsys, "cannot write")

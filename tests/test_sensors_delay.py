@@ -446,7 +446,7 @@ def test_absolute_ranges_set_the_option_and_are_checked():
 
 
 def test_real_bench_scenarios_carry_their_options_and_yield_to_given_ones():
-    from ehaarm._studies._tuning._tune import make_problem
+    from ehaarm._studies._tuning import make_problem
 
     sc = ea.get_scenario("bench-b-real")
     p = sc.plant()
@@ -466,7 +466,7 @@ def test_tuner_keys_each_plants_noise_by_the_plant():
     """A tuning plant's noise follows the plant (its factors), not its place in a batch:
     the same plant in two batches of different sizes and orders reads the same noise, and
     two plants read different noise; the keys are the factors' float32 bits folded in."""
-    from ehaarm._studies._tuning._tune import draw_plants, make_problem
+    from ehaarm._studies._tuning import draw_plants, make_problem
 
     problem = make_problem(ea.get_scenario("bench-b-real"), t1=0.1)
     f = jnp.asarray(draw_plants(3, 3, problem.perturb))
@@ -656,7 +656,7 @@ def test_simulate_refuses_a_delay_as_long_as_the_run(tmp_path, capsys):
 
 def test_a_tuner_whose_rollouts_all_failed_reports_no_cost():
     """The objective of a batch whose rollouts all failed is inf (no cost to report), not 0."""
-    from ehaarm._studies._tuning._tune import _reduce
+    from ehaarm._studies._tuning._loss import reduce_costs as _reduce
 
     parts = {k: jnp.asarray([1.0, 2.0]) for k in ("total", "error", "min_margin")}
     out, _ = _reduce(parts, jnp.asarray([False, False]))

@@ -18,7 +18,7 @@ from ehaarm._cli._main import main
 from ehaarm._control._gains import gain_table
 from ehaarm._registry import make_controller
 from ehaarm._simulate import SolverOptions, get_scenario
-from ehaarm._studies import _tune as T
+from ehaarm._studies import _tuning as T
 
 ROOT = Path(__file__).resolve().parents[1]
 # Smooth configuration: no saturation, 0.4 s horizon, fixed-step Tsit5 (so the finite

@@ -10,7 +10,8 @@ import pytest
 import ehaarm as ea
 from ehaarm import EhaarmError
 from ehaarm._cli._main import main
-from ehaarm._studies import _tune as tu
+from ehaarm._studies import _tuning as tu
+from ehaarm._studies._tuning._loss import plant_weights
 
 
 def _problem(scenario="sim-tbc", t1=0.5):
@@ -113,12 +114,12 @@ def test_cvar_weights_against_numpy():
     ok = np.ones(20, bool)
     ok[[3, 7]] = False
     for alpha in (0.1, 0.25, 1.0):
-        w = np.asarray(tu._plant_weights(jnp.asarray(c), jnp.asarray(ok), alpha))
+        w = np.asarray(plant_weights(jnp.asarray(c), jnp.asarray(ok), alpha))
         k = int(np.ceil(alpha * ok.sum()))
         worst = np.sort(c[ok])[::-1][:k]
         assert np.sum(w * np.where(ok, c, 0)) == pytest.approx(np.mean(worst))
         assert np.all(w[~ok] == 0)
-    w = np.asarray(tu._plant_weights(jnp.asarray(c), jnp.asarray(ok), None))
+    w = np.asarray(plant_weights(jnp.asarray(c), jnp.asarray(ok), None))
     assert np.sum(w * np.where(ok, c, 0)) == pytest.approx(np.mean(c[ok]))
     assert tu.parse_objective("mean") is None and tu.parse_objective("cvar:0.2") == 0.2
     for bad in ("cvar", "cvar:0", "cvar:1.5", "cvar:x", "median"):

@@ -1,5 +1,7 @@
-"""``ehaarm tune``: Adam on log-gains through the differentiable closed loop (see ``_tune.py``),
-a gains file, a plot of loss against step, and a held-out table."""
+"""``ehaarm tune``: the tuning study of the library (``tune_study``: CMA-ES or Adam on
+log-gains through the closed loop, held-out comparison, the improved decision and the gains
+document) from the command line; it writes the gains file and a plot of loss against step,
+and prints the held-out table."""
 
 from __future__ import annotations
 
@@ -7,13 +9,50 @@ import json
 import math
 import shlex
 import sys
-import time
 
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+
+from .._compute import cpu_workers, set_cpu_devices
+from .._control._gains import get_gains, load_gains_file, set_gains
 from .._errors import EhaarmError, parse_float
-from .._io import json_default, strict_json
+from .._io import json_default, strict_json, write_all
+from .._model import check_scale
+from .._plots import figure_bytes
+from .._registry import check_controller_name, make_controller, w0_source
+from .._simulate import SolverOptions, check_initial_state, get_scenario
+from .._studies._tuning import (
+    DEFAULT_PERTURB,
+    DEFAULT_TUNE,
+    ENGINES,
+    METHODS,
+    LossWeights,
+    format_table,
+    gradient_mode,
+    initial_theta,
+    make_param,
+    make_problem,
+    parse_objective,
+    plot_history,
+    tune_study,
+)
 from .._units import BAR, DEG
-from .._version import __version__
-from ._options import integer, number
+from ._options import (
+    add_cpu_options,
+    add_end_stops_option,
+    add_hydraulics_options,
+    check_outputs,
+    delay_from_args,
+    hydraulics_from_args,
+    integer,
+    number,
+    parse_period,
+    parse_umax,
+    sensor_seed,
+    sensors_for,
+    valve_from_args,
+)
 
 HELP = (
     "tune controller gains over perturbed plants: CMA-ES (default) or Adam on the gradient "
@@ -22,9 +61,6 @@ HELP = (
 
 
 def add_parser(sub) -> None:
-    from .._studies._tuning._tune import DEFAULT_TUNE, LossWeights
-    from ._options import add_cpu_options, add_end_stops_option, add_hydraulics_options
-
     d = LossWeights()
     p = sub.add_parser("tune", help=HELP, description=HELP)
     p.add_argument(
@@ -250,34 +286,8 @@ def loss_plot_path(args) -> str:
 
 
 def setup(args):
-    """Validate the options and build (controller, problem, names, settings)."""
-    import equinox as eqx
-    import jax.numpy as jnp
-
-    from .._control._gains import load_gains_file
-    from .._model import check_scale
-    from .._registry import check_controller_name, make_controller
-    from .._simulate import SolverOptions, check_initial_state, get_scenario
-    from .._studies._tuning._tune import (
-        DEFAULT_PERTURB,
-        DEFAULT_TUNE,
-        LossWeights,
-        gradient_mode,
-        initial_theta,
-        make_param,
-        make_problem,
-    )
-    from ._options import (
-        check_outputs,
-        delay_from_args,
-        hydraulics_from_args,
-        parse_period,
-        parse_umax,
-        sensor_seed,
-        sensors_for,
-        valve_from_args,
-    )
-
+    """Validate the options and build (controller, problem, names, settings, start gains,
+    factor range)."""
     scenario = get_scenario(args.scenario)
     check_controller_name(args.controller)
     if args.batch < 1:
@@ -290,8 +300,6 @@ def setup(args):
         raise EhaarmError("--heldout-seed must differ from --seed (held-out plants must be new)")
     if not (args.lr > 0 and math.isfinite(args.lr)):
         raise EhaarmError(f"--lr must be a positive number, got {args.lr}")
-    from .._studies._tuning._tune import ENGINES, METHODS, parse_objective
-
     if args.method not in METHODS:
         raise EhaarmError(f"--method must be one of {', '.join(METHODS)}, got {args.method!r}")
     if args.engine not in ENGINES:
@@ -444,29 +452,20 @@ def setup(args):
     return ctrl, problem, names, settings, start, (lo, hi)
 
 
-def run(args) -> int:
-    from .._control._gains import get_gains, load_gains_file, set_gains
-    from .._io import write_all
-    from .._plots import figure_bytes
-    from .._registry import make_controller, w0_source
-    from .._studies._robustness import cpu_workers, set_cpu_devices
-    from .._studies._tuning._tune import (
-        evaluate,
-        format_table,
-        parse_objective,
-        plot_history,
-        summarise,
-        tune,
-    )
+def _command() -> str | None:
+    """The command line as typed, for the gains file (None when not run as ``ehaarm``)."""
+    if sys.argv and sys.argv[0].endswith("ehaarm"):
+        return "ehaarm " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    return None
 
+
+def run(args) -> int:
     set_cpu_devices(args.cpu_devices)  # before JAX starts: the rollouts split over the cores
     ctrl, problem, names, settings, start, frange = setup(args)
     workers = cpu_workers(args.cpu_workers)
     if workers:
         settings["compute"] = f"{workers} worker process(es)"
     else:
-        import jax
-
         devices = jax.local_devices()
         settings["compute"] = f"{len(devices)} {devices[0].platform} device(s)"
     compare = {path: load_gains_file(path) for path in args.compare}  # checked before work
@@ -474,17 +473,25 @@ def run(args) -> int:
         set_gains(ctrl, g, shared=True)
     w0 = w0_source(args.controller, args.w0)  # now: the file may change during a long run
     print(f"rollouts on {settings['compute']}", flush=True)
-    t0 = time.perf_counter()
-    res = tune(
+    study = tune_study(
         ctrl,
         problem,
         names,
+        seed=args.seed,
+        factor_range=frange,
+        start=start,
+        heldout=args.heldout,
+        heldout_seed=args.heldout_seed,
+        # the paper's gains, set on the very controller that was tuned (same W(0), filter)
+        paper=get_gains(make_controller(args.controller)) if args.heldout else None,
+        compare=compare,
+        settings=settings,
+        command=_command(),
+        w0=w0,
+        progress=lambda s: print(s, flush=True),
         batch=args.batch,
         steps=args.steps,
-        seed=args.seed,
         learning_rate=args.lr,
-        factor_range=frange,
-        progress=lambda s: print(s, flush=True),
         method=args.method,
         val_batch=args.val_batch,
         objective=parse_objective(args.objective),
@@ -493,71 +500,19 @@ def run(args) -> int:
         gradient=args.gradient,
         workers=workers,
     )
-    tune_s = time.perf_counter() - t0
-    gains = {**{k: v for k, v in start.items()}, **res.gains}
-    print(
-        f"tuned in {tune_s:.0f} s ({args.method}, {args.engine} engine): validation objective "
-        f"{res.loss_before:.4f} -> {res.loss_after:.4f} deg^2 (step {res.best_step})"
-    )
-    doc = {
-        "gains": gains,
-        "loss_before": res.loss_before,
-        "loss_after": res.loss_after,
-        "loss_on": "validation plants (seed --seed, after the training plants)",
-        "start_gains": res.start_gains,
-        "best_step": res.best_step,
-        "settings": settings,
-        "history": res.history,
-        "meta": {
-            "package_version": __version__,
-            "command": "ehaarm " + " ".join(shlex.quote(a) for a in sys.argv[1:])
-            if sys.argv and sys.argv[0].endswith("ehaarm")
-            else None,
-            "w0": w0,
-            "tune_wall_s": tune_s,
-            "loss_units": "deg^2 (time average over the horizon)",
-        },
-    }
-    if args.heldout:
-        tuned_ctrl = set_gains(ctrl, res.gains)
-        rows = {"start": ctrl, "tuned": tuned_ctrl}
-        # the paper's gains on the very controller that was tuned (same W(0), same filter)
-        paper = set_gains(ctrl, get_gains(make_controller(args.controller)))
-        if get_gains(paper) != get_gains(ctrl):
-            rows = {"paper": paper, **rows}
-        for path, g in compare.items():
-            rows[f"compare {path}"] = set_gains(ctrl, g, shared=True)
-        table = {}
-        for label, c in rows.items():
-            t0 = time.perf_counter()
-            ev = evaluate(c, problem, n=args.heldout, seed=args.heldout_seed, factor_range=frange)
-            table[label] = summarise(ev)
-            print(
-                f"held-out {label}: {args.heldout} plants in {time.perf_counter() - t0:.0f} s",
-                flush=True,
-            )
-        doc["heldout"] = {"seed": args.heldout_seed, "factor_range": list(frange), "table": table}
-        print(format_table(table))
-        before, after = table["start"], table["tuned"]
-        improved = after["loss_mean"] < before["loss_mean"]
-        basis = f"held-out mean loss on {args.heldout} plants"
+    if study.heldout is not None:
+        print(format_table(study.heldout["table"]))
+    if study.improved:
+        print(f"improved ({study.improved_on})")
     else:
-        improved = res.best_step > 0 and res.loss_after < res.loss_before
-        basis = "validation objective (no held-out plants: --heldout 0)"
-    doc["improved"] = bool(improved)
-    doc["improved_on"] = basis
-    if not improved:
-        doc["gains"] = {**{k: v for k, v in start.items()}, **res.start_gains}
-        print(f"no improvement ({basis}): the gains file holds the start gains")
-    else:
-        print(f"improved ({basis})")
+        print(f"no improvement ({study.improved_on}): the gains file holds the start gains")
     plot = loss_plot_path(args)
     fig = plot_history(
-        res.history,
+        study.result.history,
         title=f"ehaarm tune {args.scenario} / {args.controller}: {','.join(names)}",
-        method=res.method,
+        method=study.result.method,
     )
-    text = json.dumps(strict_json(doc), indent=1, default=json_default) + "\n"
+    text = json.dumps(strict_json(study.document), indent=1, default=json_default) + "\n"
     write_all({args.out: text.encode(), plot: figure_bytes(fig, plot)})  # both or neither
     print(f"wrote {args.out}")
     print(f"wrote {plot}")
