@@ -1,13 +1,16 @@
 """The readings study: each reading's switch does what its name says."""
 
+import json
 import math
 
+import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
 import ehaarm as ea
-from ehaarm._simulate import get_scenario
+from ehaarm._cli._main import main
+from ehaarm._simulate import controller_params, get_scenario
 from ehaarm._studies._paper._readings import (
     DECLARED,
     STROKE_M,
@@ -15,10 +18,12 @@ from ehaarm._studies._paper._readings import (
     _start,
     reading_controller,
     reading_plant,
+    reading_scenario,
     study_readings,
+    w0_path,
 )
 
-from .reference import DEG, NOMINAL, STOPS, force_arm, friction, matrices
+from .reference import DEG, NOMINAL, STOPS, force_arm, friction, matrices, plant_rhs
 
 
 def _rod_length(q, j):
@@ -123,8 +128,6 @@ def test_leak_w0_and_accel_tau_readings():
     trained = reading_controller(Reading(), "annc", None)
     assert not np.allclose(np.asarray(trained.model.net1.sigma2), 1.0)
     # the incremental (newrb-like) design: sigma^2 = 1, as many nodes as it grew
-    from ehaarm._studies._paper._readings import w0_path
-
     grown = reading_controller(Reading(w0="incremental"), "annc", None)
     _, _, meta = ea.load_weights(w0_path(Reading(w0="incremental")))
     assert [grown.model.net1.nodes, grown.model.net2.nodes] == meta["nodes"]
@@ -134,8 +137,6 @@ def test_leak_w0_and_accel_tau_readings():
 def test_supply_reading():
     """The supply reading: the plant's valves fed at 50 bar (the orifice law of
     tests/reference.py), every controller's runs affected; the default has none."""
-    from .reference import plant_rhs
-
     assert reading_plant(Reading()).hydraulics is None
     plant = reading_plant(Reading(supply="50bar"))
     assert float(plant.hydraulics.supply) == 50e5
@@ -161,8 +162,6 @@ def test_supply_reading():
 def test_real_bench_reading():
     """bench=real: the bench runs take their -real twins (supply, chambers, valve, delay,
     sensors), every controller's runs are affected, the sim-* runs keep the default."""
-    from ehaarm._studies._paper._readings import reading_scenario
-
     real = Reading(bench="real")
     assert ("bench", "real") in real.affects("pid")
     assert real.for_scenario("sim-tbc") == Reading()
@@ -193,8 +192,6 @@ def test_tbc_friction_reading():
     with pytest.raises(ea.EhaarmError, match="friction_at"):
         ea.tbc(friction_at="alpha2")
     # the run's metadata says which law ran
-    from ehaarm._simulate import controller_params
-
     assert controller_params(ctrl)["friction_at"] == "qdot"
     assert controller_params(ea.tbc())["friction_at"] == "alpha1"
     assert "friction_at" not in controller_params(ea.PID())
@@ -216,10 +213,6 @@ def test_study_changes_one_choice_at_a_time_and_declares_one_combination():
 def test_quick_study_writes_the_tables(tmp_path):
     """``ehaarm reproduce --readings --quick``: one row per reading, every claim's
     statements scored in each, the tables written; nothing else in the folder."""
-    import json
-
-    from ehaarm._cli._main import main
-
     out = tmp_path / "r"
     assert main(["reproduce", "--readings", "--quick", "--out", str(out)]) == 0
     doc = json.loads((out / "readings.json").read_text())
@@ -239,8 +232,6 @@ def test_quick_study_writes_the_tables(tmp_path):
 def test_exact_qddot_reading_gives_the_plants_own_acceleration():
     """The upper-bound reading: the ANNC's qddot is the simulated plant's, contact included,
     instead of its dirty derivative."""
-    import equinox as eqx
-
     plant = get_scenario("sim-uncertain").plant()
     ctrl = reading_controller(Reading(qddot="exact"), "annc", None)
     ctrl = eqx.tree_at(lambda c: c.model.oracle, ctrl, plant, is_leaf=lambda x: x is None)

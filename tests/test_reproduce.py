@@ -2,19 +2,26 @@
 
 import json
 import math
+import re
+import threading
+import time
 
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
+import ehaarm._cli._reproduce as CLI
+import ehaarm._compute as COMPUTE
+import ehaarm._simulate._run as RUN
 import ehaarm._simulate._scenarios as S
+import ehaarm._studies._paper._report as REPORT
 import ehaarm._studies._paper._reproduce as R
 from ehaarm._cli._main import main
 from ehaarm._errors import EhaarmError
 from ehaarm._io import load_trajectory
 from ehaarm._simulate import REAL_EFFECTS, SCENARIOS
+from ehaarm._studies._paper._report import ESTIMATES, FIGURES, PRESSURES
 from ehaarm._studies._paper._reproduce import (
-    ESTIMATES,
-    FIGURES,
     REAL_RUNS,
     RUNS,
     _label,
@@ -28,13 +35,13 @@ K = 100 * math.pi / 180  # the envelope's k
 @pytest.mark.slow  # 21 runs, each its own compilation: 2-2.5 min on 2 cores
 def test_reproduce_quick(tmp_path, capsys, monkeypatch):
     out = tmp_path / "out"
-    res = {}
+    res = []
 
     def spy(*args, **kw):  # the CLI's run, keeping its result (the scorer's trajectories)
-        res.update(reproduce(*args, **kw))
-        return res
+        res.append(reproduce(*args, **kw))
+        return res[0]
 
-    monkeypatch.setattr(R, "reproduce", spy)
+    monkeypatch.setattr(CLI, "reproduce", spy)
     case = ("bench-b-real", "tbc")
     monkeypatch.setattr(R, "ABLATION", (case,))  # one ablation case keeps the test short
     # and two of its effects (Scenario.ablation over all of them: tests/test_sensors_delay.py)
@@ -49,7 +56,7 @@ def test_reproduce_quick(tmp_path, capsys, monkeypatch):
     for c in claims:
         assert c["reproduced"] in (True, False, None) and c["text"] and c["paper_section"]
         assert c["statements"] and all(s["quote"] and "holds" in s for s in c["statements"])
-    for fname, *_ in FIGURES + ESTIMATES:
+    for fname, *_ in FIGURES + ESTIMATES + PRESSURES:
         assert (out / fname).stat().st_size > 10_000
     for sc, ctrl, gset, *variant in RUNS + REAL_RUNS:
         arrays, meta = load_trajectory(out / f"{_label(sc, ctrl, gset, *variant)}.npz")
@@ -94,7 +101,7 @@ def test_reproduce_quick(tmp_path, capsys, monkeypatch):
     assert "## The realistic bench" in report and "### Claim 6 on the realistic bench" in report
     assert "### Claim 6" in report and "| S6.1 |" in report
     # the law's terms, re-evaluated on the saved grid, against independent computations
-    trajs = res["trajs"]
+    trajs = res[0].trajs
     assert "law_F" not in trajs["sim-pid_pid"]
     for label in ("sim-tbc_annc", "bench-b_annc", "sim-uncertain_tbc"):
         tr = trajs[label]
@@ -106,6 +113,85 @@ def test_reproduce_quick(tmp_path, capsys, monkeypatch):
         np.testing.assert_allclose(tr["law_rz1"], -r * z1, rtol=1e-6, atol=1e-9)
         if "F_hat" in tr:
             np.testing.assert_allclose(tr["law_F"], tr["F_hat"], rtol=1e-9, atol=1e-9)
+
+
+def test_the_plan_is_the_studys_runs(tmp_path):
+    plan = R.plan_runs()
+    labels = [r.label for r in plan]
+    variants = sum(len(SCENARIOS[sc].ablation()) - 1 for sc, _ in R.ABLATION)  # "none" reused
+    assert len(set(labels)) == len(labels) == len(RUNS) + len(REAL_RUNS) + variants
+    assert labels[: len(RUNS + REAL_RUNS)] == [_label(*run) for run in RUNS + REAL_RUNS]
+    assert [r.variant for r in plan[len(RUNS + REAL_RUNS) :]] == [
+        v for sc, _ in R.ABLATION for v in SCENARIOS[sc].ablation() if v != "none"
+    ]
+    for r in plan:
+        assert r.gains == (R.bench_gains(r.controller) if r.gain_set == "bench" else None)
+    # a gains file replaces the set of every run it applies to, but the paper-gains references
+    g = tmp_path / "g.json"
+    g.write_text('{"gains": {"C3": [100.0, 100.0]}}')
+    for r in R.plan_runs(gains=g):
+        user = r.controller != "pid" and not r.label.endswith("_paper-gains")
+        assert (r.gain_set == "user") == user and (r.gains == {"C3": [100.0, 100.0]}) == user
+
+
+def _tiny_study(monkeypatch):
+    """The study cut to one run (sim-pid, PID), without the realistic bench, its ablation
+    and the figures: the command's machinery at the cost of one compilation."""
+    monkeypatch.setattr(R, "RUNS", (("sim-pid", "pid", "paper"),))
+    monkeypatch.setattr(R, "REAL_RUNS", ())
+    monkeypatch.setattr(R, "ABLATION", ())
+    for name in ("FIGURES", "ESTIMATES", "PRESSURES"):
+        monkeypatch.setattr(REPORT, name, ())
+
+
+def _timeless(text: str) -> str:
+    """``text`` without its wall and compile times."""
+    return re.sub(r"\d+(\.\d+)? s\b", "<t> s", text)
+
+
+def test_the_command_writes_what_the_library_returns(tmp_path, capsys, monkeypatch):
+    _tiny_study(monkeypatch)
+    cli, lib = tmp_path / "cli", tmp_path / "lib"
+    assert main(["reproduce", "--quick", "--out", str(cli)]) == 0
+    printed = capsys.readouterr().out.splitlines()
+    logged = []
+    res = reproduce(lib, quick=True, log=logged.append)
+    names = ["REPORT.md", "bench_real.json", "claims.json", "sim-pid_pid.npz"]
+    assert sorted(p.name for p in cli.iterdir()) == sorted(p.name for p in lib.iterdir()) == names
+    assert [r.label for r in res.plan] == ["sim-pid_pid"] and res.figures == []
+    assert (cli / "claims.json").read_text() == R.claims_json(res.claims)
+    assert (cli / "bench_real.json").read_text() == R.bench_real_json(res.real, res.ablation)
+    assert (lib / "REPORT.md").read_text() == res.report
+    assert _timeless((cli / "REPORT.md").read_text()) == _timeless(res.report)
+    assert "| sim-pid | PID |" in res.report and "## Claims" in res.report
+    a, b = load_trajectory(cli / "sim-pid_pid.npz")[0], load_trajectory(lib / "sim-pid_pid.npz")[0]
+    assert a.keys() == b.keys() and all(np.array_equal(a[k], b[k]) for k in a)
+    # it prints the library's line per run, then what it wrote
+    assert [_timeless(x) for x in printed[:-1]] == [_timeless(x) for x in logged]
+    assert _timeless(printed[-1]) == _timeless(
+        f"wrote {cli}/REPORT.md, claims.json, 0 figures, 1 trajectories in 0 s"
+    )
+
+
+def test_a_folder_with_a_report_is_complete(tmp_path, monkeypatch):
+    """REPORT.md is written last, and an earlier one is removed before the first file: a
+    study that fails part way leaves no REPORT.md."""
+    _tiny_study(monkeypatch)
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "REPORT.md").write_text("an earlier study's report")
+
+    def fail(*args):
+        raise OSError(28, "No space left on device", str(out / "fig.png"))
+
+    monkeypatch.setattr(R, "write_figures", fail)
+    with pytest.raises(OSError):
+        reproduce(out, quick=True, log=lambda s: None)
+    assert sorted(p.name for p in out.iterdir()) == [
+        "bench_real.json",
+        "claims.json",
+        "sim-pid_pid.npz",
+    ]
 
 
 def test_reproduce_refuses_bad_gains_before_writing(tmp_path, capsys):
@@ -120,14 +206,6 @@ def test_run_many_keeps_the_order_and_shares_one_compilation(monkeypatch):
     """Jobs on threads: results in the jobs' order, on_done once per job, a job's error
     raised; concurrent requests for one signature compile it once; runs on threads equal
     the same runs one after another, bitwise."""
-    import threading
-    import time
-
-    import jax.numpy as jnp
-
-    import ehaarm._compute as COMPUTE
-    import ehaarm._simulate._run as RUN
-
     seen = []
     jobs = [lambda i=i: (time.sleep(0.05 * (3 - i)), i)[1] for i in range(4)]
     assert COMPUTE.run_many(jobs, threads=3, on_done=lambda i, r: seen.append((i, r))) == [

@@ -2,9 +2,18 @@
 
 from __future__ import annotations
 
+import os
 import sys
+from pathlib import Path
 
-HELP = "run every scenario of the paper, write figures, claims.json and REPORT.md"
+from .._errors import EhaarmError, check_input_file
+from .._studies._paper._readings import readings_study
+from .._studies._paper._reproduce import reproduce
+
+HELP = (
+    "run every scenario of the paper; write the trajectories, figures, claims.json, "
+    "bench_real.json and REPORT.md"
+)
 
 
 def add_parser(sub) -> None:
@@ -17,7 +26,8 @@ def add_parser(sub) -> None:
         "--readings",
         action="store_true",
         help="the readings study instead: every statement re-scored under each of the paper's "
-        "unstated choices (readings.json, READINGS.md; about 15 min, --quick under 3)",
+        "unstated choices (readings.json, READINGS.md; about 5 min on 2 cores, 3.5 min with "
+        "--quick)",
     )
     p.add_argument(
         "--w0", default=None, metavar="FILE", help="ANNC W(0) (default: the shipped data/w0.npz)"
@@ -32,18 +42,13 @@ def add_parser(sub) -> None:
     p.set_defaults(func=run)
 
 
+def _log(line: str) -> None:
+    print(line, flush=True, file=sys.stdout)
+
+
 def run(args) -> int:
-    from pathlib import Path
-
-    from .._errors import EhaarmError
-    from .._studies._paper._reproduce import main_cli
-
     if args.w0 is not None:
-        from .._errors import check_input_file
-
         check_input_file(Path(args.w0), "W(0) file")
-    import os
-
     folder = os.path.realpath(args.out)
     for what, path in (("--w0", args.w0), ("--gains", args.gains)):
         if (
@@ -70,8 +75,11 @@ def run(args) -> int:
             flush=True,
         )
     if args.readings:
-        from .._studies._paper._readings import readings_study
-
-        readings_study(Path(args.out), quick=args.quick, log=lambda s: print(s, flush=True))
+        readings_study(Path(args.out), quick=args.quick, log=_log)
         return 0
-    return main_cli(args.out, args.quick, w0=args.w0, gains=args.gains)
+    res = reproduce(Path(args.out), quick=args.quick, w0=args.w0, gains=args.gains, log=_log)
+    _log(
+        f"wrote {res.out}/REPORT.md, claims.json, {len(res.figures)} figures, "
+        f"{len(res.trajs)} trajectories in {res.elapsed_s:.0f} s"
+    )
+    return 0

@@ -60,8 +60,12 @@ import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 
+from ..._compute import run_many, run_threads
+from ..._control._backstepping import NominalModel
+from ..._control._gains import BENCH_CONTROLLERS, set_gains
+from ..._control._gains import bench_gains as shipped_bench_gains
 from ..._errors import EhaarmError
-from ..._io import json_default
+from ..._io import atomic_write_text, json_default, load_npz, shipped_weights_path
 from ..._model import (
     JOINT_RANGE_DEG,
     EndStops,
@@ -71,7 +75,11 @@ from ..._model import (
     force_arm,
     gravity,
 )
+from ..._registry import make_controller
+from ..._simulate import SCENARIOS, SolverOptions, run, trajectory_arrays
 from ..._units import DEG
+from ._claims import score_claims
+from ._reproduce import COMPARISONS, scored_arrays, training_record
 
 STROKE_M = 0.080  # UG1511R25/16-80: 80 mm stroke
 SUPPLY_RISE_S = 3.5  # V-A: "approximately 2-5 s" of energy storage and pressure preparation
@@ -176,7 +184,7 @@ def stroke_stops(stroke: float = STROKE_M) -> EndStops:
     """End stops at the ends of the cylinders' full stroke: the rod travel of each joint's
     range of section IV, extended equally at both ends to ``stroke`` [m] (the cylinder
     length c(q) inverted by bisection)."""
-    from scipy.optimize import brentq
+    from scipy.optimize import brentq  # here, not at the top: it takes seconds to import
 
     act = Plant().actuator
 
@@ -221,15 +229,11 @@ def reading_scenario(r: Reading, name: str):
     """The scenario a run of ``name`` takes under reading ``r``: on the real bench, the
     bench's ``-real`` twin, whose plant options (its own supply and chambers among them)
     replace the reading's hydraulics."""
-    from ..._simulate import SCENARIOS
-
     return SCENARIOS[name + "-real" if r.for_scenario(name).bench == "real" else name]
 
 
 def w0_path(r: Reading) -> Path:
     """The shipped W(0) file of a reading."""
-    from ..._io import shipped_weights_path
-
     return shipped_weights_path().with_name(
         {"trained": "w0.npz", "fixed": "w0_fixed.npz", "incremental": "w0_incremental.npz"}[r.w0]
     )
@@ -237,9 +241,6 @@ def w0_path(r: Reading) -> Path:
 
 def reading_controller(r: Reading, name: str, gains):
     """The controller of one run under reading ``r``."""
-    from ..._control._gains import set_gains
-    from ..._registry import make_controller
-
     w0 = None
     if name == "annc" and r.w0 != "trained":
         w0 = w0_path(r)
@@ -249,8 +250,6 @@ def reading_controller(r: Reading, name: str, gains):
         name, w0=w0, gains=gains, leak_to=r.leak_to if name == "annc" else "zero"
     )
     if name == "tbc":  # the exact nominal model of this reading's arm
-        from ..._control._backstepping import NominalModel
-
         model = NominalModel(
             arm=reading_plant(r).arm, actuator=ctrl.actuator, friction_at=r.tbc_friction
         )
@@ -289,8 +288,6 @@ def reading_runs(r: Reading, *, t1, steady_from, bench_gains) -> list:
     """(label, key, job) of each of the study's runs under reading ``r``: ``key`` is the
     part of the reading that the run depends on (equal keys, equal runs), ``job()`` runs it
     and returns (its scored trajectory, its status, its seconds)."""
-    from ..._simulate import SolverOptions, run, trajectory_arrays
-    from ._reproduce import COMPARISONS, scored_arrays
 
     def job(rs, sc_name, ctrl, gset):
         sc = reading_scenario(rs, sc_name)
@@ -335,21 +332,12 @@ def reading_runs(r: Reading, *, t1, steady_from, bench_gains) -> list:
 
 
 def _w0_training(r: Reading) -> dict | None:
-    from ..._io import load_npz
-    from ._reproduce import training_record
-
     path = w0_path(r)
     return training_record(load_npz(path, "weights")[1]) if path.is_file() else None
 
 
 def readings_study(out: Path, *, quick: bool = False, log=print) -> dict:
     """Run :func:`study_readings` into ``out``: ``readings.json`` and ``READINGS.md``."""
-    from ..._compute import run_many, run_threads
-    from ..._control._gains import BENCH_CONTROLLERS
-    from ..._control._gains import bench_gains as shipped_bench_gains
-    from ..._io import atomic_write_text
-    from ._claims import score_claims
-
     out = Path(out)
     t_start = time.perf_counter()
     t1 = QUICK_T1 if quick else 20.0
