@@ -61,7 +61,7 @@ if CONTROLLER == "annc":  # the 2 ms velocity filter is unstable under a 5 ms fo
     import equinox as eqx
 
     ctrl = eqx.tree_at(lambda c: c.model.accel_tau, ctrl, jnp.asarray(scenario.sample_period))
-problem = T.make_problem(scenario, t1=T1)  # the fast engine: the sweep's fixed-step loop
+problem = T.make_problem(scenario, t1=T1)  # the fixed engine: the sweep's fixed-step loop
 print(
     scenario.name,
     scenario.demand_text(),

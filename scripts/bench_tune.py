@@ -102,7 +102,7 @@ def main():
         "annc": ("C1", "C2", "C3", "Gamma"),
         "pid": ("kp", "ki", "kd"),
     }[a.controller]
-    problem = make_problem(sc, t1=t1, engine="fast")
+    problem = make_problem(sc, t1=t1, engine="fixed")
     print(
         f"{a.scenario} / {a.controller}, horizon {problem.t1:g} s, {batch} training + {batch} "
         f"validation plants, {heldout} held out, {budget:.0f} s per method; start "

@@ -15,8 +15,8 @@ from hypothesis import strategies as st
 from ehaarm._cli import _pretrain as cli_pretrain
 from ehaarm._cli._main import build_parser, main
 from ehaarm._simulate import _run
-from ehaarm._studies._tuning import _study
 from ehaarm._studies._robustness import _store
+from ehaarm._studies._tuning import _study
 
 
 class _Accepted(Exception):

@@ -207,7 +207,7 @@ def test_cli_bad_options_exit_2(extra, message, capsys, tmp_path):
 @pytest.mark.parametrize(
     "engine",
     [
-        ["--engine", "fast", "--method", "cmaes"],  # the defaults
+        ["--engine", "fixed", "--method", "cmaes"],  # the defaults
         pytest.param(
             ["--engine", "adaptive", "--method", "adam", "--fixed-dt", "0.002"],
             marks=pytest.mark.slow,  # reverse mode through diffrax: 30 s of compilation

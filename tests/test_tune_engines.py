@@ -15,7 +15,7 @@ from ehaarm._studies._tuning._loss import plant_weights
 
 
 def _problem(scenario="sim-tbc", t1=0.5):
-    return tu.make_problem(ea.get_scenario(scenario), t1=t1, engine="fast")
+    return tu.make_problem(ea.get_scenario(scenario), t1=t1, engine="fixed")
 
 
 @pytest.mark.slow  # 30 s each on 2 cores: with the slow tests (CI runs them too)
@@ -131,7 +131,7 @@ def test_cvar_weights_against_numpy():
     "extra,needle",
     [
         (["--method", "sgd"], "--method must be one of adam, cmaes"),
-        (["--engine", "euler"], "--engine must be one of fast, adaptive"),
+        (["--engine", "euler"], "--engine must be one of fixed, adaptive"),
         (["--objective", "cvar:2"], "--objective expects"),
         (["--val-batch", "0"], "--val-batch must be"),
         (["--population", "1"], "--population must be >= 2"),
@@ -139,7 +139,7 @@ def test_cvar_weights_against_numpy():
         (["--method", "adam", "--gradient", "sideways"], "--gradient must be one of"),
         (
             ["--method", "adam", "--engine", "adaptive", "--gradient", "forward"],
-            "needs --engine fast",
+            "needs --engine fixed",
         ),
         (["--cpu-workers", "-1"], "--cpu-workers expects"),
         (["--fixed-dt", "0.001"], "add --engine adaptive"),
@@ -190,7 +190,7 @@ def test_stability_term_value_gradient_and_place_in_the_objective():
     np.testing.assert_allclose(grad["C3"], [0.0, -g * 4000.0 / (1 - g * 4000.0)], rtol=1e-12)
     assert float(tu.pressure_instability(ctrl, None)) == 0.0  # continuous control
 
-    pr = tu.make_problem(ea.get_scenario("bench-b"), t1=0.02, engine="fast")
+    pr = tu.make_problem(ea.get_scenario("bench-b"), t1=0.02, engine="fixed")
     f = jnp.asarray(tu.draw_plants(1, 1, pr.perturb))
     out = tu.batch_loss(theta, param, ctrl, pr, f)
     np.testing.assert_allclose(out["stability"], pr.weights.w_stab * val, rtol=1e-12)

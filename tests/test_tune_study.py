@@ -35,7 +35,7 @@ def test_the_command_writes_the_library_study(tmp_path, capsys):
     defaults."""
     out = tmp_path / "g.json"
     argv = ["tune", "--scenario", "sim-pid", "--controller", "pid", "--batch", "2"]
-    argv += ["--steps", "1", "--t1", "0.5", "--engine", "fast", "--method", "cmaes"]
+    argv += ["--steps", "1", "--t1", "0.5", "--engine", "fixed", "--method", "cmaes"]
     argv += ["--heldout", "2", "--cpu-workers", "0", "--out", str(out)]
     assert main(argv) == 0
     printed = capsys.readouterr().out

@@ -21,11 +21,10 @@ from .._io import json_default, strict_json, write_all
 from .._model import check_scale
 from .._plots import figure_bytes
 from .._registry import check_controller_name, make_controller, w0_source
-from .._simulate import SolverOptions, check_initial_state, get_scenario
+from .._simulate import SolverOptions, check_engine, check_initial_state, get_scenario
 from .._studies._tuning import (
     DEFAULT_PERTURB,
     DEFAULT_TUNE,
-    ENGINES,
     METHODS,
     LossWeights,
     format_table,
@@ -86,14 +85,14 @@ def add_parser(sub) -> None:
     )
     p.add_argument(
         "--engine",
-        default="fast",
-        help="fast (default: the sweep's fixed-step loop, ck45 at 1/1200 s, float64) or "
+        default="fixed",
+        help="fixed (default: the sweep's fixed-step loop, ck45 at 1/1200 s, float64) or "
         "adaptive (diffrax, the simulate path)",
     )
     p.add_argument(
         "--gradient",
         default="auto",
-        help="Adam's differentiation mode on the fast engine: forward (one tangent per "
+        help="Adam's differentiation mode on the fixed engine: forward (one tangent per "
         "scalar gain), reverse (checkpointed), or auto (default: forward up to 8 scalar "
         "gains, else reverse); the adaptive engine is differentiated in reverse mode",
     )
@@ -302,8 +301,7 @@ def setup(args):
         raise EhaarmError(f"--lr must be a positive number, got {args.lr}")
     if args.method not in METHODS:
         raise EhaarmError(f"--method must be one of {', '.join(METHODS)}, got {args.method!r}")
-    if args.engine not in ENGINES:
-        raise EhaarmError(f"--engine must be one of {', '.join(ENGINES)}, got {args.engine!r}")
+    check_engine(args.engine)
     parse_objective(args.objective)
     if args.val_batch is not None and args.val_batch < 1:
         raise EhaarmError(f"--val-batch must be a positive number of plants, got {args.val_batch}")

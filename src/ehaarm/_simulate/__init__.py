@@ -18,6 +18,8 @@ from ._closed_loop import delay_periods as delay_periods
 from ._closed_loop import signals as signals
 from ._closed_loop import simulate as simulate
 from ._closed_loop import whole_steps as whole_steps
+from ._engines import ENGINES as ENGINES
+from ._engines import check_engine as check_engine
 from ._fixed_step import METHODS as METHODS
 from ._fixed_step import METRIC_FIELDS as METRIC_FIELDS
 from ._fixed_step import AbstractStageMethod as AbstractStageMethod

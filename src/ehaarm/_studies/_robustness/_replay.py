@@ -24,6 +24,7 @@ from ..._simulate import (
     METRIC_FIELDS,
     STATUS_NAMES,
     FastSolver,
+    check_engine,
     get_scenario,
     run,
     trajectory_arrays,
@@ -32,8 +33,6 @@ from ._config import SweepConfig
 from ._sampling import VarySpec, perturbed_plant, sample_factors
 from ._store import load_results
 from ._workers import make_runner
-
-ENGINES = ("fixed", "adaptive")
 
 
 def config_from_folder(out) -> tuple[SweepConfig, dict]:
@@ -145,8 +144,7 @@ def replay_sample(out, sample: int, controller: str | None = None, engine: str =
     """Re-simulate sample ``sample`` of the sweep in folder ``out`` (see the module)."""
 
     cfg, st = config_from_folder(out)
-    if engine not in ENGINES:
-        raise EhaarmError(f"--engine must be one of {', '.join(ENGINES)}, got {engine!r}")
+    check_engine(engine)
     if controller is None:
         if len(cfg.labels) != 1:
             raise EhaarmError(

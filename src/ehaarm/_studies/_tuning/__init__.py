@@ -7,6 +7,7 @@ after on held-out plants (``_heldout``), decides whether the tuning improved on 
 and makes the gains document that ``ehaarm tune`` writes.
 """
 
+from ..._simulate import ENGINES as ENGINES
 from .._robustness._sampling import DEFAULT_RANGE as DEFAULT_RANGE
 from ._evaluate import FORWARD_MAX_PARAMS as FORWARD_MAX_PARAMS
 from ._evaluate import GRADIENT_MODES as GRADIENT_MODES
@@ -33,7 +34,6 @@ from ._param import apply_theta as apply_theta
 from ._param import initial_theta as initial_theta
 from ._param import make_param as make_param
 from ._problem import DEFAULT_PERTURB as DEFAULT_PERTURB
-from ._problem import ENGINES as ENGINES
 from ._problem import Problem as Problem
 from ._problem import draw_plants as draw_plants
 from ._problem import make_problem as make_problem

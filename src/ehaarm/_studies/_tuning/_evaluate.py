@@ -1,7 +1,7 @@
 """The per-plant costs of a tuning problem, their objectives and their gradients, evaluated
 in blocks of plants on the local devices or in worker processes (:class:`Evaluator`).
 
-Gradients: on the fast engine, forward mode (``jacfwd``: one tangent per scalar gain,
+Gradients: on the fixed engine, forward mode (``jacfwd``: one tangent per scalar gain,
 through the batch-last forward program) for up to ``FORWARD_MAX_PARAMS`` scalar gains, else
 reverse mode through the fixed-step loop in its checkpointed form (one scan over the save
 intervals, each interval's stages rematerialised in the backward pass), per sample under
@@ -202,16 +202,16 @@ GRADIENT_MODES = ("auto", "reverse", "forward")
 FORWARD_MAX_PARAMS = 8  # "auto": forward mode up to this many scalar parameters
 
 
-def gradient_mode(theta, mode: str = "auto", engine: str = "fast") -> str:
-    """The differentiation mode for ``theta``: on the fast engine forward (one tangent per
+def gradient_mode(theta, mode: str = "auto", engine: str = "fixed") -> str:
+    """The differentiation mode for ``theta``: on the fixed engine forward (one tangent per
     scalar parameter) for a handful of gains, reverse beyond ``FORWARD_MAX_PARAMS`` of them;
     on the adaptive engine reverse (diffrax's checkpointed adjoint has no forward mode)."""
     if mode not in GRADIENT_MODES:
         raise EhaarmError(f"--gradient must be one of {', '.join(GRADIENT_MODES)}, got {mode!r}")
-    if engine != "fast":
+    if engine != "fixed":
         if mode == "forward":
             raise EhaarmError(
-                "--gradient forward needs --engine fast (the adaptive engine differentiates "
+                "--gradient forward needs --engine fixed (the adaptive engine differentiates "
                 "in reverse mode only)"
             )
         return "reverse"

@@ -1,7 +1,7 @@
 """A tuning problem (scenario data, base plant, loss weights, simulation settings) and its
 plant batches.
 
-Two engines run the rollouts: "fast" (default), the sweep's fixed-step loop (ck45 at 1/1200
+Two engines run the rollouts: "fixed" (default), the sweep's fixed-step loop (ck45 at 1/1200
 s, float64, continuous or sampled control), and "adaptive", diffrax as in ``simulate``.
 
 Plant batches are drawn by the sweep's sampler (:func:`draw_plants`): independent uniform
@@ -27,6 +27,7 @@ from ..._simulate import (
     FastSolver,
     SolverOptions,
     check_delay_horizon,
+    check_engine,
     check_pade_step,
     delay_periods,
     fast_signals,
@@ -45,7 +46,6 @@ from ._loss import LossWeights, rollout_cost
 
 # The sweep's default uncertain parameters and factor range.
 DEFAULT_PERTURB = DEFAULT_VARY
-ENGINES = ("fast", "adaptive")
 
 
 class Problem(eqx.Module):
@@ -63,9 +63,9 @@ class Problem(eqx.Module):
     sample_period: float | None = eqx.field(static=True)
     save_dt: float = eqx.field(static=True)
     solver: SolverOptions = eqx.field(static=True)
-    # "fast": the sweep's fixed-step loop (FastSolver ck45 at 1/1200 s, float64; gradients
+    # "fixed": the sweep's fixed-step loop (FastSolver ck45 at 1/1200 s, float64; gradients
     # by reverse mode through its checkpointed form); "adaptive": diffrax (``solver``)
-    engine: str = eqx.field(static=True, default="fast")
+    engine: str = eqx.field(static=True, default="fixed")
 
     def rollout(self, controller, factors, grad: bool = False):
         """(plant, Rollout, Signals) of one perturbed plant; ``grad``: the program that
@@ -73,7 +73,7 @@ class Problem(eqx.Module):
         plant = perturbed_plant(self.perturb, factors, self.plant)
         if plant.sensors is not None:  # each plant its own noise (Sensors.for_plant)
             plant = dataclasses.replace(plant, sensors=plant.sensors.for_plant(factors))
-        if self.engine == "fast":
+        if self.engine == "fixed":
             r, s = fast_signals(
                 plant,
                 controller,
@@ -120,14 +120,13 @@ def make_problem(
     weights: LossWeights | None = None,
     perturb: Sequence[str] = DEFAULT_PERTURB,
     end_stops: bool = True,
-    engine: str = "fast",
+    engine: str = "fixed",
     hydraulics=None,
     valve=None,
     delay: float | None = None,
     sensors=None,
 ) -> Problem:
-    if engine not in ENGINES:
-        raise EhaarmError(f"--engine must be one of {', '.join(ENGINES)}, got {engine!r}")
+    check_engine(engine)
     period = scenario.sample_period if sample_period == "scenario" else sample_period
     t1 = scenario.t1 if t1 is None else float(t1)
     if period is not None:
@@ -140,7 +139,7 @@ def make_problem(
     delay_periods(plant, period)  # sensors need sampled control, a delay whole periods
     check_delay_horizon(plant.delay, t1)
     if period is None and plant.delay > 0:  # the fixed steps must resolve the Padé state
-        if engine == "fast":
+        if engine == "fixed":
             dt = FastSolver().dt
             check_pade_step(
                 plant.delay, dt, f"use --delay {2 * dt:.4g} or more, or --engine adaptive"

@@ -22,10 +22,11 @@ from jax.flatten_util import ravel_pytree
 
 from ..._errors import EhaarmError
 from ..._plots import _plt
+from ..._simulate import ENGINES
 from .._robustness._sampling import DEFAULT_RANGE
 from ._evaluate import Evaluator, batch_loss, batch_losses, batch_value_and_grad, gradient_mode
 from ._param import format_values, gains_of, initial_theta, make_param, plain_gains
-from ._problem import ENGINES, Problem, draw_plants
+from ._problem import Problem, draw_plants
 
 METHODS = ("adam", "cmaes")
 

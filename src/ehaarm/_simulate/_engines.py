@@ -1,0 +1,15 @@
+"""The two engines that integrate a closed loop, by the one name every function, command and
+file uses for each: ``"fixed"``, the fixed-step methods of the sweep's fast loop (batched, ck45
+at 1/1200 s by default), and ``"adaptive"``, diffrax with step-size control (``simulate``)."""
+
+from .._errors import EhaarmError
+
+ENGINES = ("fixed", "adaptive")
+"""The engine names: ``"fixed"`` (fixed-step, the sweep's loop) and ``"adaptive"`` (diffrax)."""
+
+
+def check_engine(engine: str) -> str:
+    """``engine`` if it names an engine of :data:`ENGINES`, else an :class:`EhaarmError`."""
+    if engine not in ENGINES:
+        raise EhaarmError(f"--engine must be one of {', '.join(ENGINES)}, got {engine!r}")
+    return engine
