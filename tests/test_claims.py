@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ehaarm._studies import _claims as C
+from ehaarm._studies._paper import _claims as C
 
 from .test_statements import DT, SF, T1, UMAX, mk, win
 

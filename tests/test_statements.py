@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from ehaarm._studies import _claims as C
+from ehaarm._studies._paper import _claims as C
 
 DEG = math.pi / 180
 T1, SF, UMAX, DT = 20.0, 10.0, 20.0, 0.05

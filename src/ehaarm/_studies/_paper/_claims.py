@@ -1,26 +1,29 @@
-"""The paper's claims, split into every statement the paper makes for them,
-each scored by code from trajectories.
+"""The paper's claims, split into every statement the paper makes for them, each scored by
+code from trajectories.
 
-A claim is the conjunction of its statements. Each statement quotes the paper word for word
-(sections IV-V of the paper, text and figure captions), and carries its own measure (a
+A claim is the conjunction of its statements. Each statement (a row of
+:data:`._statements.TABLE`, which quotes the paper word for word) carries its own measure (a
 function of the trajectory dicts of :func:`ehaarm._simulate.trajectory_arrays`), time window,
-threshold (a named constant below, whose comment cites the sentence it comes from), measured
-value and verdict: ``holds`` True, False, or None where it cannot be scored (a quantity we do
-not simulate, a counterfactual run the study does not make, a run that is not in the study).
-A claim is reproduced only when every scorable statement holds; its verdict is None when no
-statement can be scored.
+threshold, measured value and verdict: ``holds`` True, False, or None where it cannot be
+scored (a quantity we do not simulate, a counterfactual run the study does not make, a run
+that is not in the study). A claim is reproduced only when every scorable statement holds;
+its verdict is None when no statement can be scored. Here: the data types, the measures
+(:data:`METRICS`), the windows (:data:`WINDOWS`) and the scorers the table names
+(:data:`SCORERS`: the generic ``compare``, ``limit``, ``envelope`` and ``f_tracks``, and
+those of single statements).
 
 Nothing here is prose written for a verdict: where a statement fails, its ``reason`` is built
 from numbers computed from the trajectories (saturation, time on the end stops, envelope
-margin, the terms of the backstepping law (21)/(30) where the caller supplies them).
-
-Entry point: :func:`score_claims`.
+margin, the terms of the backstepping law (21)/(30) where the caller supplies them). Entry
+point: :func:`score_claims`.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
+import operator
 from collections.abc import Callable
 
 import numpy as np
@@ -28,72 +31,17 @@ import numpy as np
 from ..._control._ppc import margin_within
 from ..._simulate import saturated
 from ..._units import BAR, DEG
-
-# ----------------------------------------------------------------------------- thresholds
-# Each threshold is fixed by the sentence it is taken from, before any run was scored; the
-# paper's numbers are claims to check, not targets.
-
-# IV-A: "As the time t < 5 s, the dynamic tracking performances ... of PID are better than
-# ANNC" -- the dynamic window. IV-B: "After 5 s, the tracking errors of two joint angles are
-# restricted in 1°" -- the same 5 s boundary. (In a horizon shorter than 10 s, as with
-# ``--quick``, the boundary moves to the steady-state start.)
-DYNAMIC_UNTIL_S = 5.0
-# IV-A: "... which surpass 100 mA near the initial zero time": "near" = the first 0.5 s.
-NEAR_ZERO_S = 0.5
-# IV-A: "which surpass 100 mA near the initial zero time".
-PID_START_MA = 100.0
-# IV-A: "the steady-state errors of ANNC |e_i| < 2°".
-IVA_STEADY_DEG = 2.0
-# IV-B: "the dynamic and steady tracking errors of ANNC are similar to TBC": "similar" = the
-# two RMS errors within a factor of 2 of each other.
-SIMILAR_FACTOR = 2.0
-# IV-B: "After 5 s, the tracking errors of two joint angles are restricted in 1°".
-IVB_AFTER5_DEG = 1.0
-# IV-B: "the control current magnitude of TBC is still larger than ANNC, which surpasses 20 mA".
-IVB_TBC_MA = 20.0
-# IV-C: "the control saturation emerges in the shoulder joint motion by TBC": saturated
-# (|u_cmd| > umax) at more than this fraction of the saved times, i.e. at any.
-SAT_EMERGES_FRAC = 0.0
-# IV-C: "the control current output by the two servo valves of EHAs is satisfactory":
-# saturated at most 5 % of the run (1 s in 20 s) on each joint.
-SATISFACTORY_SAT_FRAC = 0.05
-# IV-C: "the adaptive weight estimation law is adopted to self-tune every node weight": every
-# node's weight moves from W(0) by more than this at some time [N m].
-WEIGHT_MOVED_NM = 1e-3
-# Fig. 6 (IV-B): "goals are selected as 0.1 and 0.15 ... by the selected 68 and 57 network
-# nodes".
-MSE_GOALS = (0.1, 0.15)
-PAPER_NODES = (68, 57)
-# Fig. 9 (IV-B): "the model estimation error can be constrained in a satisfactory
-# neighborhood by ANNC": relative RMS of W'S - F below 0.2 in steady state. Also used for
-# Fig. 24 (V-B), "which indicates the robustness of ANNC".
-F_TRACK_REL_RMS = 0.2
-# V-A: "The steady tracking errors ... are less than 4°"; V-B: "Two steady errors of ANNC are
-# less than 4°". Also the band a joint must settle into for "the dynamic response".
-BENCH_STEADY_DEG = 4.0
-# V-A: "... the control current saturation of ± 20 mA in the initial response time of ANNC":
-# the initial response = the first 5 s (the "approximately 2–5 s" of pressure preparation).
-INITIAL_RESPONSE_S = 5.0
-# V-A: "After 10 s ... the control current magnitudes of two servo valves are periodically
-# regulated": u(t + T) - u(t), T = 4 s the common period of the V-A demands
-# (33 sin(0.5 pi t), 34 sin(pi t)), has an RMS below 0.2 of u's RMS.
-BENCH_A_PERIOD_S = 4.0
-PERIODIC_REL = 0.2
-# V-A: "the cylinder chamber pressures ... are less than 50 bar" (with chambers, --rod-mm).
-CHAMBER_BAR = 50.0
-# V-B: "some angle chatters emerge in two joint responses" and "some control chatters also
-# emerges in PID rather than the other two controllers": chatter = the RMS of a signal's
-# content above 5 Hz (ten times the fastest bench demand, 0.5 Hz) in steady state, above
-# 0.1 deg for an angle error (what shows on the error axes of Figs. 21-22, a few deg) and
-# above 1 mA for a current (5 % of the 20 mA rail of Fig. 23).
-CHATTER_HZ = 5.0
-ANGLE_CHATTER_DEG = 0.1
-CURRENT_CHATTER_MA = 1.0
-# V-B: "the control current of elbow actuator approaches the control saturation": the elbow's
-# peak applied |u| in steady state reaches 90 % of umax.
-APPROACH_FRAC = 0.9
-# The evidence before an envelope violation or a stop covers this many seconds.
-EVIDENCE_S = 1.0
+from ._statements import (
+    BENCH_A_PERIOD_S,
+    BENCH_STEADY_DEG,
+    CHATTER_HZ,
+    CLAIMS,
+    DYNAMIC_UNTIL_S,
+    EVIDENCE_S,
+    INITIAL_RESPONSE_S,
+    NEAR_ZERO_S,
+    TABLE,
+)
 
 _TOL = 1e-6
 _MISSING = "run not in this study"
@@ -116,17 +64,9 @@ class Statement:
     evidence: dict = dataclasses.field(default_factory=dict)
 
     def to_json(self) -> dict:
-        return {
-            "quote": self.quote,
-            "where": self.where,
-            "measure": self.measure,
-            "window": self.window,
-            "threshold": self.threshold,
-            "value": _clean(self.value),
-            "holds": self.holds,
-            "reason": self.reason,
-            "evidence": _clean(self.evidence),
-        }
+        out = {k: getattr(self, k) for k in ("quote", "where", "measure", "window", "threshold")}
+        out.update(value=_clean(self.value), holds=self.holds, reason=self.reason)
+        return {**out, "evidence": _clean(self.evidence)}
 
 
 @dataclasses.dataclass
@@ -387,111 +327,9 @@ def _joints(flags) -> str:
     return ("joint " if len(j) == 1 else "joints ") + " and ".join(j)
 
 
-# ----------------------------------------------------------------------------- statements
-@dataclasses.dataclass(frozen=True)
-class Spec:
-    """How one statement is scored. ``window(ctx)`` gives (a, b, right_open); ``score`` maps
-    (runs, (a, b, right_open), ctx) to (value, holds, reason, evidence)."""
-
-    claim: int
-    key: str
-    quote: str
-    where: str
-    runs: tuple
-    measure: str
-    threshold: str
-    window: Callable | None = None
-    score: Callable | None = None
-    unscorable: str = ""  # why it cannot be scored (then ``score`` may still give a value)
-    about_stopping: bool = False  # a run that stops is a failure of this statement itself
-    # an event ("saturation emerges", "surpasses 20 mA"): seen before a stop, it holds
-    event: bool = False
-    diagnosis: tuple = ()  # optional runs reported beside the verdict
-    needs_training: bool = False
-    window_text: Callable | None = None  # when the window's text is not (a, b)
-    # signals a run must record for the statement to be scorable at all (else ``score``
-    # gives its own reason, whether or not the run stopped)
-    needs_signals: tuple = ()
-
-
-def _w_run(c):
-    return 0.0, c.t1, False
-
-
-def _w_steady(c):
-    return c.steady_from, c.t1, False
-
-
-def _w_dyn(c):
-    return 0.0, min(DYNAMIC_UNTIL_S, c.steady_from), True
-
-
-def _w_after5(c):
-    return min(DYNAMIC_UNTIL_S, c.steady_from), c.t1, False
-
-
-def _w_near0(c):
-    return 0.0, NEAR_ZERO_S, False
-
-
-def _w_initial(c):
-    return 0.0, min(INITIAL_RESPONSE_S, c.steady_from), False
-
-
-def _window_text(a, b, right_open) -> str:
-    if a <= 0:
-        return f"0 <= t {'<' if right_open else '<='} {b:g} s"
-    return f"{a:g} s <= t {'<' if right_open else '<='} {b:g} s"
-
-
-STATEMENTS: list = []
-
-
-def _spec(**kw):
-    def deco(fn):
-        STATEMENTS.append(Spec(score=fn, **kw))
-        return fn
-
-    return deco
-
-
-def _null(**kw):
-    STATEMENTS.append(Spec(**kw))
-
-
-def _compare(runs, w, ctx, key_fn, less: str, more: str, unit: str, what: str, nd=3):
-    """holds iff key_fn(runs[less]) < key_fn(runs[more]) on both joints."""
-    a, b, ro = w
-    vl = key_fn(runs[less], mask(runs[less], a, b, ro))
-    vm = key_fn(runs[more], mask(runs[more], a, b, ro))
-    value = {run_name(less): _r(vl, nd), run_name(more): _r(vm, nd)}
-    bad = [not (x < y) for x, y in zip(vl, vm)]
-    if any(bad):
-        evs = [window_evidence(runs[k], k, a, b, _umax(k, runs[k], ctx)) for k in (less, more)]
-        reason = (
-            f"{what} of {run_name(less)} {_f(vl, nd)} {unit} is not below {run_name(more)}'s "
-            f"{_f(vm, nd)} {unit} on {_joints(bad)}. " + " ".join(evidence_text(e) for e in evs)
-        )
-        return value, False, reason, {"runs": evs}
-    return value, True, "", {}
-
-
-def _below(runs, w, ctx, label, key_fn, limit, unit, what, nd=3):
-    """holds iff key_fn(run) < limit on both joints."""
-    a, b, ro = w
-    tr = runs[label]
-    v = key_fn(tr, mask(tr, a, b, ro))
-    bad = [not (x < limit) for x in v]
-    if any(bad):
-        ev = window_evidence(tr, label, a, b, _umax(label, tr, ctx))
-        m = mask(tr, a, b, ro)
-        at = [float(tr["t"][m][np.argmax(np.abs(tr["e"][m][:, j]))]) for j in range(2)]
-        reason = (
-            f"{what} of {run_name(label)} {_f(v, nd)} {unit} (largest at t = {_f(at, 2)} s) is not "
-            f"below {limit:g} {unit} on {_joints(bad)}. " + evidence_text(ev)
-        )
-        return _r(v, nd), False, reason, ev
-    return _r(v, nd), True, "", {}
+def _chatter(tr, key, m, scale):
+    dt = float(tr["t"][1] - tr["t"][0])
+    return [v * scale for v in hf_rms(np.asarray(tr[key])[m], dt, CHATTER_HZ)]
 
 
 def _umax(label, tr, ctx) -> float:
@@ -502,13 +340,154 @@ def _umax(label, tr, ctx) -> float:
     return ctx.umax if label.startswith(("sim-uncertain", "bench")) else math.inf
 
 
-def _envelope(runs, ctx, labels, diagnosis=()):
+# A metric: (trajectory, window (a, b, right_open), current limit [mA]) -> a value per joint.
+METRICS = {
+    "rms_e_deg": lambda tr, w, um: rms_e_deg(tr, mask(tr, *w)),
+    "max_e_deg": lambda tr, w, um: max_e_deg(tr, mask(tr, *w)),
+    "rms_u": lambda tr, w, um: rms(tr["u"], mask(tr, *w)),
+    "peak_u": lambda tr, w, um: peak(tr["u"], mask(tr, *w)),
+    "saturated_fraction": lambda tr, w, um: saturated_fraction(tr, um, mask(tr, *w)),
+    "periodic_u": lambda tr, w, um: periodic_rel(
+        np.asarray(tr["u"]), tr["t"], w[0], w[1], BENCH_A_PERIOD_S
+    ),
+    "chatter_e_deg": lambda tr, w, um: _chatter(tr, "e", mask(tr, *w), 1.0 / DEG),
+    "rms_p_L_bar": lambda tr, w, um: [x / BAR for x in rms(tr["p_L"], mask(tr, *w))],
+    # the band of the bench's steady errors
+    "settle_s": lambda tr, w, um: settle_time(tr, BENCH_STEADY_DEG * DEG),
+}
+
+# ----------------------------------------------------------------------------- windows
+# A window maps the context to (a, b, right_open).
+WINDOWS = {
+    "run": lambda c: (0.0, c.t1, False),
+    "steady": lambda c: (c.steady_from, c.t1, False),
+    "dyn": lambda c: (0.0, min(DYNAMIC_UNTIL_S, c.steady_from), True),
+    "after5": lambda c: (min(DYNAMIC_UNTIL_S, c.steady_from), c.t1, False),
+    "near0": lambda c: (0.0, NEAR_ZERO_S, False),
+    "initial": lambda c: (0.0, min(INITIAL_RESPONSE_S, c.steady_from), False),
+}
+
+
+def _window_text(a, b, right_open) -> str:
+    if a <= 0:
+        return f"0 <= t {'<' if right_open else '<='} {b:g} s"
+    return f"{a:g} s <= t {'<' if right_open else '<='} {b:g} s"
+
+
+# ----------------------------------------------------------------------------- statements
+@dataclasses.dataclass(frozen=True)
+class Spec:
+    """How one statement is scored (a row of :data:`._statements.TABLE`). ``window`` names a
+    window of :data:`WINDOWS`; ``score`` maps (runs, (a, b, right_open), ctx) to (value,
+    holds, reason, evidence)."""
+
+    claim: int
+    key: str
+    quote: str
+    where: str
+    runs: tuple
+    measure: str
+    threshold: str
+    window: str | None = None
+    score: Callable | None = None
+    unscorable: str = ""  # why it cannot be scored (then ``score`` may still give a value)
+    about_stopping: bool = False  # a run that stops is a failure of this statement itself
+    event: bool = False  # an event ("saturation emerges"): seen before a stop, it holds
+    diagnosis: tuple = ()  # optional runs reported beside the verdict
+    needs_training: bool = False
+    window_text: tuple = ()  # the windows whose text is the statement's, when not ``window``
+    # signals a run must record for the statement to be scorable at all (else ``score``
+    # gives its own reason, whether or not the run stopped)
+    needs_signals: tuple = ()
+    # (seconds, reason template): a shorter window makes the statement unscorable
+    min_window: tuple = ()
+
+
+# ----------------------------------------------------------------------------- generic scorers
+def _verdict(value, reason: str, evidence: dict):
+    """A scorer's result: the statement holds where there is no reason it fails."""
+    return (value, False, reason, evidence) if reason else (value, True, "", {})
+
+
+def _compare_pair(runs, w, ctx, metric, less, more, unit, what, nd):
+    a, b, _ = w
+    vl = METRICS[metric](runs[less], w, _umax(less, runs[less], ctx))
+    vm = METRICS[metric](runs[more], w, _umax(more, runs[more], ctx))
+    value = {run_name(less): _r(vl, nd), run_name(more): _r(vm, nd)}
+    bad = [not (x < y) for x, y in zip(vl, vm)]
+    if not any(bad):
+        return _verdict(value, "", {})
+    evs = [window_evidence(runs[k], k, a, b, _umax(k, runs[k], ctx)) for k in (less, more)]
+    reason = (
+        f"{what} of {run_name(less)} {_f(vl, nd)} {unit} is not below {run_name(more)}'s "
+        f"{_f(vm, nd)} {unit} on {_joints(bad)}. " + " ".join(evidence_text(e) for e in evs)
+    )
+    return _verdict(value, reason, {"runs": evs})
+
+
+def compare(runs, w, ctx, *, pairs, metric, unit, what, nd=3):
+    """holds iff metric(runs[less]) < metric(runs[more]) on both joints, for every
+    (less, more) of ``pairs``."""
+    results = [_compare_pair(runs, w, ctx, metric, *p, unit, what, nd) for p in pairs]
+    if len(results) == 1:
+        return results[0]
+    value = {k: v for r in results for k, v in r[0].items()}
+    evs = [e for r in results for e in r[3].get("runs", [])]
+    return value, all(r[1] for r in results), " ".join(r[2] for r in results if r[2]), {"runs": evs}
+
+
+_OPS = {"<": operator.lt, "<=": operator.le, ">": operator.gt}
+
+
+def _limit_one(runs, w, ctx, label, metric, op, lim, reason, on, nd):
+    a, b, ro = w
+    tr = runs[label]
+    um = _umax(label, tr, ctx)
+    v = METRICS[metric](tr, w, um)
+    test = _OPS[op]
+    bad = [not test(x, lim) for x in v]
+    # on "both" joints, the "largest" over them or the "shoulder" (joint 1)
+    fails = any(bad) if on == "both" else not test(max(v) if on == "largest" else v[0], lim)
+    if not fails:
+        return _verdict(_r(v, nd), "", {})
+    ev = window_evidence(tr, label, a, b, um)
+    m = mask(tr, a, b, ro)
+    tm, em = tr["t"][m], np.abs(tr["e"][m])
+    lazy = {  # the fields a template may name that need more than the value
+        "at": lambda: _f([float(tm[np.argmax(em[:, j])]) for j in (0, 1)], 2),
+        "e0": lambda: _f(np.abs(tr["e"][0]) / DEG, 2),
+    }
+    fields = {k: f() for k, f in lazy.items() if "{" + k + "}" in reason}
+    fields.update(run=run_name(label), v=_f(v, nd), limit=lim, joints=_joints(bad), um=um, ev=ev)
+    fields.update(pct=_f([100 * x for x in v], 1), pct_limit=100 * lim, a=a, b=b)
+    return _r(v, nd), False, reason.format(**fields) + evidence_text(ev), ev
+
+
+def limit(runs, w, ctx, *, run, metric, op, limit, reason, on="both", nd=3):
+    """holds iff metric(run) ``op`` limit on both joints (``on="both"``), on the largest over
+    the joints (``"largest"``) or on the shoulder (``"shoulder"``). ``run``: a label, or a
+    tuple of labels that must all hold. ``reason``: the failure's template (see
+    :mod:`._statements`), followed by the window's evidence."""
+    if isinstance(run, str):
+        return _limit_one(runs, w, ctx, run, metric, op, limit, reason, on, nd)
+    results = [_limit_one(runs, w, ctx, lab, metric, op, limit, reason, on, nd) for lab in run]
+    value = {run_name(lab): r[0] for lab, r in zip(run, results)}
+    failed = [r for r in results if not r[1]]
+    evs = [r[3] for r in failed]
+    return value, not failed, " ".join(r[2] for r in failed), {"runs": evs} if evs else {}
+
+
+def _record(rec) -> dict:
+    return {k: _r(v, 4) if isinstance(v, float) else v for k, v in rec.items()}
+
+
+def envelope(runs, w, ctx, *, labels, diagnosis=()):
     """Both (all) runs inside the envelope at every saved time up to t1."""
     value, fails, evs = {}, [], []
     for lab in labels:
         tr = runs[lab]
         rec = envelope_record(tr, ctx.t1)
-        value[run_name(lab)] = {k: _r(v, 4) if isinstance(v, float) else v for k, v in rec.items()}
+        value[run_name(lab)] = _record(rec)
         if not rec["held"]:
             tv = rec["first_outside_s"] if rec["first_outside_s"] is not None else rec["reached_s"]
             status = tr.get("status")
@@ -528,9 +507,7 @@ def _envelope(runs, ctx, labels, diagnosis=()):
     for lab in diagnosis:
         if lab in runs:
             rec = envelope_record(runs[lab], ctx.t1)
-            value[run_name(lab) + " [diagnosis]"] = {
-                k: _r(v, 4) if isinstance(v, float) else v for k, v in rec.items()
-            }
+            value[run_name(lab) + " [diagnosis]"] = _record(rec)
             notes.append(
                 f"diagnosis: {run_name(lab)} {'held' if rec['held'] else 'did not hold'} the "
                 f"envelope (min margin {rec['min_margin']:.4f} at {rec['min_margin_t_s']:.2f} s, "
@@ -540,935 +517,190 @@ def _envelope(runs, ctx, labels, diagnosis=()):
     return value, not fails, reason, {"runs": evs}
 
 
-# -- claim 1: IV-A, PID vs ANNC (sim-pid) ----------------------------------------------------
-_P1, _A1 = "sim-pid_pid", "sim-pid_annc"
-
-
-@_spec(
-    claim=1,
-    key="pid_dynamic_better",
-    quote="As the time t < 5 s, the dynamic tracking performances $\\Delta q_i(i=1,2)$ of PID "
-    "are better than ANNC.",
-    where="IV-A, Figs. 3-4",
-    runs=(_P1, _A1),
-    measure="RMS |e_i| [deg] over the window, each joint: PID's below ANNC's on both joints "
-    "(better = smaller RMS tracking error)",
-    threshold="PID / ANNC < 1 on both joints",
-    window=_w_dyn,
-)
-def _s1_dyn(runs, w, ctx):
-    return _compare(runs, w, ctx, rms_e_deg, _P1, _A1, "deg", "RMS |e|")
-
-
-@_spec(
-    claim=1,
-    key="pid_current_more",
-    quote="However, the two control currents u_i (i=1,2) of the PID controller are more "
-    "consumed than that of ANNC",
-    where="IV-A, Fig. 5",
-    runs=(_P1, _A1),
-    measure="RMS applied current u_i [mA] over the run, each joint (more consumed = larger RMS "
-    "current): ANNC's below PID's on both joints",
-    threshold="ANNC / PID < 1 on both joints",
-    window=_w_run,
-)
-def _s1_cur(runs, w, ctx):
-    return _compare(runs, w, ctx, lambda tr, m: rms(tr["u"], m), _A1, _P1, "mA", "RMS u", 2)
-
-
-@_spec(
-    claim=1,
-    key="pid_over_100mA",
-    quote="which surpass 100 mA near the initial zero time",
-    where="IV-A, Fig. 5",
-    runs=(_P1,),
-    measure="PID peak applied |u_i| [mA] in the first NEAR_ZERO_S, each joint (both currents)",
-    threshold=f"> {PID_START_MA:g} mA on both joints (PID_START_MA)",
-    window=_w_near0,
-)
-def _s1_100(runs, w, ctx):
+def f_tracks(runs, w, ctx, *, run, limit, diagnosis=()):
+    """holds iff the relative RMS of W'S - F of ``run`` is below ``limit`` on both joints."""
     a, b, _ = w
-    tr = runs[_P1]
-    v = peak(tr["u"], mask(tr, a, b))
-    bad = [not (x > PID_START_MA) for x in v]
+    tr = runs[run]
+    m = mask(tr, a, b)
+    v = f_rel_rms(tr, m)
+    value = {run_name(run): _r(v)}
+    notes = []
+    for lab in diagnosis:
+        if lab in runs:
+            d = f_rel_rms(runs[lab], mask(runs[lab], a, b))
+            value[run_name(lab) + " [diagnosis]"] = _r(d)
+            notes.append(f"diagnosis: {run_name(lab)} has relative RMS {_f(d)}")
+    bad = [not (x < limit) for x in v]
     if any(bad):
-        ev = window_evidence(tr, _P1, a, b, _umax(_P1, tr, ctx))
-        e0 = np.abs(tr["e"][0]) / DEG
-        return (
-            _r(v, 1),
-            False,
-            f"PID peak |u| {_f(v, 1)} mA is not above {PID_START_MA:g} mA on {_joints(bad)}; the "
-            f"initial error |e(0)| is {_f(e0, 2)} deg. " + evidence_text(ev),
-            ev,
+        W0 = [float(np.linalg.norm(tr[k][0])) for k in ("W1", "W2")]
+        Wa = [float(np.linalg.norm(tr[k][m][0])) for k in ("W1", "W2")]
+        Wb = [float(np.linalg.norm(tr[k][m][-1])) for k in ("W1", "W2")]
+        ev = {
+            "rms_F_true_Nm": _r(rms(tr["F_true"], m), 2),
+            "rms_F_hat_Nm": _r(rms(tr["F_hat"], m), 2),
+            "weight_norm_t0": _r(W0, 2),
+            "weight_norm_window_start": _r(Wa, 2),
+            "weight_norm_window_end": _r(Wb, 2),
+        }
+        ev.update(window_evidence(tr, run, a, b, _umax(run, tr, ctx)))
+        reason = (
+            f"relative RMS of W'S - F {_f(v)} on {_joints(bad)} (RMS F {_f(ev['rms_F_true_Nm'], 2)} "
+            f"N m, RMS W'S {_f(ev['rms_F_hat_Nm'], 2)} N m); |W_i| was {_f(W0, 2)} at t = 0, "
+            f"{_f(Wa, 2)} at {a:g} s and {_f(Wb, 2)} at {b:g} s. " + evidence_text(ev)
         )
-    return _r(v, 1), True, "", {}
+        return value, False, " ".join([reason] + [n + "." for n in notes]), ev
+    return value, True, "; ".join(notes), {}
 
 
-@_spec(
-    claim=1,
-    key="annc_envelope_IVA",
-    quote="Since the weighted performance function $\\rho(t)$ is exponentially attenuated, the "
-    "dynamic tracking error of ANNC is restricted in $\\underline{k}_i \\rho_i(t) < e_i(t) < "
-    "\\bar{k}_i \\rho_i(t)$ mentioned in (11).",
-    where="IV-A, Figs. 3-4",
-    runs=(_A1,),
-    measure="ANNC's e_i strictly inside (k_lo rho(t), k_hi rho(t)) at every saved time, both "
-    "joints, and the run reached t1",
-    threshold="envelope margin > 0 at every saved time",
-    window=_w_run,
-    about_stopping=True,
-)
-def _s1_env(runs, w, ctx):
-    return _envelope(runs, ctx, (_A1,))
-
-
-@_spec(
-    claim=1,
-    key="annc_steady_2deg",
-    quote="the steady-state errors of ANNC $|e_i| < 2^{\\circ}$",
-    where="IV-A, Figs. 3-4",
-    runs=(_A1,),
-    measure="ANNC max |e_i| [deg] in steady state, each joint",
-    threshold=f"< {IVA_STEADY_DEG:g} deg on both joints (IVA_STEADY_DEG)",
-    window=_w_steady,
-)
-def _s1_steady(runs, w, ctx):
-    return _below(runs, w, ctx, _A1, max_e_deg, IVA_STEADY_DEG, "deg", "max |e|")
-
-
-@_spec(
-    claim=1,
-    key="annc_steady_better_than_pid",
-    quote="which has better performances than PID, as shown in Fig. 5.",
-    where="IV-A, Figs. 3-5",
-    runs=(_P1, _A1),
-    measure="max |e_i| [deg] in steady state, each joint (better = smaller): ANNC's below "
-    "PID's on both joints",
-    threshold="ANNC / PID < 1 on both joints",
-    window=_w_steady,
-)
-def _s1_better(runs, w, ctx):
-    return _compare(runs, w, ctx, max_e_deg, _A1, _P1, "deg", "steady max |e|")
-
-
-_null(
-    claim=1,
-    key="pid_gains_counterfactual",
-    quote="Certainly, the steady tracking error of PID can be further reduced by increasing PID "
-    "gains.",
-    where="IV-A",
-    runs=(_P1,),
-    measure="would need PID runs at raised gains",
-    threshold="-",
-    unscorable="a counterfactual: this study runs the PID at the paper's gains only",
-)
-
-# -- claim 2: IV-B, TBC vs ANNC (sim-tbc) ----------------------------------------------------
-_T2, _A2 = "sim-tbc_tbc", "sim-tbc_annc"
-
-
-@_spec(
-    claim=2,
-    key="annc_similar_to_tbc",
-    quote="Since the PPC is considered by both the two controllers, the dynamic and steady "
-    "tracking errors of ANNC are similar to TBC",
-    where="IV-B, Figs. 7-8",
-    runs=(_T2, _A2),
-    measure="RMS |e_i| [deg] in the dynamic window (t < 5 s) and in steady state, each joint "
-    "(similar = within a factor SIMILAR_FACTOR of each other)",
-    threshold=f"1/{SIMILAR_FACTOR:g} <= ANNC / TBC <= {SIMILAR_FACTOR:g}, both joints, both windows",
-    window=_w_run,
-    window_text=lambda c: _window_text(*_w_dyn(c)) + " and " + _window_text(*_w_steady(c)),
-)
-def _s2_similar(runs, w, ctx):
+# ----------------------------------------------------------------------------- special scorers
+def similar(runs, w, ctx, *, ref, run, factor, windows):
+    """IV-B: the RMS errors of ``run`` and ``ref`` within ``factor`` of each other in each of
+    ``windows`` ((name, window) pairs)."""
+    nf, nr = (lab.split("_")[1].upper() for lab in (ref, run))  # the controllers' names
     value, bad_txt, evs = {}, [], []
-    for name, (a, b, ro) in (("dynamic", _w_dyn(ctx)), ("steady", _w_steady(ctx))):
-        vt = rms_e_deg(runs[_T2], mask(runs[_T2], a, b, ro))
-        va = rms_e_deg(runs[_A2], mask(runs[_A2], a, b, ro))
+    for name, win in windows:
+        a, b, ro = WINDOWS[win](ctx)
+        vt = rms_e_deg(runs[ref], mask(runs[ref], a, b, ro))
+        va = rms_e_deg(runs[run], mask(runs[run], a, b, ro))
         ratio = [x / y if y > 0 else math.inf for x, y in zip(va, vt)]
-        value[name] = {"TBC": _r(vt), "ANNC": _r(va), "ANNC / TBC": _r(ratio)}
-        bad = [not (1 / SIMILAR_FACTOR <= q <= SIMILAR_FACTOR) for q in ratio]
+        value[name] = {nf: _r(vt), nr: _r(va), f"{nr} / {nf}": _r(ratio)}
+        bad = [not (1 / factor <= q <= factor) for q in ratio]
         if any(bad):
             bad_txt.append(
-                f"{name} ({_window_text(a, b, ro)}): RMS |e| ANNC {_f(va)} deg against TBC "
-                f"{_f(vt)} deg, ratio {_f(ratio, 2)} on {_joints(bad)}"
+                f"{name} ({_window_text(a, b, ro)}): RMS |e| {nr} {_f(va)} deg against "
+                f"{nf} {_f(vt)} deg, ratio {_f(ratio, 2)} on {_joints(bad)}"
             )
-            evs += [window_evidence(runs[k], k, a, b, _umax(k, runs[k], ctx)) for k in (_T2, _A2)]
-    if bad_txt:
-        reason = "; ".join(bad_txt) + ". " + " ".join(evidence_text(e) for e in evs)
-        return value, False, reason, {"runs": evs}
-    return value, True, "", {}
+            evs += [window_evidence(runs[k], k, a, b, _umax(k, runs[k], ctx)) for k in (ref, run)]
+    reason = "; ".join(bad_txt) + ". " + " ".join(evidence_text(e) for e in evs)
+    return _verdict(value, reason if bad_txt else "", {"runs": evs})
 
 
-@_spec(
-    claim=2,
-    key="after_5s_within_1deg",
-    quote="After 5 s, the tracking errors of two joint angles are restricted in 1°.",
-    where="IV-B, Figs. 7-8",
-    runs=(_T2, _A2),
-    measure="max |e_i| [deg] after 5 s, each joint, of the TBC and of the ANNC",
-    threshold=f"< {IVB_AFTER5_DEG:g} deg on both joints of both runs (IVB_AFTER5_DEG)",
-    window=_w_after5,
-)
-def _s2_1deg(runs, w, ctx):
-    value, reasons, evs, ok = {}, [], [], True
-    for lab in (_T2, _A2):
-        v, h, r, ev = _below(runs, w, ctx, lab, max_e_deg, IVB_AFTER5_DEG, "deg", "max |e|")
-        value[run_name(lab)] = v
-        if not h:
-            ok = False
-            reasons.append(r)
-            evs.append(ev)
-    return value, ok, " ".join(reasons), {"runs": evs} if evs else {}
-
-
-@_spec(
-    claim=2,
-    key="tbc_current_larger",
-    quote="However, the control current magnitude of TBC is still larger than ANNC",
-    where="IV-B, Fig. 10",
-    runs=(_T2, _A2),
-    measure="RMS applied current u_i [mA] after 5 s ('still': the window of the sentence "
-    "before), each joint: ANNC's below TBC's on both joints",
-    threshold="ANNC / TBC < 1 on both joints",
-    window=_w_after5,
-)
-def _s2_cur(runs, w, ctx):
-    return _compare(runs, w, ctx, lambda tr, m: rms(tr["u"], m), _A2, _T2, "mA", "RMS u", 2)
-
-
-@_spec(
-    claim=2,
-    key="tbc_over_20mA",
-    event=True,
-    quote="which surpasses 20 mA, as shown in Fig. 10.",
-    where="IV-B, Fig. 10",
-    runs=(_T2,),
-    measure="TBC peak applied |u_i| [mA] after 5 s, largest over the joints",
-    threshold=f"> {IVB_TBC_MA:g} mA (IVB_TBC_MA)",
-    window=_w_after5,
-)
-def _s2_20(runs, w, ctx):
-    a, b, _ = w
-    tr = runs[_T2]
-    v = peak(tr["u"], mask(tr, a, b))
-    if not max(v) > IVB_TBC_MA:
-        ev = window_evidence(tr, _T2, a, b, _umax(_T2, tr, ctx))
-        return (
-            _r(v, 2),
-            False,
-            f"TBC peak |u| {_f(v, 2)} mA after {a:g} s stays at or below {IVB_TBC_MA:g} mA. "
-            + evidence_text(ev),
-            ev,
-        )
-    return _r(v, 2), True, "", {}
-
-
-_null(
-    claim=2,
-    key="ppc_consumes_capability",
-    quote="Thus, the PPC (11) consumes obvious control capability by TBC without adaptive weight "
-    "estimation law.",
-    where="IV-B, Fig. 10",
-    runs=(_T2,),
-    measure="would need TBC runs without the PPC",
-    threshold="-",
-    unscorable="a causal reading of the current comparison: this study runs no controller "
-    "without the PPC",
-)
-
-# -- claim 3: IV-C, perturbed plant, 20 mA (sim-uncertain) -----------------------------------
-_T3, _A3 = "sim-uncertain_tbc", "sim-uncertain_annc"
-_D3 = ("sim-uncertain_tbc_from-demand", "sim-uncertain_annc_from-demand")
-
-
-@_spec(
-    claim=3,
-    key="both_in_envelope",
-    quote="The dynamic and steady tracking errors can also be restricted in the PPC (11) by TBC "
-    "and ANNC.",
-    where="IV-C, Figs. 11-12",
-    runs=(_T3, _A3),
-    measure="e_i strictly inside (k_lo rho(t), k_hi rho(t)) at every saved time, both joints, "
-    "for the TBC and the ANNC, and both runs reached t1 (the runs started on the demand are "
-    "reported as a diagnosis)",
-    threshold="envelope margin > 0 at every saved time, both runs",
-    window=_w_run,
-    about_stopping=True,
-    diagnosis=_D3,
-)
-def _s3_env(runs, w, ctx):
-    return _envelope(runs, ctx, (_T3, _A3), _D3)
-
-
-@_spec(
-    claim=3,
-    key="tbc_saturates_shoulder",
-    event=True,
-    quote="However, the control saturation emerges in the shoulder joint motion by TBC",
-    where="IV-C, Fig. 13",
-    runs=(_T3,),
-    measure="fraction of the saved times with TBC |u_cmd_1| > umax (joint 1, the shoulder)",
-    threshold=f"> {SAT_EMERGES_FRAC:g} (SAT_EMERGES_FRAC)",
-    window=_w_run,
-)
-def _s3_sat(runs, w, ctx):
-    a, b, _ = w
-    tr = runs[_T3]
-    um = _umax(_T3, tr, ctx)
-    v = saturated_fraction(tr, um, mask(tr, a, b))
-    if not v[0] > SAT_EMERGES_FRAC:
-        ev = window_evidence(tr, _T3, a, b, um)
-        return (
-            _r(v, 4),
-            False,
-            f"the TBC's shoulder current never exceeds {um:g} mA: peak |u_cmd_1| "
-            f"{ev['peak_u_cmd_mA'][0]:.2f} mA. " + evidence_text(ev),
-            ev,
-        )
-    return _r(v, 4), True, "", {}
-
-
-@_spec(
-    claim=3,
-    key="tbc_currents_larger",
-    quote="Two control currents of TBC u_1 and u_2 are larger than that of ANNC.",
-    where="IV-C, Fig. 13",
-    runs=(_T3, _A3),
-    measure="RMS applied current u_i [mA] over the run, each joint: ANNC's below TBC's on both",
-    threshold="ANNC / TBC < 1 on both joints",
-    window=_w_run,
-)
-def _s3_cur(runs, w, ctx):
-    return _compare(runs, w, ctx, lambda tr, m: rms(tr["u"], m), _A3, _T3, "mA", "RMS u", 2)
-
-
-@_spec(
-    claim=3,
-    key="annc_in_envelope_IVC",
-    quote="Even though there exists modeling uncertainties, the dynamic and steady tracking "
-    "errors of two joint angles can be still restricted in the PPC",
-    where="IV-C, Figs. 11-12",
-    runs=(_A3,),
-    measure="ANNC's e_i strictly inside the envelope at every saved time, both joints, and the "
-    "run reached t1",
-    threshold="envelope margin > 0 at every saved time",
-    window=_w_run,
-    about_stopping=True,
-    diagnosis=_D3[1:],
-)
-def _s3_env_a(runs, w, ctx):
-    return _envelope(runs, ctx, (_A3,), _D3[1:])
-
-
-@_spec(
-    claim=3,
-    key="annc_current_satisfactory",
-    quote="Furthermore, the control current output by the two servo valves of EHAs is satisfactory",
-    where="IV-C, Fig. 13",
-    runs=(_A3,),
-    measure="fraction of the saved times with ANNC |u_cmd_i| > umax, each joint (satisfactory = "
-    "saturated at most briefly)",
-    threshold=f"<= {SATISFACTORY_SAT_FRAC:g} on both joints (SATISFACTORY_SAT_FRAC)",
-    window=_w_run,
-)
-def _s3_satisf(runs, w, ctx):
-    a, b, _ = w
-    tr = runs[_A3]
-    um = _umax(_A3, tr, ctx)
-    v = saturated_fraction(tr, um, mask(tr, a, b))
-    bad = [not (x <= SATISFACTORY_SAT_FRAC) for x in v]
-    if any(bad):
-        ev = window_evidence(tr, _A3, a, b, um)
-        return (
-            _r(v, 4),
-            False,
-            f"the ANNC's current is saturated {_f([100 * x for x in v], 1)} % of the run, more than "
-            f"{100 * SATISFACTORY_SAT_FRAC:g} % on {_joints(bad)}. " + evidence_text(ev),
-            ev,
-        )
-    return _r(v, 4), True, "", {}
-
-
-@_spec(
-    claim=3,
-    key="every_weight_tuned",
-    quote="as the adaptive weight estimation law is adopted to self-tune every node weight, as "
-    "shown in Fig. 14.",
-    where="IV-C, Fig. 14",
-    runs=(_A3,),
-    measure="for each node j of each network, max over the run of |W_ij(t) - W_ij(0)| [N m]; the "
-    "value is the smallest over the nodes, per network",
-    threshold=f"> {WEIGHT_MOVED_NM:g} N m for every node (WEIGHT_MOVED_NM)",
-    window=_w_run,
-)
-def _s3_weights(runs, w, ctx):
-    tr = runs[_A3]
+def weights_moved(runs, w, ctx, *, run, limit):
+    """IV-C: every node's weight moves from W(0) by more than ``limit`` at some time."""
+    tr = runs[run]
     v, still = [], []
     for k in ("W1", "W2"):
         W = np.asarray(tr[k])
         moved = np.abs(W - W[0]).max(axis=0)
         v.append(float(moved.min()))
-        still.append(int((moved <= WEIGHT_MOVED_NM).sum()))
-    if any(still):
-        return (
-            _r(v, 6),
-            False,
-            f"{still[0]} of network 1's and {still[1]} of network 2's nodes never move by more than "
-            f"{WEIGHT_MOVED_NM:g} N m from W(0) (smallest largest move {_f(v, 6)} N m)",
-            {"unmoved_nodes": still},
-        )
-    return _r(v, 6), True, "", {}
-
-
-# -- claim 4: Fig. 6, the training of W(0) ----------------------------------------------------
-_Q4 = (
-    "goals are selected as 0.1 and 0.15, the model-trained errors are asymptotic convergence by "
-    "the selected 68 and 57 network nodes, respectively, as shown in Fig. 6."
-)
-
-
-def _s4_joint(j):
-    def score(runs, w, ctx):
-        tr = ctx.training
-        mse = float(tr["mse_heldout"][j])
-        nodes = tr.get("nodes")
-        n = int(nodes[j]) if nodes is not None else None
-        value = {"held-out MSE": _r(mse, 4), "nodes": n}
-        why = []
-        if not mse <= MSE_GOALS[j]:
-            raw = tr.get("mse_heldout_raw_Nm2")
-            why.append(
-                f"held-out MSE {mse:.4f} ({tr.get('normalisation') or 'as recorded'}"
-                + (f"; {float(raw[j]):.2f} N^2 m^2 raw" if raw else "")
-                + f") is above the goal {MSE_GOALS[j]:g}"
-            )
-        if n is not None and n != PAPER_NODES[j]:
-            why.append(f"W(0) has {n} nodes, the paper {PAPER_NODES[j]}")
-        if why:
-            return value, False, f"joint {j + 1}: " + "; ".join(why), {}
-        return value, True, "", {}
-
-    return score
-
-
-for _j in range(2):
-    STATEMENTS.append(
-        Spec(
-            claim=4,
-            key=f"mse_goal_joint{_j + 1}",
-            quote=_Q4,
-            where="IV-B, Fig. 6",
-            runs=(),
-            measure=f"held-out MSE of network {_j + 1} in the W(0) training record (on the "
-            f"record's target normalisation), and its node count ({PAPER_NODES[_j]} in the paper)",
-            threshold=f"MSE <= {MSE_GOALS[_j]:g} (MSE_GOALS) with {PAPER_NODES[_j]} nodes",
-            window=None,
-            score=_s4_joint(_j),
-            needs_training=True,
-        )
+        still.append(int((moved <= limit).sum()))
+    reason = (
+        f"{still[0]} of network 1's and {still[1]} of network 2's nodes never move by more than "
+        f"{limit:g} N m from W(0) (smallest largest move {_f(v, 6)} N m)"
     )
-
-_null(
-    claim=4,
-    key="mse_asymptotic",
-    quote=_Q4,
-    where="IV-B, Fig. 6",
-    runs=(),
-    measure="would need the MSE over the training iterations",
-    threshold="-",
-    unscorable="'asymptotic convergence' is a property of the training curve; the W(0) record "
-    "keeps the final MSE only",
-)
-
-# -- claim 5: Fig. 9, W'S tracks F (sim-tbc) --------------------------------------------------
-_L5 = "sim-tbc_annc_leak-prior"
+    return _verdict(_r(v, 6), reason if any(still) else "", {"unmoved_nodes": still})
 
 
-def _f_track(label, diagnosis=()):
-    def score(runs, w, ctx):
-        a, b, _ = w
-        tr = runs[label]
-        m = mask(tr, a, b)
-        v = f_rel_rms(tr, m)
-        value = {run_name(label): _r(v)}
-        notes = []
-        for lab in diagnosis:
-            if lab in runs:
-                d = f_rel_rms(runs[lab], mask(runs[lab], a, b))
-                value[run_name(lab) + " [diagnosis]"] = _r(d)
-                notes.append(f"diagnosis: {run_name(lab)} has relative RMS {_f(d)}")
-        bad = [not (x < F_TRACK_REL_RMS) for x in v]
-        if any(bad):
-            W0 = [float(np.linalg.norm(tr[k][0])) for k in ("W1", "W2")]
-            Wa = [float(np.linalg.norm(tr[k][m][0])) for k in ("W1", "W2")]
-            Wb = [float(np.linalg.norm(tr[k][m][-1])) for k in ("W1", "W2")]
-            ev = {
-                "rms_F_true_Nm": _r(rms(tr["F_true"], m), 2),
-                "rms_F_hat_Nm": _r(rms(tr["F_hat"], m), 2),
-                "weight_norm_t0": _r(W0, 2),
-                "weight_norm_window_start": _r(Wa, 2),
-                "weight_norm_window_end": _r(Wb, 2),
-            }
-            ev.update(window_evidence(tr, label, a, b, _umax(label, tr, ctx)))
-            reason = (
-                f"relative RMS of W'S - F {_f(v)} on {_joints(bad)} (RMS F {_f(ev['rms_F_true_Nm'], 2)} "
-                f"N m, RMS W'S {_f(ev['rms_F_hat_Nm'], 2)} N m); |W_i| was {_f(W0, 2)} at t = 0, "
-                f"{_f(Wa, 2)} at {a:g} s and {_f(Wb, 2)} at {b:g} s. " + evidence_text(ev)
-            )
-            return value, False, " ".join([reason] + [n + "." for n in notes]), ev
-        return value, True, "; ".join(notes), {}
-
-    return score
-
-
-STATEMENTS.append(
-    Spec(
-        claim=5,
-        key="estimate_in_neighbourhood",
-        quote="From Fig. 9, the model estimation error can be constrained in a satisfactory "
-        "neighborhood by ANNC.",
-        where="IV-B, Fig. 9",
-        runs=(_A2,),
-        measure="relative RMS of W_i'S_i - F_i (F of the simulated plant, (28)) in steady state, "
-        "each joint, sim-tbc ANNC (the ANNC leaking to W(0) is reported as a diagnosis)",
-        threshold=f"< {F_TRACK_REL_RMS:g} on both joints (F_TRACK_REL_RMS)",
-        window=_w_steady,
-        score=_f_track(_A2, (_L5,)),
-        diagnosis=(_L5,),
-    )
-)
-_null(
-    claim=5,
-    key="estimate_error_split",
-    quote="includes two elements, i.e., the RBFNN estimation error $\\varepsilon_i(X)$ and the "
-    "self-tuning weight error W_i",
-    where="IV-B, Fig. 9",
-    runs=(_A2,),
-    measure="would need the ideal weights W_i of (26)",
-    threshold="-",
-    unscorable="the ideal weights W_i are not defined in the simulation, so the split of the "
-    "estimation error into epsilon_i(X) and the weight error cannot be measured",
-)
-
-# -- claim 6: section V, the 5 ms bench -------------------------------------------------------
-_BA = "bench-a_annc"
-_BP, _BT, _BN = "bench-b_pid", "bench-b_tbc", "bench-b_annc"
-
-
-@_spec(
-    claim=6,
-    key="bench_a_envelope",
-    quote="The dynamic and steady tracking errors of two joint angles are restricted in the PPC "
-    "$[\\underline{k}_i \\rho_i(t) < e_i(t) < \\overline{k}_i \\rho_i(t)]$.",
-    where="V-A, Figs. 17-18",
-    runs=(_BA,),
-    measure="bench-a ANNC's e_i strictly inside the envelope at every saved time, both joints, "
-    "and the run reached t1",
-    threshold="envelope margin > 0 at every saved time",
-    window=_w_run,
-    about_stopping=True,
-)
-def _s6_env(runs, w, ctx):
-    return _envelope(runs, ctx, (_BA,))
-
-
-@_spec(
-    claim=6,
-    key="bench_a_steady_4deg",
-    quote="The steady tracking errors $\\Delta q_i(i=1,2)$ are less than 4°, as shown in Figs. 17 "
-    "and 18.",
-    where="V-A, Figs. 17-18",
-    runs=(_BA,),
-    measure="bench-a ANNC max |e_i| [deg] in steady state, each joint",
-    threshold=f"< {BENCH_STEADY_DEG:g} deg on both joints (BENCH_STEADY_DEG)",
-    window=_w_steady,
-)
-def _s6_a4(runs, w, ctx):
-    return _below(runs, w, ctx, _BA, max_e_deg, BENCH_STEADY_DEG, "deg", "max |e|")
-
-
-@_spec(
-    claim=6,
-    key="bench_a_pL1_larger",
-    quote="From Fig. 20, since the load pressure of shoulder EHA p_{L1} is larger than that of "
-    "elbow actuator p_{L2}",
-    where="V-A, Fig. 20",
-    runs=(_BA,),
-    measure="bench-a ANNC RMS load pressure |p_Li| [bar] over the run, shoulder against elbow",
-    threshold="RMS p_L1 > RMS p_L2",
-    window=_w_run,
-)
-def _s6_pl(runs, w, ctx):
-    a, b, _ = w
-    tr = runs[_BA]
-    v = [x / BAR for x in rms(tr["p_L"], mask(tr, a, b))]
-    if not v[0] > v[1]:
-        return (
-            _r(v, 2),
-            False,
-            f"RMS p_L {_f(v, 2)} bar (joint 1 / 2): the shoulder's is not the larger",
-            {},
+def mse_goal(runs, w, ctx, *, joint, goal, nodes):
+    """Fig. 6: network ``joint``'s held-out MSE in the training record within ``goal``, with
+    the paper's ``nodes``."""
+    tr = ctx.training
+    mse = float(tr["mse_heldout"][joint])
+    rec_nodes = tr.get("nodes")
+    n = int(rec_nodes[joint]) if rec_nodes is not None else None
+    value = {"held-out MSE": _r(mse, 4), "nodes": n}
+    why = []
+    if not mse <= goal:
+        raw = tr.get("mse_heldout_raw_Nm2")
+        why.append(
+            f"held-out MSE {mse:.4f} ({tr.get('normalisation') or 'as recorded'}"
+            + (f"; {float(raw[joint]):.2f} N^2 m^2 raw" if raw else "")
+            + f") is above the goal {goal:g}"
         )
-    return _r(v, 2), True, "", {}
+    if n is not None and n != nodes:
+        why.append(f"W(0) has {n} nodes, the paper {nodes}")
+    return _verdict(value, f"joint {joint + 1}: " + "; ".join(why) if why else "", {})
 
 
-@_spec(
-    claim=6,
-    key="bench_a_shoulder_slower",
-    quote="the dynamic response of shoulder angle is slower than that of the elbow angle",
-    where="V-A, Figs. 17-18",
-    runs=(_BA,),
-    measure="bench-a ANNC settling time [s]: the earliest time after which |e_i| stays within "
-    "BENCH_STEADY_DEG to the end of the run (never: inf), shoulder against elbow",
-    threshold=f"settling time (band {BENCH_STEADY_DEG:g} deg) of joint 1 > joint 2",
-    window=_w_run,
-)
-def _s6_slow(runs, w, ctx):
-    tr = runs[_BA]
-    v = settle_time(tr, BENCH_STEADY_DEG * DEG)
-    if not (v[0] > v[1]):
-        why = (
-            "neither joint settles within the band"
-            if not math.isfinite(v[1])
-            else "the shoulder settles no later than the elbow"
-        )
-        return _r(v, 2), False, f"settling times {_f(v, 2)} s (joint 1 / 2): {why}", {}
-    return _r(v, 2), True, "", {}
+def shoulder_above(runs, w, ctx, *, run, metric, reason, never=None):
+    """V-A: metric(run) of the shoulder above the elbow's. ``reason``: the failure's template
+    (field ``v``); ``never``: the template where the elbow's value is not finite."""
+    tr = runs[run]
+    v = METRICS[metric](tr, w, _umax(run, tr, ctx))
+    template = never if never is not None and not math.isfinite(v[1]) else reason
+    return _verdict(_r(v, 2), "" if v[0] > v[1] else template.format(v=_f(v, 2)), {})
 
 
-_null(
-    claim=6,
-    key="accumulators",
-    quote="Thus, two hydraulic accumulators are used to store energy and improve the flow "
-    "velocity in the hydraulic control loop.",
-    where="V-A",
-    runs=(),
-    measure="-",
-    threshold="-",
-    unscorable="hardware: the simulated EHA has no accumulators or pump (a supply pressure, where "
-    "one is modelled, is a given constant)",
-)
-_null(
-    claim=6,
-    key="pressure_preparation",
-    quote="However, the duration of energy storage integrated with pressure preparation is "
-    "approximately",
-    where="V-A, Fig. 20",
-    runs=(),
-    measure="-",
-    threshold="-",
-    unscorable="hardware: the duration of the bench's pressure preparation is an input of a "
-    "simulation, not an outcome (the readings study's supply=50bar-rise builds the supply up "
-    "over 3.5 s on the bench runs)",
-)
-
-
-@_spec(
-    claim=6,
-    key="bench_a_initial_saturation",
-    event=True,
-    quote="2–5 s, as shown in Fig. 20, which results in the control current saturation of ± 20 "
-    "mA in the initial response time of ANNC, as shown in Fig. 19.",
-    where="V-A, Fig. 19",
-    runs=(_BA,),
-    measure="fraction of the saved times in the initial response with bench-a ANNC |u_cmd_i| > "
-    "umax, each joint (the effect; its cause, the pressure preparation, is simulated only in the "
-    "readings study's supply=50bar-rise)",
-    threshold=f"> {SAT_EMERGES_FRAC:g} on at least one joint",
-    window=_w_initial,
-)
-def _s6_sat0(runs, w, ctx):
+def chamber_pressures(runs, w, ctx, *, run, limit):
+    """V-A: the peak chamber pressures below ``limit`` [bar]; not scorable on p_L alone."""
     a, b, _ = w
-    tr = runs[_BA]
-    um = _umax(_BA, tr, ctx)
-    v = saturated_fraction(tr, um, mask(tr, a, b))
-    if not max(v) > SAT_EMERGES_FRAC:
-        ev = window_evidence(tr, _BA, a, b, um)
-        return (
-            _r(v, 4),
-            False,
-            f"the ANNC's current stays within +-{um:g} mA in the first {b:g} s. "
-            + evidence_text(ev),
-            ev,
-        )
-    return _r(v, 4), True, "", {}
-
-
-def _w_periodic(c):
-    return c.steady_from, c.t1, False
-
-
-@_spec(
-    claim=6,
-    key="bench_a_periodic_current",
-    quote="After 10 s, two joint angles approach the steady state and the control current "
-    "magnitudes of two servo valves are periodically regulated",
-    where="V-A, Fig. 19",
-    runs=(_BA,),
-    measure=f"RMS of u_i(t + {BENCH_A_PERIOD_S:g} s) - u_i(t) over steady state, relative to "
-    f"u_i's RMS, each joint ({BENCH_A_PERIOD_S:g} s: the common period of the V-A demands)",
-    threshold=f"< {PERIODIC_REL:g} on both joints (PERIODIC_REL)",
-    window=_w_periodic,
-)
-def _s6_periodic(runs, w, ctx):
-    a, b, _ = w
-    tr = runs[_BA]
-    v = periodic_rel(np.asarray(tr["u"]), tr["t"], a, b, BENCH_A_PERIOD_S)
-    bad = [not (x < PERIODIC_REL) for x in v]
-    if any(bad):
-        ev = window_evidence(tr, _BA, a, b, _umax(_BA, tr, ctx))
-        return (
-            _r(v),
-            False,
-            f"u changes by {_f(v)} of its RMS over one period on {_joints(bad)}. "
-            + evidence_text(ev),
-            ev,
-        )
-    return _r(v), True, "", {}
-
-
-@_spec(
-    claim=6,
-    key="chamber_pressures",
-    quote="Meanwhile, the cylinder chamber pressures p_{ai} and p_{bi} (i=1,2) of two EHAs are "
-    "less than 50 bar, which are constrained by the supply pressure p_s of the pump station.",
-    where="V-A, Fig. 20",
-    runs=(_BA,),
-    measure="bench-a ANNC peak p_ai and p_bi [bar] over the run, each joint (a plant with "
-    "chambers, --rod-mm; without them the peak |p_Li|, for reference only)",
-    threshold=f"p_a, p_b < {CHAMBER_BAR:g} bar on both joints",
-    window=_w_run,
-    needs_signals=("p_a", "p_b"),
-)
-def _s6_chamber(runs, w, ctx):
-    a, b, _ = w
-    tr = runs[_BA]
+    tr = runs[run]
     m = mask(tr, a, b)
     if "p_a" not in tr:
-        return (
-            _r([x / BAR for x in peak(tr["p_L"], m)], 2),
-            None,
+        why = (
             "the run models p_L only (no --rod-mm): its chamber pressures p_a, p_b are not "
-            "simulated; the value is the peak |p_L|, for which |p_L| < 50 bar is necessary, "
-            "not sufficient",
-            {},
+            f"simulated; the value is the peak |p_L|, for which |p_L| < {limit:g} bar is "
+            "necessary, not sufficient"
         )
+        return _r([x / BAR for x in peak(tr["p_L"], m)], 2), None, why, {}
     v = {k: _r([x / BAR for x in peak(tr[k], m)], 2) for k in ("p_a", "p_b")}
     worst = max(max(v["p_a"]), max(v["p_b"]))
-    if worst < CHAMBER_BAR:
-        return v, True, "", {}
-    return v, False, f"a chamber reaches {worst:.2f} bar", {}
+    return _verdict(v, "" if worst < limit else f"a chamber reaches {worst:.2f} bar", {})
 
 
-@_spec(
-    claim=6,
-    key="bench_b_pid_steady_least",
-    quote="Although the steady tracking errors of PID are less than the other two controllers",
-    where="V-B, Figs. 21-22",
-    runs=(_BP, _BT, _BN),
-    measure="max |e_i| [deg] in steady state, each joint: PID's below the TBC's and below the "
-    "ANNC's on both joints",
-    threshold="PID / TBC < 1 and PID / ANNC < 1 on both joints",
-    window=_w_steady,
-)
-def _s6_pid_least(runs, w, ctx):
-    v1, h1, r1, e1 = _compare(runs, w, ctx, max_e_deg, _BP, _BT, "deg", "steady max |e|")
-    v2, h2, r2, e2 = _compare(runs, w, ctx, max_e_deg, _BP, _BN, "deg", "steady max |e|")
-    value = {**v1, **v2}
-    evidence = {**e1, **e2, "runs": e1.get("runs", []) + e2.get("runs", [])}
-    return value, h1 and h2, " ".join(r for r in (r1, r2) if r), evidence
-
-
-def _chatter(tr, key, m, scale):
-    dt = float(tr["t"][1] - tr["t"][0])
-    return [v * scale for v in hf_rms(np.asarray(tr[key])[m], dt, CHATTER_HZ)]
-
-
-@_spec(
-    claim=6,
-    key="bench_b_pid_angle_chatter",
-    quote="some angle chatters emerge in two joint responses, as shown in Figs. 21 and 22.",
-    where="V-B, Figs. 21-22",
-    runs=(_BP,),
-    measure=f"bench-b PID: RMS of the tracking error's content above {CHATTER_HZ:g} Hz [deg] in "
-    "steady state (linear trend removed, Hann window), each joint",
-    threshold=f"> {ANGLE_CHATTER_DEG:g} deg on both joints (ANGLE_CHATTER_DEG)",
-    window=_w_steady,
-)
-def _s6_angle_chatter(runs, w, ctx):
-    a, b, _ = w
-    tr = runs[_BP]
-    v = _chatter(tr, "e", mask(tr, a, b), 1.0 / DEG)
-    bad = [not (x > ANGLE_CHATTER_DEG) for x in v]
-    if any(bad):
-        ev = window_evidence(tr, _BP, a, b, _umax(_BP, tr, ctx))
-        return (
-            _r(v, 4),
-            False,
-            f"the PID's error above {CHATTER_HZ:g} Hz has RMS {_f(v, 4)} deg, not above "
-            f"{ANGLE_CHATTER_DEG:g} deg on {_joints(bad)}. " + evidence_text(ev),
-            ev,
-        )
-    return _r(v, 4), True, "", {}
-
-
-_null(
-    claim=6,
-    key="pid_lower_gains_counterfactual",
-    quote="Of course, the control gains of PID can be reduced to eliminate these angle chatters, "
-    "which may degrade the dynamic and steady performance.",
-    where="V-B",
-    runs=(_BP,),
-    measure="would need bench PID runs at reduced gains",
-    threshold="-",
-    unscorable="a counterfactual: this study runs the PID at the paper's gains only",
-)
-
-
-@_spec(
-    claim=6,
-    key="bench_b_annc_steady_4deg",
-    quote="Two steady errors of ANNC are less than 4°",
-    where="V-B, Figs. 21-22",
-    runs=(_BN,),
-    measure="bench-b ANNC max |e_i| [deg] in steady state, each joint",
-    threshold=f"< {BENCH_STEADY_DEG:g} deg on both joints (BENCH_STEADY_DEG)",
-    window=_w_steady,
-)
-def _s6_b4(runs, w, ctx):
-    return _below(runs, w, ctx, _BN, max_e_deg, BENCH_STEADY_DEG, "deg", "max |e|")
-
-
-@_spec(
-    claim=6,
-    key="bench_b_annc_better_than_tbc",
-    quote="which has more favorable performances than TBC",
-    where="V-B, Figs. 21-22",
-    runs=(_BT, _BN),
-    measure="max |e_i| [deg] in steady state, each joint (more favorable = smaller): ANNC's "
-    "below TBC's on both joints",
-    threshold="ANNC / TBC < 1 on both joints",
-    window=_w_steady,
-)
-def _s6_better(runs, w, ctx):
-    return _compare(runs, w, ctx, max_e_deg, _BN, _BT, "deg", "steady max |e|")
-
-
-@_spec(
-    claim=6,
-    key="bench_b_elbow_near_saturation",
-    quote="From Fig. 23, the control current of elbow actuator approaches the control "
-    "saturation, since the elbow motion frequency is larger",
-    where="V-B, Fig. 23",
-    runs=(_BP, _BT, _BN),
-    measure="peak applied |u_2| [mA] (elbow) in steady state, for each of PID, TBC and ANNC",
-    threshold=f">= {APPROACH_FRAC:g} umax for all three (APPROACH_FRAC)",
-    window=_w_steady,
-)
-def _s6_elbow(runs, w, ctx):
+def elbow_near_saturation(runs, w, ctx, *, labels, frac):
+    """V-B: the elbow's peak applied current reaches ``frac`` umax in every run."""
     a, b, _ = w
     value, bad, evs = {}, [], []
-    for lab in (_BP, _BT, _BN):
+    for lab in labels:
         tr = runs[lab]
         um = _umax(lab, tr, ctx)
         v = peak(tr["u"], mask(tr, a, b))[1]
         value[run_name(lab)] = _r(v, 2)
-        if not v >= APPROACH_FRAC * um:
+        if not v >= frac * um:
             bad.append(f"{run_name(lab)} {v:.2f} mA")
             evs.append(window_evidence(tr, lab, a, b, um))
-    if bad:
-        return (
-            value,
-            False,
-            f"peak elbow |u| below {APPROACH_FRAC:g} x {ctx.umax:g} mA: {', '.join(bad)}. "
-            + " ".join(evidence_text(e) for e in evs),
-            {"runs": evs},
-        )
-    return value, True, "", {}
+    reason = f"peak elbow |u| below {frac:g} x {ctx.umax:g} mA: {', '.join(bad)}. " + " ".join(
+        evidence_text(e) for e in evs
+    )
+    return _verdict(value, reason if bad else "", {"runs": evs})
 
 
-@_spec(
-    claim=6,
-    key="bench_b_pid_control_chatter",
-    quote="Furthermore, some control chatters also emerges in PID rather than the other two "
-    "controllers.",
-    where="V-B, Fig. 23",
-    runs=(_BP, _BT, _BN),
-    measure=f"RMS of the applied current's content above {CHATTER_HZ:g} Hz [mA] in steady state "
-    "(linear trend removed, Hann window), each joint: the PID's above the threshold on a joint, "
-    "the TBC's and the ANNC's below it on both",
-    threshold=f"PID > {CURRENT_CHATTER_MA:g} mA on a joint; TBC, ANNC <= {CURRENT_CHATTER_MA:g} mA "
-    "on both (CURRENT_CHATTER_MA)",
-    window=_w_steady,
-)
-def _s6_u_chatter(runs, w, ctx):
+def chatters_alone(runs, w, ctx, *, labels, chattering, limit):
+    """V-B: the applied current of ``chattering`` has content above CHATTER_HZ over
+    ``limit`` [mA] on a joint, the other runs' on neither."""
     a, b, _ = w
     value, why = {}, []
-    for lab in (_BP, _BT, _BN):
+    for lab in labels:
         tr = runs[lab]
         v = _chatter(tr, "u", mask(tr, a, b), 1.0)
         value[run_name(lab)] = _r(v, 3)
-        chat = max(v) > CURRENT_CHATTER_MA
-        if (lab == _BP) != chat:
+        chat = max(v) > limit
+        if (lab == chattering) != chat:
             why.append(
                 f"{run_name(lab)} {'chatters' if chat else 'does not chatter'} "
-                f"(RMS above {CHATTER_HZ:g} Hz {_f(v, 3)} mA against {CURRENT_CHATTER_MA:g} mA)"
+                f"(RMS above {CHATTER_HZ:g} Hz {_f(v, 3)} mA against {limit:g} mA)"
             )
-    if why:
-        return value, False, "; ".join(why), {}
-    return value, True, "", {}
+    return _verdict(value, "; ".join(why), {})
 
 
-STATEMENTS.append(
-    Spec(
-        claim=6,
-        key="bench_b_estimate_robust",
-        quote="which indicates the robustness of ANNC when two joint demands vary with different "
-        "motion frequencies",
-        where="V-B, Fig. 24",
-        runs=(_BN,),
-        measure="relative RMS of W_i'S_i - F_i in steady state, each joint, bench-b ANNC (robust = "
-        "the estimate tracks F as in Fig. 9)",
-        threshold=f"< {F_TRACK_REL_RMS:g} on both joints (F_TRACK_REL_RMS)",
-        window=_w_steady,
-        score=_f_track(_BN),
-    )
-)
-
-CLAIMS = {
-    1: ("IV-A, Figs. 3-5", "PID against ANNC on the nominal plant (sim-pid)."),
-    2: ("IV-B, Figs. 7-8, 10", "TBC against ANNC on the nominal plant (sim-tbc)."),
-    3: (
-        "IV-C, Figs. 11-14",
-        "TBC against ANNC on the perturbed plant with 20 mA saturation (sim-uncertain).",
-    ),
-    4: ("IV-B, Fig. 6", "The RBFNN training of W(0) reaches the MSE goals."),
-    5: ("IV-B, Fig. 9", "The adapted estimate W'S tracks the model term F (sim-tbc)."),
-    6: (
-        "V, Figs. 17-24",
-        "The 5 ms bench with 20 mA saturation: ANNC alone (bench-a), PID, TBC and ANNC (bench-b).",
-    ),
+SCORERS = {  # the scorers the table names
+    f.__name__: f
+    for f in (compare, limit, envelope, f_tracks, similar, weights_moved, mse_goal)
+    + (shoulder_above, chamber_pressures, elbow_near_saturation, chatters_alone)
 }
+
+
+def _spec(row: dict) -> Spec:
+    """A row of the table as a :class:`Spec`, its scorer bound to its parameters."""
+    row = dict(row)
+    name, params = row.pop("score", None), row.pop("params", {})
+    return Spec(score=functools.partial(SCORERS[name], **params) if name else None, **row)
+
+
+STATEMENTS = [_spec(row) for row in TABLE]
 
 
 # ----------------------------------------------------------------------------- scoring
 def score_statement(spec: Spec, trajs: dict, ctx: Context) -> Statement:
-    win = spec.window(ctx) if spec.window is not None else None
-    st = Statement(
-        key=spec.key,
-        quote=spec.quote,
-        where=spec.where,
-        measure=spec.measure,
-        window=(
-            spec.window_text(ctx)
-            if spec.window_text is not None
-            else _window_text(*win)
-            if win
-            else ("the W(0) training record" if spec.needs_training else "-")
-        ),
-        threshold=spec.threshold,
-    )
+    win = WINDOWS[spec.window](ctx) if spec.window is not None else None
+    if spec.window_text:
+        window = " and ".join(_window_text(*WINDOWS[n](ctx)) for n in spec.window_text)
+    elif win:
+        window = _window_text(*win)
+    else:
+        window = "the W(0) training record" if spec.needs_training else "-"
+    st = Statement(spec.key, spec.quote, spec.where, spec.measure, window, spec.threshold)
     missing = [lab for lab in spec.runs if lab not in trajs]
     if spec.unscorable:
         st.reason = spec.unscorable
@@ -1490,19 +722,14 @@ def score_statement(spec: Spec, trajs: dict, ctx: Context) -> Statement:
         if b <= a or b > ctx.t1 + _TOL:
             st.reason = f"the window {_window_text(a, b, ro)} is not inside this study's horizon"
             return st
-        if spec.key == "bench_a_periodic_current" and b - a < BENCH_A_PERIOD_S:
-            st.reason = (
-                f"the steady window {_window_text(a, b, ro)} is shorter than one period "
-                f"({BENCH_A_PERIOD_S:g} s) in this study's horizon"
-            )
+        if spec.min_window and b - a < spec.min_window[0]:
+            min_s, template = spec.min_window
+            st.reason = template.format(window=_window_text(a, b, ro), min_s=min_s)
             return st
         if not spec.about_stopping:
             short = [lab for lab in spec.runs if t_end(trajs[lab]) < b - _TOL]
-            numerical = [
-                lab
-                for lab in short
-                if trajs[lab].get("status") not in (None, "PPC envelope violated")
-            ]
+            paper = (None, "PPC envelope violated")  # the stops the paper's law can make
+            numerical = [lab for lab in short if trajs[lab].get("status") not in paper]
             if numerical:  # a solver failure says nothing about the paper's statement
                 st.reason = "; ".join(
                     f"{run_name(lab)} stopped at t = {t_end(trajs[lab]):.2f} s "
@@ -1511,11 +738,10 @@ def score_statement(spec: Spec, trajs: dict, ctx: Context) -> Statement:
                 )
                 return st
             if short and spec.event:  # an event seen before the stop still happened
-                value, holds, reason, ev = spec.score(
-                    trajs, (a, min(b, *map(t_end, (trajs[x] for x in short))), ro), ctx
-                )
-                if holds:
-                    st.value, st.holds, st.reason, st.evidence = value, holds, reason, ev
+                cut = min(b, *map(t_end, (trajs[x] for x in short)))
+                early = spec.score(trajs, (a, cut, ro), ctx)
+                if early[1]:
+                    st.value, st.holds, st.reason, st.evidence = early
                     return st
             if short:
                 parts = []
@@ -1539,9 +765,8 @@ def score_statement(spec: Spec, trajs: dict, ctx: Context) -> Statement:
         if empty:
             st.reason = f"no saved samples in the window ({', '.join(empty)})"
             return st
-    value, holds, reason, ev = spec.score(trajs, win, ctx)
-    st.value, st.holds, st.reason, st.evidence = value, holds, reason, ev
-    if holds is not None and _has_nan(value):
+    st.value, st.holds, st.reason, st.evidence = spec.score(trajs, win, ctx)
+    if st.holds is not None and _has_nan(st.value):
         st.holds, st.reason = None, "no saved samples in the window"
     return st
 
