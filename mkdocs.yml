@@ -5,6 +5,14 @@ site_description: >-
 docs_dir: docs
 site_dir: site
 strict: true
+# docs/hooks/ holds the build's hook, not pages
+exclude_docs: |
+  hooks/
+hooks:
+  - docs/hooks/notebooks.py
+watch:
+  - src
+  - notebooks
 
 theme:
   name: material
@@ -31,6 +39,12 @@ markdown_extensions:
 
 plugins:
   - search
+  # the notebooks (notebooks/*.py, jupytext percent files, added by docs/hooks/notebooks.py),
+  # rendered as they are: never executed by the build, no cache folder written
+  - mkdocs-jupyter:
+      include: ["notebooks/*.py"]
+      execute: false
+      cache: false
   - mkdocstrings:
       default_handler: python
       handlers:
@@ -57,11 +71,14 @@ nav:
   - Performance: performance.md
   - Reproduction report: reproduction.md
   - Readings study: readings.md
+  - Notebooks:
+      - Robustness sweep: notebooks/robustness_sweep.py
+      - Gain tuning: notebooks/gain_tuning.py
   - API reference:
       - Model: api/model.md
       - Control: api/control.md
       - Simulation: api/simulation.md
-      - Files: api/files.md
+      - Files and figures: api/files.md
       - Pretraining: api/pretraining.md
       - Sweep: api/sweep.md
       - Tuning: api/tuning.md

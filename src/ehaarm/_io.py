@@ -176,6 +176,11 @@ def save_trajectory(path, arrays: dict, meta: dict) -> None:
 
 
 def load_trajectory(path) -> tuple[dict, dict]:
+    """Read a trajectory file (docs/formats.md) written by :func:`save_trajectory`: returns
+    ``(arrays, meta)``, the arrays by key and the run's metadata. The file is refused with
+    one line (:class:`EhaarmError`) unless it has the current schema version, every key of
+    :data:`TRAJECTORY_KEYS`, the ANNC's keys all or none, the (T, 2) shape of every
+    per-joint signal and the (T, nodes) shape of ``W1`` and ``W2``."""
     arrays, meta = load_npz(path, "trajectory")
     missing = [k for k in TRAJECTORY_KEYS if k not in arrays]
     if missing:

@@ -67,6 +67,8 @@ class NeuralModel(AbstractModelTerm):
             )
 
     def gain_table(self) -> dict:
+        """The law's named gains: Gamma and eta of (29), and the acceleration filter's time
+        constant accel_tau [s]."""
         return {
             "Gamma": lambda m: m.gamma,
             "eta": lambda m: m.eta,
@@ -74,18 +76,24 @@ class NeuralModel(AbstractModelTerm):
         }
 
     def init_state(self, q, qdot):
+        """The weights W(0) of both networks and the velocity filter started at ``qdot``."""
         return {"W1": self.w1_0, "W2": self.w2_0, "qdot_filter": qdot}
 
     def features(self, q, qdot, alpha1, alpha1dot):
+        """S(X) of (27) of each joint's network, on X = [x1, x2, alpha1, alpha1dot] of
+        section III-C."""
         x = rbf_input(q, qdot, alpha1, alpha1dot)
         return self.net1.features(x), self.net2.features(x)
 
     def estimate(self, q, qdot, alpha1, alpha1dot, state):
+        """F_hat = W' S(X) [N m] per joint, the network term of (30)."""
         s1, s2 = self.features(q, qdot, alpha1, alpha1dot)
         # W' S as a sum over the nodes (axis 0), so that batch-last weights (k, batch) work
         return jnp.stack([jnp.sum(state["W1"] * s1, axis=0), jnp.sum(state["W2"] * s2, axis=0)])
 
     def state_rate(self, q, qdot, alpha1, alpha1dot, z2, state):
+        """The weights' update law (29), W' = -Gamma (S z2 + eta W) (W - W(0) in the leak
+        with ``leak_to="prior"``), and the first-order velocity filter's rate."""
         s1, s2 = self.features(q, qdot, alpha1, alpha1dot)
         prior = self.leak_to == "prior"
         leak1 = state["W1"] - self.w1_0 if prior else state["W1"]
@@ -97,6 +105,9 @@ class NeuralModel(AbstractModelTerm):
         }
 
     def acceleration_estimate(self, q, qdot, p_L, state):
+        """qddot [rad/s^2] as the velocity filter's derivative (qdot - filter) / accel_tau;
+        with an ``oracle`` plant, that plant's exact qddot (an upper bound for the readings
+        study, not a controller)."""
         if self.oracle is not None:
             p = self.oracle
             return acceleration(p.arm, p.actuator, q, qdot, p_L, contact_torque(p.stops, q, qdot))

@@ -46,7 +46,8 @@ class AbstractModelTerm(eqx.Module):
     filters) and its estimate of qddot for alpha2dot."""
 
     @abc.abstractmethod
-    def init_state(self, q, qdot) -> PyTree: ...
+    def init_state(self, q, qdot) -> PyTree:
+        """The model term's initial state (an empty array if it has none)."""
 
     @abc.abstractmethod
     def estimate(self, q, qdot, alpha1, alpha1dot, state) -> Float[ArrayLike, "2 *#batch"]:
@@ -61,6 +62,8 @@ class AbstractModelTerm(eqx.Module):
         """The controller's estimate of qddot [rad/s^2], used only inside alpha2dot."""
 
     def sampled(self, period: float) -> "AbstractModelTerm":
+        """This model term as run digitally at period T (see
+        :meth:`AbstractController.sampled`); default: unchanged."""
         return self
 
     def gain_table(self) -> dict:
@@ -105,20 +108,25 @@ class NominalModel(AbstractModelTerm):
             )
 
     def init_state(self, q, qdot):
+        """No state: an empty array."""
         # an empty array rather than (): diffrax's save buffers need array leaves (with
         # q's trailing axes, for batch-last callers)
         return jnp.zeros((0,) + q.shape[1:], dtype=q.dtype)
 
     def estimate(self, q, qdot, alpha1, alpha1dot, state):
+        """F [N m] of (21) from the nominal arm (:func:`model_torque`), with the friction
+        taken at alpha1 or at qdot (``friction_at``)."""
         v = alpha1 if self.friction_at == "alpha1" else None
         return model_torque(
             self.arm, self.actuator, q, qdot, alpha1dot, alpha1, friction_velocity=v
         )
 
     def state_rate(self, q, qdot, alpha1, alpha1dot, z2, state):
+        """Zero: the nominal model does not adapt."""
         return jnp.zeros_like(state)
 
     def acceleration_estimate(self, q, qdot, p_L, state):
+        """qddot [rad/s^2] of the nominal arm from (5) at the measured load pressure."""
         return acceleration(self.arm, self.actuator, q, qdot, p_L)
 
 
@@ -143,9 +151,13 @@ class Backstepping(AbstractController):
 
     @property
     def uses_ppc(self) -> bool:
+        """True: the transformed error z1 of (12) is defined only inside the envelope."""
         return True
 
     def gain_table(self) -> dict:
+        """The law's named gains: C1 (18), C2 (21)/(30), C3 (24), the envelope's rho0,
+        rho_inf and lambda (Definition 2), and the model term's own (the ANNC's Gamma,
+        eta, accel_tau)."""
         table = {
             "C1": lambda c: c.c1,
             "C2": lambda c: c.c2,
@@ -159,9 +171,11 @@ class Backstepping(AbstractController):
         return table
 
     def init_state(self, t0, q, qdot, p_L):
+        """The model term's initial state (the ANNC's W(0) and filter; none for the TBC)."""
         return self.model.init_state(q, qdot)
 
     def sampled(self, period: float) -> "Backstepping":
+        """The law with its model term as run at period T (the ANNC's filter slowed to T)."""
         return eqx.tree_at(lambda c: c.model, self, self.model.sampled(period))
 
     def sampled_pressure_factor(self, period: float):

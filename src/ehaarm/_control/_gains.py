@@ -36,6 +36,11 @@ def builtin_gain_names() -> frozenset:
 
 
 def get_gains(controller) -> dict:
+    """The gains this controller names, as plain numbers: {name: value}, a float for a
+    scalar gain and a list (one value per joint) for a per-joint one, as a gains file holds
+    them and :func:`set_gains` takes them back. Each gain is in the units of the law that
+    uses it (e.g. the PID's kp [mA/rad]; the backstepping gains C1, C2, C3 of (18), (21),
+    (24)); a controller that names no gains raises :class:`EhaarmError`."""
     return {k: np.asarray(f(controller)).tolist() for k, f in gain_table(controller).items()}
 
 

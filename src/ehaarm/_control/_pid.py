@@ -31,9 +31,11 @@ class PID(AbstractController):
     batch_last_safe = True
 
     def gain_table(self):
+        """The named gains kp, ki, kd."""
         return {"kp": lambda c: c.kp, "ki": lambda c: c.ki, "kd": lambda c: c.kd}
 
     def init_state(self, t0, q, qdot, p_L):
+        """The error's integral [rad s], zero at the start."""
         return jnp.zeros_like(q)
 
     def __call__(self, t, q, qdot, p_L, state, demand) -> ControlOutput:

@@ -47,9 +47,11 @@ class RBFNet(eqx.Module):
 
     @property
     def nodes(self) -> int:
+        """The number of nodes (centres) k."""
         return self.centres.shape[0]
 
     def normalise(self, x: Float[ArrayLike, "8 *#batch"]) -> Float[ArrayLike, "8 *#batch"]:
+        """X mapped linearly from [in_lo, in_hi] to [-1, 1], the centres' box."""
         return 2.0 * (x - self.in_lo) / (self.in_hi - self.in_lo) - 1.0
 
     def features(self, x: Float[ArrayLike, "8 *#batch"]) -> Float[ArrayLike, "k *#batch"]:

@@ -79,6 +79,8 @@ _ARM_NAMES = (
 _ACT_NAMES = ("kappa", "varsigma", "eps", "A_p", "K_sv", "a0", "a1", "b0")
 _HYD_NAMES = ("supply",)  # of a plant that has Hydraulics
 SCALABLE = _ARM_NAMES + _ACT_NAMES + _HYD_NAMES
+"""The plant parameters :func:`scale_plant` (``--scale NAME=FACTOR``) may multiply by a factor:
+the arm's, the actuators' and, on a plant with hydraulics, the supply pressure."""
 _MAY_BE_ZERO = frozenset({"mf", "g", "mu", "viscous", "eps", "a1"})
 
 

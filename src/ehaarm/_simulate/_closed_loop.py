@@ -52,20 +52,27 @@ class Status(enum.IntEnum):
 
     @property
     def text(self) -> str:
+        """The status in words, as summaries and trajectory files write it
+        (:data:`STATUS_NAMES`)."""
         return STATUS_NAMES[self]
 
 
 OK = Status.OK
+"""``Status.OK`` (0): the run reached t1."""
 SOLVER = Status.SOLVER
+"""``Status.SOLVER`` (1): the adaptive solver gave up (step limit, step size collapse)."""
 NONFINITE = Status.NONFINITE
+"""``Status.NONFINITE`` (2): a step produced a non-finite state."""
 ENVELOPE = Status.ENVELOPE
-# The words used in summaries and trajectory files, per status.
+"""``Status.ENVELOPE`` (3): the error left the PPC envelope of (10)."""
 STATUS_NAMES = {
     Status.OK: "ok",
     Status.SOLVER: "solver failure",
     Status.NONFINITE: "non-finite state",
     Status.ENVELOPE: "PPC envelope violated",
 }
+"""The words used in summaries and trajectory files, per :class:`Status`
+(``STATUS_NAMES[int(rollout.status)]``)."""
 
 
 class SolverOptions(eqx.Module):
@@ -98,6 +105,7 @@ class SolverOptions(eqx.Module):
             raise EhaarmError("solver tolerances, dt and max_steps must be positive")
 
     def solver(self):
+        """The diffrax solver that ``method`` names."""
         return _METHODS[self.method]()
 
     def to_dict(self) -> dict:
@@ -112,6 +120,8 @@ class SolverOptions(eqx.Module):
         }
 
     def step_controller(self):
+        """diffrax's step size controller: constant steps with ``fixed``, else the PID
+        controller at ``rtol``, ``atol``."""
         if self.fixed:
             return diffrax.ConstantStepSize()
         return diffrax.PIDController(rtol=self.rtol, atol=self.atol)

@@ -127,6 +127,7 @@ class AbstractStageMethod(eqx.Module):
 
     @property
     def stages(self) -> int:
+        """The number of stages per step (one row each)."""
         return len(self.rows)
 
     def times(self, coef_s):
@@ -174,6 +175,7 @@ class ChebyshevRK(AbstractStageMethod):
     accumulator holds Y_{j-1}."""
 
     def init_k0(self, y0):
+        """A zero register for k_0 = f(y_n), which the stages of RKC use."""
         return jax.tree_util.tree_map(jnp.zeros_like, y0)
 
     def stage(self, s, coef_s, last, h, y, ys, acc, f0, k):
@@ -199,11 +201,13 @@ _ROWS = {
     ),
     "ck45": tuple((_CK_C[i], _CK_B[i], _CK_A[i], (_CK_C + (1.0,))[i + 1]) for i in range(5)),
 }
-# The fixed-step methods by name (plus "rkcS", see stage_method).
 METHODS = {
     "rk4": ClassicalRK("rk4", _ROWS["rk4"]),
     "ck45": LowStorageRK("ck45", _ROWS["ck45"]),
 }
+"""The fixed-step methods by name: "rk4" (classical fourth-order Runge-Kutta) and "ck45"
+(Carpenter & Kennedy's five-stage, fourth-order low-storage method); :func:`stage_method` also
+takes "rkcS", the S-stage Runge-Kutta-Chebyshev method."""
 
 
 def stage_method(method: str) -> AbstractStageMethod:
@@ -728,6 +732,8 @@ METRIC_FIELDS = (
     "t_violation",
     "t_contact",
 )
+"""The :class:`~ehaarm.Metrics` fields that a sweep stores per sample (with ``status`` and
+``t_stop``) and that a replay compares with the sweep's values."""
 
 
 def cast_floats(tree, dtype):

@@ -53,6 +53,11 @@ def saturated(u_cmd, umax):
 def metrics(
     rollout: Rollout, sig: Signals, umax=jnp.inf, steady_from: float = STEADY_FROM_S
 ) -> Metrics:
+    """The scalar :class:`Metrics` of one rollout from its :func:`signals` (angles in deg,
+    currents in mA, times in s), over the saved times marked valid only. ``umax`` [mA] is
+    the saturation that ``sat_frac`` counts (inf: none); ``steady_from`` [s] starts the
+    steady-state window of ``steady_max_e`` (default 10 s). Pure jnp: jit- and
+    vmap-able."""
     valid = rollout.valid
     ts = rollout.ts
     v2 = valid[:, None]

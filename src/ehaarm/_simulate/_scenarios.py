@@ -117,6 +117,7 @@ class Scenario:
         return out
 
     def demand(self) -> SineDemand:
+        """The demands q_id = A_i sin(f_i pi t) + offset_i, in rad."""
         return SineDemand(
             amplitude=np.multiply(self.amplitude_deg, DEG),
             omega=np.multiply(self.freq_pi, math.pi),
@@ -155,9 +156,11 @@ class Scenario:
         return scale_plant(base, factors)
 
     def q0(self) -> jnp.ndarray:
+        """The initial joint angles [rad], (2,): ``q0_deg`` (default: at rest on the lower end stops)."""
         return jnp.asarray(np.multiply(self.q0_deg, DEG))
 
     def demand_text(self) -> str:
+        """The demands q_id = A_i sin(f_i pi t) + offset_i [deg] as a line of text."""
         a, f, o = self.amplitude_deg, self.freq_pi, self.offset_deg
         return (
             f"q1d = {a[0]:g} sin({f[0]:g} pi t) + {o[0]:g} deg, "
@@ -214,9 +217,17 @@ SCENARIOS: dict[str, Scenario] = {
         ),
     )  # fmt: skip
 }
+"""The scenarios by name: the paper's simulations (sim-pid, sim-tbc: section IV-A/B;
+sim-uncertain: IV-C, the plant's parameters scaled and the current saturated at 20 mA), its
+bench runs (bench-a, bench-b: V-A/B, sampled control with a 5 ms zero-order hold) and the
+same bench runs with the bench's hydraulics, cylinders, valve dynamics, command delay and
+sensors (bench-a-real, bench-b-real; docs/model.md)."""
 
 
 def get_scenario(name: str) -> Scenario:
+    """The scenario named ``name`` (a key of :data:`SCENARIOS`: sim-pid, sim-tbc,
+    sim-uncertain, bench-a, bench-b, bench-a-real, bench-b-real); an unknown name raises
+    :class:`EhaarmError` with the names to choose from."""
     try:
         return SCENARIOS[name]
     except KeyError:

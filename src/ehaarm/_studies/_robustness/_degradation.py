@@ -200,7 +200,9 @@ def format_degradation(doc: dict) -> str:
 
 
 def plot_degradation(doc: dict):
-
+    """The degradation curves of a :func:`run_degradation` document: per requirement, the
+    probability that it holds against the uncertainty's radius with its confidence interval,
+    one line per controller; returns the figure."""
     reqs = list(next(iter(doc["controllers"].values())))
     fig, axes = _plt().subplots(
         1, len(reqs), figsize=(4.2 * len(reqs), 3.4), squeeze=False, constrained_layout=True

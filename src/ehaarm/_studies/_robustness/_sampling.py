@@ -32,7 +32,10 @@ from ._sensitivity import check_base_samples, design
 
 # ----------------------------------------------------------------------------- sampling
 DEFAULT_VARY = ("m1", "m2", "mf", "I1", "I2", "L1", "L2", "mu")
+"""The parameters a sweep varies by default: the masses, inertias, link lengths and friction that
+section IV-C perturbs."""
 DEFAULT_RANGE = (0.5, 1.5)
+"""The default factor range (lo, hi) of each varied parameter: 0.5 to 1.5 times nominal."""
 # The paper's IV-C case (section IV-C): sample 0 of a default sweep.
 PAPER_CASE = IV_C_FACTORS
 DISTRIBUTIONS = ("uniform", "lognormal")

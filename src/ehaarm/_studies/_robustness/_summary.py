@@ -286,7 +286,9 @@ def parquet_bytes(table) -> bytes:
 
 
 def write_outputs(out, cfg: SweepConfig, results: dict, summary: dict) -> None:
-
+    """Write a finished sweep's outputs into folder ``out``, each file atomically: the
+    per-controller results, summary.json and summary.txt, the Parquet table, the failures and
+    the figures (the file list is in the sweep guide)."""
     out = Path(out)
     for ctrl, r in results.items():
         save_npz(

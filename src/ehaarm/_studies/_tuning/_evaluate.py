@@ -199,6 +199,7 @@ def batch_loss(theta, param, controller, problem, factors, cvar=None, evaluator=
 
 
 GRADIENT_MODES = ("auto", "reverse", "forward")
+"""Adam's differentiation modes on the fixed engine (see :func:`gradient_mode`)."""
 FORWARD_MAX_PARAMS = 8  # "auto": forward mode up to this many scalar parameters
 
 

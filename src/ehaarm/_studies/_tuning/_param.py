@@ -26,6 +26,8 @@ from ..._control._gains import gain_table, set_gains
 from ..._errors import EhaarmError
 
 RHO_GAINS = ("rho0", "rho_inf")
+"""The PPC gains rho(0), rho(inf) of Definition 2, tuned through sigmoids that keep
+0 < rho_inf < rho0 <= 1 (see above) rather than on a log scale."""
 DEFAULT_TUNE = {
     "pid": ("kp", "ki", "kd"),
     "tbc": ("C1", "C2", "C3"),

@@ -46,6 +46,7 @@ from ._loss import LossWeights, rollout_cost
 
 # The sweep's default uncertain parameters and factor range.
 DEFAULT_PERTURB = DEFAULT_VARY
+"""The parameters a tuning problem perturbs by default: the sweep's :data:`DEFAULT_VARY`."""
 
 
 class Problem(eqx.Module):
@@ -126,6 +127,12 @@ def make_problem(
     delay: float | None = None,
     sensors=None,
 ) -> Problem:
+    """The tuning :class:`Problem` of ``scenario``: its demand, start and plant (with the given
+    end stops, hydraulics, valve, delay and sensors), horizon ``t1`` [s] (default the
+    scenario's), saturation ``umax`` [mA], control period (``"scenario"``: the scenario's; None:
+    continuous), saved step ``save_dt`` [s], loss ``weights``, the parameters ``perturb`` that
+    the plant batches vary, and the ``engine`` ("fixed" or "adaptive", with ``solver``). The run's
+    settings are checked here, before any rollout."""
     check_engine(engine)
     period = scenario.sample_period if sample_period == "scenario" else sample_period
     t1 = scenario.t1 if t1 is None else float(t1)

@@ -29,10 +29,15 @@ from ._param import format_values, gains_of, initial_theta, make_param, plain_ga
 from ._problem import Problem, draw_plants
 
 METHODS = ("adam", "cmaes")
+"""The search methods of :func:`tune`: Adam on the gradient, CMA-ES (evosax) on forward rollouts."""
 
 
 @dataclasses.dataclass
 class TuneResult:
+    """What :func:`tune` found: the chosen gains (the best step on the validation plants) and
+    the start's, the history per step, the validation objective before and after, the chosen
+    step, the method and the chosen step's log-gains."""
+
     gains: dict  # the chosen gains (the best step on the validation plants), plain values
     start_gains: dict
     history: list  # per step: {"step", "loss" (training), "val_loss", parts..., "wall_s"}
