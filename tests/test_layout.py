@@ -196,3 +196,48 @@ def test_the_public_modules_are_attributes_of_the_package():
         timeout=120,
     )
     assert r.returncode == 0, r.stderr
+
+
+# Imported where they are used, not with the package: each adds 0.5-3.5 s to the start of
+# every command (measured after ``import ehaarm``), and only some commands need it.
+LAZY_IMPORTS = {"scipy", "SALib", "pyarrow", "matplotlib", "evosax"}
+
+
+def _function_imports(path: Path):
+    for top in ast.walk(ast.parse(path.read_text())):
+        if isinstance(top, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            for node in ast.walk(top):
+                if isinstance(node, ast.Import):
+                    yield node, [a.name for a in node.names]
+                elif isinstance(node, ast.ImportFrom):
+                    yield node, ["." * node.level + (node.module or "")]
+
+
+def test_imports_sit_at_module_level():
+    """An import inside a function is one of the measured, optional heavy modules."""
+    bad = []
+    for path in SRC.rglob("*.py"):
+        for node, mods in _function_imports(path):
+            if not all(m.split(".")[0] in LAZY_IMPORTS for m in mods):
+                bad.append(f"{path.relative_to(SRC)}:{node.lineno} {mods}")
+    assert not bad, bad
+
+
+def test_no_module_imports_another_modules_private_names():
+    """``from X import _name`` names a submodule (``from . import _claims``), never a private
+    function or constant of another module."""
+    bad = []
+    for path in SRC.rglob("*.py"):
+        module = _module_name(path)
+        package = module if path.name == "__init__.py" else module.rpartition(".")[0]
+        for node in ast.walk(ast.parse(path.read_text())):
+            if not isinstance(node, ast.ImportFrom) or not node.level:
+                continue
+            base = package.split(".")
+            base = base[: len(base) - (node.level - 1)]
+            target = ".".join(base + ([node.module] if node.module else []))
+            for a in node.names:
+                private = a.name.startswith("_") and a.name != "__version__"
+                if private and not _exists(f"{target}.{a.name}"):
+                    bad.append(f"{path.relative_to(SRC)}:{node.lineno} {a.name} from {target}")
+    assert not bad, bad

@@ -3,6 +3,7 @@ a number typed by a user."""
 
 import os
 import re
+import signal
 from pathlib import Path
 
 
@@ -66,8 +67,6 @@ def fault_point(step: str) -> None:
         return
     _FAULT_COUNT[step] = _FAULT_COUNT.get(step, 0) + 1
     if _FAULT_COUNT[step] == int(nth or 1):
-        import signal
-
         os.kill(os.getpid(), signal.SIGKILL)
 
 

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ._control._rbf import INPUT_DIM, RBFNet
 from ._errors import EhaarmError, check_input_file
 
 # One version number per file format (see docs/formats.md); a reader refuses other versions.
@@ -232,7 +233,6 @@ def save_weights(path, nets, weights, meta: dict) -> None:
 def load_weights(path, nodes: tuple[int, int] | None = None):
     """Load W(0): returns ((net1, net2), (w1, w2), meta). ``nodes``, if given, is the node
     count each network must have."""
-    from ._control._rbf import INPUT_DIM, RBFNet
 
     arrays, meta = load_npz(path, "weights")
     nets, ws = [], []

@@ -3,15 +3,20 @@ never show them; the caller saves them (the CLI uses the Agg backend)."""
 
 from __future__ import annotations
 
+import io
 import math
+from pathlib import Path
 
 import numpy as np
 
 from ._errors import EhaarmError
+from ._io import atomic_write_bytes
 from ._units import BAR, DEG
 
 
-def _plt():
+def pyplot():
+    """matplotlib.pyplot, on the Agg backend unless one was chosen; imported at the first
+    figure, not with the package (it adds about 1 s to every command's start)."""
     import matplotlib
 
     matplotlib.use("Agg", force=False)
@@ -26,7 +31,7 @@ def plot_tracking(runs: dict, *, title: str = "", umax: float | None = None):
     ``runs`` maps a label (e.g. a controller name) to a trajectory dict (docs/formats.md
     keys). The envelope drawn is the first run's.
     """
-    plt = _plt()
+    plt = pyplot()
     fig, axes = plt.subplots(3, 2, figsize=(11, 8.5), sharex=True, constrained_layout=True)
     first = next(iter(runs.values()))
     t0 = first["t"]
@@ -81,7 +86,7 @@ def plot_tracking(runs: dict, *, title: str = "", umax: float | None = None):
 
 def plot_estimates(tr: dict, *, title: str = ""):
     """F_hat = W' S against the simulated plant's F (Figs. 9, 24) and the weights (Fig. 14)."""
-    plt = _plt()
+    plt = pyplot()
     fig, axes = plt.subplots(2, 2, figsize=(11, 6.5), sharex=True, constrained_layout=True)
     t = tr["t"]
     for j in range(2):
@@ -102,7 +107,7 @@ def plot_estimates(tr: dict, *, title: str = ""):
 
 def plot_pressures(runs: dict, *, title: str = ""):
     """Load pressures p_L per joint [bar] (Fig. 20)."""
-    plt = _plt()
+    plt = pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(11, 3.5), sharex=True, constrained_layout=True)
     for j in range(2):
         for label, tr in runs.items():
@@ -122,24 +127,21 @@ FIGURE_FORMATS = ("png", "pdf", "svg")
 def figure_bytes(fig, path) -> bytes:
     """The figure in the format its path's suffix names (png, pdf or svg; another suffix is
     an error), and close it."""
-    import io
-    from pathlib import Path
 
     fmt = Path(path).suffix.lower().lstrip(".")
     if fmt not in FIGURE_FORMATS:
-        _plt().close(fig)
+        pyplot().close(fig)
         raise EhaarmError(
             f"figure {str(path)!r}: name it .png, .pdf or .svg (the format follows the suffix)"
         )
     buf = io.BytesIO()
     fig.savefig(buf, format=fmt, dpi=110)
-    _plt().close(fig)
+    pyplot().close(fig)
     return buf.getvalue()
 
 
 def save_figure(fig, path) -> None:
     """Save atomically (temporary file + rename) in the format the suffix names, and close
     the figure."""
-    from ._io import atomic_write_bytes
 
     atomic_write_bytes(path, figure_bytes(fig, path))

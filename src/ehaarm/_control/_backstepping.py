@@ -30,6 +30,7 @@ from .._model import (
     acceleration,
     current_for_drive,
     force_arm,
+    inertia,
     model_torque,
 )
 from ._controller import AbstractController, ControlOutput
@@ -241,7 +242,6 @@ class Backstepping(AbstractController):
 
 def lyapunov_v3(ctrl: Backstepping, arm_true: ArmParams, t, q, qdot, p_L, state, demand):
     """V3 of (16): z1'z1/2 + z2' H z2/2 + z3'z3/2 (H of the given arm)."""
-    from .._model import inertia
 
     a2, aux = ctrl.alpha2(t, q, qdot, state, demand)
     z1, z2, z3 = aux["z1"], aux["z2"], p_L - a2

@@ -11,7 +11,7 @@ import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 
-from .._errors import EhaarmError
+from .._errors import EhaarmError, check_input_file
 from ._annc import annc
 from ._backstepping import tbc
 from ._pid import PID
@@ -106,7 +106,6 @@ def bench_gains(controller: str) -> dict | None:
 
 def load_gains_file(path) -> dict:
     """Read a gains JSON file: {"gains": {name: value, ...}, ...}. Returns the gains dict."""
-    from .._errors import check_input_file
 
     path = Path(path)
     check_input_file(path, "gains file")

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import equinox as eqx
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import ArrayLike, Float
 
 from .._errors import EhaarmError
@@ -47,7 +48,6 @@ class PPC(eqx.Module):
         """Raise :class:`EhaarmError` unless the parameters satisfy Definition 2 and (10).
 
         Kept out of ``__check_init__`` so that traced copies (inside jit or grad) pass."""
-        import numpy as np
 
         k_lo, k_hi = np.asarray(self.k_lo), np.asarray(self.k_hi)
         r0, ri, lam = np.asarray(self.rho0), np.asarray(self.rho_inf), np.asarray(self.lam)

@@ -120,6 +120,7 @@ def halton_centres(nodes: int, seed: int = 0, dim: int = INPUT_DIM) -> np.ndarra
     grid would need 2^8 = 256 nodes at two levels per axis; the paper's "8-D grids" of 68
     and 57 nodes cannot be full grids.
     """
+    # scipy.stats adds about 3.5 s to the package's import; only the Halton centres need it
     from scipy.stats import qmc
 
     pts = qmc.Halton(d=dim, scramble=True, seed=seed).random(nodes)

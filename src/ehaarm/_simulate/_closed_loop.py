@@ -31,9 +31,17 @@ import jax.numpy as jnp
 from jaxtyping import ArrayLike, Bool, Float, Int, PyTree
 
 from .._control._controller import AbstractController, ControlOutput
-from .._control._ppc import envelope_margin
+from .._control._ppc import envelope, envelope_margin
 from .._errors import EhaarmError
-from .._model import Plant, chamber_start, has_chambers, read_pressure, vector_field
+from .._model import (
+    Plant,
+    chamber_start,
+    contact_torque,
+    has_chambers,
+    model_torque,
+    read_pressure,
+    vector_field,
+)
 from .._units import P_SCALE
 
 
@@ -198,7 +206,7 @@ def _margin(controller, t, q, demand):
     return envelope_margin(controller.ppc, t, q - demand(t))
 
 
-def _finite(tree, batch_last: bool = False) -> Bool[ArrayLike, "*#batch"]:
+def all_finite(tree, batch_last: bool = False) -> Bool[ArrayLike, "*#batch"]:
     """Whether every entry of the state is finite; with ``batch_last``, per entry of the
     arrays' trailing (batch) axis."""
     leaves = jax.tree_util.tree_leaves(tree)
@@ -358,7 +366,7 @@ def _simulate_continuous(plant, controller, demand, y0, t1, umax, save_dt, solve
             return d[:3] + (y[3],) + d[4:]
 
     def violated(t, y, args, **kw):
-        bad = ~_finite(y)
+        bad = ~all_finite(y)
         if stop:
             bad = bad | (_margin(controller, t, y[0], demand) <= 0)
         return bad
@@ -391,10 +399,10 @@ def _simulate_continuous(plant, controller, demand, y0, t1, umax, save_dt, solve
     status = jnp.where(
         ok,
         OK,
-        jnp.where(event & _finite(y_end), ENVELOPE, jnp.where(event, NONFINITE, SOLVER)),
+        jnp.where(event & all_finite(y_end), ENVELOPE, jnp.where(event, NONFINITE, SOLVER)),
     )
     # a solver failure on a non-finite state is reported as such
-    status = jnp.where((status == SOLVER) & ~_finite(y_end), NONFINITE, status)
+    status = jnp.where((status == SOLVER) & ~all_finite(y_end), NONFINITE, status)
     if stateless:
         grid = grid[:3] + (c_empty,) + grid[4:]
     q, qdot, p_mpa, c = grid[:4]
@@ -569,7 +577,7 @@ def _simulate_sampled(
         e0 = valve_hold_start(plant, period, u_prev, e_prev, u)
         x_new, good, nst = hold(t, x, u, e0)
         c_new = jax.tree_util.tree_map(lambda a, da: a + period * da, c, out.state_dot)
-        fin = _finite((x_new, c_new))
+        fin = all_finite((x_new, c_new))
         new_status = jnp.where(
             bad_env, ENVELOPE, jnp.where(~fin, NONFINITE, jnp.where(~good, SOLVER, OK))
         )
@@ -676,8 +684,6 @@ def signals(
 
     For a sampled controller the grid is made of sample instants, so these are exactly
     the held currents."""
-    from .._control._ppc import envelope
-    from .._model import contact_torque, model_torque
 
     umax = jnp.asarray(umax, dtype=rollout.q.dtype)
     if rollout.sample_period is not None:

@@ -30,7 +30,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._control._ppc import envelope_margin
+from .._control._ppc import envelope, envelope_margin
 from .._errors import EhaarmError
 from .._model import area_ratio, contact_torque, read_pressure, vector_field
 from ._closed_loop import (
@@ -39,7 +39,7 @@ from ._closed_loop import (
     OK,
     Rollout,
     Signals,
-    _finite,
+    all_finite,
     closed_loop_rhs,
     delay_line,
     delay_periods,
@@ -367,7 +367,6 @@ def fast_rollout(
     m = metrics(roll, sig, umax)
     if not trajectory:
         return m, roll.status, roll.t_stop
-    from .._control._ppc import envelope
 
     lo, hi = jax.vmap(lambda t: envelope(controller.ppc, t))(roll.ts)
     traj = {"t": roll.ts, "q": roll.q, "qdot": roll.qdot, "p_L": roll.p_L}
@@ -616,7 +615,7 @@ def _stage_loop(
         # the other stages skip the finiteness check and the update of the committed state.
         def end_of_step(c):
             y, status, t_stop, out, acc = c
-            finite = _finite((y_new, *held[1:2]), batch_last=batch is not None)
+            finite = all_finite((y_new, *held[1:2]), batch_last=batch is not None)
             new = jnp.where(out, ENVELOPE, jnp.where(finite, OK, NONFINITE))
             running = status == OK
             advance = running & (new == OK)

@@ -11,7 +11,7 @@ import numpy as np
 from .._control._demand import SineDemand
 from .._control._ppc import PPC, envelope_margin
 from .._errors import EhaarmError
-from .._model import Plant, scale_plant
+from .._model import Hydraulics, Plant, Sensors, Valve, check_rod, check_supply, scale_plant
 from .._units import BAR, DEG, MM
 
 # The paper gives no initial state; default: at rest on the lower end stops, p_L = 0 (an
@@ -56,7 +56,6 @@ class Scenario:
     def plant_options(self) -> dict:
         """The scenario's plant options as ``Plant`` fields (hydraulics, valve, sensors,
         delay); {} for the paper's scenarios."""
-        from .._model import Hydraulics, Sensors, Valve
 
         o = self.options
         out = {}
@@ -85,7 +84,6 @@ class Scenario:
         cylinders' rod); None when none is given (the scenario's own then apply). One line if
         one is out of range, or a rise or a rod has no supply to work with (``rod_mm`` 0: the
         symmetric load-pressure model, without chambers)."""
-        from .._model import Hydraulics, check_rod, check_supply
 
         own_bar = self.options.get("supply_bar")
         check_supply(supply_bar, rise, own_bar)

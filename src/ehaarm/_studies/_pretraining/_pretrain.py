@@ -49,7 +49,7 @@ from ..._control._demand import SineDemand
 from ..._control._rbf import DEFAULT_NODES, RBFNet, gaussian_features, halton_centres, rbf_input
 from ..._errors import EhaarmError
 from ..._model import JOINT_RANGE_DEG, Plant, model_torque
-from ..._plots import _plt
+from ..._plots import pyplot
 from ..._simulate import OK, SCENARIOS, SolverOptions, simulate
 from ..._units import DEG
 
@@ -564,7 +564,7 @@ def plot_training(res: PretrainResult, *, title: str = ""):
     """Fig. 6: the normalised MSE against the epoch (log y), with the goals and the
     least-squares optimum."""
 
-    plt = _plt()
+    plt = pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), constrained_layout=True)
     for j, ax in enumerate(axes):
         r = res.results[j]

@@ -23,7 +23,7 @@ import numpy as np
 
 from ..._errors import EhaarmError, parse_float
 from ..._io import atomic_write_text
-from ..._plots import _plt, save_figure
+from ..._plots import pyplot, save_figure
 from ..._simulate import OK
 from ._config import SweepConfig
 from ._sampling import VarySpec
@@ -204,7 +204,7 @@ def plot_degradation(doc: dict):
     probability that it holds against the uncertainty's radius with its confidence interval,
     one line per controller; returns the figure."""
     reqs = list(next(iter(doc["controllers"].values())))
-    fig, axes = _plt().subplots(
+    fig, axes = pyplot().subplots(
         1, len(reqs), figsize=(4.2 * len(reqs), 3.4), squeeze=False, constrained_layout=True
     )
     for ax, req in zip(axes[0], reqs):

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..._plots import _plt
+from ..._plots import pyplot
 from ..._simulate import OK
 from ._sensitivity import indices
 
@@ -68,7 +68,7 @@ def plot_sobol(doc: dict):
 
     ctrls = list(doc["controllers"])
     outs = list(next(iter(doc["controllers"].values())))
-    fig, axes = _plt().subplots(
+    fig, axes = pyplot().subplots(
         len(ctrls),
         len(outs),
         figsize=(4.0 * len(outs), 2.8 * len(ctrls)),

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from ..._io import atomic_write_bytes, atomic_write_text, save_npz
-from ..._plots import _plt, save_figure
+from ..._plots import pyplot, save_figure
 from ..._simulate import ENVELOPE, METRIC_FIELDS, OK, STATUS_NAMES
 from ._config import SweepConfig
 from ._sobol import format_sobol, plot_sobol, sobol_report
@@ -192,7 +192,7 @@ def _metric_panels():
 
     n, cols = len(SUMMARY_METRICS), 5
     rows = -(-n // cols)
-    return _plt().subplots(rows, cols, figsize=(3.2 * cols, 2.6 * rows), constrained_layout=True)
+    return pyplot().subplots(rows, cols, figsize=(3.2 * cols, 2.6 * rows), constrained_layout=True)
 
 
 def plot_distributions(results: dict):
@@ -397,7 +397,7 @@ def plot_failure_maps(doc: dict):
     panels = len(names) + (1 if len(names) > 1 else 0)
     cols = min(panels, 5)
     per_ctrl = -(-panels // cols)  # rows per controller
-    fig, grid = _plt().subplots(
+    fig, grid = pyplot().subplots(
         per_ctrl * len(ctrls),
         cols,
         figsize=(2.9 * cols, 2.4 * per_ctrl * len(ctrls)),

@@ -21,7 +21,7 @@ import optax
 from jax.flatten_util import ravel_pytree
 
 from ..._errors import EhaarmError
-from ..._plots import _plt
+from ..._plots import pyplot
 from ..._simulate import ENGINES
 from .._robustness._sampling import DEFAULT_RANGE
 from ._evaluate import Evaluator, batch_loss, batch_losses, batch_value_and_grad, gradient_mode
@@ -250,7 +250,7 @@ def _cmaes_search(theta, param, controller, problem, train, objective, populatio
 def plot_history(history: list, *, title: str = "", method: str = "adam"):
     """The training objective against step (total and its terms) and the validation
     objective, log scale; ``method`` names the x axis (Adam steps or CMA-ES generations)."""
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(7, 4), constrained_layout=True)
     steps = [h["step"] for h in history]
     ax.semilogy(steps, [h["loss"] for h in history], "k-o", ms=3, label="total")
