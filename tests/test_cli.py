@@ -206,3 +206,33 @@ def test_output_folder_refused(tmp_path, capsys):
     (tmp_path / "d.npz").mkdir()
     assert main(BASE + ["--out", str(tmp_path / "d.npz")]) == 2
     assert "is a folder" in capsys.readouterr().err
+
+
+def test_the_command_writes_what_the_library_computes(tmp_path, capsys):
+    """``ehaarm simulate`` is a thin layer over :func:`ehaarm.run_scenario`: its trajectory
+    file holds the library run's arrays bitwise, its metadata and summary (timings aside), and
+    it prints the run's summary (the same program as the test above: no new compilation)."""
+    import math
+
+    import ehaarm as ea
+    from ehaarm._io import json_default
+    from ehaarm._simulate import format_run_summary, summary_dict, trajectory_arrays
+
+    out = tmp_path / "run.npz"
+    argv = ["simulate", "--scenario", "sim-uncertain", "--controller", "annc", "--t1", "0.5"]
+    assert main([*argv, "--umax", "inf", "--scale", "mf=1.2", "--out", str(out)]) == 0
+    arrays, meta = load_trajectory(out)
+    res = ea.run_scenario(
+        ea.get_scenario("sim-uncertain"), "annc", t1=0.5, umax=math.inf, scales={"mf": 1.2}
+    )
+    lib = trajectory_arrays(res)
+    assert arrays.keys() == lib.keys()
+    for k in lib:
+        np.testing.assert_array_equal(arrays[k], np.asarray(lib[k]), err_msg=k)
+    def text(d, drop=("wall_s", "compile_s")):  # as JSON text: NaN equals NaN
+        kept = {k: v for k, v in d.items() if k not in drop}
+        return json.dumps(kept, sort_keys=True, default=json_default)
+
+    assert text(meta["summary"]) == text(summary_dict(res))
+    assert text(meta, ("summary", "package_version", "schema_version")) == text(res.meta)
+    assert format_run_summary(res).splitlines()[0] in capsys.readouterr().out

@@ -25,6 +25,7 @@ from ehaarm._studies._pretraining._pretrain import (
     input_ranges,
     lstsq_weights,
     make_nets,
+    pretrain,
     split,
     train,
 )
@@ -189,6 +190,24 @@ def test_pretrain_cli_small_roundtrip(small, tmp_path):
         for n, w in ((n1, w1), (n2, w2))
     ]
     np.testing.assert_allclose(np.asarray(f), ref, rtol=1e-10)
+
+
+def test_the_command_writes_what_the_library_computes(tmp_path):
+    """``ehaarm pretrain`` is a thin layer over :func:`pretrain`: the weights file holds the
+    library's networks and weights bitwise, and its MSE and provenance records."""
+    out = tmp_path / "w.npz"
+    argv = ["pretrain", "--nodes", "6,5", "--steps", "30", "--rollouts", "4", "--horizon", "1"]
+    assert main([*argv, "--quiet", "--out", str(out)]) == 0
+    res = pretrain((6, 5), steps=30, data=DataConfig(rollouts=4, t1=1.0))
+    nets, weights, meta = load_weights(out, nodes=(6, 5))
+    for ours, lib, w_ours, w_lib in zip(nets, res.nets, weights, res.weights):
+        np.testing.assert_array_equal(w_ours, w_lib)
+        for field in ("centres", "sigma2", "in_lo", "in_hi"):
+            np.testing.assert_array_equal(getattr(ours, field), getattr(lib, field))
+    for key in ("mse", "provenance", "lstsq_weights_only"):
+        assert json.dumps(meta[key], sort_keys=True) == json.dumps(
+            json.loads(json.dumps(res.meta[key], default=float)), sort_keys=True
+        ), key
 
 
 def test_shipped_weights_load():

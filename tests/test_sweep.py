@@ -735,3 +735,17 @@ def test_sweep_runs_the_sampled_bench_scenarios(tmp_path, capsys):
         np.testing.assert_allclose(np.asarray(get_gains(ctrl)[k]), v, rtol=1e-12, err_msg=k)
     rep = sw.replay_sample(out, 1)
     assert rep.equal()
+
+
+def test_the_command_writes_what_the_library_computes(ref_run, tmp_path, capsys):
+    """``ehaarm sweep`` is a thin layer over :func:`run_sweep`: with the settings of the
+    reference run, its chunks hold the same metrics bitwise, its summary.json is the library's
+    and it prints the library's summary text."""
+    cfg, ref_out, ref = ref_run
+    argv = ["sweep", "--controller", "pid", "--samples", "7", "--t1", "1", "--chunk", "3"]
+    argv += ["--block", "2", "--cpu-devices", "1", "--cpu-workers", "0", "--no-progress"]
+    assert main([*argv, "--out", str(tmp_path)]) == 0
+    _same(ref, load_results(tmp_path, cfg))
+    ours = json.loads((tmp_path / "summary.json").read_text())
+    assert ours == json.loads((Path(ref_out) / "summary.json").read_text())
+    assert format_summary(ours, str(tmp_path)) in capsys.readouterr().out
