@@ -88,10 +88,10 @@ def test_resume_in_another_compute_mode_names_the_setting(done, tmp_path):
 def test_sweep_of_another_law_revision_refuses_to_resume_and_replay(done, tmp_path, monkeypatch):
     """A sweep whose built-in law changed since (its revision raised): resuming it or
     replaying a sample refuses, naming law_revisions, instead of mixing two laws."""
-    from ehaarm._simulate import _run
+    from ehaarm import _registry
 
     out = _copy(done, tmp_path)
-    monkeypatch.setitem(_run.LAW_REVISIONS, "pid", _run.LAW_REVISIONS["pid"] + 1)
+    monkeypatch.setitem(_registry.LAW_REVISIONS, "pid", _registry.LAW_REVISIONS["pid"] + 1)
     with pytest.raises(ehaarm.EhaarmError, match="differ .* in: law_revisions"):
         _sweep(sw.SweepConfig(**SMALL), out, resume=True)
     with pytest.raises(ehaarm.EhaarmError, match="law_revisions"):

@@ -11,7 +11,7 @@ import pytest
 import ehaarm.sweep as sw
 from ehaarm import EhaarmError
 from ehaarm._cli._main import main
-from ehaarm._studies import _sensitivity as sens
+from ehaarm._studies._robustness import _sensitivity as sens
 
 
 def _ishigami(x, a=7.0, b=0.1):

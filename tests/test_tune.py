@@ -213,7 +213,7 @@ def test_cli_bad_options_exit_2(extra, message, capsys, tmp_path):
             marks=pytest.mark.slow,  # reverse mode through diffrax: 30 s of compilation
         ),
     ],
-    ids=["fast-cmaes", "adaptive-adam"],
+    ids=["fixed-cmaes", "adaptive-adam"],
 )
 def test_cli_tune_writes_gains_file(tmp_path, capsys, engine):
     out = tmp_path / "g.json"
