@@ -229,6 +229,7 @@ def test_the_command_writes_what_the_library_computes(tmp_path, capsys):
     assert arrays.keys() == lib.keys()
     for k in lib:
         np.testing.assert_array_equal(arrays[k], np.asarray(lib[k]), err_msg=k)
+
     def text(d, drop=("wall_s", "compile_s")):  # as JSON text: NaN equals NaN
         kept = {k: v for k, v in d.items() if k not in drop}
         return json.dumps(kept, sort_keys=True, default=json_default)

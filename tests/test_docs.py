@@ -41,10 +41,10 @@ API_PAGES = sorted((ROOT / "docs" / "api").glob("*.md"))
 SRC = ROOT / "src"
 PUBLIC_MODULES = ("ehaarm", "ehaarm.sweep", "ehaarm.tune")
 # Public names whose docstring is still missing where they are defined, in files outside this
-# test's remit (src/ehaarm/_model, src/ehaarm/_studies; the failure message names the module):
-# each is an expected failure, strict, so that a name leaves this list as soon as its
-# docstring is written.
-PENDING_DOCSTRINGS: set = set()
+# test's remit (src/ehaarm/_simulate; the failure message names the module): each is an
+# expected failure, strict, so that a name leaves this list as soon as its docstring is
+# written.
+PENDING_DOCSTRINGS: set = {"ehaarm.summary_dict", "ehaarm.format_run_summary"}
 
 
 def _public_names():

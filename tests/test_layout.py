@@ -1,6 +1,6 @@
 """The package's layout: families import only from the layers below them, no module imports
-itself back through others, each family imports on its own, and users' code (README,
-docs, notebooks, scripts) uses public names only."""
+itself back through others, each family imports on its own, the command line (the top layer)
+and users' code (README, docs, notebooks, scripts) use public names only."""
 
 import ast
 import re
@@ -12,7 +12,9 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 SRC = ROOT / "src" / "ehaarm"
-# A module may import from its own family and from families of lower rank only.
+# A module may import from its own family and from families of lower rank only. The command
+# line is the top layer: it imports the public modules (the package, sweep and tune), and
+# nothing imports it.
 RANK = {
     "_units": 0,
     "_version": 0,
@@ -25,11 +27,13 @@ RANK = {
     "_plots": 4,
     "_simulate": 5,
     "_studies": 6,
-    "_cli": 7,
-    "sweep": 8,
-    "tune": 8,
-    "__init__": 9,
+    "sweep": 7,
+    "tune": 7,
+    "__init__": 8,
+    "_cli": 9,
 }
+# The public modules: what users' code and the command line import.
+PUBLIC_MODULES = ("ehaarm", "ehaarm.sweep", "ehaarm.tune")
 
 
 def _module_name(path: Path) -> str:
@@ -42,19 +46,24 @@ def _family(module: str) -> str:
     return "__init__" if len(parts) == 1 else parts[1]
 
 
+def _import_target(path: Path, node: ast.ImportFrom) -> str:
+    """The absolute name of the module that ``from ... import`` of the file ``path`` reads."""
+    if not node.level:
+        return node.module or ""
+    module = _module_name(path)
+    package = module if path.name == "__init__.py" else module.rpartition(".")[0]
+    base = package.split(".")
+    base = base[: len(base) - (node.level - 1)]
+    return ".".join(base + ([node.module] if node.module else []))
+
+
 def _imports(path: Path) -> set[str]:
     """Every ehaarm module this file imports, at module level or inside functions."""
     module = _module_name(path)
-    package = module if path.name == "__init__.py" else module.rpartition(".")[0]
     out = set()
     for node in ast.walk(ast.parse(path.read_text())):
         if isinstance(node, ast.ImportFrom):
-            if node.level:
-                base = package.split(".")
-                base = base[: len(base) - (node.level - 1)]
-                target = ".".join(base + ([node.module] if node.module else []))
-            else:
-                target = node.module or ""
+            target = _import_target(path, node)
             if target.startswith("ehaarm"):
                 # "from . import x" may import a submodule x
                 names = [f"{target}.{a.name}" for a in node.names]
@@ -81,6 +90,74 @@ def test_families_import_downwards_only():
             if RANK[b] > RANK[a]:
                 bad.append(f"{module} imports {target}")
     assert not bad, bad
+
+
+def _cli_import_violations(path: Path) -> list[str]:
+    """What the command-line module ``path`` imports from ehaarm beyond the public API: a
+    module other than the public ones and ``ehaarm._cli``'s own, or a name that is not in
+    its public module's ``__all__`` (``__version__`` aside)."""
+    import importlib
+
+    bad = []
+    for target in sorted(_imports(path)):
+        own = target == "ehaarm._cli" or target.startswith("ehaarm._cli.")
+        if target not in PUBLIC_MODULES and not own:
+            bad.append(f"{path.name} imports {target}")
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.ImportFrom) and _import_target(path, node) in PUBLIC_MODULES:
+            module = _import_target(path, node)
+            public = set(importlib.import_module(module).__all__) | {"__version__"}
+            bad += [
+                f"{path.name} imports {a.name} from {module}, not in its __all__"
+                for a in node.names
+                if a.name not in public
+            ]
+    return bad
+
+
+def test_the_command_line_uses_the_public_api_only():
+    """Every module of ``_cli`` imports from ehaarm only the public modules (``ehaarm``,
+    ``ehaarm.sweep``, ``ehaarm.tune``), names of their ``__all__``, and its own ``_cli``
+    modules: a command does nothing that a user of the library cannot do."""
+    paths = sorted((SRC / "_cli").glob("*.py"))
+    assert len(paths) >= 7
+    bad = [b for path in paths for b in _cli_import_violations(path)]
+    assert not bad, bad
+
+
+def test_the_command_line_check_finds_private_imports(tmp_path, monkeypatch):
+    """The check above is not vacuous: a private module, a private family's name and a name
+    outside ``__all__`` are each caught."""
+    cli = tmp_path / "ehaarm" / "_cli"
+    cli.mkdir(parents=True)
+    monkeypatch.setattr(sys.modules[__name__], "SRC", tmp_path / "ehaarm")
+    for text in (
+        "from .._io import write_all\n",
+        "from ehaarm._studies._tuning import DEFAULT_TUNE\n",
+        "from .. import _units\n",
+        "from ..sweep import pad_rows\n",
+    ):
+        f = cli / "_m.py"
+        f.write_text(text)
+        assert _cli_import_violations(f), text
+    f.write_text(
+        "from .. import EhaarmError\nfrom ..sweep import run_sweep\nfrom ._main import main\n"
+    )
+    assert not _cli_import_violations(f)
+
+
+def test_nothing_but_the_command_line_imports_it():
+    """The package (``ehaarm/__init__.py``), ``sweep``, ``tune`` and every private family
+    import no module of ``_cli``: the command line sits on the library, not in it."""
+    bad = [
+        f"{module} imports {target}"
+        for module, targets in _graph().items()
+        if _family(module) != "_cli"
+        for target in targets
+        if _family(target) == "_cli"
+    ]
+    assert not bad, bad
+    assert not any(t.startswith("ehaarm._cli") for t in _imports(SRC / "__init__.py"))
 
 
 def test_no_import_cycles():
@@ -228,14 +305,10 @@ def test_no_module_imports_another_modules_private_names():
     function or constant of another module."""
     bad = []
     for path in SRC.rglob("*.py"):
-        module = _module_name(path)
-        package = module if path.name == "__init__.py" else module.rpartition(".")[0]
         for node in ast.walk(ast.parse(path.read_text())):
             if not isinstance(node, ast.ImportFrom) or not node.level:
                 continue
-            base = package.split(".")
-            base = base[: len(base) - (node.level - 1)]
-            target = ".".join(base + ([node.module] if node.module else []))
+            target = _import_target(path, node)
             for a in node.names:
                 private = a.name.startswith("_") and a.name != "__version__"
                 if private and not _exists(f"{target}.{a.name}"):

@@ -35,10 +35,18 @@ from ._control._rbf import default_net as default_net
 from ._control._rbf import halton_centres as halton_centres
 from ._errors import EhaarmError as EhaarmError
 from ._errors import EhaarmFault as EhaarmFault
+from ._errors import check_input_file as check_input_file
+from ._errors import parse_float as parse_float
+from ._errors import parse_int as parse_int
+from ._io import json_default as json_default
 from ._io import load_trajectory as load_trajectory
 from ._io import load_weights as load_weights
 from ._io import save_trajectory as save_trajectory
 from ._io import save_weights as save_weights
+from ._io import strict_json as strict_json
+from ._io import trajectory_bytes as trajectory_bytes
+from ._io import weights_bytes as weights_bytes
+from ._io import write_all as write_all
 from ._model import SCALABLE as SCALABLE
 from ._model import ActuatorParams as ActuatorParams
 from ._model import ArmParams as ArmParams
@@ -48,6 +56,7 @@ from ._model import Plant as Plant
 from ._model import Sensors as Sensors
 from ._model import Valve as Valve
 from ._model import acceleration as acceleration
+from ._model import check_scale as check_scale
 from ._model import contact_torque as contact_torque
 from ._model import coriolis as coriolis
 from ._model import cylinder_length as cylinder_length
@@ -59,9 +68,17 @@ from ._model import kinetic_energy as kinetic_energy
 from ._model import model_torque as model_torque
 from ._model import scale_plant as scale_plant
 from ._model import vector_field as vector_field
+from ._plots import FIGURE_FORMATS as FIGURE_FORMATS
+from ._plots import figure_bytes as figure_bytes
+from ._plots import plot_estimates as plot_estimates
 from ._plots import plot_tracking as plot_tracking
 from ._plots import save_figure as save_figure
+from ._registry import CONTROLLERS as CONTROLLERS
+from ._registry import check_controller_name as check_controller_name
 from ._registry import load_annc as load_annc
+from ._registry import make_controller as make_controller
+from ._registry import w0_source as w0_source
+from ._simulate import ENGINES as ENGINES
 from ._simulate import ENVELOPE as ENVELOPE
 from ._simulate import NONFINITE as NONFINITE
 from ._simulate import OK as OK
@@ -75,14 +92,27 @@ from ._simulate import Scenario as Scenario
 from ._simulate import Signals as Signals
 from ._simulate import SolverOptions as SolverOptions
 from ._simulate import Status as Status
+from ._simulate import check_engine as check_engine
+from ._simulate import check_initial_state as check_initial_state
 from ._simulate import closed_loop_rhs as closed_loop_rhs
+from ._simulate import format_run_summary as format_run_summary
 from ._simulate import get_scenario as get_scenario
 from ._simulate import metrics as metrics
 from ._simulate import run as run_scenario  # noqa: F401  (public name)
 from ._simulate import signals as signals
 from ._simulate import simulate as simulate
+from ._simulate import summary_dict as summary_dict
+from ._simulate import trajectory_arrays as trajectory_arrays
+from ._studies._paper._readings import readings_study as readings_study
+from ._studies._paper._reproduce import reproduce as reproduce
+from ._studies._pretraining._pretrain import DataConfig as DataConfig
 from ._studies._pretraining._pretrain import incremental_design as incremental_design
+from ._studies._pretraining._pretrain import plot_training as plot_training
+from ._studies._pretraining._pretrain import pretrain as pretrain
 from ._studies._pretraining._pretrain import pretrain_incremental as pretrain_incremental
+from ._units import BAR as BAR
+from ._units import DEG as DEG
+from ._units import MM as MM
 from ._version import __version__ as __version__
 
 __all__ = [
@@ -110,6 +140,11 @@ __all__ = [
     "model_torque",
     "scale_plant",
     "vector_field",
+    "check_scale",
+    # units: multiply a value in the unit by its factor to get SI
+    "DEG",
+    "BAR",
+    "MM",
     # the controllers (eqs. 9-30) and their gains
     "AbstractController",
     "ControlOutput",
@@ -137,6 +172,10 @@ __all__ = [
     "get_gains",
     "set_gains",
     "load_annc",
+    "CONTROLLERS",
+    "check_controller_name",
+    "make_controller",
+    "w0_source",
     # the simulation
     "ENVELOPE",
     "NONFINITE",
@@ -155,18 +194,41 @@ __all__ = [
     "SCENARIOS",
     "Scenario",
     "get_scenario",
+    "check_initial_state",
+    "ENGINES",
+    "check_engine",
     "RunResult",
     "run_scenario",
+    "trajectory_arrays",
+    "summary_dict",
+    "format_run_summary",
+    # the paper's study end to end
+    "reproduce",
+    "readings_study",
     # files, figures, errors
     "load_trajectory",
     "load_weights",
     "save_trajectory",
     "save_weights",
+    "trajectory_bytes",
+    "weights_bytes",
+    "write_all",
+    "strict_json",
+    "json_default",
     "plot_tracking",
     "save_figure",
+    "plot_estimates",
+    "figure_bytes",
+    "FIGURE_FORMATS",
     "EhaarmError",
     "EhaarmFault",
+    "check_input_file",
+    "parse_float",
+    "parse_int",
     # pretraining W(0)
     "incremental_design",
     "pretrain_incremental",
+    "pretrain",
+    "DataConfig",
+    "plot_training",
 ]

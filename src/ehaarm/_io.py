@@ -50,9 +50,12 @@ def atomic_write_text(path, text: str) -> None:
 
 
 def write_all(files: dict) -> None:
-    """Write every {path: bytes} or none: each goes to a temporary file in its own folder
-    first, and only when all of them are written are they renamed into place. An error
-    names the user's path, not the temporary file."""
+    """Write every file of ``files`` ({path: bytes}) or none: each goes to a temporary file in
+    its own folder first (made if missing), and only when all of them are written are they
+    renamed into place, so that a failure part way leaves every earlier file as it was and
+    no half-written one. An error (``OSError``) names the user's path, not the temporary
+    file. The bytes come from :func:`trajectory_bytes`, :func:`weights_bytes`,
+    :func:`~ehaarm.figure_bytes` or any text encoded."""
     temps = []
     try:
         for path, data in files.items():
@@ -152,9 +155,11 @@ def load_npz(path, what: str) -> tuple[dict, dict]:
 
 # ----------------------------------------------------------------------------- trajectory
 def trajectory_bytes(arrays: dict, meta: dict) -> bytes:
-    """The bytes of a trajectory file with exactly the keys of :data:`TRAJECTORY_KEYS`
-    (plus :data:`ANNC_KEYS` for the ANNC, ``q_meas`` for sampled control with sensors
-    or a delay, and ``p_a``, ``p_b`` for a plant with chambers)."""
+    """The bytes of a trajectory file (docs/formats.md) of ``arrays`` (as
+    :func:`~ehaarm.trajectory_arrays` makes them) and the JSON metadata ``meta``: exactly the
+    keys of :data:`TRAJECTORY_KEYS` (plus :data:`ANNC_KEYS` for the ANNC, ``q_meas`` for
+    sampled control with sensors or a delay, and ``p_a``, ``p_b`` for a plant with chambers),
+    else an :class:`EhaarmError`. :func:`save_trajectory` writes them."""
     keys = set(TRAJECTORY_KEYS)
     if "F_hat" in arrays:
         keys |= set(ANNC_KEYS)
@@ -212,9 +217,11 @@ WEIGHT_KEYS = ("centres", "sigma2", "in_lo", "in_hi", "weights")
 
 
 def weights_bytes(nets, weights, meta: dict) -> bytes:
-    """Write W(0): for each joint i = 1, 2 the arrays ``centres_i`` (k_i, 8), ``sigma2_i``
-    (k_i,), ``in_lo_i``/``in_hi_i`` (8,) (the input normalisation) and ``weights_i``
-    (k_i,); ``meta`` carries the training data's provenance and the achieved MSE."""
+    """The bytes of a W(0) file (docs/formats.md) of the two networks ``nets`` (RBFNet) and
+    their output weights ``weights`` [N m]: for each joint i = 1, 2 the arrays ``centres_i``
+    (k_i, 8), ``sigma2_i`` (k_i,), ``in_lo_i``/``in_hi_i`` (8,) (the input normalisation) and
+    ``weights_i`` (k_i,); ``meta`` carries the training data's provenance and the achieved
+    MSE. :func:`save_weights` writes them."""
     arrays = {}
     for i, (net, w) in enumerate(zip(nets, weights), start=1):
         arrays[f"centres_{i}"] = np.asarray(net.centres)

@@ -122,11 +122,15 @@ def plot_pressures(runs: dict, *, title: str = ""):
 
 # The figure formats written, by file suffix.
 FIGURE_FORMATS = ("png", "pdf", "svg")
+"""The figure formats :func:`figure_bytes` and :func:`save_figure` write, chosen by the
+path's suffix (``.png``, ``.pdf``, ``.svg``; upper or lower case)."""
 
 
 def figure_bytes(fig, path) -> bytes:
-    """The figure in the format its path's suffix names (png, pdf or svg; another suffix is
-    an error), and close it."""
+    """The bytes of the figure ``fig`` in the format the suffix of ``path`` names (one of
+    :data:`FIGURE_FORMATS`; another suffix raises :class:`EhaarmError`), at 110 dpi, and close
+    the figure. Nothing is written: ``path`` only names the format (:func:`~ehaarm.write_all`
+    writes the bytes with other files, all or none)."""
 
     fmt = Path(path).suffix.lower().lstrip(".")
     if fmt not in FIGURE_FORMATS:

@@ -15,6 +15,9 @@ from ._errors import EhaarmError
 from ._io import load_weights, shipped_weights_path
 
 CONTROLLERS = ("pid", "tbc", "annc")
+"""The names of the built-in controllers: ``"pid"`` (:class:`~ehaarm.PID`), ``"tbc"`` (the
+traditional backstepping controller, eqs. 15-25, :func:`~ehaarm.tbc`) and ``"annc"`` (the
+adaptive RBF-network backstepping controller, eqs. 26-30, :func:`~ehaarm.annc`)."""
 # The revision of each built-in law, raised whenever its equations change (the TBC's 2:
 # friction compensated at alpha1), so that a sweep run with another revision refuses to
 # resume or to be replayed instead of mixing two laws.
@@ -22,7 +25,8 @@ LAW_REVISIONS = {"pid": 1, "tbc": 2, "annc": 1}
 
 
 def check_controller_name(name: str) -> str:
-    """``name`` if it names a built-in controller, else an :class:`EhaarmError`."""
+    """``name`` if it is one of :data:`CONTROLLERS`, else an :class:`EhaarmError` that names
+    them."""
     if name not in CONTROLLERS:
         raise EhaarmError(f"unknown controller {name!r}; choose one of {', '.join(CONTROLLERS)}")
     return name
@@ -31,8 +35,13 @@ def check_controller_name(name: str) -> str:
 def make_controller(
     name: str, *, w0: str | Path | None = None, gains: dict | None = None, leak_to: str = "zero"
 ):
-    """PID, TBC (nominal model) or ANNC (W(0) from ``w0``, else the shipped ``data/w0.npz``;
-    ``leak_to`` selects the ANNC's leakage, see :class:`~ehaarm.NeuralModel`)."""
+    """The built-in controller ``name`` (one of :data:`CONTROLLERS`) with the paper's gains:
+    PID, TBC (eqs. 15-25, nominal model) or ANNC (eqs. 26-30, W(0) from the weights file
+    ``w0``, else the shipped ``data/w0.npz``, else untrained networks with W(0) = 0).
+    ``gains``: named gains ({name: value}, as :func:`~ehaarm.set_gains` takes them, a gain
+    shared by both joints given once) set on it; ``leak_to`` selects the ANNC's leakage in
+    (29), see :class:`~ehaarm.NeuralModel`. A backstepping controller's envelope (eqs.
+    9-14) is checked; a bad name, file or gain raises :class:`EhaarmError`."""
     if name == "pid":
         ctrl = PID()
     elif name == "tbc":
@@ -60,6 +69,10 @@ def load_annc(path: str | Path | None = None, *, leak_to: str = "zero"):
 
 
 def w0_source(name: str, w0) -> str | None:
+    """Where the controller ``name`` built with the weights file ``w0`` (as
+    :func:`make_controller` takes it) gets its W(0), as a run's records state it: the path of
+    ``w0``, else of the shipped ``data/w0.npz``, else that the networks start at zero; None for
+    a controller without networks (PID, TBC)."""
     if name != "annc":
         return None
     if w0 is not None:

@@ -47,8 +47,10 @@ from ._studies._robustness import failure_maps as failure_maps
 from ._studies._robustness import fast_rollout as fast_rollout
 from ._studies._robustness import format_summary as format_summary
 from ._studies._robustness import hoeffding_samples as hoeffding_samples
+from ._studies._robustness import init_distributed as init_distributed
 from ._studies._robustness import load_results as load_results
 from ._studies._robustness import make_runner as make_runner
+from ._studies._robustness import parse_vary as parse_vary
 from ._studies._robustness import perturbed_plant as perturbed_plant
 from ._studies._robustness import plot_degradation as plot_degradation
 from ._studies._robustness import plot_distributions as plot_distributions
@@ -64,10 +66,20 @@ from ._studies._robustness import set_cpu_devices as set_cpu_devices
 from ._studies._robustness import stage_method as stage_method
 from ._studies._robustness import summarize as summarize
 from ._studies._robustness import write_outputs as write_outputs
+from ._studies._robustness._config import MAX_SAMPLES as MAX_SAMPLES
+from ._studies._robustness._degradation import format_degradation as format_degradation
+from ._studies._robustness._replay import format_replay as format_replay
+from ._studies._robustness._sampling import ABSOLUTE as ABSOLUTE
+from ._studies._robustness._sampling import check_radius_names as check_radius_names
+from ._studies._robustness._sobol import format_sobol as format_sobol
+from ._studies._robustness._stats import check_confidence as check_confidence
+from ._studies._robustness._summary import SOBOL_NOTE as SOBOL_NOTE
 
 __all__ = [
     "DEFAULT_RANGE",
     "DEFAULT_VARY",
+    "ABSOLUTE",
+    "MAX_SAMPLES",
     "METHODS",
     "METRIC_FIELDS",
     "AbstractStageMethod",
@@ -81,6 +93,8 @@ __all__ = [
     "ProcessRunner",
     "SweepConfig",
     "VarySpec",
+    "parse_vary",
+    "check_radius_names",
     "batch_last",
     "controller_digest",
     "cpu_workers",
@@ -94,7 +108,11 @@ __all__ = [
     "run_sweep",
     "sample_factors",
     "set_cpu_devices",
+    "init_distributed",
     "summarize",
+    "check_confidence",
+    "SOBOL_NOTE",
+    "format_sobol",
     "write_outputs",
     "Replay",
     "Requirement",
@@ -105,8 +123,10 @@ __all__ = [
     "hoeffding_samples",
     "plot_degradation",
     "replay_sample",
+    "format_replay",
     "results_table",
     "run_degradation",
+    "format_degradation",
     "failure_maps",
     "plot_failure_maps",
 ]

@@ -29,6 +29,7 @@ from ._control._gains import bench_gains_path as bench_gains_path
 from ._control._gains import load_gains_file as load_gains_file
 from ._studies._tuning import DEFAULT_PERTURB as DEFAULT_PERTURB
 from ._studies._tuning import DEFAULT_RANGE as DEFAULT_RANGE
+from ._studies._tuning import DEFAULT_TUNE as DEFAULT_TUNE
 from ._studies._tuning import ENGINES as ENGINES
 from ._studies._tuning import GRADIENT_MODES as GRADIENT_MODES
 from ._studies._tuning import METHODS as METHODS
@@ -68,6 +69,7 @@ __all__ = [
     "parse_objective",
     "DEFAULT_RANGE",
     "RHO_GAINS",
+    "DEFAULT_TUNE",
     "Evaluator",
     "GainParam",
     "LossWeights",

@@ -15,7 +15,7 @@ import sys
 
 import jax
 
-from .._errors import EhaarmError, EhaarmFault
+from .. import EhaarmError, EhaarmFault
 
 COMMANDS = ("simulate", "pretrain", "reproduce", "sweep", "tune")
 

@@ -10,12 +10,19 @@ from pathlib import Path
 
 import jax
 
-from .._control._gains import bench_gains, load_gains_file
-from .._errors import EhaarmError, check_input_file, parse_float, parse_int
-from .._model import Sensors, Valve, check_scale
-from .._plots import FIGURE_FORMATS
-from .._registry import check_controller_name
-from .._simulate import get_scenario
+from .. import (
+    FIGURE_FORMATS,
+    EhaarmError,
+    Sensors,
+    Valve,
+    check_controller_name,
+    check_input_file,
+    check_scale,
+    get_scenario,
+    parse_float,
+    parse_int,
+)
+from ..tune import bench_gains, load_gains_file
 
 
 def number(text: str) -> float:

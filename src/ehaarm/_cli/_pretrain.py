@@ -7,11 +7,17 @@ import shlex
 import sys
 import time
 
-from .._errors import EhaarmError, parse_int
-from .._io import weights_bytes, write_all
-from .._plots import figure_bytes
-from .._studies._pretraining._pretrain import DataConfig, plot_training, pretrain
-from .._version import __version__
+from .. import (
+    DataConfig,
+    EhaarmError,
+    __version__,
+    figure_bytes,
+    parse_int,
+    plot_training,
+    pretrain,
+    weights_bytes,
+    write_all,
+)
 from ._options import add_end_stops_option, check_outputs, integer, number
 
 HELP = "pretrain the ANNC's RBF weights W(0) on TBC rollouts"

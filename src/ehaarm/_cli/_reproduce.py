@@ -6,9 +6,7 @@ import os
 import sys
 from pathlib import Path
 
-from .._errors import EhaarmError, check_input_file
-from .._studies._paper._readings import readings_study
-from .._studies._paper._reproduce import reproduce
+from .. import EhaarmError, check_input_file, readings_study, reproduce
 
 HELP = (
     "run every scenario of the paper; write the trajectories, figures, claims.json, "

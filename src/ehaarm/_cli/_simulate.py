@@ -5,13 +5,20 @@ from __future__ import annotations
 import argparse
 import os
 
-from .._errors import EhaarmError
-from .._io import trajectory_bytes, write_all
-from .._plots import figure_bytes, plot_estimates, plot_tracking
-from .._simulate import format_run_summary, summary_dict, trajectory_arrays
-from .._simulate import run as run_scenario
-from .._studies._robustness._replay import config_from_folder, format_replay, replay_sample
-from .._version import __version__
+from .. import (
+    EhaarmError,
+    __version__,
+    figure_bytes,
+    format_run_summary,
+    plot_estimates,
+    plot_tracking,
+    run_scenario,
+    summary_dict,
+    trajectory_arrays,
+    trajectory_bytes,
+    write_all,
+)
+from ..sweep import config_from_folder, format_replay, replay_sample
 from ._options import add_common_run_options, check_outputs, integer, resolve_common
 
 HELP = "simulate one scenario with one controller"

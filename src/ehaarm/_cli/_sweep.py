@@ -8,33 +8,31 @@ import math
 import sys
 from pathlib import Path
 
-from .._control._gains import load_gains_file
-from .._errors import EhaarmError, parse_float, parse_int
-from .._simulate import get_scenario
-from .._studies._robustness import (
+from .. import EhaarmError, get_scenario, parse_float, parse_int
+from ..sweep import (
+    ABSOLUTE,
     DEFAULT_RANGE,
     DEFAULT_VARY,
+    MAX_SAMPLES,
+    SOBOL_NOTE,
     FastSolver,
+    Requirement,
     SweepConfig,
     VarySpec,
+    check_confidence,
+    check_radius_names,
     cpu_workers,
+    format_degradation,
+    format_sobol,
     format_summary,
+    hoeffding_samples,
     init_distributed,
     parse_vary,
+    run_degradation,
     run_sweep,
     set_cpu_devices,
 )
-from .._studies._robustness._config import MAX_SAMPLES
-from .._studies._robustness._degradation import (
-    Requirement,
-    format_degradation,
-    parse_radii,
-    run_degradation,
-)
-from .._studies._robustness._sampling import ABSOLUTE, check_radius_names
-from .._studies._robustness._sobol import format_sobol
-from .._studies._robustness._stats import check_confidence, hoeffding_samples
-from .._studies._robustness._summary import SOBOL_NOTE
+from ..tune import load_gains_file
 from ._options import (
     add_cpu_options,
     add_end_stops_option,
@@ -233,6 +231,16 @@ def add_parser(sub) -> None:
         "--wait", default="86400", help="process 0: seconds to wait for other processes' chunks"
     )
     p.set_defaults(func=run)
+
+
+def parse_radii(text: str) -> tuple[float, ...]:
+    """--radius R1,R2,...: distinct radii in (0, 1), sorted."""
+    radii = tuple(parse_float(t, "--radius") for t in text.split(","))
+    if not radii or not all(0.0 < r < 1.0 for r in radii):
+        raise EhaarmError(f"--radius expects radii in (0, 1), e.g. 0.1,0.2,0.3; got {text!r}")
+    if len(set(radii)) != len(radii):
+        raise EhaarmError(f"--radius {text!r} repeats a radius")
+    return tuple(sorted(radii))
 
 
 def parse_step(text):

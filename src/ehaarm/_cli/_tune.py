@@ -14,15 +14,28 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-from .._compute import cpu_workers, set_cpu_devices
-from .._control._gains import get_gains, load_gains_file, set_gains
-from .._errors import EhaarmError, parse_float
-from .._io import json_default, strict_json, write_all
-from .._model import check_scale
-from .._plots import figure_bytes
-from .._registry import check_controller_name, make_controller, w0_source
-from .._simulate import SolverOptions, check_engine, check_initial_state, get_scenario
-from .._studies._tuning import (
+from .. import (
+    BAR,
+    DEG,
+    EhaarmError,
+    SolverOptions,
+    check_controller_name,
+    check_engine,
+    check_initial_state,
+    check_scale,
+    figure_bytes,
+    get_gains,
+    get_scenario,
+    json_default,
+    make_controller,
+    parse_float,
+    set_gains,
+    strict_json,
+    w0_source,
+    write_all,
+)
+from ..sweep import cpu_workers, set_cpu_devices
+from ..tune import (
     DEFAULT_PERTURB,
     DEFAULT_TUNE,
     METHODS,
@@ -30,13 +43,13 @@ from .._studies._tuning import (
     format_table,
     gradient_mode,
     initial_theta,
+    load_gains_file,
     make_param,
     make_problem,
     parse_objective,
     plot_history,
     tune_study,
 )
-from .._units import BAR, DEG
 from ._options import (
     add_cpu_options,
     add_end_stops_option,

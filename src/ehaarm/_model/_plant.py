@@ -85,7 +85,9 @@ _MAY_BE_ZERO = frozenset({"mf", "g", "mu", "viscous", "eps", "a1"})
 
 
 def check_scale(name: str, factor: float) -> None:
-    """Raise :class:`EhaarmError` unless ``factor`` is a valid scale for parameter ``name``."""
+    """Refuse, in one line (:class:`EhaarmError`), a scale ``factor`` for the plant parameter
+    ``name`` that :func:`scale_plant` cannot apply: a name not in :data:`SCALABLE`, a factor
+    that is not finite or is negative, or zero for a parameter that must stay positive."""
     if name not in SCALABLE:
         raise EhaarmError(f"unknown plant parameter {name!r}; choose one of {', '.join(SCALABLE)}")
     if not math.isfinite(factor):

@@ -337,7 +337,12 @@ def _w0_training(r: Reading) -> dict | None:
 
 
 def readings_study(out: Path, *, quick: bool = False, log=print) -> dict:
-    """Run :func:`study_readings` into ``out``: ``readings.json`` and ``READINGS.md``."""
+    """The readings study: every statement of the paper's claims re-scored under each
+    reading of a choice the paper leaves open (the default, each alternative alone, and one
+    combination declared in advance; docs/readings.md), written into the folder ``out`` as
+    ``readings.json`` and ``READINGS.md``, with the shipped W(0) files and bench gains.
+    ``quick``: 4 s horizons (verdicts then on t >= 2 s); ``log``: called with a line per
+    finished run. Returns the ``readings.json`` document."""
     out = Path(out)
     t_start = time.perf_counter()
     t1 = QUICK_T1 if quick else 20.0

@@ -331,10 +331,15 @@ def bench_real_json(real, ablation: dict) -> str:
 
 
 def reproduce(out: Path, *, quick: bool = False, log=print, w0=None, gains=None) -> Reproduction:
-    """Run :func:`plan_runs` (``w0``, ``gains``: see there), score the claims and write into
-    ``out`` one trajectory file per run, ``claims.json``, ``bench_real.json``, the figures
-    and ``REPORT.md``. ``quick``: the horizons of :func:`horizon`. ``log``: called with a line
-    per finished run.
+    """The paper's study end to end: every run of its scenarios (section IV's simulations and
+    bench cases, the realistic bench and its ablations), the claims scored statement by
+    statement, written into the folder ``out``: one trajectory file per run,
+    ``claims.json``, ``bench_real.json``, the figures and ``REPORT.md``. ``w0``: the ANNC's
+    W(0) file (default: the shipped one); ``gains``: a gains file whose gains replace, in
+    every run but the 'paper gains' references, the set of each controller they apply to
+    (an error if they apply to none). ``quick``: 4 s horizons (verdicts then on t >= 2 s).
+    ``log``: called with a line per finished run. Returns what was run, scored and written
+    (``out``, ``claims``, ``trajs``, ``figures``, ``report``, ``elapsed_s`` [s]).
 
     Bad inputs (a W(0) or gains file) are refused before anything is written. Nothing is
     written until every run has finished; then each file is written atomically (a temporary

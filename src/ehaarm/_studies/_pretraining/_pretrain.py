@@ -433,10 +433,21 @@ def pretrain(
     progress: Callable[[int, int, float, float], None] | None = None,
     end_stops: bool = True,
 ) -> PretrainResult:
-    """Collect TBC data, normalise, train both networks, compare with least squares.
+    """Pretrain the ANNC's initial RBF weights W(0) (paper Section III-C, (26)-(28), Fig. 6):
+    collect TBC rollouts on the nominal plant (``data``, a :class:`DataConfig`; default 64
+    rollouts of 8 s drawn with ``seed``), record the input X = [x1, x2, alpha1, alpha1dot]
+    and the target F of (28) per joint, hold out whole rollouts, normalise the inputs to
+    [-1, 1] (the training range widened by ``margin`` on each side) and each target by its
+    standard deviation, and train both networks of ``nodes`` = (k1, k2) Halton-centred nodes
+    (sigma^2 = 1) with ``steps`` full-batch Adam steps from the learning rate ``lr`` (also
+    the centres and log-widths with ``train_centres``), comparing with the exact
+    least-squares optimum of the weights.
 
-    ``progress(joint, step, train_loss, val_loss)`` reports training progress;
-    ``end_stops=False`` collects the rollouts on the arm without its end stops."""
+    Returns the networks, the weights [N m] (W'S is F in N m), each network's training
+    history, the least-squares comparison and the metadata that a W(0) file records
+    (:func:`~ehaarm.weights_bytes`). ``progress(joint, step, train_loss, val_loss)`` reports
+    training progress every ``eval_every`` steps; ``end_stops=False`` collects the rollouts
+    on the arm without its end stops."""
     if len(nodes) != 2 or any(int(k) != k or k < 1 for k in nodes):
         raise EhaarmError(f"nodes must be two positive integers, got {nodes}")
     if steps < 1:

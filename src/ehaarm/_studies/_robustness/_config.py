@@ -30,6 +30,8 @@ from ._sampling import VarySpec
 # ----------------------------------------------------------------------------- settings
 # The largest sweep: sample i's key is fold_in(PRNGKey(seed), i) with i a 32-bit integer.
 MAX_SAMPLES = 2**31
+"""The most samples one sweep holds: sample indices are 31-bit keys (a study of more is split
+into sweeps of different seeds)."""
 # The sensor noise's stream: fold_in(PRNGKey(seed), SENSOR_STREAM) is no sample's key.
 SENSOR_STREAM = 2**32 - 1
 

@@ -82,16 +82,6 @@ class Requirement:
         return f"{self.text} {REQUIREMENT_METRICS[name][1]}"
 
 
-def parse_radii(text: str) -> tuple[float, ...]:
-
-    radii = tuple(parse_float(t, "--radius") for t in text.split(","))
-    if not radii or not all(0.0 < r < 1.0 for r in radii):
-        raise EhaarmError(f"--radius expects radii in (0, 1), e.g. 0.1,0.2,0.3; got {text!r}")
-    if len(set(radii)) != len(radii):
-        raise EhaarmError(f"--radius {text!r} repeats a radius")
-    return tuple(sorted(radii))
-
-
 def at_radius(cfg: SweepConfig, r: float) -> SweepConfig:
     """The sweep at radius r: the same names, seed and samples, every range set by r."""
     v = cfg.vary
@@ -171,6 +161,11 @@ def samples_to_certify(risk: float, level: float) -> int:
 
 
 def format_degradation(doc: dict) -> str:
+    """A degradation document (``degradation.json``, from :func:`run_degradation` or
+    :func:`degradation`) as text: per controller and requirement the probabilistic
+    robustness margin (the largest radius whose lower bound is at least 1 - risk), then each
+    radius's probability with its confidence interval, sample count and lower bound, and,
+    where no radius can pass, how many samples certifying one would take."""
     lines = [
         f"probabilistic robustness margin: the largest radius whose lower bound "
         f"(level {doc['bound_level']:.4g}) is >= {1 - doc['risk']:g}"

@@ -214,6 +214,9 @@ def replay_sample(out, sample: int, controller: str | None = None, engine: str =
 
 
 def format_replay(rep: Replay) -> str:
+    """A :class:`Replay` as text: the sample, controller, engine, status, stop time and
+    factors; on the fixed-step engine whether its metrics equal the sweep's bitwise, on the
+    adaptive one each metric beside the sweep's (:meth:`Replay.comparison`)."""
     head = (
         f"sample {rep.sample} ({rep.controller.upper()}, {rep.engine} engine): {rep.status} "
         f"at t = {rep.t_stop:g} s; factors "

@@ -55,13 +55,21 @@ ABSOLUTE = {
     "rod_mm": lambda p: p.hydraulics.rod,  # the chambers' rod (with a supply)
     "encoder_counts": lambda p: p.sensors.counts,  # rounded to whole counts per revolution
 }
+"""The plant options a sweep varies over absolute values rather than as factors of a nominal
+value (their nominal is none: 0 or infinite), in the units of their names: ``valve_hz`` [Hz],
+``valve_zeta`` [-], ``noise_deg`` [deg], ``noise_bar`` [bar], ``supply_rise`` [s], ``delay``
+[s], ``rod_mm`` [mm], ``encoder_counts`` [counts per revolution]; each maps to the field of the
+plant it sets. A degradation curve cannot vary them (:func:`check_radius_names`), and the
+paper's case (sample 0) has none of them."""
 _TO_FIELD = {"noise_deg": DEG, "noise_bar": BAR, "rod_mm": MM}  # the field's unit
 _VARIABLE = _ARM_FIELDS + ("supply",) + tuple(ABSOLUTE)
 
 
 def check_radius_names(names) -> None:
-    """One line if a degradation curve (``--radius``, which scales factors around 1) would
-    vary an option of :data:`ABSOLUTE` (absolute ranges, no nominal factor)."""
+    """Refuse, in one line (:class:`EhaarmError`), varied parameters ``names`` that a
+    degradation curve cannot vary: a curve scales every factor around 1 (a radius r gives
+    [1 - r, 1 + r]), and the options of :data:`ABSOLUTE` vary over absolute ranges, with no
+    nominal factor."""
     absolute = [n for n in names if n in ABSOLUTE]
     if absolute:
         raise EhaarmError(
@@ -162,7 +170,11 @@ class VarySpec:
 
 
 def parse_vary(items) -> tuple[tuple[str, ...], tuple[float, ...], tuple[float, ...]]:
-    """NAME=LO:HI items -> (names, lo, hi); raises EhaarmError with the offending item."""
+    """``NAME=LO:HI`` texts (e.g. ``"m1=0.5:1.5"``) as the ``(names, lo, hi)`` of a
+    :class:`VarySpec`: factors for the arm's parameters, absolute values for those of
+    :data:`ABSOLUTE`. LO and HI must be finite numbers; a malformed item raises
+    :class:`EhaarmError` that quotes it (the names and ranges are checked by
+    :class:`VarySpec`)."""
     names, lo, hi = [], [], []
     for text in items:
         name, sep, rng = text.partition("=")

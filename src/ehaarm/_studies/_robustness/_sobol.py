@@ -45,6 +45,10 @@ def sobol_report(results: dict, vary, *, confidence: float = 0.95, seed: int = 0
 
 
 def format_sobol(doc: dict) -> str:
+    """The Sobol indices of a sweep's ``sobol.json`` document ``doc`` as text: per controller
+    and output, each varied parameter's first-order (S1) and total-order (ST) index with its
+    bootstrap half-width at the document's confidence, or the note of an output whose indices
+    were not computed."""
     c = 100 * doc["confidence"]
     lines = [
         f"Sobol indices ({doc['base_samples']} base samples, {doc['samples']} rollouts per "

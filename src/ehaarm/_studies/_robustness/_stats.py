@@ -24,6 +24,8 @@ DEFAULT_CONFIDENCE = 0.95
 
 
 def check_confidence(c: float, what: str = "--confidence") -> float:
+    """The confidence level ``c`` as a float if it lies in (0, 1) (e.g. 0.95), else an
+    :class:`EhaarmError` that names it ``what``."""
     c = float(c)
     if not (0.0 < c < 1.0):
         raise EhaarmError(f"{what} must be in (0, 1) (e.g. 0.95), got {c!r}")

@@ -37,6 +37,9 @@ SOBOL_NOTE = (
     "(a Sobol design: the samples are the design's points, not independent random draws, so "
     "the rates and intervals below describe the design, not a probability)"
 )
+"""The note that heads the summary of a Sobol design (``summary.txt``): its samples are the
+design's points, not independent draws, so its rates describe the design, not a
+probability."""
 
 RATE_DENOMINATORS = {
     "envelope_held": "random samples that did not fail",

@@ -33,6 +33,9 @@ DEFAULT_TUNE = {
     "tbc": ("C1", "C2", "C3"),
     "annc": ("C1", "C2", "C3", "Gamma"),
 }
+"""The gains tuned by default for each built-in controller (:data:`~ehaarm.CONTROLLERS`): the
+PID's kp, ki, kd; the TBC's C1, C2, C3 of (18), (21) and (24); the ANNC's C1, C2 (of (30)),
+C3 and the adaptive law's Gamma of (29)."""
 
 
 class GainParam(eqx.Module):
