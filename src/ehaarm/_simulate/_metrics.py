@@ -13,8 +13,9 @@ import jax.numpy as jnp
 from jaxtyping import ArrayLike, Bool, Float
 
 from .._units import DEG
-from ._closed_loop import ENVELOPE, Rollout, Signals
+from ._rollout import ENVELOPE, Rollout
 from ._scenarios import STEADY_FROM_S
+from ._signals import Signals
 
 
 class Metrics(eqx.Module):

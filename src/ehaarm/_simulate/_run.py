@@ -20,19 +20,12 @@ from .._errors import EhaarmError
 from .._model import joint_range_error, plant_to_dict
 from .._registry import make_controller, w0_source
 from .._units import DEG
-from ._closed_loop import (
-    STATUS_NAMES,
-    Rollout,
-    Signals,
-    SolverOptions,
-    check_delay_horizon,
-    delay_periods,
-    signals,
-    simulate,
-    whole_steps,
-)
+from ._adaptive import SolverOptions, simulate
+from ._link import check_delay_horizon, delay_periods
 from ._metrics import Metrics, metrics
+from ._rollout import STATUS_NAMES, Rollout, whole_steps
 from ._scenarios import STEADY_FROM_S, Scenario, check_initial_state
+from ._signals import Signals, signals
 
 # The saved grid lives in memory (the ANNC's 125 weights at every saved time among it).
 MAX_SAVED = 200_000

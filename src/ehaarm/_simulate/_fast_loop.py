@@ -1,7 +1,10 @@
-"""The batched fixed-step closed loop: explicit Runge-Kutta methods as stage rows, the
-batch-last layout, and :func:`fast_rollout`, which integrates the same closed loop as
-:func:`ehaarm.simulate` (:func:`ehaarm.closed_loop_rhs`: plant (8), controller (18)-(30),
-saturation) and returns the same metrics.
+"""The batched fixed-step closed loop (the sweep's fast loop): :class:`FastSolver`, the
+batch-last layout (:func:`batch_last`), and :func:`fast_rollout` / :func:`fast_signals`,
+which integrate the same closed loop as :func:`ehaarm.simulate` (:func:`closed_loop_rhs`:
+plant (8), controller (18)-(30), saturation; sampled: :func:`hold_rhs` and
+:func:`sample_law`) by the stage methods of :mod:`._methods`, in one flat loop of stages
+(``_stage_loop``), and return the same metrics; :data:`METRIC_FIELDS` (what a sweep stores
+per sample) and :func:`cast_floats` (a float32 sweep's inputs).
 
 - **Fixed steps**: by default Carpenter & Kennedy's five-stage, fourth-order low-storage
   Runge-Kutta method ("ck45") at ``dt`` = 1/1200 s (12 steps per 10 ms save step);
@@ -21,7 +24,6 @@ saturation) and returns the same metrics.
 
 from __future__ import annotations
 
-import abc
 import dataclasses
 import math
 
@@ -32,216 +34,32 @@ import numpy as np
 
 from .._control._ppc import envelope, envelope_margin
 from .._errors import EhaarmError
-from .._model import area_ratio, contact_torque, read_pressure, vector_field
-from ._closed_loop import (
+from .._model import area_ratio, contact_torque, read_pressure
+from .._units import P_SCALE
+from ._link import (
+    check_pade_step,
+    delay_line,
+    delay_periods,
+    pade_delay,
+    read_sensors,
+    sample_law,
+    valve_hold_start,
+    varied_delay_steps,
+)
+from ._methods import stage_method
+from ._metrics import metrics
+from ._rhs import closed_loop_rhs, hold_rhs, plant_extras
+from ._rollout import (
     ENVELOPE,
     NONFINITE,
     OK,
     Rollout,
-    Signals,
     all_finite,
-    closed_loop_rhs,
-    delay_line,
-    delay_periods,
-    law_signals,
-    pade_delay,
-    plant_extras,
-    read_sensors,
-    valve_current,
-    valve_hold_start,
-    varied_delay_steps,
+    step_status,
+    where_advanced,
     whole_steps,
 )
-from ._metrics import metrics
-
-# ----------------------------------------------------------------------------- fast loop
-# Fixed-step methods of the sweep, one row per stage s:
-# (c_s, b_s, a_s, time of the state the stage produces), all in units of the step h.
-# - rk4: classical RK4 written as k_s = f(t + c_s h, Y_s), sum += b_s k_s, and the next
-#   stage state Y_{s+1} = y + a_s h k_s; after the last stage y + h sum is the new state.
-# - ck45: Carpenter & Kennedy's RK4(3)5[2N] (NASA TM-109112, 1994), five stages in the
-#   low-storage form dY = a_s dY + h k_s, Y = Y + b_s dY. Its stability interval on the
-#   negative real axis is 4.66 (RK4: 2.79), so for the stiff friction and pressure modes it
-#   allows a 1.67x larger step for 1.25x the evaluations per step.
-_CK_A = (
-    0.0,
-    -567301805773 / 1357537059087,
-    -2404267990393 / 2016746695238,
-    -3550918686646 / 2091501179385,
-    -1275806237668 / 842570457699,
-)
-_CK_B = (
-    1432997174477 / 9575080441755,
-    5161836677717 / 13612068292357,
-    1720146321549 / 2090206949498,
-    3134564353537 / 4481467310338,
-    2277821191437 / 14882151754819,
-)
-_CK_C = (
-    0.0,
-    1432997174477 / 9575080441755,
-    2526269341429 / 6820363962896,
-    2006345519317 / 3224310063776,
-    2802321613138 / 2924317926251,
-)
-
-
-def rkc_rows(stages: int, damping: float = 2 / 13) -> tuple[tuple[float, ...], ...]:
-    """Stage rows of the second-order Runge-Kutta-Chebyshev method (Sommeijer, Shampine &
-    Verwer 1998) with ``stages`` stages and damping eps.
-
-    Row j (stage j = 0 .. s-1) is (c_j, cy, cp, cpp, ck, cf0, c_{j+1}): the stage evaluates
-    k_j = f(t + c_j h, Y_j) and forms Y_{j+1} = cy y + cp Y_j + cpp Y_{j-1} + h (ck k_j +
-    cf0 k_0); Y_s is the new state. Its stability interval on the negative real axis grows
-    as about 0.65 s^2 (for eps = 2/13), against 4.66 for ck45's five stages."""
-    s, w0 = stages, 1.0 + damping / stages**2
-    t, dt, d2t = [1.0, w0], [0.0, 1.0], [0.0, 0.0]
-    for j in range(2, s + 1):
-        t.append(2 * w0 * t[j - 1] - t[j - 2])
-        dt.append(2 * t[j - 1] + 2 * w0 * dt[j - 1] - dt[j - 2])
-        d2t.append(4 * dt[j - 1] + 2 * w0 * d2t[j - 1] - d2t[j - 2])
-    w1 = dt[s] / d2t[s]
-    b = [d2t[j] / dt[j] ** 2 if j >= 2 else 0.0 for j in range(s + 1)]
-    b[0] = b[1] = b[2]
-    a = [1.0 - b[j] * t[j] for j in range(s + 1)]
-    c = [w1 * d2t[j] / dt[j] if j >= 2 else 0.0 for j in range(s + 1)]
-    c[1] = c[2] / dt[2]
-    rows = [(0.0, 1.0, 0.0, 0.0, b[1] * w1, 0.0, c[1])]
-    for j in range(2, s + 1):
-        mu, nu = 2 * b[j] * w0 / b[j - 1], -b[j] / b[j - 2]
-        mut = 2 * b[j] * w1 / b[j - 1]
-        rows.append((c[j - 1], 1.0 - mu - nu, mu, nu, mut, -a[j - 1] * mut, c[j]))
-    return tuple(rows)
-
-
-class AbstractStageMethod(eqx.Module):
-    """An explicit Runge-Kutta method written as one stage per iteration of the flat loop
-    of :func:`fast_rollout`: stage s evaluates k_s = f(t + c_s h, Y_s) and updates the
-    method's registers (the committed state y, the stage state Y_s, an accumulator, and
-    k_0 for methods that reuse it). ``rows`` holds one row of coefficients per stage."""
-
-    name: str = eqx.field(static=True)
-    rows: tuple = eqx.field(static=True)
-    # whether the accumulator is zeroed at the end of each step
-    resets: bool = eqx.field(static=True, default=False)
-
-    @property
-    def stages(self) -> int:
-        """The number of stages per step (one row each)."""
-        return len(self.rows)
-
-    def times(self, coef_s):
-        """(c_s, the time of the stage state the stage produces), in units of h."""
-        return coef_s[0], coef_s[-1]
-
-    def init_k0(self, y0):
-        """The register for k_0 (None: the method does not keep it)."""
-        return None
-
-    @abc.abstractmethod
-    def stage(self, s, coef_s, last, h, y, ys, acc, f0, k):
-        """One stage: returns (y_new: the step's result after the last stage, Y_{s+1},
-        the accumulator, k_0)."""
-
-
-class ClassicalRK(AbstractStageMethod):
-    """Rows (c_s, b_s, a_s, t_next): sum += b_s k_s, Y_{s+1} = y + a_s h k_s (each stage
-    state from the previous stage only); after the last stage y + h sum is the new state.
-    Classical RK4 has this form."""
-
-    resets: bool = eqx.field(static=True, default=True)
-
-    def stage(self, s, coef_s, last, h, y, ys, acc, f0, k):
-        _, b_s, a_s, _ = coef_s
-        acc = _axpy(b_s, k, acc)
-        y_new = jax.tree_util.tree_map(lambda a, b: jnp.where(last, a + h * b, a), y, acc)
-        return y_new, _axpy(a_s * h, k, y_new), acc, f0
-
-
-class LowStorageRK(AbstractStageMethod):
-    """Williamson's 2N form, rows (c_s, b_s, a_s, t_next): dY = a_s dY + h k_s,
-    Y = Y + b_s dY; a_0 = 0 restarts dY at every step (Carpenter & Kennedy's ck45)."""
-
-    def stage(self, s, coef_s, last, h, y, ys, acc, f0, k):
-        _, b_s, a_s, _ = coef_s
-        acc = jax.tree_util.tree_map(lambda d, kk: a_s * d + h * kk, acc, k)
-        ys = _axpy(b_s, acc, ys)
-        return ys, ys, acc, f0
-
-
-class ChebyshevRK(AbstractStageMethod):
-    """Second-order Runge-Kutta-Chebyshev (:func:`rkc_rows`): rows (c_j, cy, cp, cpp, ck,
-    cf0, c_{j+1}); Y_{j+1} = cy y + cp Y_j + cpp Y_{j-1} + h (ck k_j + cf0 k_0). The
-    accumulator holds Y_{j-1}."""
-
-    def init_k0(self, y0):
-        """A zero register for k_0 = f(y_n), which the stages of RKC use."""
-        return jax.tree_util.tree_map(jnp.zeros_like, y0)
-
-    def stage(self, s, coef_s, last, h, y, ys, acc, f0, k):
-        f0 = jax.tree_util.tree_map(lambda a, b: jnp.where(s == 0, b, a), f0, k)
-        cy, cp, cpp, ck, cf0 = (coef_s[i] for i in range(1, 6))
-        y_new = jax.tree_util.tree_map(
-            lambda y0, yj, yp, kj, k0: cy * y0 + cp * yj + cpp * yp + h * (ck * kj + cf0 * k0),
-            y,
-            ys,
-            acc,
-            k,
-            f0,
-        )
-        return y_new, y_new, ys, f0
-
-
-_ROWS = {
-    "rk4": (
-        (0.0, 1 / 6, 0.5, 0.5),
-        (0.5, 1 / 3, 0.5, 0.5),
-        (0.5, 1 / 3, 1.0, 1.0),
-        (1.0, 1 / 6, 0.0, 1.0),
-    ),
-    "ck45": tuple((_CK_C[i], _CK_B[i], _CK_A[i], (_CK_C + (1.0,))[i + 1]) for i in range(5)),
-}
-METHODS = {
-    "rk4": ClassicalRK("rk4", _ROWS["rk4"]),
-    "ck45": LowStorageRK("ck45", _ROWS["ck45"]),
-}
-"""The fixed-step methods by name: "rk4" (classical fourth-order Runge-Kutta) and "ck45"
-(Carpenter & Kennedy's five-stage, fourth-order low-storage method); :func:`stage_method` also
-takes "rkcS", the S-stage Runge-Kutta-Chebyshev method."""
-
-
-def stage_method(method: str) -> AbstractStageMethod:
-    """The method named ``method``: one of :data:`METHODS` or "rkcS" (S = 2..64 stages)."""
-    if method in METHODS:
-        return METHODS[method]
-    if method.startswith("rkc") and method[3:].isdigit() and 2 <= int(method[3:]) <= 64:
-        return ChebyshevRK(method, rkc_rows(int(method[3:])))
-    raise EhaarmError(
-        f"method must be one of {', '.join(METHODS)} or rkcS (S = 2..64 stages), got {method!r}"
-    )
-
-
-def check_pade_step(
-    delay: float, dt: float, fix: str | None = None, save_dt: float = 0.01, what: str = ""
-) -> None:
-    """One line if the fixed step ``dt`` does not resolve the Padé state of a
-    continuous-control delay (``pade_delay``, pole -2 / delay): the step must keep
-    |lambda dt| <= 1, i.e. delay >= 2 dt. (Stability alone would allow 2.3 times more with
-    ck45, but at |lambda dt| = 1.67 the applied current's integral of u^2 is 9.7 % off on
-    sim-uncertain's TBC with 1 ms of delay; at 0.83, 1.2 %; at 0.42, 0.05 %.) ``fix``: how
-    to mend it (default: a --dt that divides the save step ``save_dt`` and resolves it, or a
-    longer delay); ``what``: the delay's name in the message (default: "a delay of D s")."""
-    if delay < 2.0 * dt * (1 - 1e-9):
-        if fix is None and delay > 0:
-            n = math.ceil(save_dt / (delay / 2.0) - 1e-9)  # steps per save step
-            fix = f"use --dt {save_dt:g}/{n} or a longer delay"
-        elif fix is None:
-            fix = f"raise it to {2.0 * dt:.4g} s or more"
-        raise EhaarmError(
-            f"{what or f'a delay of {delay:g} s'} under continuous control (a Padé state with "
-            f"pole 2 / delay) needs delay >= 2 dt = {2.0 * dt:.4g} s at the fixed step "
-            f"{dt:.4g} s; {fix}"
-        )
+from ._signals import Signals, law_signals
 
 
 @dataclasses.dataclass(frozen=True)
@@ -318,10 +136,6 @@ def batch_last(fn):
         return out, jax.tree_util.tree_map(lambda _: True, out)
 
     return wrapped
-
-
-def _axpy(a, x, y):
-    return jax.tree_util.tree_map(lambda xi, yi: yi + a * xi, x, y)
 
 
 def fast_rollout(
@@ -521,7 +335,6 @@ def _stage_loop(
         check_pade_step(plant.delay, solver.dt)
     # the further states (the Padé state, the chambers' p_b): a dict after the controller's
     extra = plant_extras(plant, controller, demand, umax, q0, zero, zero, ctrl0, not sampled)
-    p_scale = 1e6
     h = jnp.asarray(solver.dt, dtype)
 
     # One stage per loop iteration, all steps in one flat loop (see :class:`AbstractStageMethod`). Measured on
@@ -538,20 +351,14 @@ def _stage_loop(
         # NaN-safe: a non-finite q gives a NaN margin, which is not "outside"
         return envelope_margin(controller.ppc, t, y[0] - demand(t)) <= 0
 
-    def pressure_seen(p_mpa, p_b_mpa):
-        """The load pressure the law reads (with chambers: p_a - p_b, ``read_pressure``)."""
-        return read_pressure(plant, p_mpa * p_scale, None if p_b_mpa is None else p_b_mpa * p_scale)
-
-    def read(k, q, qdot, p_seen, io):
-        """What the sampled law reads at sample k, from the plant state and io =
-        (previous measured angle, delay buffer)."""
-        return read_sensors(plant, k, period, q, qdot, p_seen, io[0], batch)
-
     def save(y, t, io=None, k=None):
-        p_L = y[2] * p_scale
+        """The save row of the closed-loop state y at t (with sensors or a delay: sample k,
+        io = (previous measured angle, delay buffer)): the state and the grid's signals."""
+        p_L = y[2] * P_SCALE
         p_b = y[4].get("p_b") if len(y) > 4 else None
-        p_seen = pressure_seen(y[2], p_b)
-        seen = read(k, y[0], y[1], p_seen, io) if io_on else None
+        # the load pressure the law reads (with chambers: p_a - p_b, ``read_pressure``)
+        p_seen = read_pressure(plant, p_L, None if p_b is None else p_b * P_SCALE)
+        seen = read_sensors(plant, k, period, y[0], y[1], p_seen, io[0], batch) if io_on else None
         _, s = law_signals(controller, demand, umax, t, y[0], y[1], p_seen, y[3], seen)
         if io_on:
             s["u"], _ = delay_line(io[1], s["u"], d_steps)
@@ -560,7 +367,7 @@ def _stage_loop(
             s["u"] = pade_delay(plant, y[4]["pade"], s["u"], umax)[0]
         sig = {k: s[k] for k in keep + (_MEASURED if io_on else ())}
         sig["tau_contact"] = contact_torque(plant.stops, y[0], y[1])
-        return (y[0], y[1], p_L) + (() if p_b is None else (p_b * p_scale,)), sig
+        return (y[0], y[1], p_L) + (() if p_b is None else (p_b * P_SCALE,)), sig
 
     def sample(c):
         """At t = kT: the envelope check, the law's held current and its state's Euler step.
@@ -571,13 +378,12 @@ def _stage_loop(
         full_y = y + (ctrl,)
         if stop:
             out = out | outside(t, full_y)
-        p_seen = pressure_seen(y[2], y[3] if len(y) > 3 else None)
-        seen = read(k, y[0], y[1], p_seen, io) if io_on else (y[0], y[1], p_seen)
-        law = controller(t, *seen, ctrl, demand)
+        law, u, io, _ = sample_law(
+            plant, controller, demand, umax, k, t, period, y, ctrl, io, d_steps, batch
+        )
         ctrl = jax.tree_util.tree_map(lambda a, da: a + period * da, ctrl, law.state_dot)
-        u, buf = delay_line(io[1], jnp.clip(law.u, -umax, umax), d_steps)
         e0 = valve_hold_start(plant, period, u_held, e_prev, u)
-        return y, y, out, u, ctrl, (seen[0], buf), e0, t, k
+        return y, y, out, u, ctrl, io, e0, t, k
 
     def stage(carry, j):
         """One stage of the loop, on the carry (y, Y_s, acc, status, t_stop, out, k_0,
@@ -598,10 +404,7 @@ def _stage_loop(
             held = [u_held, ctrl, io, e0]
             # the valve's current at the stage's time, s into the hold that began at k T
             s_hold = t + c_s * h - (k_sample * m_hold).astype(dtype) * h
-            u_v = valve_current(plant, u_held, e0, s_hold)
-            p_b = ys[3] * p_scale if len(ys) > 3 else None
-            d = vector_field(plant, ys[0], ys[1], ys[2] * p_scale, u_v, t + c_s * h, p_b)
-            k = tuple(v if i < 2 else v / p_scale for i, v in enumerate(d))
+            k = hold_rhs(plant, t + c_s * h, ys, u_held, e0, s_hold)
         else:
             k = closed_loop_rhs(t + c_s * h, ys, args)
         y_new, ys, acc, f0 = method.stage(s, coef[s], last, h, y, ys, acc, f0, k)
@@ -617,11 +420,8 @@ def _stage_loop(
             y, status, t_stop, out, acc = c
             finite = all_finite((y_new, *held[1:2]), batch_last=batch is not None)
             new = jnp.where(out, ENVELOPE, jnp.where(finite, OK, NONFINITE))
-            running = status == OK
-            advance = running & (new == OK)
-            y = jax.tree_util.tree_map(lambda a, b: jnp.where(advance, b, a), y, y_new)
-            t_stop = jnp.where(running & ~advance, t, t_stop)
-            status = jnp.where(running, new, status).astype(jnp.int32)
+            status, t_stop, advance = step_status(status, new, t, t_stop)
+            y = where_advanced(advance, y, y_new)
             if method.resets:
                 acc = jax.tree_util.tree_map(jnp.zeros_like, acc)
             return y, status, t_stop, jnp.zeros_like(out), acc
