@@ -40,11 +40,6 @@ def test_readme_is_short_and_links_resolve():
 API_PAGES = sorted((ROOT / "docs" / "api").glob("*.md"))
 SRC = ROOT / "src"
 PUBLIC_MODULES = ("ehaarm", "ehaarm.sweep", "ehaarm.tune")
-# Public names whose docstring is still missing where they are defined, in files outside this
-# test's remit (src/ehaarm/_simulate; the failure message names the module): each is an
-# expected failure, strict, so that a name leaves this list as soon as its docstring is
-# written.
-PENDING_DOCSTRINGS: set = {"ehaarm.summary_dict", "ehaarm.format_run_summary"}
 
 
 def _public_names():
@@ -55,11 +50,7 @@ def _public_names():
 
 
 def _param(module, name):
-    qualified = f"{module}.{name}"
-    marks = ()
-    if qualified in PENDING_DOCSTRINGS:
-        marks = pytest.mark.xfail(strict=True, reason="no docstring yet (PENDING_DOCSTRINGS)")
-    return pytest.param(module, name, id=qualified, marks=marks)
+    return pytest.param(module, name, id=f"{module}.{name}")
 
 
 def _entries() -> set[str]:
@@ -197,12 +188,6 @@ def test_the_package_all_lists_every_public_name():
         sorted(set(ehaarm.__all__) - public),
     )
     assert all(hasattr(ehaarm, n) for n in ehaarm.__all__)
-
-
-def test_the_pending_list_names_public_names():
-    """The expected failures above are names that still exist."""
-    public = {f"{m}.{n}" for m, n in _public_names()}
-    assert PENDING_DOCSTRINGS <= public, sorted(PENDING_DOCSTRINGS - public)
 
 
 def test_the_docs_examples_use_names_that_exist():

@@ -294,6 +294,11 @@ def trajectory_arrays(res: RunResult) -> dict:
 
 
 def summary_dict(res: RunResult) -> dict:
+    """The run's summary as recorded in its trajectory file (``meta["summary"]``): status, stop
+    time [s], steady max |e| and RMS |e| per joint [deg], peak applied and commanded current
+    [mA], saturated fraction, whether the PPC envelope held, the first violation [s] (inf: none),
+    the minimum envelope margin, time on the end stops per joint [s], solver steps, wall and
+    compile time [s]."""
     m = res.metrics
     return {
         "status": res.meta["status"],
@@ -314,6 +319,7 @@ def summary_dict(res: RunResult) -> dict:
 
 
 def format_run_summary(res: RunResult) -> str:
+    """The run's summary as text, a few lines (what ``ehaarm simulate`` prints)."""
     d = summary_dict(res)
     e, u, uc = d["steady_max_abs_e_deg"], d["peak_u_mA"], d["peak_u_cmd_mA"]
     lines = [
