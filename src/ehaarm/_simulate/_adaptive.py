@@ -51,7 +51,6 @@ from ._rollout import (
     SOLVER,
     Rollout,
     all_finite,
-    step_status,
     where_advanced,
     whole_steps,
 )
@@ -314,6 +313,7 @@ def _simulate_sampled(
         x, c, status, t_stop, steps, io, (u_prev, e_prev) = carry
         t = k * period
         q = x[0]
+        running = status == OK
         bad_env = stop & (_margin(controller, t, q, demand) <= 0)
         out, u, io_new, _ = law(k, x, c, io)
         e0 = valve_hold_start(plant, period, u_prev, e_prev, u)
@@ -323,11 +323,17 @@ def _simulate_sampled(
         new_status = jnp.where(
             bad_env, ENVELOPE, jnp.where(~fin, NONFINITE, jnp.where(~good, SOLVER, OK))
         )
-        status, t_stop, advance = step_status(status, new_status, t, t_stop)
+        # the status update of the fast loop's step_status, written out: with step_status
+        # XLA compiles this program to results that differ in the last bit, which a stiff,
+        # saturated run (bench-b-real's PID) amplifies to 0.05 deg over 20 s
+        new_status = jnp.where(running, new_status, status)
+        newly_stopped = running & (new_status != OK)
+        t_stop = jnp.where(newly_stopped, t, t_stop)
+        advance = running & (new_status == OK)
         x, c, io, valve = where_advanced(
             advance, (x, c, io, (u_prev, e_prev)), (x_new, c_new, io_new, (u, e0))
         )
-        return (x, c, status, t_stop, steps + nst, io, valve), None
+        return (x, c, new_status, t_stop, steps + nst, io, valve), None
 
     def reading(carry, k):
         """What the law reads at sample k and the current applied there (the saved row)."""
