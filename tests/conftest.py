@@ -8,9 +8,15 @@ import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_numpy_rank_promotion", "raise")
-_cache = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), ".jax_cache")
+# The compilation cache lives outside the checkout, so that a fresh clone on the same machine
+# starts warm, and keeps every program (no minimum compile time): the suite's programs are small
+# and many. The commands the tests run, in this process or in subprocesses, share it.
+_cache = os.environ.get("EHAARM_TEST_JAX_CACHE") or os.path.join(
+    os.path.expanduser("~"), ".cache", "ehaarm", "jax-tests"
+)
+os.environ["EHAARM_JAX_CACHE"] = _cache
 jax.config.update("jax_compilation_cache_dir", _cache)
-jax.config.update("jax_persistent_cache_min_compile_time_secs", 2.0)
+jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
 
 # Shapes in signatures (jaxtyping) are checked at run time in the tests (at trace time inside
 # jit): the hook must be installed before anything imports ehaarm.
