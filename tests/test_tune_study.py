@@ -30,7 +30,7 @@ def _untimed(text):
 
 
 def test_the_command_writes_the_library_study(tmp_path, capsys):
-    """The cheapest CLI run of tests/test_tune.py (its fast-cmaes case, so the programs are
+    """The cheapest CLI run of tests/test_tune.py (its fixed-cmaes case, so the programs are
     compiled once for both) against tune_study on the same scenario, controller, sizes and
     defaults."""
     out = tmp_path / "g.json"

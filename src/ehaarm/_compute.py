@@ -32,11 +32,11 @@ def run_threads() -> int:
 
 
 def run_many(jobs: list, *, threads: int | None = None, on_done=None) -> list:
-    """Call each of ``jobs`` (functions of no arguments, e.g. a :func:`run`) on a pool of
+    """Call each of ``jobs`` (functions of no arguments, e.g. an :func:`ehaarm.run_scenario`) on a pool of
     ``threads`` (default :func:`run_threads`) and return their results in the order of
     ``jobs``. XLA compiles and runs outside Python's lock (tracing holds it), so runs of
-    different programs overlap; runs of one program share one compilation
-    (:func:`_compiled`), and each result is what the job gives alone.
+    different programs overlap; runs of one program share one compilation (the
+    scenario run's compile cache), and each result is what the job gives alone.
     ``on_done(index, result)`` is called in this thread as each job finishes. The first
     error raised by a job is raised here, after the jobs already started have finished
     (none is started after it)."""

@@ -15,8 +15,9 @@ from ._units import BAR, DEG
 
 
 def pyplot():
-    """matplotlib.pyplot, on the Agg backend unless one was chosen; imported at the first
-    figure, not with the package (it adds about 1 s to every command's start)."""
+    """matplotlib.pyplot, switched to the Agg backend (figures are written to files, never
+    shown); imported at the first figure, not with the package (it adds about 1 s to every
+    command's start)."""
     import matplotlib
 
     matplotlib.use("Agg", force=False)

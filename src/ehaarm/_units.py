@@ -14,5 +14,5 @@ BAR = 1e5
 MM = 1e-3
 """One millimetre [m]."""
 P_SCALE = 1e6
-"""The adaptive solver's pressure unit [Pa]: pressures ride in its state in MPa, so that
-they are of the order of the angles and rates beside them in its error norm."""
+"""Not a user's unit: the adaptive solver's pressure unit [Pa]. Pressures ride in its state in
+MPa, so that they are of the order of the angles and rates beside them in its error norm."""

@@ -82,7 +82,7 @@ def _dot_centres(centres, x):
     """centres @ x as a sum over the 8 inputs, also for batch-last arrays (x (8, batch),
     centres (k, 8, 1)): elementwise products that XLA fuses with the features' exponential,
     where a (k, 8) x (8, batch) matrix product was a library call per evaluation (ANNC,
-    one core, per sample and stage, with _sweep._options: 733 -> 675 ns)."""
+    one core, per sample and stage, with the sweep's CPU compiler options: 733 -> 675 ns)."""
     return sum(centres[:, d] * x[d] for d in range(centres.shape[1]))
 
 
@@ -141,7 +141,7 @@ def rbf_input(q, qdot, alpha1, alpha1dot) -> Float[ArrayLike, "8 *batch"]:
     """X = [x1, x2, alpha1, alpha1dot] of section III-C.
 
     Per sample, a concatenation. With a trailing batch axis (the sweep's batch-last loop,
-    ``_sweep.batch_last``: each part (2, batch)), X is assembled as a sum of products with
+    :func:`ehaarm.sweep.batch_last`: each part (2, batch)), X is assembled as a sum of products with
     the (8, 2) selection matrices instead. XLA's CPU backend emitted the fused loops that
     ended in the concatenation (X, and its tangent along the loop, which holds alpha1's
     second derivative) as scalar code, about a third of the ANNC's time; a product's

@@ -323,9 +323,10 @@ def _simulate_sampled(
         new_status = jnp.where(
             bad_env, ENVELOPE, jnp.where(~fin, NONFINITE, jnp.where(~good, SOLVER, OK))
         )
-        # the status update of the fast loop's step_status, written out: with step_status
-        # XLA compiles this program to results that differ in the last bit, which a stiff,
-        # saturated run (bench-b-real's PID) amplifies to 0.05 deg over 20 s
+        # the status update of the fast loop's step_status, written out on purpose: with a
+        # call to step_status XLA compiles this program to results that differ in the last
+        # bit, which a stiff, saturated run (bench-b-real's PID) amplifies to 0.05 deg over
+        # 20 s; keep it this way unless the trajectories are compared again
         new_status = jnp.where(running, new_status, status)
         newly_stopped = running & (new_status != OK)
         t_stop = jnp.where(newly_stopped, t, t_stop)

@@ -1,8 +1,9 @@
 """A rollout and how it ended: :class:`Rollout` (one simulated run on a uniform save grid),
 its :class:`Status` (OK, SOLVER, NONFINITE, ENVELOPE: the error left the PPC envelope of
 (10)) with :data:`STATUS_NAMES`, and the pieces both paths (adaptive and fixed-step) build
-one with: :func:`whole_steps` (the check of every time grid), :func:`all_finite`, and
-:func:`step_status` / :func:`where_advanced` (a step that ends the run freezes its state).
+one with: :func:`whole_steps` (the check of every time grid), :func:`all_finite`,
+:func:`where_advanced` (a step that ends the run freezes its state) and, in the fast loop,
+:func:`step_status`.
 
 The solve never returns a failure as plausible numbers: ``Rollout.status`` says OK, SOLVER
 (the solver gave up: step limit, step size collapse), NONFINITE, or ENVELOPE (the error left

@@ -79,13 +79,11 @@ from ..._registry import make_controller
 from ..._simulate import SCENARIOS, SolverOptions, run, trajectory_arrays
 from ..._units import DEG
 from ._claims import score_claims
-from ._reproduce import COMPARISONS, scored_arrays, training_record
+from ._reproduce import COMPARISONS, horizon, scored_arrays, training_record
 
 STROKE_M = 0.080  # UG1511R25/16-80: 80 mm stroke
 SUPPLY_RISE_S = 3.5  # V-A: "approximately 2-5 s" of energy storage and pressure preparation
 VISCOUS_READING_NS_PER_M = 500.0  # Table I's mu = 500 "s/m", read as a viscous coefficient
-
-QUICK_T1 = 4.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -345,8 +343,7 @@ def readings_study(out: Path, *, quick: bool = False, log=print) -> dict:
     finished run. Returns the ``readings.json`` document."""
     out = Path(out)
     t_start = time.perf_counter()
-    t1 = QUICK_T1 if quick else 20.0
-    steady_from = t1 / 2 if quick else 10.0
+    t1, steady_from = horizon(quick)
     bench = {c: shipped_bench_gains(c) for c in BENCH_CONTROLLERS}
     readings = study_readings()
     for _, r in readings:  # every W(0) the study needs, before any work

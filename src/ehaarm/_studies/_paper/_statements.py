@@ -20,6 +20,9 @@ The reason templates of the ``limit`` scorer are :meth:`str.format` strings with
 ``ev`` (the window's evidence); the window's evidence text follows them.
 """
 
+from ..._control._rbf import DEFAULT_NODES
+from .._pretraining._pretrain import MSE_GOALS
+
 # ----------------------------------------------------------------------------- thresholds
 # Each threshold is fixed by the sentence it is taken from, before any run was scored; the
 # paper's numbers are claims to check, not targets.
@@ -52,9 +55,8 @@ SATISFACTORY_SAT_FRAC = 0.05
 # node's weight moves from W(0) by more than this at some time [N m].
 WEIGHT_MOVED_NM = 1e-3
 # Fig. 6 (IV-B): "goals are selected as 0.1 and 0.15 ... by the selected 68 and 57 network
-# nodes".
-MSE_GOALS = (0.1, 0.15)
-PAPER_NODES = (68, 57)
+# nodes": the pretraining's MSE_GOALS and the networks' DEFAULT_NODES (imported above).
+PAPER_NODES = DEFAULT_NODES
 # Fig. 9 (IV-B): "the model estimation error can be constrained in a satisfactory
 # neighborhood by ANNC": relative RMS of W'S - F below 0.2 in steady state. Also used for
 # Fig. 24 (V-B), "which indicates the robustness of ANNC".

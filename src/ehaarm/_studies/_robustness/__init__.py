@@ -1,7 +1,8 @@
 """Monte Carlo robustness sweeps: plants drawn with parametric uncertainty
-(:mod:`.._sampling`), one batched fixed-step closed loop per block of samples
-(:func:`ehaarm.sweep.fast_rollout`), run on local devices, pinned worker processes or
-several hosts (``_runner``, ``_workers``), chunk files with resume (``_store``), and a
+(``_sampling``), one batched fixed-step closed loop per block of samples
+(:func:`ehaarm.sweep.fast_rollout`), run on local devices or pinned worker processes
+(``_runner``, ``_workers``; several hosts through :mod:`ehaarm._compute`), chunk files with
+resume (``_store``), and a
 summary with plots (``_summary``).
 
 The simulated plant of sample i is the sweep's nominal plant times the sample's factors (a
@@ -9,7 +10,6 @@ scenario's own ``scales`` are not applied: the sweep's factors replace them). Th
 supplies the demands, the initial state, the horizon and the saturation.
 """
 
-from ..._compute import available_cores as available_cores
 from ..._compute import cpu_workers as cpu_workers
 from ..._compute import init_distributed as init_distributed
 from ..._compute import set_cpu_devices as set_cpu_devices
@@ -38,7 +38,6 @@ from ._replay import Replay as Replay
 from ._replay import config_from_folder as config_from_folder
 from ._replay import replay_sample as replay_sample
 from ._runner import BatchRunner as BatchRunner
-from ._runner import pad_rows as pad_rows
 from ._sampling import DEFAULT_RANGE as DEFAULT_RANGE
 from ._sampling import DEFAULT_VARY as DEFAULT_VARY
 from ._sampling import PAPER_CASE as PAPER_CASE
@@ -49,7 +48,6 @@ from ._sampling import sample_factors as sample_factors
 from ._stats import clopper_pearson as clopper_pearson
 from ._stats import hoeffding_samples as hoeffding_samples
 from ._store import load_results as load_results
-from ._store import owned_chunks as owned_chunks
 from ._store import run_sweep as run_sweep
 from ._summary import failure_maps as failure_maps
 from ._summary import format_summary as format_summary

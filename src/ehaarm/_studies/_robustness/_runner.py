@@ -1,6 +1,7 @@
 """Running blocks of samples: the jitted, vmapped, sharded block program of one controller
 (:class:`BatchRunner`), or the same program in pinned worker processes
-(:class:`~ehaarm.sweep.ProcessRunner`), the CPU device and worker counts, and several hosts.
+(:class:`~ehaarm.sweep.ProcessRunner`). The CPU device and worker counts, XLA's CPU options
+and several hosts live in :mod:`ehaarm._compute`.
 
 - Local devices: each chunk is cut into groups of block x (local device count) samples,
   laid out with ``NamedSharding(Mesh(jax.local_devices(), ("batch",)), P("batch"))``; each
@@ -10,7 +11,7 @@
 - Local worker processes (the default on a CPU-only host with 2 or more cores,
   ``--cpu-workers``): one process per core, pinned to it, with one JAX device each.
 - On a CPU the block program is compiled without YNNPACK fusions and, with AVX-512, for
-  512-bit vectors (see :func:`_options`).
+  512-bit vectors (``cpu_compiler_options``).
 - Several hosts (``jax.distributed``, :func:`init_distributed`): every process runs the
   same command with its own ``--process-id``; process p owns the chunks k with
   k % P == p and writes its own chunk files into the shared ``--out`` folder; process 0

@@ -201,7 +201,7 @@ def run_sweep(
     Each chunk of each controller is computed as one sharded batch and written atomically to
     its own file; with ``resume`` finished chunks are skipped. Memory is bounded by the chunk
     size: a chunk's metrics go to disk before the next chunk starts. With ``workers`` > 0
-    the blocks run in that many pinned worker processes (see :mod:`ehaarm._studies._workers`)
+    the blocks run in that many pinned worker processes (:class:`~ehaarm.sweep.ProcessRunner`)
     instead of on ``devices``. ``confidence`` is the level of the summary's intervals (a
     report setting: it does not change a chunk)."""
     check_confidence(confidence)
