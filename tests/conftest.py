@@ -3,6 +3,9 @@
 import os
 
 os.environ.setdefault("MPLBACKEND", "Agg")
+# as the command sets it (src/ehaarm_cli.py): equinox's checks as values, not host callbacks,
+# so that the adaptive path's programs are cached too
+os.environ.setdefault("EQX_ON_ERROR", "nan")
 
 import jax  # noqa: E402
 

@@ -145,8 +145,9 @@ def _tiny_study(monkeypatch):
 
 
 def _timeless(text: str) -> str:
-    """``text`` without its wall and compile times."""
-    return re.sub(r"\d+(\.\d+)? s\b", "<t> s", text)
+    """``text`` without its wall and compile times and its count of programs built (a program
+    another test built in this process is not built again)."""
+    return re.sub(r"\d+(\.\d+)? s\b", "<t> s", re.sub(r"\d+ programs", "<n> programs", text))
 
 
 def test_the_command_writes_what_the_library_returns(tmp_path, capsys, monkeypatch):
@@ -169,8 +170,10 @@ def test_the_command_writes_what_the_library_returns(tmp_path, capsys, monkeypat
     # it prints the library's line per run, then what it wrote
     assert [_timeless(x) for x in printed[:-1]] == [_timeless(x) for x in logged]
     assert _timeless(printed[-1]) == _timeless(
-        f"wrote {cli}/REPORT.md, claims.json, 0 figures, 1 trajectories in 0 s"
+        f"wrote {cli}/REPORT.md, claims.json, 0 figures, 1 trajectories in 0 s "
+        "(1 programs built in 0 s)"
     )
+    assert res.programs == 0 and res.compile_s == 0  # the command built the one program
 
 
 def test_a_folder_with_a_report_is_complete(tmp_path, monkeypatch):

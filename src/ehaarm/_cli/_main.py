@@ -34,7 +34,8 @@ class _Parser(argparse.ArgumentParser):
 
 
 def setup_jax() -> None:
-    """64-bit floats, and a persistent compilation cache so that repeated runs skip XLA."""
+    """64-bit floats, and a persistent compilation cache that keeps every program, so that a
+    repeated run skips XLA (``EHAARM_JAX_CACHE``: its folder, ``0``: none)."""
 
     jax.config.update("jax_enable_x64", True)
     cache = os.environ.get(
@@ -43,7 +44,7 @@ def setup_jax() -> None:
     if cache and cache != "0":
         try:
             jax.config.update("jax_compilation_cache_dir", cache)
-            jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+            jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
         except Exception:  # an older jax without these options: run uncached
             pass
 

@@ -313,6 +313,8 @@ class Reproduction:
     figures: list  # the figure files' names
     report: str  # REPORT.md's text
     elapsed_s: float  # the wall time [s] (REPORT.md gives it)
+    programs: int  # the programs this process built (traced and compiled, or read from the cache)
+    compile_s: float  # the time spent building them [s], summed over the runs' threads
 
 
 def claims_json(claims) -> str:
@@ -339,7 +341,8 @@ def reproduce(out: Path, *, quick: bool = False, log=print, w0=None, gains=None)
     every run but the 'paper gains' references, the set of each controller they apply to
     (an error if they apply to none). ``quick``: 4 s horizons (verdicts then on t >= 2 s).
     ``log``: called with a line per finished run. Returns what was run, scored and written
-    (``out``, ``claims``, ``trajs``, ``figures``, ``report``, ``elapsed_s`` [s]).
+    (``out``, ``claims``, ``trajs``, ``figures``, ``report``, ``elapsed_s`` [s], and the
+    ``programs`` built with the ``compile_s`` [s] they took).
 
     Bad inputs (a W(0) or gains file) are refused before anything is written. Nothing is
     written until every run has finished; then each file is written atomically (a temporary
@@ -360,6 +363,7 @@ def reproduce(out: Path, *, quick: bool = False, log=print, w0=None, gains=None)
         make_controller(r.controller, w0=w0, gains=r.gains, leak_to=r.leak)
     out.mkdir(parents=True, exist_ok=True)
     results = run_plan(plan, t1=t1, steady_from=steady_from, w0=w0, log=log)
+    built = [res.compile_s for res, _, _ in results if res.compile_s > 0]
     (out / "REPORT.md").unlink(missing_ok=True)  # written last: its presence means complete
     trajs, summaries, variants = {}, {}, {}
     for r, (res, controller, d) in zip(plan, results):
@@ -404,6 +408,7 @@ def reproduce(out: Path, *, quick: bool = False, log=print, w0=None, gains=None)
         t1=t1,
         steady_from=steady_from,
         elapsed=elapsed,
+        programs=(len(built), sum(built)),
     )
     atomic_write_text(out / "REPORT.md", report)
     return Reproduction(
@@ -417,4 +422,6 @@ def reproduce(out: Path, *, quick: bool = False, log=print, w0=None, gains=None)
         figures=figures,
         report=report,
         elapsed_s=elapsed,
+        programs=len(built),
+        compile_s=float(sum(built)),
     )
