@@ -15,6 +15,7 @@ The ANNC uses no arm parameter. Two things in (24) need care:
 from __future__ import annotations
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 from jaxtyping import ArrayLike, Float
 
@@ -37,11 +38,13 @@ class NeuralModel(AbstractModelTerm):
         gamma: adaptation gain Gamma_i = gamma I (paper: 20).
         eta: leakage eta_i (paper: 0.02).
         accel_tau: time constant [s] of the dirty derivative that estimates qddot.
-        leak_to: "zero" (default): the leakage of (29) as printed, -Gamma eta W, which decays
-            W(0) with time constant 1/(Gamma eta) = 2.5 s at the paper's gains, so the
-            pretrained weights are forgotten within about 10 s; "prior": leak towards W(0)
-            instead, -Gamma eta (W - W(0)) (a sigma-modification that keeps the pretrained
-            model as the estimate the law returns to; not the paper's law).
+        leak_prior: where the leakage of (29) leads, as a fraction of W(0): -Gamma eta (W -
+            leak_prior W(0)). 0 (default, ``leak_to="zero"``): the leakage as printed, -Gamma
+            eta W, which decays W(0) with time constant 1/(Gamma eta) = 2.5 s at the paper's
+            gains, so the pretrained weights are forgotten within about 10 s; 1
+            (``leak_to="prior"``): towards W(0), -Gamma eta (W - W(0)) (a sigma-modification
+            that keeps the pretrained model as the estimate the law returns to; not the
+            paper's law). A number, so that both share one compiled program.
         oracle: None (default), or a simulated plant whose exact qddot replaces the dirty
             derivative: an upper bound for the readings study only (an ANNC with an oracle
             reads the plant, which a real one cannot).
@@ -54,17 +57,26 @@ class NeuralModel(AbstractModelTerm):
     gamma: Float[ArrayLike, "*#batch"] = eqx.field(converter=_arr, default=20.0)
     eta: Float[ArrayLike, "*#batch"] = eqx.field(converter=_arr, default=0.02)
     accel_tau: Float[ArrayLike, "*#batch"] = eqx.field(converter=_arr, default=2e-3)
-    leak_to: str = eqx.field(static=True, default="zero")
+    leak_prior: Float[ArrayLike, "*#batch"] = eqx.field(converter=_arr, default=0.0)
     oracle: Plant | None = None
 
     def __check_init__(self):
-        if self.leak_to not in ("zero", "prior"):
-            raise EhaarmError(f"leak_to must be 'zero' or 'prior', got {self.leak_to!r}")
+        if not isinstance(self.leak_prior, jax.core.Tracer):
+            lp = jax.device_get(self.leak_prior)
+            if not ((lp >= 0) & (lp <= 1)).all():
+                raise EhaarmError(f"leak_prior must be a fraction in [0, 1], got {lp}")
         if self.w1_0.shape != (self.net1.nodes,) or self.w2_0.shape != (self.net2.nodes,):
             raise EhaarmError(
                 f"W(0) shapes {self.w1_0.shape}, {self.w2_0.shape} do not match the networks' "
                 f"{self.net1.nodes}, {self.net2.nodes} nodes"
             )
+
+    @property
+    def leak_to(self) -> str | float:
+        """The leakage's target by name: "zero" (``leak_prior`` 0), "prior" (1), else the
+        fraction."""
+        lp = float(self.leak_prior)
+        return {0.0: "zero", 1.0: "prior"}.get(lp, lp)
 
     def gain_table(self) -> dict:
         """The law's named gains: Gamma and eta of (29), and the acceleration filter's time
@@ -93,11 +105,10 @@ class NeuralModel(AbstractModelTerm):
 
     def state_rate(self, q, qdot, alpha1, alpha1dot, z2, state):
         """The weights' update law (29), W' = -Gamma (S z2 + eta W) (W - W(0) in the leak
-        with ``leak_to="prior"``), and the first-order velocity filter's rate."""
+        with ``leak_prior`` 1), and the first-order velocity filter's rate."""
         s1, s2 = self.features(q, qdot, alpha1, alpha1dot)
-        prior = self.leak_to == "prior"
-        leak1 = state["W1"] - self.w1_0 if prior else state["W1"]
-        leak2 = state["W2"] - self.w2_0 if prior else state["W2"]
+        leak1 = state["W1"] - self.leak_prior * self.w1_0
+        leak2 = state["W2"] - self.leak_prior * self.w2_0
         return {
             "W1": -self.gamma * (s1 * z2[0] + self.eta * leak1),  # (29)
             "W2": -self.gamma * (s2 * z2[1] + self.eta * leak2),
@@ -121,6 +132,10 @@ class NeuralModel(AbstractModelTerm):
         return eqx.tree_at(lambda m: m.accel_tau, self, tau)
 
 
+# the leakage's targets by name, as fractions of W(0) (NeuralModel.leak_prior)
+LEAK_TARGETS = {"zero": 0.0, "prior": 1.0}
+
+
 def annc(
     net1: RBFNet | None = None,
     net2: RBFNet | None = None,
@@ -139,8 +154,17 @@ def annc(
     net2 = default_net(DEFAULT_NODES[1], seed=2) if net2 is None else net2
     w1_0 = jnp.zeros(net1.nodes) if w1_0 is None else w1_0
     w2_0 = jnp.zeros(net2.nodes) if w2_0 is None else w2_0
+    if leak_to not in LEAK_TARGETS:
+        raise EhaarmError(f"leak_to must be 'zero' or 'prior', got {leak_to!r}")
     model = NeuralModel(
-        net1, net2, w1_0, w2_0, gamma=gamma, eta=eta, accel_tau=accel_tau, leak_to=leak_to
+        net1,
+        net2,
+        w1_0,
+        w2_0,
+        gamma=gamma,
+        eta=eta,
+        accel_tau=accel_tau,
+        leak_prior=LEAK_TARGETS[leak_to],
     )
     actuator = ActuatorParams() if actuator is None else actuator
     return Backstepping(actuator=actuator, model=model, **gains)

@@ -90,8 +90,11 @@ class Hydraulics(eqx.Module):
     >= 0 with p_a >= 0; 0 at the start of a supply build-up). The cylinder pushes (p_L > 0)
     up to p_L = P but pulls only to -alpha P: the annulus' smaller area.
 
+    As p_s -> inf the orifice factor is exactly 1: ``supply = inf`` (without a rod) is the
+    paper's plant itself, so that one compiled program serves both.
+
     Attributes:
-        supply: p_s [Pa], > 0 (``--supply-bar``; the bench's pump gives 50 bar).
+        supply: p_s [Pa], > 0 (the bench's pump gives 50 bar; inf: the paper's model).
         rise: the build-up time [s], >= 0 (``--supply-rise``; 0: p_s from t = 0).
         rod: the cylinders' rod diameter [m] (``--rod-mm``; > 0, the command line keeps it
             to an annulus of at least MIN_AREA_RATIO of the bore); None: the load-pressure
@@ -109,8 +112,10 @@ class Hydraulics(eqx.Module):
         if any(isinstance(x, jax.core.Tracer) for x in fields):
             return
         p_s, rise = jax.device_get(self.supply), jax.device_get(self.rise)
-        if not ((p_s > 0).all() and math.isfinite(float(p_s.max()))):
+        if not (p_s > 0).all():
             raise EhaarmError(f"supply pressure must be a positive number of Pa, got {p_s}")
+        if self.rod is not None and not math.isfinite(float(p_s.max())):
+            raise EhaarmError(f"chambers (a rod) need a finite supply pressure, got {p_s} Pa")
         if not ((rise >= 0).all() and math.isfinite(float(rise.max()))):
             raise EhaarmError(f"--supply-rise must be a number of seconds >= 0, got {rise}")
         if self.rod is not None:

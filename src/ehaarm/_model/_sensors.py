@@ -35,6 +35,8 @@ class Sensors(eqx.Module):
         noise_p: standard deviation of the load pressure noise [Pa] (>= 0).
         counts: encoder counts per revolution (> 0; ``inf``: no quantisation).
         key: the run's PRNG key data (``jax.random.key_data`` of a key, shape (2,)).
+        on: 1 (default): the law reads these sensors; 0: the true state, as without sensors
+            (so that one compiled program serves runs with sensors and without).
     """
 
     noise_q: Float[ArrayLike, "*#batch"] = array_field(0.0)
@@ -44,6 +46,7 @@ class Sensors(eqx.Module):
         converter=lambda k: jnp.asarray(k, dtype=jnp.uint32),
         default_factory=lambda: jax.random.key_data(jax.random.PRNGKey(0)),
     )
+    on: Float[ArrayLike, "*#batch"] = array_field(1.0)
 
     def __check_init__(self):
         fields = (self.noise_q, self.noise_p, self.counts)
@@ -55,6 +58,10 @@ class Sensors(eqx.Module):
                 raise EhaarmError(f"{name} must be a finite standard deviation >= 0, got {v}")
         if not (c > 0).all():
             raise EhaarmError(f"encoder counts per revolution must be > 0, got {c}")
+        if not isinstance(self.on, jax.core.Tracer):
+            on = jax.device_get(self.on)
+            if not ((on == 0) | (on == 1)).all():
+                raise EhaarmError(f"the sensors' switch 'on' must be 0 or 1, got {on}")
 
     def for_sample(self, i) -> "Sensors":
         """These sensors with the key of sample i of a sweep: ``fold_in(key, i)``."""
@@ -69,6 +76,7 @@ class Sensors(eqx.Module):
             noise_p=self.noise_p if noise_bar is None else noise_bar * BAR,
             counts=self.counts if counts is None else counts,
             key=self.key,
+            on=self.on,
         )
 
     def for_plant(self, factors) -> "Sensors":
@@ -84,7 +92,8 @@ class Sensors(eqx.Module):
 
     def read(self, k, period, q, p_L, q_prev):
         """(q_m, qdot_m, p_m) at sample k, given the previous sample's measured angle
-        ``q_prev`` (ignored at k = 0); one sample's arrays (q, p_L: (2,))."""
+        ``q_prev`` (ignored at k = 0); one sample's arrays (q, p_L: (2,)). (``on`` is read
+        by the sampled law's link, ``ehaarm._simulate``: off, it reads the true state.)"""
         n = jax.random.normal(
             jax.random.fold_in(jax.random.wrap_key_data(self.key), k), (4,), q.dtype
         )

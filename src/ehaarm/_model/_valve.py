@@ -43,12 +43,13 @@ class Valve(eqx.Module):
     Phi(s) = exp(-zeta omega s) [C(s) I + S(s) (A + zeta omega I)], A = [[0, 1], [-omega^2,
     -2 zeta omega]], C = cos(omega_d s), S = sin(omega_d s) / omega_d, omega_d^2 = omega^2 (1 -
     zeta^2) (cosh and sinh for zeta > 1). No step size sees the valve's pole: a fast valve
-    costs nothing and, as hz grows, the plant is the paper's. The paper neglects the valve
-    because "the cutoff frequency of a servo valve is far greater than the control system
-    bandwidth" (III-A).
+    costs nothing and, as hz grows, the plant is the paper's: ``hz = inf`` is the static
+    valve itself (u_v = u), so that one compiled program serves both. The paper neglects
+    the valve because "the cutoff frequency of a servo valve is far greater than the control
+    system bandwidth" (III-A).
 
     Attributes:
-        hz: natural frequency [Hz] (> 0; ``--valve-hz``).
+        hz: natural frequency [Hz] (> 0; inf: the static valve).
         zeta: damping ratio [-] (> 0; ``--valve-zeta``).
     """
 
@@ -59,14 +60,17 @@ class Valve(eqx.Module):
         if isinstance(self.hz, jax.core.Tracer) or isinstance(self.zeta, jax.core.Tracer):
             return
         hz, z = jax.device_get(self.hz), jax.device_get(self.zeta)
-        if not ((hz > 0).all() and math.isfinite(float(hz.max()))):
-            raise EhaarmError(f"--valve-hz must be a positive number of Hz, got {hz}")
+        if not (hz > 0).all():
+            raise EhaarmError(
+                f"the valve's natural frequency must be > 0 Hz (inf: static), got {hz}"
+            )
         if not ((z > 0).all() and math.isfinite(float(z.max()))):
             raise EhaarmError(f"--valve-zeta must be a positive damping ratio, got {z}")
 
     def transition(self, s):
-        """Phi(s) as its four entries (phi11, phi12, phi21, phi22), for s >= 0 [s]."""
-        w = 2.0 * jnp.pi * self.hz
+        """Phi(s) as its four entries (phi11, phi12, phi21, phi22), for s >= 0 [s] (a finite
+        ``hz``; :meth:`advance` handles the static valve)."""
+        w = 2.0 * jnp.pi * jnp.where(jnp.isfinite(self.hz), self.hz, 1.0)
         zw = self.zeta * w
         x = w * w * (1.0 - self.zeta * self.zeta) * s * s  # (omega_d s)^2, < 0 if zeta > 1
         # cos(sqrt x) and sin(sqrt x)/sqrt x are, for x < 0, cosh and sinh(r)/r of r =
@@ -92,7 +96,13 @@ class Valve(eqx.Module):
 
     def advance(self, u, e, s):
         """The valve state e = (u_v - u, u_v') after s [s] of the held current u, and the
-        equivalent current u_v there: (e(s), u_v(s))."""
+        equivalent current u_v there: (e(s), u_v(s)); the static valve (``hz = inf``) passes
+        u itself and keeps e = 0."""
         p11, p12, p21, p22 = self.transition(s)
         pos = p11 * e[0] + p12 * e[1]
-        return (pos, p21 * e[0] + p22 * e[1]), u + pos
+        vel = p21 * e[0] + p22 * e[1]
+        static = jnp.isinf(self.hz)
+        zero = jnp.zeros_like(pos)
+        return (jnp.where(static, zero, pos), jnp.where(static, zero, vel)), jnp.where(
+            static, u, u + pos
+        )

@@ -14,13 +14,14 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import jax
 import jax.numpy as jnp
 
 from .._errors import EhaarmError
-from .._model import Plant, read_pressure
+from .._model import Hydraulics, Plant, Sensors, Valve, read_pressure
 from .._units import P_SCALE
 from ._rollout import whole_steps
 
@@ -91,11 +92,43 @@ def read_sensors(plant: Plant, k, period, q, qdot, p_L, q_prev, batch=None):
     if sen is None:
         return q, qdot, p_L
     if batch is None:
-        return sen.read(k, period, q, p_L, q_prev)
-    sen = jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, a.shape[:-1] + (batch,)), sen)
-    return jax.vmap(lambda s, x, p, xp: s.read(k, period, x, p, xp), in_axes=-1, out_axes=-1)(
-        sen, q, p_L, q_prev
-    )
+        seen = sen.read(k, period, q, p_L, q_prev)
+    else:
+        sen = jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, a.shape[:-1] + (batch,)), sen)
+        seen = jax.vmap(lambda s, x, p, xp: s.read(k, period, x, p, xp), in_axes=-1, out_axes=-1)(
+            sen, q, p_L, q_prev
+        )
+    on = sen.on > 0  # off (``Sensors.on`` 0): the true state, as without sensors
+    return tuple(jnp.where(on, m, x) for m, x in zip(seen, (q, qdot, p_L)))
+
+
+# The delay line of a sampled run's program holds this many periods at least (a multiple of
+# it for longer delays), so that runs with delays up to it share one program.
+DELAY_LINE_PERIODS = 8
+
+
+def superset_plant(plant: Plant, period: float) -> Plant:
+    """``plant`` under sampled control at ``period`` [s] with every option of the valve, the
+    sensors and the command link present and those it lacks switched off by their values:
+    the static valve (``Valve.hz = inf``), the true state (``Sensors.on = 0``), a delay of 0
+    on a delay line of :data:`DELAY_LINE_PERIODS` (``Plant.delay_varied``) and, without
+    chambers, the paper's load pressure (``Hydraulics.supply = inf``). Each switched-off
+    option computes what its absence does, so the run is the same to rounding, and runs
+    that differ in these options or their values share one compiled program. (Chambers add
+    a state: they stay a program of their own.)"""
+    m = delay_periods(plant, period)
+    changes = {}
+    if plant.delay_varied is None:
+        line = -(-max(m, 1) // DELAY_LINE_PERIODS) * DELAY_LINE_PERIODS
+        changes["delay"] = line * period
+        changes["delay_varied"] = jnp.asarray(m * period, dtype=float)
+    if plant.hydraulics is None:
+        changes["hydraulics"] = Hydraulics(supply=jnp.inf)
+    if plant.valve is None:
+        changes["valve"] = Valve(hz=jnp.inf)
+    if plant.sensors is None:
+        changes["sensors"] = Sensors(on=0.0)
+    return dataclasses.replace(plant, **changes)
 
 
 def valve_hold_start(plant: Plant, period, u_prev, e_prev, u):

@@ -21,7 +21,7 @@ from .._model import joint_range_error, plant_to_dict
 from .._registry import make_controller, w0_source
 from .._units import DEG
 from ._adaptive import SolverOptions, simulate
-from ._link import check_delay_horizon, delay_periods
+from ._link import check_delay_horizon, delay_periods, superset_plant
 from ._metrics import Metrics, metrics
 from ._rollout import STATUS_NAMES, Rollout, whole_steps
 from ._scenarios import STEADY_FROM_S, Scenario, check_initial_state
@@ -196,8 +196,10 @@ def run(
     solver = SolverOptions(max_steps=max(100_000, int(5_000 * t1))) if solver is None else solver
     qdot0 = jnp.zeros(2) if qdot0 is None else jnp.asarray(qdot0, dtype=float)
     p0 = jnp.zeros(2) if p0 is None else jnp.asarray(p0, dtype=float)
+    # sampled runs: one program for every valve, sensor and delay option (superset_plant)
+    sim_plant = plant if period is None else superset_plant(plant, period)
     args = (
-        plant,
+        sim_plant,
         ctrl,
         demand,
         q0,
@@ -215,6 +217,8 @@ def run(
     r, s, m = compiled(*args)
     jax.block_until_ready(m)
     wall = time.perf_counter() - t0
+    if sim_plant is not plant and plant.sensors is None and plant.delay == 0:
+        r = dataclasses.replace(r, measured=None, u_applied=None)  # the law read the state
     meta = {
         "scenario": scenario.name,
         "paper_section": scenario.paper,

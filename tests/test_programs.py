@@ -1,0 +1,130 @@
+"""One compiled program for the sampled runs of a controller: the plant with every valve, sensor
+and delay option present, those a run lacks switched off by their values (superset_plant),
+simulates what the plant without them does, and a new value of any option reuses the program."""
+
+import dataclasses
+import logging
+
+import equinox as eqx
+import jax
+import numpy as np
+import pytest
+
+import ehaarm
+from ehaarm import Hydraulics, Sensors, Valve
+from ehaarm._simulate import SCENARIOS, simulate
+from ehaarm._simulate._link import DELAY_LINE_PERIODS, superset_plant
+from ehaarm._units import BAR, DEG
+
+T1 = 1.0
+
+
+@eqx.filter_jit
+def _rollout(plant, ctrl, demand, q0, period):
+    return simulate(plant, ctrl, demand, q0, t1=T1, umax=20.0, sample_period=period)
+
+
+def _compare(plant):
+    sc = SCENARIOS["bench-b"]
+    ctrl = ehaarm.make_controller("pid")
+    args = (ctrl, sc.demand(), sc.q0(), sc.sample_period)
+    own = _rollout(plant, *args)
+    sup = _rollout(superset_plant(plant, sc.sample_period), *args)
+    assert int(own.status) == int(sup.status) == 0
+    for name in ("q", "qdot", "p_L"):
+        a, b = np.asarray(getattr(own, name)), np.asarray(getattr(sup, name))
+        scale = np.abs(a).max()
+        assert np.abs(a - b).max() <= 1e-9 * scale, name
+
+
+def test_superset_of_the_paper_plant_is_the_paper_plant():
+    """Static valve (hz = inf), true state (sensors off), no delay on the delay line, the
+    paper's load pressure (supply = inf): the same rollout as the plant without any of them."""
+    _compare(SCENARIOS["bench-b"].plant())
+
+
+def test_superset_of_the_chambers_plant_without_link_options():
+    """bench-b-real's chambers without its valve, sensors and delay: the switched-off options
+    give the rollout of the plant that lacks them."""
+    real = SCENARIOS["bench-b-real"].plant()
+    _compare(dataclasses.replace(real, valve=None, sensors=None, delay=0.0))
+
+
+def test_superset_keeps_the_options_a_plant_has():
+    real = SCENARIOS["bench-b-real"].plant()
+    sup = superset_plant(real, 0.005)
+    assert sup.valve is real.valve and sup.sensors is real.sensors
+    assert sup.hydraulics is real.hydraulics
+    assert sup.delay == pytest.approx(DELAY_LINE_PERIODS * 0.005)
+    assert float(sup.delay_varied) == pytest.approx(0.005)
+
+
+def test_switched_off_options_compute_their_absence():
+    """Each switch alone, against a hand computation: the static valve passes the held
+    current; sensors that are off give the true state; supply = inf keeps the orifice's
+    factor at exactly 1."""
+    from ehaarm._model._hydraulics import orifice_factor
+    from ehaarm._simulate._link import read_sensors
+
+    v = Valve(hz=np.inf)
+    u = jax.numpy.asarray([3.0, -7.0])
+    e, u_v = v.advance(u, (jax.numpy.asarray([1.0, 2.0]),) * 2, 1e-3)
+    assert np.array_equal(np.asarray(u_v), np.asarray(u))
+    assert np.array_equal(np.asarray(e[0]), [0.0, 0.0])
+    plant = dataclasses.replace(ehaarm.Plant(), sensors=Sensors(noise_q=0.01, counts=100.0, on=0.0))
+    q, qd, p = (jax.numpy.asarray(x) for x in ([0.3, 0.4], [1.0, -1.0], [2e5, -3e5]))
+    seen = read_sensors(plant, 3, 0.005, q, qd, p, q - 0.01)
+    for a, b in zip(seen, (q, qd, p)):
+        assert np.array_equal(np.asarray(a), np.asarray(b))
+    f = orifice_factor(Hydraulics(supply=np.inf), u, jax.numpy.asarray([4e6, 4e6]))
+    assert np.array_equal(np.asarray(f), [1.0, 1.0])
+    with pytest.raises(ehaarm.EhaarmError, match="finite supply"):
+        Hydraulics(supply=np.inf, rod=0.016)
+    with pytest.raises(ehaarm.EhaarmError, match="0 or 1"):
+        Sensors(on=0.5)
+
+
+class _Compiles(logging.Handler):
+    def __init__(self):
+        super().__init__()
+        self.names = []
+
+    def emit(self, record):
+        msg = record.getMessage()
+        if msg.startswith("Compiling ") or "Finished XLA compilation" in msg:
+            self.names.append(msg.split()[1])
+
+
+def test_new_option_values_reuse_the_program():
+    """A second run with another supply, delay, valve bandwidth, sensor noise or gains
+    compiles nothing (JAX's compile log): the values are data of one program."""
+    sc = SCENARIOS["bench-b-real"]
+    base = {"t1": 0.05, "save_dt": 0.005}
+    runs = [
+        {},
+        {"hydraulics": Hydraulics(supply=80 * BAR, rod=0.016)},
+        {"delay": 0.010},
+        {"delay": 0.0},
+        {"valve": Valve(hz=40.0, zeta=0.9)},
+        {"sensors": Sensors(noise_q=0.02 * DEG, noise_p=0.5 * BAR, counts=4096.0)},
+        {"gains": {"kp": [1.5, 1.0]}},
+    ]
+    ehaarm.run_scenario(sc, "pid", **base)  # the program, compiled (or read from the cache) once
+    handler = _Compiles()
+    logger = logging.getLogger("jax")
+    old = logger.level
+    logger.addHandler(handler)
+    logger.setLevel(logging.DEBUG)
+    try:
+        with jax.log_compiles():
+            results = [ehaarm.run_scenario(sc, "pid", **base, **kw) for kw in runs]
+    finally:
+        logger.removeHandler(handler)
+        logger.setLevel(old)
+    assert [n for n in handler.names if "run_jit" in n] == []
+    assert all(r.compile_s == 0.0 for r in results)
+    # the values did reach the program: each run differs from the first
+    # (what the law read: the current saturates over this short run)
+    seen = [np.concatenate([r.rollout.p_L / BAR, r.rollout.measured[0] / DEG]) for r in results]
+    for i, other in enumerate(seen[1:], 1):
+        assert np.abs(other - seen[0]).max() > 1e-3, runs[i]  # [bar], [deg]
