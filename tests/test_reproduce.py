@@ -171,7 +171,7 @@ def test_the_command_writes_what_the_library_returns(tmp_path, capsys, monkeypat
     assert [_timeless(x) for x in printed[:-1]] == [_timeless(x) for x in logged]
     assert _timeless(printed[-1]) == _timeless(
         f"wrote {cli}/REPORT.md, claims.json, 0 figures, 1 trajectories in 0 s "
-        "(1 programs built in 0 s)"
+        "(1 programs built in 0 s, 0 s of it tracing)"
     )
     assert res.programs == 0 and res.compile_s == 0  # the command built the one program
 

@@ -19,6 +19,7 @@ from ._control._controller import AbstractController as AbstractController
 from ._control._controller import ControlOutput as ControlOutput
 from ._control._demand import SineDemand as SineDemand
 from ._control._demand import demand_and_rate as demand_and_rate
+from ._control._gains import bench_gains as bench_gains
 from ._control._gains import get_gains as get_gains
 from ._control._gains import set_gains as set_gains
 from ._control._pid import PID as PID
@@ -170,6 +171,7 @@ __all__ = [
     "SineDemand",
     "demand_and_rate",
     "get_gains",
+    "bench_gains",
     "set_gains",
     "load_annc",
     "CONTROLLERS",

@@ -79,6 +79,6 @@ def run(args) -> int:
     _log(
         f"wrote {res.out}/REPORT.md, claims.json, {len(res.figures)} figures, "
         f"{len(res.trajs)} trajectories in {res.elapsed_s:.0f} s ({res.programs} programs "
-        f"built in {res.compile_s:.0f} s)"
+        f"built in {res.compile_s:.0f} s, {res.trace_s:.0f} s of it tracing)"
     )
     return 0

@@ -31,7 +31,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import ArrayLike, Float
 
-from .._control._controller import AbstractController
+from .._control._controller import AbstractController, ControlOutput
 from .._control._ppc import envelope_margin
 from .._errors import EhaarmError
 from .._model import Plant, read_pressure
@@ -315,7 +315,7 @@ def _simulate_sampled(
         q = x[0]
         running = status == OK
         bad_env = stop & (_margin(controller, t, q, demand) <= 0)
-        out, u, io_new, _ = law(k, x, c, io)
+        out, u, io_new, seen = law(k, x, c, io)
         e0 = valve_hold_start(plant, period, u_prev, e_prev, u)
         x_new, good, nst = hold(t, x, u, e0)
         c_new = jax.tree_util.tree_map(lambda a, da: a + period * da, c, out.state_dot)
@@ -334,17 +334,16 @@ def _simulate_sampled(
         x, c, io, valve = where_advanced(
             advance, (x, c, io, (u_prev, e_prev)), (x_new, c_new, io_new, (u, e0))
         )
-        return (x, c, new_status, t_stop, steps + nst, io, valve), None
-
-    def reading(carry, k):
-        """What the law reads at sample k and the current applied there (the saved row)."""
-        _, u, _, seen = law(k, carry[0], carry[1], carry[5])
-        return seen, u
+        # the saved row's law: its output (without the state's rate), reading and current
+        row = (ControlOutput(out.u, None, out.aux), seen, u)
+        return (x, c, new_status, t_stop, steps + nst, io, valve), row
 
     def save_step(carry, j):
-        saved = (carry[0], carry[1], carry[2]) + ((reading(carry, j * per_save),) if io_on else ())
-        carry, _ = jax.lax.scan(sample_step, carry, j * per_save + jnp.arange(per_save))
-        return carry, saved
+        """One saved row (the state at sample j * per_save and the law there, as it ran)
+        and the per_save samples that follow it."""
+        saved = (carry[0], carry[1], carry[2])
+        carry, rows = jax.lax.scan(sample_step, carry, j * per_save + jnp.arange(per_save))
+        return carry, saved + jax.tree_util.tree_map(lambda a: a[0], rows)
 
     q0, qdot0, p0, c0, p_b0 = y0
     m_delay = delay_periods(plant, period)
@@ -361,16 +360,16 @@ def _simulate_sampled(
         # the valve's previous hold (current, initial state): at rest before the first
         (jnp.zeros_like(q0), None if plant.valve is None else (jnp.zeros_like(q0),) * 2),
     )
-    carry, (xs, cs, sts, *read) = jax.lax.scan(save_step, carry0, jnp.arange(n_save))
-    # the state at t1 itself
-    xs = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a, b[None]]), xs, carry[0])
-    cs = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a, b[None]]), cs, carry[1])
-    sts = jnp.concatenate([sts, carry[2][None]])
-    measured = u_applied = None
-    if io_on:  # the reading at t1 too (the law is evaluated there for the signals)
-        measured, u_applied = jax.tree_util.tree_map(
-            lambda a, b: jnp.concatenate([a, b[None]]), read[0], reading(carry, n_save * per_save)
-        )
+    carry, (xs, cs, sts, outs, seen, us) = jax.lax.scan(save_step, carry0, jnp.arange(n_save))
+    # the state at t1 itself, and the law there (for the signals)
+    out_end, u_end, _, seen_end = law(n_save * per_save, carry[0], carry[1], carry[5])
+    last = (carry[0], carry[1], carry[2], ControlOutput(out_end.u, None, out_end.aux))
+    xs, cs, sts, outs, seen, us = jax.tree_util.tree_map(
+        lambda a, b: jnp.concatenate([a, b[None]]),
+        (xs, cs, sts, outs, seen, us),
+        last + (seen_end, u_end),
+    )
+    measured, u_applied = (seen, us) if io_on else (None, None)
     status, t_stop = carry[2], carry[3]
     # the last sample's state (at t1) is checked like every other one
     q_end = carry[0][0]
@@ -395,4 +394,5 @@ def _simulate_sampled(
         measured=measured,
         u_applied=u_applied,
         p_b=xs[3] * P_SCALE if len(xs) > 3 else None,
+        law_output=outs,
     )

@@ -90,6 +90,10 @@ class Rollout(eqx.Module):
     # a plant with chambers (``Hydraulics.rod``): the annulus' pressure p_b (T, 2) [Pa]
     # (p_a = p_L + alpha p_b); None without them
     p_b: Float[ArrayLike, "T 2"] | None = None
+    # sampled control: the law's output at each saved sample instant (u and aux, with
+    # leading time axes; state_dot None), recorded as the law ran, so that the signals need
+    # not evaluate it again; None under continuous control
+    law_output: tuple | None = None
 
 
 def whole_steps(

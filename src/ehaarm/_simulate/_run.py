@@ -43,7 +43,10 @@ def _save_step_hint(save_dt: float, period: float, t1: float) -> float:
 @dataclasses.dataclass
 class RunResult:
     """One scenario run: the rollout, its signals and metrics, the wall and compile times
-    [s] and the run's settings (``meta``, as recorded in trajectory files)."""
+    [s] and the run's settings (``meta``, as recorded in trajectory files). ``compile_s``:
+    tracing, lowering and XLA (or reading its result from the persistent cache) of the run's
+    program in this call, 0 where an earlier run of the process built it; ``trace_s``: the
+    tracing and lowering part of it."""
 
     rollout: Rollout
     signals: Signals
@@ -51,6 +54,7 @@ class RunResult:
     wall_s: float
     compile_s: float
     meta: dict
+    trace_s: float = 0.0
 
     def summary(self) -> dict:
         """The run's summary as plain numbers (what ``ehaarm simulate`` prints)."""
@@ -89,7 +93,8 @@ _COMPILED_LOCK = threading.Lock()
 def _compiled(args):
     """The compiled rollout for this argument signature (shapes, dtypes, static values),
     compiled once per process, also when several threads ask for it at once (the others
-    wait for the first); returns (compiled, seconds spent compiling it in this call)."""
+    wait for the first); returns (compiled, seconds spent building it in this call, the
+    tracing and lowering part of them)."""
     dyn, stat = eqx.partition(args, eqx.is_array)
     leaves, tdef = jax.tree_util.tree_flatten(dyn)
     sleaves, sdef = jax.tree_util.tree_flatten(stat)
@@ -100,17 +105,19 @@ def _compiled(args):
         if mine:
             future = _COMPILED[key] = concurrent.futures.Future()
     if not mine:
-        return future.result(), 0.0
+        return future.result(), 0.0, 0.0
     t0 = time.perf_counter()
     try:
-        compiled = _run_jit.lower(*args).compile()
+        lowered = _run_jit.lower(*args)
+        traced = time.perf_counter() - t0
+        compiled = lowered.compile()
     except BaseException as exc:  # the next caller tries again; this one sees the error
         with _COMPILED_LOCK:
             del _COMPILED[key]
         future.set_exception(exc)
         raise
     future.set_result(compiled)
-    return compiled, time.perf_counter() - t0
+    return compiled, time.perf_counter() - t0, traced
 
 
 def run(
@@ -212,7 +219,7 @@ def run(
         solver,
         float(steady_from),
     )
-    compiled, compile_s = _compiled(args)
+    compiled, compile_s, trace_s = _compiled(args)
     t0 = time.perf_counter()
     r, s, m = compiled(*args)
     jax.block_until_ready(m)
@@ -246,7 +253,15 @@ def run(
         "t_stop_s": float(r.t_stop),
         "num_steps": int(r.num_steps),
     }
-    return RunResult(rollout=r, signals=s, metrics=m, wall_s=wall, compile_s=compile_s, meta=meta)
+    return RunResult(
+        rollout=r,
+        signals=s,
+        metrics=m,
+        wall_s=wall,
+        compile_s=compile_s,
+        meta=meta,
+        trace_s=trace_s,
+    )
 
 
 def controller_params(ctrl) -> dict:

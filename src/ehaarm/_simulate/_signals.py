@@ -1,4 +1,5 @@
-"""Controller-side signals on a rollout's save grid, from re-evaluating the law there:
+"""Controller-side signals on a rollout's save grid, from the law there (re-evaluated, or as
+recorded by a sampled run):
 :class:`Signals` (demand, error, commanded and applied current, the PPC envelope (10) and
 the margin to it, the backstepping's model estimate against the true model term (28), the
 end stops' contact torque), :func:`signals` for a :class:`Rollout`, and
@@ -19,7 +20,7 @@ from ._rollout import Rollout
 
 
 class Signals(eqx.Module):
-    """Controller-side signals on the save grid, from re-evaluating the law there.
+    """Controller-side signals on the save grid, from the law's output there.
 
     u_cmd, u (applied, saturated) [mA]; q_d, e [rad]; bound_lo, bound_hi [rad];
     margin (T,): distance to the envelope as a fraction of its half-width; F_hat, F_true
@@ -46,15 +47,17 @@ def signals(
     """Evaluate the law and the envelope on the rollout's save grid (jit/vmap-able).
 
     For a sampled controller the grid is made of sample instants, so these are exactly
-    the held currents."""
+    the held currents; where the rollout recorded the law's output there
+    (``Rollout.law_output``, the adaptive path's sampled runs), it is used instead of
+    evaluating the law again."""
 
     umax = jnp.asarray(umax, dtype=rollout.q.dtype)
     if rollout.sample_period is not None:
         controller = controller.sampled(rollout.sample_period)
 
-    def at(t, q, qdot, p_L, c, seen=None, u_applied=None, p_b=None):
+    def at(t, q, qdot, p_L, c, seen=None, u_applied=None, p_b=None, out=None):
         p_seen = read_pressure(plant, p_L, p_b)  # (with chambers: p_a - p_b)
-        out, base = law_signals(controller, demand, umax, t, q, qdot, p_seen, c, seen)
+        out, base = law_signals(controller, demand, umax, t, q, qdot, p_seen, c, seen, out)
         if u_applied is not None:
             base["u"] = u_applied
         lo, hi = envelope(controller.ppc, t)
@@ -83,17 +86,20 @@ def signals(
         rollout.measured,
         rollout.u_applied,
         rollout.p_b,
+        rollout.law_output,
     )
 
 
 def law_signals(
-    controller, demand, umax, t, q, qdot, p_L, c, seen=None
+    controller, demand, umax, t, q, qdot, p_L, c, seen=None, out=None
 ) -> tuple[ControlOutput, dict]:
     """The law's output at one state and (q_d, e, u_cmd, u, margin) of :class:`Signals`
     from it; ``seen``: what the law reads there (q_m, qdot_m, p_m) when that is not the
-    state (sensors); works on batch-last arrays too (the sweep's save grid). The error and
-    the margin are the true ones."""
-    out = controller(t, *((q, qdot, p_L) if seen is None else seen), c, demand)
+    state (sensors); ``out``: the law's output there when it was recorded as the law ran
+    (``Rollout.law_output``), else the law is evaluated; works on batch-last arrays too
+    (the sweep's save grid). The error and the margin are the true ones."""
+    if out is None:
+        out = controller(t, *((q, qdot, p_L) if seen is None else seen), c, demand)
     qd = demand(t)
     return out, {
         "q_d": qd,

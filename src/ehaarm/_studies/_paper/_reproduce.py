@@ -280,7 +280,27 @@ def run_plan(plan: list, *, t1: float, steady_from: float, w0=None, log=print) -
             f"({res.wall_s:.1f} s + compile {res.compile_s:.1f} s)"
         )
 
-    return run_many([functools.partial(job, r) for r in plan], on_done=done)
+    # one run of each program first, so that no thread of the pool waits for another one's
+    # compilation while a program is still to be built (a scheduling order only: the
+    # results are the same in any order)
+    first: dict = {}
+    for i, r in enumerate(plan):
+        first.setdefault(_program_key(r), i)
+    order = sorted(range(len(plan)), key=lambda i: (i not in first.values(), i))
+    results = run_many(
+        [functools.partial(job, plan[i]) for i in order],
+        on_done=lambda j, result: done(order[j], result),
+    )
+    out = [None] * len(plan)
+    for j, i in enumerate(order):
+        out[i] = results[j]
+    return out
+
+
+def _program_key(r: PlannedRun) -> tuple:
+    """What sets a run's program apart: its controller, continuous or sampled control, and
+    chambers (see ``ehaarm._simulate._link.superset_plant``)."""
+    return (r.controller, r.scenario.sample_period is None, "rod_mm" in r.scenario.options)
 
 
 def ablation_table(summaries: dict, trajs: dict) -> dict:
@@ -315,6 +335,7 @@ class Reproduction:
     elapsed_s: float  # the wall time [s] (REPORT.md gives it)
     programs: int  # the programs this process built (traced and compiled, or read from the cache)
     compile_s: float  # the time spent building them [s], summed over the runs' threads
+    trace_s: float = 0.0  # the tracing and lowering part of it [s]
 
 
 def claims_json(claims) -> str:
@@ -364,6 +385,7 @@ def reproduce(out: Path, *, quick: bool = False, log=print, w0=None, gains=None)
     out.mkdir(parents=True, exist_ok=True)
     results = run_plan(plan, t1=t1, steady_from=steady_from, w0=w0, log=log)
     built = [res.compile_s for res, _, _ in results if res.compile_s > 0]
+    traced = sum(res.trace_s for res, _, _ in results)
     (out / "REPORT.md").unlink(missing_ok=True)  # written last: its presence means complete
     trajs, summaries, variants = {}, {}, {}
     for r, (res, controller, d) in zip(plan, results):
@@ -408,7 +430,7 @@ def reproduce(out: Path, *, quick: bool = False, log=print, w0=None, gains=None)
         t1=t1,
         steady_from=steady_from,
         elapsed=elapsed,
-        programs=(len(built), sum(built)),
+        programs=(len(built), sum(built), traced),
     )
     atomic_write_text(out / "REPORT.md", report)
     return Reproduction(
@@ -424,4 +446,5 @@ def reproduce(out: Path, *, quick: bool = False, log=print, w0=None, gains=None)
         elapsed_s=elapsed,
         programs=len(built),
         compile_s=float(sum(built)),
+        trace_s=float(traced),
     )
