@@ -26,6 +26,7 @@ from ..._control._gains import (
 )
 from ..._errors import EhaarmError
 from ..._io import atomic_write_text, json_default, load_npz, save_trajectory, shipped_weights_path
+from ..._model import has_chambers
 from ..._registry import make_controller
 from ..._simulate import SCENARIOS, STEADY_FROM_S, run, summary_dict, trajectory_arrays
 from ..._units import DEG
@@ -299,8 +300,8 @@ def run_plan(plan: list, *, t1: float, steady_from: float, w0=None, log=print) -
 
 def _program_key(r: PlannedRun) -> tuple:
     """What sets a run's program apart: its controller, continuous or sampled control, and
-    chambers (see ``ehaarm._simulate._link.superset_plant``)."""
-    return (r.controller, r.scenario.sample_period is None, "rod_mm" in r.scenario.options)
+    chambers (the rest of a sampled plant is data, ``ehaarm._simulate._link.superset_plant``)."""
+    return (r.controller, r.scenario.sample_period is None, has_chambers(r.scenario.plant()))
 
 
 def ablation_table(summaries: dict, trajs: dict) -> dict:
