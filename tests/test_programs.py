@@ -102,11 +102,11 @@ def test_new_option_values_reuse_the_program():
     base = {"t1": 0.05, "save_dt": 0.005}
     runs = [
         {},
-        {"hydraulics": Hydraulics(supply=80 * BAR, rod=0.016)},
+        {"supply_bar": 80.0, "rod_mm": 16.0},
         {"delay": 0.010},
         {"delay": 0.0},
-        {"valve": Valve(hz=40.0, zeta=0.9)},
-        {"sensors": Sensors(noise_q=0.02 * DEG, noise_p=0.5 * BAR, counts=4096.0)},
+        {"valve_hz": 40.0, "valve_zeta": 0.9},
+        {"noise_deg": 0.02, "noise_bar": 0.5, "encoder_counts": 4096.0},
         {"gains": {"kp": [1.5, 1.0]}},
     ]
     ehaarm.run_scenario(sc, "pid", **base)  # the program, compiled (or read from the cache) once

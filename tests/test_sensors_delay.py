@@ -124,8 +124,7 @@ def test_a_fast_valve_converges_to_the_static_one():
         ref = np.asarray(ea.run_scenario(sc, "tbc", gains=g, t1=2.0, **kw).rollout.q)
         gaps = []
         for hz in (1000.0, 3000.0):
-            valve = ea.Valve(hz=hz, zeta=0.7)
-            res = ea.run_scenario(sc, "tbc", gains=g, t1=2.0, valve=valve, **kw)
+            res = ea.run_scenario(sc, "tbc", gains=g, t1=2.0, valve_hz=hz, valve_zeta=0.7, **kw)
             gaps.append(np.degrees(np.abs(np.asarray(res.rollout.q) - ref)).max(axis=1))
         after = 0 if kw else 50  # (the default start: after its saturated start-up)
         assert gaps[0][after:].max() < 0.05, gaps[0][after:].max()

@@ -36,6 +36,7 @@ from ._control._rbf import default_net as default_net
 from ._control._rbf import halton_centres as halton_centres
 from ._errors import EhaarmError as EhaarmError
 from ._errors import EhaarmFault as EhaarmFault
+from ._errors import SpecError as SpecError
 from ._errors import check_input_file as check_input_file
 from ._errors import parse_float as parse_float
 from ._errors import parse_int as parse_int
@@ -83,12 +84,14 @@ from ._simulate import ENGINES as ENGINES
 from ._simulate import ENVELOPE as ENVELOPE
 from ._simulate import NONFINITE as NONFINITE
 from ._simulate import OK as OK
+from ._simulate import PLANT_OPTIONS as PLANT_OPTIONS
 from ._simulate import SCENARIOS as SCENARIOS
 from ._simulate import SOLVER as SOLVER
 from ._simulate import STATUS_NAMES as STATUS_NAMES
 from ._simulate import Metrics as Metrics
 from ._simulate import Rollout as Rollout
 from ._simulate import RunResult as RunResult
+from ._simulate import RunSpec as RunSpec
 from ._simulate import Scenario as Scenario
 from ._simulate import Signals as Signals
 from ._simulate import SolverOptions as SolverOptions
@@ -201,6 +204,9 @@ __all__ = [
     "check_engine",
     "RunResult",
     "run_scenario",
+    "RunSpec",
+    "PLANT_OPTIONS",
+    "SpecError",
     "trajectory_arrays",
     "summary_dict",
     "format_run_summary",

@@ -17,6 +17,33 @@ class EhaarmFault(EhaarmError):
     command line reports it in one line with exit code 1 (input errors exit with 2)."""
 
 
+class _Names(dict):
+    def __missing__(self, key):
+        return key
+
+
+class SpecError(EhaarmError):
+    """A field of a run's specification (:class:`ehaarm.RunSpec`, a sweep's settings) is out
+    of range or does not fit the others: ``field`` names it. The message is a template whose
+    ``{field}`` placeholders name the fields it speaks of: ``str()`` gives them as the
+    fields' names, :meth:`render` as a caller names them (the command line: its options)."""
+
+    def __init__(self, field: str, template: str):
+        self.field = field
+        self.template = template
+        super().__init__(self.render())
+
+    def render(self, names=None) -> str:
+        """The message with each field named as in ``names`` (a mapping; a field not in it:
+        its own name)."""
+        return self.template.format_map(_Names(names or {}))
+
+
+def template_text(x) -> str:
+    """``x`` as literal text inside a :class:`SpecError` template (braces doubled)."""
+    return str(x).replace("{", "{{").replace("}", "}}")
+
+
 def check_input_file(path, what: str) -> None:
     """Refuse an input path that is missing, a folder, or unreadable, in one line."""
     path = Path(path)

@@ -15,7 +15,7 @@ import sys
 
 import jax
 
-from .. import EhaarmError, EhaarmFault
+from .. import EhaarmError, EhaarmFault, SpecError
 
 COMMANDS = ("simulate", "pretrain", "reproduce", "sweep", "tune")
 
@@ -72,6 +72,49 @@ def _stdout_closed() -> bool:
     return False
 
 
+FIELD_FLAGS = {
+    "scenario": "--scenario",
+    "controller": "--controller",
+    "controllers": "--controller",
+    "gains": "--gains",
+    "w0": "--w0",
+    "leak_to": "--leak-to",
+    "t1": "--t1",
+    "umax": "--umax",
+    "sample_period": "--sample-period",
+    "save_dt": "--save-dt",
+    "steady_from": "the steady window's start",
+    "q0_deg": "--q0",
+    "end_stops": "--no-end-stops",
+    "scales": "--scale",
+    "supply_bar": "--supply-bar",
+    "supply_rise": "--supply-rise",
+    "rod_mm": "--rod-mm",
+    "valve_hz": "--valve-hz",
+    "valve_zeta": "--valve-zeta",
+    "delay": "--delay",
+    "noise_deg": "--noise-deg",
+    "noise_bar": "--noise-bar",
+    "encoder_counts": "--encoder-counts",
+    "sensor_seed": "--sensor-seed",
+    "engine": "--engine",
+    "dt": "--dt",
+    "samples": "--samples",
+    "chunk": "--chunk",
+    "block": "--block",
+    "seed": "--seed",
+    "vary": "--vary",
+}
+"""The command line's name of each field of a run's specification (``ehaarm.RunSpec``) and of a
+sweep's settings: a :class:`~ehaarm.SpecError` is printed with these (a command may name some
+fields otherwise: its parser's ``field_flags`` default)."""
+
+
+def field_flags(args) -> dict:
+    """The names the command of ``args`` gives the fields (:data:`FIELD_FLAGS` and its own)."""
+    return {**FIELD_FLAGS, **(getattr(args, "field_flags", None) or {})}
+
+
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     parser = build_parser()
@@ -82,7 +125,10 @@ def main(argv=None) -> int:
     except EhaarmError as err:
         if args.debug:
             raise
-        print(f"ehaarm {args.command}: error: {err}", file=sys.stderr)
+        text = err
+        if isinstance(err, SpecError):  # a field of a run's specification: named by its option
+            text = err.render(field_flags(args))
+        print(f"ehaarm {args.command}: error: {text}", file=sys.stderr)
         return 1 if isinstance(err, EhaarmFault) else 2
     except BrokenPipeError:
         # our output piped into `head` and closed is not an error of ours; any other broken

@@ -4,21 +4,14 @@ parsing, and the planning of output files (checked before any work)."""
 from __future__ import annotations
 
 import dataclasses
-import math
 import os
 from pathlib import Path
 
-import jax
-
 from .. import (
     FIGURE_FORMATS,
+    PLANT_OPTIONS,
     EhaarmError,
-    Sensors,
-    Valve,
-    check_controller_name,
-    check_input_file,
-    check_scale,
-    get_scenario,
+    RunSpec,
     parse_float,
     parse_int,
 )
@@ -40,19 +33,15 @@ def parse_scale(text: str) -> tuple[str, float]:
     name, sep, value = text.partition("=")
     if not sep or not name:
         raise EhaarmError(f"--scale expects NAME=FACTOR (e.g. m1=1.5), got {text!r}")
-    factor = parse_float(value, f"--scale {name}")
-    check_scale(name, factor)
-    return name, factor
+    return name, parse_float(value, f"--scale {name}")  # (the RunSpec checks the factor)
 
 
 def parse_umax(text: str) -> float:
+    """--umax as a number (the RunSpec checks its range)."""
     try:
-        v = parse_float(text, "--umax")
+        return parse_float(text, "--umax")
     except EhaarmError:
         raise EhaarmError(f"--umax expects a current in mA or 'inf', got {text!r}") from None
-    if math.isnan(v) or v < 0:
-        raise EhaarmError(f"--umax must be >= 0 mA or 'inf', got {text!r}")
-    return v
 
 
 def parse_pair(text: str, what: str) -> tuple[float, float]:
@@ -61,21 +50,20 @@ def parse_pair(text: str, what: str) -> tuple[float, float]:
         vals = tuple(parse_float(p, what) for p in parts)
     except EhaarmError:
         vals = ()
-    if len(vals) != 2 or not all(math.isfinite(v) for v in vals):
+    if len(vals) != 2:
         raise EhaarmError(f"{what} expects two numbers DEG,DEG (e.g. 29.84,47.85), got {text!r}")
     return vals
 
 
 def parse_period(text: str) -> float | None:
+    """--sample-period: seconds, or none (0, continuous): continuous control (the RunSpec
+    checks the range)."""
     if text.lower() in ("none", "0", "continuous"):
         return None
     try:
-        v = parse_float(text, "--sample-period")
+        return parse_float(text, "--sample-period")
     except EhaarmError:
         raise EhaarmError(f"--sample-period expects seconds or 'none', got {text!r}") from None
-    if not (v > 0 and math.isfinite(v)):
-        raise EhaarmError(f"--sample-period must be a positive number of seconds, got {text!r}")
-    return v
 
 
 def check_outputs(outputs: dict, inputs: dict | None = None) -> None:
@@ -248,57 +236,14 @@ def add_hydraulics_options(p, sensors: bool = True, sensor_seed: bool = True) ->
     )
 
 
-def hydraulics_from_args(args, scenario):
-    """The ``Hydraulics`` of --supply-bar, --supply-rise and --rod-mm (None without them:
-    the scenario's own), each replacing its own part of the ``scenario``'s
-    (``Scenario.hydraulics``). One line if out of range."""
-    rise = 0.0 if args.supply_rise is None else args.supply_rise
-    return scenario.hydraulics(args.supply_bar, rise, getattr(args, "rod_mm", None))
-
-
-def sensor_seed(args) -> int:
-    """--sensor-seed (default 0), checked to [0, 2^32): PRNGKey takes 32 bits, so seeds
-    beyond would alias."""
+def plant_fields(args) -> dict:
+    """The plant options of :func:`add_hydraulics_options` as ``RunSpec`` fields (None: not
+    given, the scenario's own)."""
+    out = {f: getattr(args, f, None) for f in PLANT_OPTIONS}
     seed = getattr(args, "sensor_seed", None)
-    seed = 0 if seed is None else seed
-    if not 0 <= seed < 2**32:
-        raise EhaarmError(f"--sensor-seed must be an integer in [0, 2^32), got {seed}")
-    return seed
-
-
-def sensors_from_args(args, key=None):
-    """The ``Sensors`` of --noise-deg, --noise-bar and --encoder-counts (None when all are
-    off); ``key``: the noise's key data (default: from --sensor-seed). One line if out of
-    range."""
-
-    check_sensor_options(args)
-    if not (args.noise_deg or args.noise_bar or args.encoder_counts is not None):
-        return None
-    if key is None:
-        key = jax.random.key_data(jax.random.PRNGKey(sensor_seed(args)))
-    return Sensors(key=key).with_options(args.noise_deg, args.noise_bar, args.encoder_counts)
-
-
-def valve_from_args(args):
-    """The ``Valve`` of --valve-hz and --valve-zeta (None without --valve-hz)."""
-
-    hz, zeta = args.valve_hz, 0.7 if args.valve_zeta is None else args.valve_zeta
-    if not (zeta > 0 and math.isfinite(zeta)):
-        raise EhaarmError(f"--valve-zeta must be a positive damping ratio, got {zeta}")
-    if hz is None:
-        return None
-    if not (hz > 0 and math.isfinite(hz)):
-        raise EhaarmError(f"--valve-hz must be a positive number of Hz, got {hz}")
-    return Valve(hz=hz, zeta=zeta)
-
-
-def delay_from_args(args) -> float | None:
-    """--delay [s] (None without it: the scenario's)."""
-    if args.delay is None:
-        return None
-    if not (args.delay >= 0 and math.isfinite(args.delay)):
-        raise EhaarmError(f"--delay must be a number of seconds >= 0, got {args.delay}")
-    return float(args.delay)
+    if seed is not None:
+        out["sensor_seed"] = seed
+    return out
 
 
 def add_common_run_options(p) -> None:
@@ -361,68 +306,32 @@ def add_common_run_options(p) -> None:
     )
 
 
-def resolve_common(args) -> dict:
-    """Validate the shared options; raises EhaarmError on the first problem."""
-
-    scenario = get_scenario(args.scenario)
-    ctrl = getattr(args, "controller", None)
-    if ctrl is not None:
-        check_controller_name(ctrl)
+def run_spec(args) -> RunSpec:
+    """The ``RunSpec`` of the shared run options (:func:`add_common_run_options`); a
+    :class:`~ehaarm.SpecError` names the field at fault (the command line names its option)."""
     pairs = [parse_scale(s) for s in args.scale]
     names = [n for n, _ in pairs]
     twice = sorted({n for n in names if names.count(n) > 1})
     if twice:
         raise EhaarmError(f"--scale names {', '.join(twice)} twice; give each parameter once")
-    scales = dict(pairs)
-    if args.w0 is not None:
-        check_input_file(Path(args.w0), "W(0) file")
-    if args.t1 is not None and not (args.t1 > 0 and math.isfinite(args.t1)):
-        raise EhaarmError(f"--t1 must be a positive number of seconds, got {args.t1}")
-    if not (args.save_dt > 0 and math.isfinite(args.save_dt)):
-        raise EhaarmError(f"--save-dt must be a positive number of seconds, got {args.save_dt}")
-    return {
-        "scenario": scenario,
-        "scales": scales,
-        "umax": None if args.umax is None else parse_umax(args.umax),
-        "t1": args.t1,
-        "q0_deg": None if args.q0 is None else parse_pair(args.q0, "--q0"),
-        "w0": args.w0,
-        "gains": _gains_for(args, scenario),
-        "sample_period": "scenario"
+    spec = RunSpec(
+        scenario=args.scenario,
+        controller=getattr(args, "controller", None),
+        w0=args.w0,
+        leak_to=args.leak_to,
+        t1=args.t1,
+        umax=None if args.umax is None else parse_umax(args.umax),
+        sample_period="scenario"
         if args.sample_period is None
         else parse_period(args.sample_period),
-        "save_dt": args.save_dt,
-        "leak_to": args.leak_to,
-        "end_stops": args.end_stops,
-        "hydraulics": hydraulics_from_args(args, scenario),
-        "valve": valve_from_args(args),
-        "sensors": sensors_for(args, scenario),
-        "delay": delay_from_args(args),
-    }
-
-
-def check_sensor_options(args) -> None:
-    """One line if --noise-deg, --noise-bar or --encoder-counts is out of range."""
-    for flag, v in (("--noise-deg", args.noise_deg), ("--noise-bar", args.noise_bar)):
-        if v is not None and not (v >= 0 and math.isfinite(v)):
-            raise EhaarmError(f"{flag} must be a standard deviation >= 0, got {v}")
-    c = args.encoder_counts
-    if c is not None and not (c >= 1 and math.isfinite(c) and c == int(c)):
-        raise EhaarmError(f"--encoder-counts must be a whole number of counts >= 1, got {c}")
-
-
-def sensors_for(args, scenario):
-    """The sensors of a run: the scenario's own (a -real one's) with each sensor option
-    that is given replacing its own part, keyed by --sensor-seed; None when neither has any."""
-
-    own = scenario.plant_options().get("sensors")
-    if own is None:
-        return sensors_from_args(args)
-    check_sensor_options(args)
-    key = jax.random.key_data(jax.random.PRNGKey(sensor_seed(args)))
-    return dataclasses.replace(own, key=key).with_options(
-        args.noise_deg, args.noise_bar, args.encoder_counts
+        save_dt=args.save_dt,
+        q0_deg=None if args.q0 is None else parse_pair(args.q0, "--q0"),
+        end_stops=args.end_stops,
+        scales=dict(pairs),
+        **plant_fields(args),
     )
+    gains = _gains_for(args, spec.scenario_obj)
+    return spec if gains is None else dataclasses.replace(spec, gains=gains)
 
 
 def _gains_for(args, scenario):

@@ -19,7 +19,7 @@ from .. import (
     write_all,
 )
 from ..sweep import config_from_folder, format_replay, replay_sample
-from ._options import add_common_run_options, check_outputs, integer, resolve_common
+from ._options import add_common_run_options, check_outputs, integer, run_spec
 
 HELP = "simulate one scenario with one controller"
 
@@ -111,9 +111,9 @@ def run(args) -> int:
     if args.controller == "annc":
         outputs["--plot (estimates)"] = est
     check_outputs(outputs, {"--w0": args.w0, "--gains": args.gains})
-    opts = resolve_common(args)
-    scenario = opts.pop("scenario")
-    res = run_scenario(scenario, args.controller, **opts)
+    spec = run_spec(args)
+    scenario = spec.scenario_obj
+    res = run_scenario(spec)
     arrays = trajectory_arrays(res)
     if arrays["t"].shape[0] < 2:
         raise EhaarmError(

@@ -37,10 +37,8 @@ from ._options import (
     add_cpu_options,
     add_end_stops_option,
     add_hydraulics_options,
-    delay_from_args,
     parse_umax,
-    sensors_from_args,
-    valve_from_args,
+    plant_fields,
 )
 
 HELP = "Monte Carlo robustness sweep over parametric uncertainty"
@@ -230,7 +228,11 @@ def add_parser(sub) -> None:
     p.add_argument(
         "--wait", default="86400", help="process 0: seconds to wait for other processes' chunks"
     )
-    p.set_defaults(func=run)
+    # (a sweep runs its scenario's sample period and saves every 0.01 s)
+    p.set_defaults(
+        func=run,
+        field_flags={"sample_period": "the scenario's", "save_dt": "the save step"},
+    )
 
 
 def parse_radii(text: str) -> tuple[float, ...]:
@@ -345,11 +347,9 @@ def config_from_args(args):
         vary = VarySpec(names=names, lo=lo, hi=hi, dist=args.dist, paper_sample0=paper)
     seed = parse_int(args.seed, "--seed")
     t1 = None if args.t1 is None else parse_float(args.t1, "--t1")
-    if t1 is not None and not (t1 > 0 and math.isfinite(t1)):
-        raise EhaarmError(f"--t1 must be a positive number of seconds, got {args.t1!r}")
     solver = FastSolver(dt=parse_step(args.dt), dtype=args.dtype, method=args.method)
     samples = vary.design_samples or _sample_count(args, vary)
-    sensors_from_args(args, key=(0, 0))  # checks the values; the noise comes from --seed
+    fields = plant_fields(args)
     cfg = SweepConfig(
         scenario=args.scenario,
         controllers=tuple(c.strip() for c in args.controller.split(",") if c.strip()),
@@ -364,15 +364,11 @@ def config_from_args(args):
         w0=args.w0,
         gains=_gains(args),
         end_stops=args.end_stops,
-        supply_bar=args.supply_bar,
-        supply_rise=args.supply_rise or 0.0,
-        rod_mm=args.rod_mm,
-        delay=delay_from_args(args),
-        noise_deg=args.noise_deg,
-        valve_hz=None if (v := valve_from_args(args)) is None else float(v.hz),
-        valve_zeta=0.7 if args.valve_zeta is None else args.valve_zeta,
-        noise_bar=args.noise_bar,
-        encoder_counts=args.encoder_counts,
+        **{
+            **fields,
+            "supply_rise": fields["supply_rise"] or 0.0,
+            "valve_zeta": 0.7 if args.valve_zeta is None else args.valve_zeta,
+        },
     )
     return cfg
 

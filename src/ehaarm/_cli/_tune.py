@@ -18,10 +18,10 @@ from .. import (
     BAR,
     DEG,
     EhaarmError,
+    RunSpec,
     SolverOptions,
     check_controller_name,
     check_engine,
-    check_initial_state,
     check_scale,
     figure_bytes,
     get_gains,
@@ -55,15 +55,11 @@ from ._options import (
     add_end_stops_option,
     add_hydraulics_options,
     check_outputs,
-    delay_from_args,
-    hydraulics_from_args,
     integer,
     number,
     parse_period,
     parse_umax,
-    sensor_seed,
-    sensors_for,
-    valve_from_args,
+    plant_fields,
 )
 
 HELP = (
@@ -262,7 +258,7 @@ def add_parser(sub) -> None:
         metavar="FILE.png",
         help="loss-against-step figure (default: next to --out, _loss.png)",
     )
-    p.set_defaults(func=run)
+    p.set_defaults(func=run, field_flags={"dt": "--fixed-dt"})
 
 
 def _names(text, what):
@@ -345,9 +341,7 @@ def setup(args):
     lo, hi = _pair(args.range, "--range")
     if not (0 < lo <= hi and math.isfinite(hi)):
         raise EhaarmError(f"--range needs 0 < LO <= HI, got {args.range!r}")
-    period = (
-        scenario.sample_period if args.sample_period is None else parse_period(args.sample_period)
-    )
+    period = "scenario" if args.sample_period is None else parse_period(args.sample_period)
     if args.accel_tau is not None:
         if args.controller != "annc":
             raise EhaarmError("--accel-tau applies to the ANNC only")
@@ -357,13 +351,7 @@ def setup(args):
             )
         ctrl = eqx.tree_at(lambda c: c.model.accel_tau, ctrl, jnp.asarray(args.accel_tau))
     # (a sampled ANNC slows its velocity filter to the sample period itself: NeuralModel.sampled)
-    if args.fixed_dt is not None and not (args.fixed_dt > 0 and math.isfinite(args.fixed_dt)):
-        raise EhaarmError(f"--fixed-dt must be a positive number of seconds, got {args.fixed_dt}")
-    solver = (
-        SolverOptions()
-        if args.fixed_dt is None
-        else SolverOptions(fixed=True, dt=float(args.fixed_dt), max_steps=10**7)
-    )
+    solver = SolverOptions() if args.fixed_dt is None else SolverOptions(max_steps=10**7)
     weights = LossWeights(
         w_u=args.w_u,
         w_sat=args.w_sat,
@@ -373,30 +361,20 @@ def setup(args):
         w_stab=args.w_stab,
     ).check()
     umax = None if args.umax is None else parse_umax(args.umax)
-    if args.t1 is not None and not (args.t1 > 0 and math.isfinite(args.t1)):
-        raise EhaarmError(f"--t1 must be a positive number of seconds, got {args.t1}")
-    if not (args.save_dt > 0 and math.isfinite(args.save_dt)):
-        raise EhaarmError(f"--save-dt must be a positive number of seconds, got {args.save_dt}")
-    try:
-        problem = make_problem(
-            scenario,
-            t1=args.t1,
-            umax=umax,
-            sample_period=period,
-            save_dt=args.save_dt,
-            solver=solver,
-            weights=weights,
-            perturb=perturb,
-            end_stops=args.end_stops,
-            engine=args.engine,
-            hydraulics=hydraulics_from_args(args, scenario),
-            delay=delay_from_args(args),
-            valve=valve_from_args(args),
-            sensors=sensors_for(args, scenario),
-        )
-    except ValueError as err:
-        raise EhaarmError(str(err)) from None
-    check_initial_state(ctrl.ppc, problem.demand, problem.q0)
+    spec = RunSpec(
+        scenario=scenario,
+        t1=args.t1,
+        umax=umax,
+        sample_period=period,
+        save_dt=args.save_dt,
+        end_stops=args.end_stops,
+        engine=args.engine,
+        dt=args.fixed_dt,
+        **plant_fields(args),
+    )
+    problem = make_problem(spec, solver=solver, weights=weights, perturb=perturb)
+    period = spec.period
+    spec.check_start(problem.plant, ctrl.ppc, problem.demand)
     grad_mode = gradient_mode(
         initial_theta(ctrl, make_param(ctrl, names)), args.gradient, args.engine
     )
@@ -438,7 +416,7 @@ def setup(args):
                 if math.isinf(c := float(problem.plant.sensors.counts))
                 else c  # (strict JSON has no Infinity)
             ),
-            "sensor_seed": sensor_seed(args),
+            "sensor_seed": spec.sensor_seed,
         },
         "delay_s": problem.plant.delay,
         "scenario_options": scenario.options,

@@ -51,9 +51,8 @@ from ._end_stops import joint_range_error as joint_range_error
 from ._hydraulics import Hydraulics as Hydraulics
 from ._hydraulics import area_ratio as area_ratio
 from ._hydraulics import chamber_start as chamber_start
-from ._hydraulics import check_rod as check_rod
-from ._hydraulics import check_supply as check_supply
 from ._hydraulics import read_pressure as read_pressure
+from ._hydraulics import rod_limit as rod_limit
 from ._plant import SCALABLE as SCALABLE
 from ._plant import Plant as Plant
 from ._plant import check_scale as check_scale

@@ -3,8 +3,7 @@
 pressure and its build-up (:class:`Hydraulics`, the orifice flow :func:`orifice_factor`),
 and the two chamber pressures of single-rod cylinders (:func:`area_ratio`,
 :func:`chamber_start`, :func:`chamber_rates`, the pressure the transducers give,
-:func:`read_pressure`), with the checks of their command-line options
-(:func:`check_supply`, :func:`check_rod`).
+:func:`read_pressure`), and the largest rod the bore allows (:func:`rod_limit`).
 
 The functions of the chambers take the whole plant (a :class:`~ehaarm.Plant` with
 ``Hydraulics.rod``), its hydraulics and its actuators' A_p, b0 and gain; ``Plant`` itself
@@ -17,6 +16,7 @@ import math
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import ArrayLike, Float
 
 from .._errors import EhaarmError
@@ -117,11 +117,11 @@ class Hydraulics(eqx.Module):
         if self.rod is not None and not math.isfinite(float(p_s.max())):
             raise EhaarmError(f"chambers (a rod) need a finite supply pressure, got {p_s} Pa")
         if not ((rise >= 0).all() and math.isfinite(float(rise.max()))):
-            raise EhaarmError(f"--supply-rise must be a number of seconds >= 0, got {rise}")
+            raise EhaarmError(f"Hydraulics.rise must be a number of seconds >= 0, got {rise}")
         if self.rod is not None:
             rod = jax.device_get(self.rod)
             if not ((rod > 0).all() and math.isfinite(float(rod.max()))):
-                raise EhaarmError(f"--rod-mm must be a positive rod diameter, got {rod * 1e3} mm")
+                raise EhaarmError(f"Hydraulics.rod must be a positive rod diameter in m, got {rod}")
 
     def fraction(self, t) -> Float[ArrayLike, "*#batch"]:
         """P(t) / p_s at time t [s]: min(1, t / rise), exactly 1 without a build-up."""
@@ -131,20 +131,6 @@ class Hydraulics(eqx.Module):
     def supply_at(self, t) -> Float[ArrayLike, "*#batch"]:
         """P(t) [Pa]: the supply line's pressure at time t [s]."""
         return self.supply * self.fraction(t)
-
-
-def check_supply(supply_bar, rise, own_bar=None) -> None:
-    """One line if --supply-bar or --supply-rise is out of range or the rise has no supply
-    (``own_bar``: the scenario's own supply, which a rise may build up)."""
-    if supply_bar is not None and not (supply_bar > 0 and math.isfinite(supply_bar)):
-        raise EhaarmError(f"--supply-bar must be a positive number of bar, got {supply_bar}")
-    if not (rise >= 0 and math.isfinite(rise)):
-        raise EhaarmError(f"--supply-rise must be a number of seconds >= 0, got {rise}")
-    if rise and supply_bar is None and own_bar is None:
-        raise EhaarmError(
-            "--supply-rise builds up a supply pressure: give it with --supply-bar (e.g. 50, the "
-            "bench's), or use a -real scenario, which has one"
-        )
 
 
 def orifice_factor(
@@ -177,21 +163,12 @@ def area_ratio(plant) -> Float[ArrayLike, "*#batch"]:
 MIN_AREA_RATIO = 0.25
 
 
-def check_rod(rod_mm: float | None, act: ActuatorParams | None = None) -> None:
-    """One line if --rod-mm is not a number in [0, the largest rod] (0: no chambers), the
-    largest rod leaving an annulus of MIN_AREA_RATIO of the bore's area (the bore from A_p;
-    21.7 mm for the paper's 25 mm bore)."""
-    if rod_mm is None:
-        return
-    a_p = float(jnp.max(jnp.asarray((act or ActuatorParams()).A_p)))
+def rod_limit(act: ActuatorParams | None = None) -> tuple[float, float]:
+    """(the largest rod diameter, the bore) [mm]: the rod that leaves an annulus of
+    MIN_AREA_RATIO of the bore's area, the bore from A_p (21.7 and 25 mm for the paper's)."""
+    a_p = float(np.max(np.asarray((act or ActuatorParams()).A_p)))
     bore_mm = 2e3 * math.sqrt(a_p / math.pi)
-    largest = bore_mm * math.sqrt(1.0 - MIN_AREA_RATIO)
-    if not (isinstance(rod_mm, (int, float)) and 0 <= rod_mm <= largest):
-        raise EhaarmError(
-            f"--rod-mm must be a rod diameter in [0, {largest:.1f}] mm (an annulus of at least "
-            f"{MIN_AREA_RATIO:g} of the {bore_mm:.1f} mm bore's area, the bore from A_p; 0: the "
-            f"symmetric load-pressure model), got {rod_mm}"
-        )
+    return bore_mm * math.sqrt(1.0 - MIN_AREA_RATIO), bore_mm
 
 
 def read_pressure(plant, p_L, p_b=None):

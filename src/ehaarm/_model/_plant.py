@@ -49,7 +49,7 @@ class Plant(eqx.Module):
 
     def __check_init__(self):
         if not (self.delay >= 0 and math.isfinite(self.delay)):
-            raise EhaarmError(f"--delay must be a number of seconds >= 0, got {self.delay}")
+            raise EhaarmError(f"Plant.delay must be a number of seconds >= 0, got {self.delay}")
         d = self.delay_varied
         if d is not None and not isinstance(d, jax.core.Tracer):
             d = jax.device_get(d)

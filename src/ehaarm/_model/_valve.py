@@ -65,7 +65,7 @@ class Valve(eqx.Module):
                 f"the valve's natural frequency must be > 0 Hz (inf: static), got {hz}"
             )
         if not ((z > 0).all() and math.isfinite(float(z.max()))):
-            raise EhaarmError(f"--valve-zeta must be a positive damping ratio, got {z}")
+            raise EhaarmError(f"Valve.zeta must be a positive damping ratio, got {z}")
 
     def transition(self, s):
         """Phi(s) as its four entries (phi11, phi12, phi21, phi22), for s >= 0 [s] (a finite

@@ -51,12 +51,12 @@ def pade_start(controller, demand, umax, q0, qdot0, p0, c0):
     return 0.5 * jnp.clip(u0, -umax, umax)
 
 
-def check_delay_horizon(delay: float, t1: float, flag: str = "--delay") -> None:
+def check_delay_horizon(delay: float, t1: float, name: str = "the delay") -> None:
     """One line if a transport delay is not shorter than the run: its valve would never get
-    a command."""
+    a command (``name``: the delay's name in the message)."""
     if delay >= t1:
         raise EhaarmError(
-            f"{flag} {delay:g} s is not shorter than the run ({t1:g} s): the valve would never "
+            f"{name} {delay:g} s is not shorter than the run ({t1:g} s): the valve would never "
             "get a command; choose a delay below the horizon"
         )
 
@@ -70,19 +70,18 @@ def delay_periods(plant: Plant, period: float | None) -> int:
     if period is None:
         if plant.sensors is not None:
             raise EhaarmError(
-                "sensor noise and encoder quantisation (the options, or a -real scenario's "
-                "own) need sampled control (a scenario with a sample period, or --sample-period)"
+                "Plant.sensors (sensor noise and encoder quantisation) need sampled control: "
+                "give a sample period"
             )
         if plant.valve is not None:
             raise EhaarmError(
-                "the servo valve's dynamics (--valve-hz) need sampled control (a scenario with "
-                "a sample period, or --sample-period): the valve is integrated exactly over "
-                "each hold"
+                "Plant.valve (the servo valve's dynamics) needs sampled control: give a sample "
+                "period (the valve is integrated exactly over each hold)"
             )
         return 0
     if plant.delay == 0:
         return 0
-    return whole_steps(plant.delay, period, "--delay", "the sample period")
+    return whole_steps(plant.delay, period, "Plant.delay", "the sample period")
 
 
 def read_sensors(plant: Plant, k, period, q, qdot, p_L, q_prev, batch=None):
@@ -185,7 +184,7 @@ def check_pade_step(
     if delay < 2.0 * dt * (1 - 1e-9):
         if fix is None and delay > 0:
             n = math.ceil(save_dt / (delay / 2.0) - 1e-9)  # steps per save step
-            fix = f"use --dt {save_dt:g}/{n} or a longer delay"
+            fix = f"use a step (dt) of {save_dt:g}/{n} or a longer delay"
         elif fix is None:
             fix = f"raise it to {2.0 * dt:.4g} s or more"
         raise EhaarmError(

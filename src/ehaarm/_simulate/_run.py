@@ -16,28 +16,17 @@ import numpy as np
 
 from .._control._backstepping import Backstepping
 from .._control._gains import get_gains
-from .._errors import EhaarmError
-from .._model import joint_range_error, plant_to_dict
+from .._errors import SpecError
+from .._model import plant_to_dict
 from .._registry import make_controller, w0_source
 from .._units import DEG
 from ._adaptive import SolverOptions, simulate
-from ._link import check_delay_horizon, delay_periods, superset_plant
+from ._link import superset_plant
 from ._metrics import Metrics, metrics
-from ._rollout import STATUS_NAMES, Rollout, whole_steps
-from ._scenarios import STEADY_FROM_S, Scenario, check_initial_state
+from ._rollout import STATUS_NAMES, Rollout
+from ._scenarios import Scenario
 from ._signals import Signals, signals
-
-# The saved grid lives in memory (the ANNC's 125 weights at every saved time among it).
-MAX_SAVED = 200_000
-
-
-def _save_step_hint(save_dt: float, period: float, t1: float) -> float:
-    """A save step near ``save_dt`` that is a multiple of the sample period and divides t1
-    (the period itself if no other does)."""
-    k = max(1, min(round(save_dt / period), round(t1 / period)))
-    while k > 1 and abs(round(t1 / (k * period)) * k * period - t1) > 1e-9 * max(1.0, t1):
-        k -= 1
-    return k * period
+from ._spec import RunSpec
 
 
 @dataclasses.dataclass
@@ -121,86 +110,52 @@ def _compiled(args):
 
 
 def run(
-    scenario: Scenario,
-    controller_name: str,
+    spec: RunSpec | Scenario,
+    controller_name: str | None = None,
     *,
     controller=None,
-    scales: dict | None = None,
-    umax: float | None = None,
-    t1: float | None = None,
-    q0_deg=None,
-    w0=None,
-    sample_period: float | str | None = "scenario",
-    save_dt: float = 0.01,
     solver: SolverOptions | None = None,
-    gains: dict | None = None,
-    seed: int = 0,
-    steady_from: float = STEADY_FROM_S,
-    leak_to: str = "zero",
-    end_stops: bool = True,
+    base_plant=None,
     qdot0=None,
     p0=None,
-    base_plant=None,
-    hydraulics=None,
-    valve=None,
-    sensors=None,
-    delay: float | None = None,
+    seed: int = 0,
+    **fields,
 ) -> RunResult:
-    """Run one scenario with one controller. ``None`` options take the scenario's values;
-    ``sample_period=None`` forces continuous control; ``end_stops=False`` removes the
-    joints' end stops from the simulated plant; ``qdot0`` [rad/s] and ``p0`` [Pa] set the
-    initial velocity and load pressure (default zero); ``base_plant`` replaces the nominal
-    plant that the scenario's factors multiply; ``hydraulics`` (:class:`ehaarm.Hydraulics`)
-    adds the supply pressure beyond the paper's model, ``valve`` (:class:`ehaarm.Valve`) the
-    servo valve's dynamics; ``sensors`` (:class:`ehaarm.Sensors`)
-    and ``delay`` [s] give a sampled law measured inputs and a delayed valve command."""
-    ctrl = (
-        controller
-        if controller is not None
-        else make_controller(controller_name, w0=w0, gains=gains, leak_to=leak_to)
-    )
-    plant = scenario.plant(
-        scales,
-        end_stops=end_stops,
-        base=base_plant,
-        hydraulics=hydraulics,
-        valve=valve,
-        sensors=sensors,
-        delay=delay,
-    )
+    """Run one scenario with one controller: ``spec`` (:class:`RunSpec`), or a scenario with
+    the controller's name and any other of the :class:`RunSpec` fields as keywords (``run(sc,
+    "tbc", t1=2.0, delay=0.005)``). ``controller``: an instance in place of the built-in one
+    the spec names (``controller_name`` is then its label); ``solver``: the adaptive
+    engine's options; ``base_plant`` replaces the nominal plant that the scenario's factors
+    multiply; ``qdot0`` [rad/s] and ``p0`` [Pa] set the initial velocity and load pressure
+    (default zero); ``seed`` is recorded. The spec is checked before any work."""
+    label = controller_name  # (with an instance: its label, as the meta records it)
+    if not isinstance(spec, RunSpec):
+        builtin = None if controller is not None else controller_name
+        spec = RunSpec(scenario=spec, controller=builtin, **fields)
+    elif controller_name is not None or fields:
+        raise TypeError("give a RunSpec alone, or a scenario with the RunSpec's fields")
+    if spec.engine != "adaptive":
+        raise SpecError("engine", "{engine} of a scenario run is adaptive (diffrax)")
+    if controller is None:
+        if spec.controller is None:
+            raise SpecError("controller", "name a {controller}: pid, tbc or annc")
+        controller = make_controller(
+            spec.controller, w0=spec.w0, gains=spec.gains, leak_to=spec.leak_to
+        )
+    ctrl = controller
+    controller_name = label or spec.controller or type(ctrl).__name__.lower()
+    scenario = spec.scenario_obj
+    plant = spec.plant(base=base_plant)
     demand = scenario.demand()
-    umax = scenario.umax if umax is None else umax
-    if umax < 0 or math.isnan(umax):
-        raise EhaarmError(f"umax must be >= 0 mA (or inf), got {umax}")
-    t1 = scenario.t1 if t1 is None else t1
-    if not (t1 > 0 and math.isfinite(t1)):
-        raise EhaarmError(f"t1 must be a positive number of seconds, got {t1}")
-    period = scenario.sample_period if sample_period == "scenario" else sample_period
-    if period is not None and not (period > 0 and math.isfinite(period)):
-        raise EhaarmError(f"sample period must be a positive number of seconds, got {period}")
-    if period is not None:
-        whole_steps(
-            save_dt,
-            period,
-            "the save step",
-            "the sample period",
-            f" (e.g. --save-dt {_save_step_hint(save_dt, period, t1):g})",
-        )
-    delay_periods(plant, period)  # sensors need sampled control, a delay whole periods
-    check_delay_horizon(plant.delay, t1)
-    n = whole_steps(t1, save_dt)
-    if n > MAX_SAVED:
-        raise EhaarmError(
-            f"t1 / save step = {n} saved times is more than {MAX_SAVED}; use a larger --save-dt"
-        )
-    q0 = scenario.q0() if q0_deg is None else jnp.asarray(np.multiply(q0_deg, DEG))
-    if plant.stops is not None:
-        why = joint_range_error(np.asarray(q0) / DEG, plant.stops)
-        if why:
-            raise EhaarmError(f"initial state: {why} (or run without end stops)")
-    check_initial_state(ctrl.ppc, demand, q0)
+    umax, t1, period, save_dt = spec.saturation, spec.horizon, spec.period, spec.save_dt
+    steady_from = spec.steady_from
+    spec.check_start(plant, ctrl.ppc, demand)
+    q0 = spec.q0()
     # the step budget grows with the horizon (about 1.1e3 steps per simulated second are used)
-    solver = SolverOptions(max_steps=max(100_000, int(5_000 * t1))) if solver is None else solver
+    if solver is None:
+        solver = SolverOptions(max_steps=max(100_000, int(5_000 * t1)))
+        if spec.dt is not None:
+            solver = dataclasses.replace(solver, fixed=True, dt=spec.dt)
     qdot0 = jnp.zeros(2) if qdot0 is None else jnp.asarray(qdot0, dtype=float)
     p0 = jnp.zeros(2) if p0 is None else jnp.asarray(p0, dtype=float)
     # sampled runs: one program for every valve, sensor and delay option (superset_plant)
@@ -232,9 +187,9 @@ def run(
         "demand": scenario.demand_text(),
         "controller": controller_name,
         "plant": plant_to_dict(plant),
-        "plant_scales": {**scenario.scales, **(scales or {})},
+        "plant_scales": {**scenario.scales, **dict(spec.scales)},
         "controller_params": controller_params(ctrl),
-        "w0": w0_source(controller_name, w0),
+        "w0": w0_source(controller_name, spec.w0),
         "umax_mA": umax,
         "t1_s": t1,
         "q0_deg": (np.asarray(q0) / DEG).tolist(),

@@ -11,7 +11,7 @@ import numpy as np
 from .._control._demand import SineDemand
 from .._control._ppc import PPC, envelope_margin
 from .._errors import EhaarmError
-from .._model import Hydraulics, Plant, Sensors, Valve, check_rod, check_supply, scale_plant
+from .._model import Hydraulics, Plant, Sensors, Valve, scale_plant
 from .._units import BAR, DEG, MM
 
 # The paper gives no initial state; default: at rest on the lower end stops, p_L = 0 (an
@@ -75,30 +75,6 @@ class Scenario:
         if "delay" in o:
             out["delay"] = o["delay"]
         return out
-
-    def hydraulics(
-        self, supply_bar: float | None = None, rise: float = 0.0, rod_mm: float | None = None
-    ):
-        """The :class:`ehaarm.Hydraulics` of --supply-bar, --supply-rise and --rod-mm, each
-        replacing only its own part of the scenario's own (a -real one's: its supply and its
-        cylinders' rod); None when none is given (the scenario's own then apply). One line if
-        one is out of range, or a rise or a rod has no supply to work with (``rod_mm`` 0: the
-        symmetric load-pressure model, without chambers)."""
-
-        own_bar = self.options.get("supply_bar")
-        check_supply(supply_bar, rise, own_bar)
-        check_rod(rod_mm)
-        if supply_bar is None and not rise and rod_mm is None:
-            return None
-        bar = own_bar if supply_bar is None else supply_bar
-        if bar is None:
-            raise EhaarmError(
-                "--rod-mm models the two chambers between the supply and the tank: give a "
-                "supply pressure with --supply-bar (e.g. 50, the bench's), or use a -real "
-                "scenario, which has one"
-            )
-        rod = self.options.get("rod_mm") if rod_mm is None else rod_mm
-        return Hydraulics(supply=bar * BAR, rise=float(rise), rod=rod * MM if rod else None)
 
     def ablation(self) -> dict[str, "Scenario"]:
         """This scenario with each effect of :data:`REAL_EFFECTS` that it has switched off in

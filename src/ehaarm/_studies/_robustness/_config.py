@@ -20,11 +20,19 @@ from ..._control._gains import (
     bench_gains_path,
     set_gains,
 )
-from ..._errors import EhaarmError, check_input_file
+from ..._errors import EhaarmError, SpecError
+from ..._errors import template_text as _text
 from ..._io import shipped_weights_path
-from ..._model import EndStops, Plant, Sensors, Valve, check_rod
+from ..._model import EndStops, Plant, Sensors, Valve, rod_limit
 from ..._registry import LAW_REVISIONS, check_controller_name, make_controller
-from ..._simulate import FastSolver, check_delay_horizon, check_pade_step, get_scenario, whole_steps
+from ..._simulate import (
+    SCENARIOS,
+    FastSolver,
+    RunSpec,
+    check_delay_horizon,
+    check_pade_step,
+    get_scenario,
+)
 from ._sampling import VarySpec
 
 # ----------------------------------------------------------------------------- settings
@@ -74,123 +82,118 @@ class SweepConfig:
     encoder_counts: float | None = None
 
     def __post_init__(self):
-
-        own_bar = get_scenario(self.scenario).options.get("supply_bar")
-        # (the supply, its rise and the rod, checked as the nominal plant will build them)
-        get_scenario(self.scenario).hydraulics(self.supply_bar, self.supply_rise, self.rod_mm)
-        if "rod_mm" in self.vary.names:
-            if self.supply_bar is None and own_bar is None:
-                raise EhaarmError(
-                    "--vary rod_mm sets the chambers' rod: give a supply with --supply-bar "
-                    "(e.g. --supply-bar 50 --vary rod_mm=12:20)"
-                )
-            if self.rod_mm is not None:
-                raise EhaarmError("--vary rod_mm sets the rod per sample: leave out --rod-mm")
-            for end in (self.vary.lo, self.vary.hi):  # (LO > 0: the sampling checks it)
-                check_rod(end[self.vary.names.index("rod_mm")])
-        if (
-            "supply" in self.vary.names
-            and self.supply_bar is None
-            and "supply_bar" not in (get_scenario(self.scenario).options)
-        ):
-            raise EhaarmError(
-                "--vary supply scales the supply pressure: give it a value with --supply-bar "
-                "(e.g. --supply-bar 50 --vary supply=0.5:1.5)"
-            )
-        if "supply_rise" in self.vary.names and self.supply_bar is None and own_bar is None:
-            raise EhaarmError(
-                "--vary supply_rise builds up a supply pressure: give it with --supply-bar "
-                "(e.g. --supply-bar 50 --vary supply_rise=2:5)"
-            )
-
-        sc = get_scenario(self.scenario)
         # (plain Python: JAX must not start before a multi-process sweep's
         # jax.distributed.initialize)
-        if sc.sample_period is None:
-            # continuous control: the fixed step must resolve the delay's Padé state
-            if self.delay:
-                check_pade_step(self.delay, self.solver.dt, save_dt=self.solver.save_dt)
-            if "delay" in self.vary.names:
-                lo = self.vary.lo[self.vary.names.index("delay")]
-                check_pade_step(lo, self.solver.dt, save_dt=self.solver.save_dt,
-                                what=f"--vary delay's LO = {lo:g} s")  # fmt: skip
-            for on, what in (
-                (self.has_valve, "the servo valve's dynamics (--valve-hz)"),
-                (self.has_sensors, "sensor noise and encoder quantisation"),
-            ):
+        varied = set(self.vary.names)
+        sc = SCENARIOS.get(self.scenario)
+        if sc is not None and sc.sample_period is None:  # (a varied option: said so first)
+            for on, what in ((self.has_valve, "the servo valve's dynamics"),
+                             (self.has_sensors, "sensor noise and encoder quantisation")):  # fmt: skip
                 if on:
-                    raise EhaarmError(
-                        f"{what} needs sampled control: {self.scenario} runs continuous control"
-                    )
-        elif self.delay:
-            whole_steps(self.delay, sc.sample_period, "--delay", "the sample period")
-        if "delay" in self.vary.names and self.delay:
-            raise EhaarmError(
-                "--vary delay sets the delay per sample: leave out --delay (or fix the delay "
-                "with --delay and do not vary it)"
-            )
-        for flag, v, ok in (
-            ("--valve-hz", self.valve_hz, self.valve_hz is None or self.valve_hz > 0),
-            ("--valve-zeta", self.valve_zeta, self.valve_zeta > 0),
-            ("--noise-deg", self.noise_deg, self.noise_deg is None or self.noise_deg >= 0),
-            ("--noise-bar", self.noise_bar, self.noise_bar is None or self.noise_bar >= 0),
-            (
-                "--encoder-counts",
-                self.encoder_counts,
-                self.encoder_counts is None or self.encoder_counts > 0,
-            ),
-        ):
-            if not (ok and (v is None or math.isfinite(v))):
-                raise EhaarmError(
-                    f"{flag} is out of range, got {v} (frequency, damping and counts must be "
-                    "finite and > 0, noise finite and >= 0)"
+                    raise SpecError(
+                        "vary", f"{{vary}}: {what} need sampled control: {_text(self.scenario)} runs "
+                        "continuous control"
+                    )  # fmt: skip
+        spec = self.spec  # the run every sample makes: its fields are checked there
+        own = spec.scenario_obj.options
+        supply = self.supply_bar is not None or "supply_bar" in own
+        if "rod_mm" in varied:
+            if not supply:
+                raise SpecError(
+                    "vary", "{vary} rod_mm sets the chambers' rod: give a supply with "
+                    "{supply_bar} (e.g. 50, with rod_mm=12:20)"
+                )  # fmt: skip
+            if self.rod_mm is not None:
+                raise SpecError(
+                    "rod_mm", "{vary} rod_mm sets the rod per sample: leave out {rod_mm}"
                 )
-        if sc.sample_period is not None:  # the hold must be whole fixed steps and save steps
-            whole_steps(sc.sample_period, self.solver.dt, "the sample period", "the step dt (--dt)")
-            whole_steps(self.solver.save_dt, sc.sample_period, "the save step", "the sample period")
+            largest, bore = rod_limit()
+            for end in (self.vary.lo, self.vary.hi):  # (LO > 0: the sampling checks it)
+                rod = end[self.vary.names.index("rod_mm")]
+                if not rod <= largest:
+                    raise SpecError(
+                        "vary", f"{{vary}} rod_mm: {rod:g} mm is more than the largest rod "
+                        f"({{rod_mm}} {largest:.1f} mm for the {bore:.1f} mm bore)"
+                    )  # fmt: skip
+        for name, what in (("supply", "scales the supply pressure: give it a value"),
+                           ("supply_rise", "builds up a supply pressure: give it")):  # fmt: skip
+            if name in varied and not supply:
+                raise SpecError("vary", f"{{vary}} {name} {what} with {{supply_bar}} (e.g. 50)")
+        if "delay" in varied:
+            if self.delay:
+                raise SpecError(
+                    "delay", "{vary} delay sets the delay per sample: leave out {delay} (or fix "
+                    "the delay with {delay} and do not vary it)"
+                )  # fmt: skip
+            lo = self.vary.lo[self.vary.names.index("delay")]
+            hi = self.vary.hi[self.vary.names.index("delay")]
+            try:
+                if spec.period is None:  # the fixed step must resolve the Padé state
+                    check_pade_step(lo, self.solver.dt, save_dt=self.solver.save_dt,
+                                    what=f"{{vary}} delay's LO = {lo:g} s")  # fmt: skip
+                check_delay_horizon(hi, spec.horizon, "{vary} delay's HI")
+            except EhaarmError as err:
+                raise SpecError("vary", str(err)) from None
         if not self.controllers:
-            raise EhaarmError("name at least one controller")
+            raise SpecError("controllers", "name at least one controller ({controllers})")
         for c in self.controllers:
             if isinstance(c, str):
-                check_controller_name(c)
+                try:
+                    check_controller_name(c)
+                except EhaarmError as err:
+                    raise SpecError("controllers", "{controllers}: " + _text(err)) from None
         labels = self.labels
         if len(set(labels)) != len(labels):
-            raise EhaarmError(
-                f"a controller is named twice: {','.join(labels)} (give instances of one class "
-                "distinct labels as (label, controller) pairs)"
+            raise SpecError(
+                "controllers", f"a controller is named twice: {_text(','.join(labels))} (give "
+                "instances of one class distinct labels as (label, controller) pairs)"
+            )  # fmt: skip
+        for name in ("samples", "chunk", "block"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not (isinstance(v, int) and v >= 1):
+                raise SpecError(name, f"{{{name}}} must be a positive integer, got {_text(v)}")
+        if isinstance(self.seed, bool) or not (
+            isinstance(self.seed, int) and 0 <= self.seed < 2**32
+        ):
+            raise SpecError(
+                "seed", f"{{seed}} must be an integer in [0, 2^32), got {_text(self.seed)}"
             )
-        if not (isinstance(self.samples, int) and self.samples >= 1):
-            raise EhaarmError(f"--samples must be a positive integer, got {self.samples}")
-        if not (isinstance(self.chunk, int) and self.chunk >= 1):
-            raise EhaarmError(f"--chunk must be a positive integer, got {self.chunk}")
-        if not (isinstance(self.block, int) and self.block >= 1):
-            raise EhaarmError(f"--block must be a positive integer, got {self.block}")
-        if not (isinstance(self.seed, int) and 0 <= self.seed < 2**32):
-            raise EhaarmError(f"--seed must be an integer in [0, 2^32), got {self.seed}")
-        if self.umax is not None and (math.isnan(self.umax) or self.umax < 0):
-            raise EhaarmError(f"--umax must be >= 0 mA or inf, got {self.umax}")
-        if self.t1 is not None and not (self.t1 > 0 and math.isfinite(self.t1)):
-            raise EhaarmError(f"--t1 must be a positive number of seconds, got {self.t1}")
-        if self.w0 is not None:
-            check_input_file(self.w0, "W(0) file")
         want = self.vary.design_samples
         if want is not None and self.samples != want:
-            raise EhaarmError(
-                f"a Sobol design of {self.vary.base_samples} base samples and "
+            raise SpecError(
+                "samples", f"a Sobol design of {self.vary.base_samples} base samples and "
                 f"{len(self.vary.names)} parameters has {want} samples, not {self.samples}"
-            )
+            )  # fmt: skip
         if self.samples > MAX_SAMPLES:
-            raise EhaarmError(
-                f"--samples {self.samples} is more than {MAX_SAMPLES} (sample indices are 31-bit "
-                "keys); split the study into sweeps with different --seed"
-            )
-        whole_steps(self.horizon, self.solver.save_dt)
+            raise SpecError(
+                "samples", f"{{samples}} {self.samples} is more than {MAX_SAMPLES} (sample "
+                "indices are 31-bit keys); split the study into sweeps with different {seed}"
+            )  # fmt: skip
 
-        if self.delay:
-            check_delay_horizon(self.delay, self.horizon)
-        if "delay" in self.vary.names:
-            hi = self.vary.hi[self.vary.names.index("delay")]
-            check_delay_horizon(hi, self.horizon, "--vary delay's HI")
+    @property
+    def spec(self) -> RunSpec:
+        """The run each sample makes, as a :class:`ehaarm.RunSpec` (checked when made): the
+        scenario, horizon, saturation, end stops, plant options and the fixed-step engine."""
+        return RunSpec(
+            scenario=self.scenario,
+            t1=self.t1,
+            umax=self.umax,
+            save_dt=self.solver.save_dt,
+            end_stops=self.end_stops,
+            w0=self.w0,
+            supply_bar=self.supply_bar,
+            supply_rise=self.supply_rise,
+            rod_mm=self.rod_mm,
+            delay=self.delay,
+            # (a varied frequency: the nominal plant's placeholder, 100 Hz)
+            valve_hz=100.0 if self.valve_hz is None and self.has_valve else self.valve_hz,
+            valve_zeta=self.valve_zeta if self.has_valve or self.valve_zeta != 0.7 else None,
+            noise_deg=self.noise_deg,
+            noise_bar=self.noise_bar,
+            encoder_counts=self.encoder_counts,
+            engine="fixed",
+            dt=self.solver.dt,
+        )
 
     @property
     def labels(self) -> tuple[str, ...]:
@@ -242,11 +245,11 @@ class SweepConfig:
 
     @property
     def horizon(self) -> float:
-        return self.scenario_obj.t1 if self.t1 is None else float(self.t1)
+        return self.spec.horizon
 
     @property
     def saturation(self) -> float:
-        return self.scenario_obj.umax if self.umax is None else float(self.umax)
+        return self.spec.saturation
 
     @property
     def n_chunks(self) -> int:
@@ -336,11 +339,11 @@ class SweepConfig:
 
         sc = get_scenario(self.scenario)
         own = sc.plant_options()
-        rod = self.rod_mm
+        spec = self.spec
         if "rod_mm" in self.vary.names:  # (a placeholder: each sample sets its own)
-            rod = self.vary.hi[self.vary.names.index("rod_mm")]
+            spec = dataclasses.replace(spec, rod_mm=self.vary.hi[self.vary.names.index("rod_mm")])
         # each option replaces its part of the scenario's (a rise alone builds up its supply)
-        hyd = sc.hydraulics(self.supply_bar, float(self.supply_rise), rod)
+        hyd = spec.hydraulics()
         valve = None
         if self.has_valve:  # (a varied valve_hz replaces the value per sample)
             valve = Valve(hz=self.valve_hz or 100.0, zeta=self.valve_zeta)

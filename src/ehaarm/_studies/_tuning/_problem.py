@@ -25,15 +25,11 @@ from ..._errors import EhaarmError
 from ..._model import Plant
 from ..._simulate import (
     FastSolver,
+    RunSpec,
     SolverOptions,
-    check_delay_horizon,
-    check_engine,
-    check_pade_step,
-    delay_periods,
     fast_signals,
     signals,
     simulate,
-    whole_steps,
 )
 from .._robustness._sampling import (
     DEFAULT_RANGE,
@@ -111,64 +107,47 @@ class Problem(eqx.Module):
 
 
 def make_problem(
-    scenario,
+    spec,
     *,
-    t1=None,
-    umax=None,
-    sample_period="scenario",
-    save_dt=0.01,
     solver: SolverOptions | None = None,
     weights: LossWeights | None = None,
     perturb: Sequence[str] = DEFAULT_PERTURB,
-    end_stops: bool = True,
     engine: str = "fixed",
-    hydraulics=None,
-    valve=None,
-    delay: float | None = None,
-    sensors=None,
+    **fields,
 ) -> Problem:
-    """The tuning :class:`Problem` of ``scenario``: its demand, start and plant (with the given
-    end stops, hydraulics, valve, delay and sensors), horizon ``t1`` [s] (default the
-    scenario's), saturation ``umax`` [mA], control period (``"scenario"``: the scenario's; None:
-    continuous), saved step ``save_dt`` [s], loss ``weights``, the parameters ``perturb`` that
-    the plant batches vary, and the ``engine`` ("fixed" or "adaptive", with ``solver``). The run's
-    settings are checked here, before any rollout."""
-    check_engine(engine)
-    period = scenario.sample_period if sample_period == "scenario" else sample_period
-    t1 = scenario.t1 if t1 is None else float(t1)
-    if period is not None:
-        save_dt = period * max(1, round(save_dt / period))
-    whole_steps(t1, save_dt)
-    umax = scenario.umax if umax is None else umax
-    plant = scenario.plant(
-        end_stops=end_stops, hydraulics=hydraulics, valve=valve, delay=delay, sensors=sensors
-    )
-    delay_periods(plant, period)  # sensors need sampled control, a delay whole periods
-    check_delay_horizon(plant.delay, t1)
-    if period is None and plant.delay > 0:  # the fixed steps must resolve the Padé state
-        if engine == "fixed":
-            dt = FastSolver().dt
-            check_pade_step(
-                plant.delay, dt, f"use --delay {2 * dt:.4g} or more, or --engine adaptive"
-            )
-        elif solver is not None and solver.fixed:
-            check_pade_step(
-                plant.delay,
-                solver.dt,
-                f"use --fixed-dt {plant.delay / 2:.4g} or less, or adaptive steps (no --fixed-dt)",
-            )
+    """The tuning :class:`Problem` of ``spec`` (a :class:`ehaarm.RunSpec`, or a scenario with
+    any of its fields as keywords: ``t1``, ``umax``, ``sample_period``, ``save_dt``, the
+    plant's options ...): its demand, start and plant, horizon, saturation, control period
+    and saved step (under sampled control rounded to whole periods), the loss ``weights``,
+    the parameters ``perturb`` that the plant batches vary, and the ``engine`` ("fixed" or
+    "adaptive", with ``solver``; a fixed ``solver`` step is the spec's ``dt``). The spec
+    checks the run's settings when it is made, before any rollout."""
+    if not isinstance(spec, RunSpec):
+        if solver is not None and solver.fixed and "dt" not in fields:
+            fields["dt"] = solver.dt
+        period = fields.get("sample_period", "scenario")
+        period = getattr(spec, "sample_period", None) if period == "scenario" else period
+        save_dt = fields.get("save_dt", 0.01)
+        if all(isinstance(x, float) and 0 < x < math.inf for x in (period, save_dt)):
+            fields["save_dt"] = period * max(1, round(save_dt / period))  # whole periods
+        spec = RunSpec(scenario=spec, engine=engine, **fields)
+    elif fields:
+        raise TypeError("give a RunSpec alone, or a scenario with the RunSpec's fields")
+    period = spec.period
+    if spec.engine == "adaptive" and spec.dt is not None:
+        solver = dataclasses.replace(solver or SolverOptions(), fixed=True, dt=spec.dt)
     return Problem(
-        plant=plant,
-        demand=scenario.demand(),
-        q0=scenario.q0(),
-        umax=jnp.asarray(umax, dtype=float),
+        plant=spec.plant(),
+        demand=spec.scenario_obj.demand(),
+        q0=spec.q0(),
+        umax=jnp.asarray(spec.saturation, dtype=float),
         perturb=tuple(perturb),
         weights=(weights or LossWeights()).check(),
-        t1=t1,
+        t1=spec.horizon,
         sample_period=period,
-        save_dt=float(save_dt),
+        save_dt=float(spec.save_dt),
         solver=solver or SolverOptions(),
-        engine=engine,
+        engine=spec.engine,
     )
 
 
