@@ -92,7 +92,7 @@ def test_samples_to_certify():
     "text", ["steady_e<", "foo<2", "steady_e=2", "steady_e<nan", "steady_e<abc", "<2"]
 )
 def test_bad_requirements(text):
-    with pytest.raises(EhaarmError, match="--require"):
+    with pytest.raises(EhaarmError, match="^require"):
         sw.Requirement(text)
 
 

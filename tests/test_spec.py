@@ -11,6 +11,7 @@ import pytest
 import ehaarm as ea
 import ehaarm.sweep as sw
 from ehaarm._cli._main import FIELD_FLAGS, main
+from ehaarm._studies._robustness._sensitivity import check_base_samples
 
 SIM = ["simulate", "--controller", "pid"]
 TUNE = ["tune", "--controller", "pid"]
@@ -139,3 +140,44 @@ def test_one_spec_builds_the_plant_every_command_runs():
     assert cfg.spec.plant().hydraulics.rod is None and cfg.nominal_plant().hydraulics.rod is None
     pr = ea.tune.make_problem(ea.RunSpec(scenario="bench-b-real", engine="fixed", t1=0.1))
     assert float(pr.plant.hydraulics.rod) == pytest.approx(0.016) and pr.sample_period == 0.005
+
+
+def _tune(**kw):
+    problem = ea.tune.make_problem(ea.get_scenario("sim-pid"), t1=0.1)
+    return ea.tune.tune(ea.PID(), problem, ("kp",), **{"batch": 1, "steps": 0, **kw})
+
+
+def _gradient(mode, engine="fixed"):
+    return ea.tune.gradient_mode(np.zeros(1), mode, engine)
+
+
+# the library's settings of the tuner and the sweep's statistics: (field, the library call,
+# the command line, its option)
+STUDY_CASES = [
+    ("batch", lambda: _tune(batch=0), [*TUNE, "--scenario", "sim-pid", "--batch", "0"], "--batch"),
+    ("steps", lambda: _tune(steps=-1), [*TUNE, "--scenario", "sim-pid", "--steps", "-1"], "--steps"),
+    ("method", lambda: _tune(method="sgd"), [*TUNE, "--scenario", "sim-pid", "--method", "sgd"], "--method"),
+    ("val_batch", lambda: _tune(val_batch=0), [*TUNE, "--scenario", "sim-pid", "--val-batch", "0"], "--val-batch"),
+    ("learning_rate", lambda: _tune(learning_rate=0.0), [*TUNE, "--scenario", "sim-pid", "--lr", "0"], "--lr"),
+    ("gradient", lambda: _gradient("sideways"), [*TUNE, "--scenario", "sim-pid", "--method", "adam", "--gradient", "sideways"], "--gradient"),
+    ("gradient", lambda: _gradient("forward", "adaptive"), [*TUNE, "--scenario", "sim-pid", "--method", "adam", "--gradient", "forward", "--engine", "adaptive"], "--gradient"),
+    ("objective", lambda: ea.tune.parse_objective("cvar:2"), [*TUNE, "--scenario", "sim-pid", "--objective", "cvar:2"], "--objective"),
+    ("engine", lambda: ea.check_engine("euler"), [*TUNE, "--scenario", "sim-pid", "--engine", "euler"], "--engine"),
+    ("confidence", lambda: sw.check_confidence(1.0), [*SWEEP, "--confidence", "1"], "--confidence"),
+    ("accuracy", lambda: sw.hoeffding_samples(2.0, 0.95), ["sweep", "--controller", "pid", "--accuracy", "2"], "--accuracy"),
+    ("require", lambda: sw.Requirement("bogus<1"), [*SWEEP, "--radius", "0.2", "--require", "bogus<1"], "--require"),
+    ("design", lambda: check_base_samples(6), ["sweep", "--controller", "pid", "--design", "sobol", "--samples", "6"], "power of 2"),
+]  # fmt: skip
+
+
+@pytest.mark.parametrize("field,call,argv,flag", STUDY_CASES)
+def test_each_study_setting_names_its_field_and_its_option(
+    tmp_path, capsys, field, call, argv, flag
+):
+    with pytest.raises(ea.SpecError) as info:
+        call()
+    assert info.value.field == field and "--" not in str(info.value), str(info.value)
+    code = main([*argv, "--out", _out(tmp_path, argv)])
+    text = capsys.readouterr().err
+    assert code == 2 and len(text.strip().splitlines()) == 1 and flag in text, text
+    assert not any(tmp_path.iterdir())

@@ -47,7 +47,7 @@ def test_hoeffding_sample_count():
         n, delta = hoeffding_samples(eps, c), 1 - c
         assert 2 * math.exp(-2 * n * eps**2) <= delta < 2 * math.exp(-2 * (n - 1) * eps**2)
     for bad in (0.0, 1.0, -0.1, float("nan")):
-        with pytest.raises(EhaarmError, match="--accuracy"):
+        with pytest.raises(EhaarmError, match="^accuracy"):
             hoeffding_samples(bad, 0.95)
 
 

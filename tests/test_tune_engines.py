@@ -123,7 +123,7 @@ def test_cvar_weights_against_numpy():
     assert np.sum(w * np.where(ok, c, 0)) == pytest.approx(np.mean(c[ok]))
     assert tu.parse_objective("mean") is None and tu.parse_objective("cvar:0.2") == 0.2
     for bad in ("cvar", "cvar:0", "cvar:1.5", "cvar:x", "median"):
-        with pytest.raises(EhaarmError, match="--objective"):
+        with pytest.raises(EhaarmError, match="^objective"):
             tu.parse_objective(bad)
 
 

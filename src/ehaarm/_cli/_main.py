@@ -104,6 +104,20 @@ FIELD_FLAGS = {
     "block": "--block",
     "seed": "--seed",
     "vary": "--vary",
+    "design": "--design",
+    "confidence": "--confidence",
+    "accuracy": "--accuracy",
+    "risk": "--risk",
+    "require": "--require",
+    "batch": "--batch",
+    "steps": "--steps",
+    "learning_rate": "--lr",
+    "method": "--method",
+    "val_batch": "--val-batch",
+    "heldout": "--heldout",
+    "heldout_seed": "--heldout-seed",
+    "gradient": "--gradient",
+    "objective": "--objective",
 }
 """The command line's name of each field of a run's specification (``ehaarm.RunSpec``) and of a
 sweep's settings: a :class:`~ehaarm.SpecError` is printed with these (a command may name some

@@ -2,7 +2,7 @@
 file uses for each: ``"fixed"``, the fixed-step methods of the sweep's fast loop (batched, ck45
 at 1/1200 s by default), and ``"adaptive"``, diffrax with step-size control (``simulate``)."""
 
-from .._errors import EhaarmError
+from .._errors import SpecError, template_text
 
 ENGINES = ("fixed", "adaptive")
 """The engine names: ``"fixed"`` (fixed-step, the sweep's loop) and ``"adaptive"`` (diffrax)."""
@@ -11,5 +11,8 @@ ENGINES = ("fixed", "adaptive")
 def check_engine(engine: str) -> str:
     """``engine`` if it names an engine of :data:`ENGINES`, else an :class:`EhaarmError`."""
     if engine not in ENGINES:
-        raise EhaarmError(f"--engine must be one of {', '.join(ENGINES)}, got {engine!r}")
+        raise SpecError(
+            "engine",
+            f"{{engine}} must be one of {', '.join(ENGINES)}, got {template_text(repr(engine))}",
+        )
     return engine

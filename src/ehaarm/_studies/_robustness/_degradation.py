@@ -21,7 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..._errors import EhaarmError, parse_float
+from ..._errors import EhaarmError, SpecError, parse_float
+from ..._errors import template_text as _text
 from ..._io import atomic_write_text
 from ..._plots import pyplot, save_figure
 from ..._simulate import OK
@@ -57,13 +58,22 @@ class Requirement:
         m = _REQ.fullmatch(self.text)
 
         if not m or m.group(1) not in REQUIREMENT_METRICS:
-            raise EhaarmError(
-                f"--require expects NAME<VALUE (or <=, >, >=) with NAME one of "
-                f"{', '.join(REQUIREMENT_METRICS)}, e.g. 'steady_e<2'; got {self.text!r}"
+            raise SpecError(
+                "require",
+                "{require} expects NAME<VALUE (or <=, >, >=) with NAME one of "
+                f"{', '.join(REQUIREMENT_METRICS)}, e.g. 'steady_e<2'; got "
+                f"{_text(repr(self.text))}",
             )
-        v = parse_float(m.group(3), f"--require {self.text!r}: the bound")
+        try:
+            v = parse_float(m.group(3), "the bound")
+        except EhaarmError as err:
+            raise SpecError(
+                "require", f"{{require}} {_text(repr(self.text))}: {_text(err)}"
+            ) from None
         if not math.isfinite(v):
-            raise EhaarmError(f"--require {self.text!r}: the bound must be finite")
+            raise SpecError(
+                "require", f"{{require}} {_text(repr(self.text))}: the bound must be finite"
+            )
 
     def met(self, r: dict) -> np.ndarray:
         ok = r["status"] == OK
@@ -247,7 +257,7 @@ def run_degradation(
     ``degradation.json`` and ``degradation.png`` in ``out``."""
 
     if not (0.0 < risk < 1.0):
-        raise EhaarmError(f"--risk must be in (0, 1), e.g. 0.05; got {risk!r}")
+        raise SpecError("risk", f"{{risk}} must be in (0, 1), e.g. 0.05; got {risk!r}")
     reqs = [Requirement("envelope")] + [Requirement(t) for t in requirements if t != "envelope"]
     out = Path(out)
     log(

@@ -14,14 +14,15 @@ import functools
 
 import numpy as np
 
-from ..._errors import EhaarmError
+from ..._errors import EhaarmError, SpecError
 
 
 def check_base_samples(n: int) -> int:
     """Saltelli's scheme on a Sobol sequence keeps its convergence only for a power of 2."""
     if not (isinstance(n, int) and n >= 2 and n & (n - 1) == 0):
-        raise EhaarmError(
-            f"--design sobol needs N base samples a power of 2 (e.g. 256, 1024), got {n}"
+        raise SpecError(
+            "design",
+            f"{{design}} sobol needs N base samples a power of 2 (e.g. 256, 1024), got {n}",
         )
     return n
 
@@ -43,7 +44,9 @@ def design(names: tuple, lo: tuple, hi: tuple, n_base: int, seed: int) -> np.nda
     check_base_samples(n_base)
     for n, a, b in zip(names, lo, hi):
         if not a < b:
-            raise EhaarmError(f"--design sobol needs LO < HI for every parameter, got {n} {a}:{b}")
+            raise SpecError(
+                "design", f"{{design}} sobol needs LO < HI for every parameter, got {n} {a}:{b}"
+            )
     x = sobol_sample.sample(
         problem(names, lo, hi), n_base, calc_second_order=False, scramble=True, seed=seed
     )

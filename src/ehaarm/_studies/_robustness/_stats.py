@@ -18,17 +18,17 @@ from __future__ import annotations
 
 import math
 
-from ..._errors import EhaarmError
+from ..._errors import SpecError
 
 DEFAULT_CONFIDENCE = 0.95
 
 
-def check_confidence(c: float, what: str = "--confidence") -> float:
-    """The confidence level ``c`` as a float if it lies in (0, 1) (e.g. 0.95), else an
-    :class:`EhaarmError` that names it ``what``."""
+def check_confidence(c: float, field: str = "confidence") -> float:
+    """The confidence level ``c`` as a float if it lies in (0, 1) (e.g. 0.95), else a
+    :class:`SpecError` of ``field``."""
     c = float(c)
     if not (0.0 < c < 1.0):
-        raise EhaarmError(f"{what} must be in (0, 1) (e.g. 0.95), got {c!r}")
+        raise SpecError(field, f"{{{field}}} must be in (0, 1) (e.g. 0.95), got {c!r}")
     return c
 
 
@@ -67,7 +67,7 @@ def hoeffding_samples(accuracy: float, confidence: float) -> int:
     confidence (e.g. 0.05 at 0.99: 1060)."""
     accuracy = float(accuracy)
     if not (0.0 < accuracy < 1.0):
-        raise EhaarmError(f"--accuracy must be in (0, 1) (e.g. 0.05), got {accuracy!r}")
+        raise SpecError("accuracy", f"{{accuracy}} must be in (0, 1) (e.g. 0.05), got {accuracy!r}")
     delta = 1.0 - check_confidence(confidence)
     return math.ceil(math.log(2.0 / delta) / (2.0 * accuracy**2))
 

@@ -21,7 +21,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..._compute import WorkerPool
-from ..._errors import EhaarmError
+from ..._errors import SpecError
+from ..._errors import template_text as _text
 from ._loss import DIVERGED_MARGIN, objectives, plant_weights, pressure_instability, reduce_costs
 from ._param import apply_theta
 
@@ -208,12 +209,16 @@ def gradient_mode(theta, mode: str = "auto", engine: str = "fixed") -> str:
     scalar parameter) for a handful of gains, reverse beyond ``FORWARD_MAX_PARAMS`` of them;
     on the adaptive engine reverse (diffrax's checkpointed adjoint has no forward mode)."""
     if mode not in GRADIENT_MODES:
-        raise EhaarmError(f"--gradient must be one of {', '.join(GRADIENT_MODES)}, got {mode!r}")
+        raise SpecError(
+            "gradient",
+            f"{{gradient}} must be one of {', '.join(GRADIENT_MODES)}, got {_text(repr(mode))}",
+        )
     if engine != "fixed":
         if mode == "forward":
-            raise EhaarmError(
-                "--gradient forward needs --engine fixed (the adaptive engine differentiates "
-                "in reverse mode only)"
+            raise SpecError(
+                "gradient",
+                "{gradient} forward needs {engine} fixed (the adaptive engine differentiates "
+                "in reverse mode only)",
             )
         return "reverse"
     if mode != "auto":

@@ -39,7 +39,8 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import ArrayLike, Float
 
-from ..._errors import EhaarmError
+from ..._errors import EhaarmError, SpecError
+from ..._errors import template_text as _text
 from ..._units import DEG
 
 # Caps of the per-time cost terms (see rollout_cost): the PPC bound k [deg], and a current
@@ -141,9 +142,10 @@ def parse_objective(text: str) -> float | None:
     except ValueError:
         alpha = math.nan
     if not (0.0 < alpha <= 1.0):
-        raise EhaarmError(
-            f"--objective expects mean or cvar:ALPHA with ALPHA in (0, 1] (e.g. cvar:0.2), "
-            f"got {text!r}"
+        raise SpecError(
+            "objective",
+            "{objective} expects mean or cvar:ALPHA with ALPHA in (0, 1] (e.g. cvar:0.2), "
+            f"got {_text(repr(text))}",
         )
     return alpha
 

@@ -20,7 +20,8 @@ import jax.numpy as jnp
 import optax
 from jax.flatten_util import ravel_pytree
 
-from ..._errors import EhaarmError
+from ..._errors import EhaarmError, SpecError
+from ..._errors import template_text as _text
 from ..._plots import pyplot
 from ..._simulate import ENGINES
 from .._robustness._sampling import DEFAULT_RANGE
@@ -87,18 +88,22 @@ def tune(
     failed or run-away validation rollouts first), the start included, so the tuner never
     returns gains that did worse than the start on plants it did not train on."""
     if batch < 1:
-        raise EhaarmError(f"--batch must be a positive number of plants, got {batch}")
+        raise SpecError("batch", f"{{batch}} must be a positive number of plants, got {batch}")
     if steps < 0:
-        raise EhaarmError(f"--steps must be >= 0, got {steps}")
+        raise SpecError("steps", f"{{steps}} must be >= 0, got {steps}")
     if not (learning_rate > 0 and math.isfinite(learning_rate)):
-        raise EhaarmError(f"learning rate must be > 0, got {learning_rate}")
+        raise SpecError("learning_rate", f"{{learning_rate}} must be > 0, got {learning_rate}")
     if method not in METHODS:
-        raise EhaarmError(f"--method must be one of {', '.join(METHODS)}, got {method!r}")
+        raise SpecError(
+            "method", f"{{method}} must be one of {', '.join(METHODS)}, got {_text(repr(method))}"
+        )
     if method == "adam" and problem.engine not in ENGINES:
         raise EhaarmError(f"unknown engine {problem.engine!r}")
     val_batch = batch if val_batch is None else val_batch
     if val_batch < 1:
-        raise EhaarmError(f"--val-batch must be a positive number of plants, got {val_batch}")
+        raise SpecError(
+            "val_batch", f"{{val_batch}} must be a positive number of plants, got {val_batch}"
+        )
     param = make_param(controller, names)
     theta = initial_theta(controller, param)
     if method == "adam":

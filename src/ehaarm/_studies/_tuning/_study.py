@@ -16,7 +16,7 @@ import time
 from collections.abc import Callable, Mapping, Sequence
 
 from ..._control._gains import get_gains, set_gains
-from ..._errors import EhaarmError
+from ..._errors import SpecError
 from ..._version import __version__
 from .._robustness._sampling import DEFAULT_RANGE
 from ._heldout import evaluate, summarise
@@ -167,9 +167,11 @@ def tune_study(
     ``command``, ``w0``). ``progress`` also receives a line when the tuning is done and one
     per held-out row."""
     if heldout < 0:
-        raise EhaarmError(f"--heldout must be >= 0, got {heldout}")
+        raise SpecError("heldout", f"{{heldout}} must be >= 0, got {heldout}")
     if heldout and heldout_seed == seed:
-        raise EhaarmError("--heldout-seed must differ from --seed (held-out plants must be new)")
+        raise SpecError(
+            "heldout_seed", "{heldout_seed} must differ from {seed} (held-out plants must be new)"
+        )
     for g in (compare or {}).values():  # a bad set fails before any work
         set_gains(controller, dict(g), shared=True)
     t0 = time.perf_counter()
