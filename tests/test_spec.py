@@ -7,10 +7,14 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
 
 import ehaarm as ea
 import ehaarm.sweep as sw
 from ehaarm._cli._main import FIELD_FLAGS, main
+from ehaarm._simulate import MAX_SAVED
+from ehaarm._simulate._adaptive import save_grid
 from ehaarm._studies._robustness._sensitivity import check_base_samples
 
 SIM = ["simulate", "--controller", "pid"]
@@ -181,3 +185,23 @@ def test_each_study_setting_names_its_field_and_its_option(
     text = capsys.readouterr().err
     assert code == 2 and len(text.strip().splitlines()) == 1 and flag in text, text
     assert not any(tmp_path.iterdir())
+
+
+@settings(max_examples=100, deadline=None)
+@given(
+    n=st.integers(1, MAX_SAVED),
+    save_dt=st.floats(1e-4, 1.0) | st.sampled_from([0.001, 0.002, 0.005, 0.01, 0.1, 1 / 3]),
+)
+def test_every_saved_grid_the_spec_accepts_passes_diffraxs_checks(n, save_dt):
+    """diffrax checks SaveAt.ts with host callbacks (increasing, inside [t0, t1]), which
+    EQX_ON_ERROR=nan turns into NaNs: on every grid a RunSpec accepts they hold, the ends
+    exact, so that no NaN of a run comes from them."""
+    t1 = n * save_dt
+    try:
+        spec = ea.RunSpec(t1=t1, save_dt=save_dt)
+    except ea.SpecError:
+        assume(False)
+    ts = np.asarray(save_grid(spec.horizon, spec.save_dt))
+    assert ts.dtype == np.float64 and ts.shape == (round(t1 / save_dt) + 1,)
+    assert ts[0] == 0.0 and ts[-1] == spec.horizon
+    assert np.all(np.diff(ts) > 0) and ts.min() >= 0.0 and ts.max() <= spec.horizon

@@ -191,9 +191,16 @@ def simulate(
     )
 
 
+def save_grid(t1: float, save_dt: float) -> jnp.ndarray:
+    """The saved times 0, save_dt, ..., t1 (``whole_steps(t1, save_dt) + 1`` of them): strictly
+    increasing, inside [0, t1], the first exactly 0 and the last exactly t1. These are the
+    checks diffrax makes of ``SaveAt.ts`` with a host callback, which ``EQX_ON_ERROR=nan``
+    turns into NaNs: they hold for every grid, so that no NaN can come from them."""
+    return jnp.linspace(0.0, t1, whole_steps(t1, save_dt) + 1)
+
+
 def _simulate_continuous(plant, controller, demand, y0, t1, umax, save_dt, solver, stop, adjoint):
-    n = whole_steps(t1, save_dt)
-    ts = jnp.linspace(0.0, t1, n + 1)
+    ts = save_grid(t1, save_dt)
     args = (plant, controller, demand, umax)
     rhs = closed_loop_rhs
     stateless = not jax.tree_util.tree_leaves(y0[3])
@@ -280,7 +287,7 @@ def _simulate_sampled(
     per_save = whole_steps(save_dt, period, "the save step", "the sample period")
     n_save = whole_steps(t1, save_dt)
     n_sub = max(1, int(math.ceil(period / solver.dt - 1e-9)))
-    ts = jnp.linspace(0.0, t1, n_save + 1)
+    ts = save_grid(t1, save_dt)
 
     def plant_rhs(t, x, args):  # x: (q, qdot, p_L / 1e6[, p_b / 1e6 with chambers])
         u, e0, t0 = args

@@ -269,8 +269,8 @@ class RunSpec:
                 raise SpecError(
                     "rod_mm",
                     f"{{rod_mm}} must be a rod diameter in [0, {largest:.1f}] mm (an annulus of "
-                    f"at least the smallest area ratio of the {bore:.1f} mm bore's area, the bore "
-                    f"from A_p; 0: the symmetric load-pressure model), got {rod}",
+                    f"at least {1 - (largest / bore) ** 2:.2g} of the {bore:.1f} mm bore's area, "
+                    f"the bore from A_p; 0: the symmetric load-pressure model), got {rod}",
                 )
             if bar is None and "supply_bar" not in own:
                 raise SpecError(
