@@ -170,6 +170,10 @@ STUDY_CASES = [
     ("confidence", lambda: sw.check_confidence(1.0), [*SWEEP, "--confidence", "1"], "--confidence"),
     ("accuracy", lambda: sw.hoeffding_samples(2.0, 0.95), ["sweep", "--controller", "pid", "--accuracy", "2"], "--accuracy"),
     ("require", lambda: sw.Requirement("bogus<1"), [*SWEEP, "--radius", "0.2", "--require", "bogus<1"], "--require"),
+    ("vary", lambda: sw.parse_vary(["m1=0.5"]), [*SWEEP, "--vary", "m1=0.5"], "--vary"),
+    ("vary", lambda: sw.VarySpec(("m9",), (1.0,), (2.0,)), [*SWEEP, "--vary", "m9=1:2"], "--vary"),
+    ("radius", lambda: sw.VarySpec(radius=1.5), [*SWEEP, "--radius", "1.5"], "--radius"),
+    ("design", lambda: sw.VarySpec(design="lhs"), ["sweep", "--controller", "pid", "--design", "lhs"], "--design"),
     ("design", lambda: check_base_samples(6), ["sweep", "--controller", "pid", "--design", "sobol", "--samples", "6"], "power of 2"),
 ]  # fmt: skip
 

@@ -104,6 +104,7 @@ FIELD_FLAGS = {
     "block": "--block",
     "seed": "--seed",
     "vary": "--vary",
+    "radius": "--radius",
     "design": "--design",
     "confidence": "--confidence",
     "accuracy": "--accuracy",

@@ -133,7 +133,7 @@ class RunSpec:
     steady_from: Num = STEADY_FROM_S
     q0_deg: Sequence[float] | np.ndarray | jax.Array | None = None
     end_stops: bool = True
-    scales: Mapping = dataclasses.field(default_factory=dict)
+    scales: Mapping | None = dataclasses.field(default_factory=dict)
     supply_bar: Num | None = None
     supply_rise: Num | None = None
     rod_mm: Num | None = None

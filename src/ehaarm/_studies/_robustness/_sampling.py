@@ -24,7 +24,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..._errors import EhaarmError, parse_float
+from ..._errors import EhaarmError, SpecError, parse_float
+from ..._errors import template_text as _text
 from ..._model import Plant, check_scale, scale_plant
 from ..._simulate import IV_C_FACTORS
 from ..._units import BAR, DEG, MM
@@ -72,9 +73,10 @@ def check_radius_names(names) -> None:
     nominal factor."""
     absolute = [n for n in names if n in ABSOLUTE]
     if absolute:
-        raise EhaarmError(
-            f"--radius scales factors around 1, and {', '.join(absolute)} vary over absolute "
-            "ranges: vary them in a plain sweep (--vary NAME=LO:HI, no --radius)"
+        raise SpecError(
+            "radius",
+            f"{{radius}} scales factors around 1, and {', '.join(absolute)} vary over absolute "
+            "ranges: vary them in a plain sweep ({vary} NAME=LO:HI, no {radius})",
         )
 
 
@@ -97,32 +99,38 @@ class VarySpec:
 
     def __post_init__(self):
         if self.radius is not None and not (0.0 < self.radius < 1.0):
-            raise EhaarmError(f"a radius must be in (0, 1), got {self.radius!r}")
+            raise SpecError("radius", f"{{radius}} must be in (0, 1), got {self.radius!r}")
         if self.radius is not None:
             check_radius_names(self.names)
         if self.design not in ("random", "sobol"):
-            raise EhaarmError(f"--design must be random or sobol, got {self.design!r}")
+            raise SpecError(
+                "design", f"{{design}} must be random or sobol, got {_text(repr(self.design))}"
+            )
         if self.design == "sobol":
             check_base_samples(self.base_samples)
             if self.dist != "uniform" or self.radius is not None or self.paper_sample0:
-                raise EhaarmError(
-                    "--design sobol samples uniform ranges, without --radius and without the "
-                    "paper's case as sample 0"
+                raise SpecError(
+                    "design",
+                    "{design} sobol samples uniform ranges, without {radius} and without the "
+                    "paper's case as sample 0",
                 )
         if not self.names:
-            raise EhaarmError("vary at least one parameter")
+            raise SpecError("vary", "{vary}: vary at least one parameter")
         if len(set(self.names)) != len(self.names):
-            raise EhaarmError(f"a parameter is varied twice: {list(self.names)}")
+            raise SpecError(
+                "vary", f"{{vary}}: a parameter is varied twice: {_text(list(self.names))}"
+            )
         if not (len(self.lo) == len(self.hi) == len(self.names)):
-            raise EhaarmError("one range per varied parameter")
+            raise SpecError("vary", "{vary}: one range per varied parameter")
         if self.dist not in DISTRIBUTIONS:
             raise EhaarmError(f"unknown distribution {self.dist!r}; choose uniform or lognormal")
         for n, lo, hi in zip(self.names, self.lo, self.hi):
             if n not in _VARIABLE:
-                raise EhaarmError(
-                    f"cannot vary {n!r}: the sweep varies the arm's uncertain parameters "
-                    f"({', '.join(_ARM_FIELDS)}) and, with --supply-bar, supply, by factors; "
-                    f"{', '.join(ABSOLUTE)} over absolute ranges"
+                raise SpecError(
+                    "vary",
+                    f"{{vary}}: cannot vary {_text(repr(n))}: the sweep varies the arm's uncertain "
+                    f"parameters ({', '.join(_ARM_FIELDS)}) and, with {{supply_bar}}, supply, by "
+                    f"factors; {', '.join(ABSOLUTE)} over absolute ranges",
                 )
             if n in ABSOLUTE:
                 zero_ok = n.startswith("noise") or n in ("supply_rise", "delay")
@@ -130,22 +138,26 @@ class VarySpec:
                 if n == "encoder_counts":
                     low = 1.0  # at least one count (whole counts, after rounding)
                 if not (lo >= low and math.isfinite(hi)):
-                    raise EhaarmError(
-                        f"--vary {n} is an absolute range: LO must be "
-                        f"{'>= 0' if low == 0 else '>= 1' if low == 1 else '> 0'}, got {lo}:{hi}"
+                    raise SpecError(
+                        "vary",
+                        f"{{vary}} {n} is an absolute range: LO must be "
+                        f"{'>= 0' if low == 0 else '>= 1' if low == 1 else '> 0'}, got {lo}:{hi}",
                     )
             else:
                 check_scale(n, lo)
                 check_scale(n, hi)
             if not lo <= hi:
-                raise EhaarmError(f"range of {n} must have LO <= HI, got {lo}:{hi}")
+                raise SpecError(
+                    "vary", f"{{vary}} {n}: the range must have LO <= HI, got {lo}:{hi}"
+                )
             if self.dist == "lognormal" and lo <= 0:
-                raise EhaarmError(f"lognormal range of {n} needs LO > 0, got {lo}")
+                raise SpecError("vary", f"{{vary}} {n}: a lognormal range needs LO > 0, got {lo}")
         absolute = [n for n in self.names if n in ABSOLUTE]
         if absolute and self.paper_sample0:
-            raise EhaarmError(
+            raise SpecError(
+                "vary",
                 f"the paper's case (sample 0) has no {', '.join(absolute)}: vary them with "
-                "paper_sample0=False (the command line leaves the paper's case out by itself)"
+                "paper_sample0=False (the command line leaves the paper's case out by itself)",
             )
 
     def to_dict(self) -> dict:
@@ -182,13 +194,15 @@ def parse_vary(items) -> tuple[tuple[str, ...], tuple[float, ...], tuple[float, 
         try:
             if not (sep and sep2 and name):
                 raise ValueError
-            lo_v, hi_v = parse_float(a, "--vary"), parse_float(b, "--vary")
+            lo_v, hi_v = parse_float(a, "LO"), parse_float(b, "HI")
         except (ValueError, EhaarmError):
-            raise EhaarmError(
-                f"--vary expects NAME=LO:HI (e.g. m1=0.5:1.5), got {text!r}"
+            raise SpecError(
+                "vary", f"{{vary}} expects NAME=LO:HI (e.g. m1=0.5:1.5), got {_text(repr(text))}"
             ) from None
         if not (math.isfinite(lo_v) and math.isfinite(hi_v)):
-            raise EhaarmError(f"--vary {name}: LO and HI must be finite, got {text!r}")
+            raise SpecError(
+                "vary", f"{{vary}} {_text(name)}: LO and HI must be finite, got {_text(repr(text))}"
+            )
         names.append(name)
         lo.append(lo_v)
         hi.append(hi_v)
@@ -259,15 +273,16 @@ def perturbed_plant(names: tuple[str, ...], factors, nominal: Plant | None = Non
                     ABSOLUTE[n], plant, jnp.asarray(value, dtype=jnp.result_type(float))
                 )
             except AttributeError:
-                raise EhaarmError(
-                    f"cannot vary {n}: the plant has no "
+                raise SpecError(
+                    "vary",
+                    f"{{vary}}: cannot vary {n}: the plant has no "
                     + {
                         "valve": "valve model",
                         "noise": "sensors",
                         "encoder": "sensors",
                         "supply": "supply pressure",
-                        "delay": "varied delay (give the sweep --vary delay)",
-                        "rod": "chambers (give the sweep --rod-mm or a -real scenario)",
-                    }[n.split("_")[0]]
+                        "delay": "varied delay (give the sweep {vary} delay)",
+                        "rod": "chambers (give the sweep {rod_mm} or a -real scenario)",
+                    }[n.split("_")[0]],
                 ) from None
     return plant
