@@ -86,13 +86,16 @@ class SweepConfig:
         # jax.distributed.initialize)
         varied = set(self.vary.names)
         sc = SCENARIOS.get(self.scenario)
-        if sc is not None and sc.sample_period is None:  # (a varied option: said so first)
-            for on, what in ((self.has_valve, "the servo valve's dynamics"),
-                             (self.has_sensors, "sensor noise and encoder quantisation")):  # fmt: skip
-                if on:
+        if sc is not None and sc.sample_period is None:  # (a sweep's scenario sets the mode)
+            for names, what in ((("valve_hz", "valve_zeta"), "the servo valve's dynamics"),
+                                (("noise_deg", "noise_bar", "encoder_counts"),
+                                 "sensor noise and encoder quantisation")):  # fmt: skip
+                given = [n for n in names if getattr(self, n) is not None and n != "valve_zeta"]
+                if set(names) & varied or given:
                     raise SpecError(
-                        "vary", f"{{vary}}: {what} need sampled control: {_text(self.scenario)} runs "
-                        "continuous control"
+                        given[0] if given else "vary", f"{{{given[0] if given else 'vary'}}}: "
+                        f"{what} need sampled control: {_text(self.scenario)} runs continuous "
+                        "control"
                     )  # fmt: skip
         spec = self.spec  # the run every sample makes: its fields are checked there
         own = spec.scenario_obj.options
