@@ -1,7 +1,7 @@
 """The run specification (ehaarm.RunSpec): one validation for every command. Each refusal
 of the command line is the RunSpec's (or the sweep settings') error: the library's names
-the field at fault, the command line's names its option (FIELD_FLAGS). Nothing here
-compiles: every refusal comes before any work."""
+the field at fault, the command line's names its option (FIELD_FLAGS). Nothing here builds
+a rollout: every refusal comes before any work."""
 
 import math
 
