@@ -36,6 +36,7 @@ CASES = [
     ("save_dt", {"save_dt": 0.0}, [*SIM, "--scenario", "sim-tbc", "--save-dt", "0"], "--save-dt"),
     ("q0_deg", {"q0_deg": (math.nan, 50.0)}, [*SIM, "--scenario", "sim-tbc", "--q0", "nan,50"], "--q0"),
     ("scales", {"scales": {"m9": 2.0}}, [*SIM, "--scenario", "sim-tbc", "--scale", "m9=2"], "--scale"),
+    ("scales", {"scales": {"supply": 2.0}}, [*SIM, "--scenario", "sim-tbc", "--scale", "supply=2"], "--supply-bar"),
     ("scales", {"scales": {"m1": -1.0}}, [*SIM, "--scenario", "sim-tbc", "--scale", "m1=-1"], "--scale"),
     ("w0", {"w0": "/nonexistent/w0.npz"}, [*SIM, "--scenario", "sim-tbc", "--w0", "/nonexistent/w0.npz"], "--w0"),
     ("supply_bar", {"supply_bar": 0.0}, [*SIM, "--scenario", "sim-tbc", "--supply-bar", "0"], "--supply-bar"),

@@ -105,6 +105,8 @@ FIELD_FLAGS = {
     "seed": "--seed",
     "vary": "--vary",
     "radius": "--radius",
+    "from_sweep": "--from-sweep",
+    "sample": "--sample",
     "design": "--design",
     "confidence": "--confidence",
     "accuracy": "--accuracy",

@@ -79,7 +79,7 @@ _ARM_NAMES = (
 _ACT_NAMES = ("kappa", "varsigma", "eps", "A_p", "K_sv", "a0", "a1", "b0")
 _HYD_NAMES = ("supply",)  # of a plant that has Hydraulics
 SCALABLE = _ARM_NAMES + _ACT_NAMES + _HYD_NAMES
-"""The plant parameters :func:`scale_plant` (``--scale NAME=FACTOR``) may multiply by a factor:
+"""The plant parameters :func:`scale_plant` (``RunSpec.scales``, ``--scale NAME=FACTOR``) may multiply by a factor:
 the arm's, the actuators' and, on a plant with hydraulics, the supply pressure."""
 _MAY_BE_ZERO = frozenset({"mf", "g", "mu", "viscous", "eps", "a1"})
 
@@ -120,7 +120,7 @@ def scale_plant(plant: Plant, factors: Mapping[str, float | ArrayLike]) -> Plant
             if plant.hydraulics is None:
                 raise EhaarmError(
                     f"cannot scale {name!r}: the plant has no supply pressure (the paper's "
-                    "model); set one first (e.g. --supply-bar 50)"
+                    "model); give it one first (Plant.hydraulics, e.g. Hydraulics(supply=50 * BAR))"
                 )
             hyd[name] = getattr(plant.hydraulics, name) * factor
         else:

@@ -279,6 +279,12 @@ class RunSpec:
                     "supply pressure with {supply_bar} (e.g. 50, the bench's), or use a -real "
                     "scenario, which has one",
                 )
+        if "supply" in self.scales and bar is None and "supply_bar" not in own:
+            raise SpecError(
+                "scales",
+                "{scales} supply scales the supply pressure: give the plant one with "
+                "{supply_bar} (e.g. 50), or use a -real scenario, which has one",
+            )
         hz, zeta = self.valve_hz, self.valve_zeta
         if hz is not None and not (hz > 0 and math.isfinite(hz)):
             raise SpecError("valve_hz", f"{{valve_hz}} must be a positive number of Hz, got {hz}")

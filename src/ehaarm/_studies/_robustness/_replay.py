@@ -18,7 +18,8 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from ..._errors import EhaarmError
+from ..._errors import EhaarmError, SpecError
+from ..._errors import template_text as _text
 from ..._model import plant_to_dict
 from ..._simulate import (
     METRIC_FIELDS,
@@ -42,7 +43,7 @@ def config_from_folder(out) -> tuple[SweepConfig, dict]:
     out = Path(out)
     spath = out / "sweep.json"
     if not out.is_dir():
-        raise EhaarmError(f"--from-sweep {str(out)!r} is not a folder")
+        raise SpecError("from_sweep", f"{{from_sweep}} {_text(repr(str(out)))} is not a folder")
     try:
         st = json.loads(spath.read_text())["settings"]
         names = st["controllers"]
@@ -56,8 +57,10 @@ def config_from_folder(out) -> tuple[SweepConfig, dict]:
         )
         solver = FastSolver(**st["solver"])
     except (OSError, ValueError, KeyError, TypeError):
-        raise EhaarmError(
-            f"--from-sweep {str(out)!r} holds no readable sweep.json: not a sweep folder"
+        raise SpecError(
+            "from_sweep",
+            f"{{from_sweep}} {_text(repr(str(out)))} holds no readable sweep.json: not a sweep "
+            "folder",
         ) from None
     if not all(isinstance(c, str) for c in names):
         raise EhaarmError(
@@ -147,8 +150,9 @@ def replay_sample(out, sample: int, controller: str | None = None, engine: str =
     check_engine(engine)
     if controller is None:
         if len(cfg.labels) != 1:
-            raise EhaarmError(
-                f"the sweep ran {', '.join(cfg.labels)}: choose one with --controller"
+            raise SpecError(
+                "controller",
+                f"the sweep ran {_text(', '.join(cfg.labels))}: choose one with {{controller}}",
             )
         controller = cfg.labels[0]
     if controller not in cfg.labels:
@@ -156,9 +160,10 @@ def replay_sample(out, sample: int, controller: str | None = None, engine: str =
             f"the sweep ran {', '.join(cfg.labels)}, not {controller!r}; choose one of them"
         )
     if not (isinstance(sample, int) and 0 <= sample < cfg.samples):
-        raise EhaarmError(
-            f"--sample must be in [0, {cfg.samples - 1}] (the sweep has {cfg.samples} "
-            f"samples), got {sample}"
+        raise SpecError(
+            "sample",
+            f"{{sample}} must be in [0, {cfg.samples - 1}] (the sweep has {cfg.samples} "
+            f"samples), got {_text(sample)}",
         )
     res = load_results(out, cfg)[controller]
     sweep_metrics = {k: np.asarray(res[k][sample]) for k in METRIC_FIELDS}
