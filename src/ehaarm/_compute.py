@@ -1,19 +1,27 @@
 """Compute resources, in one place: the cores this process may use, a pool of threads for
 independent runs, pinned worker processes (one per core, one JAX CPU device each), the CPU
-device and worker counts of the command line, XLA's CPU options, and several hosts
-(``jax.distributed``)."""
+device and worker counts of the command line, XLA's CPU options, compiled programs kept
+across processes (:func:`compile_kept`), and several hosts (``jax.distributed``)."""
 
 from __future__ import annotations
 
 import concurrent.futures
 import functools
+import hashlib
+import importlib.metadata
+import io
 import multiprocessing
 import os
 import pickle
 import signal
+import tempfile
 import time
+from pathlib import Path
 
+import equinox as eqx
 import jax
+import numpy as np
+from jax.experimental import serialize_executable
 
 from ._errors import EhaarmError, EhaarmFault, fault_point
 
@@ -176,6 +184,193 @@ class WorkerPool:
 
     def __exit__(self, *exc):
         self.close()
+
+
+# ----------------------------------------------------------------------------- programs kept on disk
+# A compiled program is kept in the persistent compilation cache's folder as a serialized
+# executable, so that a later process loads it instead of tracing, lowering and compiling
+# again (JAX's own cache skips only the last of the three). Its key is the program's
+# description (what the caller says determines it: the structure and static values of its
+# arguments) with everything else that shapes a traced program: this package's source, the
+# versions of the libraries it traces through, JAX's configuration, XLA's flags and the
+# devices. A program whose description cannot be written down from plain values (a user's
+# class or function among its arguments) is not kept: only the process's own cache holds it.
+PROGRAMS_FOLDER = "ehaarm-programs"
+"""The subfolder of the compilation cache that holds the kept programs."""
+
+_TRACED_THROUGH = ("jax", "jaxlib", "equinox", "diffrax", "lineax", "optimistix", "numpy")
+_PLAIN = (int, float, complex, str, bytes, bool, type(None), np.generic, np.dtype)
+
+
+class _Probe(eqx.Module):
+    pass
+
+
+# equinox's "no wrapper fields" marker in a Module's flattened auxiliary data: a singleton
+# that pickling would copy, so it is written by reference (an equality check guards this)
+_EQX_MARKERS = tuple(jax.tree_util.tree_structure(_Probe()).node_data()[1])
+
+
+@functools.cache
+def _source_digest() -> str:
+    """SHA-256 of this package's Python source (every module that a program traces through)."""
+    root = Path(__file__).resolve().parent
+    h = hashlib.sha256()
+    for path in sorted(root.rglob("*.py")):
+        h.update(str(path.relative_to(root)).encode() + b"\0" + path.read_bytes() + b"\0")
+    return h.hexdigest()
+
+
+@functools.cache
+def _versions() -> tuple:
+    out = []
+    for name in _TRACED_THROUGH:
+        try:
+            out.append(f"{name}={importlib.metadata.version(name)}")
+        except importlib.metadata.PackageNotFoundError:
+            out.append(f"{name}=?")
+    return tuple(out)
+
+
+def _environment() -> str:
+    """Everything beside the program's description that shapes its compiled form."""
+    config = sorted(
+        (k, repr(v))
+        for k, v in jax.config.values.items()
+        if not any(w in k for w in ("cache", "log", "explain"))
+    )
+    devices = [(d.platform, d.device_kind, d.client.platform_version) for d in jax.devices()]
+    env = [(k, os.environ.get(k, "")) for k in ("XLA_FLAGS", "EQX_ON_ERROR", "JAX_PLATFORMS")]
+    x64 = bool(jax.config.jax_enable_x64)
+    return repr((_source_digest(), _versions(), config, x64, devices, env))
+
+
+def plain_description(tree) -> str | None:
+    """A pytree's structure and non-array leaves written out as text, with the shapes and
+    dtypes of its arrays, or None where that text would not determine it: a node of a type
+    outside this package and Python's containers, or a static value that is not a plain
+    number, string or tuple of them (a function, say, whose text is its address)."""
+
+    def plain(v) -> bool:
+        if isinstance(v, (tuple, list, frozenset)):
+            return all(plain(x) for x in v)
+        return isinstance(v, _PLAIN) or any(v is m for m in _EQX_MARKERS)
+
+    def nodes_ok(tdef) -> bool:
+        data = tdef.node_data()
+        if data is not None:
+            kind, aux = data
+            ours = (kind.__module__ or "").split(".")[0] == __name__.split(".")[0]
+            if not (ours or kind in (tuple, list, dict, type(None))) or not plain(aux):
+                return False
+        return all(nodes_ok(c) for c in tdef.children())
+
+    leaves, tdef = jax.tree_util.tree_flatten(tree)
+    if not nodes_ok(tdef):
+        return None
+    out = []
+    for x in leaves:
+        if isinstance(x, (jax.Array, np.ndarray, jax.ShapeDtypeStruct)):
+            out.append(f"{x.dtype}{list(x.shape)}")
+        elif plain(x):
+            out.append(f"{type(x).__name__}:{x!r}")
+        else:
+            return None
+    return f"{tdef} {out}"
+
+
+class _TreePickler(pickle.Pickler):
+    def persistent_id(self, obj):
+        for i, m in enumerate(_EQX_MARKERS):
+            if obj is m:
+                return ("eqx-marker", i)
+        return None
+
+
+class _TreeUnpickler(pickle.Unpickler):
+    def persistent_load(self, pid):
+        if pid[0] == "eqx-marker":
+            return _EQX_MARKERS[pid[1]]
+        raise pickle.UnpicklingError(f"unknown reference {pid!r}")
+
+
+def _dump_trees(trees) -> bytes:
+    with io.BytesIO() as f:
+        _TreePickler(f).dump(trees)
+        return f.getvalue()
+
+
+def _load_trees(data: bytes):
+    return _TreeUnpickler(io.BytesIO(data)).load()
+
+
+def programs_folder() -> Path | None:
+    """Where the kept programs live: :data:`PROGRAMS_FOLDER` of JAX's compilation cache
+    folder, None without one (then nothing is kept)."""
+    cache = getattr(jax.config, "jax_compilation_cache_dir", None)
+    return Path(cache) / PROGRAMS_FOLDER if cache else None
+
+
+def compile_kept(description: str | None, lower, compiler_options=None):
+    """The compiled program of ``lower()`` (a function of no arguments returning a
+    ``jax.stages.Lowered``), loaded from the kept programs where a process with the same
+    source, libraries and configuration compiled one of the same ``description`` (None:
+    none; see :func:`plain_description`), else lowered, compiled and kept. Returns
+    (compiled, the seconds spent tracing and lowering, whether it was loaded). A kept file
+    that cannot be read is compiled again and replaced; a program that cannot be serialized
+    (one with host callbacks, say) is not kept. The files are executables: like JAX's own
+    cache folder, the folder must be the user's own."""
+    folder = programs_folder() if description is not None else None
+    key = path = None
+    if folder is not None:
+        key = f"{description}\n{_environment()}\n{compiler_options!r}"
+        path = folder / (hashlib.sha256(key.encode()).hexdigest()[:40] + ".bin")
+        loaded = _load_kept(path, key)
+        if loaded is not None:
+            return loaded, 0.0, True
+    t0 = time.perf_counter()
+    lowered = lower()
+    traced = time.perf_counter() - t0
+    compiled = lowered.compile(compiler_options=compiler_options)
+    if path is not None:
+        _keep(path, key, compiled)
+    return compiled, traced, False
+
+
+def _load_kept(path: Path, key: str):
+    try:
+        with open(path, "rb") as f:
+            stored_key, executable, trees = pickle.load(f)
+        if stored_key != key:  # a collision of the name's hash: not this program
+            return None
+        in_tree, out_tree = _load_trees(trees)
+        return serialize_executable.deserialize_and_load(executable, in_tree, out_tree)
+    except FileNotFoundError:
+        return None
+    except Exception:  # noqa: BLE001 - a damaged or stale file: compile again, replace it
+        return None
+
+
+def _keep(path: Path, key: str, compiled) -> None:
+    try:
+        executable, in_tree, out_tree = serialize_executable.serialize(compiled)
+        trees = _dump_trees((in_tree, out_tree))
+        if _load_trees(trees) != (in_tree, out_tree):
+            return  # a tree that does not survive pickling: not kept
+        data = pickle.dumps((key, executable, trees))
+    except Exception:  # noqa: BLE001 - not serializable (host callbacks, constants): not kept
+        return
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-", suffix=".bin")
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        os.replace(tmp, path)  # atomic: a reader sees the whole file or none
+    except OSError:
+        try:
+            os.unlink(tmp)
+        except (OSError, UnboundLocalError):
+            pass
 
 
 # ----------------------------------------------------------------------------- devices and hosts

@@ -14,6 +14,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._compute import compile_kept, plain_description
 from .._control._backstepping import Backstepping
 from .._control._gains import get_gains
 from .._errors import SpecError
@@ -54,8 +55,7 @@ class RunResult:
         return trajectory_arrays(self)
 
 
-@eqx.filter_jit
-def _run_jit(
+def _run_program(
     plant, ctrl, demand, q0, qdot0, p0, umax, t1, sample_period, save_dt, solver, steady_from
 ):
     r = simulate(
@@ -81,13 +81,15 @@ _COMPILED_LOCK = threading.Lock()
 
 def _compiled(args):
     """The compiled rollout for this argument signature (shapes, dtypes, static values),
-    compiled once per process, also when several threads ask for it at once (the others
-    wait for the first); returns (compiled, seconds spent building it in this call, the
-    tracing and lowering part of them)."""
-    dyn, stat = eqx.partition(args, eqx.is_array)
-    leaves, tdef = jax.tree_util.tree_flatten(dyn)
-    sleaves, sdef = jax.tree_util.tree_flatten(stat)
-    key = (tdef, tuple((x.shape, str(x.dtype)) for x in leaves), sdef, tuple(sleaves))
+    built once per process, also when several threads ask for it at once (the others wait
+    for the first), and kept across processes where its description is plain
+    (``compile_kept``); returns (a function of the arguments, seconds spent building or
+    loading it in this call, the tracing and lowering part of them)."""
+    leaves, tdef = jax.tree_util.tree_flatten(args)
+    is_dyn = tuple(eqx.is_array(x) for x in leaves)
+    static = tuple(None if d else x for x, d in zip(leaves, is_dyn))
+    key = (tdef, tuple((x.shape, str(x.dtype)) if d else None for x, d in zip(leaves, is_dyn)))
+    key += (static,)
     with _COMPILED_LOCK:
         future = _COMPILED.get(key)
         mine = future is None
@@ -95,18 +97,30 @@ def _compiled(args):
             future = _COMPILED[key] = concurrent.futures.Future()
     if not mine:
         return future.result(), 0.0, 0.0
+
+    def _run_jit(dynamic):  # (the name the compile log shows)
+        it = iter(dynamic)
+        full = [next(it) if d else x for x, d in zip(static, is_dyn)]
+        return _run_program(*jax.tree_util.tree_unflatten(tdef, full))
+
+    dynamic = [x for x, d in zip(leaves, is_dyn) if d]
     t0 = time.perf_counter()
     try:
-        lowered = _run_jit.lower(*args)
-        traced = time.perf_counter() - t0
-        compiled = lowered.compile()
+        compiled, traced, _ = compile_kept(
+            plain_description(args), lambda: jax.jit(_run_jit).lower(dynamic)
+        )
     except BaseException as exc:  # the next caller tries again; this one sees the error
         with _COMPILED_LOCK:
             del _COMPILED[key]
         future.set_exception(exc)
         raise
-    future.set_result(compiled)
-    return compiled, time.perf_counter() - t0, traced
+
+    def call(*args):
+        flat = jax.tree_util.tree_leaves(args)
+        return compiled([x for x, d in zip(flat, is_dyn) if d])
+
+    future.set_result(call)
+    return call, time.perf_counter() - t0, traced
 
 
 def run(
