@@ -227,21 +227,16 @@ def test_run_many_keeps_the_order_and_shares_one_compilation(monkeypatch):
 
     compiles = []
 
-    class Lowered:
-        def compile(self):
-            compiles.append(threading.get_ident())
-            time.sleep(0.2)  # long enough for the other threads to ask meanwhile
-            return "executable"
+    def compile_kept(description, fn, args, **kw):
+        compiles.append(threading.get_ident())
+        time.sleep(0.2)  # long enough for the other threads to ask meanwhile
+        return "executable", 0.1, False
 
-    class FakeJit:
-        def lower(self, *args):
-            return Lowered()
-
-    monkeypatch.setattr(RUN, "_COMPILED", {})
-    monkeypatch.setattr(RUN, "_run_jit", FakeJit())
+    monkeypatch.setattr(COMPUTE, "compile_kept", compile_kept)
+    program = COMPUTE.kept_jit(lambda x, y: x * y)
     args = (jnp.ones(2), 1.0)
-    got = COMPUTE.run_many([lambda: RUN._compiled(args)] * 4, threads=4)
-    assert len(compiles) == 1 and [g[0] for g in got] == ["executable"] * 4
+    got = COMPUTE.run_many([lambda: program.compiled(*args)] * 4, threads=4)
+    assert len(compiles) == 1 and len({id(g[0]) for g in got}) == 1
     assert sorted(g[1] > 0 for g in got) == [False, False, False, True]
     monkeypatch.undo()
 

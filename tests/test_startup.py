@@ -33,7 +33,7 @@ def test_a_second_process_compiles_nothing(tmp_path):
     cache = tmp_path / "cache"
     first = _run(tmp_path, "first", cache)
     assert first.returncode == 0, first.stderr[-2000:]
-    assert "PERSISTENT COMPILATION CACHE MISS for 'jit__run_jit'" in first.stderr
+    assert "PERSISTENT COMPILATION CACHE MISS for 'jit__run_jit_" in first.stderr
     assert "Finished tracing _run_jit" in first.stderr
     assert "Not writing persistent cache entry" not in first.stderr
     assert len(list((cache / "ehaarm-programs").glob("*.bin"))) == 1

@@ -6,6 +6,7 @@ across processes (:func:`compile_kept`), and several hosts (``jax.distributed``)
 from __future__ import annotations
 
 import concurrent.futures
+import dataclasses
 import functools
 import hashlib
 import importlib.metadata
@@ -15,6 +16,7 @@ import os
 import pickle
 import signal
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -245,23 +247,44 @@ def _environment() -> str:
     return repr((_source_digest(), _versions(), config, x64, devices, env))
 
 
-def plain_description(tree) -> str | None:
-    """A pytree's structure and non-array leaves written out as text, with the shapes and
-    dtypes of its arrays, or None where that text would not determine it: a node of a type
-    outside this package and Python's containers, or a static value that is not a plain
-    number, string or tuple of them (a function, say, whose text is its address)."""
+def _ours(kind: type) -> bool:
+    return (kind.__module__ or "").split(".")[0] == __name__.split(".")[0]
 
-    def plain(v) -> bool:
-        if isinstance(v, (tuple, list, frozenset)):
-            return all(plain(x) for x in v)
-        return isinstance(v, _PLAIN) or any(v is m for m in _EQX_MARKERS)
+
+def _plain(v) -> bool:
+    """Whether v's text determines it: a number, string, dtype, equinox's marker, a tuple of
+    them, or a dataclass of this package made of them."""
+    if isinstance(v, (tuple, list, frozenset)):
+        return all(_plain(x) for x in v)
+    if dataclasses.is_dataclass(v) and not isinstance(v, type) and _ours(type(v)):
+        return all(_plain(getattr(v, f.name)) for f in dataclasses.fields(v))
+    return isinstance(v, _PLAIN) or any(v is m for m in _EQX_MARKERS)
+
+
+def _plain_text(v) -> str:
+    if dataclasses.is_dataclass(v) and not isinstance(v, type):
+        fields = ", ".join(
+            f"{f.name}={_plain_text(getattr(v, f.name))}" for f in dataclasses.fields(v)
+        )
+        return f"{type(v).__qualname__}({fields})"
+    if isinstance(v, (tuple, list, frozenset)):
+        return f"{type(v).__name__}({', '.join(_plain_text(x) for x in v)})"
+    return f"{type(v).__name__}:{v!r}"
+
+
+def plain_description(tree, values: bool = False) -> str | None:
+    """A pytree's structure and non-array leaves written out as text, with the shapes and
+    dtypes of its arrays (``values``: and a digest of their values, for arrays that a
+    program holds as constants), or None where that text would not determine it: a node of
+    a type outside this package and Python's containers, or a static value that is not a
+    plain number, string, tuple or dataclass of them (a function, say, whose text is its
+    address)."""
 
     def nodes_ok(tdef) -> bool:
         data = tdef.node_data()
         if data is not None:
             kind, aux = data
-            ours = (kind.__module__ or "").split(".")[0] == __name__.split(".")[0]
-            if not (ours or kind in (tuple, list, dict, type(None))) or not plain(aux):
+            if not (_ours(kind) or kind in (tuple, list, dict, type(None))) or not _plain(aux):
                 return False
         return all(nodes_ok(c) for c in tdef.children())
 
@@ -270,10 +293,13 @@ def plain_description(tree) -> str | None:
         return None
     out = []
     for x in leaves:
-        if isinstance(x, (jax.Array, np.ndarray, jax.ShapeDtypeStruct)):
-            out.append(f"{x.dtype}{list(x.shape)}")
-        elif plain(x):
-            out.append(f"{type(x).__name__}:{x!r}")
+        if isinstance(x, (jax.Array, np.ndarray, np.generic, jax.ShapeDtypeStruct)):
+            text = f"{x.dtype}{list(x.shape)}"
+            if values and not isinstance(x, jax.ShapeDtypeStruct):
+                text += ":" + hashlib.sha256(np.ascontiguousarray(x).tobytes()).hexdigest()
+            out.append(text)
+        elif _plain(x):
+            out.append(_plain_text(x))
         else:
             return None
     return f"{tdef} {out}"
@@ -311,40 +337,132 @@ def programs_folder() -> Path | None:
     return Path(cache) / PROGRAMS_FOLDER if cache else None
 
 
-def compile_kept(description: str | None, lower, compiler_options=None):
-    """The compiled program of ``lower()`` (a function of no arguments returning a
-    ``jax.stages.Lowered``), loaded from the kept programs where a process with the same
-    source, libraries and configuration compiled one of the same ``description`` (None:
-    none; see :func:`plain_description`), else lowered, compiled and kept. Returns
-    (compiled, the seconds spent tracing and lowering, whether it was loaded). A kept file
-    that cannot be read is compiled again and replaced; a program that cannot be serialized
-    (one with host callbacks, say) is not kept. The files are executables: like JAX's own
-    cache folder, the folder must be the user's own."""
+# JAX's persistent cache answers a compilation with an executable that it has read back, and
+# such an executable, serialized again, lacks its code ("Function ... not found" when it
+# runs): a program is kept only when this thread's compilation was a real one.
+_JAX_CACHE_HITS = threading.local()
+
+
+def _count_cache_hits(event: str, **_) -> None:
+    if event == "/jax/compilation_cache/cache_hits":
+        _JAX_CACHE_HITS.n = getattr(_JAX_CACHE_HITS, "n", 0) + 1
+
+
+jax.monitoring.register_event_listener(_count_cache_hits)
+
+
+def compile_kept(description: str | None, fn, args, compiler_options=None, device=None):
+    """``jax.jit(fn)`` compiled for ``args`` (arrays or ``jax.ShapeDtypeStruct``), loaded
+    from the kept programs where a process with the same source, libraries and configuration
+    compiled one of the same ``description`` (None: none; see :func:`plain_description`),
+    else traced, lowered, compiled and kept (``device``: the one device a program is
+    compiled for, where it is not the default). Returns (compiled, the seconds spent
+    tracing and lowering, whether it was loaded). The program is named after its key, so
+    that JAX's own cache holds it apart from the same function under another key. A kept
+    file that cannot be read is compiled again and replaced; a program that cannot be
+    serialized (one with host callbacks, say) is not kept. The files are executables: like
+    JAX's own cache folder, the folder must be the user's own."""
     folder = programs_folder() if description is not None else None
     key = path = None
+    name = getattr(fn, "__name__", "program")
     if folder is not None:
-        key = f"{description}\n{_environment()}\n{compiler_options!r}"
-        path = folder / (hashlib.sha256(key.encode()).hexdigest()[:40] + ".bin")
-        loaded = _load_kept(path, key)
+        on = jax.devices()[0] if device is None else device
+        where = (on.platform, on.id)
+        key = f"{description}\n{_environment()}\n{compiler_options!r}\n{where}"
+        digest = hashlib.sha256(key.encode()).hexdigest()
+        path = folder / (digest[:40] + ".bin")
+        loaded = _load_kept(path, key, device)
         if loaded is not None:
             return loaded, 0.0, True
+        name = f"{name}_{digest[:12]}"
+
+    def program(*a):
+        return fn(*a)
+
+    program.__name__ = program.__qualname__ = name
     t0 = time.perf_counter()
-    lowered = lower()
+    lowered = jax.jit(program).lower(*args)
     traced = time.perf_counter() - t0
+    hits = getattr(_JAX_CACHE_HITS, "n", 0)
     compiled = lowered.compile(compiler_options=compiler_options)
-    if path is not None:
+    if path is not None and getattr(_JAX_CACHE_HITS, "n", 0) == hits:
         _keep(path, key, compiled)
     return compiled, traced, False
 
 
-def _load_kept(path: Path, key: str):
+class kept_jit:
+    """``fn`` compiled as ``eqx.filter_jit`` would (its array leaves traced, every other leaf
+    static), once per argument signature and process, also when several threads ask at
+    once (the others wait for the first), and kept across processes where the arguments'
+    description is plain (:func:`compile_kept`). ``fn``'s outputs are arrays. Calling it
+    runs the program; :meth:`compiled` also says what building it cost."""
+
+    def __init__(self, fn):
+        functools.update_wrapper(self, fn)
+        self._fn = fn
+        self._programs: dict = {}  # signature -> Future of (call, seconds, traced)
+        self._lock = threading.Lock()
+
+    def __call__(self, *args):
+        return self.compiled(*args)[0](*args)
+
+    def clear(self) -> None:
+        """Forget this process's programs (the kept ones stay)."""
+        with self._lock:
+            self._programs.clear()
+
+    def compiled(self, *args):
+        """(a function of ``args``, seconds spent building or loading it in this call, the
+        tracing and lowering part of them); 0, 0 where this process had built it."""
+        leaves, tdef = jax.tree_util.tree_flatten(args)
+        is_dyn = tuple(eqx.is_array(x) for x in leaves)
+        static = tuple(None if d else x for x, d in zip(leaves, is_dyn))
+        shapes = tuple((x.shape, str(x.dtype)) if d else None for x, d in zip(leaves, is_dyn))
+        key = (tdef, shapes, static)
+        with self._lock:
+            future = self._programs.get(key)
+            mine = future is None
+            if mine:
+                future = self._programs[key] = concurrent.futures.Future()
+        if not mine:
+            return future.result(), 0.0, 0.0
+        fn = self._fn
+
+        def dynamic_only(dynamic):
+            it = iter(dynamic)
+            full = [next(it) if d else x for x, d in zip(static, is_dyn)]
+            return fn(*jax.tree_util.tree_unflatten(tdef, full))
+
+        dynamic_only.__name__ = getattr(fn, "__name__", "program")  # the compile log's name
+        dynamic = [x for x, d in zip(leaves, is_dyn) if d]
+        t0 = time.perf_counter()
+        try:
+            program, traced, _ = compile_kept(plain_description(args), dynamic_only, (dynamic,))
+        except BaseException as exc:  # the next caller tries again; this one sees the error
+            with self._lock:
+                del self._programs[key]
+            future.set_exception(exc)
+            raise
+
+        def call(*args):
+            flat = jax.tree_util.tree_leaves(args)
+            return program([x for x, d in zip(flat, is_dyn) if d])
+
+        future.set_result(call)
+        return call, time.perf_counter() - t0, traced
+
+
+def _load_kept(path: Path, key: str, device=None):
     try:
         with open(path, "rb") as f:
             stored_key, executable, trees = pickle.load(f)
         if stored_key != key:  # a collision of the name's hash: not this program
             return None
         in_tree, out_tree = _load_trees(trees)
-        return serialize_executable.deserialize_and_load(executable, in_tree, out_tree)
+        device = jax.devices()[0] if device is None else device
+        return serialize_executable.deserialize_and_load(
+            executable, in_tree, out_tree, backend=device.client, execution_devices=[device]
+        )
     except FileNotFoundError:
         return None
     except Exception:  # noqa: BLE001 - a damaged or stale file: compile again, replace it
@@ -353,6 +471,9 @@ def _load_kept(path: Path, key: str):
 
 def _keep(path: Path, key: str, compiled) -> None:
     try:
+        shardings = jax.tree_util.tree_leaves((compiled.input_shardings, compiled.output_shardings))
+        if any(len(s.device_set) != 1 for s in shardings):
+            return  # a program over several devices: loaded on one, it would not run
         executable, in_tree, out_tree = serialize_executable.serialize(compiled)
         trees = _dump_trees((in_tree, out_tree))
         if _load_trees(trees) != (in_tree, out_tree):

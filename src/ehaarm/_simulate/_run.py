@@ -3,18 +3,15 @@ metrics, and lay out the trajectory file. Shared by ``ehaarm simulate`` and ``re
 
 from __future__ import annotations
 
-import concurrent.futures
 import dataclasses
 import math
-import threading
 import time
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._compute import compile_kept, plain_description
+from .._compute import kept_jit
 from .._control._backstepping import Backstepping
 from .._control._gains import get_gains
 from .._errors import SpecError
@@ -55,7 +52,8 @@ class RunResult:
         return trajectory_arrays(self)
 
 
-def _run_program(
+@kept_jit
+def _run_jit(
     plant, ctrl, demand, q0, qdot0, p0, umax, t1, sample_period, save_dt, solver, steady_from
 ):
     r = simulate(
@@ -73,54 +71,6 @@ def _run_program(
     )
     s = signals(r, plant, ctrl, demand, umax)
     return r, s, metrics(r, s, umax, steady_from)
-
-
-_COMPILED: dict = {}  # signature -> Future of the compiled rollout
-_COMPILED_LOCK = threading.Lock()
-
-
-def _compiled(args):
-    """The compiled rollout for this argument signature (shapes, dtypes, static values),
-    built once per process, also when several threads ask for it at once (the others wait
-    for the first), and kept across processes where its description is plain
-    (``compile_kept``); returns (a function of the arguments, seconds spent building or
-    loading it in this call, the tracing and lowering part of them)."""
-    leaves, tdef = jax.tree_util.tree_flatten(args)
-    is_dyn = tuple(eqx.is_array(x) for x in leaves)
-    static = tuple(None if d else x for x, d in zip(leaves, is_dyn))
-    key = (tdef, tuple((x.shape, str(x.dtype)) if d else None for x, d in zip(leaves, is_dyn)))
-    key += (static,)
-    with _COMPILED_LOCK:
-        future = _COMPILED.get(key)
-        mine = future is None
-        if mine:
-            future = _COMPILED[key] = concurrent.futures.Future()
-    if not mine:
-        return future.result(), 0.0, 0.0
-
-    def _run_jit(dynamic):  # (the name the compile log shows)
-        it = iter(dynamic)
-        full = [next(it) if d else x for x, d in zip(static, is_dyn)]
-        return _run_program(*jax.tree_util.tree_unflatten(tdef, full))
-
-    dynamic = [x for x, d in zip(leaves, is_dyn) if d]
-    t0 = time.perf_counter()
-    try:
-        compiled, traced, _ = compile_kept(
-            plain_description(args), lambda: jax.jit(_run_jit).lower(dynamic)
-        )
-    except BaseException as exc:  # the next caller tries again; this one sees the error
-        with _COMPILED_LOCK:
-            del _COMPILED[key]
-        future.set_exception(exc)
-        raise
-
-    def call(*args):
-        flat = jax.tree_util.tree_leaves(args)
-        return compiled([x for x, d in zip(flat, is_dyn) if d])
-
-    future.set_result(call)
-    return call, time.perf_counter() - t0, traced
 
 
 def run(
@@ -188,7 +138,7 @@ def run(
         solver,
         float(steady_from),
     )
-    compiled, compile_s, trace_s = _compiled(args)
+    compiled, compile_s, trace_s = _run_jit.compiled(*args)
     t0 = time.perf_counter()
     r, s, m = compiled(*args)
     jax.block_until_ready(m)

@@ -38,7 +38,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from ..._compute import cpu_compiler_options
+from ..._compute import compile_kept, cpu_compiler_options, plain_description
 from ..._errors import EhaarmError
 from ..._simulate import METRIC_FIELDS, cast_floats, check_initial_state, fast_rollout
 from ._config import SweepConfig
@@ -120,6 +120,10 @@ class BatchRunner:
             return res
 
         self._block = jax.vmap(one)
+        # what the block program holds: its description, for the kept programs (the
+        # controller, demand, start, saturation and nominal plant are its constants)
+        held = (names, nominal, ctrl, demand, q0, umax, t1, solver, trajectory, period)
+        self._description = plain_description((held, cfg.block, self._noisy), values=True)
 
     @property
     def where(self) -> str:
@@ -159,11 +163,14 @@ class BatchRunner:
                 ]
                 if self._noisy:  # the samples' indices, for their noise keys
                     specs.append(jax.ShapeDtypeStruct((self.cfg.block,), jnp.uint32, sharding=on))
-                return (
-                    jax.jit(self._block)
-                    .lower(*specs)
-                    .compile(compiler_options=cpu_compiler_options(d))
+                compiled, _, _ = compile_kept(
+                    self._description,
+                    self._block,
+                    specs,
+                    compiler_options=cpu_compiler_options(d),
+                    device=d,
                 )
+                return compiled
 
         with ThreadPoolExecutor(max_workers=len(self.devices)) as pool:
             self._compiled = dict(zip(self.devices, pool.map(build, self.devices)))

@@ -20,14 +20,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..._compute import WorkerPool
+from ..._compute import WorkerPool, kept_jit
 from ..._errors import SpecError
 from ..._errors import template_text as _text
 from ._loss import DIVERGED_MARGIN, objectives, plant_weights, pressure_instability, reduce_costs
 from ._param import apply_theta
 
 
-@eqx.filter_jit
+@kept_jit
 def _pair_costs(thetas, param, controller, problem, factors) -> dict:
     """Per-plant cost terms of K stacked parameter sets: a dict of (K, B) arrays (one
     program: the K x B rollouts side by side)."""
@@ -39,7 +39,7 @@ def _pair_costs(thetas, param, controller, problem, factors) -> dict:
     return jax.vmap(one)(thetas)
 
 
-@eqx.filter_jit
+@kept_jit
 def _pair_grads(theta, param, controller, problem, factors, mode: str):
     """Per-plant cost terms (B,) and their gradients in theta (leaves (B, *leaf shape)).
 

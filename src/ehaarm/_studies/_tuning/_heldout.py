@@ -11,6 +11,7 @@ import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 
+from ..._compute import kept_jit
 from ..._simulate import metrics
 from .._robustness._sampling import DEFAULT_RANGE
 from .._robustness._stats import clopper_pearson
@@ -19,7 +20,7 @@ from ._param import format_values
 from ._problem import Problem, draw_plants
 
 
-@eqx.filter_jit
+@kept_jit
 def _eval_chunk(controller, problem: Problem, factors):
     def one(f):
         plant, r, s = problem.rollout(controller, f)

@@ -1,0 +1,149 @@
+"""Compiled programs kept across processes (``compile_kept``): a kept program is loaded instead
+of traced and compiled, computes what a fresh compilation computes, and is kept only where its
+description determines it; a damaged or foreign file is compiled again."""
+
+import dataclasses
+import pickle
+import uuid
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import ehaarm
+from ehaarm import _compute
+from ehaarm._compute import compile_kept, plain_description
+from ehaarm._simulate import _run
+
+
+class Gain(eqx.Module):  # a module of the tests' own, not of the package
+    k: jax.Array
+    label: str = eqx.field(static=True)
+
+
+@pytest.fixture
+def folder(tmp_path, monkeypatch):
+    monkeypatch.setattr(_compute, "programs_folder", lambda: tmp_path / "programs")
+    return tmp_path / "programs"
+
+
+def _fn(plant, x):
+    # an equinox module in and out (its static-field marker must survive the file)
+    return dataclasses.replace(plant, delay=plant.delay), jnp.sin(x) * plant.arm.m1
+
+
+ARGS = (ehaarm.Plant(), jnp.linspace(0.0, 1.0, 5))
+
+
+def _new(text):
+    """A description no earlier run of the suite has used: JAX's own cache (the suite's,
+    which outlives it) cannot hold its program."""
+    return f"{text} {uuid.uuid4()}"
+
+
+def _files(folder):
+    return sorted(folder.glob("*.bin"))
+
+
+def test_a_kept_program_is_loaded_and_computes_the_same(folder):
+    sin = _new("sin")
+    first, traced, loaded = compile_kept(sin, _fn, ARGS)
+    assert not loaded and traced > 0 and len(_files(folder)) == 1
+    calls = []
+    second, traced2, loaded2 = compile_kept(sin, lambda *a: calls.append(1) or _fn(*a), ARGS)
+    assert loaded2 and traced2 == 0.0 and calls == []  # nothing traced
+    args = (ehaarm.Plant(), jnp.linspace(0.0, 1.0, 5))
+    (p1, y1), (p2, y2) = first(*args), second(*args)
+    np.testing.assert_array_equal(np.asarray(y1), np.asarray(y2))
+    m1 = float(ehaarm.Plant().arm.m1)
+    np.testing.assert_allclose(np.asarray(y1), np.sin(np.linspace(0, 1, 5)) * m1, rtol=1e-15)
+    assert jax.tree_util.tree_structure(p1) == jax.tree_util.tree_structure(p2)
+
+
+def test_another_description_or_source_is_another_program(folder, monkeypatch):
+    a = _new("a")
+    compile_kept(a, _fn, ARGS)
+    compile_kept(_new("b"), _fn, ARGS)
+    assert len(_files(folder)) == 2
+    monkeypatch.setattr(_compute, "_source_digest", lambda: "edited")
+    _, _, loaded = compile_kept(a, _fn, ARGS)
+    assert not loaded and len(_files(folder)) == 3
+
+
+def test_a_damaged_or_foreign_file_is_compiled_again(folder):
+    x = _new("x")
+    compile_kept(x, _fn, ARGS)
+    (path,) = _files(folder)
+    whole = path.read_bytes()
+    path.write_bytes(whole[:1000])  # truncated
+    compiled, _, loaded = compile_kept(x, _fn, ARGS)
+    assert not loaded
+    np.testing.assert_array_equal(np.asarray(compiled(*ARGS)[1]), np.asarray(_fn(*ARGS)[1]))
+    key, executable, trees = pickle.loads(whole)
+    path.write_bytes(pickle.dumps(("another program", executable, trees)))
+    _, _, loaded = compile_kept(x, _fn, ARGS)
+    assert not loaded
+
+
+def test_an_executable_read_from_jaxs_cache_is_not_kept(folder, tmp_path, monkeypatch):
+    """Read back from JAX's persistent cache, an executable serialized again lacks its code;
+    compile_kept keeps only its own compilations (here the second folder stays empty, and
+    what it returns runs)."""
+    y = _new("y")
+    compile_kept(y, _fn, ARGS)
+    assert len(_files(folder)) == 1
+    other = tmp_path / "other"
+    monkeypatch.setattr(_compute, "programs_folder", lambda: other)
+    compiled, _, loaded = compile_kept(y, _fn, ARGS)  # JAX's cache answers
+    assert not loaded and _files(other) == []
+    np.testing.assert_array_equal(np.asarray(compiled(*ARGS)[1]), np.asarray(_fn(*ARGS)[1]))
+
+
+def test_a_program_with_a_host_callback_is_not_kept(folder):
+    def f(x):
+        return jax.pure_callback(np.cos, jax.ShapeDtypeStruct(x.shape, x.dtype), x)
+
+    compiled, _, loaded = compile_kept(_new("cb"), f, (jnp.zeros(3),))
+    assert not loaded and _files(folder) == []
+    np.testing.assert_array_equal(np.asarray(compiled(jnp.zeros(3))), np.ones(3))
+
+
+def test_no_description_is_not_kept(folder):
+    compile_kept(None, _fn, ARGS)
+    assert _files(folder) == []
+
+
+def test_plain_description_determines_the_program_or_is_none():
+    plant = ehaarm.Plant()
+    text = plain_description((plant, 0.5, None, "tsit5"))
+    assert text is not None and "0.5" in text and "tsit5" in text
+    assert plain_description((plant, 0.25, None, "tsit5")) != text  # a static value
+    # arrays: their shapes, and their values only where asked (constants of the program)
+    a, b = jnp.zeros(3), jnp.ones(3)
+    assert plain_description(a) == plain_description(b)
+    assert plain_description(a) != plain_description(jnp.zeros(4))
+    assert plain_description(a, values=True) != plain_description(b, values=True)
+    # a user's class, or a function among the static values: no description
+    assert plain_description(Gain(jnp.ones(2), "mine")) is None
+    assert plain_description((plant, np.sin)) is None
+    assert plain_description((plant, lambda t: t)) is None
+
+
+def test_a_scenario_run_loads_its_kept_program(folder, monkeypatch):
+    """A second process's run, as a cleared cache of this process stands for it: loaded,
+    nothing traced, and the same rollout to the bit (a source of its own: a program that
+    JAX's cache does not hold)."""
+    source = _new("source")
+    monkeypatch.setattr(_compute, "_source_digest", lambda: source)
+    sc = ehaarm.get_scenario("sim-pid")
+    spec = ehaarm.RunSpec(scenario=sc, controller="pid", t1=0.1)
+    _run._run_jit.clear()
+    a = _run.run(spec)
+    assert len(_files(folder)) == 1
+    _run._run_jit.clear()
+    b = _run.run(spec)
+    assert b.trace_s == 0.0 and len(_files(folder)) == 1
+    for x, y in zip(jax.tree_util.tree_leaves(a.rollout), jax.tree_util.tree_leaves(b.rollout)):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
