@@ -7,6 +7,7 @@ nothing: the test covers every check before any work."""
 
 import argparse
 import string
+import types
 
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -28,7 +29,7 @@ def _no_work(monkeypatch):
     def accepted(*args, **kw):
         raise _Accepted
 
-    monkeypatch.setattr(_run, "_compiled", accepted)
+    monkeypatch.setattr(_run, "_run_jit", types.SimpleNamespace(compiled=accepted))
     monkeypatch.setattr(_store, "make_runner", accepted)
     monkeypatch.setattr(_study, "tune", accepted)  # where tune_study looks it up
     monkeypatch.setattr(cli_pretrain, "pretrain", accepted)  # where the command looks it up

@@ -5,6 +5,7 @@ description determines it; a damaged or foreign file is compiled again."""
 import dataclasses
 import pickle
 import uuid
+import zlib
 
 import equinox as eqx
 import jax
@@ -81,8 +82,8 @@ def test_a_damaged_or_foreign_file_is_compiled_again(folder):
     compiled, _, loaded = compile_kept(x, _fn, ARGS)
     assert not loaded
     np.testing.assert_array_equal(np.asarray(compiled(*ARGS)[1]), np.asarray(_fn(*ARGS)[1]))
-    key, executable, trees = pickle.loads(whole)
-    path.write_bytes(pickle.dumps(("another program", executable, trees)))
+    key, executable, trees = pickle.loads(zlib.decompress(whole))
+    path.write_bytes(zlib.compress(pickle.dumps(("another program", executable, trees))))
     _, _, loaded = compile_kept(x, _fn, ARGS)
     assert not loaded
 

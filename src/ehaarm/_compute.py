@@ -18,6 +18,7 @@ import signal
 import tempfile
 import threading
 import time
+import zlib
 from pathlib import Path
 
 import equinox as eqx
@@ -455,7 +456,7 @@ class kept_jit:
 def _load_kept(path: Path, key: str, device=None):
     try:
         with open(path, "rb") as f:
-            stored_key, executable, trees = pickle.load(f)
+            stored_key, executable, trees = pickle.loads(zlib.decompress(f.read()))
         if stored_key != key:  # a collision of the name's hash: not this program
             return None
         in_tree, out_tree = _load_trees(trees)
@@ -478,7 +479,7 @@ def _keep(path: Path, key: str, compiled) -> None:
         trees = _dump_trees((in_tree, out_tree))
         if _load_trees(trees) != (in_tree, out_tree):
             return  # a tree that does not survive pickling: not kept
-        data = pickle.dumps((key, executable, trees))
+        data = zlib.compress(pickle.dumps((key, executable, trees)), 6)
     except Exception:  # noqa: BLE001 - not serializable (host callbacks, constants): not kept
         return
     try:
