@@ -4,7 +4,9 @@ one new, empty compilation cache (cold, then warm), with compile and run time ap
 Each run prints one line per simulation with its run time and the time its program took to
 trace and compile in that process ("compile"; 0.0 where another run of the same process had
 already compiled it). This script adds them up per process, counts the programs compiled,
-and prints the ratio warm / cold, both measured here, one after the other.
+and prints the ratio warm / cold, both measured here, one after the other, and each
+process's own last line (its programs: how many, built in how long, how many loaded whole).
+The readings study prints no line per run: only its wall time and last line count there.
 
     python scripts/bench_startup.py [--quick] [--readings] [--keep DIR]
 
@@ -35,7 +37,9 @@ def one(args, cache: Path, out: Path) -> dict:
     if p.returncode != 0:
         raise SystemExit(f"{' '.join(cmd)} failed ({p.returncode}):\n{p.stderr[-3000:]}")
     runs = [(float(a), float(b)) for a, b in _RUN.findall(p.stdout)]
+    lines = [ln for ln in p.stdout.splitlines() if ln.startswith("wrote ")]
     return {
+        "last": lines[-1] if lines else "",
         "wall": wall,
         "runs": len(runs),
         "run_s": sum(r for r, _ in runs),
@@ -70,6 +74,8 @@ def main():
             f"{r['programs']:9d}"
         )
     print(f"warm / cold wall: {warm['wall'] / cold['wall']:.2f}")
+    for name, r in (("cold", cold), ("warm", warm)):  # the command's own account
+        print(f"{name}: {r['last']}")
     print("(compile: tracing, lowering and XLA, or loading from the cache; summed over the runs")
     print(" of the process, which overlap on threads, so the sum may exceed the wall time)")
 

@@ -145,8 +145,10 @@ def _tiny_study(monkeypatch):
 
 
 def _timeless(text: str) -> str:
-    """``text`` without its wall and compile times and its count of programs built (a program
-    another test built in this process is not built again)."""
+    """``text`` without its wall and compile times, its count of programs built (a program
+    another test built in this process is not built again) and of those loaded whole (an
+    earlier run of the suite may have kept them)."""
+    text = re.sub(r"; \d+ of them loaded whole, as an earlier run kept them", "", text)
     return re.sub(r"\d+(\.\d+)? s\b", "<t> s", re.sub(r"\d+ programs", "<n> programs", text))
 
 
@@ -171,7 +173,7 @@ def test_the_command_writes_what_the_library_returns(tmp_path, capsys, monkeypat
     assert [_timeless(x) for x in printed[:-1]] == [_timeless(x) for x in logged]
     assert _timeless(printed[-1]) == _timeless(
         f"wrote {cli}/REPORT.md, claims.json, 0 figures, 1 trajectories in 0 s "
-        "(1 programs built in 0 s, 0 s of it tracing)"
+        "(1 programs built in 0 s, 0 s of it tracing and lowering)"
     )
     assert res.programs == 0 and res.compile_s == 0  # the command built the one program
 

@@ -414,7 +414,8 @@ class kept_jit:
 
     def compiled(self, *args):
         """(a function of ``args``, seconds spent building or loading it in this call, the
-        tracing and lowering part of them); 0, 0 where this process had built it."""
+        tracing and lowering part of them, whether it was loaded whole from the kept
+        programs); 0, 0, False where this process had built it."""
         leaves, tdef = jax.tree_util.tree_flatten(args)
         is_dyn = tuple(eqx.is_array(x) for x in leaves)
         static = tuple(None if d else x for x, d in zip(leaves, is_dyn))
@@ -426,7 +427,7 @@ class kept_jit:
             if mine:
                 future = self._programs[key] = concurrent.futures.Future()
         if not mine:
-            return future.result(), 0.0, 0.0
+            return future.result(), 0.0, 0.0, False
         fn = self._fn
 
         def dynamic_only(dynamic):
@@ -438,7 +439,9 @@ class kept_jit:
         dynamic = [x for x, d in zip(leaves, is_dyn) if d]
         t0 = time.perf_counter()
         try:
-            program, traced, _ = compile_kept(plain_description(args), dynamic_only, (dynamic,))
+            program, traced, loaded = compile_kept(
+                plain_description(args), dynamic_only, (dynamic,)
+            )
         except BaseException as exc:  # the next caller tries again; this one sees the error
             with self._lock:
                 del self._programs[key]
@@ -450,7 +453,7 @@ class kept_jit:
             return program([x for x, d in zip(flat, is_dyn) if d])
 
         future.set_result(call)
-        return call, time.perf_counter() - t0, traced
+        return call, time.perf_counter() - t0, traced, loaded
 
 
 def _load_kept(path: Path, key: str, device=None):

@@ -78,7 +78,6 @@ def run(args) -> int:
     res = reproduce(Path(args.out), quick=args.quick, w0=args.w0, gains=args.gains, log=_log)
     _log(
         f"wrote {res.out}/REPORT.md, claims.json, {len(res.figures)} figures, "
-        f"{len(res.trajs)} trajectories in {res.elapsed_s:.0f} s ({res.programs} programs "
-        f"built in {res.compile_s:.0f} s, {res.trace_s:.0f} s of it tracing)"
+        f"{len(res.trajs)} trajectories in {res.elapsed_s:.0f} s ({res.programs_text()})"
     )
     return 0

@@ -33,7 +33,8 @@ class RunResult:
     [s] and the run's settings (``meta``, as recorded in trajectory files). ``compile_s``:
     tracing, lowering and XLA (or reading its result from the persistent cache) of the run's
     program in this call, 0 where an earlier run of the process built it; ``trace_s``: the
-    tracing and lowering part of it."""
+    tracing and lowering part of it; ``loaded``: whether this call loaded the program whole,
+    as an earlier process kept it (nothing traced or compiled)."""
 
     rollout: Rollout
     signals: Signals
@@ -42,6 +43,7 @@ class RunResult:
     compile_s: float
     meta: dict
     trace_s: float = 0.0
+    loaded: bool = False
 
     def summary(self) -> dict:
         """The run's summary as plain numbers (what ``ehaarm simulate`` prints)."""
@@ -138,7 +140,7 @@ def run(
         solver,
         float(steady_from),
     )
-    compiled, compile_s, trace_s = _run_jit.compiled(*args)
+    compiled, compile_s, trace_s, loaded = _run_jit.compiled(*args)
     t0 = time.perf_counter()
     r, s, m = compiled(*args)
     jax.block_until_ready(m)
@@ -180,6 +182,7 @@ def run(
         compile_s=compile_s,
         meta=meta,
         trace_s=trace_s,
+        loaded=loaded,
     )
 
 

@@ -32,7 +32,7 @@ from ..._simulate import SCENARIOS, STEADY_FROM_S, run, summary_dict, trajectory
 from ..._units import DEG
 from ..._version import __version__
 from ._claims import score_claims
-from ._report import render_report, write_figures
+from ._report import programs_text, render_report, write_figures
 
 # (scenario, controller, gain set) of the paper's comparisons, in its order; "bench" is the
 # controller's shipped 5 ms set. The claims are scored on these runs.
@@ -337,6 +337,11 @@ class Reproduction:
     programs: int  # the programs this process built (traced and compiled, or read from the cache)
     compile_s: float  # the time spent building them [s], summed over the runs' threads
     trace_s: float = 0.0  # the tracing and lowering part of it [s]
+    loaded: int = 0  # how many of the programs were loaded whole, as an earlier process kept them
+
+    def programs_text(self) -> str:
+        """What building the programs cost, in words (the command prints it)."""
+        return programs_text(self.programs, self.compile_s, self.trace_s, self.loaded)
 
 
 def claims_json(claims) -> str:
@@ -387,6 +392,7 @@ def reproduce(out: Path, *, quick: bool = False, log=print, w0=None, gains=None)
     results = run_plan(plan, t1=t1, steady_from=steady_from, w0=w0, log=log)
     built = [res.compile_s for res, _, _ in results if res.compile_s > 0]
     traced = sum(res.trace_s for res, _, _ in results)
+    loaded = int(sum(res.loaded for res, _, _ in results))
     (out / "REPORT.md").unlink(missing_ok=True)  # written last: its presence means complete
     trajs, summaries, variants = {}, {}, {}
     for r, (res, controller, d) in zip(plan, results):
@@ -431,7 +437,7 @@ def reproduce(out: Path, *, quick: bool = False, log=print, w0=None, gains=None)
         t1=t1,
         steady_from=steady_from,
         elapsed=elapsed,
-        programs=(len(built), sum(built), traced),
+        programs=(len(built), float(sum(built)), float(traced), int(loaded)),
     )
     atomic_write_text(out / "REPORT.md", report)
     return Reproduction(
@@ -448,4 +454,5 @@ def reproduce(out: Path, *, quick: bool = False, log=print, w0=None, gains=None)
         programs=len(built),
         compile_s=float(sum(built)),
         trace_s=float(traced),
+        loaded=loaded,
     )
