@@ -148,3 +148,30 @@ def test_a_scenario_run_loads_its_kept_program(folder, monkeypatch):
     assert b.trace_s == 0.0 and len(_files(folder)) == 1
     for x, y in zip(jax.tree_util.tree_leaves(a.rollout), jax.tree_util.tree_leaves(b.rollout)):
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+
+
+def test_a_sweep_block_program_is_kept_and_loaded(folder, monkeypatch):
+    """The sweep's block program (its controller and plant held as constants, so described by
+    value): a second runner of the same settings loads it, traces nothing and gives the same
+    metrics to the bit; another controller's gains are another program."""
+    from ehaarm._studies._robustness import BatchRunner, SweepConfig, _runner, sample_factors
+
+    source = _new("source")
+    monkeypatch.setattr(_compute, "_source_digest", lambda: source)
+    traced = []
+    rollout = _runner.fast_rollout
+    monkeypatch.setattr(
+        _runner, "fast_rollout", lambda *a, **k: traced.append(1) or rollout(*a, **k)
+    )
+    cfg = SweepConfig(controllers=("pid",), samples=2, t1=0.3, block=2)
+    fac = sample_factors(cfg.vary, 2, [1, 2])
+    first = BatchRunner(cfg, "pid")(fac)
+    assert traced and len(_files(folder)) == 1
+    traced.clear()
+    second = BatchRunner(cfg, "pid")(fac)
+    assert traced == [] and len(_files(folder)) == 1
+    for k in first:
+        np.testing.assert_array_equal(first[k], second[k])
+    other = SweepConfig(controllers=("pid",), samples=2, t1=0.3, block=2, gains={"kp": 200.0})
+    BatchRunner(other, "pid").compile()
+    assert traced and len(_files(folder)) == 2
