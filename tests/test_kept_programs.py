@@ -35,6 +35,15 @@ def _fn(plant, x):
     return dataclasses.replace(plant, delay=plant.delay), jnp.sin(x) * plant.arm.m1
 
 
+def _foreign(plant, x):  # a function of this module's own, which is never kept
+    return _fn(plant, x)
+
+
+# _fn stands for one of the package's functions (only those are kept); each test's
+# description is new (_new), so that no earlier source of this file is taken for it
+_fn.__module__ = "ehaarm._tests"
+
+
 ARGS = (ehaarm.Plant(), jnp.linspace(0.0, 1.0, 5))
 
 
@@ -53,7 +62,14 @@ def test_a_kept_program_is_loaded_and_computes_the_same(folder):
     first, traced, loaded = compile_kept(sin, _fn, ARGS)
     assert not loaded and traced > 0 and len(_files(folder)) == 1
     calls = []
-    second, traced2, loaded2 = compile_kept(sin, lambda *a: calls.append(1) or _fn(*a), ARGS)
+
+    def counting(*a):  # _fn, as a second process would name it, counting its traces
+        calls.append(1)
+        return _fn(*a)
+
+    for attr in ("__module__", "__qualname__", "__name__"):
+        setattr(counting, attr, getattr(_fn, attr))
+    second, traced2, loaded2 = compile_kept(sin, counting, ARGS)
     assert loaded2 and traced2 == 0.0 and calls == []  # nothing traced
     args = (ehaarm.Plant(), jnp.linspace(0.0, 1.0, 5))
     (p1, y1), (p2, y2) = first(*args), second(*args)
@@ -106,6 +122,8 @@ def test_a_program_with_a_host_callback_is_not_kept(folder):
     def f(x):
         return jax.pure_callback(np.cos, jax.ShapeDtypeStruct(x.shape, x.dtype), x)
 
+    f.__module__ = "ehaarm._tests"
+
     compiled, _, loaded = compile_kept(_new("cb"), f, (jnp.zeros(3),))
     assert not loaded and _files(folder) == []
     np.testing.assert_array_equal(np.asarray(compiled(jnp.zeros(3))), np.ones(3))
@@ -114,6 +132,24 @@ def test_a_program_with_a_host_callback_is_not_kept(folder):
 def test_no_description_is_not_kept(folder):
     compile_kept(None, _fn, ARGS)
     assert _files(folder) == []
+
+
+def test_the_function_is_part_of_the_key_and_only_the_packages_are_kept(folder):
+    """Two functions of one description are two programs; a function from outside the
+    package (whose source the key does not hold) is not kept."""
+    description = _new("shared")
+    compile_kept(description, _foreign, ARGS)
+    assert _files(folder) == []
+    compile_kept(description, _fn, ARGS)
+    assert len(_files(folder)) == 1
+
+    def _cos(plant, x):
+        return plant, jnp.cos(x)
+
+    _cos.__module__ = "ehaarm._tests"
+    compiled, _, loaded = compile_kept(description, _cos, ARGS)
+    assert not loaded and len(_files(folder)) == 2
+    np.testing.assert_array_equal(np.asarray(compiled(*ARGS)[1]), np.cos(np.asarray(ARGS[1])))
 
 
 def test_plain_description_determines_the_program_or_is_none():

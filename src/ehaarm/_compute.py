@@ -355,21 +355,26 @@ jax.monitoring.register_event_listener(_count_cache_hits)
 def compile_kept(description: str | None, fn, args, compiler_options=None, device=None):
     """``jax.jit(fn)`` compiled for ``args`` (arrays or ``jax.ShapeDtypeStruct``), loaded
     from the kept programs where a process with the same source, libraries and configuration
-    compiled one of the same ``description`` (None: none; see :func:`plain_description`),
-    else traced, lowered, compiled and kept (``device``: the one device a program is
-    compiled for, where it is not the default). Returns (compiled, the seconds spent
+    compiled the same function (by its module and qualified name) with the same
+    ``description`` (what determines the program beside the function's code: see
+    :func:`plain_description`; None: not kept), else traced, lowered, compiled and kept
+    (``device``: the one device a program is compiled for, where it is not the default).
+    Only this package's functions are kept: another's source is not part of the key. Returns (compiled, the seconds spent
     tracing and lowering, whether it was loaded). The program is named after its key, so
     that JAX's own cache holds it apart from the same function under another key. A kept
     file that cannot be read is compiled again and replaced; a program that cannot be
     serialized (one with host callbacks, say) is not kept. The files are executables: like
     JAX's own cache folder, the folder must be the user's own."""
-    folder = programs_folder() if description is not None else None
-    key = path = None
     name = getattr(fn, "__name__", "program")
+    # the function itself: its source is part of the key only where it is this package's
+    identity = f"{getattr(fn, '__module__', None)}.{getattr(fn, '__qualname__', name)}"
+    ours = (getattr(fn, "__module__", None) or "").split(".")[0] == __name__.split(".")[0]
+    folder = programs_folder() if description is not None and ours else None
+    key = path = None
     if folder is not None:
         on = jax.devices()[0] if device is None else device
         where = (on.platform, on.id)
-        key = f"{description}\n{_environment()}\n{compiler_options!r}\n{where}"
+        key = f"{identity}\n{description}\n{_environment()}\n{compiler_options!r}\n{where}"
         digest = hashlib.sha256(key.encode()).hexdigest()
         path = folder / (digest[:40] + ".bin")
         loaded = _load_kept(path, key, device)
@@ -401,7 +406,7 @@ class kept_jit:
     def __init__(self, fn):
         functools.update_wrapper(self, fn)
         self._fn = fn
-        self._programs: dict = {}  # signature -> Future of (call, seconds, traced)
+        self._programs: dict = {}  # signature -> Future of the function that runs it
         self._lock = threading.Lock()
 
     def __call__(self, *args):
@@ -435,7 +440,9 @@ class kept_jit:
             full = [next(it) if d else x for x, d in zip(static, is_dyn)]
             return fn(*jax.tree_util.tree_unflatten(tdef, full))
 
-        dynamic_only.__name__ = getattr(fn, "__name__", "program")  # the compile log's name
+        # the function's name (the compile log's) and identity (the kept program's key)
+        for attr in ("__name__", "__qualname__", "__module__"):
+            setattr(dynamic_only, attr, getattr(fn, attr, "program"))
         dynamic = [x for x, d in zip(leaves, is_dyn) if d]
         t0 = time.perf_counter()
         try:
