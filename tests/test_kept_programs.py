@@ -3,6 +3,7 @@ of traced and compiled, computes what a fresh compilation computes, and is kept 
 description determines it; a damaged or foreign file is compiled again."""
 
 import dataclasses
+import os
 import pickle
 import uuid
 import zlib
@@ -211,3 +212,20 @@ def test_a_sweep_block_program_is_kept_and_loaded(folder, monkeypatch):
     other = SweepConfig(controllers=("pid",), samples=2, t1=0.3, block=2, gains={"kp": 200.0})
     BatchRunner(other, "pid").compile()
     assert traced and len(_files(folder)) == 2
+
+
+def test_the_least_recently_used_programs_go_past_the_bound(folder, monkeypatch):
+    """Past PROGRAMS_MAX_BYTES the least recently used kept programs are removed; loading one
+    counts as a use."""
+    a, b, c = _new("a"), _new("b"), _new("c")
+    compile_kept(a, _fn, ARGS)
+    (fa,) = _files(folder)
+    size = fa.stat().st_size
+    monkeypatch.setattr(_compute, "PROGRAMS_MAX_BYTES", int(2.5 * size))
+    compile_kept(b, _fn, ARGS)
+    (fb,) = set(_files(folder)) - {fa}
+    os.utime(fa, (1.0, 1.0))
+    os.utime(fb, (2.0, 2.0))
+    assert compile_kept(a, _fn, ARGS)[2]  # loaded: a is now the most recently used
+    compile_kept(c, _fn, ARGS)  # a third one: b, the least recently used, goes
+    assert fa in _files(folder) and fb not in _files(folder) and len(_files(folder)) == 2

@@ -200,6 +200,9 @@ class WorkerPool:
 # class or function among its arguments) is not kept: only the process's own cache holds it.
 PROGRAMS_FOLDER = "ehaarm-programs"
 """The subfolder of the compilation cache that holds the kept programs."""
+PROGRAMS_MAX_BYTES = 1 << 30
+"""The most the kept programs take on disk: past it, the least recently used are removed
+(an edit of the source or a new library version leaves the old ones unused)."""
 
 _TRACED_THROUGH = ("jax", "jaxlib", "equinox", "diffrax", "lineax", "optimistix", "numpy")
 _PLAIN = (int, float, complex, str, bytes, bool, type(None), np.generic, np.dtype)
@@ -471,9 +474,14 @@ def _load_kept(path: Path, key: str, device=None):
             return None
         in_tree, out_tree = _load_trees(trees)
         device = jax.devices()[0] if device is None else device
-        return serialize_executable.deserialize_and_load(
+        compiled = serialize_executable.deserialize_and_load(
             executable, in_tree, out_tree, backend=device.client, execution_devices=[device]
         )
+        try:
+            os.utime(path)  # used now: the last to be removed (_prune)
+        except OSError:
+            pass
+        return compiled
     except FileNotFoundError:
         return None
     except Exception:  # noqa: BLE001 - a damaged or stale file: compile again, replace it
@@ -503,6 +511,29 @@ def _keep(path: Path, key: str, compiled) -> None:
             os.unlink(tmp)
         except (OSError, UnboundLocalError):
             pass
+        return
+    _prune(path.parent, PROGRAMS_MAX_BYTES)
+
+
+def _prune(folder: Path, most: int) -> None:
+    """Remove the least recently used kept programs until the folder holds at most ``most``
+    bytes (another process may remove or replace a file meanwhile: that is no error)."""
+    files = []
+    for f in folder.glob("*.bin"):
+        try:
+            st = f.stat()
+        except OSError:
+            continue
+        files.append((st.st_mtime, st.st_size, f))
+    total = sum(size for _, size, _ in files)
+    for _, size, f in sorted(files, key=lambda x: x[0]):
+        if total <= most:
+            break
+        try:
+            f.unlink()
+        except OSError:
+            pass
+        total -= size
 
 
 # ----------------------------------------------------------------------------- devices and hosts
