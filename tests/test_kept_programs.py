@@ -5,6 +5,8 @@ description determines it; a damaged or foreign file is compiled again."""
 import dataclasses
 import os
 import pickle
+import subprocess
+import sys
 import uuid
 import zlib
 
@@ -229,3 +231,62 @@ def test_the_least_recently_used_programs_go_past_the_bound(folder, monkeypatch)
     assert compile_kept(a, _fn, ARGS)[2]  # loaded: a is now the most recently used
     compile_kept(c, _fn, ARGS)  # a third one: b, the least recently used, goes
     assert fa in _files(folder) and fb not in _files(folder) and len(_files(folder)) == 2
+
+
+_TWO_DEVICES = """
+import jax, jax.numpy as jnp, numpy as np
+jax.config.update("jax_enable_x64", True)
+from ehaarm._compute import kept_jit
+f = kept_jit(lambda x: jnp.sin(x) * 2.0)
+d0, d1 = jax.devices()[:2]
+x = np.linspace(0.0, 1.0, 4)
+a = f(jax.device_put(x, d0))
+b = f(jax.device_put(x, d1))  # another device: another program, not the first one's
+assert a.sharding.device_set == {d0} and b.sharding.device_set == {d1}
+np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+print("ok")
+"""
+
+
+def test_kept_jit_builds_a_program_per_device(tmp_path):
+    """As jax.jit does: arrays committed to another device get a program of their own (the
+    tuner deals its blocks to every local device)."""
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2")
+    env["EHAARM_JAX_CACHE"] = str(tmp_path / "cache")
+    p = subprocess.run(
+        [sys.executable, "-c", _TWO_DEVICES], env=env, capture_output=True, text=True, timeout=300
+    )
+    assert p.returncode == 0 and p.stdout.strip() == "ok", p.stderr[-2000:]
+
+
+@dataclasses.dataclass(frozen=True)
+class _Hidden:  # (stands for a dataclass of the package's, whose fields are plain)
+    a: float
+    b: float = dataclasses.field(default=0.0, repr=False)
+
+
+_Hidden.__module__ = "ehaarm._tests"
+
+
+def test_plain_description_writes_types_and_every_field():
+    """A float32 and a float64 of the same printed value, under NumPy's legacy printing
+    too, and a dataclass field that its repr leaves out, give different descriptions."""
+    with np.printoptions(legacy="1.25"):
+        assert plain_description(np.float32(2.5e-4)) != plain_description(2.5e-4)
+        assert plain_description((np.float32(2.5e-4),)) != plain_description((2.5e-4,))
+    assert plain_description(_Hidden(1.0, 2.0)) != plain_description(_Hidden(1.0, 3.0))
+    assert plain_description(True) != plain_description(1)
+    assert plain_description(-0.0) != plain_description(0.0)
+
+
+def test_an_edit_after_the_import_keeps_and_loads_nothing(folder, monkeypatch):
+    """A source file changed since the package was imported: the code this process runs is
+    not the one on disk, so nothing is kept or loaded under the disk's digest."""
+    a = _new("a")
+    compile_kept(a, _fn, ARGS)
+    assert len(_files(folder)) == 1
+    monkeypatch.setattr(_compute, "_SOURCE_STAMP", ())
+    _, _, loaded = compile_kept(a, _fn, ARGS)
+    assert not loaded
+    compile_kept(_new("b"), _fn, ARGS)
+    assert len(_files(folder)) == 1

@@ -217,14 +217,60 @@ class _Probe(eqx.Module):
 _EQX_MARKERS = tuple(jax.tree_util.tree_structure(_Probe()).node_data()[1])
 
 
-@functools.cache
-def _source_digest() -> str:
-    """SHA-256 of this package's Python source (every module that a program traces through)."""
-    root = Path(__file__).resolve().parent
+_ROOT = Path(__file__).resolve().parent
+
+
+def _source_files() -> list:
+    return sorted(_ROOT.rglob("*.py"))
+
+
+def _source_stamp() -> tuple:
+    """Each source file's (path, modification time, size): a change means an edit."""
+    out = []
+    for path in _source_files():
+        try:
+            st = path.stat()
+            out.append((str(path), st.st_mtime_ns, st.st_size))
+        except OSError:
+            out.append((str(path), None, None))
+    return tuple(out)
+
+
+def _digest_now() -> str:
     h = hashlib.sha256()
-    for path in sorted(root.rglob("*.py")):
-        h.update(str(path.relative_to(root)).encode() + b"\0" + path.read_bytes() + b"\0")
+    for path in _source_files():
+        h.update(str(path.relative_to(_ROOT)).encode() + b"\0" + path.read_bytes() + b"\0")
     return h.hexdigest()
+
+
+# The source as this process imported it: read when the package is imported, and a program
+# is kept or loaded only while no file has changed since (an edit after the import would
+# otherwise file the old code's programs under the new code's key).
+_SOURCE_STAMP = _source_stamp()
+_SOURCE_DIGEST = _digest_now()
+
+
+def _source_digest() -> str:
+    """SHA-256 of this package's Python source (every module that a program traces through),
+    as imported."""
+    return _SOURCE_DIGEST
+
+
+def _source_unchanged() -> bool:
+    return _source_stamp() == _SOURCE_STAMP
+
+
+@functools.cache
+def _host() -> tuple:
+    """The host beside its devices: the cores this process may use (XLA splits its loops by
+    them) and, on Linux, the CPU's feature flags (the code is compiled for them)."""
+    flags = ""
+    try:
+        with open("/proc/cpuinfo") as f:
+            flags = next((ln for ln in f if ln.startswith("flags")), "")
+    except OSError:
+        pass
+    return (len(available_cores()), hashlib.sha256(flags.encode()).hexdigest()[:16])
 
 
 @functools.cache
@@ -246,9 +292,12 @@ def _environment() -> str:
         if not any(w in k for w in ("cache", "log", "explain"))
     )
     devices = [(d.platform, d.device_kind, d.client.platform_version) for d in jax.devices()]
-    env = [(k, os.environ.get(k, "")) for k in ("XLA_FLAGS", "EQX_ON_ERROR", "JAX_PLATFORMS")]
+    env = [(k, os.environ.get(k, "")) for k in ("XLA_FLAGS", "JAX_PLATFORMS")]
+    # the error mode equinox fixed at its import (the variable may have changed since)
+    on_error = getattr(getattr(eqx, "_config", None), "EQX_ON_ERROR", None)
+    on_error = os.environ.get("EQX_ON_ERROR", "raise") if on_error is None else on_error
     x64 = bool(jax.config.jax_enable_x64)
-    return repr((_source_digest(), _versions(), config, x64, devices, env))
+    return repr((_source_digest(), _versions(), config, x64, devices, _host(), env, on_error))
 
 
 def _ours(kind: type) -> bool:
@@ -265,15 +314,38 @@ def _plain(v) -> bool:
     return isinstance(v, _PLAIN) or any(v is m for m in _EQX_MARKERS)
 
 
+def _type_name(kind: type) -> str:
+    return f"{kind.__module__}.{kind.__qualname__}"
+
+
 def _plain_text(v) -> str:
+    """v written out with the type of each part (every field of a dataclass, whatever its
+    repr), so that two values of different programs never read the same."""
     if dataclasses.is_dataclass(v) and not isinstance(v, type):
         fields = ", ".join(
             f"{f.name}={_plain_text(getattr(v, f.name))}" for f in dataclasses.fields(v)
         )
-        return f"{type(v).__qualname__}({fields})"
+        return f"{_type_name(type(v))}({fields})"
     if isinstance(v, (tuple, list, frozenset)):
-        return f"{type(v).__name__}({', '.join(_plain_text(x) for x in v)})"
-    return f"{type(v).__name__}:{v!r}"
+        items = sorted(v, key=repr) if isinstance(v, frozenset) else v
+        return f"{type(v).__name__}({', '.join(_plain_text(x) for x in items)})"
+    if any(v is m for m in _EQX_MARKERS):
+        return "equinox-marker"
+    return f"{_type_name(type(v))}:{v!r}"
+
+
+def _tree_text(tdef) -> str:
+    """A tree structure written out: each node's type and auxiliary data (_plain_text)."""
+    data = tdef.node_data()
+    if data is None:
+        return "*"
+    kind, aux = data
+    children = ", ".join(_tree_text(c) for c in tdef.children())
+    return f"{_type_name(kind)}[{_plain_text(aux)}]({children})"
+
+
+def _array_text(x) -> str:
+    return f"{x.dtype}{list(x.shape)}" + ("w" if getattr(x, "weak_type", False) else "")
 
 
 def plain_description(tree, values: bool = False) -> str | None:
@@ -298,7 +370,7 @@ def plain_description(tree, values: bool = False) -> str | None:
     out = []
     for x in leaves:
         if isinstance(x, (jax.Array, np.ndarray, np.generic, jax.ShapeDtypeStruct)):
-            text = f"{x.dtype}{list(x.shape)}"
+            text = _array_text(x)
             if values and not isinstance(x, jax.ShapeDtypeStruct):
                 text += ":" + hashlib.sha256(np.ascontiguousarray(x).tobytes()).hexdigest()
             out.append(text)
@@ -306,7 +378,7 @@ def plain_description(tree, values: bool = False) -> str | None:
             out.append(_plain_text(x))
         else:
             return None
-    return f"{tdef} {out}"
+    return f"{_tree_text(tdef)} {out}"
 
 
 class _TreePickler(pickle.Pickler):
@@ -373,11 +445,14 @@ def compile_kept(description: str | None, fn, args, compiler_options=None, devic
     identity = f"{getattr(fn, '__module__', None)}.{getattr(fn, '__qualname__', name)}"
     ours = (getattr(fn, "__module__", None) or "").split(".")[0] == __name__.split(".")[0]
     folder = programs_folder() if description is not None and ours else None
+    if folder is not None and not _source_unchanged():
+        folder = None  # the source was edited since the import: keep and load nothing
     key = path = None
     if folder is not None:
         on = jax.devices()[0] if device is None else device
         where = (on.platform, on.id)
-        key = f"{identity}\n{description}\n{_environment()}\n{compiler_options!r}\n{where}"
+        avals = [_array_text(x) for x in jax.tree_util.tree_leaves(args)]
+        key = f"{identity}\n{description}\n{avals}\n{_environment()}\n{compiler_options!r}\n{where}"
         digest = hashlib.sha256(key.encode()).hexdigest()
         path = folder / (digest[:40] + ".bin")
         loaded = _load_kept(path, key, device)
@@ -427,8 +502,21 @@ class kept_jit:
         leaves, tdef = jax.tree_util.tree_flatten(args)
         is_dyn = tuple(eqx.is_array(x) for x in leaves)
         static = tuple(None if d else x for x, d in zip(leaves, is_dyn))
-        shapes = tuple((x.shape, str(x.dtype)) if d else None for x, d in zip(leaves, is_dyn))
-        key = (tdef, shapes, static)
+        shapes = tuple(_array_text(x) if d else None for x, d in zip(leaves, is_dyn))
+        # where the arguments live (a program runs on the devices it was compiled for) and
+        # JAX's contexts that shape a trace, as jax.jit's own cache keys on them
+        placed = tuple(
+            x.sharding if getattr(x, "committed", False) else None
+            for x, d in zip(leaves, is_dyn)
+            if d
+        )
+        contexts = tuple(
+            getattr(jax.config, k, None)
+            for k in ("jax_enable_x64", "jax_default_device", "jax_default_matmul_precision")
+        )
+        key = (tdef, shapes, static, placed, contexts)
+        devices = {d for sh in placed if sh is not None for d in sh.device_set}
+        device = next(iter(devices)) if len(devices) == 1 else None
         with self._lock:
             future = self._programs.get(key)
             mine = future is None
@@ -450,7 +538,7 @@ class kept_jit:
         t0 = time.perf_counter()
         try:
             program, traced, loaded = compile_kept(
-                plain_description(args), dynamic_only, (dynamic,)
+                plain_description(args), dynamic_only, (dynamic,), device=device
             )
         except BaseException as exc:  # the next caller tries again; this one sees the error
             with self._lock:
@@ -467,6 +555,8 @@ class kept_jit:
 
 
 def _load_kept(path: Path, key: str, device=None):
+    if not _source_unchanged():
+        return None
     try:
         with open(path, "rb") as f:
             stored_key, executable, trees = pickle.loads(zlib.decompress(f.read()))
@@ -489,6 +579,8 @@ def _load_kept(path: Path, key: str, device=None):
 
 
 def _keep(path: Path, key: str, compiled) -> None:
+    if not _source_unchanged():
+        return  # edited while this program was built: which source it holds is unknown
     try:
         shardings = jax.tree_util.tree_leaves((compiled.input_shardings, compiled.output_shardings))
         if any(len(s.device_set) != 1 for s in shardings):
@@ -502,7 +594,7 @@ def _keep(path: Path, key: str, compiled) -> None:
         return
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-", suffix=".bin")
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-", suffix=".part")
         with os.fdopen(fd, "wb") as f:
             f.write(data)
         os.replace(tmp, path)  # atomic: a reader sees the whole file or none
