@@ -300,8 +300,9 @@ def _environment() -> str:
     return repr((_source_digest(), _versions(), config, x64, devices, _host(), env, on_error))
 
 
-def _ours(kind: type) -> bool:
-    return (kind.__module__ or "").split(".")[0] == __name__.split(".")[0]
+def _ours(thing) -> bool:
+    """Whether a type or a function is this package's (its source is in the key)."""
+    return (getattr(thing, "__module__", None) or "").split(".")[0] == __name__.split(".")[0]
 
 
 def _plain(v) -> bool:
@@ -443,8 +444,7 @@ def compile_kept(description: str | None, fn, args, compiler_options=None, devic
     name = getattr(fn, "__name__", "program")
     # the function itself: its source is part of the key only where it is this package's
     identity = f"{getattr(fn, '__module__', None)}.{getattr(fn, '__qualname__', name)}"
-    ours = (getattr(fn, "__module__", None) or "").split(".")[0] == __name__.split(".")[0]
-    folder = programs_folder() if description is not None and ours else None
+    folder = programs_folder() if description is not None and _ours(fn) else None
     if folder is not None and not _source_unchanged():
         folder = None  # the source was edited since the import: keep and load nothing
     key = path = None
