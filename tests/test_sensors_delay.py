@@ -132,6 +132,111 @@ def test_a_fast_valve_converges_to_the_static_one():
     assert res.meta["plant"]["valve"] == {"hz": 3000.0, "zeta": 0.7}
 
 
+def test_continuous_load_pressure_behind_a_slow_valve_against_scipy():
+    """Under continuous control the spool is a state of the solver: a constant command
+    through a 15 Hz valve, p_L of the adaptive path and of the fast loop against scipy's
+    integration of the third-order linear system (valve, then (2)-(3))."""
+    from scipy.integrate import solve_ivp
+
+    zeta, hz, t1 = 0.5, 15.0, 0.2
+    sc = ea.get_scenario("sim-tbc")
+    plant = dataclasses.replace(sc.plant(), valve=ea.Valve(hz=hz, zeta=zeta))
+    ctrl = Constant()
+    act = plant.actuator
+    k, b0, w = float(act.K_sv * act.a0), float(act.b0), 2 * np.pi * hz
+    u = np.asarray(ctrl.u)
+
+    def rhs(t, y):
+        uv, uvd, p = y[:2], y[2:4], y[4:]
+        return np.concatenate([uvd, w**2 * (u - uv) - 2 * zeta * w * uvd, k * uv - b0 * p])
+
+    ts = np.arange(0, t1 + 1e-12, 0.01)
+    ref = solve_ivp(rhs, (0, t1), np.zeros(6), t_eval=ts, rtol=1e-11, atol=1e-9).y[4:].T
+    with jax.enable_x64(True):
+        r = ea.simulate(plant, ctrl, sc.demand(), sc.q0(), t1=t1, save_dt=0.01,
+                        solver=ea.SolverOptions(rtol=1e-10, atol=1e-10))  # fmt: skip
+    np.testing.assert_allclose(r.p_L, ref, rtol=1e-6, atol=1.0)
+    rf, _ = fast_signals(plant, ctrl, sc.demand(), sc.q0(), jnp.inf, t1,
+                         FastSolver(save_dt=0.01, dt=1 / 4800, dtype="float64"))  # fmt: skip
+    np.testing.assert_allclose(rf.p_L, ref, rtol=1e-6, atol=1.0)
+
+
+def test_continuous_fast_valve_converges_to_the_static_one():
+    """sim-tbc's TBC under continuous control over 0.3 s: behind a 3 kHz and a 10 kHz valve
+    the angles approach the static valve's as 1 / frequency; both runs reach t1."""
+    spec = ea.RunSpec(scenario="sim-tbc", controller="tbc", t1=0.3)
+    ref = np.asarray(ea.run_scenario(spec).rollout.q)
+    gaps = []
+    for hz in (3000.0, 10000.0):
+        res = ea.run_scenario(dataclasses.replace(spec, valve_hz=hz))
+        assert int(res.rollout.status) == 0
+        gaps.append(np.degrees(np.abs(np.asarray(res.rollout.q) - ref)).max())
+    assert gaps[0] < 0.05, gaps
+    assert 2.5 < gaps[0] / gaps[1] < 4.5, gaps
+
+
+@pytest.mark.parametrize("hz", [300.0, 1000.0])
+def test_continuous_valve_in_the_pressure_loop_against_routh_hurwitz(hz):
+    """The backstepping law closes its pressure error at C3 (z3' = -C3 z3 on its model);
+    behind the valve's lag G(s) = omega^2 / (s^2 + 2 zeta omega s + omega^2) the pressure
+    loop's characteristic polynomial is s^3 + 2 zeta omega s^2 + omega^2 s + C3 omega^2,
+    stable (Routh-Hurwitz) only for 2 zeta omega > C3: above 2000 / (4 pi 0.7) = 227 Hz. The
+    fast eigenvalues of the closed loop's Jacobian (jax.jacfwd of closed_loop_rhs, sim-tbc's
+    TBC on the demand, both joints) are the polynomial's roots to 5 % (the arm's coupling
+    moves them: near the boundary, at 200 Hz, it moves their real parts by 50 1/s, docs/model.md)."""
+    from jax.flatten_util import ravel_pytree
+
+    from ehaarm._registry import make_controller
+    from ehaarm._simulate._rhs import closed_loop_rhs, plant_extras
+
+    sc = ea.get_scenario("sim-tbc")
+    ctrl, dem = make_controller("tbc"), sc.demand()
+    plant = dataclasses.replace(sc.plant(), valve=ea.Valve(hz=hz, zeta=0.7))
+    with jax.enable_x64(True):
+        q0, z = dem(0.0), jnp.zeros(2)
+        c0 = ctrl.init_state(0.0, q0, z, z)
+        y = (q0, z, z, c0, plant_extras(plant, ctrl, dem, jnp.inf, q0, z, z, c0))
+        flat, unravel = ravel_pytree(y)
+
+        def f(v):
+            return ravel_pytree(closed_loop_rhs(0.0, unravel(v), (plant, ctrl, dem, jnp.inf)))[0]
+
+        ev = np.linalg.eigvals(np.asarray(jax.jacfwd(f)(flat)))
+    w, c3 = 2 * np.pi * hz, float(np.asarray(ctrl.c3)[0])
+    assert np.all(np.asarray(ctrl.c3) == 2000.0)
+    want = np.roots([1.0, 2 * 0.7 * w, w * w, c3 * w * w])
+    fast = ev[np.abs(ev) > 500.0]  # (with one more real mode of the law's near -1900)
+    for root in want:  # each root, on both joints
+        near = np.sort(np.abs(fast - root))
+        assert near[1] < 0.05 * abs(root), (root, fast)
+    assert fast.real.max() < 0
+
+
+def test_continuous_valve_step_follows_its_frequency():
+    """The fixed engine's default step halves until 2 pi hz dt <= 0.5, a coarser step given is
+    refused with one that resolves it, and the adaptive budget grows with the valve."""
+    from ehaarm._simulate import check_valve_step
+
+    def step(hz, **kw):
+        return ea.RunSpec(scenario="sim-tbc", valve_hz=hz, engine="fixed", **kw).step
+
+    assert step(None) == 1 / 1200
+    assert step(50.0) == 1 / 1200  # 2 pi 50 / 1200 = 0.26
+    assert step(100.0) == 1 / 2400  # 0.52 at 1/1200
+    assert step(300.0) == 1 / 4800
+    assert step(300.0, supply_bar=50.0) == 1 / 4800  # (the cylinder's own step)
+    assert ea.RunSpec(scenario="bench-b", valve_hz=300.0, engine="fixed").step == 1 / 1200
+    with pytest.raises(EhaarmError, match=r"0\.01/13"):  # ceil(0.01 * 2 pi 100 / 0.5)
+        check_valve_step(100.0, 1 / 1200)
+    check_valve_step(100.0, 0.01 / 13)
+    spec = ea.RunSpec(scenario="sim-tbc", valve_hz=100.0, t1=20.0)
+    assert spec.step_budget == int(20 * 2 * np.pi * 100.0 * 20.0)
+    cfg = ea.sweep.SweepConfig(scenario="sim-uncertain", controllers=("tbc",), samples=2,
+                               vary=ea.sweep.VarySpec(("valve_hz",), (40.0,), (400.0,),
+                                                      paper_sample0=False))  # fmt: skip
+    assert cfg.solver.dt == 1 / 9600  # for the fastest valve: 2 pi 400 / 4800 = 0.52
+
+
 def test_delayed_step_of_the_load_pressure_against_the_closed_form():
     """p_L' = K_sv a0 u - b0 p_L (2)-(3) does not see the arm, so with the command reaching
     the valve d = 10 ms late p_L = (K_sv a0 u / b0)(1 - exp(-b0 (t - d))) for t >= d and 0
@@ -252,7 +357,7 @@ def test_fast_loop_agrees_with_adaptive_path_with_every_option():
         (["--scenario", "bench-b", "--encoder-counts", "0"], "--encoder-counts"),
         (["--scenario", "bench-b", "--noise-deg", "-0.1"], "--noise-deg"),
         (["--scenario", "bench-b", "--noise-bar", "nan"], "--noise-bar"),
-        (["--scenario", "sim-tbc", "--valve-hz", "100"], "need sampled control"),
+        (["--scenario", "sim-tbc", "--valve-hz", "1e6"], "sampled control (--sample-period)"),
         (["--scenario", "bench-b", "--valve-hz", "0"], "--valve-hz"),
         (["--scenario", "bench-b", "--valve-hz", "100", "--valve-zeta", "-1"], "--valve-zeta"),
     ],

@@ -199,8 +199,9 @@ def add_hydraulics_options(p, sensors: bool = True, sensor_seed: bool = True) ->
         default=None,
         metavar="HZ",
         help="the servo valve's natural frequency in Hz: the spool as a second-order lag "
-        "(sampled control only; default: the scenario's, none (the static valve of (41)) but "
-        "for the -real ones (100))",
+        "(under sampled control exact over each hold, under continuous control a state of "
+        "the solver; default: the scenario's, none (the static valve of (41)) but for the "
+        "-real ones (100))",
     )
     p.add_argument(
         "--valve-zeta",

@@ -1,7 +1,7 @@
 """The servo valves: the static valve of the paper's model, v = K_sv a0 u of (8) and
-its inverse (41) (:func:`valve_drive`, :func:`current_for_drive`), and, for sampled
-control in the simulated plant only, the spool's dynamics as a second-order lag
-(:class:`Valve`), which the paper neglects (III-A)."""
+its inverse (41) (:func:`valve_drive`, :func:`current_for_drive`), and, in the simulated
+plant only, the spool's dynamics as a second-order lag (:class:`Valve`), which the paper
+neglects (III-A)."""
 
 from __future__ import annotations
 
@@ -32,18 +32,20 @@ def current_for_drive(
 
 
 class Valve(eqx.Module):
-    """The servo valve's spool as a second-order lag, for sampled control (the simulated
-    plant only): in place of the static gain of (41), the flow follows the spool's
-    equivalent current u_v [mA] (the current whose static flow it passes), with
+    """The servo valve's spool as a second-order lag (the simulated plant only): in place of
+    the static gain of (41), the flow follows the spool's equivalent current u_v [mA] (the
+    current whose static flow it passes), with
 
         u_v'' + 2 zeta omega u_v' + omega^2 u_v = omega^2 u,   omega = 2 pi ``hz``,
 
-    from rest (u_v = u_v' = 0). Under the zero-order hold u is constant over each period, so
+    from rest (u_v = u_v' = 0). Under continuous control the solver integrates (u_v, u_v')
+    with the plant (:meth:`rate`; a fixed step must resolve omega: ``check_valve_step``).
+    Under sampled control u is constant over each zero-order hold, so
     the valve's state e = (u_v - u, u_v') is advanced exactly: e(s) = Phi(s) e(0) with
     Phi(s) = exp(-zeta omega s) [C(s) I + S(s) (A + zeta omega I)], A = [[0, 1], [-omega^2,
     -2 zeta omega]], C = cos(omega_d s), S = sin(omega_d s) / omega_d, omega_d^2 = omega^2 (1 -
-    zeta^2) (cosh and sinh for zeta > 1). No step size sees the valve's pole: a fast valve
-    costs nothing and, as hz grows, the plant is the paper's: ``hz = inf`` is the static
+    zeta^2) (cosh and sinh for zeta > 1). No step size sees the valve's pole there: a fast
+    valve costs nothing and, as hz grows, the plant is the paper's: ``hz = inf`` is the static
     valve itself (u_v = u), so that one compiled program serves both. The paper neglects
     the valve because "the cutoff frequency of a servo valve is far greater than the control
     system bandwidth" (III-A).
@@ -106,3 +108,17 @@ class Valve(eqx.Module):
         return (jnp.where(static, zero, pos), jnp.where(static, zero, vel)), jnp.where(
             static, u, u + pos
         )
+
+    def rate(self, u, state):
+        """Continuous control: the current the valve passes and the time derivative of its
+        state (u_v, u_v' / omega) [mA, mA] under the command u, as (u_v, d state) (the
+        spool's rate scaled by omega, so that both states are currents and a float32
+        solve's tolerances see them alike); the static valve (``hz = inf``) passes u itself
+        and keeps its state."""
+        uv, w = state
+        static = jnp.isinf(self.hz)
+        om = 2.0 * jnp.pi * jnp.where(static, 1.0, self.hz)
+        zero = jnp.zeros_like(u + uv)
+        d_uv = jnp.where(static, zero, om * w)
+        d_w = jnp.where(static, zero, om * (u - uv) - 2.0 * self.zeta * om * w)
+        return jnp.where(static, u, uv), (d_uv, d_w)

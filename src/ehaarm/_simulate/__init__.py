@@ -18,6 +18,7 @@ from ._fast_loop import fast_rollout as fast_rollout
 from ._fast_loop import fast_signals as fast_signals
 from ._link import check_delay_horizon as check_delay_horizon
 from ._link import check_pade_step as check_pade_step
+from ._link import check_valve_step as check_valve_step
 from ._link import delay_periods as delay_periods
 from ._methods import METHODS as METHODS
 from ._methods import AbstractStageMethod as AbstractStageMethod

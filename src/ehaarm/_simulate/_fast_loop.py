@@ -37,7 +37,9 @@ from .._errors import EhaarmError
 from .._model import area_ratio, contact_torque, read_pressure
 from .._units import P_SCALE
 from ._link import (
+    VALVE_STEP_BOUND,
     check_pade_step,
+    check_valve_step,
     delay_line,
     delay_periods,
     pade_delay,
@@ -74,11 +76,17 @@ the adaptive solve's, at 1/4800 s within 2e-6. (Sampled laws hold their current 
 period: their plants need no smaller step.)"""
 
 
-def default_step(continuous: bool, supply: bool) -> float:
+def default_step(continuous: bool, supply: bool, valve_hz: float | None = None) -> float:
     """The fixed engine's step [s] for a run under continuous (or sampled) control on a
     plant with (or without) a supply pressure: :data:`CYLINDER_STEP` for continuous control
-    with a supply, :data:`DEFAULT_STEP` otherwise."""
-    return CYLINDER_STEP if continuous and supply else DEFAULT_STEP
+    with a supply, :data:`DEFAULT_STEP` otherwise; under continuous control behind a servo
+    valve of ``valve_hz`` [Hz] (the fastest, for a range) halved until it resolves the
+    valve's spool (:func:`check_valve_step`), so that it still divides a 10 ms save step."""
+    step = CYLINDER_STEP if continuous and supply else DEFAULT_STEP
+    if continuous and valve_hz is not None and math.isfinite(valve_hz):
+        while 2.0 * math.pi * valve_hz * step > VALVE_STEP_BOUND * (1 + 1e-9):
+            step /= 2.0
+    return step
 
 
 @dataclasses.dataclass(frozen=True)
@@ -355,6 +363,9 @@ def _stage_loop(
     pade = plant.delay > 0 and not sampled  # continuous control: the delay's Padé state
     if pade and plant.delay_varied is None:  # (a varied delay's range is checked by the sweep)
         check_pade_step(plant.delay, solver.dt)
+    if not sampled and plant.valve is not None and not isinstance(plant.valve.hz, jax.core.Tracer):
+        # (continuous control: the spool is a state; a traced frequency, the sweep checks)
+        check_valve_step(np.max(np.asarray(plant.valve.hz)), solver.dt, solver.save_dt)
     # the further states (the Padé state, the chambers' p_b): a dict after the controller's
     extra = plant_extras(plant, controller, demand, umax, q0, zero, zero, ctrl0, not sampled)
     h = jnp.asarray(solver.dt, dtype)

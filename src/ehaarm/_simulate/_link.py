@@ -7,7 +7,9 @@
   shorter than the run;
 - the sensors' read at a sample instant (:func:`read_sensors`: ``Plant.sensors``);
 - the zero-order hold of a sampled law's current and the servo valve's dynamics over it
-  (:func:`valve_hold_start`, :func:`valve_current`: ``Plant.valve``);
+  (:func:`valve_hold_start`, :func:`valve_current`: ``Plant.valve``); under continuous
+  control the valve's spool is a state of the solver (``Valve.rate``;
+  :func:`check_valve_step`: a fixed step resolves it);
 - :func:`sample_law`: one sample instant of a sampled law (read, law, saturation, delay
   line), shared by the adaptive path and the fast loop.
 """
@@ -65,18 +67,12 @@ def delay_periods(plant: Plant, period: float | None) -> int:
     """The plant's transport delay as a whole number of sample periods (0 without one,
     and under continuous control, where :func:`pade_delay` approximates it); an
     :class:`EhaarmError` for a delay that is not a whole number of periods, and for sensors
-    or the valve's dynamics under continuous control (the options that live on a digital
-    controller's hold)."""
+    under continuous control (they live on a digital controller's sample instants)."""
     if period is None:
         if plant.sensors is not None:
             raise EhaarmError(
                 "Plant.sensors (sensor noise and encoder quantisation) need sampled control: "
                 "give a sample period"
-            )
-        if plant.valve is not None:
-            raise EhaarmError(
-                "Plant.valve (the servo valve's dynamics) needs sampled control: give a sample "
-                "period (the valve is integrated exactly over each hold)"
             )
         return 0
     if plant.delay == 0:
@@ -191,6 +187,30 @@ def check_pade_step(
             f"{what or f'a delay of {delay:g} s'} under continuous control (a Padé state with "
             f"pole 2 / delay) needs delay >= 2 dt = {2.0 * dt:.4g} s at the fixed step "
             f"{dt:.4g} s; {fix}"
+        )
+
+
+# A fixed step resolves the continuous-control valve's spool when omega dt is at most this
+# (omega = 2 pi hz). Measured in float64 against the adaptive solve over 5 s: the angles of
+# sim-uncertain's TBC behind a 100 Hz valve, where the spool rings against the saturation,
+# within 4.9e-3 deg at omega dt = 0.26 (1/2400 s); behind 200 and 300 Hz within 3.3e-4 deg
+# at 0.26-0.39 (1/4800 s); sim-tbc's TBC and ANNC behind 300 Hz and 1 kHz within 3.2e-5 deg.
+VALVE_STEP_BOUND = 0.5
+
+
+def check_valve_step(hz, dt: float, save_dt: float = 0.01, what: str = "") -> None:
+    """One line if the fixed step ``dt`` does not resolve the spool of a servo valve of
+    natural frequency ``hz`` [Hz] under continuous control: 2 pi hz dt must be at most
+    :data:`VALVE_STEP_BOUND`; the message names a step that divides the save step
+    ``save_dt`` and does (``what``: the valve's name, default "a valve of H Hz")."""
+    hz = float(hz)
+    if math.isfinite(hz) and 2.0 * math.pi * hz * dt > VALVE_STEP_BOUND * (1 + 1e-9):
+        n = math.ceil(save_dt * 2.0 * math.pi * hz / VALVE_STEP_BOUND - 1e-9)
+        raise EhaarmError(
+            f"{what or f'a valve of {hz:g} Hz'} under continuous control needs a fixed step of "
+            f"at most {VALVE_STEP_BOUND:g} / (2 pi hz) = {VALVE_STEP_BOUND / (2 * math.pi * hz):.3g}"
+            f" s, not {dt:.4g} s; use a step (dt) of {save_dt:g}/{n}, a slower valve, or "
+            "sampled control, where the valve is integrated exactly over each hold"
         )
 
 

@@ -32,7 +32,7 @@ from .._registry import check_controller_name
 from .._units import BAR, DEG, MM
 from ._engines import ENGINES
 from ._fast_loop import CYLINDER_STEP, default_step
-from ._link import check_delay_horizon, check_pade_step
+from ._link import check_delay_horizon, check_pade_step, check_valve_step
 from ._rollout import whole_steps
 from ._scenarios import STEADY_FROM_S, Scenario, check_initial_state, get_scenario
 
@@ -77,6 +77,14 @@ def _number(field: str, v, optional: bool = True):
         raise SpecError(field, f"{{{field}}} must be a number, got {_text(repr(v))}") from None
 
 
+# The adaptive solver's steps per radian of the valve's omega over the run under continuous
+# control (tolerances 1e-6, float64, 5 s): 0.5-1 where the loop is well damped (sim-tbc's TBC
+# behind 300 Hz and 1 kHz), 6-17 where the spool rings against the saturation (sim-uncertain's
+# TBC behind 200 and 100 Hz); the budget allows 20. (In float32 the rounding of t alone
+# takes 25 and more.)
+VALVE_STEPS_PER_RAD = 20
+
+
 def _grid(field: str, fn, *args, **kw):
     """``fn(*args)`` (a time grid's check), its error as the SpecError of ``field``."""
     try:
@@ -115,7 +123,7 @@ class RunSpec:
         supply_rise: its build-up time from 0 [s].
         rod_mm: the cylinders' rod diameter [mm]: the two chamber pressures (0: none).
         valve_hz, valve_zeta: the servo valve's natural frequency [Hz] and damping
-            (:class:`ehaarm.Valve`; sampled control only).
+            (:class:`ehaarm.Valve`; under continuous control a state of the solver).
         delay: transport delay of the valve command [s] (whole periods under sampled
             control, a Padé state under continuous control).
         noise_deg, noise_bar, encoder_counts: the sensors (:class:`ehaarm.Sensors`; sampled
@@ -123,8 +131,8 @@ class RunSpec:
         sensor_seed: the noise's seed, in [0, 2^32).
         engine: "adaptive" (diffrax) or "fixed" (the sweep's fixed-step loop).
         dt: the fixed step [s] (engine "fixed": default ``default_step``'s, 1/1200 s, or
-            1/4800 s under continuous control with a supply; "adaptive":
-            None for adaptive steps).
+            1/4800 s under continuous control with a supply, halved under continuous
+            control until it resolves a valve's spool; "adaptive": None for adaptive steps).
     """
 
     scenario: str | Scenario = "sim-tbc"
@@ -313,12 +321,16 @@ class RunSpec:
     def _check_grids(self):
         period, t1, delay = self.period, self.horizon, self.delay_s
         if period is None:
-            if self.valve_hz is not None or self.valve_zeta is not None or self._own("valve_hz"):
+            hz = self.valve_frequency
+            if hz is not None and self.step is not None:  # fixed steps resolve the spool
+                _grid("valve_hz", check_valve_step, hz, self.step, self.save_dt, "{valve_hz}")
+            if hz is not None and self.step is None and self.valve_steps > MAX_STEPS:
                 raise SpecError(
-                    "valve_hz" if self.valve_hz is not None else "sample_period",
-                    "the servo valve's dynamics ({valve_hz}) need sampled control (a scenario "
-                    "with a sample period, or {sample_period}): the valve is integrated exactly "
-                    "over each hold",
+                    "valve_hz",
+                    f"{{valve_hz}} = {hz:g} Hz under continuous control takes the adaptive "
+                    f"solver about {self.valve_steps:.2g} steps over {{t1}} {t1:g} s, more "
+                    f"than {MAX_STEPS:.0e} (hours per run); use a slower valve, a shorter "
+                    "{t1} or sampled control ({sample_period}), where the valve costs no steps",
                 )
             if self.has_sensors:
                 raise SpecError(
@@ -425,8 +437,17 @@ class RunSpec:
     def step(self) -> float | None:
         """The fixed step [s] the engine takes (None: adaptive steps)."""
         if self.engine == "fixed" and self.dt is None:
-            return default_step(self.period is None, self.has_supply)
+            return default_step(self.period is None, self.has_supply, self.valve_frequency)
         return self.dt
+
+    @property
+    def valve_frequency(self) -> float | None:
+        """The servo valve's natural frequency [Hz] (:meth:`valve`'s; None for the static
+        valve), in plain Python."""
+        if self.valve_hz is None and self.valve_zeta is None:
+            return None
+        hz = self._own("valve_hz") if self.valve_hz is None else self.valve_hz
+        return None if hz is None else float(hz)
 
     @property
     def has_supply(self) -> bool:
@@ -438,8 +459,19 @@ class RunSpec:
     def step_budget(self) -> int:
         """The most steps the adaptive solver takes in this run (a run that needs more stops
         as a solver failure): it grows with the horizon, of which about 1.1e3 steps per
-        simulated second are used."""
-        return max(100_000, int(5_000 * self.horizon))
+        simulated second are used, and under continuous control with the valve's spool
+        (:attr:`valve_steps`)."""
+        return max(100_000, int(5_000 * self.horizon), self.valve_steps)
+
+    @property
+    def valve_steps(self) -> int:
+        """The adaptive solver's steps for the valve's spool under continuous control:
+        :data:`VALVE_STEPS_PER_RAD` per radian of omega = 2 pi hz over the horizon (0 for the
+        static valve, and under sampled control, where the hold is exact)."""
+        hz = self.valve_frequency
+        if hz is None or self.period is not None or not math.isfinite(hz):
+            return 0
+        return int(VALVE_STEPS_PER_RAD * 2.0 * math.pi * hz * self.horizon)
 
     @property
     def delay_s(self) -> float:
@@ -470,9 +502,9 @@ class RunSpec:
     def valve(self) -> Valve | None:
         """The :class:`ehaarm.Valve` of ``valve_hz`` and ``valve_zeta`` (each replacing its
         part of the scenario's own; zeta 0.7 by default); None when neither is given."""
-        if self.valve_hz is None and self.valve_zeta is None:
+        hz = self.valve_frequency
+        if hz is None:
             return None
-        hz = self._own("valve_hz") if self.valve_hz is None else self.valve_hz
         zeta = self.valve_zeta
         if zeta is None:
             zeta = self._own("valve_zeta") if self.valve_hz is None else 0.7

@@ -31,6 +31,7 @@ from ..._simulate import (
     RunSpec,
     check_delay_horizon,
     check_pade_step,
+    check_valve_step,
     default_step,
     get_scenario,
 )
@@ -58,7 +59,8 @@ class SweepConfig:
     block: int | np.integer = 128  # samples per vmapped block on a device (see BatchRunner)
     t1: float | None = None  # [s]; None: the scenario's
     # the fixed-step engine; its dt None (the default): the step the runs need (1/1200 s, or
-    # 1/4800 s under continuous control with a supply: ehaarm._simulate.default_step)
+    # 1/4800 s under continuous control with a supply, finer behind a fast valve:
+    # ehaarm._simulate.default_step)
     solver: FastSolver = FastSolver(dt=None)
     w0: str | None = None
     # named gains (a gains file's "gains") for every controller, or "bench": each built-in
@@ -73,7 +75,7 @@ class SweepConfig:
     # [s] transport delay of the valve command (Plant.delay; a Padé approximation under
     # continuous control); None: the scenario's (0 but for the -real ones)
     delay: float | None = None
-    valve_hz: float | None = None  # the servo valve's dynamics (Valve), sampled only
+    valve_hz: float | None = None  # the servo valve's dynamics (Valve)
     valve_zeta: float = 0.7
     # the sensors of a sampled law (Sensors): noise [deg, bar], encoder counts per revolution;
     # sample i's noise is drawn from fold_in(fold_in(PRNGKey(seed), SENSOR_STREAM), i)
@@ -88,21 +90,26 @@ class SweepConfig:
         varied = set(self.vary.names)
         sc = SCENARIOS.get(self.scenario)
         if sc is not None and sc.sample_period is None:  # (a sweep's scenario sets the mode)
-            for names, what in ((("valve_hz", "valve_zeta"), "the servo valve's dynamics"),
-                                (("noise_deg", "noise_bar", "encoder_counts"),
-                                 "sensor noise and encoder quantisation")):  # fmt: skip
-                given = [n for n in names if getattr(self, n) is not None and n != "valve_zeta"]
-                if set(names) & varied or given:
-                    raise SpecError(
-                        given[0] if given else "vary", f"{{{given[0] if given else 'vary'}}}: "
-                        f"{what} need sampled control: {_text(self.scenario)} runs continuous "
-                        "control"
-                    )  # fmt: skip
-        if self.solver.dt is None:  # the step the runs need
+            names = ("noise_deg", "noise_bar", "encoder_counts")
+            given = [n for n in names if getattr(self, n) is not None]
+            if set(names) & varied or given:
+                raise SpecError(
+                    given[0] if given else "vary", f"{{{given[0] if given else 'vary'}}}: "
+                    "sensor noise and encoder quantisation need sampled control: "
+                    f"{_text(self.scenario)} runs continuous control"
+                )  # fmt: skip
+        hz_range = self._valve_range()
+        continuous = sc is not None and sc.sample_period is None
+        if self.solver.dt is None:  # the step the runs need (for the fastest valve varied)
             supply = self.supply_bar is not None or (sc is not None and "supply_bar" in sc.options)
-            continuous = sc is not None and sc.sample_period is None
-            step = default_step(continuous, supply)
+            step = default_step(continuous, supply, hz_range)
             object.__setattr__(self, "solver", dataclasses.replace(self.solver, dt=step))
+        if continuous and "valve_hz" in varied:  # (before the spec's placeholder 100 Hz)
+            try:
+                check_valve_step(hz_range, self.solver.dt, self.solver.save_dt,
+                                 f"{{vary}} valve_hz's HI = {hz_range:g} Hz")  # fmt: skip
+            except EhaarmError as err:
+                raise SpecError("vary", str(err)) from None
         spec = self.spec  # the run every sample makes: its fields are checked there
         # the values a sample's varied options take: whole periods of a delay under sampled
         # control, whole counts of an encoder (each drawn and recorded on its grid)
@@ -329,6 +336,14 @@ class SweepConfig:
         varied = {"noise_deg", "noise_bar", "encoder_counts"} & set(self.vary.names)
         given = (self.noise_deg, self.noise_bar, self.encoder_counts)
         return any(v is not None for v in given) or bool(varied)
+
+    def _valve_range(self) -> float | None:
+        """The fastest valve the runs have [Hz]: a varied valve_hz's HI (or the nominal
+        plant's placeholder, 100 Hz, if faster), else the given or the scenario's frequency
+        (None: the static valve)."""
+        if "valve_hz" in self.vary.names:
+            return max(100.0, float(self.vary.hi[self.vary.names.index("valve_hz")]))
+        return self.valve_hz if self.valve_hz is not None or not self.has_valve else 100.0
 
     @property
     def has_valve(self) -> bool:
