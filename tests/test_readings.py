@@ -171,6 +171,38 @@ def test_real_bench_reading():
     assert float(plant.hydraulics.rod) == 0.016 and plant.sensors is not None
 
 
+def test_real_bench_difference_reading_reaches_the_runs(monkeypatch):
+    """bench=real-difference: the bench runs take their -real twins and their laws read
+    p_a - p_b (``RunSpec.pressure_reading``): the run is asked for it, and the RunSpec's
+    plant then gives the law p_L - (1 - alpha) p_b, alpha = 1 - (pi 16^2 / 4 mm^2) / A_p
+    (the 16 mm rod in Table I's piston area A_p = 4.91e-4 m^2)."""
+    from ehaarm._model import read_pressure
+    from ehaarm._studies._paper import _readings
+
+    r = Reading(bench="real-difference")
+    assert r.for_scenario("sim-tbc") == Reading()
+    assert reading_scenario(r, "bench-a").name == "bench-a-real"
+    asked = []
+
+    def fake_run(sc, ctrl, **kw):
+        asked.append((sc.name, kw.get("pressure_reading")))
+        raise RuntimeError("stop here")
+
+    monkeypatch.setattr(_readings, "run", fake_run)
+    for label, _, job in _readings.reading_runs(r, t1=0.1, steady_from=0.0, bench_gains={}):
+        with pytest.raises(RuntimeError):
+            job()
+    assert ("bench-b-real", "difference") in asked and ("sim-tbc", None) in asked
+    assert all((reading == "difference") == name.endswith("-real") for name, reading in asked)
+    plant = ea.RunSpec(scenario="bench-b-real", pressure_reading="difference").plant()
+    alpha = 1 - np.pi * 0.016**2 / 4 / 4.91e-4
+    p_L, p_b = jnp.asarray([3e6, -1e6]), jnp.asarray([2e6, 4e6])
+    np.testing.assert_allclose(
+        np.asarray(read_pressure(plant, p_L, p_b)), np.asarray(p_L - (1 - alpha) * p_b),
+        rtol=1e-12,
+    )  # fmt: skip
+
+
 def test_tbc_friction_reading():
     """tbc_friction=qdot: the TBC's F compensates the friction at the measured velocity, as
     (21) prints it; the default at alpha1. F checked in NumPy against the reference model;

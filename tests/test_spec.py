@@ -57,6 +57,8 @@ CASES = [
     ("noise_deg", {"noise_deg": 0.1}, [*SIM, "--scenario", "sim-tbc", "--noise-deg", "0.1"], "--noise-deg"),
     ("sensor_seed", {"sensor_seed": -1}, [*SIM, "--scenario", "sim-tbc", "--sensor-seed", "-1"], "--sensor-seed"),
     ("delay", {"delay": -1.0}, [*SIM, "--scenario", "sim-tbc", "--delay", "-1"], "--delay"),
+    ("pressure_reading", {"pressure_reading": "difference"}, [*SIM, "--scenario", "sim-tbc", "--pressure-reading", "difference"], "--pressure-reading"),
+    ("pressure_reading", {"scenario": "bench-b-real", "pressure_reading": "both"}, [*TUNE, "--scenario", "bench-b-real", "--pressure-reading", "both"], "--pressure-reading"),
     ("delay", {"scenario": "bench-a", "delay": 0.007}, [*SWEEP, "--scenario", "bench-a", "--delay", "0.007"], "--delay"),
     ("delay", {"scenario": "bench-a", "t1": 0.01, "delay": 0.01}, [*SIM, "--scenario", "bench-a", "--t1", "0.01", "--delay", "0.01"], "--delay"),
     # the fixed-step engine cannot resolve a Padé state this fast

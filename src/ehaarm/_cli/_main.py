@@ -97,6 +97,7 @@ FIELD_FLAGS = {
     "noise_bar": "--noise-bar",
     "encoder_counts": "--encoder-counts",
     "sensor_seed": "--sensor-seed",
+    "pressure_reading": "--pressure-reading",
     "engine": "--engine",
     "dt": "--dt",
     "samples": "--samples",

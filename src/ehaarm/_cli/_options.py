@@ -260,6 +260,18 @@ def plant_fields(args) -> dict:
     return out
 
 
+def add_pressure_reading_option(p) -> None:
+    """--pressure-reading: ``RunSpec.pressure_reading``."""
+    p.add_argument(
+        "--pressure-reading",
+        default=None,
+        metavar="READING",
+        help="what the law reads as the load pressure of single-rod cylinders (with --rod-mm "
+        "or a -real scenario): force (p_a - alpha p_b, the default) or difference (the "
+        "transducers' p_a - p_b, as the paper plots it)",
+    )
+
+
 def add_common_run_options(p) -> None:
     p.add_argument(
         "--scenario",
@@ -312,6 +324,7 @@ def add_common_run_options(p) -> None:
         default=0.01,
         help="spacing of the saved time grid in s (default 0.01)",
     )
+    add_pressure_reading_option(p)
     p.add_argument(
         "--leak-to",
         choices=("zero", "prior"),
@@ -342,6 +355,7 @@ def run_spec(args) -> RunSpec:
         q0_deg=None if args.q0 is None else parse_pair(args.q0, "--q0"),
         end_stops=args.end_stops,
         scales=dict(pairs),
+        pressure_reading=args.pressure_reading,
         **plant_fields(args),
     )
     gains = _gains_for(args, spec.scenario_obj)

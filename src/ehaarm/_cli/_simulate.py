@@ -53,6 +53,7 @@ _FROM_SWEEP = (
     "--noise-bar",
     "--encoder-counts",
     "--sensor-seed",
+    "--pressure-reading",
 )
 
 
@@ -166,6 +167,7 @@ def _replay(args) -> int:
         "--noise-bar": args.noise_bar,
         "--encoder-counts": args.encoder_counts,
         "--sensor-seed": args.sensor_seed,
+        "--pressure-reading": args.pressure_reading,
     }
     clash = [k for k in _FROM_SWEEP if given[k] is not None]
     if clash:

@@ -52,6 +52,7 @@ from ._options import (
     add_cpu_options,
     add_end_stops_option,
     add_hydraulics_options,
+    add_pressure_reading_option,
     check_outputs,
     integer,
     number,
@@ -77,6 +78,7 @@ def add_parser(sub) -> None:
     p.add_argument("--controller", required=True, help="pid, tbc or annc")
     add_end_stops_option(p)
     add_hydraulics_options(p)
+    add_pressure_reading_option(p)
     p.add_argument(
         "--batch", type=integer, default=48, help="training plants per step (default 48)"
     )
@@ -369,6 +371,7 @@ def setup(args):
         end_stops=args.end_stops,
         engine=args.engine,
         dt=args.fixed_dt,
+        pressure_reading=args.pressure_reading,
         **plant_fields(args),
     )
     problem = make_problem(spec, solver=solver, weights=weights, perturb=perturb)

@@ -48,6 +48,7 @@ from ._arm import model_torque as model_torque
 from ._end_stops import EndStops as EndStops
 from ._end_stops import contact_torque as contact_torque
 from ._end_stops import joint_range_error as joint_range_error
+from ._hydraulics import PRESSURE_READINGS as PRESSURE_READINGS
 from ._hydraulics import STROKE_M as STROKE_M
 from ._hydraulics import Hydraulics as Hydraulics
 from ._hydraulics import area_ratio as area_ratio

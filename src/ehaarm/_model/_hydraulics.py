@@ -41,7 +41,7 @@ CAVITATION_BAND = 0.5e5
 """The band [Pa] above ``Hydraulics.cavitation`` over which a falling chamber pressure is
 throttled to a stop (:func:`cavitation_throttle`)."""
 
-READINGS = ("force", "difference")
+PRESSURE_READINGS = ("force", "difference")
 """What a law reads as the load pressure of single-rod cylinders (``Hydraulics.reading``):
 the force's p_a - alpha p_b, or the transducers' difference p_a - p_b."""
 
@@ -154,9 +154,9 @@ class Hydraulics(eqx.Module):
         names = [f for f in _POSITIVE + _NONNEGATIVE if getattr(self, f) is not None]
         if any(isinstance(getattr(self, f), jax.core.Tracer) for f in [*names, "cavitation"]):
             return
-        if self.reading not in READINGS:
+        if self.reading not in PRESSURE_READINGS:
             raise EhaarmError(
-                f"Hydraulics.reading must be one of {', '.join(READINGS)}, got {self.reading!r}"
+                f"Hydraulics.reading must be one of {', '.join(PRESSURE_READINGS)}, got {self.reading!r}"
             )
         p_s = jax.device_get(self.supply)
         if not (p_s > 0).all():

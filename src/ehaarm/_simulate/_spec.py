@@ -20,6 +20,7 @@ import numpy as np
 from .._errors import EhaarmError, SpecError, check_input_file, check_seed
 from .._errors import template_text as _text
 from .._model import (
+    PRESSURE_READINGS,
     Hydraulics,
     Plant,
     Sensors,
@@ -130,6 +131,9 @@ class RunSpec:
             control only): noise standard deviations [deg, bar], counts per revolution.
         sensor_seed: the noise's seed, in [0, 2^32).
         engine: "adaptive" (diffrax) or "fixed" (the sweep's fixed-step loop).
+        pressure_reading: what the law reads as the load pressure of single-rod cylinders
+            (``Hydraulics.reading``): "force" (p_a - alpha p_b, the default) or
+            "difference" (the transducers' p_a - p_b, as the paper plots it); None: "force".
         dt: the fixed step [s] (engine "fixed": default ``default_step``'s, 1/1200 s, or
             1/4800 s under continuous control with a supply, halved under continuous
             control until it resolves a valve's spool; "adaptive": None for adaptive steps).
@@ -160,6 +164,7 @@ class RunSpec:
     sensor_seed: int | np.integer = 0
     engine: str = "adaptive"
     dt: Num | None = None
+    pressure_reading: str | None = None
 
     def __post_init__(self):
         self._check_names()
@@ -255,6 +260,20 @@ class RunSpec:
     def _check_plant_options(self):
         own = self.scenario_obj.options
         bar, rise, rod = self.supply_bar, self.supply_rise, self.rod_mm
+        reading = self.pressure_reading
+        if reading is not None and reading not in PRESSURE_READINGS:
+            raise SpecError(
+                "pressure_reading",
+                f"{{pressure_reading}} must be one of {', '.join(PRESSURE_READINGS)}, got "
+                f"{_text(repr(reading))}",
+            )
+        if reading == "difference" and not (own.get("rod_mm") if rod is None else rod):
+            raise SpecError(
+                "pressure_reading",
+                "{pressure_reading} difference reads the two chamber pressures of single-rod "
+                "cylinders: give them a rod with {rod_mm} (e.g. 16, with {supply_bar}), or "
+                "use a -real scenario, which has one",
+            )
         if bar is not None and not (bar > 0 and math.isfinite(bar)):
             raise SpecError(
                 "supply_bar", f"{{supply_bar}} must be a positive number of bar, got {bar}"
@@ -526,8 +545,9 @@ class RunSpec:
 
     def plant(self, base: Plant | None = None, sensor_key=None) -> Plant:
         """The simulated plant: ``base`` (default the nominal plant of Table I) with the
-        scenario's and these factors, end stops and options (``Scenario.plant``)."""
-        return self.scenario_obj.plant(
+        scenario's and these factors, end stops and options (``Scenario.plant``), and the
+        pressure the law reads (``pressure_reading``)."""
+        plant = self.scenario_obj.plant(
             dict(self.scales),
             end_stops=self.end_stops,
             base=base,
@@ -536,6 +556,10 @@ class RunSpec:
             sensors=self.sensors(sensor_key),
             delay=self.delay,
         )
+        if self.pressure_reading is None:
+            return plant
+        hyd = dataclasses.replace(plant.hydraulics, reading=self.pressure_reading)
+        return dataclasses.replace(plant, hydraulics=hyd)
 
     def q0(self) -> jnp.ndarray:
         """The initial joint angles [rad], (2,)."""

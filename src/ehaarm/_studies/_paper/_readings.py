@@ -33,7 +33,9 @@ The families (field of :class:`Reading`: default, alternatives):
   (3.5 s, the middle of V-A's "approximately 2-5 s" of pressure preparation);
 - ``bench``: the bench runs on the "paper"'s plant, or on the "real" bench's (the options of
   ``bench-a-real`` and ``bench-b-real``: supply, chambers, valve dynamics, command delay,
-  sensors; the sim-* runs keep the default);
+  sensors; the sim-* runs keep the default), its laws reading the force's load pressure
+  p_a - alpha p_b or, "real-difference", the transducers' p_a - p_b, as the paper plots it
+  (``RunSpec.pressure_reading``);
 - ``tbc_friction``: the TBC compensates the cylinder friction at the virtual velocity
   "alpha1" (default) or at the measured "qdot", as (21) prints it (see
   :class:`ehaarm.NominalModel`); the ANNC's W(0) is the default one throughout.
@@ -146,7 +148,7 @@ _ALLOWED = {
     "accel_tau": (2e-3, 1e-3, 1e-2),
     "qddot": ("filter", "exact"),
     "supply": ("none", "50bar", "50bar-rise"),
-    "bench": ("paper", "real"),
+    "bench": ("paper", "real", "real-difference"),
     "tbc_friction": ("alpha1", "qdot"),
 }
 _ALL_CONTROLLERS = ("end_stops", "start", "friction", "friction_speed", "supply", "bench")
@@ -302,6 +304,7 @@ def reading_runs(r: Reading, *, t1, steady_from, bench_gains) -> list:
                 lambda c: c.model.oracle, controller, plant, is_leaf=lambda x: x is None
             )
         q0, p0 = _start(rs, sc, plant)
+        reading = "difference" if rs.bench == "real-difference" else None
         res = run(
             sc,
             ctrl,
@@ -313,6 +316,7 @@ def reading_runs(r: Reading, *, t1, steady_from, bench_gains) -> list:
             steady_from=steady_from,
             base_plant=base,
             end_stops=base.stops is not None,
+            pressure_reading=reading,
             # the sharpest friction tanh (0.01 rad/s) is stiff: up to ~3e4 1/s
             solver=SolverOptions(max_steps=2_000_000),
         )
