@@ -189,7 +189,7 @@ def test_real_bench_difference_reading_reaches_the_runs(monkeypatch):
         raise RuntimeError("stop here")
 
     monkeypatch.setattr(_readings, "run", fake_run)
-    for label, _, job in _readings.reading_runs(r, t1=0.1, steady_from=0.0, bench_gains={}):
+    for _label, _, job in _readings.reading_runs(r, t1=0.1, steady_from=0.0, bench_gains={}):
         with pytest.raises(RuntimeError):
             job()
     assert ("bench-b-real", "difference") in asked and ("sim-tbc", None) in asked

@@ -53,6 +53,14 @@ def config_from_folder(out) -> tuple[SweepConfig, dict]:
         st = read_sweep_settings(out)
     except EhaarmError as err:
         raise SpecError("from_sweep", f"{{from_sweep}}: {_text(str(err))}") from None
+    return config_from_settings(st, "from_sweep", f"{_text(repr(str(out)))}", spath), st
+
+
+def config_from_settings(st: dict, field: str, where: str, spath) -> SweepConfig:
+    """The :class:`SweepConfig` of a sweep's recorded settings ``st`` (``sweep.json``, or the
+    ``sweep`` record of a falsification), checked to rebuild them exactly; a refusal names
+    the option ``field`` and the file ``where`` (``spath``: its path)."""
+    what = "a sweep folder" if field == "from_sweep" else "a falsification result"
     try:
         names = st["controllers"]
         vary = VarySpec(
@@ -67,14 +75,12 @@ def config_from_folder(out) -> tuple[SweepConfig, dict]:
         solver = FastSolver(**st["solver"])
     except (OSError, ValueError, KeyError, TypeError):
         raise SpecError(
-            "from_sweep",
-            f"{{from_sweep}} {_text(repr(str(out)))} holds no readable sweep.json: not a sweep "
-            "folder",
+            field, f"{{{field}}} {where} holds no readable settings: not {what}"
         ) from None
     if not all(isinstance(c, str) for c in names):
         raise EhaarmError(
-            f"the sweep in {str(out)!r} ran a user's controller instance, which the command "
-            "line cannot rebuild; replay it in Python (ehaarm.sweep.replay_sample)"
+            f"the run in {where} used a user's controller instance, which the command line "
+            "cannot rebuild; replay it in Python"
         )
     try:
         cfg = _config(st, names, vary, solver)
@@ -96,7 +102,7 @@ def config_from_folder(out) -> tuple[SweepConfig, dict]:
             f"the settings rebuilt from {str(spath)!r} differ in: {', '.join(keys)}{hint}; "
             "the sample cannot be replayed as it was run"
         )
-    return cfg, st
+    return cfg
 
 
 def _config(st: dict, names, vary: VarySpec, solver: FastSolver) -> SweepConfig:
@@ -181,6 +187,18 @@ def replay_sample(
     sample = int(sample)
     sweep_metrics = {k: np.asarray(res[k][sample]) for k in METRIC_FIELDS}
     f = sample_factors(cfg.vary, cfg.seed, np.array([sample]))
+    workers = 1 if st.get("compute") == "cpu worker processes" else 0
+    rep = replay_factors(cfg, controller, f[0], sample, engine, workers)
+    return dataclasses.replace(rep, sweep_metrics=sweep_metrics)
+
+
+def replay_factors(cfg, controller: str, factors, index: int = 0, engine="fixed", workers=0):
+    """Re-simulate the plant of one row of ``factors`` (the sweep's varied parameters) of
+    the settings ``cfg``, as sample ``index`` (its sensor noise key): on the sweep's block
+    program (``engine`` "fixed"; ``workers``: in a worker process, as the sweep ran) or on
+    the adaptive solver. Its ``sweep_metrics`` are its own."""
+    f = np.asarray(factors, dtype=float)[None, :]
+    sample = int(index)
     factors = dict(zip(cfg.vary.names, f[0].tolist()))
     # the sweep's plant is the nominal one times the sample's factors (its options set, the
     # sample's noise key): the scenario's own factors (sim-uncertain's IV-C case) and options
@@ -191,8 +209,6 @@ def replay_sample(
     if nominal.sensors is not None:
         plant = dataclasses.replace(plant, sensors=plant.sensors.for_sample(sample))
     if engine == "fixed":
-        workers = 1 if st.get("compute") == "cpu worker processes" else 0
-
         devices = None if workers else jax.local_devices()[:1]
         with make_runner(cfg, controller, devices, workers, trajectory=True) as runner:
             r = runner(f, np.array([sample]))
@@ -212,8 +228,11 @@ def replay_sample(
             base_plant=plant,
         )
         arrays = trajectory_arrays(rr)
+        dtype = np.dtype(cfg.solver.dtype)
         metrics = {
-            k: np.asarray(getattr(rr.metrics, k), dtype=sweep_metrics[k].dtype)
+            k: np.asarray(getattr(rr.metrics, k)).astype(
+                dtype if np.asarray(getattr(rr.metrics, k)).dtype.kind == "f" else None
+            )
             for k in METRIC_FIELDS
         }
         status, t_stop = rr.meta["status"], float(rr.meta["t_stop_s"])
@@ -226,7 +245,7 @@ def replay_sample(
         status=status,
         t_stop=t_stop,
         metrics=metrics,
-        sweep_metrics=sweep_metrics,
+        sweep_metrics=metrics,
         plant=plant_to_dict(plant),
     )
 
