@@ -122,6 +122,7 @@ from ._studies._pretraining._pretrain import incremental_design as incremental_d
 from ._studies._pretraining._pretrain import plot_training as plot_training
 from ._studies._pretraining._pretrain import pretrain as pretrain
 from ._studies._pretraining._pretrain import pretrain_incremental as pretrain_incremental
+from ._studies._robustness import falsify as falsify
 from ._units import BAR as BAR
 from ._units import DEG as DEG
 from ._units import MM as MM
@@ -215,6 +216,7 @@ __all__ = [
     "check_engine",
     "RunResult",
     "run_scenario",
+    "falsify",
     "RunSpec",
     "PLANT_OPTIONS",
     "SpecError",

@@ -8,7 +8,10 @@ later run can resume (:func:`run_sweep`, :func:`load_results`) and summarises th
 with an exact confidence interval on every rate (:func:`clopper_pearson`) and a sample count
 planned for an accuracy (:func:`hoeffding_samples`). :func:`run_degradation` traces the
 probability that a requirement holds against the uncertainty's radius; :func:`replay_sample`
-re-simulates one sample of a finished sweep.
+re-simulates one sample of a finished sweep. :func:`falsify` searches a box of the same
+parameters for the plant with the smallest envelope margin (CMA-ES, gradient descent through
+the fast loop, or the sweep's own random draws), :func:`run_falsification` runs and records
+several methods, :func:`replay_worst` re-simulates the worst plant found.
 
 Example::
 
@@ -23,12 +26,14 @@ Example::
 
 from ._studies._robustness import DEFAULT_RANGE as DEFAULT_RANGE
 from ._studies._robustness import DEFAULT_VARY as DEFAULT_VARY
+from ._studies._robustness import FALSIFY_METHODS as FALSIFY_METHODS
 from ._studies._robustness import METHODS as METHODS
 from ._studies._robustness import METRIC_FIELDS as METRIC_FIELDS
 from ._studies._robustness import AbstractStageMethod as AbstractStageMethod
 from ._studies._robustness import BatchRunner as BatchRunner
 from ._studies._robustness import ChebyshevRK as ChebyshevRK
 from ._studies._robustness import ClassicalRK as ClassicalRK
+from ._studies._robustness import FalsifyResult as FalsifyResult
 from ._studies._robustness import FastSolver as FastSolver
 from ._studies._robustness import LowStorageRK as LowStorageRK
 from ._studies._robustness import ProcessRunner as ProcessRunner
@@ -44,7 +49,9 @@ from ._studies._robustness import controller_digest as controller_digest
 from ._studies._robustness import cpu_workers as cpu_workers
 from ._studies._robustness import degradation as degradation
 from ._studies._robustness import failure_maps as failure_maps
+from ._studies._robustness import falsify as falsify
 from ._studies._robustness import fast_rollout as fast_rollout
+from ._studies._robustness import format_falsification as format_falsification
 from ._studies._robustness import format_summary as format_summary
 from ._studies._robustness import hoeffding_samples as hoeffding_samples
 from ._studies._robustness import init_distributed as init_distributed
@@ -56,10 +63,13 @@ from ._studies._robustness import plot_degradation as plot_degradation
 from ._studies._robustness import plot_distributions as plot_distributions
 from ._studies._robustness import plot_drivers as plot_drivers
 from ._studies._robustness import plot_failure_maps as plot_failure_maps
+from ._studies._robustness import plot_falsification as plot_falsification
 from ._studies._robustness import replay_sample as replay_sample
+from ._studies._robustness import replay_worst as replay_worst
 from ._studies._robustness import results_table as results_table
 from ._studies._robustness import rkc_rows as rkc_rows
 from ._studies._robustness import run_degradation as run_degradation
+from ._studies._robustness import run_falsification as run_falsification
 from ._studies._robustness import run_sweep as run_sweep
 from ._studies._robustness import sample_factors as sample_factors
 from ._studies._robustness import set_cpu_devices as set_cpu_devices
@@ -129,4 +139,11 @@ __all__ = [
     "format_degradation",
     "failure_maps",
     "plot_failure_maps",
+    "FALSIFY_METHODS",
+    "FalsifyResult",
+    "falsify",
+    "format_falsification",
+    "plot_falsification",
+    "replay_worst",
+    "run_falsification",
 ]

@@ -17,7 +17,7 @@ import jax
 
 from .. import EhaarmError, EhaarmFault, SpecError
 
-COMMANDS = ("simulate", "pretrain", "reproduce", "sweep", "tune")
+COMMANDS = ("simulate", "pretrain", "reproduce", "sweep", "tune", "falsify")
 
 
 class _Parser(argparse.ArgumentParser):
@@ -107,6 +107,9 @@ FIELD_FLAGS = {
     "vary": "--vary",
     "radius": "--radius",
     "from_sweep": "--from-sweep",
+    "from_falsify": "--from-falsify",
+    "until": "--until",
+    "budget": "--budget",
     "sample": "--sample",
     "design": "--design",
     "confidence": "--confidence",

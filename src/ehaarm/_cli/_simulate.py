@@ -5,9 +5,12 @@ from __future__ import annotations
 import argparse
 import os
 
+import numpy as np
+
 from .. import (
     EhaarmError,
     __version__,
+    check_engine,
     figure_bytes,
     format_run_summary,
     plot_estimates,
@@ -18,7 +21,7 @@ from .. import (
     trajectory_bytes,
     write_all,
 )
-from ..sweep import config_from_folder, format_replay, replay_sample
+from ..sweep import config_from_folder, format_replay, replay_sample, replay_worst
 from ._options import add_common_run_options, check_outputs, integer, run_spec
 
 HELP = "simulate one scenario with one controller"
@@ -85,8 +88,20 @@ def add_parser(sub) -> None:
     )
     p.add_argument(
         "--engine",
-        default="fixed",
-        help="with --from-sweep: fixed (default, the sweep's own) or adaptive",
+        default=None,
+        help="with --from-sweep: fixed (default, the sweep's own) or adaptive; with "
+        "--from-falsify: adaptive (default) or fixed",
+    )
+    p.add_argument(
+        "--from-falsify",
+        default=None,
+        metavar="FILE",
+        help="replay the worst plant of a falsification (its falsify.json)",
+    )
+    p.add_argument(
+        "--method",
+        default=None,
+        help="with --from-falsify: the worst plant of this method's search (default: of all)",
     )
     p.set_defaults(func=run)
 
@@ -95,9 +110,18 @@ def run(args) -> int:
 
     if not args.out.endswith(".npz"):
         raise EhaarmError(f"--out must name a .npz file, got {args.out!r}")
+    if args.from_falsify is not None:
+        if args.from_sweep is not None or args.sample is not None:
+            raise EhaarmError(
+                "--from-falsify replays a falsification: leave out --from-sweep, --sample"
+            )
+        return _replay_falsify(args)
+    if args.method is not None:
+        raise EhaarmError("--method applies to a falsification's replay: add --from-falsify FILE")
     if args.from_sweep is not None or args.sample is not None:
+        args.engine = args.engine or "fixed"
         return _replay(args)
-    if args.engine != "fixed":
+    if args.engine is not None:
         raise EhaarmError("--engine applies to a replay: add --from-sweep DIR --sample I")
     if args.scenario is None:
         raise EhaarmError("name a --scenario (or replay a sweep's sample with --from-sweep)")
@@ -142,12 +166,56 @@ def run(args) -> int:
     return 0
 
 
-def _replay(args) -> int:
-    """``--from-sweep DIR --sample I``: one sample of a sweep, re-simulated."""
+def _replay_falsify(args) -> int:
+    """``--from-falsify FILE``: the worst plant of a falsification, re-simulated."""
+    given = {k: v for k, v in _given(args).items() if v is not None}
+    if given:
+        raise EhaarmError(
+            f"{', '.join(given)}: a replay takes these from the falsification's records; "
+            "leave them out"
+        )
+    engine = args.engine or "adaptive"
+    check_engine(engine)
+    check_outputs({"--out": args.out, "--plot": args.plot}, {"--from-falsify": args.from_falsify})
+    rep, rec = replay_worst(args.from_falsify, args.method, engine)
+    if rep.arrays["t"].shape[0] < 2:
+        raise EhaarmError(
+            f"the worst plant stopped at t = {rep.t_stop:g} s ({rep.status}) before its second "
+            "saved time: nothing to save"
+        )
+    meta = {
+        "package_version": __version__,
+        "controller": rep.controller,
+        "status": rep.status,
+        "t_stop_s": rep.t_stop,
+        "plant": rep.plant,
+        "replay": {
+            "falsify": str(args.from_falsify),
+            "method": args.method,
+            "engine": engine,
+            "factors": rep.factors,
+            "search": rec,
+        },  # fmt: skip
+    }
+    files = {args.out: trajectory_bytes(rep.arrays, meta)}
+    if args.plot:
+        fig = plot_tracking({rep.controller.upper(): rep.arrays},
+                            title=f"the worst plant of {args.from_falsify} ({engine})")  # fmt: skip
+        files[args.plot] = figure_bytes(fig, args.plot)
+    write_all(files)
+    margin = float(np.asarray(rep.metrics["min_margin"]))
+    print(
+        f"worst plant ({rep.controller.upper()}, {engine} engine): {rep.status} at t = "
+        f"{rep.t_stop:g} s; smallest margin {margin:.4f} (the search's: {rec['margin']:.4f})"
+    )
+    for path in files:
+        print(f"  wrote {path}")
+    return 0
 
-    if args.from_sweep is None or args.sample is None:
-        raise EhaarmError("a replay needs both --from-sweep DIR and --sample I")
-    given = {
+
+def _given(args) -> dict:
+    """The run options given on the command line that a replay takes from its records."""
+    return {
         "--scenario": args.scenario,
         "--scale": args.scale or None,
         "--umax": args.umax,
@@ -168,7 +236,16 @@ def _replay(args) -> int:
         "--encoder-counts": args.encoder_counts,
         "--sensor-seed": args.sensor_seed,
         "--pressure-reading": args.pressure_reading,
+        "--controller": args.controller,
     }
+
+
+def _replay(args) -> int:
+    """``--from-sweep DIR --sample I``: one sample of a sweep, re-simulated."""
+
+    if args.from_sweep is None or args.sample is None:
+        raise EhaarmError("a replay needs both --from-sweep DIR and --sample I")
+    given = _given(args)
     clash = [k for k in _FROM_SWEEP if given[k] is not None]
     if clash:
         raise EhaarmError(

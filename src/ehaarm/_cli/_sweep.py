@@ -67,7 +67,7 @@ continues with the same command plus --resume.
 """
 
 
-def _positive_int(text: str, what: str) -> int:
+def positive_int(text: str, what: str) -> int:
     try:
         v = parse_int(text, what)
     except EhaarmError:
@@ -264,7 +264,7 @@ def _sample_count(args, vary) -> int:
 
     check_confidence(parse_float(args.confidence, "--confidence"))
     if args.accuracy is None:
-        return _positive_int("1000" if args.samples is None else args.samples, "--samples")
+        return positive_int("1000" if args.samples is None else args.samples, "--samples")
     if args.samples is not None:
         raise EhaarmError(
             "--samples and --accuracy both set the number of samples; give one of them"
@@ -286,7 +286,7 @@ def _sample_count(args, vary) -> int:
     return total
 
 
-def _gains(args):
+def sweep_gains(args):
     """--gains FILE, 'paper' (the paper's), or by default on a sampled (bench) scenario the
     shipped bench set, as ehaarm simulate does (the paper's C3 = 2000 is unstable at 5 ms)."""
 
@@ -324,7 +324,7 @@ def config_from_args(args):
             raise EhaarmError(
                 "--design sobol takes --samples N base samples, not --radius or --accuracy"
             )
-        base = _positive_int("1024" if args.samples is None else args.samples, "--samples")
+        base = positive_int("1024" if args.samples is None else args.samples, "--samples")
         vary = VarySpec(
             names=names,
             lo=lo,
@@ -360,12 +360,12 @@ def config_from_args(args):
         seed=seed,
         vary=vary,
         umax=None if args.umax is None else parse_umax(args.umax),
-        chunk=_positive_int(args.chunk, "--chunk"),
-        block=min(128, samples) if args.block == "auto" else _positive_int(args.block, "--block"),
+        chunk=positive_int(args.chunk, "--chunk"),
+        block=min(128, samples) if args.block == "auto" else positive_int(args.block, "--block"),
         t1=t1,
         solver=solver,
         w0=args.w0,
-        gains=_gains(args),
+        gains=sweep_gains(args),
         end_stops=args.end_stops,
         **{
             **fields,
@@ -391,7 +391,7 @@ def run(args) -> int:
         print(message, file=sys.stderr)
 
     nproc = (
-        None if args.num_processes is None else _positive_int(args.num_processes, "--num-processes")
+        None if args.num_processes is None else positive_int(args.num_processes, "--num-processes")
     )
     if args.process_id is None:
         pid = None

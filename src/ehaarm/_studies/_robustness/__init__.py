@@ -34,6 +34,14 @@ from ._degradation import at_radius as at_radius
 from ._degradation import degradation as degradation
 from ._degradation import plot_degradation as plot_degradation
 from ._degradation import run_degradation as run_degradation
+from ._falsify import FALSIFY_FILES as FALSIFY_FILES
+from ._falsify import FALSIFY_METHODS as FALSIFY_METHODS
+from ._falsify import FalsifyResult as FalsifyResult
+from ._falsify import falsify as falsify
+from ._falsify import format_falsification as format_falsification
+from ._falsify import plot_falsification as plot_falsification
+from ._falsify import replay_worst as replay_worst
+from ._falsify import run_falsification as run_falsification
 from ._replay import Replay as Replay
 from ._replay import config_from_folder as config_from_folder
 from ._replay import replay_sample as replay_sample
