@@ -378,7 +378,8 @@ def _gradient(cfg, track, forward, grad, population, until, say) -> dict:
     if hit and until == "violation":
         return {"gradient_cost": None, "held": held}
     opt = optax.adam(ADAM_RATE)
-    state = opt.init(jnp.asarray(u))
+    with jax.enable_x64(True):
+        state = opt.init(jnp.asarray(u))
     ratio = None
     while track.left >= population:
         t_g = time.perf_counter()
@@ -398,7 +399,12 @@ def _gradient(cfg, track, forward, grad, population, until, say) -> dict:
         if hit and until == "violation":
             break
         g_u = np.where(np.isfinite(g), g, 0.0) * (hi - lo)[None, :] * free[None, :]
-        step, state = opt.update(jnp.asarray(g_u), state)
+        # each start's gradient to a largest entry of 1: near the envelope the transform's
+        # gradient grows without bound, and Adam's steps do not depend on its scale
+        top = np.max(np.abs(g_u), axis=1, keepdims=True)
+        g_u = np.where(top > 0, g_u / np.where(top > 0, top, 1.0), 0.0)
+        with jax.enable_x64(True):
+            step, state = opt.update(jnp.asarray(g_u), state)
         u = np.clip(u + np.asarray(step), 0.0, 1.0)
         x = _to_box(cfg, u)
     return {"gradient_cost": ratio, "held": held}
