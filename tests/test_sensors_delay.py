@@ -85,25 +85,32 @@ def test_valve_step_response_is_the_second_order_formula():
     np.testing.assert_allclose(got, want, atol=1e-12)
 
 
-def test_load_pressure_behind_a_slow_valve_against_scipy():
-    """A constant command through a 15 Hz valve: p_L of the sampled loops against scipy's
-    integration of the third-order linear system (valve, then (2)-(3)), which does not see
-    the arm."""
+def _valve_reference(plant, ctrl, ts):
+    """p_L (T, 2) of the constant command ``ctrl.u`` through ``plant.valve`` and (2)-(3),
+    by scipy's integration of the third-order linear system (valve, then load pressure)."""
     from scipy.integrate import solve_ivp
 
-    zeta, hz = 0.5, 15.0
-    sc, plant = _bench(valve=ea.Valve(hz=hz, zeta=zeta))
-    ctrl = Constant()
-    act = plant.actuator
-    k, b0, w = float(act.K_sv * act.a0), float(act.b0), 2 * np.pi * hz
+    act, zeta = plant.actuator, float(plant.valve.zeta)
+    k, b0, w = float(act.K_sv * act.a0), float(act.b0), 2 * np.pi * float(plant.valve.hz)
     u = np.asarray(ctrl.u)
 
     def rhs(t, y):
         uv, uvd, p = y[:2], y[2:4], y[4:]
         return np.concatenate([uvd, w**2 * (u - uv) - 2 * zeta * w * uvd, k * uv - b0 * p])
 
+    sol = solve_ivp(rhs, (0, ts[-1]), np.zeros(6), t_eval=ts, rtol=1e-11, atol=1e-9)
+    return sol.y[4:].T
+
+
+def test_load_pressure_behind_a_slow_valve_against_scipy():
+    """A constant command through a 15 Hz valve: p_L of the sampled loops against scipy's
+    integration of the third-order linear system (valve, then (2)-(3)), which does not see
+    the arm."""
+    zeta, hz = 0.5, 15.0
+    sc, plant = _bench(valve=ea.Valve(hz=hz, zeta=zeta))
+    ctrl = Constant()
     ts = np.arange(0, 0.2 + 1e-12, T)
-    ref = solve_ivp(rhs, (0, 0.2), np.zeros(6), t_eval=ts, rtol=1e-11, atol=1e-9).y[4:].T
+    ref = _valve_reference(plant, ctrl, ts)
     r = ea.simulate(plant, ctrl, sc.demand(), sc.q0(), t1=0.2, sample_period=T, save_dt=T,
                     solver=ea.SolverOptions(rtol=1e-10, atol=1e-10))  # fmt: skip
     np.testing.assert_allclose(r.p_L, ref, rtol=1e-6, atol=1.0)
@@ -136,22 +143,12 @@ def test_continuous_load_pressure_behind_a_slow_valve_against_scipy():
     """Under continuous control the spool is a state of the solver: a constant command
     through a 15 Hz valve, p_L of the adaptive path and of the fast loop against scipy's
     integration of the third-order linear system (valve, then (2)-(3))."""
-    from scipy.integrate import solve_ivp
-
-    zeta, hz, t1 = 0.5, 15.0, 0.2
+    t1 = 0.2
     sc = ea.get_scenario("sim-tbc")
-    plant = dataclasses.replace(sc.plant(), valve=ea.Valve(hz=hz, zeta=zeta))
+    plant = dataclasses.replace(sc.plant(), valve=ea.Valve(hz=15.0, zeta=0.5))
     ctrl = Constant()
-    act = plant.actuator
-    k, b0, w = float(act.K_sv * act.a0), float(act.b0), 2 * np.pi * hz
-    u = np.asarray(ctrl.u)
-
-    def rhs(t, y):
-        uv, uvd, p = y[:2], y[2:4], y[4:]
-        return np.concatenate([uvd, w**2 * (u - uv) - 2 * zeta * w * uvd, k * uv - b0 * p])
-
     ts = np.arange(0, t1 + 1e-12, 0.01)
-    ref = solve_ivp(rhs, (0, t1), np.zeros(6), t_eval=ts, rtol=1e-11, atol=1e-9).y[4:].T
+    ref = _valve_reference(plant, ctrl, ts)
     with jax.enable_x64(True):
         r = ea.simulate(plant, ctrl, sc.demand(), sc.q0(), t1=t1, save_dt=0.01,
                         solver=ea.SolverOptions(rtol=1e-10, atol=1e-10))  # fmt: skip
