@@ -148,6 +148,7 @@ def test_a_real_search_and_its_worst_plant_replayed_on_the_adaptive_engine(tmp_p
         (["--budget", "8", "--population", "16"], "below the population"),
         (["--budget", "0"], "--budget"),
         (["--population", "1"], "--population"),
+        (["--population", "100000", "--budget", "100000"], "a batch runs at once"),
         (["--method", "annealing"], "--method"),
         (["--method", "cmaes,cmaes"], "once"),
         (["--until", "forever"], "--until"),

@@ -66,6 +66,7 @@ NO_GRADIENT = ("encoder_counts", "delay")
 """Box parameters the gradient method holds at their start's value: the loop sees them in
 whole steps (counts, periods), so their gradient is zero or meaningless."""
 MAX_BUDGET = 1_000_000
+MAX_POPULATION = 4096  # a batch runs at once: its memory grows with it
 
 
 @dataclasses.dataclass
@@ -123,8 +124,11 @@ def check_search(cfg: SweepConfig, method: str, budget, population, until: str) 
     for name, v in (("population", population), ("budget", budget)):
         if isinstance(v, bool) or not (isinstance(v, (int, np.integer)) and v >= 1):
             raise SpecError(name, f"{{{name}}} must be a positive integer, got {_text(v)}")
-    if population < 2:
-        raise SpecError("population", f"{{population}} must be at least 2, got {population}")
+    if not 2 <= population <= MAX_POPULATION:
+        raise SpecError(
+            "population", f"{{population}} must be in [2, {MAX_POPULATION}] (a batch runs at "
+            f"once), got {population}"
+        )  # fmt: skip
     if budget < population:
         raise SpecError(
             "budget", f"{{budget}} {budget} is below the population ({{population}} "
