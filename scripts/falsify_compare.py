@@ -8,7 +8,7 @@ over the seeds where none was found.
 
     python scripts/falsify_compare.py --scenario sim-uncertain --controller annc \\
         --seeds 10 --budget 512 --small-budget 64 [--box m1=0.3:1.7,...] [--until budget]
-        [--json results.json]
+        [--json results.json] [--figure seed0.png]
 
 With ``--until budget`` every search spends the whole budget, and the table adds, per seed,
 whether each method's smallest score is no larger than random search's.
@@ -40,6 +40,7 @@ def main() -> None:
     ap.add_argument("--methods", default="cmaes,gradient,random")
     ap.add_argument("--until", default="violation")
     ap.add_argument("--json", default=None, help="write every search's record here")
+    ap.add_argument("--figure", default=None, help="plot seed 0's searches here")
     args = ap.parse_args()
     if args.box:
         vary = sw.VarySpec(*sw.parse_vary(args.box.split(",")), paper_sample0=False)
@@ -94,6 +95,11 @@ def main() -> None:
             scores = ", ".join(f"{a.worst['score']:.4f}/{b.worst['score']:.4f}"
                                for a, b in zip(runs[m], runs["random"]))  # fmt: skip
             print(f"  {m}: {sum(ok)}/{len(ok)} seeds ({m}/random: {scores})")
+    if args.figure:
+        title = (
+            f"{args.scenario}, {args.controller.upper()}, seed 0: best score (budget {args.budget})"
+        )
+        sw.plot_falsification([runs[m][0] for m in methods], title).savefig(args.figure, dpi=110)
     if args.json:
         with open(args.json, "w") as f:
             json.dump({m: [r.to_dict() for r in rs] for m, rs in runs.items()}, f, indent=1)

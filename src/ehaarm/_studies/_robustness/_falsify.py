@@ -111,6 +111,14 @@ class FalsifyResult:
         return d
 
 
+def box_of(cfg: SweepConfig) -> SweepConfig:
+    """``cfg`` with its ``vary`` ranges as a box: every point a draw of its own (no paper's
+    case as sample 0)."""
+    if not cfg.vary.paper_sample0:
+        return cfg
+    return dataclasses.replace(cfg, vary=dataclasses.replace(cfg.vary, paper_sample0=False))
+
+
 def check_search(cfg: SweepConfig, method: str, budget, population, until: str) -> None:
     """One line (:class:`SpecError`) for a search that cannot run: an unknown method or
     stopping rule, a budget that is not a whole number in [population, MAX_BUDGET]."""
@@ -138,7 +146,7 @@ def check_search(cfg: SweepConfig, method: str, budget, population, until: str) 
         raise SpecError("budget", f"{{budget}} {budget} is more than {MAX_BUDGET}")
     if len(cfg.controllers) != 1:
         raise SpecError("controllers", "falsify one controller at a time ({controllers})")
-    if cfg.vary.design != "random" or cfg.vary.radius is not None or cfg.vary.paper_sample0:
+    if cfg.vary.design != "random" or cfg.vary.radius is not None:
         raise SpecError("vary", "{vary}: a falsification box is uniform NAME=LO:HI ranges only")
     if cfg.vary.dist != "uniform":
         raise SpecError("vary", "{vary}: a falsification box is uniform (no lognormal)")
@@ -218,11 +226,12 @@ def falsify(
 ) -> FalsifyResult:
     """Search the box of ``cfg`` (a :class:`~ehaarm.sweep.SweepConfig` of one controller:
     its scenario, horizon, gains, plant options, fixed-step solver, seed and ``vary`` ranges,
-    which must be uniform) for the plant with the smallest envelope margin, by ``method`` (see
+    uniform, the paper's case left out) for the plant with the smallest envelope margin, by ``method`` (see
     the module), with at most ``budget`` simulations in batches of ``population``; stops at the
     first violation unless ``until="budget"``. The forward rollouts of a batch run on the
     local devices side by side (one block each: ``ehaarm falsify`` makes one CPU device per
     core); ``log``: a callable for progress lines."""
+    cfg = box_of(cfg)
     check_search(cfg, method, budget, population, until)
     devices = jax.local_devices()
     block = -(-int(population) // len(devices))  # a batch: one block per device
@@ -453,6 +462,7 @@ def run_falsification(
     command that replays it) and ``falsify.png`` (:func:`plot_falsification`) into the folder
     ``out`` (:class:`~ehaarm.OutputFolder`: refused if it holds files another command
     wrote, unless ``overwrite``). Returns the JSON document."""
+    cfg = box_of(cfg)
     methods = tuple(methods)
     if not methods or len(set(methods)) != len(methods):
         raise SpecError("method", "{method}: name each method once (cmaes, gradient, random)")
