@@ -37,7 +37,6 @@ from .._errors import EhaarmError
 from .._model import area_ratio, contact_torque, read_pressure
 from .._units import P_SCALE
 from ._link import (
-    VALVE_STEP_BOUND,
     check_pade_step,
     check_valve_step,
     delay_line,
@@ -46,6 +45,7 @@ from ._link import (
     read_sensors,
     sample_law,
     valve_hold_start,
+    valve_resolved,
     varied_delay_steps,
 )
 from ._methods import stage_method
@@ -83,8 +83,8 @@ def default_step(continuous: bool, supply: bool, valve_hz: float | None = None) 
     valve of ``valve_hz`` [Hz] (the fastest, for a range) halved until it resolves the
     valve's spool (:func:`check_valve_step`), so that it still divides a 10 ms save step."""
     step = CYLINDER_STEP if continuous and supply else DEFAULT_STEP
-    if continuous and valve_hz is not None and math.isfinite(valve_hz):
-        while 2.0 * math.pi * valve_hz * step > VALVE_STEP_BOUND * (1 + 1e-9):
+    if continuous and valve_hz is not None:
+        while not valve_resolved(valve_hz, step):
             step /= 2.0
     return step
 

@@ -198,13 +198,19 @@ def check_pade_step(
 VALVE_STEP_BOUND = 0.5
 
 
+def valve_resolved(hz: float, dt: float) -> bool:
+    """Whether the fixed step ``dt`` resolves a continuous-control valve of ``hz`` [Hz]:
+    2 pi hz dt <= :data:`VALVE_STEP_BOUND` (always for the static valve, hz = inf)."""
+    return not math.isfinite(hz) or 2.0 * math.pi * hz * dt <= VALVE_STEP_BOUND * (1 + 1e-9)
+
+
 def check_valve_step(hz, dt: float, save_dt: float = 0.01, what: str = "") -> None:
     """One line if the fixed step ``dt`` does not resolve the spool of a servo valve of
     natural frequency ``hz`` [Hz] under continuous control: 2 pi hz dt must be at most
     :data:`VALVE_STEP_BOUND`; the message names a step that divides the save step
     ``save_dt`` and does (``what``: the valve's name, default "a valve of H Hz")."""
     hz = float(hz)
-    if math.isfinite(hz) and 2.0 * math.pi * hz * dt > VALVE_STEP_BOUND * (1 + 1e-9):
+    if not valve_resolved(hz, dt):
         n = math.ceil(save_dt * 2.0 * math.pi * hz / VALVE_STEP_BOUND - 1e-9)
         raise EhaarmError(
             f"{what or f'a valve of {hz:g} Hz'} under continuous control needs a fixed step of "
