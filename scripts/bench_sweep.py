@@ -39,6 +39,7 @@ jax.config.update("jax_enable_x64", True)
 
 # the independent NumPy closed loop and its SciPy rollout live with the tests
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # (the anchor)
 from tests.reference import numpy_loop_for, scipy_rollout  # noqa: E402
 
 DEG = math.pi / 180
@@ -168,6 +169,16 @@ def main(argv=None) -> int:
         help="also time the batch on the plant without end stops, interleaved with the "
         "default plant for ROUNDS rounds each, and print the ratio of the median rates",
     )
+    ap.add_argument(
+        "--anchor",
+        type=int,
+        default=1,
+        metavar="ROUNDS",
+        help="time the per-trajectory Numba anchor (scripts/anchor_numba.py) against the "
+        "engine on the same plants, alternating for ROUNDS rounds, after checking it on 64 "
+        "plants; print both rates, their ratio and the arithmetic limit (0: skip; needs the "
+        "bench extra)",
+    )
     ap.add_argument("--scipy-samples", type=int, default=1)
     ap.add_argument("--scipy-rtol", type=float, default=1e-6)
     ap.add_argument("--scipy-atol", type=float, default=1e-8)
@@ -196,6 +207,8 @@ def main(argv=None) -> int:
             f"peak RSS {peak_rss_mib()}; status ok/solver/nonfinite/envelope {st.tolist()}",
             flush=True,
         )
+        if a.anchor > 0:
+            anchor_vs_engine(a, name, fac, res, wall, devices, workers, cfg)
         if a.supply_bar is not None:  # the same batch with the valve's supply pressure
             _, w_s, _, _ = _run_batch(
                 name, fac, a.t1, a.dt, a.dtype, devices, a.block, a.method, workers, a.supply_bar
@@ -280,6 +293,46 @@ def main(argv=None) -> int:
                 flush=True,
             )
     return 0
+
+
+def anchor_vs_engine(a, name, fac, res, wall, devices, workers, cfg):
+    """The Numba anchor's check, its rate against the engine's (alternating rounds, the
+    engine's first round being the run above) and the arithmetic limit."""
+    import importlib.util
+
+    if importlib.util.find_spec("numba") is None:
+        print('  anchor skipped: it needs numba (pip install -e ".[bench]")', flush=True)
+        return
+    import anchor_numba as an
+
+    from ehaarm.sweep import DEFAULT_VARY, perturbed_plant
+
+    sc, umax = cfg.scenario_obj, cfg.saturation
+    print(f"  {an.check(name, fac, a.t1, a.dt, sc, umax, min(64, a.batch))}", flush=True)
+    plants = [perturbed_plant(DEFAULT_VARY, f) for f in fac]
+    walls, anchor_walls = [wall], []
+    for r in range(a.anchor):
+        if r > 0:
+            walls.append(
+                _run_batch(name, fac, a.t1, a.dt, a.dtype, devices, a.block, a.method, workers)[1]
+            )
+        w_a, out = an.timed(name, plants, sc, umax, a.t1, a.dt)
+        anchor_walls.append(w_a)
+    same = np.mean(out[:, 0].astype(int) == res["status"])
+    eng, anc = a.batch / np.median(walls), a.batch / np.median(anchor_walls)
+    print(
+        f"  anchor (Numba {an.nb.__version__}, float64, {an.nb.get_num_threads()} threads): "
+        f"{anc:.1f} rollouts/s against the engine's {eng:.1f} ({a.anchor} alternating "
+        f"round(s), medians): engine / anchor {eng / anc:.2f}; status equal on {same:.1%} "
+        f"(float64 against float32)",
+        flush=True,
+    )
+    lim = an.arithmetic_limit(name, a.t1, a.dt, 5 if a.method == "ck45" else 4)
+    print(
+        f"  {an.limit_line(lim)}: the engine reaches {eng / lim['rate']:.1%} of it, the "
+        f"anchor {anc / lim['rate']:.1%}",
+        flush=True,
+    )
 
 
 def runner_ctrl(name):
