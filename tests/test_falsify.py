@@ -1,4 +1,4 @@
-"""Falsification (ehaarm.falsify, ehaarm falsify): the three methods on a synthetic objective
+"""Falsification (ehaarm.falsify, ehaarm falsify): the four methods on a synthetic objective
 with a known minimum in a box (the box respected, a seed reproducing its search), the
 soft-min margin's gradient through the fast loop against central differences, the worst
 plant of a real search replayed on the adaptive engine, and the bad input."""
@@ -53,6 +53,8 @@ def _search(method, obj, budget=512, until="budget", population=16, seed=0):
         fz._random(cfg, track, obj.forward, population, until)
     elif method == "cmaes":
         fz._cmaes(cfg, track, obj.forward, population, until)
+    elif method == "corners":
+        fz._corners(cfg, track, obj.forward, population, until)
     else:
         fz._gradient(cfg, track, obj.forward, obj.grad, population, until, lambda m: None)
     return track
@@ -78,6 +80,26 @@ def test_random_search_is_the_sweeps_samples_and_its_best():
     assert track.best[0] == pytest.approx(obj.margin(x).min())
 
 
+def test_corners_visit_each_corner_once_then_the_sweeps_samples():
+    """With 3 parameters: the 8 corners of the box, each once, in an order of the seed's,
+    then the sweep's samples 0, 1, ... of the seed; a minimum at a corner is found among the
+    first 8, where the bowl's best corner is the one nearest TARGET."""
+    obj = Synthetic(floor=0.05)
+    track = _search("corners", obj, budget=24, population=5)
+    assert track.rollouts == 24
+    seen = np.concatenate(obj.seen)
+    lo, hi = np.asarray(BOX.lo), np.asarray(BOX.hi)
+    corners = seen[:8]
+    assert np.all((corners == lo) | (corners == hi))
+    assert len({tuple(c) for c in corners}) == 8
+    np.testing.assert_array_equal(seen[8:], sw.sample_factors(BOX, 0, np.arange(16)))
+    nearest = np.where(np.abs(TARGET - lo) < np.abs(TARGET - hi), lo, hi)
+    assert obj.margin(nearest[None])[0] == pytest.approx(obj.margin(corners).min())
+    other = Synthetic(floor=0.05)
+    _search("corners", other, budget=8, population=8, seed=1)
+    assert not np.array_equal(np.concatenate(other.seen), corners)
+
+
 def test_a_violation_stops_the_search_and_is_counted_in_order():
     """margin <= 0 within 0.05 of the box's width around TARGET: CMA-ES reaches it, and the
     count is the violating row's place in the order evaluated."""
@@ -89,7 +111,7 @@ def test_a_violation_stops_the_search_and_is_counted_in_order():
     assert np.all(obj.margin(rows[: track.first - 1]) > 0)
 
 
-@pytest.mark.parametrize("method", ["cmaes", "gradient", "random"])
+@pytest.mark.parametrize("method", ["cmaes", "corners", "gradient", "random"])
 def test_a_seed_reproduces_its_search_and_another_seed_does_not(method):
     runs = [_search(method, Synthetic(0.05), budget=64, seed=s).history for s in (3, 3, 4)]
     assert runs[0] == runs[1] and runs[0] != runs[2]

@@ -31,6 +31,7 @@ EPILOG = """\
 Each method spends at most --budget simulations, in batches of --population, and stops at the
 first plant that leaves the envelope (--until violation) or spends the budget (--until budget):
   cmaes     CMA-ES (evosax) on the box scaled to [0, 1], one batch per generation
+  corners   the box's corners in an order drawn from --seed, then uniform draws
   gradient  Adam on the soft minimum of the margin over time, through the fast loop, from
             --population starts (a gradient pass counted at its measured cost)
   random    uniform draws: the sweep's own samples of --seed (the Monte Carlo baseline)
@@ -63,7 +64,7 @@ def add_parser(sub) -> None:
     p.add_argument(
         "--method",
         default=",".join(FALSIFY_METHODS),
-        help="comma-separated: cmaes, gradient, random (default all three)",
+        help="comma-separated: cmaes, corners, gradient, random (default all four)",
     )
     p.add_argument(
         "--until", default="violation", help="violation (default: stop at the first) or budget"

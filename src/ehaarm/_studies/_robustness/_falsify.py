@@ -8,11 +8,15 @@ half-width) minimised over the run's saved times, ``min_margin``. A run that lea
 envelope (or whose state becomes non-finite) is a violation; its score is
 min(min_margin, 0) - (t1 - t_stop) / t1, so that an earlier violation ranks worse.
 
-Three methods, each on the sweep's fixed-step loop, every start and hyperparameter drawn
+Four methods, each on the sweep's fixed-step loop, every start and hyperparameter drawn
 from the seed alone:
 
 - ``random``: uniform draws in the box, exactly the sweep's samples of the same seed (the
   Monte Carlo baseline);
+- ``corners``: the box's 2^D corners in an order drawn from the seed (corners not yet drawn
+  only; beyond 2^20 corners, random corners), then the random search's draws: the vertex
+  test of robust control, as Breach's global Nelder-Mead starts with the corners of its
+  box;
 - ``cmaes``: CMA-ES (evosax) on the box scaled to [0, 1]^D, from its centre with a step of
   :data:`CMAES_SIGMA`, each generation of ``population`` candidates evaluated as one batch;
   candidates are clipped into the box (what is evaluated is what is told);
@@ -56,7 +60,7 @@ from ._replay import config_from_settings, replay_factors
 from ._sampling import perturbed_plant, sample_factors
 from ._workers import make_runner
 
-FALSIFY_METHODS = ("cmaes", "gradient", "random")
+FALSIFY_METHODS = ("cmaes", "corners", "gradient", "random")
 """The search methods of :func:`falsify`."""
 UNTIL = ("violation", "budget")
 SOFT_TAU = 0.02  # the soft minimum's temperature [fraction of the envelope's half-width]
@@ -74,7 +78,7 @@ class FalsifyResult:
     """One method's search: the worst plant found and what it cost.
 
     Attributes:
-        method: "cmaes", "gradient" or "random".
+        method: "cmaes", "corners", "gradient" or "random".
         names, lo, hi: the box.
         rollouts: simulations run (forward rollouts and gradient passes).
         forward_equivalent: their cost in forward rollouts (a gradient pass counts
@@ -251,6 +255,8 @@ def falsify(
         extra = {}
         if method == "random":
             _random(cfg, track, forward, population, until)
+        elif method == "corners":
+            _corners(cfg, track, forward, population, until)
         elif method == "cmaes":
             _cmaes(cfg, track, forward, population, until)
         else:
@@ -290,12 +296,44 @@ def _minimum_of(cfg, name, x, index) -> dict:
     return {"t_min_s": float(a["t"][k[0]]), "joint": int(k[1]) + 1}
 
 
-def _random(cfg, track, forward, population, until):
+def _random(cfg, track, forward, population, until, first=0):
+    """Uniform draws: the sweep's samples first, first + 1, ... of the seed."""
     while track.left > 0:
         idx = np.arange(track.rollouts, track.rollouts + min(population, track.left))
-        x = sample_factors(cfg.vary, cfg.seed, idx)
+        x = sample_factors(cfg.vary, cfg.seed, idx - first)
+        if track.add(x, *forward(x, idx), idx) and until == "violation":
+            return True
+    return False
+
+
+MAX_CORNER_BITS = 20  # up to 2^20 corners drawn without repeats, beyond that at random
+CORNER_STREAM = 0x636F726E  # the corners' random stream, apart from the sweep's samples
+
+
+def corners_of(cfg, n: int) -> np.ndarray:
+    """The first n corners of the box of ``cfg`` (n, D) in the order that its seed draws:
+    without repeats for D <= MAX_CORNER_BITS, at most 2^D of them."""
+    lo, hi = _box(cfg)
+    d = lo.size
+    rng = np.random.default_rng([int(cfg.seed) % 2**63, CORNER_STREAM])
+    if d <= MAX_CORNER_BITS:
+        order = rng.permutation(2**d)[:n]
+        bits = (order[:, None] >> np.arange(d)) & 1
+    else:
+        bits = rng.integers(0, 2, (n, d))
+    return cfg.vary.quantised(np.where(bits == 1, hi, lo))
+
+
+def _corners(cfg, track, forward, population, until):
+    d = len(cfg.vary.names)
+    n_corners = min(track.left, 2**d if d <= MAX_CORNER_BITS else track.left)
+    pts = corners_of(cfg, n_corners)
+    for at in range(0, n_corners, population):
+        x = pts[at : at + population]
+        idx = np.arange(track.rollouts, track.rollouts + len(x))
         if track.add(x, *forward(x, idx), idx) and until == "violation":
             return
+    _random(cfg, track, forward, population, until, first=track.rollouts)
 
 
 def _cmaes(cfg, track, forward, population, until):
