@@ -34,13 +34,14 @@ def main() -> None:
     ap.add_argument("--box", default=None, help="NAME=LO:HI,... (default: the sweep's box)")
     ap.add_argument("--gains", default=None, help="'bench': the shipped bench sets")
     ap.add_argument("--seeds", type=int, default=10)
+    ap.add_argument("--first-seed", type=int, default=0, help="seeds FIRST, FIRST + 1, ...")
     ap.add_argument("--budget", type=int, default=512)
     ap.add_argument("--small-budget", type=int, default=64)
     ap.add_argument("--population", type=int, default=16)
-    ap.add_argument("--methods", default="cmaes,gradient,random")
+    ap.add_argument("--methods", default="cmaes,corners,gradient,random")
     ap.add_argument("--until", default="violation")
     ap.add_argument("--json", default=None, help="write every search's record here")
-    ap.add_argument("--figure", default=None, help="plot seed 0's searches here")
+    ap.add_argument("--figure", default=None, help="plot the first seed's searches here")
     args = ap.parse_args()
     if args.box:
         vary = sw.VarySpec(*sw.parse_vary(args.box.split(",")), paper_sample0=False)
@@ -49,7 +50,8 @@ def main() -> None:
     methods = args.methods.split(",")
     runs = {m: [] for m in methods}
     t0 = time.perf_counter()
-    for seed in range(args.seeds):
+    seeds = range(args.first_seed, args.first_seed + args.seeds)
+    for seed in seeds:
         cfg = sw.SweepConfig(scenario=args.scenario, controllers=(args.controller,),
                              samples=args.budget, seed=seed, vary=vary,
                              gains=args.gains)  # fmt: skip
@@ -62,7 +64,7 @@ def main() -> None:
                   f"{r.worst['score']:.4f}, {r.wall_s:.1f} s", file=sys.stderr, flush=True)  # fmt: skip
     print(f"\n{args.scenario}, {args.controller.upper()}, box "
           f"{', '.join(f'{n} [{a:g}, {b:g}]' for n, a, b in zip(vary.names, vary.lo, vary.hi))}; "
-          f"{args.seeds} seeds, budget {args.budget}, population {args.population}, until "
+          f"seeds {seeds.start}-{seeds.stop - 1}, budget {args.budget}, population {args.population}, until "
           f"{args.until} ({time.perf_counter() - t0:.0f} s in all)\n")  # fmt: skip
     print(
         f"| method | rate at {args.budget} | rate at {args.small_budget} | median sims | worst "
@@ -97,7 +99,8 @@ def main() -> None:
             print(f"  {m}: {sum(ok)}/{len(ok)} seeds ({m}/random: {scores})")
     if args.figure:
         title = (
-            f"{args.scenario}, {args.controller.upper()}, seed 0: best score (budget {args.budget})"
+            f"{args.scenario}, {args.controller.upper()}, seed {seeds.start}: best score "
+            f"(budget {args.budget})"
         )
         sw.plot_falsification([runs[m][0] for m in methods], title).savefig(args.figure, dpi=110)
     if args.json:

@@ -503,7 +503,9 @@ def run_falsification(
     cfg = box_of(cfg)
     methods = tuple(methods)
     if not methods or len(set(methods)) != len(methods):
-        raise SpecError("method", "{method}: name each method once (cmaes, gradient, random)")
+        raise SpecError(
+            "method", "{method}: name each method once (cmaes, corners, gradient, random)"
+        )
     for m in methods:
         check_search(cfg, m, budget, population, until)
     folder = OutputFolder(out, "falsify", FALSIFY_FILES, overwrite=overwrite)
