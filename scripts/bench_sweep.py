@@ -15,6 +15,12 @@ dirty-derivative estimate of qddot).
     python scripts/bench_sweep.py --end-stops-ab 3 --scipy-samples 0 --ref-samples 0 \
         --check-samples 0             # the cost of the end stops, as a ratio
 
+With the ``bench`` extra (numba), it also times the per-trajectory compiled anchor
+(``scripts/anchor_numba.py``: the same closed loop as scalar code, one trajectory per
+iteration, over the cores) on the same plants, after checking it against the engine on 64
+plants, and prints the two rates, their ratio and the limit that the library's arithmetic
+allows on this CPU (``--anchor 0`` skips it).
+
 The batch runs as ``ehaarm sweep`` runs it: on a CPU-only host in one pinned worker process
 per core (``--cpu-workers``, default auto), else on all local devices (``--cpu-workers 0``
 with ``--cpu-devices``: one JAX device per core in this process, or 1 multi-threaded one).
