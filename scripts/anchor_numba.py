@@ -8,12 +8,12 @@ trajectories split over the cores (``numba.prange``), derivatives by hand.
     python scripts/anchor_numba.py       # check against the engine on 64 plants, then time
 
 What it checks: on --check plants, the anchor (float64) against the library's fast loop in
-float64 at the same step and method: status equal, RMS error and steady max |e| within 1e-3 deg.
-What it prints: the anchor's rollouts/s and the sweep engine's (float32, ``ehaarm sweep``'s
-runner) on the same --batch plants, timed alternately for --rounds rounds, and their ratio;
-the arithmetic per right-hand side that XLA counts in the library's vector field (FLOPs and
-transcendental calls, ``cost_analysis``) and this CPU's measured throughput for that mix,
-which bound the rate any implementation of the same arithmetic can reach.
+float64 at the same step and method: status equal, RMS error and steady max |e| within 1e-3
+deg (it stops if not). What it prints: the anchor's rollouts/s on --batch plants, and the
+limit: the library's vector field counted in XLA's optimized program (FLOP-class and
+transcendental operations per sample) at this CPU's measured cost of each, which bounds the
+rate of any implementation of that arithmetic here. ``scripts/bench_sweep.py`` times the
+anchor beside the engine and prints their ratio.
 
 Written from the paper's equations (docs/model.md) and the tests' NumPy reference
 (tests/reference.py), not from the library's code: plant (4)-(8) in the law-of-sines form of
