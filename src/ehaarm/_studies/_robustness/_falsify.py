@@ -302,8 +302,7 @@ def _random(cfg, track, forward, population, until, first=0):
         idx = np.arange(track.rollouts, track.rollouts + min(population, track.left))
         x = sample_factors(cfg.vary, cfg.seed, idx - first)
         if track.add(x, *forward(x, idx), idx) and until == "violation":
-            return True
-    return False
+            return
 
 
 MAX_CORNER_BITS = 20  # up to 2^20 corners drawn without repeats, beyond that at random
@@ -325,6 +324,7 @@ def corners_of(cfg, n: int) -> np.ndarray:
 
 
 def _corners(cfg, track, forward, population, until):
+    """The box's corners (:func:`corners_of`) in batches, then uniform draws."""
     d = len(cfg.vary.names)
     n_corners = min(track.left, 2**d if d <= MAX_CORNER_BITS else track.left)
     pts = corners_of(cfg, n_corners)
