@@ -627,18 +627,11 @@ def rhs_ops(name: str, batch: int = 1024) -> dict:
     {"flops": FLOP-class operations, opcode: count for each transcendental opcode}."""
     import re
 
-    import equinox as eqx
     import jax
     import jax.numpy as jnp
+    from profile_rhs import to_f32 as f32  # (scripts/: the float32 cast of the profile)
 
     import ehaarm as ea
-
-    def f32(tree):
-        def cast(a):
-            floating = eqx.is_array(a) and jnp.issubdtype(a.dtype, jnp.floating)
-            return a.astype(jnp.float32) if floating else a
-
-        return jax.tree_util.tree_map(cast, tree)
 
     sc = ea.get_scenario("sim-uncertain")
     ctrl = f32(ea.tbc() if name == "tbc" else ea.load_annc())
