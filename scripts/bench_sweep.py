@@ -32,6 +32,7 @@ samples against the tight adaptive reference.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import resource
 import sys
@@ -95,12 +96,15 @@ def _run_batch(
         controllers=(name,),
         samples=n,
         chunk=n,
-        block=max(1, min(block, n // (workers or len(devices)))),
+        block=block,  # (None: the sweep's default for this controller)
         t1=t1,
         solver=FastSolver(dt=dt, dtype=dtype, method=method),
         supply_bar=supply_bar,
         end_stops=end_stops,
     )
+    per_device = max(1, n // (workers or len(devices)))  # (no block larger than the batch needs)
+    if cfg.block_of(name) > per_device:
+        cfg = dataclasses.replace(cfg, block=per_device)
     with make_runner(cfg, name, devices, workers) as runner:
         tc = runner.compile()
         t0 = time.perf_counter()
@@ -148,9 +152,9 @@ def main(argv=None) -> int:
     )
     ap.add_argument(
         "--block",
-        type=int,
-        default=128,
-        help="samples per vmapped block on a device (default 128, as ehaarm sweep)",
+        default="auto",
+        help="samples per vmapped block on a device (default auto, as ehaarm sweep: 512 for "
+        "pid and tbc, 256 for annc)",
     )
     ap.add_argument(
         "--check-samples",
@@ -190,13 +194,14 @@ def main(argv=None) -> int:
     ap.add_argument("--scipy-atol", type=float, default=1e-8)
     a = ap.parse_args(argv)
     a.dt = parse_step(ap, a.dt)
+    a.block = None if a.block == "auto" else int(a.block)
 
     set_cpu_devices(a.cpu_devices)
     devices = jax.local_devices()
     workers = cpu_workers(a.cpu_workers)
     where = f"{workers} pinned worker process(es)" if workers else f"{len(devices)} device(s)"
     print(
-        f"{where}; batch {a.batch} in blocks of {a.block}, t1 {a.t1} s, "
+        f"{where}; batch {a.batch} in blocks of {a.block or 'auto'}, t1 {a.t1} s, "
         f"{a.method} dt {a.dt:.4g} s, {a.dtype}",
         flush=True,
     )
@@ -209,7 +214,8 @@ def main(argv=None) -> int:
         rate = a.batch / wall
         st = np.bincount(res["status"], minlength=4)
         print(
-            f"[{name}] {rate:.1f} rollouts/s ({wall:.1f} s for {a.batch}); compile {tc:.1f} s; "
+            f"[{name}] {rate:.1f} rollouts/s ({wall:.1f} s for {a.batch}, blocks of "
+            f"{cfg.block_of(name)}); compile {tc:.1f} s; "
             f"peak RSS {peak_rss_mib()}; status ok/solver/nonfinite/envelope {st.tolist()}",
             flush=True,
         )

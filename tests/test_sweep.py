@@ -5,6 +5,7 @@ and resume, the summary, the CLI's refusals and the notebook."""
 import functools
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -14,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from ehaarm import SpecError
 from ehaarm._cli._main import main
 from ehaarm._studies._robustness import (
     DEFAULT_VARY,
@@ -752,3 +754,43 @@ def test_the_command_writes_what_the_library_computes(ref_run, tmp_path, capsys)
     ours = json.loads((tmp_path / "summary.json").read_text())
     assert ours == json.loads((Path(ref_out) / "summary.json").read_text())
     assert format_summary(ours, str(tmp_path)) in capsys.readouterr().out
+
+
+def test_default_blocks_per_controller_and_their_record():
+    """block None: each built-in controller its own default (at most the samples), any other
+    controller 128; the record holds the blocks it resolved to, and a mapping or a number
+    given is checked and kept."""
+    from ehaarm import PID
+    from ehaarm._studies._robustness._config import DEFAULT_BLOCK, DEFAULT_BLOCKS
+
+    cfg = SweepConfig(controllers=("pid", "tbc", "annc", ("mine", PID())), samples=2000)
+    assert [cfg.block_of(k) for k in cfg.labels] == [512, 512, 256, 128]
+    assert (DEFAULT_BLOCKS["tbc"], DEFAULT_BLOCKS["annc"], DEFAULT_BLOCK) == (512, 256, 128)
+    assert cfg.to_dict()["block"] == {"pid": 512, "tbc": 512, "annc": 256, "mine": 128}
+    small = SweepConfig(controllers=("tbc", "annc"), samples=300)
+    assert small.to_dict()["block"] == {"tbc": 300, "annc": 256}
+    given = SweepConfig(controllers=("tbc", "annc"), samples=300, block={"annc": 8, "tbc": 16})
+    assert (given.block_of("tbc"), given.block_of("annc")) == (16, 8)
+    assert SweepConfig(controllers=("tbc",), samples=300, block=32).to_dict()["block"] == 32
+    for bad in ({"tbc": 8}, {"tbc": 8, "annc": 0}, {"tbc": 8, "annc": 8, "pid": 8}, 0, 70_000):
+        with pytest.raises(SpecError) as err:
+            SweepConfig(controllers=("tbc", "annc"), samples=300, block=bad)
+        assert err.value.field == "block"
+
+
+def test_resume_with_the_default_block_takes_the_folders_own(ref_run, tmp_path):
+    """A folder swept with another block (an explicit one, or an earlier default): --resume
+    without --block continues it with the recorded block and gives the uninterrupted
+    results; a fresh run of the same command elsewhere records the default."""
+    cfg, ref_out, ref = ref_run
+    out = tmp_path / "resumed"
+    shutil.copytree(ref_out, out)
+    (out / "chunks" / "pid_000001.npz").unlink()
+    (out / "summary.json").unlink()
+    argv = ["sweep", "--controller", "pid", "--samples", "7", "--t1", "1", "--chunk", "3"]
+    argv += ["--cpu-devices", "1", "--cpu-workers", "0", "--no-progress"]
+    assert main([*argv, "--out", str(out), "--resume"]) == 0
+    _same(ref, load_results(out, cfg))
+    assert json.loads((out / "sweep.json").read_text())["settings"]["block"] == 2
+    other = SweepConfig(chunk=3, **{**SMALL, "block": None})
+    assert other.to_dict()["block"] == {"pid": 7}

@@ -174,7 +174,9 @@ def add_parser(sub) -> None:
         "--block",
         default="auto",
         help="samples per vmapped block on a device; chunks are padded to a multiple of "
-        "block x devices (default auto: 128, or N if smaller; part of the settings, like --dt)",
+        "block x devices (default auto: 512 for pid and tbc, 256 for annc, 128 for other "
+        "controllers, or N if smaller, and on --resume the folder's own; part of the "
+        "settings, like --dt)",
     )
     add_cpu_options(p)
     p.add_argument(
@@ -361,7 +363,7 @@ def config_from_args(args):
         vary=vary,
         umax=None if args.umax is None else parse_umax(args.umax),
         chunk=positive_int(args.chunk, "--chunk"),
-        block=min(128, samples) if args.block == "auto" else positive_int(args.block, "--block"),
+        block=None if args.block == "auto" else positive_int(args.block, "--block"),
         t1=t1,
         solver=solver,
         w0=args.w0,

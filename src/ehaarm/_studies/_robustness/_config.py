@@ -40,6 +40,15 @@ from ._sampling import MAX_SAMPLES, VarySpec
 # ----------------------------------------------------------------------------- settings
 # The most samples of one vmapped block.
 MAX_BLOCK = 65_536
+# Samples per vmapped block by default (SweepConfig.block None), per built-in controller, and
+# for any other controller. Measured on one pinned core (sim-uncertain, ck45 at 1/1200 s,
+# float32, scripts/bench_sweep.py's batch runner): a stage of the block program costs a fixed
+# 2-4 us per block (its 70-odd fused loops, branches and copies, each dispatched on its own)
+# plus a cost per sample (PID 56, TBC 49, ANNC 245 ns), so the plain laws run faster in large
+# blocks (TBC: 78 ns per sample and stage at 128, 57 at 512), while the ANNC is fastest at 256
+# (255 ns; 340 at 512, where its weights outgrow the core's cache).
+DEFAULT_BLOCKS = {"pid": 512, "tbc": 512, "annc": 256}
+DEFAULT_BLOCK = 128
 # The sensor noise's stream: fold_in(PRNGKey(seed), SENSOR_STREAM) is no sample's key.
 SENSOR_STREAM = 2**32 - 1
 
@@ -56,7 +65,10 @@ class SweepConfig:
     vary: VarySpec = VarySpec()
     umax: float | None = None  # [mA]; None: the scenario's
     chunk: int | np.integer = 1024
-    block: int | np.integer = 128  # samples per vmapped block on a device (see BatchRunner)
+    # samples per vmapped block on a device (see BatchRunner): one number for every
+    # controller, {label: number}, or None (the default): each built-in controller its
+    # DEFAULT_BLOCKS entry, any other DEFAULT_BLOCK, at most the samples (block_of)
+    block: int | np.integer | dict | None = None
     t1: float | None = None  # [s]; None: the scenario's
     # the fixed-step engine; its dt None (the default): the step the runs need (1/1200 s, or
     # 1/4800 s under continuous control with a supply, finer behind a fast valve:
@@ -172,16 +184,19 @@ class SweepConfig:
                 "controllers", f"a controller is named twice: {_text(','.join(labels))} (give "
                 "instances of one class distinct labels as (label, controller) pairs)"
             )  # fmt: skip
-        for name in ("samples", "chunk", "block"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not (isinstance(v, (int, np.integer)) and v >= 1):
-                raise SpecError(name, f"{{{name}}} must be a positive integer, got {_text(v)}")
-            object.__setattr__(self, name, int(v))  # (a NumPy integer: as the int it is)
-        if self.block > MAX_BLOCK:
-            raise SpecError(
-                "block", f"{{block}} {self.block} is more than {MAX_BLOCK} samples (a block's "
-                "rollouts run at once, and its memory grows with it; 128 is the default)"
-            )  # fmt: skip
+        for name in ("samples", "chunk"):
+            object.__setattr__(self, name, _positive_int(getattr(self, name), name))
+        if isinstance(self.block, dict):
+            if set(self.block) != set(labels):
+                raise SpecError(
+                    "block", f"{{block}} names the controllers {_text(','.join(map(str, self.block)))}, "
+                    f"not {_text(','.join(labels))}: give one block per controller, or one number"
+                )  # fmt: skip
+            object.__setattr__(
+                self, "block", {k: _positive_int(self.block[k], "block") for k in labels}
+            )
+        elif self.block is not None:
+            object.__setattr__(self, "block", _positive_int(self.block, "block"))
         object.__setattr__(self, "seed", check_seed(self.seed, "seed"))
         want = self.vary.design_samples
         if want is not None and self.samples != want:
@@ -225,6 +240,18 @@ class SweepConfig:
         """The controllers' names: a built-in's name, the label of a (label, controller)
         pair, or an instance's class name in lower case."""
         return tuple(_label(c) for c in self.controllers)
+
+    def block_of(self, label: str) -> int:
+        """Samples per vmapped block of controller ``label``: ``block`` if one number, its
+        entry if a mapping, else (None) the built-in controller's :data:`DEFAULT_BLOCKS`
+        entry or :data:`DEFAULT_BLOCK`, at most ``samples``."""
+        if isinstance(self.block, dict):
+            return self.block[label]
+        if self.block is not None:
+            return self.block
+        given = self.controllers[self.labels.index(label)]
+        own = DEFAULT_BLOCKS.get(given) if isinstance(given, str) else None
+        return min(DEFAULT_BLOCK if own is None else own, self.samples)
 
     def controller(self, label: str):
         """The controller of ``label``: a built-in one is built with this sweep's W(0) and
@@ -301,7 +328,12 @@ class SweepConfig:
             "vary": self.vary.to_dict(),
             "umax_mA": self.saturation,
             "chunk": self.chunk,
-            "block": self.block,
+            # (None: the blocks it resolves to, so that a later default changes no record)
+            "block": (
+                self.block
+                if isinstance(self.block, int)
+                else {k: self.block_of(k) for k in self.labels}
+            ),
             "t1_s": self.horizon,
             "solver": dataclasses.asdict(self.solver),
             "w0": self.w0,
@@ -413,6 +445,19 @@ class SweepConfig:
         hi = self.vary.hi[self.vary.names.index("delay")]
         buffer = hi if period is None else math.ceil(hi / period - 1e-9) * period
         return {"delay": buffer, "delay_varied": jnp.asarray(buffer)}
+
+
+def _positive_int(v, name: str) -> int:
+    """A positive whole number of field ``name`` as an int (a NumPy integer as the int it
+    is); a block at most :data:`MAX_BLOCK`."""
+    if isinstance(v, bool) or not (isinstance(v, (int, np.integer)) and v >= 1):
+        raise SpecError(name, f"{{{name}}} must be a positive integer, got {_text(v)}")
+    if name == "block" and v > MAX_BLOCK:
+        raise SpecError(
+            "block", f"{{block}} {v} is more than {MAX_BLOCK} samples (a block's rollouts run "
+            f"at once, and its memory grows with it; {DEFAULT_BLOCK} to 512 are the defaults)"
+        )  # fmt: skip
+    return int(v)
 
 
 def _label(c) -> str:

@@ -59,7 +59,7 @@ class BatchRunner:
     A chunk is cut into groups of block x devices samples (the last group padded by
     repeating its last row). Each group is laid out over the local devices with
     ``NamedSharding(Mesh(local devices, ("batch",)), P("batch"))``, one block of exactly
-    ``cfg.block`` samples per device, and every device runs the same single-device program
+    ``cfg.block_of(controller)`` samples per device, and every device runs the same single-device program
     (a vmapped block, compiled once per device) on its own shard; dispatch is asynchronous,
     so the devices run side by side. Every sample is therefore computed by the same program
     whatever the chunk size or the number of devices, and the results are bitwise identical
@@ -73,6 +73,7 @@ class BatchRunner:
 
         self.cfg = cfg
         self.name = controller_name
+        self.block = cfg.block_of(controller_name)
         self.devices = list(jax.local_devices() if devices is None else devices)
         self.dtype = jnp.dtype(cfg.solver.dtype)
         sc = cfg.scenario_obj
@@ -123,7 +124,7 @@ class BatchRunner:
         # what the block program holds: its description, for the kept programs (the
         # controller, demand, start, saturation and nominal plant are its constants)
         held = (names, nominal, ctrl, demand, q0, umax, t1, solver, trajectory, period)
-        self._description = plain_description((held, cfg.block, self._noisy), values=True)
+        self._description = plain_description((held, self.block, self._noisy), values=True)
 
     @property
     def where(self) -> str:
@@ -138,7 +139,7 @@ class BatchRunner:
     @property
     def group_size(self) -> int:
         """Samples per dispatch: block x local devices."""
-        return len(self.devices) * self.cfg.block
+        return len(self.devices) * self.block
 
     def padded(self, n: int) -> int:
         """Samples computed for a chunk of n (n rounded up to whole groups)."""
@@ -158,11 +159,11 @@ class BatchRunner:
                 on = jax.sharding.SingleDeviceSharding(d)
                 specs = [
                     jax.ShapeDtypeStruct(
-                        (self.cfg.block, len(self.cfg.vary.names)), self.dtype, sharding=on
+                        (self.block, len(self.cfg.vary.names)), self.dtype, sharding=on
                     )
                 ]
                 if self._noisy:  # the samples' indices, for their noise keys
-                    specs.append(jax.ShapeDtypeStruct((self.cfg.block,), jnp.uint32, sharding=on))
+                    specs.append(jax.ShapeDtypeStruct((self.block,), jnp.uint32, sharding=on))
                 compiled, _, _ = compile_kept(
                     self._description,
                     self._block,

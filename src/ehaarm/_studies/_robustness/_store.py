@@ -9,6 +9,7 @@ wrote it), ``run-<p>.lock`` while process p of a run writes into the folder, and
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import hashlib
 import json
 import math
@@ -362,12 +363,17 @@ def _run_locked(
 
     # Chunks computed in worker processes and in this process are not bitwise alike
     # (another compiled program), so the compute mode is part of the settings.
+    spath = out / "sweep.json"
+    old = read_sweep_settings(out) if spath.exists() else None
+    if resume and old is not None and cfg.block is None:
+        # the default blocks on --resume: the folder's own (those of an earlier default)
+        # (a record that is no block leaves the default, and the settings' check refuses)
+        with contextlib.suppress(EhaarmError):
+            cfg = dataclasses.replace(cfg, block=old.get("block"))
     settings = json.loads(json.dumps({**cfg.to_dict(), "compute": compute_mode(devices, workers)}))
     digest = settings_digest(settings)
-    spath = out / "sweep.json"
     created = False
-    if spath.exists():
-        old = read_sweep_settings(out)
+    if old is not None:
         same = old == settings
         # Processes > 0 of a multi-process sweep find the settings file that process 0 of
         # the same run has just written: same settings are expected there, not a refusal.

@@ -56,7 +56,7 @@ class ProcessRunner:
 
     @property
     def group_size(self) -> int:
-        return self.workers * self.cfg.block
+        return self.workers * self.cfg.block_of(self.name)
 
     def padded(self, n: int) -> int:
         g = self.group_size
