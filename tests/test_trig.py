@@ -4,7 +4,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ehaarm._model._trig import cos, sin, sincos
+from ehaarm._model._trig import cos, sin, sincos, stack_rows
 
 
 def _ulps(got, exact):
@@ -50,3 +50,27 @@ def test_float64_keeps_the_library_functions():
 def test_non_finite_inputs_give_nan():
     s, c = sincos(jnp.asarray([np.nan, np.inf, -np.inf], jnp.float32))
     assert np.all(np.isnan(np.asarray(s))) and np.all(np.isnan(np.asarray(c)))
+
+
+def test_stack_rows_is_the_stack_on_both_layouts_and_under_jvp():
+    """stack_rows equals jnp.stack bitwise: per sample (0-d rows), on batch-last rows of
+    shape (batch,) with non-finite entries, for rows that broadcast ((1,) against (batch,)),
+    nested into a 2x2 matrix, and for the forward derivative."""
+    rng = np.random.default_rng(0)
+    a, b = (jnp.asarray(rng.normal(size=9), jnp.float32) for _ in range(2))
+    a = a.at[2].set(jnp.inf).at[5].set(jnp.nan)
+    b = b.at[2].set(-jnp.inf)
+    np.testing.assert_array_equal(stack_rows(a, b), jnp.stack([a, b]))
+    np.testing.assert_array_equal(stack_rows(a[0], b[0]), jnp.stack([a[0], b[0]]))
+    c = jnp.asarray([3.0], jnp.float32)  # an unbatched constant of the batch-last layout
+    np.testing.assert_array_equal(
+        stack_rows(a, c, b), jnp.stack([a, jnp.broadcast_to(c, a.shape), b])
+    )
+    m = stack_rows(stack_rows(a, b), stack_rows(b, c))
+    np.testing.assert_array_equal(
+        m, jnp.stack([jnp.stack([a, b]), jnp.stack([b, jnp.broadcast_to(c, b.shape)])])
+    )
+    got = jax.jit(jax.jvp, static_argnums=0)(lambda x: stack_rows(x * x, 3 * x), (a,), (b,))
+    want = jax.jvp(lambda x: jnp.stack([x * x, 3 * x]), (a,), (b,))
+    for g, w in zip(got, want):
+        np.testing.assert_array_equal(g, w)

@@ -20,7 +20,7 @@ import jax.numpy as jnp
 from jaxtyping import ArrayLike, Float
 
 from .._errors import EhaarmError
-from .._model import ActuatorParams, Plant, acceleration, contact_torque
+from .._model import ActuatorParams, Plant, acceleration, contact_torque, stack_rows
 from ._backstepping import AbstractModelTerm, Backstepping
 from ._rbf import DEFAULT_NODES, RBFNet, default_net, rbf_input
 
@@ -101,7 +101,7 @@ class NeuralModel(AbstractModelTerm):
         """F_hat = W' S(X) [N m] per joint, the network term of (30)."""
         s1, s2 = self.features(q, qdot, alpha1, alpha1dot)
         # W' S as a sum over the nodes (axis 0), so that batch-last weights (k, batch) work
-        return jnp.stack([jnp.sum(state["W1"] * s1, axis=0), jnp.sum(state["W2"] * s2, axis=0)])
+        return stack_rows(jnp.sum(state["W1"] * s1, axis=0), jnp.sum(state["W2"] * s2, axis=0))
 
     def state_rate(self, q, qdot, alpha1, alpha1dot, z2, state):
         """The weights' update law (29), W' = -Gamma (S z2 + eta W) (W - W(0) in the leak

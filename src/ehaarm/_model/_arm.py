@@ -15,7 +15,7 @@ from jaxtyping import ArrayLike, Float
 
 from ._actuator import ActuatorParams, force_arm
 from ._fields import array_field
-from ._trig import cos, sin
+from ._trig import cos, sin, stack_rows
 
 # Joint ranges of section IV [deg]: the rod travel of the cylinders between their stops.
 JOINT_RANGE_DEG = ((29.84, 115.76), (47.85, 135.92))
@@ -81,7 +81,7 @@ def inertia(arm: ArmParams, q: Float[ArrayLike, "2 *#batch"]) -> Float[ArrayLike
     c2 = cos(q[1])
     h11 = n1 + n2 + 2.0 * n3 * c2
     h12 = n2 + n3 * c2
-    return jnp.stack([jnp.stack([h11, h12]), jnp.stack([h12, jnp.broadcast_to(n2, h12.shape)])])
+    return stack_rows(stack_rows(h11, h12), stack_rows(h12, jnp.broadcast_to(n2, h12.shape)))
 
 
 def coriolis(
@@ -91,11 +91,8 @@ def coriolis(
     _, _, n3, _, _ = inertia_coefficients(arm)
     h = n3 * sin(q[1])
     zero = jnp.zeros_like(h)
-    return jnp.stack(
-        [
-            jnp.stack([-h * qdot[1], -h * (qdot[0] + qdot[1])]),
-            jnp.stack([h * qdot[0], zero]),
-        ]
+    return stack_rows(
+        stack_rows(-h * qdot[1], -h * (qdot[0] + qdot[1])), stack_rows(h * qdot[0], zero)
     )
 
 
@@ -103,7 +100,7 @@ def gravity(arm: ArmParams, q: Float[ArrayLike, "2 *#batch"]) -> Float[ArrayLike
     """Gravity torque G(q) of (7)."""
     _, _, _, n4, n5 = inertia_coefficients(arm)
     c12 = cos(q[0] + q[1])
-    return jnp.stack([n4 * arm.g * cos(q[0]) + n5 * arm.g * c12, n5 * arm.g * c12])
+    return stack_rows(n4 * arm.g * cos(q[0]) + n5 * arm.g * c12, n5 * arm.g * c12)
 
 
 def kinetic_energy(arm: ArmParams, q, qdot) -> Float[ArrayLike, "*#batch"]:
@@ -145,7 +142,7 @@ def matvec2(
 ) -> Float[ArrayLike, "2 *#batch"]:
     """a @ b for a 2x2 matrix, written out, so that under vmap it stays elementwise code
     that XLA can fuse, instead of a batched (batch, 2, 2) x (batch, 2) dot per product."""
-    return jnp.stack([a[0, 0] * b[0] + a[0, 1] * b[1], a[1, 0] * b[0] + a[1, 1] * b[1]])
+    return stack_rows(a[0, 0] * b[0] + a[0, 1] * b[1], a[1, 0] * b[0] + a[1, 1] * b[1])
 
 
 def solve2(
@@ -153,7 +150,7 @@ def solve2(
 ) -> Float[ArrayLike, "2 *#batch"]:
     """Closed-form 2x2 solve (Cramer); H is symmetric positive definite, so det > 0."""
     det = a[0, 0] * a[1, 1] - a[0, 1] * a[1, 0]
-    return jnp.stack([a[1, 1] * b[0] - a[0, 1] * b[1], a[0, 0] * b[1] - a[1, 0] * b[0]]) / det
+    return stack_rows(a[1, 1] * b[0] - a[0, 1] * b[1], a[0, 0] * b[1] - a[1, 0] * b[0]) / det
 
 
 def acceleration(

@@ -1,4 +1,4 @@
-"""sin and cos that XLA can vectorize on the CPU.
+"""sin and cos, and the joints' stack, that XLA can vectorize on the CPU.
 
 XLA's CPU backend lowers ``jnp.sin`` and ``jnp.cos`` to scalar calls into the C library
 (``sinf``, ``cosf``, ``sincosf``), one call per element, while it inlines vectorized
@@ -72,3 +72,28 @@ def sin(x):
 
 def cos(x):
     return sincos(x)[1]
+
+
+def stack_rows(*rows):
+    """``jnp.stack(rows)`` along a new leading axis (a per-joint vector from the joints'
+    expressions), written so that XLA's CPU backend vectorizes it on batch-last arrays.
+
+    Per sample (0-d rows) it is ``jnp.stack``. With trailing batch axes (the sweep's
+    batch-last loop, rows of shape (batch,)) a stack is a concatenation along the leading
+    axis, and XLA's CPU fusion emitter compiled the fused loops around one (the arm's H, C
+    and G, their products and the 2x2 solve) as scalar code that calls the rows'
+    expressions out of line per element. A select on the row index instead, each element
+    computing every row's expression and keeping its own, stays one vectorized loop; the
+    values are the same. Measured with the sweep's batch runner (one pinned core,
+    sim-uncertain, ck45 at 1/1200 s, float32), per sample and stage: PID 69 -> 20 ns in
+    blocks of 128 and 59 -> 10.5 ns in blocks of 512, TBC 79 -> 70 and 56 -> 40-44 ns, ANNC
+    (blocks of 256) 255-264 -> 229 ns.
+    """
+    rows = jnp.broadcast_arrays(*rows)
+    if rows[0].ndim == 0:
+        return jnp.stack(rows)
+    index = jnp.arange(len(rows)).reshape((-1,) + (1,) * rows[0].ndim)
+    out = rows[-1][None]
+    for i in range(len(rows) - 2, -1, -1):
+        out = jnp.where(index == i, rows[i][None], out)
+    return out
