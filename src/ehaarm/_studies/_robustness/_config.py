@@ -46,7 +46,9 @@ MAX_BLOCK = 65_536
 # 2-4 us per block (its 70-odd fused loops, branches and copies, each dispatched on its own)
 # plus a cost per sample (PID 56, TBC 49, ANNC 245 ns), so the plain laws run faster in large
 # blocks (TBC: 78 ns per sample and stage at 128, 57 at 512), while the ANNC is fastest at 256
-# (255 ns; 340 at 512, where its weights outgrow the core's cache).
+# (255 ns; 340 at 512, where its weights outgrow the core's cache). With the joints stacked
+# by stack_rows (the cost per sample lower, the fixed part the same) 512 still gave the PID
+# 10.5 against 20.0 ns and the TBC 40-44 against 70.
 DEFAULT_BLOCKS = {"pid": 512, "tbc": 512, "annc": 256}
 DEFAULT_BLOCK = 128
 # The sensor noise's stream: fold_in(PRNGKey(seed), SENSOR_STREAM) is no sample's key.

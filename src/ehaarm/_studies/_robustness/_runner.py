@@ -59,11 +59,11 @@ class BatchRunner:
     A chunk is cut into groups of block x devices samples (the last group padded by
     repeating its last row). Each group is laid out over the local devices with
     ``NamedSharding(Mesh(local devices, ("batch",)), P("batch"))``, one block of exactly
-    ``cfg.block_of(controller)`` samples per device, and every device runs the same single-device program
-    (a vmapped block, compiled once per device) on its own shard; dispatch is asynchronous,
-    so the devices run side by side. Every sample is therefore computed by the same program
-    whatever the chunk size or the number of devices, and the results are bitwise identical
-    (a test checks both). A partitioned ``shard_map`` program was tried and gave float32
+    ``cfg.block_of(controller)`` samples per device, and every device runs the same
+    single-device program (a vmapped block, compiled once per device) on its own shard;
+    dispatch is asynchronous, so the devices run side by side. Every sample is therefore
+    computed by the same program whatever the chunk size or the number of devices, and the
+    results are bitwise identical (a test checks both). A partitioned ``shard_map`` program was tried and gave float32
     reductions (RMS error, integral of u^2) that differed in the last bit from the
     one-device program: XLA optimises the partitioned module differently."""
 
