@@ -779,18 +779,20 @@ def test_default_blocks_per_controller_and_their_record():
 
 
 def test_resume_with_the_default_block_takes_the_folders_own(ref_run, tmp_path):
-    """A folder swept with another block (an explicit one, or an earlier default): --resume
-    without --block continues it with the recorded block and gives the uninterrupted
-    results; a fresh run of the same command elsewhere records the default."""
+    """A folder swept with another block (an explicit one, or an earlier default): a resume
+    with the default blocks (None, --block auto) continues it with the recorded block and
+    gives the uninterrupted results; a fresh run would record the default."""
     cfg, ref_out, ref = ref_run
     out = tmp_path / "resumed"
     shutil.copytree(ref_out, out)
     (out / "chunks" / "pid_000001.npz").unlink()
     (out / "summary.json").unlink()
-    argv = ["sweep", "--controller", "pid", "--samples", "7", "--t1", "1", "--chunk", "3"]
-    argv += ["--cpu-devices", "1", "--cpu-workers", "0", "--no-progress"]
-    assert main([*argv, "--out", str(out), "--resume"]) == 0
+    import jax
+
+    auto = SweepConfig(chunk=3, **{**SMALL, "block": None})  # the command line's --block auto
+    assert auto.to_dict()["block"] == {"pid": 7}
+    # in this process, on the reference run's one device (the CLI's --cpu-devices 1 fails
+    # where an earlier test of the same process has already made two)
+    run_sweep(auto, out, resume=True, progress=False, devices=jax.local_devices()[:1])
     _same(ref, load_results(out, cfg))
     assert json.loads((out / "sweep.json").read_text())["settings"]["block"] == 2
-    other = SweepConfig(chunk=3, **{**SMALL, "block": None})
-    assert other.to_dict()["block"] == {"pid": 7}
