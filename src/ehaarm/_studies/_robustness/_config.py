@@ -195,10 +195,10 @@ class SweepConfig:
                     f"not {_text(','.join(labels))}: give one block per controller, or one number"
                 )  # fmt: skip
             object.__setattr__(
-                self, "block", {k: _positive_int(self.block[k], "block") for k in labels}
+                self, "block", {k: _positive_int(self.block[k], "block", MAX_BLOCK) for k in labels}
             )
         elif self.block is not None:
-            object.__setattr__(self, "block", _positive_int(self.block, "block"))
+            object.__setattr__(self, "block", _positive_int(self.block, "block", MAX_BLOCK))
         object.__setattr__(self, "seed", check_seed(self.seed, "seed"))
         want = self.vary.design_samples
         if want is not None and self.samples != want:
@@ -449,15 +449,15 @@ class SweepConfig:
         return {"delay": buffer, "delay_varied": jnp.asarray(buffer)}
 
 
-def _positive_int(v, name: str) -> int:
-    """A positive whole number of field ``name`` as an int (a NumPy integer as the int it
-    is); a block at most :data:`MAX_BLOCK`."""
+def _positive_int(v, name: str, most: int | None = None) -> int:
+    """A positive whole number of field ``name`` (at most ``most``) as an int (a NumPy
+    integer as the int it is)."""
     if isinstance(v, bool) or not (isinstance(v, (int, np.integer)) and v >= 1):
         raise SpecError(name, f"{{{name}}} must be a positive integer, got {_text(v)}")
-    if name == "block" and v > MAX_BLOCK:
+    if most is not None and v > most:
         raise SpecError(
-            "block", f"{{block}} {v} is more than {MAX_BLOCK} samples (a block's rollouts run "
-            f"at once, and its memory grows with it; {DEFAULT_BLOCK} to 512 are the defaults)"
+            name, f"{{{name}}} {v} is more than {most} samples (a block's rollouts run at "
+            f"once, and its memory grows with it; {DEFAULT_BLOCK} to 512 are the defaults)"
         )  # fmt: skip
     return int(v)
 
