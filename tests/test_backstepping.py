@@ -3,8 +3,10 @@
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.extend.core import jaxprs_in_params
 
 import ehaarm as ea
+from ehaarm.sweep import batch_last
 
 from .reference import force_arm as reference_force_arm
 from .reference import friction as reference_friction
@@ -129,6 +131,38 @@ def test_annc_adaptive_law_eq29():
         want = -20.0 * (s * float(z2[j]) + 0.02 * np.asarray(w))
         np.testing.assert_allclose(np.asarray(out.state_dot[key]), want, rtol=1e-10, atol=1e-14)
         np.testing.assert_allclose(float(out.aux["F_hat"][j]), float(np.asarray(w) @ s), rtol=1e-10)
+
+
+def _exponentials(ctrl, t, q, qd, p, batch):
+    """The exp operations in the jaxpr of one evaluation of ``ctrl``'s law: per sample, or
+    on ``batch`` samples in the sweep's batch-last layout."""
+
+    def count(jaxpr):
+        return sum(
+            (eqn.primitive.name == "exp") + sum(count(sub) for sub in jaxprs_in_params(eqn.params))
+            for eqn in jaxpr.eqns
+        )
+
+    def law(c, demand, t, q, qd, p, state, batch=None):
+        return c(t, q, qd, p, state, demand).u
+
+    args = (ctrl, DEMAND, t, q, qd, p, ctrl.init_state(t, q, qd, None))
+    if batch is None:
+        return count(jax.make_jaxpr(law)(*args).jaxpr)
+    stacked = jax.tree_util.tree_map(lambda a: jnp.stack([a] * batch), args[3:])
+    fn = jax.vmap(batch_last(law), in_axes=(None, None, None, 0, 0, 0, 0))
+    return count(jax.make_jaxpr(fn)(*args[:3], *stacked).jaxpr)
+
+
+def test_annc_law_evaluates_each_networks_features_once():
+    """One evaluation of the ANNC's law computes S(X) of each network once, shared by F_hat
+    of (28), the law (29) and alpha2dot's derivative: two exponentials more than the TBC's
+    law (whose two are the envelope's), per sample and on the sweep's batch-last arrays.
+    Computing S in estimate and again in state_rate gave four more."""
+    t, q, qd, p = 0.7, DEMAND(0.7) + jnp.array([0.02, 0.04]), jnp.array([0.3, 0.9]), jnp.ones(2)
+    for batch in (None, 3):
+        counts = [_exponentials(c, t, q, qd, p, batch) for c in (ea.annc(), ea.tbc())]
+        assert counts[0] - counts[1] == 2, counts
 
 
 def test_annc_law_is_independent_of_arm_parameters():

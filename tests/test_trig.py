@@ -4,7 +4,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ehaarm._model._trig import cos, sin, sincos, stack_rows
+from ehaarm._model._trig import cos, materialize, sin, sincos, stack_rows
 
 
 def _ulps(got, exact):
@@ -74,3 +74,25 @@ def test_stack_rows_is_the_stack_on_both_layouts_and_under_jvp():
     want = jax.jvp(lambda x: jnp.stack([x * x, 3 * x]), (a,), (b,))
     for g, w in zip(got, want):
         np.testing.assert_array_equal(g, w)
+
+
+def test_materialize_is_the_value_on_both_layouts_and_under_jvp():
+    """materialize(x) is x bitwise: batch-last (rows, batch) arrays whose first entry is
+    NaN or inf (its predicate must hold for every value, or the block's features would be
+    NaN), its forward derivative, and per sample (an 8-vector) unchanged."""
+    rng = np.random.default_rng(1)
+    x = rng.normal(size=(8, 5)).astype(np.float32)
+    f = jax.jit(materialize)
+    for first in (np.nan, np.inf, -np.inf, 0.0, -0.0):
+        y = x.copy()
+        y[0, 0] = first
+        np.testing.assert_array_equal(np.asarray(f(jnp.asarray(y))), y)
+    dx = rng.normal(size=(8, 5)).astype(np.float32)
+    p, t = jax.jit(lambda a, b: jax.jvp(materialize, (a,), (b,)))(jnp.asarray(x), jnp.asarray(dx))
+    np.testing.assert_array_equal(np.asarray(p), x)
+    np.testing.assert_array_equal(np.asarray(t), dx)
+    v = jnp.asarray(x[:, 0])
+    assert materialize(v) is v
+    # the batch-last value goes through a conditional, the one thing XLA's CPU backend
+    # does not fuse into the loops that read it
+    assert "conditional" in jax.jit(materialize).lower(jnp.asarray(x)).as_text("hlo")

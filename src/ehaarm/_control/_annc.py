@@ -97,16 +97,16 @@ class NeuralModel(AbstractModelTerm):
         x = rbf_input(q, qdot, alpha1, alpha1dot)
         return self.net1.features(x), self.net2.features(x)
 
-    def estimate(self, q, qdot, alpha1, alpha1dot, state):
+    def estimate(self, q, qdot, alpha1, alpha1dot, state, features=None):
         """F_hat = W' S(X) [N m] per joint, the network term of (30)."""
-        s1, s2 = self.features(q, qdot, alpha1, alpha1dot)
+        s1, s2 = self.features(q, qdot, alpha1, alpha1dot) if features is None else features
         # W' S as a sum over the nodes (axis 0), so that batch-last weights (k, batch) work
         return stack_rows(jnp.sum(state["W1"] * s1, axis=0), jnp.sum(state["W2"] * s2, axis=0))
 
-    def state_rate(self, q, qdot, alpha1, alpha1dot, z2, state):
+    def state_rate(self, q, qdot, alpha1, alpha1dot, z2, state, features=None):
         """The weights' update law (29), W' = -Gamma (S z2 + eta W) (W - W(0) in the leak
         with ``leak_prior`` 1), and the first-order velocity filter's rate."""
-        s1, s2 = self.features(q, qdot, alpha1, alpha1dot)
+        s1, s2 = self.features(q, qdot, alpha1, alpha1dot) if features is None else features
         leak1 = state["W1"] - self.leak_prior * self.w1_0
         leak2 = state["W2"] - self.leak_prior * self.w2_0
         return {

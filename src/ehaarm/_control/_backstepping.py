@@ -51,12 +51,21 @@ class AbstractModelTerm(eqx.Module):
         """The model term's initial state (an empty array if it has none)."""
 
     @abc.abstractmethod
-    def estimate(self, q, qdot, alpha1, alpha1dot, state) -> Float[ArrayLike, "2 *#batch"]:
-        """F [N m] for the backstepping step (21)/(30)."""
+    def estimate(
+        self, q, qdot, alpha1, alpha1dot, state, features=None
+    ) -> Float[ArrayLike, "2 *#batch"]:
+        """F [N m] for the backstepping step (21)/(30); ``features``: :meth:`features` of the
+        same arguments, or None to compute them."""
 
     @abc.abstractmethod
-    def state_rate(self, q, qdot, alpha1, alpha1dot, z2, state) -> PyTree:
-        """d(state)/dt."""
+    def state_rate(self, q, qdot, alpha1, alpha1dot, z2, state, features=None) -> PyTree:
+        """d(state)/dt; ``features`` as for :meth:`estimate`."""
+
+    def features(self, q, qdot, alpha1, alpha1dot) -> PyTree:
+        """What :meth:`estimate` and :meth:`state_rate` both compute from X = [x1, x2,
+        alpha1, alpha1dot] (the ANNC's S(X)); the law computes it once per evaluation and
+        passes it to both. Default: None."""
+        return None
 
     @abc.abstractmethod
     def acceleration_estimate(self, q, qdot, p_L, state) -> Float[ArrayLike, "2 *#batch"]:
@@ -114,7 +123,7 @@ class NominalModel(AbstractModelTerm):
         # q's trailing axes, for batch-last callers)
         return jnp.zeros((0,) + q.shape[1:], dtype=q.dtype)
 
-    def estimate(self, q, qdot, alpha1, alpha1dot, state):
+    def estimate(self, q, qdot, alpha1, alpha1dot, state, features=None):
         """F [N m] of (21) from the nominal arm (:func:`model_torque`), with the friction
         taken at alpha1 or at qdot (``friction_at``)."""
         v = alpha1 if self.friction_at == "alpha1" else None
@@ -122,7 +131,7 @@ class NominalModel(AbstractModelTerm):
             self.arm, self.actuator, q, qdot, alpha1dot, alpha1, friction_velocity=v
         )
 
-    def state_rate(self, q, qdot, alpha1, alpha1dot, z2, state):
+    def state_rate(self, q, qdot, alpha1, alpha1dot, z2, state, features=None):
         """Zero: the nominal model does not adapt."""
         return jnp.zeros_like(state)
 
@@ -216,10 +225,12 @@ class Backstepping(AbstractController):
         """alpha2 of (21) (TBC) or (30) (ANNC), as a function of (t, x1, x2, model state)."""
         a1, a1dot, z1, r = self.alpha1_and_rate(t, q, qdot, demand)
         z2 = qdot - a1
-        f = self.model.estimate(q, qdot, a1, a1dot, mstate)
+        features = self.model.features(q, qdot, a1, a1dot)
+        f = self.model.estimate(q, qdot, a1, a1dot, mstate, features)
         l = force_arm(self.actuator, q)
         a2 = (-r * z1 + f - self.c2 * z2) / (self.actuator.A_p * l)
-        return a2, {"alpha1": a1, "alpha1dot": a1dot, "z1": z1, "z2": z2, "F_hat": f, "l": l}
+        aux = {"alpha1": a1, "alpha1dot": a1dot, "z1": z1, "z2": z2, "F_hat": f, "l": l}
+        return a2, aux | {"features": features}
 
     # -- step 3 -------------------------------------------------------------------
     def __call__(self, t, q, qdot, p_L, state, demand) -> ControlOutput:
@@ -228,7 +239,7 @@ class Backstepping(AbstractController):
             lambda s, x1, x2, m: self.alpha2(s, x1, x2, m, demand), t, q, qdot, state
         )
         state_dot = self.model.state_rate(
-            q, qdot, aux["alpha1"], aux["alpha1dot"], aux["z2"], state
+            q, qdot, aux["alpha1"], aux["alpha1dot"], aux["z2"], state, aux["features"]
         )
         qddot_hat = self.model.acceleration_estimate(q, qdot, p_L, state)
         a2dot, _ = a2_jvp(jnp.ones_like(t), qdot, qddot_hat, state_dot)

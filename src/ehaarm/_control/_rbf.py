@@ -13,7 +13,7 @@ import numpy as np
 from jax.custom_derivatives import SymbolicZero
 from jaxtyping import ArrayLike, Float
 
-from .._model import JOINT_RANGE_DEG
+from .._model import JOINT_RANGE_DEG, materialize
 from .._units import DEG
 
 INPUT_DIM = 8
@@ -55,8 +55,9 @@ class RBFNet(eqx.Module):
         return 2.0 * (x - self.in_lo) / (self.in_hi - self.in_lo) - 1.0
 
     def features(self, x: Float[ArrayLike, "8 *#batch"]) -> Float[ArrayLike, "k *#batch"]:
-        """S(X), (27): exp(-|Xn - mu_j|^2 / sigma_j^2) on the normalised input Xn."""
-        return gaussian_features(self.normalise(x), self.centres, self.sigma2)
+        """S(X), (27): exp(-|Xn - mu_j|^2 / sigma_j^2) on the normalised input Xn (made once
+        per evaluation, :func:`~ehaarm._model.materialize`, and its tangent with it)."""
+        return gaussian_features(materialize(self.normalise(x)), self.centres, self.sigma2)
 
 
 @jax.custom_jvp

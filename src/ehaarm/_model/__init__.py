@@ -20,8 +20,8 @@ contains them.
 
 The modules, each importing only those above it in this list:
 
-- ``_trig``: sin, cos and the joints' stack (:func:`stack_rows`) that XLA vectorizes on
-  the CPU;
+- ``_trig``: sin, cos, and two helpers for batch-last arrays that XLA compiles well on the
+  CPU: the joints' stack (:func:`stack_rows`) and a value made once (:func:`materialize`);
 - ``_fields``: the parameter classes' array fields;
 - ``_actuator``: :class:`ActuatorParams` (Table I), the force arm (4), the cylinder length;
 - ``_arm``: :class:`ArmParams` (Table I), the joint ranges, H, C, G of (6)-(7), the friction
@@ -68,6 +68,7 @@ from ._plant import plant_to_dict as plant_to_dict
 from ._plant import scale_plant as scale_plant
 from ._plant import vector_field as vector_field
 from ._sensors import Sensors as Sensors
+from ._trig import materialize as materialize
 from ._trig import stack_rows as stack_rows
 from ._valve import Valve as Valve
 from ._valve import current_for_drive as current_for_drive

@@ -97,3 +97,23 @@ def stack_rows(*rows):
     for i in range(len(rows) - 2, -1, -1):
         out = jnp.where(index == i, rows[i][None], out)
     return out
+
+
+def materialize(x):
+    """``x``, computed once into memory on batch-last arrays.
+
+    XLA's CPU backend fuses a cheap elementwise expression into every loop that reads it,
+    also into a loop that reads each of its elements many times: the RBF features read
+    each of the 8 normalised inputs once per node, and recomputed the inputs' arithmetic
+    for each of the nodes. It expands optimization barriers before fusion, so they do not
+    stop this. A conditional's operands are made in memory: ``x`` passes through one whose
+    predicate is always true (its first entry equals itself, or does not: also for NaN),
+    which XLA cannot prove, and whose other branch is never taken. Per sample (``x`` of one
+    axis, or none) it is ``x``.
+    """
+    if x.ndim < 2:
+        return x
+    first = x.reshape(-1)[0]
+    return jax.lax.cond(
+        (first == first) | (first != first), lambda v: v, lambda v: jnp.full_like(v, jnp.nan), x
+    )
