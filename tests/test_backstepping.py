@@ -1,5 +1,6 @@
 """The backstepping identity (25), the adaptive law (29), and the ANNC's ignorance of the plant."""
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -163,6 +164,34 @@ def test_annc_law_evaluates_each_networks_features_once():
     for batch in (None, 3):
         counts = [_exponentials(c, t, q, qd, p, batch) for c in (ea.annc(), ea.tbc())]
         assert counts[0] - counts[1] == 2, counts
+
+
+class _OldStyleModel(ea.AbstractModelTerm):
+    """A model term written without the ``features`` keyword (no :meth:`features`)."""
+
+    inner: ea.AbstractModelTerm
+
+    def init_state(self, q, qdot):
+        return self.inner.init_state(q, qdot)
+
+    def estimate(self, q, qdot, alpha1, alpha1dot, state):
+        return self.inner.estimate(q, qdot, alpha1, alpha1dot, state)
+
+    def state_rate(self, q, qdot, alpha1, alpha1dot, z2, state):
+        return self.inner.state_rate(q, qdot, alpha1, alpha1dot, z2, state)
+
+    def acceleration_estimate(self, q, qdot, p_L, state):
+        return self.inner.acceleration_estimate(q, qdot, p_L, state)
+
+
+def test_a_model_term_without_the_features_keyword_still_runs():
+    """The law passes ``features`` on only where the model term has them, so a model term
+    written with the earlier signatures gives the TBC's current exactly."""
+    ctrl = ea.tbc()
+    old = eqx.tree_at(lambda c: c.model, ctrl, _OldStyleModel(ctrl.model))
+    t, q, qd, p = 0.7, DEMAND(0.7) + jnp.array([0.02, 0.04]), jnp.array([0.3, 0.9]), jnp.ones(2)
+    outs = [c(t, q, qd, p, c.init_state(t, q, qd, None), DEMAND) for c in (ctrl, old)]
+    np.testing.assert_array_equal(np.asarray(outs[1].u), np.asarray(outs[0].u))
 
 
 def test_annc_law_is_independent_of_arm_parameters():

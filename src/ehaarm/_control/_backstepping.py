@@ -63,8 +63,9 @@ class AbstractModelTerm(eqx.Module):
 
     def features(self, q, qdot, alpha1, alpha1dot) -> PyTree:
         """What :meth:`estimate` and :meth:`state_rate` both compute from X = [x1, x2,
-        alpha1, alpha1dot] (the ANNC's S(X)); the law computes it once per evaluation and
-        passes it to both. Default: None."""
+        alpha1, alpha1dot] (the ANNC's S(X)). The law computes it once per evaluation and
+        passes it to both as their keyword ``features``; with the default, None, it passes
+        nothing, so a model term written without the keyword works unchanged."""
         return None
 
     @abc.abstractmethod
@@ -79,6 +80,11 @@ class AbstractModelTerm(eqx.Module):
     def gain_table(self) -> dict:
         """Named gains of the model term (selecting its own fields); default none."""
         return {}
+
+
+def _shared(features) -> dict:
+    """The keyword arguments that pass a model term's :meth:`AbstractModelTerm.features` on."""
+    return {} if features is None else {"features": features}
 
 
 FRICTION_AT = ("alpha1", "qdot")
@@ -226,7 +232,7 @@ class Backstepping(AbstractController):
         a1, a1dot, z1, r = self.alpha1_and_rate(t, q, qdot, demand)
         z2 = qdot - a1
         features = self.model.features(q, qdot, a1, a1dot)
-        f = self.model.estimate(q, qdot, a1, a1dot, mstate, features)
+        f = self.model.estimate(q, qdot, a1, a1dot, mstate, **_shared(features))
         l = force_arm(self.actuator, q)
         a2 = (-r * z1 + f - self.c2 * z2) / (self.actuator.A_p * l)
         aux = {"alpha1": a1, "alpha1dot": a1dot, "z1": z1, "z2": z2, "F_hat": f, "l": l}
@@ -239,7 +245,7 @@ class Backstepping(AbstractController):
             lambda s, x1, x2, m: self.alpha2(s, x1, x2, m, demand), t, q, qdot, state
         )
         state_dot = self.model.state_rate(
-            q, qdot, aux["alpha1"], aux["alpha1dot"], aux["z2"], state, aux["features"]
+            q, qdot, aux["alpha1"], aux["alpha1dot"], aux["z2"], state, **_shared(aux["features"])
         )
         qddot_hat = self.model.acceleration_estimate(q, qdot, p_L, state)
         a2dot, _ = a2_jvp(jnp.ones_like(t), qdot, qddot_hat, state_dot)
