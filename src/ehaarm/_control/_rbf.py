@@ -55,8 +55,9 @@ class RBFNet(eqx.Module):
         return 2.0 * (x - self.in_lo) / (self.in_hi - self.in_lo) - 1.0
 
     def features(self, x: Float[ArrayLike, "8 *#batch"]) -> Float[ArrayLike, "k *#batch"]:
-        """S(X), (27): exp(-|Xn - mu_j|^2 / sigma_j^2) on the normalised input Xn (made once
-        per evaluation, :func:`~ehaarm._model.materialize`, and its tangent with it)."""
+        """S(X), (27): exp(-|Xn - mu_j|^2 / sigma_j^2) on the normalised input Xn (on the
+        sweep's batch-last arrays made once per evaluation, with its tangent, and read by
+        every node's loop)."""
         return gaussian_features(materialize(self.normalise(x)), self.centres, self.sigma2)
 
 
