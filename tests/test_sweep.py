@@ -12,6 +12,7 @@ import sys
 import time
 from pathlib import Path
 
+import jax
 import numpy as np
 import pytest
 
@@ -787,8 +788,6 @@ def test_resume_with_the_default_block_takes_the_folders_own(ref_run, tmp_path):
     shutil.copytree(ref_out, out)
     (out / "chunks" / "pid_000001.npz").unlink()
     (out / "summary.json").unlink()
-    import jax
-
     auto = SweepConfig(chunk=3, **{**SMALL, "block": None})  # the command line's --block auto
     assert auto.to_dict()["block"] == {"pid": 7}
     # in this process, on the reference run's one device (the CLI's --cpu-devices 1 fails

@@ -63,9 +63,10 @@ class BatchRunner:
     single-device program (a vmapped block, compiled once per device) on its own shard;
     dispatch is asynchronous, so the devices run side by side. Every sample is therefore
     computed by the same program whatever the chunk size or the number of devices, and the
-    results are bitwise identical (a test checks both). A partitioned ``shard_map`` program was tried and gave float32
-    reductions (RMS error, integral of u^2) that differed in the last bit from the
-    one-device program: XLA optimises the partitioned module differently."""
+    results are bitwise identical (a test checks both). A partitioned ``shard_map``
+    program was tried and gave float32 reductions (RMS error, integral of u^2) that
+    differed in the last bit from the one-device program: XLA optimises the partitioned
+    module differently."""
 
     def __init__(
         self, cfg: SweepConfig, controller_name: str, devices=None, trajectory: bool = False
