@@ -1,6 +1,7 @@
-"""One compiled program for the sampled runs of a controller: the plant with every valve, sensor
-and delay option present, those a run lacks switched off by their values (superset_plant),
-simulates what the plant without them does, and a new value of any option reuses the program."""
+"""One compiled program for the runs of a controller and control mode: the plant with its end stops
+and, under sampled control, every valve, sensor and delay option present, those a run lacks
+switched off by their values (superset_plant), simulates what the plant without them does, and
+a new value of any option reuses the program."""
 
 import dataclasses
 import logging
@@ -132,3 +133,71 @@ def test_new_option_values_reuse_the_program():
     seen = [np.concatenate([r.rollout.p_L / BAR, r.rollout.measured[0] / DEG]) for r in results]
     for i, other in enumerate(seen[1:], 1):
         assert np.abs(other - seen[0]).max() > 1e-3, runs[i]  # [bar], [deg]
+
+
+def test_switched_off_stops_push_nothing():
+    """Stops at -inf and +inf: zero contact torque, and a zero derivative, on joints far
+    outside the ranges and moving fast, where the real stops push with kN m; the plant's
+    vector field is that of the plant without stops, bit for bit."""
+    from ehaarm._model import contact_torque, switched_off_stops
+
+    off = switched_off_stops()
+    free = dataclasses.replace(ehaarm.Plant(), stops=None)
+    p_L, u = jax.numpy.asarray([4e6, -4e6]), jax.numpy.asarray([3.0, -7.0])
+    points = [([-1.0, 3.0], [50.0, -50.0]), ([0.1, 2.9], [-3.0, 7.0]), ([1.0, 1.5], [0.0, 0.0])]
+    for i, (q, qdot) in enumerate(points):  # [rad], [rad/s]
+        q, qdot = jax.numpy.asarray(q), jax.numpy.asarray(qdot)
+        if i < 2:  # these points are past the real stops, which push with kN m there
+            assert np.abs(np.asarray(contact_torque(ehaarm.EndStops(), q, qdot))).min() > 1e3
+        tau, dtau = jax.jvp(
+            lambda a, b: contact_torque(off, a, b), (q, qdot), (jax.numpy.ones_like(q),) * 2
+        )
+        assert np.array_equal(np.abs(np.asarray(tau)), [0.0, 0.0])
+        assert np.array_equal(np.abs(np.asarray(dtau)), [0.0, 0.0])
+        a = ehaarm.vector_field(free, q, qdot, p_L, u)
+        b = ehaarm.vector_field(dataclasses.replace(free, stops=off), q, qdot, p_L, u)
+        for x, y in zip(a, b):
+            assert np.array_equal(np.asarray(x), np.asarray(y))
+
+
+@pytest.mark.parametrize("scenario", ["sim-tbc", "bench-b"])
+def test_runs_with_and_without_stops_share_a_program(scenario):
+    """A run without end stops reuses the program of the run with them (nothing compiled,
+    JAX's compile log) and gives the rollout of a program built for the plant without
+    stops, to rounding; the stops did act in the run with them."""
+    sc = SCENARIOS[scenario]
+    kw = {"t1": 0.3, "save_dt": 0.01}
+    with_stops = ehaarm.run_scenario(sc, "tbc", **kw)
+    handler = _Compiles()
+    logger = logging.getLogger("jax")
+    old = logger.level
+    logger.addHandler(handler)
+    logger.setLevel(logging.DEBUG)
+    try:
+        with jax.log_compiles():
+            free = ehaarm.run_scenario(sc, "tbc", end_stops=False, **kw)
+    finally:
+        logger.removeHandler(handler)
+        logger.setLevel(old)
+    assert [n for n in handler.names if "run_jit" in n] == [] and free.compile_s == 0.0
+    assert free.meta["end_stops"] is False and with_stops.meta["end_stops"] is True
+    plant = dataclasses.replace(sc.plant(), stops=None)
+    if sc.sample_period is not None:  # (the sampled options switched off, as the run has them)
+        plant = dataclasses.replace(superset_plant(plant, sc.sample_period), stops=None)
+    own = eqx.filter_jit(
+        lambda p, c: simulate(
+            p,
+            c,
+            sc.demand(),
+            sc.q0(),
+            t1=kw["t1"],
+            umax=free.meta["umax_mA"],
+            sample_period=sc.sample_period,
+            save_dt=kw["save_dt"],
+        )
+    )(plant, ehaarm.make_controller("tbc"))
+    for name in ("q", "qdot", "p_L"):
+        a, b = np.asarray(getattr(own, name)), np.asarray(getattr(free.rollout, name))
+        assert np.abs(a - b).max() <= 1e-9 * np.abs(a).max(), name
+    # the run starts at rest on the lower stops: without them the joints fall through
+    assert np.abs(np.asarray(free.rollout.q) - np.asarray(with_stops.rollout.q)).max() > 1e-3

@@ -49,6 +49,7 @@ from ._arm import model_torque as model_torque
 from ._end_stops import EndStops as EndStops
 from ._end_stops import contact_torque as contact_torque
 from ._end_stops import joint_range_error as joint_range_error
+from ._end_stops import switched_off_stops as switched_off_stops
 from ._hydraulics import PRESSURE_READINGS as PRESSURE_READINGS
 from ._hydraulics import STROKE_M as STROKE_M
 from ._hydraulics import Hydraulics as Hydraulics

@@ -79,6 +79,14 @@ def contact_torque(stops: EndStops | None, q, qdot) -> Float[ArrayLike, "2 *#bat
     return jnp.where(d > 0, jnp.maximum(push, 0.0), jnp.minimum(push, 0.0))
 
 
+def switched_off_stops() -> EndStops:
+    """End stops that no joint reaches, at -inf and +inf: no penetration, so the spring and
+    the damper of :func:`contact_torque` give exactly zero, as a plant without stops
+    (``Plant.stops=None``) does. A program built for a plant with stops runs one without
+    them on these."""
+    return EndStops(lower=(-jnp.inf, -jnp.inf), upper=(jnp.inf, jnp.inf))
+
+
 def joint_range_error(q_deg, stops: EndStops | None = None) -> str | None:
     """Why the joint angles ``q_deg`` [deg] lie outside the stops' range (None if inside);
     ``stops=None`` checks against the default joint ranges."""

@@ -23,7 +23,7 @@ import jax
 import jax.numpy as jnp
 
 from .._errors import EhaarmError
-from .._model import Hydraulics, Plant, Sensors, Valve, read_pressure
+from .._model import Hydraulics, Plant, Sensors, Valve, read_pressure, switched_off_stops
 from .._units import P_SCALE
 from ._rollout import whole_steps
 
@@ -102,27 +102,34 @@ def read_sensors(plant: Plant, k, period, q, qdot, p_L, q_prev, batch=None):
 DELAY_LINE_PERIODS = 8
 
 
-def superset_plant(plant: Plant, period: float) -> Plant:
-    """``plant`` under sampled control at ``period`` [s] with every option of the valve, the
-    sensors and the command link present and those it lacks switched off by their values:
-    the static valve (``Valve.hz = inf``), the true state (``Sensors.on = 0``), a delay of 0
-    on a delay line of :data:`DELAY_LINE_PERIODS` (``Plant.delay_varied``) and, without
+def superset_plant(plant: Plant, period: float | None) -> Plant:
+    """``plant`` with the options that are data in a scenario run's program present, those it
+    lacks switched off by their values: end stops that no joint reaches
+    (:func:`~ehaarm._model.switched_off_stops`) and, under sampled control at ``period``
+    [s], the static valve (``Valve.hz = inf``), the true state (``Sensors.on = 0``), a delay
+    of 0 on a delay line of :data:`DELAY_LINE_PERIODS` (``Plant.delay_varied``) and, without
     chambers, the paper's load pressure (``Hydraulics.supply = inf``). Each switched-off
-    option computes what its absence does, so the run is the same to rounding, and runs
-    that differ in these options or their values share one compiled program. (Chambers add
-    a state: they stay a program of their own.)"""
-    m = delay_periods(plant, period)
+    option computes what its absence does, so the run is the same to rounding (the stops:
+    bit for bit), and runs that differ in these options or their values share one compiled
+    program. (Chambers add a state, as does the valve's spool under continuous control: they
+    stay programs of their own. Under continuous control the supply stays one too: there
+    the switched-off supply moves an adaptive solve's steps by rounding, which a run that
+    meets the stops carries to about 1e-5 of its velocity.)"""
     changes = {}
-    if plant.delay_varied is None:
-        line = -(-max(m, 1) // DELAY_LINE_PERIODS) * DELAY_LINE_PERIODS
-        changes["delay"] = line * period
-        changes["delay_varied"] = jnp.asarray(m * period, dtype=float)
-    if plant.hydraulics is None:
-        changes["hydraulics"] = Hydraulics(supply=jnp.inf)
-    if plant.valve is None:
-        changes["valve"] = Valve(hz=jnp.inf)
-    if plant.sensors is None:
-        changes["sensors"] = Sensors(on=0.0)
+    if plant.stops is None:
+        changes["stops"] = switched_off_stops()
+    if period is not None:
+        m = delay_periods(plant, period)
+        if plant.delay_varied is None:
+            line = -(-max(m, 1) // DELAY_LINE_PERIODS) * DELAY_LINE_PERIODS
+            changes["delay"] = line * period
+            changes["delay_varied"] = jnp.asarray(m * period, dtype=float)
+        if plant.hydraulics is None:
+            changes["hydraulics"] = Hydraulics(supply=jnp.inf)
+        if plant.valve is None:
+            changes["valve"] = Valve(hz=jnp.inf)
+        if plant.sensors is None:
+            changes["sensors"] = Sensors(on=0.0)
     return dataclasses.replace(plant, **changes)
 
 

@@ -123,8 +123,8 @@ def run(
             solver = dataclasses.replace(solver, fixed=True, dt=spec.dt)
     qdot0 = jnp.zeros(2) if qdot0 is None else jnp.asarray(qdot0, dtype=float)
     p0 = jnp.zeros(2) if p0 is None else jnp.asarray(p0, dtype=float)
-    # sampled runs: one program for every valve, sensor and delay option (superset_plant)
-    sim_plant = plant if period is None else superset_plant(plant, period)
+    # one program for the plant's options that are data (superset_plant)
+    sim_plant = superset_plant(plant, period)
     args = (
         sim_plant,
         ctrl,
@@ -144,7 +144,7 @@ def run(
     r, s, m = compiled(*args)
     jax.block_until_ready(m)
     wall = time.perf_counter() - t0
-    if sim_plant is not plant and plant.sensors is None and plant.delay == 0:
+    if period is not None and plant.sensors is None and plant.delay == 0:
         r = dataclasses.replace(r, measured=None, u_applied=None)  # the law read the state
     meta = {
         "scenario": scenario.name,
