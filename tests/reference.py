@@ -332,7 +332,7 @@ def numpy_params(plant) -> dict:
     out["rod"] = None if rod is None else _f64(rod)
     # the chambers' area ratio A_b / A_p from the rod: (D^2 - d^2) / D^2, D the bore
     out["alpha"] = None if rod is None else 1 - out["rod"] ** 2 / (4 * out["A_p"] / math.pi)
-    out["reading"] = "force" if h is None else getattr(h, "reading", "force")
+    out["reading"] = "force" if h is None else h.reading_name
     return out
 
 

@@ -172,7 +172,7 @@ def test_what_the_law_reads(reading):
     sc = ea.get_scenario("bench-b")
     hyd = ea.Hydraulics(supply=PS, rod=ROD, reading=reading)
     plant = dataclasses.replace(sc.plant(), hydraulics=hyd)
-    assert ea.Hydraulics(supply=PS, rod=ROD).reading == "force"
+    assert ea.Hydraulics(supply=PS, rod=ROD).reading_name == "force"
     ctrl = ea.tbc()
     with jax.enable_x64(True):
         r = ea.simulate(plant, ctrl, sc.demand(), sc.q0(), t1=0.2, umax=20.0,

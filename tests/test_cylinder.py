@@ -400,6 +400,8 @@ def test_a_chamber_cavitates_instead_of_stretching_the_oil():
         (lambda: ea.Hydraulics(supply=np.inf, rise=1.0), "needs a finite supply"),
         (lambda: ea.Hydraulics(reading="difference"), "give the single-rod cylinders their rod"),
         (lambda: ea.Hydraulics(rod=0.016, reading="sum"), "reading must be one of"),
+        (lambda: ea.Hydraulics(rod=0.016, reading=0.5), r"or its index, 0 or 1\), got 0.5"),
+        (lambda: ea.Hydraulics(reading=1.0), "give the single-rod cylinders their rod"),
         (lambda: ea.Hydraulics(rated_current=0.0), "rated_current must be a finite number > 0"),
         (lambda: ea.Hydraulics(cavitation=0.0), "cavitation must be a finite pressure"),
         (lambda: ea.deliverable_speed(ea.Plant(), 0.0, True), "needs Plant.hydraulics"),

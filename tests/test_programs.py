@@ -101,8 +101,8 @@ class _Compiles(logging.Handler):
 
 
 def test_new_option_values_reuse_the_program():
-    """A second run with another supply, delay, valve bandwidth, sensor noise or gains
-    compiles nothing (JAX's compile log): the values are data of one program."""
+    """A second run with another supply, delay, valve bandwidth, sensor noise, gains or
+    pressure reading compiles nothing (JAX's compile log): the values are data of one program."""
     sc = SCENARIOS["bench-b-real"]
     base = {"t1": 0.05, "save_dt": 0.005}
     runs = [
@@ -113,6 +113,7 @@ def test_new_option_values_reuse_the_program():
         {"valve_hz": 40.0, "valve_zeta": 0.9},
         {"noise_deg": 0.02, "noise_bar": 0.5, "encoder_counts": 4096.0},
         {"gains": {"kp": [1.5, 1.0]}},
+        {"pressure_reading": "difference"},
     ]
     ehaarm.run_scenario(sc, "pid", **base)  # the program, compiled (or read from the cache) once
     handler = _Compiles()
@@ -129,8 +130,13 @@ def test_new_option_values_reuse_the_program():
     assert [n for n in handler.names if "run_jit" in n] == []
     assert all(r.compile_s == 0.0 for r in results)
     # the values did reach the program: each run differs from the first
-    # (what the law read: the current saturates over this short run)
-    seen = [np.concatenate([r.rollout.p_L / BAR, r.rollout.measured[0] / DEG]) for r in results]
+    # (what the law read, angle and pressure: the current saturates over this short run)
+    seen = [
+        np.concatenate(
+            [r.rollout.p_L / BAR, r.rollout.measured[0] / DEG, r.rollout.measured[2] / BAR]
+        )
+        for r in results
+    ]
     for i, other in enumerate(seen[1:], 1):
         assert np.abs(other - seen[0]).max() > 1e-3, runs[i]  # [bar], [deg]
 

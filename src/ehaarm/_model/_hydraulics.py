@@ -46,6 +46,17 @@ PRESSURE_READINGS = ("force", "difference")
 the force's p_a - alpha p_b, or the transducers' difference p_a - p_b."""
 
 
+def _reading_index(x):
+    """``Hydraulics.reading`` as its index in PRESSURE_READINGS (a name, or the index)."""
+    if isinstance(x, str):
+        if x not in PRESSURE_READINGS:
+            raise EhaarmError(
+                f"Hydraulics.reading must be one of {', '.join(PRESSURE_READINGS)}, got {x!r}"
+            )
+        x = PRESSURE_READINGS.index(x)
+    return as_float_array(x)
+
+
 class Hydraulics(eqx.Module):
     """The valve-controlled cylinder, for the simulated plant only (no controller model
     contains it): ``Plant.hydraulics=None``, or ``supply = inf`` without a rod, is the
@@ -130,7 +141,10 @@ class Hydraulics(eqx.Module):
             least CAVITATION_BAND below tank.
         reading: what a law reads as the load pressure of single-rod cylinders: "force"
             (p_a - alpha p_b, the force's; the default) or "difference" (the transducers'
-            p_a - p_b, as the paper's Fig. 20 plots it).
+            p_a - p_b, as the paper's Fig. 20 plots it). Kept as its index in
+            PRESSURE_READINGS, 0 or 1, the share of p_b's (1 - alpha) p_b that the law
+            reads less (:func:`read_pressure`), so that both readings run in one compiled
+            program; :attr:`reading_name` gives the name.
     """
 
     supply: Float[ArrayLike, "*#batch"] = array_field(5.0e6)
@@ -148,15 +162,18 @@ class Hydraulics(eqx.Module):
     leak_in: Float[ArrayLike, "*#batch"] = array_field(2.0e-13)
     leak_ex: Float[ArrayLike, "*#batch"] = array_field(0.0)
     cavitation: Float[ArrayLike, "*#batch"] = array_field(-1.0e5)
-    reading: str = eqx.field(static=True, default="force")
+    reading: Float[ArrayLike, "*#batch"] = eqx.field(converter=_reading_index, default="force")
 
     def __check_init__(self):
         names = [f for f in _POSITIVE + _NONNEGATIVE if getattr(self, f) is not None]
-        if any(isinstance(getattr(self, f), jax.core.Tracer) for f in [*names, "cavitation"]):
+        checked = [*names, "cavitation", "reading"]
+        if any(isinstance(getattr(self, f), jax.core.Tracer) for f in checked):
             return
-        if self.reading not in PRESSURE_READINGS:
+        index = jax.device_get(self.reading)
+        if not np.isin(index, (0.0, 1.0)).all():
             raise EhaarmError(
-                f"Hydraulics.reading must be one of {', '.join(PRESSURE_READINGS)}, got {self.reading!r}"
+                f"Hydraulics.reading must be one of {', '.join(PRESSURE_READINGS)} (or its "
+                f"index, 0 or 1), got {index}"
             )
         p_s = jax.device_get(self.supply)
         if not (p_s > 0).all():
@@ -168,7 +185,7 @@ class Hydraulics(eqx.Module):
                 f"a supply build-up (rise {jax.device_get(self.rise)} s) needs a finite supply "
                 "pressure"
             )
-        if self.reading != "force" and self.rod is None:
+        if index.any() and self.rod is None:
             raise EhaarmError(
                 "Hydraulics.reading='difference' reads two chamber pressures: give the "
                 "single-rod cylinders their rod"
@@ -194,6 +211,11 @@ class Hydraulics(eqx.Module):
                 f"Hydraulics.tank ({jax.device_get(self.tank)} Pa) must lie below the supply "
                 f"({p_s} Pa)"
             )
+
+    @property
+    def reading_name(self) -> str:
+        """The name of :attr:`reading`, "force" or "difference" (of concrete values)."""
+        return PRESSURE_READINGS[int(np.max(jax.device_get(self.reading)))]
 
     def fraction(self, t) -> Float[ArrayLike, "*#batch"]:
         """(P(t) - p_T) / (p_s - p_T) at time t [s]: min(1, t / rise), exactly 1 without a
@@ -309,9 +331,10 @@ def read_pressure(plant, p_L, p_b=None):
     """The load pressure a law reads [Pa]: p_L itself or, with chambers and ``reading =
     "difference"``, the transducers' p_a - p_b = p_L - (1 - alpha) p_b, which is not the
     force's p_a - alpha p_b."""
-    if p_b is None or plant.hydraulics.reading == "force":
+    if p_b is None:
         return p_L
-    return p_L - (1.0 - area_ratio(plant)) * p_b
+    # (the force's reading, index 0: p_L - 0 = p_L exactly)
+    return p_L - plant.hydraulics.reading * ((1.0 - area_ratio(plant)) * p_b)
 
 
 def chamber_start(plant, p_L, t=0.0):

@@ -214,7 +214,7 @@ def _hydraulics_dict(plant: Plant) -> dict:
     if hyd.rod is not None:
         out["rod_m"] = jax.device_get(hyd.rod).tolist()
         out["area_ratio"] = jax.device_get(area_ratio(plant)).tolist()
-        out["reading"] = hyd.reading
+        out["reading"] = hyd.reading_name
     if math.isfinite(float(jnp.max(hyd.supply))):  # the cylinder's (not the paper's model)
         for name, unit in _HYD_UNITS.items():
             out[f"{name}_{unit}"] = jax.device_get(getattr(hyd, name)).tolist()
