@@ -171,7 +171,7 @@ def test_real_bench_reading():
     assert float(plant.hydraulics.rod) == 0.016 and plant.sensors is not None
 
 
-def test_real_bench_difference_reading_reaches_the_runs(monkeypatch):
+def test_real_bench_difference_reading_reaches_the_runs():
     """bench=real-difference: the bench runs take their -real twins and their laws read
     p_a - p_b (``RunSpec.pressure_reading``): the run is asked for it, and the RunSpec's
     plant then gives the law p_L - (1 - alpha) p_b, alpha = 1 - (pi 16^2 / 4 mm^2) / A_p
@@ -182,16 +182,10 @@ def test_real_bench_difference_reading_reaches_the_runs(monkeypatch):
     r = Reading(bench="real-difference")
     assert r.for_scenario("sim-tbc") == Reading()
     assert reading_scenario(r, "bench-a").name == "bench-a-real"
-    asked = []
-
-    def fake_run(sc, ctrl, **kw):
-        asked.append((sc.name, kw.get("pressure_reading")))
-        raise RuntimeError("stop here")
-
-    monkeypatch.setattr(_readings, "run", fake_run)
-    for _label, _, job in _readings.reading_runs(r, t1=0.1, steady_from=0.0, bench_gains={}):
-        with pytest.raises(RuntimeError):
-            job()
+    asked = [
+        (a[0].name, kw["pressure_reading"])
+        for _, _, (a, kw), _ in _readings.reading_runs(r, t1=0.1, steady_from=0.0, bench_gains={})
+    ]
     assert ("bench-b-real", "difference") in asked and ("sim-tbc", None) in asked
     assert all((reading == "difference") == name.endswith("-real") for name, reading in asked)
     plant = ea.RunSpec(scenario="bench-b-real", pressure_reading="difference").plant()

@@ -280,6 +280,34 @@ def test_run_many_keeps_the_order_and_shares_one_compilation(monkeypatch):
         np.testing.assert_array_equal(np.asarray(a.signals.u), np.asarray(b.signals.u))
 
 
+def test_run_many_starts_the_first_job_of_each_program_first():
+    """With each job's program key, one thread starts the first job of each key before the
+    others (then the rest in their order), and the results keep the jobs' order."""
+    started = []
+    jobs = [lambda i=i: (started.append(i), 10 * i)[1] for i in range(6)]
+    keys = ["a", "a", "b", "a", "c", "b"]
+    assert COMPUTE.run_many(jobs, threads=1, programs=keys) == [0, 10, 20, 30, 40, 50]
+    assert started == [0, 2, 4, 1, 3, 5]
+
+
+def test_program_key_tells_which_runs_share_a_program():
+    """Equal keys where only data differ (end stops on or off, a supply, delay, pressure
+    reading or gains), different ones for another controller, control mode, chambers or
+    horizon; nothing is built (no compilation: the key of a new horizon costs nothing)."""
+    key = RUN.program_key
+    sim, bench = SCENARIOS["sim-tbc"], SCENARIOS["bench-b-real"]
+    assert key(sim, "tbc", t1=0.3) == key(sim, "tbc", t1=0.3, end_stops=False)
+    assert key(sim, "tbc", t1=0.3) == key(sim, "tbc", t1=0.3, gains={"C1": [2.0, 2.0]})
+    assert key(sim, "tbc", t1=0.3) != key(sim, "pid", t1=0.3)
+    assert key(sim, "tbc", t1=0.3) != key(sim, "tbc", t1=0.4)
+    assert key(sim, "tbc", t1=0.3) != key(SCENARIOS["bench-b"], "tbc", t1=0.3)
+    real = key(bench, "tbc", t1=0.3)
+    assert real != key(SCENARIOS["bench-b"], "tbc", t1=0.3)  # chambers
+    for kw in ({"supply_bar": 80.0, "rod_mm": 16.0}, {"delay": 0.01}, {"end_stops": False}):
+        assert key(bench, "tbc", t1=0.3, **kw) == real, kw
+    assert key(bench, "tbc", t1=0.3, pressure_reading="difference") == real
+
+
 def test_hydraulic_limits_name_the_limit_a_run_met():
     """On constructed last moments of a run: at the rails with the rod at the flow limit
     (the speed the open valve passes, from the rated flow by hand) the flow binds; at the

@@ -42,19 +42,29 @@ def run_threads() -> int:
     return max(1, min(4, len(available_cores())))
 
 
-def run_many(jobs: list, *, threads: int | None = None, on_done=None) -> list:
+def run_many(jobs: list, *, threads: int | None = None, on_done=None, programs=None) -> list:
     """Call each of ``jobs`` (functions of no arguments, e.g. an :func:`ehaarm.run_scenario`) on a pool of
     ``threads`` (default :func:`run_threads`) and return their results in the order of
     ``jobs``. XLA compiles and runs outside Python's lock (tracing holds it), so runs of
     different programs overlap; runs of one program share one compilation (the
     scenario run's compile cache), and each result is what the job gives alone.
-    ``on_done(index, result)`` is called in this thread as each job finishes. The first
-    error raised by a job is raised here, after the jobs already started have finished
-    (none is started after it)."""
+    ``programs``: per job, the key of its compiled program (:func:`ehaarm._simulate.program_key`);
+    the first job of each key then starts before the others, so that no thread waits for
+    another one's compilation while a program is still to be built (an order only: the
+    results are the same in any order). ``on_done(index, result)`` is called in this thread
+    as each job finishes. The first error raised by a job is raised here, after the jobs
+    already started have finished (none is started after it)."""
     threads = run_threads() if threads is None else threads
     results: list = [None] * len(jobs)
+    order = list(range(len(jobs)))
+    if programs is not None:
+        first: dict = {}
+        for i, key in enumerate(programs):
+            first.setdefault(key, i)
+        starts = set(first.values())
+        order.sort(key=lambda i: (i not in starts, i))
     with concurrent.futures.ThreadPoolExecutor(max_workers=threads) as pool:
-        pending = {pool.submit(job): i for i, job in enumerate(jobs)}
+        pending = {pool.submit(jobs[i]): i for i in order}
         try:
             for future in concurrent.futures.as_completed(pending):
                 i = pending[future]
@@ -510,16 +520,16 @@ class kept_jit:
         with self._lock:
             self._programs.clear()
 
-    def compiled(self, *args):
-        """(a function of ``args``, seconds spent building or loading it in this call, the
-        tracing and lowering part of them, whether it was loaded whole from the kept
-        programs); 0, 0, False where this process had built it."""
+    @staticmethod
+    def signature(*args) -> tuple:
+        """What sets the program for ``args`` apart (equal signatures, one program): the
+        arguments' structure, the shapes and places of their arrays, their other leaves, and
+        JAX's contexts that shape a trace, as jax.jit's own cache keys on them."""
         leaves, tdef = jax.tree_util.tree_flatten(args)
         is_dyn = tuple(eqx.is_array(x) for x in leaves)
         static = tuple(None if d else x for x, d in zip(leaves, is_dyn))
         shapes = tuple(_array_text(x) if d else None for x, d in zip(leaves, is_dyn))
-        # where the arguments live (a program runs on the devices it was compiled for) and
-        # JAX's contexts that shape a trace, as jax.jit's own cache keys on them
+        # (a program runs on the devices it was compiled for)
         placed = tuple(
             x.sharding if getattr(x, "committed", False) else None
             for x, d in zip(leaves, is_dyn)
@@ -529,7 +539,17 @@ class kept_jit:
             getattr(jax.config, k, None)
             for k in ("jax_enable_x64", "jax_default_device", "jax_default_matmul_precision")
         )
-        key = (tdef, shapes, static, placed, contexts)
+        return (tdef, shapes, static, placed, contexts)
+
+    def compiled(self, *args):
+        """(a function of ``args``, seconds spent building or loading it in this call, the
+        tracing and lowering part of them, whether it was loaded whole from the kept
+        programs); 0, 0, False where this process had built it."""
+        leaves, tdef = jax.tree_util.tree_flatten(args)
+        is_dyn = tuple(eqx.is_array(x) for x in leaves)
+        static = tuple(None if d else x for x, d in zip(leaves, is_dyn))
+        key = self.signature(*args)
+        placed = key[3]
         devices = {d for sh in placed if sh is not None for d in sh.device_set}
         device = next(iter(devices)) if len(devices) == 1 else None
         with self._lock:

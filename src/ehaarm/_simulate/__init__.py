@@ -42,6 +42,7 @@ from ._rollout import whole_steps as whole_steps
 from ._run import RunResult as RunResult
 from ._run import controller_params as controller_params
 from ._run import format_run_summary as format_run_summary
+from ._run import program_key as program_key
 from ._run import run as run
 from ._run import summary_dict as summary_dict
 from ._run import trajectory_arrays as trajectory_arrays

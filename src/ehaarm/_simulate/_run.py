@@ -75,6 +75,65 @@ def _run_jit(
     return r, s, metrics(r, s, umax, steady_from)
 
 
+@dataclasses.dataclass(frozen=True)
+class _Inputs:
+    """A scenario run's checked inputs: its spec, controller and plant, and the arguments of
+    its program."""
+
+    spec: RunSpec
+    ctrl: object
+    controller_name: str
+    plant: object
+    solver: SolverOptions
+    args: tuple
+
+
+def _inputs(
+    spec, controller_name, *, controller, solver, base_plant, qdot0, p0, **fields
+) -> _Inputs:
+    label = controller_name  # (with an instance: its label, as the meta records it)
+    if not isinstance(spec, RunSpec):
+        builtin = None if controller is not None else controller_name
+        spec = RunSpec(scenario=spec, controller=builtin, **fields)
+    elif controller_name is not None or fields:
+        raise TypeError("give a RunSpec alone, or a scenario with the RunSpec's fields")
+    if spec.engine != "adaptive":
+        raise SpecError("engine", "{engine} of a scenario run is adaptive (diffrax)")
+    if controller is None:
+        if spec.controller is None:
+            raise SpecError("controller", "name a {controller}: pid, tbc or annc")
+        controller = make_controller(
+            spec.controller, w0=spec.w0, gains=spec.gains, leak_to=spec.leak_to
+        )
+    ctrl = controller
+    controller_name = label or spec.controller or type(ctrl).__name__.lower()
+    plant = spec.plant(base=base_plant)
+    demand = spec.scenario_obj.demand()
+    period = spec.period
+    spec.check_start(plant, ctrl.ppc, demand)
+    if solver is None:
+        solver = SolverOptions(max_steps=spec.step_budget)
+        if spec.dt is not None:
+            solver = dataclasses.replace(solver, fixed=True, dt=spec.dt)
+    qdot0 = jnp.zeros(2) if qdot0 is None else jnp.asarray(qdot0, dtype=float)
+    p0 = jnp.zeros(2) if p0 is None else jnp.asarray(p0, dtype=float)
+    args = (
+        superset_plant(plant, period),  # one program for the options that are data
+        ctrl,
+        demand,
+        spec.q0(),
+        qdot0,
+        p0,
+        jnp.asarray(spec.saturation, dtype=float),
+        float(spec.horizon),
+        period,
+        float(spec.save_dt),
+        solver,
+        float(spec.steady_from),
+    )
+    return _Inputs(spec, ctrl, controller_name, plant, solver, args)
+
+
 def run(
     spec: RunSpec | Scenario,
     controller_name: str | None = None,
@@ -94,51 +153,22 @@ def run(
     engine's options; ``base_plant`` replaces the nominal plant that the scenario's factors
     multiply; ``qdot0`` [rad/s] and ``p0`` [Pa] set the initial velocity and load pressure
     (default zero); ``seed`` is recorded. The spec is checked before any work."""
-    label = controller_name  # (with an instance: its label, as the meta records it)
-    if not isinstance(spec, RunSpec):
-        builtin = None if controller is not None else controller_name
-        spec = RunSpec(scenario=spec, controller=builtin, **fields)
-    elif controller_name is not None or fields:
-        raise TypeError("give a RunSpec alone, or a scenario with the RunSpec's fields")
-    if spec.engine != "adaptive":
-        raise SpecError("engine", "{engine} of a scenario run is adaptive (diffrax)")
-    if controller is None:
-        if spec.controller is None:
-            raise SpecError("controller", "name a {controller}: pid, tbc or annc")
-        controller = make_controller(
-            spec.controller, w0=spec.w0, gains=spec.gains, leak_to=spec.leak_to
-        )
-    ctrl = controller
-    controller_name = label or spec.controller or type(ctrl).__name__.lower()
+    inputs = _inputs(
+        spec,
+        controller_name,
+        controller=controller,
+        solver=solver,
+        base_plant=base_plant,
+        qdot0=qdot0,
+        p0=p0,
+        **fields,
+    )
+    spec, ctrl, plant, args = inputs.spec, inputs.ctrl, inputs.plant, inputs.args
+    controller_name, solver = inputs.controller_name, inputs.solver
     scenario = spec.scenario_obj
-    plant = spec.plant(base=base_plant)
-    demand = scenario.demand()
     umax, t1, period, save_dt = spec.saturation, spec.horizon, spec.period, spec.save_dt
     steady_from = spec.steady_from
-    spec.check_start(plant, ctrl.ppc, demand)
-    q0 = spec.q0()
-    if solver is None:
-        solver = SolverOptions(max_steps=spec.step_budget)
-        if spec.dt is not None:
-            solver = dataclasses.replace(solver, fixed=True, dt=spec.dt)
-    qdot0 = jnp.zeros(2) if qdot0 is None else jnp.asarray(qdot0, dtype=float)
-    p0 = jnp.zeros(2) if p0 is None else jnp.asarray(p0, dtype=float)
-    # one program for the plant's options that are data (superset_plant)
-    sim_plant = superset_plant(plant, period)
-    args = (
-        sim_plant,
-        ctrl,
-        demand,
-        q0,
-        qdot0,
-        p0,
-        jnp.asarray(umax, dtype=float),
-        float(t1),
-        period,
-        float(save_dt),
-        solver,
-        float(steady_from),
-    )
+    q0, qdot0, p0 = args[3:6]
     compiled, compile_s, trace_s, loaded = _run_jit.compiled(*args)
     t0 = time.perf_counter()
     r, s, m = compiled(*args)
@@ -183,6 +213,34 @@ def run(
         trace_s=trace_s,
         loaded=loaded,
     )
+
+
+def program_key(
+    spec: RunSpec | Scenario,
+    controller_name: str | None = None,
+    *,
+    controller=None,
+    solver: SolverOptions | None = None,
+    base_plant=None,
+    qdot0=None,
+    p0=None,
+    seed: int = 0,
+    **fields,
+) -> tuple:
+    """The key of the compiled program that :func:`run` with the same arguments runs:
+    runs with equal keys share one program (checks the spec as :func:`run` does, and builds
+    nothing)."""
+    inputs = _inputs(
+        spec,
+        controller_name,
+        controller=controller,
+        solver=solver,
+        base_plant=base_plant,
+        qdot0=qdot0,
+        p0=p0,
+        **fields,
+    )
+    return _run_jit.signature(*inputs.args)
 
 
 def controller_params(ctrl) -> dict:

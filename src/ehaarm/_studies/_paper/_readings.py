@@ -78,7 +78,7 @@ from ..._model import (
     gravity,
 )
 from ..._registry import make_controller
-from ..._simulate import SCENARIOS, SolverOptions, run, trajectory_arrays
+from ..._simulate import SCENARIOS, SolverOptions, program_key, run, trajectory_arrays
 from ..._units import DEG
 from ._claims import score_claims
 from ._report import programs_text
@@ -285,11 +285,12 @@ def _start(r: Reading, scenario, plant: Plant):
 
 
 def reading_runs(r: Reading, *, t1, steady_from, bench_gains) -> list:
-    """(label, key, job) of each of the study's runs under reading ``r``: ``key`` is the
-    part of the reading that the run depends on (equal keys, equal runs), ``job()`` runs it
-    and returns (its scored trajectory, its status, its seconds)."""
+    """(label, key, arguments, job) of each of the study's runs under reading ``r``:
+    ``key`` is the part of the reading that the run depends on (equal keys, equal runs),
+    ``arguments`` the (positional, keyword) arguments of its :func:`ehaarm.run_scenario`, and
+    ``job()`` runs it and returns (its scored trajectory, its status, its seconds)."""
 
-    def job(rs, sc_name, ctrl, gset):
+    def arguments(rs, sc_name, ctrl, gset):
         sc = reading_scenario(rs, sc_name)
         base = reading_plant(rs)
         gains = bench_gains.get(ctrl) if gset == "bench" else None
@@ -304,23 +305,23 @@ def reading_runs(r: Reading, *, t1, steady_from, bench_gains) -> list:
                 lambda c: c.model.oracle, controller, plant, is_leaf=lambda x: x is None
             )
         q0, p0 = _start(rs, sc, plant)
-        reading = "difference" if rs.bench == "real-difference" else None
-        res = run(
-            sc,
-            ctrl,
-            controller=controller,
-            scales=scales,
-            t1=t1,
-            q0_deg=q0,
-            p0=p0,
-            steady_from=steady_from,
-            base_plant=base,
-            end_stops=base.stops is not None,
-            pressure_reading=reading,
+        return (sc, ctrl), {
+            "controller": controller,
+            "scales": scales,
+            "t1": t1,
+            "q0_deg": q0,
+            "p0": p0,
+            "steady_from": steady_from,
+            "base_plant": base,
+            "end_stops": base.stops is not None,
+            "pressure_reading": "difference" if rs.bench == "real-difference" else None,
             # the sharpest friction tanh (0.01 rad/s) is stiff: up to ~3e4 1/s
-            solver=SolverOptions(max_steps=2_000_000),
-        )
-        scored = scored_arrays(trajectory_arrays(res), controller, res, sc)
+            "solver": SolverOptions(max_steps=2_000_000),
+        }
+
+    def job(a, kw):
+        res = run(*a, **kw)
+        scored = scored_arrays(trajectory_arrays(res), kw["controller"], res, a[0])
         wall = res.wall_s + res.compile_s
         return scored, res.meta["status"], wall, res.compile_s, res.trace_s, res.loaded
 
@@ -328,9 +329,8 @@ def reading_runs(r: Reading, *, t1, steady_from, bench_gains) -> list:
     for sc_name, ctrl, gset in COMPARISONS:
         rs = r.for_scenario(sc_name)
         label = f"{sc_name}_{ctrl}"
-        out.append(
-            (label, (label, rs.affects(ctrl)), functools.partial(job, rs, sc_name, ctrl, gset))
-        )
+        a, kw = arguments(rs, sc_name, ctrl, gset)
+        out.append((label, (label, rs.affects(ctrl)), (a, kw), functools.partial(job, a, kw)))
     return out
 
 
@@ -366,25 +366,27 @@ def readings_study(out: Path, *, quick: bool = False, log=print, overwrite: bool
         (name, r, reading_runs(r, t1=t1, steady_from=steady_from, bench_gains=bench))
         for name, r in readings
     ]
-    jobs: dict = {}  # key -> (reading, label, job): each distinct run once
+    jobs: dict = {}  # key -> (reading, label, arguments, job): each distinct run once
     for name, _, rr in runs:
-        for label, key, job in rr:
-            jobs.setdefault(key, (name, label, job))
+        for label, key, args, job in rr:
+            jobs.setdefault(key, (name, label, args, job))
     keys = list(jobs)
     finished = []
 
     def done(i, result):
         finished.append(i)
-        name, label, _ = jobs[keys[i]]
+        name, label, _, _ = jobs[keys[i]]
         log(
             f"[{len(finished):3d}/{len(keys)}] {name}: {label:20s} {result[1]:22s} ({result[2]:.1f} s)"
         )
 
     log(f"{len(readings)} readings, {len(keys)} distinct runs on {run_threads()} thread(s)")
-    results = dict(zip(keys, run_many([j for _, _, j in jobs.values()], on_done=done)))
+    programs = [program_key(*a, **kw) for _, _, (a, kw), _ in jobs.values()]
+    results = run_many([j for *_, j in jobs.values()], programs=programs, on_done=done)
+    results = dict(zip(keys, results))
     rows = []
     for name, r, rr in runs:
-        trajs = {label: results[key][0] for label, key, _ in rr}
+        trajs = {label: results[key][0] for label, key, *_ in rr}
         claims = score_claims(
             trajs, t1=t1, steady_from=steady_from, training=_w0_training(r), umax=20.0
         )

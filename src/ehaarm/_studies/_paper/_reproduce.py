@@ -34,9 +34,16 @@ from ..._io import (
     trajectory_bytes,
     write_all,
 )
-from ..._model import deliverable_speed, has_chambers, rod_speed
+from ..._model import deliverable_speed, rod_speed
 from ..._registry import make_controller
-from ..._simulate import SCENARIOS, STEADY_FROM_S, run, summary_dict, trajectory_arrays
+from ..._simulate import (
+    SCENARIOS,
+    STEADY_FROM_S,
+    program_key,
+    run,
+    summary_dict,
+    trajectory_arrays,
+)
 from ..._units import BAR, DEG
 from ..._version import __version__
 from ._claims import score_claims
@@ -335,21 +342,22 @@ def run_plan(plan: list, *, t1: float, steady_from: float, w0=None, log=print) -
     (:func:`ehaarm._compute.run_many`): per run, in the plan's order, (its result, its
     controller, its summary dict). ``log``: called with a line per run as it finishes."""
 
-    def job(r: PlannedRun):
+    def arguments(r: PlannedRun) -> tuple:
         q0 = None if r.start == "rest" else (np.asarray(r.scenario.demand()(0.0)) / DEG).tolist()
         controller = make_controller(r.controller, w0=w0, gains=r.gains, leak_to=r.leak)
-        res = run(
-            r.scenario,
-            r.controller,
-            controller=controller,
-            t1=t1,
-            gains=r.gains,
-            w0=w0,
-            steady_from=steady_from,
-            q0_deg=q0,
-            leak_to=r.leak,
-        )
-        return res, controller, summary_dict(res)
+        return (r.scenario, r.controller), {
+            "controller": controller,
+            "t1": t1,
+            "gains": r.gains,
+            "w0": w0,
+            "steady_from": steady_from,
+            "q0_deg": q0,
+            "leak_to": r.leak,
+        }
+
+    def job(a, kw):
+        res = run(*a, **kw)
+        return res, kw["controller"], summary_dict(res)
 
     finished = []
 
@@ -363,27 +371,12 @@ def run_plan(plan: list, *, t1: float, steady_from: float, w0=None, log=print) -
             f"({res.wall_s:.1f} s + compile {res.compile_s:.1f} s)"
         )
 
-    # one run of each program first, so that no thread of the pool waits for another one's
-    # compilation while a program is still to be built (a scheduling order only: the
-    # results are the same in any order)
-    first: dict = {}
-    for i, r in enumerate(plan):
-        first.setdefault(_program_key(r), i)
-    order = sorted(range(len(plan)), key=lambda i: (i not in first.values(), i))
-    results = run_many(
-        [functools.partial(job, plan[i]) for i in order],
-        on_done=lambda j, result: done(order[j], result),
+    calls = [arguments(r) for r in plan]
+    return run_many(
+        [functools.partial(job, a, kw) for a, kw in calls],
+        programs=[program_key(*a, **kw) for a, kw in calls],
+        on_done=done,
     )
-    out = [None] * len(plan)
-    for j, i in enumerate(order):
-        out[i] = results[j]
-    return out
-
-
-def _program_key(r: PlannedRun) -> tuple:
-    """What sets a run's program apart: its controller, continuous or sampled control, and
-    chambers (the rest of a sampled plant is data, ``ehaarm._simulate._link.superset_plant``)."""
-    return (r.controller, r.scenario.sample_period is None, has_chambers(r.scenario.plant()))
 
 
 def ablation_table(summaries: dict, trajs: dict) -> dict:
