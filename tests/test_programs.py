@@ -51,6 +51,12 @@ def test_superset_of_the_chambers_plant_without_link_options():
     _compare(dataclasses.replace(real, valve=None, sensors=None, delay=0.0))
 
 
+def test_superset_of_the_plant_without_stops():
+    """bench-b without end stops, in the superset (stops that no joint reaches): the rollout
+    of the plant that has none."""
+    _compare(dataclasses.replace(SCENARIOS["bench-b"].plant(), stops=None))
+
+
 def test_superset_keeps_the_options_a_plant_has():
     real = SCENARIOS["bench-b-real"].plant()
     sup = superset_plant(real, 0.005)
@@ -102,7 +108,7 @@ class _Compiles(logging.Handler):
 
 def test_new_option_values_reuse_the_program():
     """A second run with another supply, delay, valve bandwidth, sensor noise, gains or
-    pressure reading compiles nothing (JAX's compile log): the values are data of one program."""
+    pressure reading, or without end stops, compiles nothing (JAX's compile log): the values are data of one program."""
     sc = SCENARIOS["bench-b-real"]
     base = {"t1": 0.05, "save_dt": 0.005}
     runs = [
@@ -114,6 +120,7 @@ def test_new_option_values_reuse_the_program():
         {"noise_deg": 0.02, "noise_bar": 0.5, "encoder_counts": 4096.0},
         {"gains": {"kp": [1.5, 1.0]}},
         {"pressure_reading": "difference"},
+        {"end_stops": False},
     ]
     ehaarm.run_scenario(sc, "pid", **base)  # the program, compiled (or read from the cache) once
     handler = _Compiles()
@@ -164,46 +171,3 @@ def test_switched_off_stops_push_nothing():
         b = ehaarm.vector_field(dataclasses.replace(free, stops=off), q, qdot, p_L, u)
         for x, y in zip(a, b):
             assert np.array_equal(np.asarray(x), np.asarray(y))
-
-
-@pytest.mark.parametrize("scenario", ["sim-tbc", "bench-b"])
-def test_runs_with_and_without_stops_share_a_program(scenario):
-    """A run without end stops reuses the program of the run with them (nothing compiled,
-    JAX's compile log) and gives the rollout of a program built for the plant without
-    stops, to rounding; the stops did act in the run with them."""
-    sc = SCENARIOS[scenario]
-    kw = {"t1": 0.3, "save_dt": 0.01}
-    with_stops = ehaarm.run_scenario(sc, "tbc", **kw)
-    handler = _Compiles()
-    logger = logging.getLogger("jax")
-    old = logger.level
-    logger.addHandler(handler)
-    logger.setLevel(logging.DEBUG)
-    try:
-        with jax.log_compiles():
-            free = ehaarm.run_scenario(sc, "tbc", end_stops=False, **kw)
-    finally:
-        logger.removeHandler(handler)
-        logger.setLevel(old)
-    assert [n for n in handler.names if "run_jit" in n] == [] and free.compile_s == 0.0
-    assert free.meta["end_stops"] is False and with_stops.meta["end_stops"] is True
-    plant = dataclasses.replace(sc.plant(), stops=None)
-    if sc.sample_period is not None:  # (the sampled options switched off, as the run has them)
-        plant = dataclasses.replace(superset_plant(plant, sc.sample_period), stops=None)
-    own = eqx.filter_jit(
-        lambda p, c: simulate(
-            p,
-            c,
-            sc.demand(),
-            sc.q0(),
-            t1=kw["t1"],
-            umax=free.meta["umax_mA"],
-            sample_period=sc.sample_period,
-            save_dt=kw["save_dt"],
-        )
-    )(plant, ehaarm.make_controller("tbc"))
-    for name in ("q", "qdot", "p_L"):
-        a, b = np.asarray(getattr(own, name)), np.asarray(getattr(free.rollout, name))
-        assert np.abs(a - b).max() <= 1e-9 * np.abs(a).max(), name
-    # the run starts at rest on the lower stops: without them the joints fall through
-    assert np.abs(np.asarray(free.rollout.q) - np.asarray(with_stops.rollout.q)).max() > 1e-3
