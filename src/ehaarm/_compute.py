@@ -521,13 +521,18 @@ class kept_jit:
             self._programs.clear()
 
     @staticmethod
+    def _split(args) -> tuple:
+        """(leaves, structure, which leaves are arrays, the other leaves) of ``args``."""
+        leaves, tdef = jax.tree_util.tree_flatten(args)
+        is_dyn = tuple(eqx.is_array(x) for x in leaves)
+        return leaves, tdef, is_dyn, tuple(None if d else x for x, d in zip(leaves, is_dyn))
+
+    @staticmethod
     def signature(*args) -> tuple:
         """What sets the program for ``args`` apart (equal signatures, one program): the
         arguments' structure, the shapes and places of their arrays, their other leaves, and
         JAX's contexts that shape a trace, as jax.jit's own cache keys on them."""
-        leaves, tdef = jax.tree_util.tree_flatten(args)
-        is_dyn = tuple(eqx.is_array(x) for x in leaves)
-        static = tuple(None if d else x for x, d in zip(leaves, is_dyn))
+        leaves, tdef, is_dyn, static = kept_jit._split(args)
         shapes = tuple(_array_text(x) if d else None for x, d in zip(leaves, is_dyn))
         # (a program runs on the devices it was compiled for)
         placed = tuple(
@@ -545,9 +550,7 @@ class kept_jit:
         """(a function of ``args``, seconds spent building or loading it in this call, the
         tracing and lowering part of them, whether it was loaded whole from the kept
         programs); 0, 0, False where this process had built it."""
-        leaves, tdef = jax.tree_util.tree_flatten(args)
-        is_dyn = tuple(eqx.is_array(x) for x in leaves)
-        static = tuple(None if d else x for x, d in zip(leaves, is_dyn))
+        leaves, tdef, is_dyn, static = self._split(args)
         key = self.signature(*args)
         placed = key[3]
         devices = {d for sh in placed if sh is not None for d in sh.device_set}

@@ -89,7 +89,15 @@ class _Inputs:
 
 
 def _inputs(
-    spec, controller_name, *, controller, solver, base_plant, qdot0, p0, **fields
+    spec,
+    controller_name,
+    *,
+    controller=None,
+    solver=None,
+    base_plant=None,
+    qdot0=None,
+    p0=None,
+    **fields,
 ) -> _Inputs:
     label = controller_name  # (with an instance: its label, as the meta records it)
     if not isinstance(spec, RunSpec):
@@ -215,32 +223,12 @@ def run(
     )
 
 
-def program_key(
-    spec: RunSpec | Scenario,
-    controller_name: str | None = None,
-    *,
-    controller=None,
-    solver: SolverOptions | None = None,
-    base_plant=None,
-    qdot0=None,
-    p0=None,
-    seed: int = 0,
-    **fields,
-) -> tuple:
+def program_key(spec: RunSpec | Scenario, controller_name: str | None = None, **kwargs) -> tuple:
     """The key of the compiled program that :func:`run` with the same arguments runs:
     runs with equal keys share one program (checks the spec as :func:`run` does, and builds
     nothing)."""
-    inputs = _inputs(
-        spec,
-        controller_name,
-        controller=controller,
-        solver=solver,
-        base_plant=base_plant,
-        qdot0=qdot0,
-        p0=p0,
-        **fields,
-    )
-    return _run_jit.signature(*inputs.args)
+    kwargs.pop("seed", None)  # (recorded only)
+    return _run_jit.signature(*_inputs(spec, controller_name, **kwargs).args)
 
 
 def controller_params(ctrl) -> dict:
