@@ -532,7 +532,10 @@ class kept_jit:
         """What sets the program for ``args`` apart (equal signatures, one program): the
         arguments' structure, the shapes and places of their arrays, their other leaves, and
         JAX's contexts that shape a trace, as jax.jit's own cache keys on them."""
-        leaves, tdef, is_dyn, static = kept_jit._split(args)
+        return kept_jit._signature(*kept_jit._split(args))
+
+    @staticmethod
+    def _signature(leaves, tdef, is_dyn, static) -> tuple:
         shapes = tuple(_array_text(x) if d else None for x, d in zip(leaves, is_dyn))
         # (a program runs on the devices it was compiled for)
         placed = tuple(
@@ -551,7 +554,7 @@ class kept_jit:
         tracing and lowering part of them, whether it was loaded whole from the kept
         programs); 0, 0, False where this process had built it."""
         leaves, tdef, is_dyn, static = self._split(args)
-        key = self.signature(*args)
+        key = self._signature(leaves, tdef, is_dyn, static)
         placed = key[3]
         devices = {d for sh in placed if sh is not None for d in sh.device_set}
         device = next(iter(devices)) if len(devices) == 1 else None
