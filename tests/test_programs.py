@@ -171,3 +171,28 @@ def test_switched_off_stops_push_nothing():
         b = ehaarm.vector_field(dataclasses.replace(free, stops=off), q, qdot, p_L, u)
         for x, y in zip(a, b):
             assert np.array_equal(np.asarray(x), np.asarray(y))
+
+
+def test_simulate_signals_and_metrics_compile_one_program_each_outside_jit():
+    """Called outside jit (as a user in a notebook would), each of simulate, signals and
+    metrics compiles one program, not one per operation (a few hundred before)."""
+    sc = SCENARIOS["sim-pid"]
+    plant, ctrl, demand = sc.plant(), ehaarm.make_controller("pid"), sc.demand()
+    handler = _Compiles()
+    logger = logging.getLogger("jax")
+    old = logger.level
+    logger.addHandler(handler)
+    logger.setLevel(logging.DEBUG)
+    try:
+        with jax.log_compiles():
+            # (a horizon of its own: no other test has compiled these shapes)
+            roll = ehaarm.simulate(plant, ctrl, demand, sc.q0(), t1=0.07, umax=20.0)
+            sig = ehaarm.signals(roll, plant, ctrl, demand, 20.0)
+            m = ehaarm.metrics(roll, sig, 20.0, steady_from=0.03)
+    finally:
+        logger.removeHandler(handler)
+        logger.setLevel(old)
+    assert roll.q.shape == (8, 2) and np.isfinite(float(m.rms_e[0]))
+    programs = [n for n in handler.names if n.startswith("jit(_")]
+    assert sorted(set(programs)) == ["jit(_metrics)", "jit(_signals)", "jit(_simulate)"]
+    assert len(set(handler.names)) <= 8, sorted(set(handler.names))

@@ -158,6 +158,28 @@ def simulate(
     umax = jnp.asarray(umax, dtype=q0.dtype)
     stop = controller.uses_ppc if stop_on_violation is None else stop_on_violation
     adjoint = diffrax.RecursiveCheckpointAdjoint() if adjoint is None else adjoint
+    period = None if sample_period is None else float(sample_period)
+    return _simulate(
+        plant, controller, demand, q0, qdot0, p0, umax, t1, period, save_dt, solver, stop, adjoint
+    )
+
+
+@eqx.filter_jit  # (called outside jit, one program instead of one per operation)
+def _simulate(
+    plant,
+    controller,
+    demand,
+    q0,
+    qdot0,
+    p0,
+    umax,
+    t1,
+    sample_period,
+    save_dt,
+    solver,
+    stop,
+    adjoint,
+) -> Rollout:
     c0 = controller.init_state(0.0, q0, qdot0, p0)
     extra = plant_extras(
         plant, controller, demand, umax, q0, qdot0, p0, c0, continuous=sample_period is None
@@ -175,7 +197,7 @@ def simulate(
             stop,
             adjoint,
         )
-    controller = controller.sampled(float(sample_period))
+    controller = controller.sampled(sample_period)
     return _simulate_sampled(
         plant,
         controller,
@@ -183,7 +205,7 @@ def simulate(
         (q0, qdot0, p0, c0, extra.get("p_b")),
         t1,
         umax,
-        float(sample_period),
+        sample_period,
         save_dt,
         solver,
         stop,

@@ -59,6 +59,14 @@ def metrics(
     the saturation that ``sat_frac`` counts (inf: none); ``steady_from`` [s] starts the
     steady-state window of ``steady_max_e`` (default 10 s). Pure jnp: jit- and
     vmap-able."""
+    dtype = rollout.ts.dtype
+    return _metrics(
+        rollout, sig, jnp.asarray(umax, dtype=dtype), jnp.asarray(steady_from, dtype=dtype)
+    )
+
+
+@eqx.filter_jit  # (called outside jit, one program instead of one per operation)
+def _metrics(rollout, sig, umax, steady_from) -> Metrics:
     valid = rollout.valid
     ts = rollout.ts
     v2 = valid[:, None]
@@ -67,7 +75,6 @@ def metrics(
     n_valid = jnp.maximum(jnp.sum(valid), 1)
     dt = ts[1] - ts[0]
     u = jnp.where(v2, sig.u, 0.0)
-    umax = jnp.asarray(umax, dtype=u.dtype)
     either = jnp.any(saturated(sig.u_cmd, umax), axis=1) & valid
     margin = jnp.where(valid, sig.margin, jnp.inf)
     outside = valid & (sig.margin <= 0)

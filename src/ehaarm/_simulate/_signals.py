@@ -51,7 +51,11 @@ def signals(
     (``Rollout.law_output``, the adaptive path's sampled runs), it is used instead of
     evaluating the law again."""
 
-    umax = jnp.asarray(umax, dtype=rollout.q.dtype)
+    return _signals(rollout, plant, controller, demand, jnp.asarray(umax, dtype=rollout.q.dtype))
+
+
+@eqx.filter_jit  # (called outside jit, one program instead of one per operation)
+def _signals(rollout, plant, controller, demand, umax) -> Signals:
     if rollout.sample_period is not None:
         controller = controller.sampled(rollout.sample_period)
 
