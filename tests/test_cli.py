@@ -159,6 +159,7 @@ def test_stopped_run_is_labelled(tmp_path, capsys):
 
 def test_bench_defaults_to_shipped_bench_gains(tmp_path, capsys):
     out = tmp_path / "b.npz"
+    # (bench-a's TBC over 1 s: the program of test_stopped_run_is_labelled, gains are data)
     assert (
         main(
             [
@@ -168,7 +169,7 @@ def test_bench_defaults_to_shipped_bench_gains(tmp_path, capsys):
                 "--controller",
                 "tbc",
                 "--t1",
-                "0.1",
+                "1",
                 "--out",
                 str(out),
             ]
@@ -189,7 +190,7 @@ def test_bench_defaults_to_shipped_bench_gains(tmp_path, capsys):
                 "--controller",
                 "tbc",
                 "--t1",
-                "0.1",
+                "1",
                 "--gains",
                 "paper",
                 "--out",

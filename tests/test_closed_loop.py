@@ -136,8 +136,9 @@ def test_bench_with_paper_gains_is_unstable_at_5ms():
     """C3 T = 2000 * 5 ms = 10: the sampled TBC cannot hold (docs/model.md, sampled control)."""
     free = run(get_scenario("bench-a"), "tbc", t1=1.0, umax=np.inf)
     assert int(free.rollout.status) != ea.OK
-    # with the 20 mA saturation it chatters between the rails instead
-    sat = run(get_scenario("bench-a"), "tbc", t1=2.0)
+    # with the 20 mA saturation it chatters between the rails instead (the same program:
+    # the saturation is data)
+    sat = run(get_scenario("bench-a"), "tbc", t1=1.0)
     assert float(sat.metrics.sat_frac) > 0.5
 
 
