@@ -203,6 +203,7 @@ def test_fast_loop_stops_at_the_envelope_violation_the_adaptive_solver_finds(uma
     on it near t = 1.4 s: the stage loop must
     report it and stop within a few steps of the event that diffrax's adaptive solver
     locates (fast t_stop is the start of the step whose stage states first leave)."""
+    import equinox as eqx
     import jax
     import jax.numpy as jnp
 
@@ -215,9 +216,10 @@ def test_fast_loop_stops_at_the_envelope_violation_the_adaptive_solver_finds(uma
     with jax.enable_x64(True):
         ref = simulate(plant, ctrl, dem, q0, t1=2.0, umax=umax)
         solver = FastSolver(dt=2.5e-4, dtype="float64", method=method)
-        _, status, t_stop = jax.jit(
-            lambda: fast_rollout(plant, ctrl, dem, q0, jnp.asarray(umax), 2.0, solver)
-        )()
+        # (the saturation an argument: both values share one program per method)
+        _, status, t_stop = eqx.filter_jit(fast_rollout)(
+            plant, ctrl, dem, q0, jnp.asarray(umax), 2.0, solver
+        )
     assert int(ref.status) == ENVELOPE and int(status) == ENVELOPE
     assert 1.0 < float(ref.t_stop) < 1.8
     # at most 4 steps early, never late
