@@ -196,3 +196,25 @@ def test_simulate_signals_and_metrics_compile_one_program_each_outside_jit():
     programs = [n for n in handler.names if n.startswith("jit(_")]
     assert sorted(set(programs)) == ["jit(_metrics)", "jit(_signals)", "jit(_simulate)"]
     assert len(set(handler.names)) <= 8, sorted(set(handler.names))
+
+
+def test_the_continuous_law_is_traced_once_per_kind_of_argument(monkeypatch):
+    """diffrax traces the closed loop's vector field several times in one solve, for its
+    shapes and for its steps (five times here, sim-tbc's TBC); as a jitted function of its
+    arguments the law in it is traced once for arguments of one kind (all abstract here)."""
+    tbc = ehaarm.tbc()
+    calls = []
+    law = type(tbc).__call__
+
+    def counting(self, *a, **kw):
+        calls.append(1)
+        return law(self, *a, **kw)
+
+    monkeypatch.setattr(type(tbc), "__call__", counting)
+    jax.clear_caches()  # (traces of the same vector field in this process are reused)
+    sc = SCENARIOS["sim-tbc"]
+    shapes = jax.eval_shape(
+        lambda: simulate(sc.plant(), tbc, sc.demand(), sc.q0(), t1=0.03, umax=20.0)
+    )
+    assert shapes.q.shape == (4, 2)
+    assert len(calls) == 1

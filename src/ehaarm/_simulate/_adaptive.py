@@ -221,10 +221,16 @@ def save_grid(t1: float, save_dt: float) -> jnp.ndarray:
     return jnp.linspace(0.0, t1, whole_steps(t1, save_dt) + 1)
 
 
+# diffrax traces the vector field several times, for its shapes and for its steps: as a
+# jitted function of its arguments it is traced once for each kind of argument it meets
+# (sim-tbc's TBC: its law traced twice instead of six times)
+_closed_loop_rhs = eqx.filter_jit(closed_loop_rhs)
+
+
 def _simulate_continuous(plant, controller, demand, y0, t1, umax, save_dt, solver, stop, adjoint):
     ts = save_grid(t1, save_dt)
     args = (plant, controller, demand, umax)
-    rhs = closed_loop_rhs
+    rhs = _closed_loop_rhs
     stateless = not jax.tree_util.tree_leaves(y0[3])
     if stateless:
         # diffrax's Runge-Kutta stages cannot carry an empty subtree: the state of a
@@ -233,7 +239,7 @@ def _simulate_continuous(plant, controller, demand, y0, t1, umax, save_dt, solve
         y0 = y0[:3] + (jnp.zeros((0,), y0[0].dtype),) + y0[4:]
 
         def rhs(t, y, args):
-            d = closed_loop_rhs(t, y[:3] + (c_empty,) + y[4:], args)
+            d = _closed_loop_rhs(t, y[:3] + (c_empty,) + y[4:], args)
             return d[:3] + (y[3],) + d[4:]
 
     def violated(t, y, args, **kw):
