@@ -175,7 +175,7 @@ def test_switched_off_stops_push_nothing():
 
 def test_simulate_signals_and_metrics_compile_one_program_each_outside_jit():
     """Called outside jit (as a user in a notebook would), each of simulate, signals and
-    metrics compiles one program, not one per operation (a few hundred before)."""
+    metrics compiles one program, not one per operation."""
     sc = SCENARIOS["sim-pid"]
     plant, ctrl, demand = sc.plant(), ehaarm.make_controller("pid"), sc.demand()
     handler = _Compiles()
