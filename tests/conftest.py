@@ -26,3 +26,12 @@ jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
 from jaxtyping import install_import_hook  # noqa: E402
 
 install_import_hook("ehaarm", "beartype.beartype")
+
+import pytest  # noqa: E402
+
+
+@pytest.fixture(scope="session")
+def suite_cache() -> str:
+    """The suite's compilation cache, for the commands that tests run in subprocesses: with
+    it they load the programs that other tests (or an earlier suite run) built."""
+    return _cache

@@ -37,20 +37,24 @@ def _cli(args, cache, fault=None, timeout=300):
 
 
 @pytest.fixture(scope="module")
-def cache(tmp_path_factory):
-    return tmp_path_factory.mktemp("jaxcache")
+def cache(suite_cache):
+    return suite_cache
 
 
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory, cache):
-    """The uninterrupted CLI sweep, in each compute mode."""
-    out = {}
-    for workers in ("0", "1"):
-        d = tmp_path_factory.mktemp(f"ref{workers}")
-        p = _cli([*ARGS, "--cpu-workers", workers, "--out", str(d)], cache)
-        assert p.returncode == 0, p.stderr[-2000:]
-        out[workers] = _load(d)
-    return out
+    """The uninterrupted CLI sweep of each compute mode ("0": in process, "1": one worker
+    process), run when a test first asks for that mode."""
+
+    class Runs(dict):
+        def __missing__(self, workers):
+            d = tmp_path_factory.mktemp(f"ref{workers}")
+            p = _cli([*ARGS, "--cpu-workers", workers, "--out", str(d)], cache)
+            assert p.returncode == 0, p.stderr[-2000:]
+            self[workers] = _load(d)
+            return self[workers]
+
+    return Runs()
 
 
 def _load(out):

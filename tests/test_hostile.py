@@ -82,6 +82,13 @@ def _nothing(tmp, done):
     pass
 
 
+def _file(name, text):
+    def make(tmp, done):
+        (tmp / name).write_text(text)
+
+    return make
+
+
 def _reproduced_sweep(tmp, done):  # a sweep's folder, given to another command
     shutil.copytree(done, tmp / "r")
 
@@ -102,6 +109,8 @@ CASES = [
     ("T3 settings nested 1e5 deep, resumed", _settings(DEEP), [*SWEEP, "--out", "r", "--resume"], "nested too deeply"),
     ("T3 settings nested 1e5 deep, replayed", _settings(DEEP), ["simulate", "--from-sweep", "r", "--sample", "1", "--out", "x.npz"], "nested too deeply"),
     ("T3 settings with NaN", _settings('{"settings": {"a": NaN}, "settings_digest": "x"}'), [*SWEEP, "--out", "r", "--resume"], "NaN is not JSON"),
+    ("T3 settings with a key twice", _settings('{"settings": {}, "settings": {}}'), [*SWEEP, "--out", "r", "--resume"], "'settings' appears twice"),
+    ("T3 a gains file with a gain twice", _file("g.json", '{"gains": {"C1": 5, "C1": 7}}'), ["simulate", "--scenario", "sim-tbc", "--controller", "tbc", "--gains", "g.json", "--out", "x.npz"], "'C1' appears twice"),
     ("T5 a W(0) member declaring 1e15 values", _w0("huge"), ["simulate", "--scenario", "sim-tbc", "--controller", "annc", "--w0", "w.npz", "--out", "x.npz"], "declares shape"),
     ("T7 a held-out seed beyond 64 bits", _nothing, [*TUNE, "--heldout", "2", "--heldout-seed", "99999999999999999999999"], "--heldout-seed"),
     ("T7 a sweep seed beyond 64 bits", _nothing, [*SWEEP, "--seed", "99999999999999999999999", "--out", "s"], "--seed"),

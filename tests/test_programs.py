@@ -3,6 +3,7 @@ and, under sampled control, every valve, sensor and delay option present, those 
 switched off by their values (superset_plant), simulates what the plant without them does, and
 a new value of any option reuses the program."""
 
+import contextlib
 import dataclasses
 import logging
 
@@ -106,6 +107,22 @@ class _Compiles(logging.Handler):
             self.names.append(msg.split()[1])
 
 
+@contextlib.contextmanager
+def _compiles():
+    """The names of the programs compiled inside the block, from JAX's compile log."""
+    handler = _Compiles()
+    logger = logging.getLogger("jax")
+    old = logger.level
+    logger.addHandler(handler)
+    logger.setLevel(logging.DEBUG)
+    try:
+        with jax.log_compiles():
+            yield handler.names
+    finally:
+        logger.removeHandler(handler)
+        logger.setLevel(old)
+
+
 def test_new_option_values_reuse_the_program():
     """A second run with another supply, delay, valve bandwidth, sensor noise, gains or
     pressure reading, or without end stops, compiles nothing (JAX's compile log): the values are data of one program."""
@@ -123,18 +140,9 @@ def test_new_option_values_reuse_the_program():
         {"end_stops": False},
     ]
     ehaarm.run_scenario(sc, "pid", **base)  # the program, compiled (or read from the cache) once
-    handler = _Compiles()
-    logger = logging.getLogger("jax")
-    old = logger.level
-    logger.addHandler(handler)
-    logger.setLevel(logging.DEBUG)
-    try:
-        with jax.log_compiles():
-            results = [ehaarm.run_scenario(sc, "pid", **base, **kw) for kw in runs]
-    finally:
-        logger.removeHandler(handler)
-        logger.setLevel(old)
-    assert [n for n in handler.names if "run_jit" in n] == []
+    with _compiles() as names:
+        results = [ehaarm.run_scenario(sc, "pid", **base, **kw) for kw in runs]
+    assert [n for n in names if "run_jit" in n] == []
     assert all(r.compile_s == 0.0 for r in results)
     # the values did reach the program: each run differs from the first
     # (what the law read, angle and pressure: the current saturates over this short run)
@@ -178,24 +186,31 @@ def test_simulate_signals_and_metrics_compile_one_program_each_outside_jit():
     metrics compiles one program, not one per operation."""
     sc = SCENARIOS["sim-pid"]
     plant, ctrl, demand = sc.plant(), ehaarm.make_controller("pid"), sc.demand()
-    handler = _Compiles()
-    logger = logging.getLogger("jax")
-    old = logger.level
-    logger.addHandler(handler)
-    logger.setLevel(logging.DEBUG)
-    try:
-        with jax.log_compiles():
-            # (a horizon of its own: no other test has compiled these shapes)
-            roll = ehaarm.simulate(plant, ctrl, demand, sc.q0(), t1=0.07, umax=20.0)
-            sig = ehaarm.signals(roll, plant, ctrl, demand, 20.0)
-            m = ehaarm.metrics(roll, sig, 20.0, steady_from=0.03)
-    finally:
-        logger.removeHandler(handler)
-        logger.setLevel(old)
+    with _compiles() as names:
+        # (a horizon of its own: no other test has compiled these shapes)
+        roll = ehaarm.simulate(plant, ctrl, demand, sc.q0(), t1=0.07, umax=20.0)
+        sig = ehaarm.signals(roll, plant, ctrl, demand, 20.0)
+        m = ehaarm.metrics(roll, sig, 20.0, steady_from=0.03)
     assert roll.q.shape == (8, 2) and np.isfinite(float(m.rms_e[0]))
-    programs = [n for n in handler.names if n.startswith("jit(_")]
+    programs = [n for n in names if n.startswith("jit(_")]
     assert sorted(set(programs)) == ["jit(_metrics)", "jit(_signals)", "jit(_simulate)"]
-    assert len(set(handler.names)) <= 8, sorted(set(handler.names))
+    assert len(set(names)) <= 8, sorted(set(names))
+
+
+def test_sample_factors_compiles_one_program_for_many_batch_lengths():
+    """The sweep's, the tuner's and the falsifier's draws: batches of 17 to 32 samples share
+    one program (and give each index the factors it has in any batch)."""
+    from ehaarm.sweep import VarySpec, sample_factors
+
+    spec = VarySpec(("m1", "m2", "mf", "I1", "I2", "L1", "L2"), (0.5,) * 7, (1.5,) * 7)
+    sample_factors(spec, 3, np.arange(5))  # (the key's programs, compiled once per process)
+    with _compiles() as names:
+        draws = [sample_factors(spec, 3, np.arange(40, 40 + n)) for n in (17, 20, 25, 32)]
+    programs = [n for n in names if n != "XLA"]  # (the log names each program twice)
+    assert programs in ([], ["jit(_sample_bits)"]), programs
+    for d in draws:
+        np.testing.assert_array_equal(d, draws[-1][: len(d)])
+    assert np.all((draws[-1] >= 0.5) & (draws[-1] <= 1.5)) and draws[-1].shape == (32, 7)
 
 
 def test_the_continuous_law_is_traced_once_per_kind_of_argument(monkeypatch):

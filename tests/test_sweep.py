@@ -74,8 +74,8 @@ def _no_cli_cache_switch(monkeypatch):
 
 
 @pytest.fixture(scope="module")
-def cache(tmp_path_factory):
-    return tmp_path_factory.mktemp("jaxcache")
+def cache(suite_cache):
+    return suite_cache
 
 
 @pytest.fixture(scope="module")

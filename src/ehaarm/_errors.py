@@ -141,15 +141,24 @@ def read_json(path, what: str, *, max_bytes: int = MAX_JSON_BYTES):
 def parse_json(text: str, what: str, *, nan: bool = False):
     """The JSON document ``text`` (``what`` names it in errors), parsed strictly: no NaN or
     Infinity (unless ``nan``: the metadata inside the ``.npz`` files, which record them),
-    no nesting deeper than Python can read; else one line (:class:`EhaarmError`)."""
+    no key twice in one object (JSON leaves it open which would count), no nesting deeper
+    than Python can read; else one line (:class:`EhaarmError`)."""
 
     def constant(name):
         if nan:
             return float(name)
         raise ValueError(f"{name} is not JSON")
 
+    def unique(pairs):
+        out = {}
+        for k, v in pairs:
+            if k in out:
+                raise ValueError(f"key {k!r} appears twice in one object; give it once")
+            out[k] = v
+        return out
+
     try:
-        return json.loads(text, parse_constant=constant)
+        return json.loads(text, parse_constant=constant, object_pairs_hook=unique)
     except RecursionError:
         raise EhaarmError(f"{what} is nested too deeply to be one") from None
     except ValueError as err:  # json.JSONDecodeError is one

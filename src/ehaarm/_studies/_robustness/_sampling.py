@@ -17,6 +17,7 @@ case.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 
 import equinox as eqx
@@ -255,6 +256,14 @@ def parse_vary(items) -> tuple[tuple[str, ...], tuple[float, ...], tuple[float, 
     return tuple(names), tuple(lo), tuple(hi)
 
 
+@functools.partial(jax.jit, static_argnums=2)
+def _sample_bits(key, idx, n: int):
+    """n uint32 random words per sample index, from fold_in(key, index) alone, as one
+    compiled program per length of ``idx`` (op by op, every length would compile each of
+    the draw's operations)."""
+    return jax.vmap(lambda i: jax.random.bits(jax.random.fold_in(key, i), (n,), jnp.uint32))(idx)
+
+
 def sample_factors(spec: VarySpec, seed: int, indices) -> np.ndarray:
     """Factors (len(indices), len(spec.names)) [float64] of the given sample indices.
 
@@ -285,11 +294,11 @@ def sample_factors(spec: VarySpec, seed: int, indices) -> np.ndarray:
         if np.any(idx >= x.shape[0]) or np.any(idx < 0):
             raise EhaarmError(f"the Sobol design has {x.shape[0]} samples; index out of range")
         return spec.quantised(np.array(x[idx], dtype=np.float64))
-    key = jax.random.PRNGKey(int(seed))
-    bits = jax.vmap(
-        lambda i: jax.random.bits(jax.random.fold_in(key, i), (len(spec.names),), jnp.uint32)
-    )(jnp.asarray(idx, dtype=jnp.uint32))
-    u = (np.asarray(bits, dtype=np.float64) + 0.5) / 2.0**32
+    # (the indices padded to a power of two: a sample's bits depend on its index alone)
+    m = max(8, 1 << (idx.size - 1).bit_length())
+    padded = np.concatenate([idx, np.zeros(m - idx.size, idx.dtype)]).astype(np.uint32)
+    bits = _sample_bits(jax.random.PRNGKey(int(seed)), padded, len(spec.names))
+    u = (np.asarray(bits, dtype=np.float64)[: idx.size] + 0.5) / 2.0**32
     lo, hi = np.asarray(spec.lo, float)[None, :], np.asarray(spec.hi, float)[None, :]
     if spec.radius is not None:
         # a degradation curve's radius r: 1 + r w with w = 2u - 1 in (-1, 1) (exact), or
