@@ -17,6 +17,7 @@ import pytest
 import ehaarm as ea
 import ehaarm.sweep as sw
 from ehaarm._cli._main import main
+from ehaarm._control._gains import bench_gains_path
 from ehaarm._io import shipped_weights_path
 from ehaarm._studies._robustness._degradation import radius_folder
 from ehaarm._studies._robustness._store import SWEEP_FILES, _read_chunk, settings_digest
@@ -89,6 +90,17 @@ def _file(name, text):
     return make
 
 
+def _input_in(folder, name, source):
+    """A copy of an input file (``source``: "gains" or "w0") at ``folder/name``."""
+    src = bench_gains_path("tbc") if source == "gains" else shipped_weights_path()
+
+    def make(tmp, done):
+        (tmp / folder).mkdir(parents=True)
+        shutil.copyfile(src, tmp / folder / name)
+
+    return make
+
+
 def _reproduced_sweep(tmp, done):  # a sweep's folder, given to another command
     shutil.copytree(done, tmp / "r")
 
@@ -109,6 +121,11 @@ CASES = [
     ("T3 settings nested 1e5 deep, resumed", _settings(DEEP), [*SWEEP, "--out", "r", "--resume"], "nested too deeply"),
     ("T3 settings nested 1e5 deep, replayed", _settings(DEEP), ["simulate", "--from-sweep", "r", "--sample", "1", "--out", "x.npz"], "nested too deeply"),
     ("T3 settings with NaN", _settings('{"settings": {"a": NaN}, "settings_digest": "x"}'), [*SWEEP, "--out", "r", "--resume"], "NaN is not JSON"),
+    ("W1 a sweep's gains file where it writes its summary", _input_in("o", "summary.json", "gains"), [*SWEEP, "--gains", "o/summary.json", "--out", "o", "--overwrite"], "destroy its own input"),
+    ("W1 a sweep's W(0) where it writes its results", _input_in("o", "results_annc.npz", "w0"), [*SWEEP[:4], "annc", *SWEEP[5:], "--w0", "o/results_annc.npz", "--out", "o", "--overwrite"], "destroy its own input"),
+    ("W1 a degradation curve's gains in a radius folder", _input_in("o/radius_0.1", "summary.json", "gains"), [*SWEEP, "--radius", "0.1", "--vary", "m1", "--gains", "o/radius_0.1/summary.json", "--out", "o", "--overwrite"], "destroy its own input"),
+    ("W1 falsify's W(0) where it writes its result", _input_in("o", "falsify.json", "w0"), ["falsify", "--controller", "annc", "--w0", "o/falsify.json", "--out", "o", "--overwrite"], "destroy its own input"),
+    ("W1 reproduce's gains where it writes its claims", _input_in("o", "claims.json", "gains"), ["reproduce", "--quick", "--gains", "o/claims.json", "--out", "o", "--overwrite"], "destroy its own input"),
     ("T3 settings with a key twice", _settings('{"settings": {}, "settings": {}}'), [*SWEEP, "--out", "r", "--resume"], "'settings' appears twice"),
     ("T3 a gains file with a gain twice", _file("g.json", '{"gains": {"C1": 5, "C1": 7}}'), ["simulate", "--scenario", "sim-tbc", "--controller", "tbc", "--gains", "g.json", "--out", "x.npz"], "'C1' appears twice"),
     ("T5 a W(0) member declaring 1e15 values", _w0("huge"), ["simulate", "--scenario", "sim-tbc", "--controller", "annc", "--w0", "w.npz", "--out", "x.npz"], "declares shape"),

@@ -358,11 +358,13 @@ class OutputFolder:
     without being in it. Otherwise, a folder with files that ehaarm did not write, or that
     another command wrote, is refused with one line (:class:`EhaarmError`), unless
     ``overwrite`` (the command line's ``--overwrite``): then the command writes beside
-    those files and replaces those of its own names. :meth:`record` writes the manifest,
-    before the first output file, so that every file the command writes is listed by the
-    time it exists; nothing is written before that."""
+    those files and replaces those of its own names. An input file of the command
+    (``inputs``: {name: path or None}) that lies in the folder under one of ``names`` is
+    refused even so: writing that name would destroy the input. :meth:`record` writes the
+    manifest, before the first output file, so that every file the command writes is listed
+    by the time it exists; nothing is written before that."""
 
-    def __init__(self, path, command: str, names, *, overwrite: bool = False):
+    def __init__(self, path, command: str, names, *, overwrite: bool = False, inputs=None):
         self.path, self.command, self.names = Path(path), command, tuple(names)
         try:
             str(self.path).encode("utf-8")
@@ -373,6 +375,15 @@ class OutputFolder:
             ) from None
         if self.path.exists() and not self.path.is_dir():
             raise EhaarmError(f"output folder {str(self.path)!r} is a file; name a folder")
+        for what, given in (inputs or {}).items():
+            entry = None if given is None else self._entry_of(given)
+            if entry is not None and self._ours(entry):
+                raise EhaarmError(
+                    f"{what} {str(given)!r} is in the output folder {str(self.path)!r} under "
+                    f"{entry!r}, a name ehaarm {command} writes there: the command would "
+                    "destroy its own input; move the file out of the folder, or name another "
+                    "folder"
+                )
         self.listed = self._read_manifest()
         self.fresh = self.listed is None  # no manifest before this command
         if overwrite:
@@ -413,6 +424,13 @@ class OutputFolder:
             for e in os.listdir(self.path)
             if e != MANIFEST and not (e.startswith(".") and e.endswith(".tmp"))
         )
+
+    def _entry_of(self, path) -> str | None:
+        """The folder's entry that holds ``path`` (the file itself, or the subfolder it is
+        in), links resolved; None for a path outside the folder."""
+        rel = os.path.relpath(os.path.realpath(path), os.path.realpath(self.path))
+        first = Path(rel).parts[0] if rel != "." else ".."
+        return None if first == ".." else first
 
     def _ours(self, entry: str) -> bool:
         return any(fnmatch.fnmatchcase(entry, n) for n in self.names)

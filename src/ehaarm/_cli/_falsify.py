@@ -21,6 +21,7 @@ from ._options import (
     add_end_stops_option,
     add_hydraulics_options,
     add_overwrite_option,
+    folder_inputs,
     parse_umax,
     plant_fields,
 )
@@ -148,6 +149,7 @@ def run(args) -> int:
         until=args.until,
         overwrite=args.overwrite,
         log=lambda m: print(m, file=sys.stderr),
+        inputs=folder_inputs(args),
     )
     print(format_falsification(doc))
     print(f"  wrote {args.out}/falsify.json, falsify.png")

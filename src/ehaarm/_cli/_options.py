@@ -99,6 +99,12 @@ def check_outputs(outputs: dict, inputs: dict | None = None) -> None:
             )
 
 
+def folder_inputs(args) -> dict:
+    """The files a folder command reads, by option (its --gains unless 'paper', its --w0):
+    none may lie in the output folder under a name the command writes."""
+    return {"--gains": None if args.gains == "paper" else args.gains, "--w0": args.w0}
+
+
 def check_output_path(path: str, what: str) -> None:
     """Refuse, before any work, an output path that is a folder or whose folder cannot be
     made."""

@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-import os
 import sys
 from pathlib import Path
 
 from .. import MANIFEST, EhaarmError, check_input_file, readings_study, reproduce
-from ._options import add_overwrite_option
+from ._options import add_overwrite_option, folder_inputs
 
 HELP = (
     "run every scenario of the paper; write the trajectories, figures, claims.json, "
@@ -49,17 +48,6 @@ def _log(line: str) -> None:
 def run(args) -> int:
     if args.w0 is not None:
         check_input_file(Path(args.w0), "W(0) file")
-    folder = os.path.realpath(args.out)
-    for what, path in (("--w0", args.w0), ("--gains", args.gains)):
-        if (
-            path is not None
-            and path != "paper"
-            and os.path.realpath(path).startswith(folder + os.sep)
-        ):
-            raise EhaarmError(
-                f"{what} {path!r} is inside the output folder {args.out!r}, whose files "
-                "reproduce writes; keep the inputs elsewhere"
-            )
     if args.readings:
         if args.w0 is not None or args.gains is not None:
             raise EhaarmError(
@@ -85,6 +73,7 @@ def run(args) -> int:
         gains=args.gains,
         log=_log,
         overwrite=args.overwrite,
+        inputs=folder_inputs(args),
     )
     _log(
         f"wrote {res.out}/REPORT.md, claims.json, {len(res.figures)} figures, "

@@ -37,6 +37,7 @@ from ._options import (
     add_end_stops_option,
     add_hydraulics_options,
     add_overwrite_option,
+    folder_inputs,
     parse_umax,
     plant_fields,
 )
@@ -427,6 +428,7 @@ def run(args) -> int:
             overwrite=args.overwrite,
             progress=not args.no_progress,
             workers=workers,
+            inputs=folder_inputs(args),
         )
         print(format_degradation(doc))
         print(f"  wrote {args.out}/degradation.json, degradation.png, radius_*/")
@@ -443,6 +445,7 @@ def run(args) -> int:
         workers=workers,
         log=log,
         confidence=parse_float(args.confidence, "--confidence"),
+        inputs=folder_inputs(args),
     )
     if summary is not None:
         if cfg.vary.design == "sobol":

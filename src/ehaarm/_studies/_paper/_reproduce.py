@@ -446,7 +446,14 @@ REPORT_FILES = ("claims.json", "bench_real.json", "REPORT.md")
 
 
 def reproduce(
-    out: Path, *, quick: bool = False, log=print, w0=None, gains=None, overwrite: bool = False
+    out: Path,
+    *,
+    quick: bool = False,
+    log=print,
+    w0=None,
+    gains=None,
+    overwrite: bool = False,
+    inputs=None,
 ) -> Reproduction:
     """The paper's study end to end: every run of its scenarios (section IV's simulations and
     bench cases, the realistic bench and its ablations), the claims scored statement by
@@ -459,8 +466,10 @@ def reproduce(
     (``out``, ``claims``, ``trajs``, ``figures``, ``report``, ``elapsed_s`` [s], and the
     ``programs`` built with the ``compile_s`` [s] they took).
 
-    Bad inputs (a W(0) or gains file) and a folder that holds files ehaarm did not write
-    (unless ``overwrite``; :class:`~ehaarm.OutputFolder`) are refused before any work.
+    Bad inputs (a W(0) or gains file), a folder that holds files ehaarm did not write
+    (unless ``overwrite``; :class:`~ehaarm.OutputFolder`) and an input file inside it under
+    a name the study writes (``inputs``: {name: path}, default ``w0`` and ``gains``) are
+    refused before any work.
     Nothing is written until every run has finished and every file is made; then they are
     written all together (:func:`~ehaarm.write_all`: each to a temporary file, then all
     renamed into place), so a study that fails part way changes no file of an earlier one.
@@ -480,7 +489,8 @@ def reproduce(
     for r in plan:
         make_controller(r.controller, w0=w0, gains=r.gains, leak_to=r.leak)
     names = [f"{r.label}.npz" for r in plan] + figure_names() + list(REPORT_FILES)
-    folder = OutputFolder(out, "reproduce", names, overwrite=overwrite)
+    inputs = {"w0": w0, "gains": gains} if inputs is None else inputs
+    folder = OutputFolder(out, "reproduce", names, overwrite=overwrite, inputs=inputs)
     results = run_plan(plan, t1=t1, steady_from=steady_from, w0=w0, log=log)
     built = [res.compile_s for res, _, _ in results if res.compile_s > 0]
     traced = sum(res.trace_s for res, _, _ in results)

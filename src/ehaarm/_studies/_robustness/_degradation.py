@@ -267,9 +267,14 @@ def run_degradation(
     reqs = [Requirement("envelope")] + [Requirement(t) for t in requirements if t != "envelope"]
     out = Path(out)
     overwrite = sweep_kw.get("overwrite", False)
-    folder = OutputFolder(out, "sweep --radius", DEGRADATION_FILES, overwrite=overwrite)
+    inputs = sweep_kw.setdefault("inputs", {"w0": cfg.w0})
+    folder = OutputFolder(
+        out, "sweep --radius", DEGRADATION_FILES, overwrite=overwrite, inputs=inputs
+    )
     for r in radii:  # every radius' folder is checked before the first sweep
-        OutputFolder(radius_folder(out, r), "sweep", SWEEP_FILES, overwrite=overwrite)
+        OutputFolder(
+            radius_folder(out, r), "sweep", SWEEP_FILES, overwrite=overwrite, inputs=inputs
+        )
     folder.record()
     log(
         f"{len(radii)} radii: {len(radii)} sweeps of {cfg.samples} samples x "

@@ -494,12 +494,15 @@ def run_falsification(
     until: str = "violation",
     overwrite: bool = False,
     log=print,
+    inputs=None,
 ) -> dict:
     """Run each of ``methods`` on the box of ``cfg`` (:func:`falsify`) and write
     ``falsify.json`` (the settings, every method's result, the worst plant over them and the
     command that replays it) and ``falsify.png`` (:func:`plot_falsification`) into the folder
     ``out`` (:class:`~ehaarm.OutputFolder`: refused if it holds files another command
-    wrote, unless ``overwrite``). Returns the JSON document."""
+    wrote, unless ``overwrite``; and an input file inside it under a name it writes,
+    ``inputs``: {name: path}, default the W(0) file ``cfg.w0``). Returns the JSON
+    document."""
     cfg = box_of(cfg)
     methods = tuple(methods)
     if not methods or len(set(methods)) != len(methods):
@@ -508,7 +511,8 @@ def run_falsification(
         )
     for m in methods:
         check_search(cfg, m, budget, population, until)
-    folder = OutputFolder(out, "falsify", FALSIFY_FILES, overwrite=overwrite)
+    inputs = {"w0": cfg.w0} if inputs is None else inputs
+    folder = OutputFolder(out, "falsify", FALSIFY_FILES, overwrite=overwrite, inputs=inputs)
     results = []
     for m in methods:
         log(f"{m}: searching {len(cfg.vary.names)} parameters, budget {budget}, population "

@@ -299,6 +299,7 @@ def run_sweep(
     workers: int = 0,
     log=None,
     confidence: float = DEFAULT_CONFIDENCE,
+    inputs=None,
 ) -> dict | None:
     """Run (or resume) a sweep into folder ``out``; returns the summary (process 0) or None.
 
@@ -310,11 +311,14 @@ def run_sweep(
     report setting: it does not change a chunk).
 
     The folder must be new or empty, or hold a sweep (its manifest says so); a folder with
-    other files is refused unless ``overwrite`` (:class:`~ehaarm.OutputFolder`)."""
+    other files is refused unless ``overwrite`` (:class:`~ehaarm.OutputFolder`), and so is
+    an input file inside it under a name the sweep writes (``inputs``: {name: path} of the
+    files the caller read; default: the W(0) file ``cfg.w0``)."""
     check_confidence(confidence)
     log = (lambda msg: print(msg, file=sys.stderr)) if log is None else log
     out = Path(out)
-    folder = OutputFolder(out, "sweep", SWEEP_FILES, overwrite=overwrite)
+    inputs = {"w0": cfg.w0} if inputs is None else inputs
+    folder = OutputFolder(out, "sweep", SWEEP_FILES, overwrite=overwrite, inputs=inputs)
     _check_disk(cfg, out)
     for name in cfg.labels:  # bad W(0) or gains: refuse before anything is written
         cfg.controller(name)
