@@ -13,11 +13,13 @@ from hypothesis import strategies as st
 import ehaarm as ea
 import ehaarm.sweep as sw
 from ehaarm._cli._main import FIELD_FLAGS, main
+from ehaarm._io import shipped_weights_path
 from ehaarm._simulate import MAX_SAVED
 from ehaarm._simulate._adaptive import save_grid
 from ehaarm._studies._robustness._sensitivity import check_base_samples
 
 SIM = ["simulate", "--controller", "pid"]
+W0 = str(shipped_weights_path())
 TUNE = ["tune", "--controller", "pid"]
 SWEEP = ["sweep", "--controller", "pid", "--samples", "2"]
 
@@ -39,6 +41,8 @@ CASES = [
     ("scales", {"scales": {"supply": 2.0}}, [*SIM, "--scenario", "sim-tbc", "--scale", "supply=2"], "--supply-bar"),
     ("scales", {"scales": {"m1": -1.0}}, [*SIM, "--scenario", "sim-tbc", "--scale", "m1=-1"], "--scale"),
     ("w0", {"w0": "/nonexistent/w0.npz"}, [*SIM, "--scenario", "sim-tbc", "--w0", "/nonexistent/w0.npz"], "--w0"),
+    ("w0", {"controller": "tbc", "w0": W0}, ["simulate", "--scenario", "sim-tbc", "--controller", "tbc", "--w0", W0], "--w0"),
+    ("leak_to", {"controller": "pid", "leak_to": "prior"}, [*SIM, "--scenario", "sim-tbc", "--leak-to", "prior"], "--leak-to"),
     ("supply_bar", {"supply_bar": 0.0}, [*SIM, "--scenario", "sim-tbc", "--supply-bar", "0"], "--supply-bar"),
     ("supply_bar", {"supply_bar": math.inf}, [*SWEEP, "--supply-bar", "inf"], "--supply-bar"),
     ("supply_rise", {"supply_bar": 50.0, "supply_rise": -1.0}, [*SIM, "--scenario", "sim-tbc", "--supply-bar", "50", "--supply-rise", "-1"], "--supply-rise"),
@@ -126,6 +130,7 @@ def test_an_initial_state_outside_the_ranges_or_the_envelope(tmp_path, capsys):
         ("delay", {"scenario": "bench-a", "delay": 0.005, "vary": sw.VarySpec(("delay",), (0.0,), (0.01,), paper_sample0=False)}),
         ("t1", {"t1": -1.0}),
         ("delay", {"scenario": "bench-a", "delay": 0.007}),
+        ("w0", {"controllers": ("pid", "tbc"), "w0": W0}),
     ],
 )  # fmt: skip
 def test_the_sweep_settings_refuse_with_the_field(field, kw):

@@ -32,6 +32,7 @@ from .. import (
     w0_source,
     write_all,
 )
+from .._simulate import check_annc_only
 from ..sweep import cpu_workers, set_cpu_devices
 from ..tune import (
     DEFAULT_PERTURB,
@@ -333,6 +334,7 @@ def setup(args):
     )
     start = load_gains_file(args.gains) if args.gains else {}
     start.update(dict(_parse_set(t) for t in args.set))
+    check_annc_only(args.controller, w0=args.w0)
     ctrl = make_controller(args.controller, w0=args.w0, gains=start)
     names = _names(args.tune, "--tune") if args.tune else list(DEFAULT_TUNE[args.controller])
     make_param(ctrl, names)  # checks the names against the controller

@@ -96,6 +96,22 @@ def _grid(field: str, fn, *args, **kw):
         raise SpecError(field, str(err)) from None
 
 
+def check_annc_only(*controllers, w0=None, leak_to: str = "zero") -> None:
+    """Refuse the ANNC's own settings (its W(0) file, a leakage target other than zero) for
+    a run of built-in controllers without the ANNC: they would change nothing. A controller
+    given as an instance (None, or not a name) may be an ANNC, so it is not checked."""
+    names = [c for c in controllers if isinstance(c, str) or c is None]
+    if None in names or len(names) < len(controllers) or "annc" in names:
+        return
+    which = ", ".join(names) + (" has" if len(names) == 1 else " have")
+    if w0 is not None:
+        raise SpecError("w0", f"{{w0}} is the ANNC's W(0), and {which} no networks: drop it, "
+                        "or run the annc")  # fmt: skip
+    if leak_to != "zero":
+        raise SpecError("leak_to", f"{{leak_to}} sets the ANNC's leakage, and {which} none: "
+                        "drop it, or run the annc")  # fmt: skip
+
+
 @dataclasses.dataclass(frozen=True)
 class RunSpec:
     """What determines one run, checked when it is made (a :class:`SpecError` names the
@@ -206,6 +222,7 @@ class RunSpec:
                 check_input_file(self.w0, "W(0) file")
             except EhaarmError as err:
                 raise SpecError("w0", "{w0}: " + _text(err)) from None
+        check_annc_only(self.controller, w0=self.w0, leak_to=self.leak_to)
         if self.scales is None:
             self._set("scales", {})
         if not isinstance(self.scales, Mapping):

@@ -29,6 +29,7 @@ from ..._simulate import (
     SCENARIOS,
     FastSolver,
     RunSpec,
+    check_annc_only,
     check_delay_horizon,
     check_pade_step,
     check_valve_step,
@@ -180,6 +181,7 @@ class SweepConfig:
                     check_controller_name(c)
                 except EhaarmError as err:
                     raise SpecError("controllers", "{controllers}: " + _text(err)) from None
+        check_annc_only(*self.controllers, w0=self.w0)
         labels = self.labels
         if len(set(labels)) != len(labels):
             raise SpecError(
