@@ -227,21 +227,24 @@ def test_shipped_weights_load():
 
 
 @pytest.mark.parametrize(
-    "argv_tail",
+    "argv_tail,needle",
     [
-        ["--nodes", "68"],
-        ["--nodes", "0,5"],
-        ["--nodes", "a,b"],
-        ["--steps", "0"],
-        ["--steps", "-4"],
-        ["--rollouts", "1"],
+        (["--nodes", "68"], "--nodes"),
+        (["--nodes", "0,5"], "--nodes"),
+        (["--nodes", "a,b"], "--nodes"),
+        (["--steps", "0"], "--steps"),
+        (["--steps", "-4"], "--steps"),
+        (["--rollouts", "1"], "--rollouts"),
+        (["--horizon", "0.001"], "--horizon >= 0.01"),
+        (["--horizon", "nan"], "--horizon"),
     ],
 )
-def test_pretrain_cli_rejects_bad_input(argv_tail, tmp_path, capsys):
+def test_pretrain_cli_rejects_bad_input(argv_tail, needle, tmp_path, capsys):
     rc = main(["pretrain", "--out", str(tmp_path / "w.npz"), *argv_tail])
     assert rc == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("ehaarm pretrain: error:") and "\n" not in err
+    assert needle in err, err
 
 
 def _good_arrays():
@@ -296,6 +299,32 @@ def test_load_weights_refuses_bad_files(tmp_path, kind, words):
         load_weights(path)
     msg = str(info.value)
     assert words in msg and "\n" not in msg
+
+
+@pytest.mark.parametrize(
+    "edit,words",
+    [
+        (lambda ws: ws[0].__setitem__(1, 2e9), "weights_1 reach 2e+09 N m"),
+        (lambda ws: ws[1].__setitem__(0, np.inf), "weights_2 has non-finite"),
+    ],
+)
+def test_a_w0_that_no_reader_takes_is_not_written(tmp_path, edit, words):
+    """A training that diverged: its weights are refused where they would be written, with
+    the reader's own check, and no file is made."""
+    nets, ws = _good_arrays()
+    edit(ws)
+    with pytest.raises(EhaarmError, match="nothing was written") as info:
+        save_weights(tmp_path / "w.npz", nets, ws, {})
+    assert words in str(info.value) and not (tmp_path / "w.npz").exists()
+
+
+def test_pretrain_refuses_to_write_a_diverged_w0(tmp_path, capsys):
+    out = tmp_path / "w.npz"
+    argv = ["pretrain", "--quiet", "--rollouts", "2", "--horizon", "0.5", "--steps", "2"]
+    assert main([*argv, "--lr", "1e9", "--nodes", "6,5", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert "nothing was written" in err[-1] and "learning rate" in err[-1], err
+    assert not out.exists()
 
 
 def test_load_weights_refuses_wrong_node_count(tmp_path):

@@ -256,16 +256,22 @@ def weights_bytes(nets, weights, meta: dict) -> bytes:
     their output weights ``weights`` [N m]: for each joint i = 1, 2 the arrays ``centres_i``
     (k_i, 8), ``sigma2_i`` (k_i,), ``in_lo_i``/``in_hi_i`` (8,) (the input normalisation) and
     ``weights_i`` (k_i,); ``meta`` carries the training data's provenance and the achieved
-    MSE. :func:`save_weights` writes them."""
+    MSE. :func:`save_weights` writes them. Arrays that :func:`load_weights` would refuse
+    (non-finite values, weights beyond :data:`MAX_WEIGHT`, ...) are refused here, so that no
+    file is written that no command can read."""
     arrays = {}
     for i, (net, w) in enumerate(zip(nets, weights), start=1):
-        if not np.all(np.isfinite(np.asarray(w))):
-            raise EhaarmError(f"the weights of network {i} are not all finite: no W(0) to write")
         arrays[f"centres_{i}"] = np.asarray(net.centres)
         arrays[f"sigma2_{i}"] = np.asarray(net.sigma2)
         arrays[f"in_lo_{i}"] = np.asarray(net.in_lo)
         arrays[f"in_hi_{i}"] = np.asarray(net.in_hi)
         arrays[f"weights_{i}"] = np.asarray(w)
+    try:
+        weight_networks(arrays, "the W(0) to write")
+    except EhaarmError as err:
+        raise EhaarmError(
+            f"{err}; nothing was written (a training that diverged: try a smaller learning rate)"
+        ) from None
     return npz_bytes(arrays, meta, "weights")
 
 
@@ -279,26 +285,29 @@ def load_weights(path, nodes: tuple[int, int] | None = None):
     count each network must have."""
 
     arrays, meta = load_npz(path, "weights")
+    nets, ws = weight_networks(arrays, f"weights file {str(path)!r}", nodes)
+    return nets, ws, meta
+
+
+def weight_networks(arrays: dict, what: str, nodes: tuple[int, int] | None = None):
+    """((net1, net2), (w1, w2)) of a W(0) file's ``arrays``, each checked (``what`` names the
+    file in the errors): the keys, shapes and node counts, finite real values, positive
+    widths, weights within :data:`MAX_WEIGHT`, a non-empty input box."""
     nets, ws = [], []
     for i in (1, 2):
         missing = [f"{k}_{i}" for k in WEIGHT_KEYS if f"{k}_{i}" not in arrays]
         if missing:
-            raise EhaarmError(f"weights file {str(path)!r} lacks keys {missing}")
+            raise EhaarmError(f"{what} lacks keys {missing}")
         c, s2, lo, hi, w = (arrays[f"{k}_{i}"] for k in WEIGHT_KEYS)
         if c.ndim != 2 or c.shape[1] != INPUT_DIM:
             raise EhaarmError(
-                f"weights file {str(path)!r}: centres_{i} has shape {c.shape}; centres must be "
-                f"(nodes, {INPUT_DIM})"
+                f"{what}: centres_{i} has shape {c.shape}; centres must be (nodes, {INPUT_DIM})"
             )
         k = c.shape[0]
         if k < 1:
-            raise EhaarmError(
-                f"weights file {str(path)!r}: network {i} has 0 nodes; a W(0) needs at least one"
-            )
+            raise EhaarmError(f"{what}: network {i} has 0 nodes; a W(0) needs at least one")
         if nodes is not None and k != nodes[i - 1]:
-            raise EhaarmError(
-                f"weights file {str(path)!r}: network {i} has {k} nodes, expected {nodes[i - 1]}"
-            )
+            raise EhaarmError(f"{what}: network {i} has {k} nodes, expected {nodes[i - 1]}")
         for name, a, shape in (
             (f"sigma2_{i}", s2, (k,)),
             (f"weights_{i}", w, (k,)),
@@ -307,8 +316,8 @@ def load_weights(path, nodes: tuple[int, int] | None = None):
         ):
             if a.shape != shape:
                 raise EhaarmError(
-                    f"weights file {str(path)!r}: {name} has shape {a.shape}, expected {shape} "
-                    f"(node count of network {i} is {k})"
+                    f"{what}: {name} has shape {a.shape}, expected {shape} (node count of "
+                    f"network {i} is {k})"
                 )
         for name, a in (
             (f"centres_{i}", c),
@@ -318,24 +327,22 @@ def load_weights(path, nodes: tuple[int, int] | None = None):
             (f"weights_{i}", w),
         ):
             if a.dtype.kind not in "fiu":  # text, bool, complex or object arrays
-                raise EhaarmError(
-                    f"weights file {str(path)!r}: {name} must hold real numbers, not {a.dtype}"
-                )
+                raise EhaarmError(f"{what}: {name} must hold real numbers, not {a.dtype}")
             if not np.all(np.isfinite(a)):
-                raise EhaarmError(f"weights file {str(path)!r}: {name} has non-finite values")
+                raise EhaarmError(f"{what}: {name} has non-finite values")
         if np.any(s2 <= 0):
-            raise EhaarmError(f"weights file {str(path)!r}: sigma2_{i} must be positive")
+            raise EhaarmError(f"{what}: sigma2_{i} must be positive")
         if np.any(np.abs(w) > MAX_WEIGHT):
             raise EhaarmError(
-                f"weights file {str(path)!r}: weights_{i} reach {np.abs(w).max():.3g} N m, more "
-                f"than {MAX_WEIGHT:g} N m: not a torque estimate of this arm (the shipped "
-                "W(0)'s are below 100 N m)"
+                f"{what}: weights_{i} reach {np.abs(w).max():.3g} N m, more than "
+                f"{MAX_WEIGHT:g} N m: not a torque estimate of this arm (the shipped W(0)'s are "
+                "below 100 N m)"
             )
         if np.any(hi <= lo):
-            raise EhaarmError(f"weights file {str(path)!r}: in_hi_{i} must exceed in_lo_{i}")
+            raise EhaarmError(f"{what}: in_hi_{i} must exceed in_lo_{i}")
         nets.append(RBFNet(centres=c, sigma2=s2, in_lo=lo, in_hi=hi))
         ws.append(w)
-    return tuple(nets), tuple(ws), meta
+    return tuple(nets), tuple(ws)
 
 
 def shipped_weights_path() -> Path:

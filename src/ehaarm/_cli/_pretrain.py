@@ -85,7 +85,10 @@ def add_parser(sub) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
     add_end_stops_option(p)
-    p.set_defaults(func=run)
+    p.set_defaults(
+        func=run,
+        field_flags={"t1": "--horizon", "rollouts": "--rollouts", "save_dt": "the sample spacing"},
+    )
 
 
 class _Progress:
@@ -123,18 +126,14 @@ def run(args) -> int:
     check_seed(args.seed, "seed")
     if not (args.lr > 0 and math.isfinite(args.lr)):
         raise EhaarmError(f"--lr must be a positive number, got {args.lr}")
-    if args.rollouts < 2:
-        raise EhaarmError(f"--rollouts must be at least 2 (one is held out), got {args.rollouts}")
-    if not (args.horizon > 0 and math.isfinite(args.horizon)):
-        raise EhaarmError(f"--horizon must be a positive number of seconds, got {args.horizon}")
+    data = DataConfig(rollouts=args.rollouts, t1=args.horizon, seed=args.seed)
+    data.check()
     # all rollouts are held in memory at once (samples every 10 ms, 8-D inputs)
     if args.horizon * args.rollouts > 20_000:
         raise EhaarmError(
             f"--rollouts x --horizon = {args.rollouts * args.horizon:g} s of data is more than the "
             "20000 s this command holds in memory; use fewer or shorter rollouts"
         )
-    data = DataConfig(rollouts=args.rollouts, t1=args.horizon, seed=args.seed)
-    data.check()
     t0 = time.perf_counter()
     print(
         f"collecting {args.rollouts} TBC rollouts of {args.horizon:g} s ...",

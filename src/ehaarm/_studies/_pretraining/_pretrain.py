@@ -47,7 +47,7 @@ from jaxtyping import Array, ArrayLike, Float
 from ..._control._backstepping import tbc
 from ..._control._demand import SineDemand
 from ..._control._rbf import DEFAULT_NODES, RBFNet, gaussian_features, halton_centres, rbf_input
-from ..._errors import EhaarmError
+from ..._errors import EhaarmError, SpecError
 from ..._model import JOINT_RANGE_DEG, Plant, model_torque
 from ..._plots import pyplot
 from ..._simulate import OK, SCENARIOS, SolverOptions, simulate
@@ -86,18 +86,31 @@ class DataConfig:
     seed: int = 0
 
     def check(self) -> None:
+        """Refuse settings that collect no usable data (a :class:`~ehaarm.SpecError` names
+        the field)."""
         if self.rollouts < 2:
-            raise EhaarmError(
-                f"need at least 2 rollouts (one to train, one to hold out), got {self.rollouts}"
-            )
+            raise SpecError(
+                "rollouts", "{rollouts} must be at least 2 (one to train, one to hold out), "
+                f"got {self.rollouts}"
+            )  # fmt: skip
         if not (self.t1 > 0 and math.isfinite(self.t1)):
-            raise EhaarmError(
-                f"rollout horizon must be a positive number of seconds, got {self.t1}"
+            raise SpecError(
+                "t1", f"{{t1}} (a rollout's length) must be a positive number of seconds, got "
+                f"{self.t1}"
+            )  # fmt: skip
+        if not (self.save_dt > 0 and math.isfinite(self.save_dt)):
+            raise SpecError(
+                "save_dt", f"{{save_dt}} must be a positive number of seconds, got {self.save_dt}"
             )
-        if not (self.save_dt > 0 and self.save_dt <= self.t1):
-            raise EhaarmError(f"sample spacing must be in (0, t1], got {self.save_dt}")
+        if self.save_dt > self.t1:
+            raise SpecError(
+                "t1", f"{{t1}} = {self.t1:g} s is shorter than {{save_dt}} = {self.save_dt:g} s: "
+                f"a rollout holds no sample; take {{t1}} >= {self.save_dt:g}"
+            )  # fmt: skip
         if self.holdout_every < 2:
-            raise EhaarmError(f"holdout_every must be >= 2, got {self.holdout_every}")
+            raise SpecError(
+                "holdout_every", f"{{holdout_every}} must be >= 2, got {self.holdout_every}"
+            )
 
 
 class Dataset(eqx.Module):
