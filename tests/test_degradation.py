@@ -118,6 +118,12 @@ def test_cli_writes_curve_and_refuses_bad_input(tmp_path, capsys):
     assert set(doc["controllers"]["pid"]) == {"envelope", "rms_e<90"}
     assert (out / "radius_0.1" / "summary.json").is_file()
     capsys.readouterr()
+    # another curve into the same folder, without --resume: refused before any work
+    before = (out / "degradation.json").read_bytes()
+    assert main(base + ["--radius", "0.2", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "already holds a degradation curve" in err and len(err.strip().splitlines()) == 1
+    assert (out / "degradation.json").read_bytes() == before and not (out / "radius_0.2").exists()
     for extra, needle in [
         (["--radius", "0,0.2"], "radii in (0, 1)"),
         (["--radius", "0.2,1.5"], "radii in (0, 1)"),

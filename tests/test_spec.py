@@ -131,6 +131,7 @@ def test_an_initial_state_outside_the_ranges_or_the_envelope(tmp_path, capsys):
         ("t1", {"t1": -1.0}),
         ("delay", {"scenario": "bench-a", "delay": 0.007}),
         ("w0", {"controllers": ("pid", "tbc"), "w0": W0}),
+        ("vary", {"vary": sw.VarySpec(("valve_zeta",), (0.5,), (1.0,), paper_sample0=False)}),
     ],
 )  # fmt: skip
 def test_the_sweep_settings_refuse_with_the_field(field, kw):

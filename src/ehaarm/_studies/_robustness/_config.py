@@ -158,6 +158,11 @@ class SweepConfig:
                            ("supply_rise", "builds up a supply pressure: give it")):  # fmt: skip
             if name in varied and not supply:
                 raise SpecError("vary", f"{{vary}} {name} {what} with {{supply_bar}} (e.g. 50)")
+        if "valve_zeta" in varied and self.valve_hz is None and "valve_hz" not in varied:
+            raise SpecError(
+                "vary", "{vary} valve_zeta damps the servo valve's dynamics: give their "
+                "frequency with {valve_hz} (e.g. 100), or vary valve_hz too"
+            )  # fmt: skip
         if "delay" in varied:
             if self.delay:
                 raise SpecError(

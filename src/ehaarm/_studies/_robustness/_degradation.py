@@ -275,6 +275,15 @@ def run_degradation(
         OutputFolder(
             radius_folder(out, r), "sweep", SWEEP_FILES, overwrite=overwrite, inputs=inputs
         )
+    if not sweep_kw.get("resume", False):  # (as a sweep into a folder that holds one)
+        held = [out / "degradation.json"] + [radius_folder(out, r) / "sweep.json" for r in radii]
+        held = [p for p in held if p.exists()]
+        if held:
+            raise EhaarmError(
+                f"{str(out)!r} already holds a degradation curve ({held[0].relative_to(out)}); "
+                "pass --resume to continue or extend it (the curve is made again for the radii "
+                "and requirements given), or choose another --out"
+            )
     folder.record()
     log(
         f"{len(radii)} radii: {len(radii)} sweeps of {cfg.samples} samples x "
