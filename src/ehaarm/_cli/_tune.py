@@ -102,7 +102,7 @@ def add_parser(sub) -> None:
     )
     p.add_argument(
         "--gradient",
-        default="auto",
+        default=None,
         help="Adam's differentiation mode on the fixed engine: forward (one tangent per "
         "scalar gain), reverse (checkpointed), or auto (default: forward up to 8 scalar "
         "gains, else reverse); the adaptive engine is differentiated in reverse mode",
@@ -130,7 +130,7 @@ def add_parser(sub) -> None:
     p.add_argument(
         "--sigma",
         type=number,
-        default=1.0,
+        default=None,
         help="CMA-ES initial step in log-gain units (default 1: factors of about e; from the "
         "paper's C3 = 2000 on the 5 ms bench the search must travel a factor of about 20)",
     )
@@ -170,7 +170,7 @@ def add_parser(sub) -> None:
         "--save-dt", type=number, default=0.01, help="cost integration grid in s (default 0.01)"
     )
     p.add_argument(
-        "--lr", type=number, default=0.05, help="Adam learning rate on log-gains (default 0.05)"
+        "--lr", type=number, default=None, help="Adam learning rate on log-gains (default 0.05)"
     )
     p.add_argument(
         "--w-u",
@@ -263,6 +263,11 @@ def add_parser(sub) -> None:
     p.set_defaults(func=run, field_flags={"dt": "--fixed-dt"})
 
 
+# the options of one search method (given with the other, they would change nothing)
+METHOD_OPTIONS = {"adam": ("--lr", "--gradient"), "cmaes": ("--population", "--sigma")}
+METHOD_NAMES = {"adam": "Adam", "cmaes": "CMA-ES"}
+
+
 def _names(text, what):
     names = [s.strip() for s in text.split(",") if s.strip()]
     if not names:
@@ -308,7 +313,7 @@ def setup(args):
         raise EhaarmError(f"--heldout must be >= 0, got {args.heldout}")
     if args.heldout and args.heldout_seed == args.seed:
         raise EhaarmError("--heldout-seed must differ from --seed (held-out plants must be new)")
-    if not (args.lr > 0 and math.isfinite(args.lr)):
+    if args.lr is not None and not (args.lr > 0 and math.isfinite(args.lr)):
         raise EhaarmError(f"--lr must be a positive number, got {args.lr}")
     if args.method not in METHODS:
         raise EhaarmError(f"--method must be one of {', '.join(METHODS)}, got {args.method!r}")
@@ -318,8 +323,19 @@ def setup(args):
         raise EhaarmError(f"--val-batch must be a positive number of plants, got {args.val_batch}")
     if args.population is not None and args.population < 2:
         raise EhaarmError(f"--population must be >= 2, got {args.population}")
-    if not (args.sigma > 0 and math.isfinite(args.sigma)):
+    if args.sigma is not None and not (args.sigma > 0 and math.isfinite(args.sigma)):
         raise EhaarmError(f"--sigma must be a positive number, got {args.sigma}")
+    for method, options in METHOD_OPTIONS.items():  # another method's options change nothing
+        given = [o for o in options if getattr(args, o.lstrip("-")) is not None]
+        if given and args.method != method:
+            raise EhaarmError(
+                f"{' and '.join(given)} {'set' if len(given) > 1 else 'sets'} "
+                f"{METHOD_NAMES[method]}'s search, not {METHOD_NAMES[args.method]}'s: add "
+                f"--method {method}, or drop {'them' if len(given) > 1 else 'it'}"
+            )
+    args.lr = 0.05 if args.lr is None else args.lr
+    args.sigma = 1.0 if args.sigma is None else args.sigma
+    args.gradient = "auto" if args.gradient is None else args.gradient
     if args.fixed_dt is not None and args.engine != "adaptive":
         raise EhaarmError("--fixed-dt sets the adaptive engine's solver: add --engine adaptive")
     if not args.out.endswith(".json"):
