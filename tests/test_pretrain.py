@@ -327,6 +327,21 @@ def test_pretrain_refuses_to_write_a_diverged_w0(tmp_path, capsys):
     assert not out.exists()
 
 
+def test_another_kind_of_file_given_as_w0_is_named(tmp_path):
+    """A trajectory (or a sweep's chunk) given where W(0) belongs: the message says what the
+    file is, not that it needs regenerating."""
+    from ehaarm._io import save_npz
+
+    z = np.zeros((3, 2))
+    save_npz(tmp_path / "t.npz", {"t": z[:, 0], "q": z, "qdot": z, "p_L": z}, {}, "trajectory")
+    with pytest.raises(EhaarmError, match="is a trajectory file .*, not a weights file"):
+        load_weights(tmp_path / "t.npz")
+    chunk = {"index": np.arange(3), "factors": z, "status": np.zeros(3), "t_stop": np.ones(3)}
+    save_npz(tmp_path / "c.npz", chunk, {}, "sweep chunk")
+    with pytest.raises(EhaarmError, match="is a sweep file .*, not a weights file"):
+        load_weights(tmp_path / "c.npz")
+
+
 def test_load_weights_refuses_wrong_node_count(tmp_path):
     nets, ws = _good_arrays()
     save_weights(tmp_path / "w.npz", nets, ws, {})

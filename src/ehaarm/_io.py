@@ -151,6 +151,12 @@ def load_npz(path, what: str) -> tuple[dict, dict]:
     meta = parse_json(str(arrays.pop("meta")), f"{what} file {str(path)!r}: 'meta'", nan=True)
     if not isinstance(meta, dict):
         raise EhaarmError(f"{what} file {str(path)!r}: 'meta' must be a JSON object")
+    kind = _kind_of(arrays)
+    if kind is not None and not what.startswith(kind):
+        raise EhaarmError(
+            f"{what} file {str(path)!r} is a {kind} file (by its arrays), not a {what} file; "
+            f"give a {what} file"
+        )
     version = meta.get("schema_version")
     if version != FORMAT_VERSIONS[what]:
         raise EhaarmError(
@@ -158,6 +164,21 @@ def load_npz(path, what: str) -> tuple[dict, dict]:
             f"version {FORMAT_VERSIONS[what]} (regenerate the file)"
         )
     return arrays, meta
+
+
+# arrays that only one kind of ehaarm .npz file holds (docs/formats.md), by kind
+_KIND_ARRAYS = {
+    "trajectory": ("t", "q", "qdot", "p_L"),
+    "weights": ("centres_1", "weights_1"),
+    "sweep": ("index", "factors", "status", "t_stop"),  # a chunk's or a sweep's results
+}
+
+
+def _kind_of(arrays: dict) -> str | None:
+    """The kind of ehaarm file whose arrays ``arrays`` are ("trajectory", "weights" or
+    "sweep"), or None if they are none of these."""
+    kinds = [k for k, names in _KIND_ARRAYS.items() if all(n in arrays for n in names)]
+    return kinds[0] if len(kinds) == 1 else None
 
 
 def _check_npz_sizes(path: Path, what: str) -> None:
