@@ -201,6 +201,15 @@ def test_bench_defaults_to_shipped_bench_gains(tmp_path, capsys):
     )
     _, meta = load_trajectory(out)
     assert meta["controller_params"]["gains"]["C3"] == [2000.0, 2000.0]
+    # a file that also holds another controller's gains: those are named as not used
+    mixed = tmp_path / "mixed.json"
+    mixed.write_text(json.dumps({"gains": {"C3": [40.0, 100.0], "Gamma": 5.0, "kp": 1.0}}))
+    capsys.readouterr()
+    argv = ["simulate", "--scenario", "bench-a", "--controller", "tbc", "--t1", "1"]
+    assert main([*argv, "--gains", str(mixed), "--out", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert f"note: Gamma, kp in {mixed} are not gains of the tbc" in err, err
+    assert load_trajectory(out)[1]["controller_params"]["gains"]["C3"] == [40.0, 100.0]
 
 
 def test_output_folder_refused(tmp_path, capsys):

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import sys
 from pathlib import Path
 
 from .. import (
@@ -12,6 +13,7 @@ from .. import (
     PLANT_OPTIONS,
     EhaarmError,
     RunSpec,
+    make_controller,
     parse_float,
     parse_int,
 )
@@ -97,6 +99,22 @@ def check_outputs(outputs: dict, inputs: dict | None = None) -> None:
             raise EhaarmError(
                 f"{out} {path!r} is also the input {what}: writing it would destroy it; name another file"
             )
+
+
+def note_unused_gains(controller: str, gains: dict | None, path) -> None:
+    """Say (on stderr) which gains of the file ``path`` the built-in ``controller`` does not
+    have: a file may hold several controllers' gains, and each takes its own."""
+    if not gains:
+        return
+    own = make_controller(controller).gain_table()
+    unused = [n for n in gains if n not in own]
+    if unused:
+        one = len(unused) == 1
+        print(
+            f"note: {', '.join(unused)} in {path} {'is not a gain' if one else 'are not gains'} "
+            f"of the {controller}: {'it is' if one else 'they are'} not used",
+            file=sys.stderr,
+        )
 
 
 def folder_inputs(args) -> dict:

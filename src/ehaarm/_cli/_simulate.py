@@ -22,7 +22,13 @@ from .. import (
     write_all,
 )
 from ..sweep import config_from_folder, format_replay, replay_sample, replay_worst
-from ._options import add_common_run_options, check_outputs, integer, run_spec
+from ._options import (
+    add_common_run_options,
+    check_outputs,
+    integer,
+    note_unused_gains,
+    run_spec,
+)
 
 HELP = "simulate one scenario with one controller"
 
@@ -137,6 +143,8 @@ def run(args) -> int:
         outputs["--plot (estimates)"] = est
     check_outputs(outputs, {"--w0": args.w0, "--gains": args.gains})
     spec = run_spec(args)
+    if args.gains not in (None, "paper"):
+        note_unused_gains(args.controller, spec.gains, args.gains)
     scenario = spec.scenario_obj
     res = run_scenario(spec)
     arrays = trajectory_arrays(res)
@@ -145,6 +153,11 @@ def run(args) -> int:
             f"the run stopped at t = {res.meta['t_stop_s']:g} s ({res.meta['status']}) before "
             "its second saved time: nothing to save"
             + (" (are the --scale factors physical?)" if args.scale else "")
+            + (
+                f" (are the gains of {args.gains} physical?)"
+                if args.gains not in (None, "paper")
+                else ""
+            )
         )
     meta = dict(res.meta)
     meta["package_version"] = __version__

@@ -56,6 +56,7 @@ from ._options import (
     add_pressure_reading_option,
     check_outputs,
     integer,
+    note_unused_gains,
     number,
     parse_period,
     parse_umax,
@@ -349,6 +350,7 @@ def setup(args):
         },
     )
     start = load_gains_file(args.gains) if args.gains else {}
+    note_unused_gains(args.controller, start, args.gains)
     start.update(dict(_parse_set(t) for t in args.set))
     check_annc_only(args.controller, w0=args.w0)
     ctrl = make_controller(args.controller, w0=args.w0, gains=start)
