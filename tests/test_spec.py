@@ -60,6 +60,7 @@ CASES = [
     ("encoder_counts", {"scenario": "bench-a", "encoder_counts": 0.5}, [*SIM, "--scenario", "bench-a", "--encoder-counts", "0.5"], "--encoder-counts"),
     ("noise_deg", {"noise_deg": 0.1}, [*SIM, "--scenario", "sim-tbc", "--noise-deg", "0.1"], "--noise-deg"),
     ("sensor_seed", {"sensor_seed": -1}, [*SIM, "--scenario", "sim-tbc", "--sensor-seed", "-1"], "--sensor-seed"),
+    ("sensor_seed", {"sensor_seed": 5}, [*TUNE, "--scenario", "sim-tbc", "--sensor-seed", "5"], "--sensor-seed"),
     ("delay", {"delay": -1.0}, [*SIM, "--scenario", "sim-tbc", "--delay", "-1"], "--delay"),
     ("pressure_reading", {"pressure_reading": "difference"}, [*SIM, "--scenario", "sim-tbc", "--pressure-reading", "difference"], "--pressure-reading"),
     ("pressure_reading", {"scenario": "bench-b-real", "pressure_reading": "both"}, [*TUNE, "--scenario", "bench-b-real", "--pressure-reading", "both"], "--pressure-reading"),

@@ -10,6 +10,7 @@ import pytest
 import ehaarm as ea
 from ehaarm import EhaarmError
 from ehaarm._cli._main import main
+from ehaarm._control._gains import bench_gains_path
 from ehaarm._studies import _tuning as tu
 from ehaarm._studies._tuning._loss import plant_weights
 
@@ -146,6 +147,7 @@ def test_cvar_weights_against_numpy():
         (["--lr", "0.3", "--gradient", "forward"], "--lr and --gradient set Adam's search"),
         (["--method", "adam", "--population", "8"], "add --method cmaes"),
         (["--method", "adam", "--sigma", "0.5"], "add --method cmaes"),
+        (["--heldout", "0", "--compare", str(bench_gains_path("tbc"))], "or drop --compare"),
         (["--tune", "C9"], "unknown gain 'C9'"),
         (["--set", "C3=inf"], "--set expects"),
     ],

@@ -353,6 +353,11 @@ def setup(args):
     note_unused_gains(args.controller, start, args.gains)
     start.update(dict(_parse_set(t) for t in args.set))
     check_annc_only(args.controller, w0=args.w0)
+    if args.compare and not args.heldout:
+        raise EhaarmError(
+            "--compare evaluates gain sets on the held-out plants, and --heldout 0 draws none: "
+            "give --heldout N (N > 0), or drop --compare"
+        )
     ctrl = make_controller(args.controller, w0=args.w0, gains=start)
     names = _names(args.tune, "--tune") if args.tune else list(DEFAULT_TUNE[args.controller])
     make_param(ctrl, names)  # checks the names against the controller

@@ -356,6 +356,12 @@ class RunSpec:
 
     def _check_grids(self):
         period, t1, delay = self.period, self.horizon, self.delay_s
+        if self.sensor_seed != 0 and not self.has_sensors:
+            raise SpecError(
+                "sensor_seed", "{sensor_seed} seeds the sensors' noise, and this run reads its "
+                "state without sensors: add a noise ({noise_deg}, {noise_bar}) under sampled "
+                "control, or drop it"
+            )  # fmt: skip
         if period is None:
             hz = self.valve_frequency
             if hz is not None and self.step is not None:  # fixed steps resolve the spool
