@@ -125,7 +125,8 @@ def test_units_load_pressure_per_mA():
     "name,factor,msg",
     [
         ("m9", 1.0, "unknown plant parameter"),
-        ("m1", -1.0, ">= 0"),
+        ("m1", -1.0, r"> 0 \(m1 must stay positive\), got -1"),
+        ("mu", -1.0, r">= 0 \(mu must stay >= 0\), got -1"),
         ("m1", float("nan"), "finite"),
         ("L2", 0.0, "must stay positive"),
         ("I1", float("inf"), "finite"),

@@ -120,12 +120,14 @@ def check_scale(name: str, factor: float) -> None:
     that is not finite or is negative, or zero for a parameter that must stay positive."""
     if name not in SCALABLE:
         raise EhaarmError(f"unknown plant parameter {name!r}; choose one of {', '.join(SCALABLE)}")
+    zero = name in _MAY_BE_ZERO
     if not math.isfinite(factor):
         raise EhaarmError(f"scale factor for {name} must be finite, got {factor}")
-    if factor < 0:
-        raise EhaarmError(f"scale factor for {name} must be >= 0, got {factor}")
-    if factor == 0 and name not in _MAY_BE_ZERO:
-        raise EhaarmError(f"scale factor for {name} must be > 0: {name} must stay positive")
+    if factor < 0 or (factor == 0 and not zero):
+        raise EhaarmError(
+            f"scale factor for {name} must be {'>= 0' if zero else '> 0'} ({name} must stay "
+            f"{'>= 0' if zero else 'positive'}), got {factor}"
+        )
 
 
 def scale_plant(plant: Plant, factors: Mapping[str, float | ArrayLike]) -> Plant:
