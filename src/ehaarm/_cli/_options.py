@@ -143,8 +143,8 @@ def add_overwrite_option(p) -> None:
         "--overwrite",
         action="store_true",
         help="write into an output folder that holds files ehaarm did not write (or another "
-        "command's outputs), replacing those of the names this command writes; without it "
-        "such a folder is refused before any work",
+        "command's outputs), replacing those of the names this command writes (never one of "
+        "its own inputs); without it such a folder is refused before any work",
     )
 
 
