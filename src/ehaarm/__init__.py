@@ -104,6 +104,7 @@ from ._simulate import Scenario as Scenario
 from ._simulate import Signals as Signals
 from ._simulate import SolverOptions as SolverOptions
 from ._simulate import Status as Status
+from ._simulate import check_annc_only as check_annc_only
 from ._simulate import check_engine as check_engine
 from ._simulate import check_initial_state as check_initial_state
 from ._simulate import closed_loop_rhs as closed_loop_rhs
@@ -214,6 +215,7 @@ __all__ = [
     "check_initial_state",
     "ENGINES",
     "check_engine",
+    "check_annc_only",
     "RunResult",
     "run_scenario",
     "falsify",

@@ -19,6 +19,7 @@ from .. import (
     EhaarmError,
     RunSpec,
     SolverOptions,
+    check_annc_only,
     check_controller_name,
     check_engine,
     check_scale,
@@ -32,7 +33,6 @@ from .. import (
     w0_source,
     write_all,
 )
-from .._simulate import check_annc_only
 from ..sweep import cpu_workers, set_cpu_devices
 from ..tune import (
     DEFAULT_PERTURB,
