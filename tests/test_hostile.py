@@ -126,6 +126,13 @@ CASES = [
     ("W1 a degradation curve's gains in a radius folder", _input_in("o/radius_0.1", "summary.json", "gains"), [*SWEEP, "--radius", "0.1", "--vary", "m1", "--gains", "o/radius_0.1/summary.json", "--out", "o", "--overwrite"], "destroy its own input"),
     ("W1 falsify's W(0) where it writes its result", _input_in("o", "falsify.json", "w0"), ["falsify", "--controller", "annc", "--w0", "o/falsify.json", "--out", "o", "--overwrite"], "destroy its own input"),
     ("W1 reproduce's gains where it writes its claims", _input_in("o", "claims.json", "gains"), ["reproduce", "--quick", "--gains", "o/claims.json", "--out", "o", "--overwrite"], "destroy its own input"),
+    ("W2 a sweep into a folder under a file", _file("f", "x"), [*SWEEP, "--out", "f/s"], "'f' is a file"),
+    ("W2 a search into a folder under a file", _file("f", "x"), ["falsify", "--controller", "tbc", "--out", "f/s"], "'f' is a file"),
+    ("W2 a reproduction into a folder under a file", _file("f", "x"), ["reproduce", "--quick", "--out", "f/s"], "'f' is a file"),
+    ("W2 the readings into a folder under a file", _file("f", "x"), ["reproduce", "--readings", "--quick", "--out", "f/s"], "'f' is a file"),
+    ("W2 tuned gains into a folder under a file", _file("f", "x"), [*TUNE[:-1], "f/g.json"], "'f' is a file"),
+    ("W2 a W(0) into a folder under a file", _file("f", "x"), ["pretrain", "--out", "f/w.npz"], "'f' is a file"),
+    ("W2 a trajectory into a folder under a file", _file("f", "x"), ["simulate", "--scenario", "sim-tbc", "--controller", "tbc", "--out", "f/x.npz"], "'f' is a file"),
     ("T3 settings with a key twice", _settings('{"settings": {}, "settings": {}}'), [*SWEEP, "--out", "r", "--resume"], "'settings' appears twice"),
     ("T3 a gains file with a gain twice", _file("g.json", '{"gains": {"C1": 5, "C1": 7}}'), ["simulate", "--scenario", "sim-tbc", "--controller", "tbc", "--gains", "g.json", "--out", "x.npz"], "'C1' appears twice"),
     ("T5 a W(0) member declaring 1e15 values", _w0("huge"), ["simulate", "--scenario", "sim-tbc", "--controller", "annc", "--w0", "w.npz", "--out", "x.npz"], "declares shape"),
@@ -310,3 +317,24 @@ def test_a_varied_delay_is_drawn_and_recorded_in_whole_periods():
 def test_a_numpy_integer_is_an_integer(done):
     assert sw.replay_sample(done, np.int64(1)).sample == 1
     assert sw.SweepConfig(**{**SMALL, "samples": np.int64(4), "seed": np.uint32(0)}).seed == 0
+
+
+def test_a_destination_where_nothing_can_be_written_is_refused_before_any_work(
+    tmp_path, monkeypatch, capsys
+):
+    """Permission bits do not tell (a root user on a read-only file system): the commands try
+    to create a file where their outputs go, and refuse in one line if they cannot."""
+    import ehaarm._io as io_
+
+    def refuse(*a, **kw):
+        raise PermissionError(13, "Permission denied")
+
+    monkeypatch.setattr(io_.tempfile, "mkstemp", refuse)
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(ea.EhaarmError, match="cannot write in .*Permission denied"):
+        ea.check_writable(tmp_path / "new" / "folder", "output folder")
+    for argv in ([*SWEEP, "--out", "s"], [*TUNE[:-1], "g.json"], ["pretrain", "--out", "w.npz"]):
+        assert main(argv) == 2
+        err = capsys.readouterr().err.strip()
+        assert "cannot write in" in err and len(err.splitlines()) == 1, err
+    assert list(tmp_path.iterdir()) == []

@@ -44,6 +44,7 @@ from ._errors import parse_int as parse_int
 from ._errors import read_json as read_json
 from ._io import MANIFEST as MANIFEST
 from ._io import OutputFolder as OutputFolder
+from ._io import check_writable as check_writable
 from ._io import json_default as json_default
 from ._io import json_text as json_text
 from ._io import load_trajectory as load_trajectory
@@ -237,6 +238,7 @@ __all__ = [
     "weights_bytes",
     "write_all",
     "OutputFolder",
+    "check_writable",
     "MANIFEST",
     "read_json",
     "check_seed",

@@ -371,6 +371,28 @@ def shipped_weights_path() -> Path:
     return Path(__file__).parent / "data" / "w0.npz"
 
 
+def check_writable(path, what: str, *, file: bool = False) -> None:
+    """Refuse, before any work, an output folder ``path`` (with ``file``: an output file)
+    that cannot be made: the nearest existing folder on its way must be a folder in which a
+    file can be created. That is tried (a hidden file, removed at once): permission bits do
+    not tell, e.g. for a root user on a read-only file system."""
+    p = Path(path)
+    here = p.parent if file else p
+    while not here.exists() and here != here.parent:
+        here = here.parent
+    if not here.is_dir():
+        raise EhaarmError(f"{what} {str(path)!r}: {str(here)!r} is a file, not a folder")
+    try:
+        fd, probe = tempfile.mkstemp(dir=here, prefix=".ehaarm-probe-")
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as err:
+        raise EhaarmError(
+            f"{what} {str(path)!r}: cannot write in {str(here)!r} ({err.strerror or err}); "
+            "name a folder you can write in"
+        ) from None
+
+
 # ----------------------------------------------------------------------------- output folders
 MANIFEST = "ehaarm-manifest.json"
 """The file in which a command records, in its output folder, the names it writes there."""
@@ -403,6 +425,7 @@ class OutputFolder:
             ) from None
         if self.path.exists() and not self.path.is_dir():
             raise EhaarmError(f"output folder {str(self.path)!r} is a file; name a folder")
+        check_writable(self.path, "output folder")
         for what, given in (inputs or {}).items():
             entry = None if given is None else self._entry_of(given)
             if entry is not None and self._ours(entry):

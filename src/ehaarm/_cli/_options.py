@@ -13,6 +13,7 @@ from .. import (
     PLANT_OPTIONS,
     EhaarmError,
     RunSpec,
+    check_writable,
     make_controller,
     parse_float,
     parse_int,
@@ -127,14 +128,9 @@ def check_output_path(path: str, what: str) -> None:
     """Refuse, before any work, an output path that is a folder or whose folder cannot be
     made."""
 
-    p = Path(path)
-    if p.is_dir():
+    if Path(path).is_dir():
         raise EhaarmError(f"{what} {path!r} is a folder; name a file")
-    parent = p.parent
-    while not parent.exists() and parent != parent.parent:
-        parent = parent.parent
-    if not parent.is_dir() or not os.access(parent, os.W_OK):
-        raise EhaarmError(f"{what} {path!r}: folder {str(parent)!r} is not writable")
+    check_writable(path, what, file=True)
 
 
 def add_overwrite_option(p) -> None:
