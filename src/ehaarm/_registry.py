@@ -57,6 +57,12 @@ def make_controller(
         check_controller_name(name)
     if gains:
         ctrl = set_gains(ctrl, gains, shared=True)
+    return checked_envelope(ctrl)
+
+
+def checked_envelope(ctrl):
+    """``ctrl``, once a backstepping controller's envelope (eqs. 9-14, Definition 2) has been
+    checked: gains may have set its rho0, rho_inf or lambda."""
     if isinstance(ctrl, Backstepping):
         ctrl.ppc.check()
     return ctrl

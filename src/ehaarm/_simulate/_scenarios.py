@@ -220,5 +220,6 @@ def check_initial_state(ppc: PPC, demand, q0) -> None:
         raise EhaarmError(
             f"initial state q0 = {np.round(np.asarray(q0) / DEG, 2).tolist()} deg gives error "
             f"{np.round(np.asarray(e0) / DEG, 2).tolist()} deg, outside the PPC envelope at t = 0 "
-            f"({lo.round(1).tolist()} .. {hi.round(1).tolist()} deg); choose q0 closer to the demand"
+            f"({lo.round(1).tolist()} .. {hi.round(1).tolist()} deg); choose q0 closer to the "
+            "demand, or a wider envelope (rho0)"
         )

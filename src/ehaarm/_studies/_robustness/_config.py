@@ -24,13 +24,14 @@ from ..._errors import EhaarmError, SpecError, check_seed
 from ..._errors import template_text as _text
 from ..._io import shipped_weights_path
 from ..._model import EndStops, Plant, Sensors, Valve, rod_limit
-from ..._registry import LAW_REVISIONS, check_controller_name, make_controller
+from ..._registry import LAW_REVISIONS, check_controller_name, checked_envelope, make_controller
 from ..._simulate import (
     SCENARIOS,
     FastSolver,
     RunSpec,
     check_annc_only,
     check_delay_horizon,
+    check_initial_state,
     check_pade_step,
     check_valve_step,
     default_step,
@@ -274,10 +275,19 @@ class SweepConfig:
             c = c[1]
         if self.gains == "bench":  # a built-in TBC or ANNC: its own shipped set
             own = bench_gains(given) if isinstance(given, str) else None
-            return c if own is None else set_gains(c, own)
-        if self.gains and applicable_gains(c, self.gains):
+            c = c if own is None else set_gains(c, own)
+        elif self.gains and applicable_gains(c, self.gains):
             c = set_gains(c, self.gains, shared=True)
-        return c
+        return checked_envelope(c)
+
+    def check_controllers(self) -> None:
+        """Build every controller of the sweep (its W(0), gains and envelope checked) and check
+        that the scenario's start lies inside each envelope, before any work."""
+        sc = self.scenario_obj
+        for label in self.labels:
+            c = self.controller(label)
+            if getattr(c, "uses_ppc", False):
+                check_initial_state(c.ppc, sc.demand(), sc.q0())
 
     def gains_note(self) -> str | None:
         """Refuse a gains set that no controller of the sweep takes; a note naming the

@@ -275,6 +275,7 @@ def run_degradation(
         OutputFolder(
             radius_folder(out, r), "sweep", SWEEP_FILES, overwrite=overwrite, inputs=inputs
         )
+    cfg.check_controllers()
     if not sweep_kw.get("resume", False):  # (as a sweep into a folder that holds one)
         held = [out / "degradation.json"] + [radius_folder(out, r) / "sweep.json" for r in radii]
         held = [p for p in held if p.exists()]

@@ -511,6 +511,7 @@ def run_falsification(
         )
     for m in methods:
         check_search(cfg, m, budget, population, until)
+    cfg.check_controllers()
     inputs = {"w0": cfg.w0} if inputs is None else inputs
     folder = OutputFolder(out, "falsify", FALSIFY_FILES, overwrite=overwrite, inputs=inputs)
     results = []

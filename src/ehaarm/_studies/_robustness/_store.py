@@ -320,8 +320,7 @@ def run_sweep(
     inputs = {"w0": cfg.w0} if inputs is None else inputs
     folder = OutputFolder(out, "sweep", SWEEP_FILES, overwrite=overwrite, inputs=inputs)
     _check_disk(cfg, out)
-    for name in cfg.labels:  # bad W(0) or gains: refuse before anything is written
-        cfg.controller(name)
+    cfg.check_controllers()  # bad W(0), gains or start: refuse before anything is written
     note = cfg.gains_note()  # (said once the folder's checks have passed)
     made = [d for d in (out, *out.parents) if not d.exists()]
     try:
