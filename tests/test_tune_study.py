@@ -14,6 +14,7 @@ from ehaarm._control._gains import get_gains
 from ehaarm._io import json_default, strict_json
 from ehaarm._registry import make_controller
 from ehaarm._studies._tuning import _study
+from ehaarm._studies._tuning._heldout import paired_change
 
 
 def _timeless(doc):
@@ -58,7 +59,7 @@ def test_the_command_writes_the_library_study(tmp_path, capsys):
     assert study.document["meta"]["command"] is None  # not run as `ehaarm` here
     assert study.improved is written["improved"]
     assert study.document["heldout"] == study.heldout
-    verdict = "improved" if study.improved else "no improvement"
+    verdict = "improved" if study.improved else "no improvement shown"
     assert f"{verdict} ({study.improved_on})" in printed
     assert tn.format_table(study.heldout["table"]) in printed
     assert [_untimed(s) for s in lines] == [
@@ -78,31 +79,40 @@ def _result(best_step=1, before=2.0, after=1.0):
 
 
 @pytest.mark.parametrize(
-    "best_step,after,table_means,want",
+    "best_step,after,losses,want",
     [
         (1, 1.0, None, True),
         (0, 2.0, None, False),  # the start chosen
-        (1, 1.0, (3.0, 2.0), True),  # held-out: the tuned mean below the start's
-        (1, 1.0, (3.0, 3.0), False),  # held-out decides, not the validation objective
+        # held-out: every plant's loss down, the interval below zero
+        (1, 1.0, ([3.0, 3.0, 3.0, 3.0], [2.0, 2.1, 1.9, 2.0]), True),
+        (1, 1.0, ([3.0, 3.0, 3.0, 3.0], [3.0, 3.0, 3.0, 3.0]), False),  # held-out decides
+        # the mean down by 0.25 %, within the plants' noise: no improvement shown
+        (1, 1.0, ([3.0, 3.5, 3.0, 3.5], [2.9, 3.6, 2.95, 3.52]), False),
     ],
 )
 def test_improvement_decides_on_held_out_plants_where_there_are_some(
-    best_step, after, table_means, want
+    best_step, after, losses, want
 ):
+    import numpy as np
+
     res = _result(best_step=best_step, after=after)
     table = None
-    if table_means is not None:
+    if losses is not None:
+        before_l, after_l = losses
         table = {
-            label: {"loss_mean": m, "plants": 4}
-            for label, m in zip(("start", "tuned"), table_means)
+            "start": {"loss_mean": float(np.mean(before_l)), "plants": 4},
+            "tuned": {
+                "loss_mean": float(np.mean(after_l)),
+                "plants": 4,
+                "change_from_start": paired_change(before_l, after_l),
+            },
         }
     improved, basis = tn.improvement(res, table)
     assert improved is want
-    assert basis == (
-        "validation objective (no held-out plants: --heldout 0)"
-        if table is None
-        else "held-out mean loss on 4 plants"
-    )
+    if table is None:
+        assert basis == "validation objective (no held-out plants: --heldout 0)"
+    else:
+        assert basis.startswith("held-out mean loss on 4 plants") and "95 % CI" in basis
     doc = tn.gains_document(res, improved=improved, improved_on=basis, start={"ki": 3.0, "kp": 9.0})
     # the start's other gains kept, the tuned ones (or their start values) over them
     assert doc["gains"] == {"ki": 3.0, "kp": [2.0, 2.0] if want else [1.0, 1.0]}
@@ -120,6 +130,26 @@ def test_improvement_decides_on_held_out_plants_where_there_are_some(
     assert (doc["improved"], doc["improved_on"]) == (want, basis) and "heldout" not in doc
 
 
+def test_the_paired_change_is_the_student_t_interval_of_the_differences():
+    """Against NumPy and the t quantile: mean(d) +- t_{0.975, n-1} s(d) / sqrt(n) for the
+    per-plant differences d; a spread-free difference is exact; one plant has no interval."""
+    import numpy as np
+    from scipy.stats import t as student
+
+    rng = np.random.default_rng(5)
+    before = rng.lognormal(3.0, 0.5, 12)
+    after = before * rng.normal(0.95, 0.05, 12)
+    d = after - before
+    half = student.ppf(0.975, d.size - 1) * d.std(ddof=1) / np.sqrt(d.size)
+    ch = paired_change(before, after)
+    assert ch["plants"] == 12 and ch["mean"] == pytest.approx(d.mean(), rel=1e-12)
+    np.testing.assert_allclose(ch["ci"], [d.mean() - half, d.mean() + half], rtol=1e-10)
+    assert paired_change([1.0, 2.0], [0.5, 1.5])["ci"] == [-0.5, -0.5]
+    one = paired_change([1.0], [0.5])
+    assert one["mean"] == -0.5 and all(np.isnan(one["ci"]))
+    assert all(np.isnan(paired_change([1.0, 2.0], [np.inf, 1.0])["ci"]))
+
+
 def test_held_out_rows_paper_first_compare_last(monkeypatch):
     """Rows "paper" (only where its gains differ from the start's), "start", "tuned" and
     "compare LABEL", each from evaluate on the same plants."""
@@ -127,7 +157,7 @@ def test_held_out_rows_paper_first_compare_last(monkeypatch):
 
     def fake_evaluate(c, problem, *, n, seed, factor_range):
         seen.append((get_gains(c)["kp"], n, seed, factor_range))
-        return {"kp": get_gains(c)["kp"]}
+        return {"kp": get_gains(c)["kp"], "loss_total": [float(get_gains(c)["kp"][0])] * n}
 
     monkeypatch.setattr(_study, "evaluate", fake_evaluate)
     monkeypatch.setattr(_study, "summarise", lambda ev: ev)
@@ -138,6 +168,13 @@ def test_held_out_rows_paper_first_compare_last(monkeypatch):
         ctrl, {"kp": 60.0}, problem, n=3, seed=7, paper=paper, compare={"x.json": {"kp": 70.0}}
     )
     assert list(table) == ["paper", "start", "tuned", "compare x.json"]
+    # the tuned row's change from the start, plant by plant (here 60 - 50 on each of 3)
+    assert table["tuned"]["change_from_start"] == {
+        "plants": 3,
+        "mean": 10.0,
+        "confidence": 0.95,
+        "ci": [10.0, 10.0],
+    }
     assert [float(v[0]) for v, *_ in seen] == [paper["kp"][0], 50.0, 60.0, 70.0]
     assert {s[1:] for s in seen} == {(3, 7, tn.DEFAULT_RANGE)}
     same = tn.held_out_comparison(make_controller("pid"), {"kp": 60.0}, problem, n=3, paper=paper)

@@ -529,7 +529,7 @@ def run(args) -> int:
     if study.improved:
         print(f"improved ({study.improved_on})")
     else:
-        print(f"no improvement ({study.improved_on}): the gains file holds the start gains")
+        print(f"no improvement shown ({study.improved_on}): the gains file holds the start gains")
     plot = loss_plot_path(args)
     fig = plot_history(
         study.result.history,

@@ -68,6 +68,31 @@ def evaluate(
     return {k: np.concatenate(v) for k, v in out.items()}
 
 
+def paired_change(before, after, confidence: float = 0.95) -> dict:
+    """The change of the loss from ``before`` to ``after``, the same plants' losses under two
+    gain sets: the mean of the per-plant differences after - before and its two-sided
+    Student-t interval at ``confidence`` (``scipy.stats.ttest_rel``; the plants are the
+    samples, so their spread from one to the next cancels). With fewer than 2 plants, or
+    a non-finite loss, the interval is (nan, nan)."""
+    d = np.asarray(after, float) - np.asarray(before, float)
+    lo = hi = math.nan
+    if d.size >= 2 and np.all(np.isfinite(d)):
+        if np.all(d == d[0]):  # no spread: the difference is exact
+            lo = hi = float(d[0])
+        else:
+            # scipy.stats adds seconds to the package's import; only this comparison needs it
+            from scipy.stats import ttest_rel
+
+            ci = ttest_rel(np.asarray(after, float), np.asarray(before, float))
+            lo, hi = (float(x) for x in ci.confidence_interval(confidence))
+    return {
+        "plants": int(d.size),
+        "mean": float(np.mean(d)) if d.size else math.nan,
+        "confidence": confidence,
+        "ci": [lo, hi],
+    }
+
+
 def summarise(ev: dict) -> dict:
     """One row of the held-out table."""
     tot = ev["loss_total"]

@@ -3,15 +3,17 @@ tuned gains on held-out plants (:func:`held_out_comparison`), decide whether the
 improved on the start (:func:`improvement`), and the gains document, the JSON the command
 writes (:func:`gains_document`); :func:`tune_study` does all four.
 
-The decision: with held-out plants, the tuned gains improved when their held-out mean loss
-is below the start's; without, when the best step is past the start and its validation
-objective is below the start's. A study that did not improve keeps the start gains in its
-document.
+The decision: with held-out plants, the tuned gains improved when the 95 % Student-t
+interval of their mean change of the loss, plant by plant against the start on the same
+plants, lies below zero (a change within the plants' noise is no improvement); without,
+when the best step is past the start and its validation objective is below the start's. A
+study that did not improve keeps the start gains in its document.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from collections.abc import Callable, Mapping, Sequence
 
@@ -19,7 +21,7 @@ from ..._control._gains import get_gains, set_gains
 from ..._errors import SpecError, check_seed
 from ..._version import __version__
 from .._robustness._sampling import DEFAULT_RANGE
-from ._heldout import evaluate, summarise
+from ._heldout import evaluate, paired_change, summarise
 from ._problem import Problem
 from ._search import MAX_PLANTS, TuneResult, tune
 
@@ -75,25 +77,39 @@ def held_out_comparison(
             rows = {"paper": ref, **rows}
     for label, g in (compare or {}).items():
         rows[f"compare {label}"] = set_gains(controller, dict(g), shared=True)
-    table = {}
+    table, losses = {}, {}
     for label, c in rows.items():
         t0 = time.perf_counter()
         ev = evaluate(c, problem, n=n, seed=seed, factor_range=factor_range)
         table[label] = summarise(ev)
+        losses[label] = ev["loss_total"]
         if progress is not None:
             progress(f"held-out {label}: {n} plants in {time.perf_counter() - t0:.0f} s")
+    # the tuned gains against the start on the same plants, plant by plant
+    table["tuned"]["change_from_start"] = paired_change(losses["start"], losses["tuned"])
     return table
 
 
 def improvement(result: TuneResult, table: Mapping | None = None) -> tuple[bool, str]:
     """Whether the tuning improved on the start, and what that was decided on: with a
-    held-out ``table`` (:func:`held_out_comparison`), the tuned row's mean loss below the
-    start's; without, a best step past the start whose validation objective is below the
-    start's."""
+    held-out ``table`` (:func:`held_out_comparison`), the whole 95 % interval of the mean
+    per-plant change of the loss below zero (one plant: the change itself); without, a best
+    step past the start whose validation objective is below the start's."""
     if table is not None:
         before, after = table["start"], table["tuned"]
-        improved = after["loss_mean"] < before["loss_mean"]
-        return bool(improved), f"held-out mean loss on {before['plants']} plants"
+        ch = after["change_from_start"]
+        lo, hi = ch["ci"]
+        n = ch["plants"]
+        if n == 1 or math.isnan(hi):
+            improved = ch["mean"] < 0 if n == 1 else after["loss_mean"] < before["loss_mean"]
+            why = "1 plant: no interval" if n == 1 else "a loss not finite: no interval"
+        else:
+            improved = hi < 0
+            why = f"change per plant {ch['mean']:+.4g}, {100 * ch['confidence']:g} % CI [{lo:+.4g}, {hi:+.4g}]"
+        return bool(improved), (
+            f"held-out mean loss on {n} plants {before['loss_mean']:.4g} -> "
+            f"{after['loss_mean']:.4g}; {why}"
+        )
     improved = result.best_step > 0 and result.loss_after < result.loss_before
     return bool(improved), "validation objective (no held-out plants: --heldout 0)"
 
