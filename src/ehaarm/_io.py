@@ -383,7 +383,7 @@ def check_writable(path, what: str, *, file: bool = False) -> None:
     if not here.is_dir():
         raise EhaarmError(f"{what} {str(path)!r}: {str(here)!r} is a file, not a folder")
     try:
-        fd, probe = tempfile.mkstemp(dir=here, prefix=".ehaarm-probe-")
+        fd, probe = tempfile.mkstemp(dir=here, prefix=".ehaarm-probe-", suffix=".tmp")
         os.close(fd)
         os.unlink(probe)
     except OSError as err:
