@@ -187,6 +187,39 @@ def test_bad_searches_exit_2_with_one_line_before_any_work(extra, needle, tmp_pa
     assert not (tmp_path / "f").exists()
 
 
+@pytest.mark.parametrize(
+    "edit,needle",
+    [
+        (lambda d: d["methods"].__setitem__("random", 5), "is not readable"),
+        (lambda d: d["worst"].__setitem__("index", -5), "sample index -5"),
+        (lambda d: d["worst"].__setitem__("index", 2**70), "which no search gives"),
+        (lambda d: d["worst"].__setitem__("index", True), "sample index True"),
+        (
+            lambda d: d["worst"]["factors"].__setitem__("m1", 3.0),
+            "m1 = 3, outside the searched box",
+        ),
+        (lambda d: d["worst"]["factors"].__setitem__("m1", -1.0), "outside the searched box"),
+    ],
+)
+def test_an_edited_falsification_result_is_refused_before_any_work(edit, needle, tmp_path, capsys):
+    """A falsify.json whose worst plant no search can have written (a record of the wrong
+    type, an index outside the search's, factors outside its box) is refused in one line."""
+    from ehaarm._studies._robustness._falsify import box_of
+
+    cfg = box_of(sw.SweepConfig(controllers=("tbc",), samples=8, t1=0.5))
+    worst = {"factors": dict.fromkeys(cfg.vary.names, 1.0), "index": 3, "score": 0.1}
+    doc = {"command": "ehaarm falsify", "sweep": cfg.to_dict(), "worst": worst,
+           "methods": {"random": {"worst": dict(worst)}}}  # fmt: skip
+    edit(doc)
+    (tmp_path / "f.json").write_text(json.dumps(doc))
+    method = ["--method", "random"] if not isinstance(doc["methods"]["random"], dict) else []
+    argv = ["simulate", "--from-falsify", str(tmp_path / "f.json"), *method]
+    assert main([*argv, "--out", str(tmp_path / "w.npz")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert needle in err and len(err.splitlines()) == 1, err
+    assert not (tmp_path / "w.npz").exists()
+
+
 def test_a_replay_of_something_else_is_refused(tmp_path, capsys):
     bad = tmp_path / "x.json"
     bad.write_text(json.dumps({"command": "ehaarm sweep"}))

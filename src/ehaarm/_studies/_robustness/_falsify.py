@@ -57,7 +57,7 @@ from ..._plots import figure_bytes, pyplot
 from ..._simulate import ENVELOPE, NONFINITE, STATUS_NAMES, cast_floats, fast_signals
 from ._config import SweepConfig
 from ._replay import config_from_settings, replay_factors
-from ._sampling import perturbed_plant, sample_factors
+from ._sampling import MAX_SAMPLES, perturbed_plant, sample_factors
 from ._workers import make_runner
 
 FALSIFY_METHODS = ("cmaes", "corners", "gradient", "random")
@@ -581,18 +581,31 @@ def replay_worst(path, method: str | None = None, engine: str = "adaptive"):
     if method is None:
         rec = doc.get("worst")
     elif method in doc["methods"]:
-        rec = doc["methods"][method].get("worst")
+        rec = doc["methods"][method]
+        rec = rec.get("worst") if isinstance(rec, dict) else None
     else:
         raise SpecError(
             "method", f"{{method}} {_text(repr(method))}: {where} holds "
             f"{', '.join(doc['methods'])}"
         )  # fmt: skip
     cfg = config_from_settings(doc["sweep"], "from_falsify", where, path)
+    damaged = f"{{from_falsify}} {where}: its worst plant"
     try:
         x = [float(rec["factors"][n]) for n in cfg.vary.names]
-        index = int(rec["index"])
+        index = rec["index"]
     except (TypeError, KeyError, ValueError):
+        raise SpecError("from_falsify", f"{damaged} is not readable") from None
+    # what a search writes: an index of its samples, factors inside its box
+    if isinstance(index, bool) or not isinstance(index, int) or not 0 <= index < MAX_SAMPLES:
         raise SpecError(
-            "from_falsify", f"{{from_falsify}} {where}: its worst plant is not readable"
-        ) from None
+            "from_falsify", f"{damaged} has the sample index {_text(repr(index))}, which no "
+            f"search gives (an integer in [0, {MAX_SAMPLES})): the file was edited or damaged"
+        )  # fmt: skip
+    for name, v, lo, hi in zip(cfg.vary.names, x, cfg.vary.lo, cfg.vary.hi):
+        slack = 1e-9 * max(abs(lo), abs(hi), 1.0)  # (lo + u (hi - lo) rounds)
+        if not lo - slack <= v <= hi + slack:
+            raise SpecError(
+                "from_falsify", f"{damaged} has {name} = {v:g}, outside the searched box "
+                f"[{lo:g}, {hi:g}]: the file was edited or damaged"
+            )  # fmt: skip
     return replay_factors(cfg, cfg.labels[0], x, index, engine), rec
