@@ -124,6 +124,15 @@ def test_cli_writes_curve_and_refuses_bad_input(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "already holds a degradation curve" in err and len(err.strip().splitlines()) == 1
     assert (out / "degradation.json").read_bytes() == before and not (out / "radius_0.2").exists()
+    # resumed with other radii (or requirements): refused; with the same ones, the same curve
+    for extra in (["--radius", "0.2"], ["--radius", "0.3,0.1"]):
+        assert main(base + extra + ["--resume", "--out", str(out)]) == 2
+        err = capsys.readouterr().err
+        assert "made with other radii" in err and len(err.strip().splitlines()) == 1, err
+    argv = ["--radius", "0.1,0.3", "--require", "rms_e<90", "--resume", "--out", str(out)]
+    assert main(base + argv) == 0
+    capsys.readouterr()
+    assert json.loads((out / "degradation.json").read_text()) == doc
     for extra, needle in [
         (["--radius", "0,0.2"], "radii in (0, 1)"),
         (["--radius", "0.2,1.5"], "radii in (0, 1)"),

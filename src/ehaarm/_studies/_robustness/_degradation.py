@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..._errors import EhaarmError, SpecError, parse_float
+from ..._errors import EhaarmError, SpecError, parse_float, read_json
 from ..._errors import template_text as _text
 from ..._io import OutputFolder, atomic_write_text, json_text
 from ..._plots import pyplot, save_figure
@@ -282,8 +282,24 @@ def run_degradation(
         if held:
             raise EhaarmError(
                 f"{str(out)!r} already holds a degradation curve ({held[0].relative_to(out)}); "
-                "pass --resume to continue or extend it (the curve is made again for the radii "
-                "and requirements given), or choose another --out"
+                "pass --resume to continue it, or choose another --out"
+            )
+    elif (out / "degradation.json").exists():  # a resumed curve is the same study
+        old = read_json(out / "degradation.json", "degradation curve")
+        try:
+            made = (
+                sorted(old["radii"]),
+                sorted(next(iter(old["controllers"].values()))),
+                old["risk"],
+            )
+        except (TypeError, KeyError, AttributeError, StopIteration):
+            made = None
+        given = (sorted(float(r) for r in radii), sorted(r.text for r in reqs), risk)
+        if made != given:
+            raise EhaarmError(
+                f"--resume: the curve in {str(out)!r} was made with other radii, requirements "
+                "or risk (see its degradation.json); resume it with the same ones, or choose "
+                "another --out"
             )
     folder.record()
     log(
