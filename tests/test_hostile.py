@@ -58,6 +58,14 @@ def _settings(text):
     return _copy(lambda r: (r / "sweep.json").write_text(text))
 
 
+def _schema(version):
+    def edit(r):
+        doc = json.loads((r / "sweep.json").read_text())
+        (r / "sweep.json").write_text(json.dumps({**doc, "schema_version": version}))
+
+    return _copy(edit)
+
+
 def _huge_npy(path, member="weights_1"):
     """An .npz whose member ``member`` declares shape (10^15,) and holds no data."""
     with zipfile.ZipFile(path, "w") as z, z.open(f"{member}.npy", "w") as f:
@@ -137,6 +145,8 @@ CASES = [
     ("P1 a sweep's envelope too narrow for the start", _file("g.json", '{"gains": {"rho0": 0.05}}'), [*SWEEP[:4], "tbc", *SWEEP[5:], "--gains", "g.json", "--out", "s"], "a wider envelope (rho0)"),
     ("P1 a search's envelope too narrow for the start", _file("g.json", '{"gains": {"rho0": 0.05}}'), ["falsify", "--controller", "tbc", "--gains", "g.json", "--out", "s"], "a wider envelope (rho0)"),
     ("P1 a curve's envelope too narrow for the start", _file("g.json", '{"gains": {"rho0": 0.05}}'), [*SWEEP[:4], "tbc", *SWEEP[5:], "--radius", "0.1", "--vary", "m1", "--gains", "g.json", "--out", "s"], "a wider envelope (rho0)"),
+    ("T3 settings of an unknown version, resumed", _schema(99), [*SWEEP, "--out", "r", "--resume"], "schema_version 99"),
+    ("T3 settings of an unknown version, replayed", _schema(99), ["simulate", "--from-sweep", "r", "--sample", "1", "--out", "x.npz"], "schema_version 99"),
     ("T3 settings with a key twice", _settings('{"settings": {}, "settings": {}}'), [*SWEEP, "--out", "r", "--resume"], "'settings' appears twice"),
     ("T3 a gains file with a gain twice", _file("g.json", '{"gains": {"C1": 5, "C1": 7}}'), ["simulate", "--scenario", "sim-tbc", "--controller", "tbc", "--gains", "g.json", "--out", "x.npz"], "'C1' appears twice"),
     ("T5 a W(0) member declaring 1e15 values", _w0("huge"), ["simulate", "--scenario", "sim-tbc", "--controller", "annc", "--w0", "w.npz", "--out", "x.npz"], "declares shape"),

@@ -265,6 +265,13 @@ def read_sweep_settings(out, *, digest: bool = False):
             + (" and a string 'settings_digest'" if digest else "")
             + "); restore it, or remove the folder's chunks and sweep.json to start afresh"
         )
+    version = doc.get("schema_version")
+    if version != FORMAT_VERSIONS["sweep chunk"]:
+        raise EhaarmError(
+            f"{str(spath)!r} has schema_version {version!r}; this ehaarm reads sweeps of "
+            f"version {FORMAT_VERSIONS['sweep chunk']} (a sweep of another version: run it "
+            "with the ehaarm that made it, or sweep again)"
+        )
     return (settings, recorded) if digest else settings
 
 
