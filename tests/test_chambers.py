@@ -343,7 +343,7 @@ def test_a_damaged_sweep_json_is_one_line(tmp_path, value, needle):
     cfg = sw.SweepConfig(scenario="bench-b-real", controllers=("tbc",), samples=2, gains="bench")
     st = json.loads(json.dumps(cfg.to_dict()))
     st["rod_mm"] = value
-    (tmp_path / "sweep.json").write_text(json.dumps({"settings": st}))
+    (tmp_path / "sweep.json").write_text(json.dumps({"schema_version": 3, "settings": st}))
     with pytest.raises(ea.EhaarmError, match=needle) as err:
         config_from_folder(tmp_path)
     assert "sweep.json" in str(err.value) and "\n" not in str(err.value)

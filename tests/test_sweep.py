@@ -506,7 +506,9 @@ def test_resume_refusal_on_a_bench_scenario_is_one_line(tmp_path, capsys):
 
     out = tmp_path / "sw"
     OutputFolder(out, "sweep", SWEEP_FILES).record()  # a sweep's folder
-    (out / "sweep.json").write_text(json.dumps({"settings": {"scenario": "other"}}))
+    (out / "sweep.json").write_text(
+        json.dumps({"schema_version": 3, "settings": {"scenario": "other"}})
+    )
     argv = ["sweep", "--scenario", "bench-b", "--controller", "tbc", "--samples", "2"]
     assert main([*argv, "--resume", "--out", str(out)]) == 2
     err = capsys.readouterr().err.strip()

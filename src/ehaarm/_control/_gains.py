@@ -141,24 +141,21 @@ def load_gains_file(path) -> dict:
     gains = doc.get("gains") if isinstance(doc, dict) else None
     if not isinstance(gains, dict):
         raise EhaarmError(f"gains file {str(path)!r} needs an object 'gains': {{name: value}}")
-
-    def number(x):
-        return isinstance(x, (int, float)) and not isinstance(x, bool)
-
-    for k, v in gains.items():
-        if not (number(v) or (isinstance(v, list) and len(v) == 2 and all(map(number, v)))):
-            raise EhaarmError(
-                f"gains file {str(path)!r}: gain {k!r} must be a positive number or a pair of "
-                f"them, got {v!r}"
-            )
-        try:
-            a = np.asarray(v, dtype=float)
-        except (TypeError, ValueError):
-            raise EhaarmError(
-                f"gains file {str(path)!r}: gain {k!r} must be a positive number or a pair, got {v!r}"
-            ) from None
-        if a.shape not in ((), (2,)) or not np.all(np.isfinite(a)) or np.any(a <= 0):
-            raise EhaarmError(
-                f"gains file {str(path)!r}: gain {k!r} must be a positive number or a pair, got {v!r}"
-            )
+    check_gain_values(gains, f"gains file {str(path)!r}: ")
     return gains
+
+
+def check_gain_values(gains, where: str = "") -> None:
+    """Refuse a gains mapping whose value is not a positive finite number or a pair of them
+    (one per joint); ``where`` prefixes the message."""
+    if not isinstance(gains, dict):
+        raise EhaarmError(f"{where}must map gain names to values, got {gains!r}")
+    for k, v in gains.items():
+        try:
+            a = None if isinstance(v, (str, bool)) else np.asarray(v, dtype=float)
+        except (TypeError, ValueError):
+            a = None
+        if a is None or a.shape not in ((), (2,)) or not (np.all(np.isfinite(a)) and np.all(a > 0)):
+            raise EhaarmError(
+                f"{where}gain {k!r} must be a positive number or a pair of them, got {v!r}"
+            )

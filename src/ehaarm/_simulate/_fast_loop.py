@@ -114,6 +114,12 @@ class FastSolver:
     method: str = "ck45"
 
     def __post_init__(self):
+        for name in ("save_dt", "dt"):
+            v = getattr(self, name)
+            if (v is not None or name == "save_dt") and (
+                isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating))
+            ):
+                raise EhaarmError(f"{name} must be a number of seconds, got {v!r}")
         if not (self.save_dt > 0 and math.isfinite(self.save_dt)):
             raise EhaarmError(f"save step must be a positive number of seconds, got {self.save_dt}")
         if self.dt is None:  # (a sweep's: the step its runs need, default_step)

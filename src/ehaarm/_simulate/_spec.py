@@ -17,6 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._control._gains import check_gain_values
 from .._errors import EhaarmError, SpecError, check_input_file, check_seed
 from .._errors import template_text as _text
 from .._model import (
@@ -215,8 +216,20 @@ class RunSpec:
                 "engine", f"{{engine}} must be one of {', '.join(ENGINES)}, got "
                 f"{_text(repr(self.engine))}"
             )  # fmt: skip
-        if self.gains is not None and not isinstance(self.gains, Mapping):
-            raise SpecError("gains", "{gains} must map gain names to values")
+        if self.gains is not None:
+            try:
+                check_gain_values(
+                    dict(self.gains) if isinstance(self.gains, Mapping) else self.gains
+                )
+            except EhaarmError as err:
+                raise SpecError("gains", "{gains}: " + _text(err)) from None
+        if not isinstance(self.end_stops, (bool, np.bool_)):
+            raise SpecError(
+                "end_stops",
+                f"{{end_stops}} must be True or False, got {_text(repr(self.end_stops))}",
+            )
+        if self.w0 is not None and not isinstance(self.w0, (str, os.PathLike)):
+            raise SpecError("w0", f"{{w0}} must be a file's path, got {_text(repr(self.w0))}")
         if self.w0 is not None:
             try:
                 check_input_file(self.w0, "W(0) file")
@@ -270,7 +283,8 @@ class RunSpec:
             if len(q0) != 2 or not all(math.isfinite(x) for x in q0):
                 raise SpecError(
                     "q0_deg",
-                    f"{{q0_deg}} must be two finite angles in deg, got {_text(self.q0_deg)}",
+                    "{q0_deg} must be two finite angles in deg, got "
+                    + _text(" ".join(str(np.asarray(self.q0_deg, dtype=object).tolist()).split())),
                 )
             self._set("q0_deg", q0)
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import math
+import os
 from pathlib import Path
 
 import equinox as eqx
@@ -18,6 +19,7 @@ from ..._control._gains import (
     applicable_gains,
     bench_gains,
     bench_gains_path,
+    check_gain_values,
     set_gains,
 )
 from ..._errors import EhaarmError, SpecError, check_seed
@@ -103,6 +105,24 @@ class SweepConfig:
     def __post_init__(self):
         # (plain Python: JAX must not start before a multi-process sweep's
         # jax.distributed.initialize)
+        for name, kind, what in (("vary", VarySpec, "an ehaarm.sweep.VarySpec"),
+                                 ("solver", FastSolver, "an ehaarm.sweep.FastSolver")):  # fmt: skip
+            if not isinstance(getattr(self, name), kind):
+                raise SpecError(
+                    name, f"{{{name}}} must be {what}, got {_text(repr(getattr(self, name)))}"
+                )
+        if not isinstance(self.end_stops, (bool, np.bool_)):
+            raise SpecError(
+                "end_stops",
+                f"{{end_stops}} must be True or False, got {_text(repr(self.end_stops))}",
+            )
+        if self.w0 is not None and not isinstance(self.w0, (str, os.PathLike)):
+            raise SpecError("w0", f"{{w0}} must be a file's path, got {_text(repr(self.w0))}")
+        if self.gains is not None and self.gains != "bench":
+            try:
+                check_gain_values(self.gains)
+            except EhaarmError as err:
+                raise SpecError("gains", "{gains}: " + _text(err)) from None
         varied = set(self.vary.names)
         sc = SCENARIOS.get(self.scenario)
         if sc is not None and sc.sample_period is None:  # (a sweep's scenario sets the mode)

@@ -127,6 +127,14 @@ class VarySpec:
                     "{design} sobol samples uniform ranges, without {radius} and without the "
                     "paper's case as sample 0",
                 )
+        if isinstance(self.names, str) or not all(isinstance(n, str) for n in self.names):
+            raise SpecError("vary", "{vary}: names must be a sequence of parameter names")
+        for ends in (self.lo, self.hi):
+            if isinstance(ends, str) or not all(
+                isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool)
+                for v in ends
+            ):
+                raise SpecError("vary", f"{{vary}}: LO and HI must be numbers, got {_text(ends)}")
         if not self.names:
             raise SpecError("vary", "{vary}: vary at least one parameter")
         if len(set(self.names)) != len(self.names):
