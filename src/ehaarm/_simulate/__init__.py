@@ -60,3 +60,4 @@ from ._spec import MAX_STEPS as MAX_STEPS
 from ._spec import PLANT_OPTIONS as PLANT_OPTIONS
 from ._spec import RunSpec as RunSpec
 from ._spec import check_annc_only as check_annc_only
+from ._spec import check_shared_fields as check_shared_fields

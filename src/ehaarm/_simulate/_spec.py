@@ -97,6 +97,23 @@ def _grid(field: str, fn, *args, **kw):
         raise SpecError(field, str(err)) from None
 
 
+def check_shared_fields(end_stops, w0, gains, *, bench: bool = False) -> None:
+    """The fields a run and a sweep share, by type: ``end_stops`` a bool, ``w0`` a file's path
+    (or None), ``gains`` a mapping of positive numbers or pairs of them (or None; with
+    ``bench``, also "bench": the shipped sets)."""
+    if not isinstance(end_stops, (bool, np.bool_)):
+        raise SpecError(
+            "end_stops", f"{{end_stops}} must be True or False, got {_text(repr(end_stops))}"
+        )
+    if w0 is not None and not isinstance(w0, (str, os.PathLike)):
+        raise SpecError("w0", f"{{w0}} must be a file's path, got {_text(repr(w0))}")
+    if gains is not None and not (bench and gains == "bench"):
+        try:
+            check_gain_values(dict(gains) if isinstance(gains, Mapping) else gains)
+        except EhaarmError as err:
+            raise SpecError("gains", "{gains}: " + _text(err)) from None
+
+
 def check_annc_only(*controllers, w0=None, leak_to: str = "zero") -> None:
     """Refuse the ANNC's own settings (its W(0) file, a leakage target other than zero) for
     a run of built-in controllers without the ANNC: they would change nothing. A controller
@@ -216,20 +233,7 @@ class RunSpec:
                 "engine", f"{{engine}} must be one of {', '.join(ENGINES)}, got "
                 f"{_text(repr(self.engine))}"
             )  # fmt: skip
-        if self.gains is not None:
-            try:
-                check_gain_values(
-                    dict(self.gains) if isinstance(self.gains, Mapping) else self.gains
-                )
-            except EhaarmError as err:
-                raise SpecError("gains", "{gains}: " + _text(err)) from None
-        if not isinstance(self.end_stops, (bool, np.bool_)):
-            raise SpecError(
-                "end_stops",
-                f"{{end_stops}} must be True or False, got {_text(repr(self.end_stops))}",
-            )
-        if self.w0 is not None and not isinstance(self.w0, (str, os.PathLike)):
-            raise SpecError("w0", f"{{w0}} must be a file's path, got {_text(repr(self.w0))}")
+        check_shared_fields(self.end_stops, self.w0, self.gains)
         if self.w0 is not None:
             try:
                 check_input_file(self.w0, "W(0) file")

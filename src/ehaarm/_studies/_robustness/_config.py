@@ -5,7 +5,6 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import math
-import os
 from pathlib import Path
 
 import equinox as eqx
@@ -19,7 +18,6 @@ from ..._control._gains import (
     applicable_gains,
     bench_gains,
     bench_gains_path,
-    check_gain_values,
     set_gains,
 )
 from ..._errors import EhaarmError, SpecError, check_seed
@@ -35,6 +33,7 @@ from ..._simulate import (
     check_delay_horizon,
     check_initial_state,
     check_pade_step,
+    check_shared_fields,
     check_valve_step,
     default_step,
     get_scenario,
@@ -111,18 +110,7 @@ class SweepConfig:
                 raise SpecError(
                     name, f"{{{name}}} must be {what}, got {_text(repr(getattr(self, name)))}"
                 )
-        if not isinstance(self.end_stops, (bool, np.bool_)):
-            raise SpecError(
-                "end_stops",
-                f"{{end_stops}} must be True or False, got {_text(repr(self.end_stops))}",
-            )
-        if self.w0 is not None and not isinstance(self.w0, (str, os.PathLike)):
-            raise SpecError("w0", f"{{w0}} must be a file's path, got {_text(repr(self.w0))}")
-        if self.gains is not None and self.gains != "bench":
-            try:
-                check_gain_values(self.gains)
-            except EhaarmError as err:
-                raise SpecError("gains", "{gains}: " + _text(err)) from None
+        check_shared_fields(self.end_stops, self.w0, self.gains, bench=True)
         varied = set(self.vary.names)
         sc = SCENARIOS.get(self.scenario)
         if sc is not None and sc.sample_period is None:  # (a sweep's scenario sets the mode)
