@@ -150,11 +150,16 @@ def check_gain_values(gains, where: str = "") -> None:
     (one per joint); ``where`` prefixes the message."""
     if not isinstance(gains, dict):
         raise EhaarmError(f"{where}must map gain names to values, got {gains!r}")
+
+    def number(x):
+        return isinstance(x, (int, float, np.integer, np.floating)) and not isinstance(x, bool)
+
     for k, v in gains.items():
-        try:
-            a = None if isinstance(v, (str, bool)) else np.asarray(v, dtype=float)
-        except (TypeError, ValueError):
-            a = None
+        if isinstance(v, (list, tuple)) or not hasattr(v, "__array__"):
+            typed = all(map(number, v if isinstance(v, (list, tuple)) else [v]))
+        else:  # an array: of real numbers
+            typed = np.asarray(v).dtype.kind in "fiu"
+        a = np.asarray(v, dtype=float) if typed else None
         if a is None or a.shape not in ((), (2,)) or not (np.all(np.isfinite(a)) and np.all(a > 0)):
             raise EhaarmError(
                 f"{where}gain {k!r} must be a positive number or a pair of them, got {v!r}"
