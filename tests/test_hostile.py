@@ -27,6 +27,7 @@ SWEEP = ["sweep", "--scenario", "sim-uncertain", "--controller", "pid", "--sampl
 SWEEP += ["--t1", "0.5", "--block", "2", "--chunk", "2", "--no-progress", "--cpu-workers", "0"]
 TUNE = ["tune", "--scenario", "sim-pid", "--controller", "pid", "--batch", "2", "--steps", "1"]
 TUNE += ["--heldout", "0", "--cpu-workers", "0", "--out", "g.json"]
+REPLAY = ["simulate", "--from-sweep", "r", "--sample", "1", "--out", "x.npz"]
 
 
 @pytest.fixture(scope="module")
@@ -62,6 +63,17 @@ def _schema(version):
     def edit(r):
         doc = json.loads((r / "sweep.json").read_text())
         (r / "sweep.json").write_text(json.dumps({**doc, "schema_version": version}))
+
+    return _copy(edit)
+
+
+def _edited(**changes):
+    """The finished sweep with its recorded settings edited by hand (``changes``)."""
+
+    def edit(r):
+        doc = json.loads((r / "sweep.json").read_text())
+        doc["settings"].update(changes)
+        (r / "sweep.json").write_text(json.dumps(doc))
 
     return _copy(edit)
 
@@ -147,6 +159,7 @@ CASES = [
     ("P1 a curve's envelope too narrow for the start", _file("g.json", '{"gains": {"rho0": 0.05}}'), [*SWEEP[:4], "tbc", *SWEEP[5:], "--radius", "0.1", "--vary", "m1", "--gains", "g.json", "--out", "s"], "a wider envelope (rho0)"),
     ("T3 settings of an unknown version, resumed", _schema(99), [*SWEEP, "--out", "r", "--resume"], "schema_version 99"),
     ("T3 settings of an unknown version, replayed", _schema(99), ["simulate", "--from-sweep", "r", "--sample", "1", "--out", "x.npz"], "schema_version 99"),
+    ("T3 the controllers as a string, replayed", _edited(controllers="tbc"), [*REPLAY], "records its controllers as 'tbc', not a list"),
     ("T3 settings with a key twice", _settings('{"settings": {}, "settings": {}}'), [*SWEEP, "--out", "r", "--resume"], "'settings' appears twice"),
     ("T3 a gains file with a gain twice", _file("g.json", '{"gains": {"C1": 5, "C1": 7}}'), ["simulate", "--scenario", "sim-tbc", "--controller", "tbc", "--gains", "g.json", "--out", "x.npz"], "'C1' appears twice"),
     ("T5 a W(0) member declaring 1e15 values", _w0("huge"), ["simulate", "--scenario", "sim-tbc", "--controller", "annc", "--w0", "w.npz", "--out", "x.npz"], "declares shape"),

@@ -3,12 +3,16 @@ bitwise (the same block program, extended with the save grid); on the adaptive s
 agree with the fixed step's within its accuracy on ordinary samples; and every bad replay
 request is one line with exit 2, nothing written."""
 
+import json
+import shutil
+
 import numpy as np
 import pytest
 
 import ehaarm.sweep as sw
 from ehaarm._cli._main import main
-from ehaarm._io import load_trajectory
+from ehaarm._errors import EhaarmError
+from ehaarm._io import load_trajectory, shipped_weights_path
 
 CFG = dict(controllers=("tbc",), samples=6, t1=1.0, block=2, chunk=3)
 
@@ -105,3 +109,38 @@ def test_a_folder_that_is_not_a_sweep(tmp_path, capsys):
     code = main(["simulate", "--from-sweep", str(tmp_path), "--sample", "0", "--out", str(out)])
     err = capsys.readouterr().err
     assert code == 2 and "not a sweep folder" in err and not out.exists()
+
+
+def test_a_relative_w0_is_kept_by_its_absolute_path_for_resume_and_replay(tmp_path, monkeypatch):
+    """A sweep run with --w0 given relative to one folder resumes and rebuilds its settings
+    from another (where the same file has another relative path); a folder that recorded
+    the path as typed is read relative to the folder it ran in, and elsewhere the missing
+    file is named, not the folder called damaged."""
+    a, b = tmp_path / "a", tmp_path / "b"
+    a.mkdir()
+    b.mkdir()
+    shutil.copy(shipped_weights_path(), a / "w.npz")
+    small = dict(controllers=("annc",), samples=2, t1=0.05, block=2, chunk=2)
+    monkeypatch.chdir(a)
+    cfg = sw.SweepConfig(**small, w0="w.npz")
+    assert cfg.w0 == str(a / "w.npz")
+    out = tmp_path / "sw"
+    first = sw.run_sweep(cfg, out, progress=False, log=lambda m: None)
+    monkeypatch.chdir(b)
+    again = sw.run_sweep(
+        sw.SweepConfig(**small, w0="../a/w.npz"),
+        out,
+        resume=True,
+        progress=False,
+        log=lambda m: None,
+    )
+    assert json.dumps(again, sort_keys=True) == json.dumps(first, sort_keys=True)  # (NaNs too)
+    assert sw.config_from_folder(out)[0].to_dict() == cfg.to_dict()
+    # a record of the path as typed (folders written before it was kept absolute)
+    doc = json.loads((out / "sweep.json").read_text())
+    doc["settings"]["w0"] = "w.npz"
+    (out / "sweep.json").write_text(json.dumps(doc))
+    with pytest.raises(EhaarmError, match=r"'w.npz', which is not there \(a relative path"):
+        sw.config_from_folder(out)
+    monkeypatch.chdir(a)
+    assert sw.config_from_folder(out)[0].to_dict() == cfg.to_dict()

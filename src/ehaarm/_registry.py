@@ -4,6 +4,7 @@ ANNC's W(0) comes from."""
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 from ._control._annc import annc
@@ -76,12 +77,12 @@ def load_annc(path: str | Path | None = None, *, leak_to: str = "zero"):
 
 def w0_source(name: str, w0) -> str | None:
     """Where the controller ``name`` built with the weights file ``w0`` (as
-    :func:`make_controller` takes it) gets its W(0), as a run's records state it: the path of
-    ``w0``, else of the shipped ``data/w0.npz``, else that the networks start at zero; None for
-    a controller without networks (PID, TBC)."""
+    :func:`make_controller` takes it) gets its W(0), as a run's records state it: the
+    absolute path of ``w0``, else of the shipped ``data/w0.npz``, else that the networks
+    start at zero; None for a controller without networks (PID, TBC)."""
     if name != "annc":
         return None
     if w0 is not None:
-        return str(w0)
+        return os.path.abspath(w0)
     p = shipped_weights_path()
     return str(p) if p.is_file() else "zeros (no data/w0.npz shipped)"

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import math
+import os
 from pathlib import Path
 
 import equinox as eqx
@@ -79,6 +80,7 @@ class SweepConfig:
     # 1/4800 s under continuous control with a supply, finer behind a fast valve:
     # ehaarm._simulate.default_step)
     solver: FastSolver = FastSolver(dt=None)
+    # the ANNC's W(0) file (None: the shipped one), kept by its absolute path
     w0: str | None = None
     # named gains (a gains file's "gains") for every controller, or "bench": each built-in
     # TBC and ANNC its shipped bench set (ehaarm.bench_gains_path)
@@ -111,6 +113,8 @@ class SweepConfig:
                     name, f"{{{name}}} must be {what}, got {_text(repr(getattr(self, name)))}"
                 )
         check_shared_fields(self.end_stops, self.w0, self.gains, bench=True)
+        if self.w0 is not None:  # (recorded so that a replay or resume elsewhere finds it)
+            object.__setattr__(self, "w0", os.path.abspath(os.fspath(self.w0)))
         varied = set(self.vary.names)
         sc = SCENARIOS.get(self.scenario)
         if sc is not None and sc.sample_period is None:  # (a sweep's scenario sets the mode)
@@ -187,6 +191,11 @@ class SweepConfig:
                 check_delay_horizon(hi, spec.horizon, "{vary} delay's HI")
             except EhaarmError as err:
                 raise SpecError("vary", str(err)) from None
+        if isinstance(self.controllers, str):
+            raise SpecError(
+                "controllers", f"{{controllers}} must be a sequence of controllers, got the "
+                f"string {_text(repr(self.controllers))}: write ({_text(repr(self.controllers))},)"
+            )  # fmt: skip
         if not self.controllers:
             raise SpecError("controllers", "name at least one controller ({controllers})")
         for c in self.controllers:
@@ -478,7 +487,7 @@ def _positive_int(v, name: str, most: int | None = None) -> int:
     """A positive whole number of field ``name`` (at most ``most``) as an int (a NumPy
     integer as the int it is)."""
     if isinstance(v, bool) or not (isinstance(v, (int, np.integer)) and v >= 1):
-        raise SpecError(name, f"{{{name}}} must be a positive integer, got {_text(v)}")
+        raise SpecError(name, f"{{{name}}} must be a positive integer, got {_text(repr(v))}")
     if most is not None and v > most:
         raise SpecError(
             name, f"{{{name}}} {v} is more than {most} samples (a block's rollouts run at "

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 from pathlib import Path
 
 import jax
@@ -32,7 +33,7 @@ from ..._simulate import (
 )
 from ._config import SweepConfig
 from ._sampling import VarySpec, perturbed_plant, sample_factors
-from ._store import load_results, read_sweep_settings
+from ._store import comparable_settings, load_results, read_sweep_settings
 from ._workers import make_runner
 
 
@@ -77,10 +78,24 @@ def config_from_settings(st: dict, field: str, where: str, spath) -> SweepConfig
         raise SpecError(
             field, f"{{{field}}} {where} holds no readable settings: not {what}"
         ) from None
+    if not isinstance(names, list):
+        raise EhaarmError(
+            f"{str(spath)!r} records its controllers as {names!r:.60}, not a list of "
+            "names; it was edited or damaged"
+        )
     if not all(isinstance(c, str) for c in names):
         raise EhaarmError(
             f"the run in {where} used a user's controller instance, which the command line "
             "cannot rebuild; replay it in Python"
+        )
+    w0 = st.get("w0")
+    if isinstance(w0, str) and not Path(w0).is_file():
+        where_from = (
+            "" if os.path.isabs(w0) else " (a relative path: run from the folder it ran in)"
+        )
+        raise EhaarmError(
+            f"the run in {where} read its W(0) from {w0!r}, which is not there{where_from}; "
+            "restore that file to replay it"
         )
     try:
         cfg = _config(st, names, vary, solver)
@@ -94,7 +109,7 @@ def config_from_settings(st: dict, field: str, where: str, spath) -> SweepConfig
             "key); it was edited or damaged"
         ) from None
     mine = json.loads(json.dumps(cfg.to_dict()))
-    theirs = {k: v for k, v in st.items() if k != "compute"}
+    theirs = comparable_settings({k: v for k, v in st.items() if k != "compute"})
     if mine != theirs:
         keys = sorted(k for k in set(mine) | set(theirs) if mine.get(k) != theirs.get(k))
         hint = " (the W(0) file changed since the sweep)" if "w0_sha256" in keys else ""

@@ -48,6 +48,14 @@ def _chunk_path(out: Path, ctrl: str, k: int) -> Path:
     return out / "chunks" / f"{ctrl}_{k:06d}.npz"
 
 
+def comparable_settings(settings: dict) -> dict:
+    """A sweep's recorded settings as they compare with a :class:`SweepConfig`'s: its W(0)
+    file by the absolute path (a folder written before the path was kept absolute holds it
+    as it was typed, relative to the folder the sweep ran in)."""
+    w0 = settings.get("w0")
+    return {**settings, "w0": os.path.abspath(w0)} if isinstance(w0, str) else settings
+
+
 def settings_digest(settings: dict) -> str:
     """SHA-256 of the settings' canonical JSON: what every chunk file is bound to."""
 
@@ -384,7 +392,9 @@ def _run_locked(
     digest = settings_digest(settings)
     created = False
     if old is not None:
-        same = old == settings
+        same = comparable_settings(old) == settings
+        if same:  # (the record as it is: its chunks carry its digest)
+            settings, digest = old, settings_digest(old)
         # Processes > 0 of a multi-process sweep find the settings file that process 0 of
         # the same run has just written: same settings are expected there, not a refusal.
         if not resume and not (process_index > 0 and same):
@@ -517,9 +527,8 @@ def load_results(out, cfg: SweepConfig) -> dict:
         raise EhaarmError(f"{str(out)!r} holds no sweep.json: not a sweep folder")
     settings, digest = read_sweep_settings(out, digest=True)
     mine = json.loads(json.dumps(cfg.to_dict()))
-    if {k: v for k, v in settings.items() if k != "compute"} != mine or settings_digest(
-        settings
-    ) != digest:
+    theirs = comparable_settings({k: v for k, v in settings.items() if k != "compute"})
+    if theirs != mine or settings_digest(settings) != digest:
         raise EhaarmError(f"the sweep in {str(out)!r} was run with other settings than these")
     return _load(out, cfg, digest)
 
