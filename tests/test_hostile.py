@@ -121,6 +121,13 @@ def _input_in(folder, name, source):
     return make
 
 
+def _earlier_reproduction(tmp, done):
+    """A folder an earlier reproduction wrote (its report), and a gains file that is no JSON."""
+    ea.OutputFolder(tmp / "d", "reproduce", ["REPORT.md"]).record()
+    (tmp / "d" / "REPORT.md").write_text("an earlier report\n")
+    (tmp / "g.json").write_text("not json\n")
+
+
 def _reproduced_sweep(tmp, done):  # a sweep's folder, given to another command
     shutil.copytree(done, tmp / "r")
 
@@ -133,6 +140,7 @@ CASES = [
     ("F1 reproduce into a folder of the user's", _foreign("REPORT.md"), ["reproduce", "--quick", "--out", "d"], "did not write"),
     ("F1 readings into a folder of the user's", _foreign("READINGS.md"), ["reproduce", "--readings", "--quick", "--out", "d"], "did not write"),
     ("F1 resume a folder of the user's", _foreign("notes.txt"), [*SWEEP, "--out", "d", "--resume"], "did not write"),
+    ("F2 a bad gains file for a reproduction over an earlier one", _earlier_reproduction, ["reproduce", "--quick", "--out", "d", "--gains", "g.json"], "g.json"),
     ("F1 reproduce into a sweep's folder", _reproduced_sweep, ["reproduce", "--quick", "--out", "r"], "outputs of ehaarm sweep"),
     ("F1 a degradation curve into a sweep's folder", _reproduced_sweep, [*SWEEP, "--radius", "0.1,0.3", "--vary", "m1", "--out", "r"], "outputs of ehaarm sweep"),
     ("H2 2e8 fixed steps", _nothing, ["sweep", "--scenario", "sim-tbc", "--controller", "tbc", "--samples", "2", "--t1", "0.2", "--dt", "1e-9", "--out", "hd"], "--dt"),

@@ -219,7 +219,8 @@ def test_a_study_that_fails_part_way_changes_no_file(tmp_path, monkeypatch):
     earlier study as it was, its manifest included."""
     _tiny_study(monkeypatch)
     out = tmp_path / "out"
-    reproduce(out, quick=True, log=lambda s: None)
+    first, second = [], []
+    reproduce(out, quick=True, log=first.append)
     before = {p.name: p.read_bytes() for p in out.iterdir()}
 
     def fail(*args):
@@ -227,8 +228,11 @@ def test_a_study_that_fails_part_way_changes_no_file(tmp_path, monkeypatch):
 
     monkeypatch.setattr(R, "figure_files", fail)
     with pytest.raises(OSError):
-        reproduce(out, quick=True, log=lambda s: None)
+        reproduce(out, quick=True, log=second.append)
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+    # the second study said, before its work, that it replaces the first's files
+    note = f"note: {out} holds an earlier reproduction; its files are replaced"
+    assert note not in first and second[0] == note
 
 
 def test_reproduce_refuses_bad_gains_before_writing(tmp_path, capsys):

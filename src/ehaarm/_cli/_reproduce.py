@@ -5,7 +5,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from .. import MANIFEST, EhaarmError, check_input_file, readings_study, reproduce
+from .. import EhaarmError, check_input_file, readings_study, reproduce
 from ._options import add_overwrite_option, folder_inputs
 
 HELP = (
@@ -53,17 +53,6 @@ def run(args) -> int:
             raise EhaarmError(
                 "--readings uses the shipped W(0) files and bench gains; drop --w0/--gains"
             )
-    # an earlier study's report in the folder is replaced: say so before the work starts
-    report = Path(args.out) / ("READINGS.md" if args.readings else "REPORT.md")
-    ours = (Path(args.out) / MANIFEST).is_file() or args.overwrite  # (else: refused)
-    if report.is_file() and ours:
-        print(
-            f"note: {args.out} holds an earlier {'readings study' if args.readings else 'reproduction'}"
-            f"; its files are replaced (use another --out to keep them)",
-            file=sys.stderr,
-            flush=True,
-        )
-    if args.readings:
         readings_study(Path(args.out), quick=args.quick, log=_log, overwrite=args.overwrite)
         return 0
     res = reproduce(

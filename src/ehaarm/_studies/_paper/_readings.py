@@ -380,6 +380,8 @@ def readings_study(out: Path, *, quick: bool = False, log=print, overwrite: bool
             f"[{len(finished):3d}/{len(keys)}] {name}: {label:20s} {result[1]:22s} ({result[2]:.1f} s)"
         )
 
+    if (out / "READINGS.md").is_file():  # (said once every check has passed)
+        log(f"note: {out} holds an earlier readings study; its files are replaced")
     log(f"{len(readings)} readings, {len(keys)} distinct runs on {run_threads()} thread(s)")
     programs = [program_key(*a, **kw) for _, _, (a, kw), _ in jobs.values()]
     results = run_many([j for *_, j in jobs.values()], programs=programs, on_done=done)

@@ -491,6 +491,8 @@ def reproduce(
     names = [f"{r.label}.npz" for r in plan] + figure_names() + list(REPORT_FILES)
     inputs = {"w0": w0, "gains": gains} if inputs is None else inputs
     folder = OutputFolder(out, "reproduce", names, overwrite=overwrite, inputs=inputs)
+    if (out / "REPORT.md").is_file():  # (said once every check has passed)
+        log(f"note: {out} holds an earlier reproduction; its files are replaced")
     results = run_plan(plan, t1=t1, steady_from=steady_from, w0=w0, log=log)
     built = [res.compile_s for res, _, _ in results if res.compile_s > 0]
     traced = sum(res.trace_s for res, _, _ in results)
