@@ -91,7 +91,9 @@ def config_from_settings(st: dict, field: str, where: str, spath) -> SweepConfig
     w0 = st.get("w0")
     if isinstance(w0, str) and not Path(w0).is_file():
         where_from = (
-            "" if os.path.isabs(w0) else " (a relative path: run from the folder it ran in)"
+            ""
+            if os.path.isabs(w0)
+            else " (a relative path: replay from the folder the sweep ran in)"
         )
         raise EhaarmError(
             f"the run in {where} read its W(0) from {w0!r}, which is not there{where_from}; "
