@@ -269,3 +269,24 @@ def test_exact_qddot_reading_gives_the_plants_own_acceleration():
     np.testing.assert_allclose(np.asarray(got), np.asarray(want), rtol=1e-12)
     filt = reading_controller(Reading(), "annc", None)
     assert filt.model.oracle is None
+
+
+def test_a_study_over_an_earlier_one_says_so_once_its_checks_pass(tmp_path, monkeypatch):
+    """Over a folder of an earlier readings study, the study says that it replaces that
+    study's files after the folder's checks and before its runs (the runs are cut short
+    here)."""
+    from ehaarm._studies._paper import _readings
+
+    out = tmp_path / "r"
+    ea.OutputFolder(out, "reproduce", _readings.READINGS_FILES).record()
+    (out / "READINGS.md").write_text("an earlier study\n")
+    logged = []
+
+    def no_runs(*args, **kw):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(_readings, "run_many", no_runs)
+    with pytest.raises(KeyboardInterrupt):
+        _readings.readings_study(out, quick=True, log=logged.append)
+    assert logged[0] == f"note: {out} holds an earlier readings study; its files are replaced"
+    assert (out / "READINGS.md").read_text() == "an earlier study\n"
