@@ -320,7 +320,8 @@ def test_a_w0_that_no_reader_takes_is_not_written(tmp_path, edit, words):
 
 def test_pretrain_refuses_to_write_a_diverged_w0(tmp_path, capsys):
     out = tmp_path / "w.npz"
-    argv = ["pretrain", "--quiet", "--rollouts", "2", "--horizon", "0.5", "--steps", "2"]
+    # (the settings of the round trip above, so that its data's programs serve here too)
+    argv = ["pretrain", "--quiet", "--rollouts", "4", "--horizon", "1", "--steps", "30"]
     assert main([*argv, "--lr", "1e9", "--nodes", "6,5", "--out", str(out)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert "nothing was written" in err[-1] and "learning rate" in err[-1], err

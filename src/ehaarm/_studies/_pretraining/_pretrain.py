@@ -33,6 +33,7 @@ The pipeline:
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import time
 from typing import Callable
@@ -342,8 +343,11 @@ class TrainResult:
     step_s: float
 
 
+@functools.lru_cache(maxsize=8)
 def default_optimiser(steps: int, lr: float = 0.2) -> optax.GradientTransformation:
-    """Adam with a cosine decay of the learning rate to 1 % (full batch: a step is an epoch)."""
+    """Adam with a cosine decay of the learning rate to 1 % (full batch: a step is an epoch).
+    One object per (steps, lr): the jitted step takes it as a static argument, which hashes
+    by identity, so a second training of the same settings traces nothing."""
     return optax.adam(optax.cosine_decay_schedule(lr, max(steps, 1), alpha=0.01))
 
 
@@ -380,7 +384,7 @@ def train(
     else:
         fit = _LinearFit(w=jnp.zeros(net.nodes))
     diff, static = eqx.partition(fit, eqx.is_inexact_array)
-    optimiser = default_optimiser(steps) if optimiser is None else optimiser
+    optimiser = default_optimiser(int(steps)) if optimiser is None else optimiser
     opt_state = optimiser.init(diff)
     hist = np.empty(steps)
     vsteps, vhist = [], []
@@ -489,7 +493,7 @@ def pretrain(
             y_val=Fv[:, j] / scale[j],
             steps=steps,
             train_centres=train_centres,
-            optimiser=default_optimiser(steps, lr),
+            optimiser=default_optimiser(int(steps), float(lr)),
             eval_every=eval_every,
             callback=cb,
         )
