@@ -146,7 +146,7 @@ def test_stopped_run_is_labelled(tmp_path, capsys):
             "--umax",
             "inf",
             "--t1",
-            "1",
+            "0.3",  # (the horizon of test_sensors_delay's bench-b TBC run: its program)
             "--out",
             str(out),
         ]

@@ -134,11 +134,12 @@ def test_sampled_control_holds_the_current_and_converges_to_continuous():
 
 def test_bench_with_paper_gains_is_unstable_at_5ms():
     """C3 T = 2000 * 5 ms = 10: the sampled TBC cannot hold (docs/model.md, sampled control)."""
-    free = run(get_scenario("bench-a"), "tbc", t1=1.0, umax=np.inf)
+    # (0.3 s: the horizon of test_sensors_delay's bench-b TBC run, whose program this is)
+    free = run(get_scenario("bench-a"), "tbc", t1=0.3, umax=np.inf)
     assert int(free.rollout.status) != ea.OK
     # with the 20 mA saturation it chatters between the rails instead (the same program:
     # the saturation is data)
-    sat = run(get_scenario("bench-a"), "tbc", t1=1.0)
+    sat = run(get_scenario("bench-a"), "tbc", t1=0.3)
     assert float(sat.metrics.sat_frac) > 0.5
 
 
