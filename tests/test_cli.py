@@ -160,7 +160,7 @@ def test_stopped_run_is_labelled(tmp_path, capsys):
 
 def test_bench_defaults_to_shipped_bench_gains(tmp_path, capsys):
     out = tmp_path / "b.npz"
-    # (bench-a's TBC over 1 s: the program of test_stopped_run_is_labelled, gains are data)
+    # (bench-a's TBC over 0.3 s: the program of test_stopped_run_is_labelled, gains are data)
     assert (
         main(
             [
@@ -170,7 +170,7 @@ def test_bench_defaults_to_shipped_bench_gains(tmp_path, capsys):
                 "--controller",
                 "tbc",
                 "--t1",
-                "1",
+                "0.3",
                 "--out",
                 str(out),
             ]
@@ -191,7 +191,7 @@ def test_bench_defaults_to_shipped_bench_gains(tmp_path, capsys):
                 "--controller",
                 "tbc",
                 "--t1",
-                "1",
+                "0.3",
                 "--gains",
                 "paper",
                 "--out",
@@ -206,7 +206,7 @@ def test_bench_defaults_to_shipped_bench_gains(tmp_path, capsys):
     mixed = tmp_path / "mixed.json"
     mixed.write_text(json.dumps({"gains": {"C3": [40.0, 100.0], "Gamma": 5.0, "kp": 1.0}}))
     capsys.readouterr()
-    argv = ["simulate", "--scenario", "bench-a", "--controller", "tbc", "--t1", "1"]
+    argv = ["simulate", "--scenario", "bench-a", "--controller", "tbc", "--t1", "0.3"]
     assert main([*argv, "--gains", str(mixed), "--out", str(out)]) == 0
     err = capsys.readouterr().err
     assert f"note: Gamma, kp in {mixed} are not gains of the tbc" in err, err
