@@ -57,7 +57,7 @@ def make_controller(
     else:
         check_controller_name(name)
     if gains:
-        ctrl = set_gains(ctrl, gains, shared=True)
+        ctrl = set_gains(ctrl, gains, shared=True, label=f"the {name.upper()}")
     return checked_envelope(ctrl)
 
 

@@ -26,6 +26,7 @@ Example::
 
 from ._studies._robustness import DEFAULT_RANGE as DEFAULT_RANGE
 from ._studies._robustness import DEFAULT_VARY as DEFAULT_VARY
+from ._studies._robustness import FALSIFY_FILES as FALSIFY_FILES
 from ._studies._robustness import FALSIFY_METHODS as FALSIFY_METHODS
 from ._studies._robustness import METHODS as METHODS
 from ._studies._robustness import METRIC_FIELDS as METRIC_FIELDS
@@ -139,6 +140,7 @@ __all__ = [
     "format_degradation",
     "failure_maps",
     "plot_failure_maps",
+    "FALSIFY_FILES",
     "FALSIFY_METHODS",
     "FalsifyResult",
     "falsify",

@@ -107,7 +107,8 @@ def note_unused_gains(controller: str, gains: dict | None, path) -> None:
     have: a file may hold several controllers' gains, and each takes its own."""
     if not gains:
         return
-    own = make_controller(controller).gain_table()
+    # (the gains the run will refuse are refused here, before any note)
+    own = make_controller(controller, gains=gains).gain_table()
     unused = [n for n in gains if n not in own]
     if unused:
         one = len(unused) == 1
@@ -329,7 +330,9 @@ def add_common_run_options(p) -> None:
         "--gains",
         default=None,
         metavar="FILE",
-        help="controller gains JSON file (from ehaarm tune)",
+        help="controller gains JSON file (from ehaarm tune), or 'paper': the paper's (the "
+        "default, except on the sampled bench scenarios: there the TBC's and the ANNC's "
+        "shipped bench sets)",
     )
     p.add_argument(
         "--sample-period",
@@ -341,8 +344,9 @@ def add_common_run_options(p) -> None:
     p.add_argument(
         "--save-dt",
         type=number,
-        default=0.01,
-        help="spacing of the saved time grid in s (default 0.01)",
+        default=None,
+        help="spacing of the saved time grid in s (default 0.01; a replay saves on its "
+        "records' grid)",
     )
     add_pressure_reading_option(p)
     p.add_argument(
@@ -371,7 +375,7 @@ def run_spec(args) -> RunSpec:
         sample_period="scenario"
         if args.sample_period is None
         else parse_period(args.sample_period),
-        save_dt=args.save_dt,
+        **({} if args.save_dt is None else {"save_dt": args.save_dt}),
         q0_deg=None if args.q0 is None else parse_pair(args.q0, "--q0"),
         end_stops=args.end_stops,
         scales=dict(pairs),
@@ -382,11 +386,24 @@ def run_spec(args) -> RunSpec:
     return spec if gains is None else dataclasses.replace(spec, gains=gains)
 
 
+def paper_gains(args) -> bool:
+    """Whether --gains names the paper's gains ('paper'); refused while a file of that name
+    lies in the current folder, which the user may have meant."""
+    if args.gains != "paper":
+        return False
+    if os.path.exists("paper"):
+        raise EhaarmError(
+            "--gains paper names the paper's gains, and a file 'paper' is in this folder: "
+            "give it as ./paper to use the file, or rename it"
+        )
+    return True
+
+
 def _gains_for(args, scenario):
     """The gains a run uses: a file, the paper's ('paper'), or by default the shipped bench
     set for TBC/ANNC on a sampled scenario (the paper's C3 = 2000 is unstable at 5 ms)."""
 
-    if args.gains == "paper":
+    if paper_gains(args):
         return None
     if args.gains is not None:
         return load_gains_file(args.gains)

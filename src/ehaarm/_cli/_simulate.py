@@ -21,7 +21,13 @@ from .. import (
     trajectory_bytes,
     write_all,
 )
-from ..sweep import config_from_folder, format_replay, replay_sample, replay_worst
+from ..sweep import (
+    FALSIFY_FILES,
+    config_from_folder,
+    format_replay,
+    replay_sample,
+    replay_worst,
+)
 from ._options import (
     add_common_run_options,
     check_outputs,
@@ -63,6 +69,7 @@ _FROM_SWEEP = (
     "--encoder-counts",
     "--sensor-seed",
     "--pressure-reading",
+    "--leak-to",
 )
 
 
@@ -187,8 +194,18 @@ def _replay_falsify(args) -> int:
             f"{', '.join(given)}: a replay takes these from the falsification's records; "
             "leave them out"
         )
+    if args.save_dt is not None:
+        raise EhaarmError("--save-dt: a replay saves on the falsification's grid; leave it out")
     engine = args.engine or "adaptive"
     check_engine(engine)
+    folder = os.path.dirname(os.path.realpath(args.from_falsify))
+    own = {os.path.join(folder, name) for name in FALSIFY_FILES}
+    for what, path in (("--out", args.out), ("--plot", args.plot)):
+        if path is not None and os.path.realpath(path) in own:
+            raise EhaarmError(
+                f"{what} {path!r} is a file of the falsification beside {args.from_falsify!r} "
+                "(the command wrote it); write it elsewhere"
+            )
     check_outputs({"--out": args.out, "--plot": args.plot}, {"--from-falsify": args.from_falsify})
     rep, rec = replay_worst(args.from_falsify, args.method, engine)
     if rep.arrays["t"].shape[0] < 2:
@@ -249,6 +266,7 @@ def _given(args) -> dict:
         "--encoder-counts": args.encoder_counts,
         "--sensor-seed": args.sensor_seed,
         "--pressure-reading": args.pressure_reading,
+        "--leak-to": None if args.leak_to == "zero" else args.leak_to,  # (the records' own)
         "--controller": args.controller,
     }
 
@@ -265,7 +283,7 @@ def _replay(args) -> int:
             f"{', '.join(clash)}: a replay takes these from the sweep's records; leave them out"
         )
     cfg, _ = config_from_folder(args.from_sweep)
-    if args.save_dt != cfg.solver.save_dt:  # (its default is a number, so compare)
+    if args.save_dt is not None:
         raise EhaarmError(
             f"--save-dt {args.save_dt:g}: a replay saves on the sweep's grid "
             f"({cfg.solver.save_dt:g} s); leave it out"

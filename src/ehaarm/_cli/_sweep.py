@@ -38,6 +38,7 @@ from ._options import (
     add_hydraulics_options,
     add_overwrite_option,
     folder_inputs,
+    paper_gains,
     parse_umax,
     plant_fields,
 )
@@ -293,7 +294,7 @@ def sweep_gains(args):
     """--gains FILE, 'paper' (the paper's), or by default on a sampled (bench) scenario the
     shipped bench set, as ehaarm simulate does (the paper's C3 = 2000 is unstable at 5 ms)."""
 
-    if args.gains == "paper":
+    if paper_gains(args):
         return None
     if args.gains is not None:
         return load_gains_file(args.gains)

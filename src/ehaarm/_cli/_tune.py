@@ -392,7 +392,7 @@ def setup(args):
         t1=args.t1,
         umax=umax,
         sample_period=period,
-        save_dt=args.save_dt,
+        **({} if args.save_dt is None else {"save_dt": args.save_dt}),
         end_stops=args.end_stops,
         engine=args.engine,
         dt=args.fixed_dt,
@@ -485,8 +485,11 @@ def run(args) -> int:
         devices = jax.local_devices()
         settings["compute"] = f"{len(devices)} {devices[0].platform} device(s)"
     compare = {path: load_gains_file(path) for path in args.compare}  # checked before work
-    for g in compare.values():
-        set_gains(ctrl, g, shared=True)
+    for path, g in compare.items():
+        try:
+            set_gains(ctrl, g, shared=True, label=f"the {args.controller.upper()}")
+        except EhaarmError as err:
+            raise EhaarmError(f"--compare {path}: {err}") from None
     w0 = w0_source(args.controller, args.w0)  # now: the file may change during a long run
     # said with the work's first line, once the tuner's own checks have passed (a refusal
     # stays one line)

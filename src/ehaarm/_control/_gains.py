@@ -44,25 +44,25 @@ def get_gains(controller) -> dict:
     return {k: np.asarray(f(controller)).tolist() for k, f in gain_table(controller).items()}
 
 
-def set_gains(controller, gains: dict, *, shared: bool = False):
+def set_gains(controller, gains: dict, *, shared: bool = False, label: str | None = None):
     """Return ``controller`` with the named gains replaced (scalars broadcast to the field's
     shape). Unknown names raise :class:`EhaarmError`; with ``shared=True`` (a gains file
     meant for several controllers) names that belong to another controller are skipped, but
-    a set of which none belongs to this controller is refused: it would change nothing."""
+    a set of which none belongs to this controller is refused: it would change nothing.
+    ``label``: the controller as the messages name it (default: its class's name)."""
     table = gain_table(controller)
+    who = type(controller).__name__ if label is None else label
     if shared and gains and not applicable_gains(controller, gains):
         raise EhaarmError(
             f"none of the gains given ({', '.join(gains)}) is a gain of "
-            f"{type(controller).__name__}, whose gains are {', '.join(table)}; give a gains "
+            f"{who}, whose gains are {', '.join(table)}; give a gains "
             "file for this controller"
         )
     for name, value in gains.items():
         if shared and name not in table and name in builtin_gain_names():
             continue
         if name not in table:
-            raise EhaarmError(
-                f"unknown gain {name!r} for {type(controller).__name__}; choose from {', '.join(table)}"
-            )
+            raise EhaarmError(f"unknown gain {name!r} for {who}; choose from {', '.join(table)}")
         old = table[name](controller)
         _check_gain(name, value, old.shape)
         new = jnp.broadcast_to(jnp.asarray(value, dtype=old.dtype), old.shape)
