@@ -78,6 +78,13 @@ def _edited(**changes):
     return _copy(edit)
 
 
+def _swap_chunks(r):
+    a, b = r / "chunks" / "pid_000000.npz", r / "chunks" / "pid_000001.npz"
+    a.rename(r / "chunks" / "x")
+    b.rename(a)
+    (r / "chunks" / "x").rename(b)
+
+
 def _huge_npy(path, member="weights_1"):
     """An .npz whose member ``member`` declares shape (10^15,) and holds no data."""
     with zipfile.ZipFile(path, "w") as z, z.open(f"{member}.npy", "w") as f:
@@ -148,6 +155,8 @@ CASES = [
     ("G2 tune from only another controller's gains", _file("s.json", '{"gains": {"C1": [1, 1]}}'), [*TUNE, "--gains", "s.json"], "is a gain of the PID"),
     ("G2 a compared set of another controller's gains", _file("s.json", '{"gains": {"C1": [1, 1]}}'), [*TUNE[:-6], "--heldout", "2", "--cpu-workers", "0", "--out", "g.json", "--compare", "s.json"], "--compare s.json: none of the gains"),
     ("R2 a falsification's replay drawn over its figure", _file("falsify.png", "a figure"), ["simulate", "--from-falsify", "falsify.json", "--out", "x.npz", "--plot", "falsify.png"], "is a file of the falsification"),
+    ("R3 a replay of a sweep whose chunks were swapped", _copy(_swap_chunks), [*REPLAY], "holds this sweep's pid chunk 1: it was renamed or moved"),
+    ("R3 a replay of a sweep whose settings were edited", _edited(t1_s=0.4), [*REPLAY], "do not match their recorded digest"),
     ("R1 a sweep's replay with --leak-to", _reproduced_sweep, [*REPLAY, "--leak-to", "prior"], "--leak-to: a replay takes these"),
     ("R1 a falsification's replay with --save-dt", _nothing, ["simulate", "--from-falsify", "f.json", "--save-dt", "0.05", "--out", "x.npz"], "saves on the falsification's grid"),
     ("F1 reproduce into a sweep's folder", _reproduced_sweep, ["reproduce", "--quick", "--out", "r"], "outputs of ehaarm sweep"),

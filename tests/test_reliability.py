@@ -70,9 +70,9 @@ def test_chunk_of_another_sweep_is_refused(done, tmp_path):
     out = tmp_path / "s1"
     _sweep(cfg1, out)
     shutil.copy(done / "chunks" / "pid_000001.npz", out / "chunks" / "pid_000001.npz")
-    with pytest.raises(ehaarm.EhaarmError, match="not written by this sweep"):
+    with pytest.raises(ehaarm.EhaarmError, match="holds pid chunk 1 of another sweep"):
         _sweep(cfg1, out, resume=True)
-    with pytest.raises(ehaarm.EhaarmError, match="not written by this sweep"):
+    with pytest.raises(ehaarm.EhaarmError, match="holds pid chunk 1 of another sweep"):
         sw.load_results(out, cfg1)
 
 
@@ -80,7 +80,7 @@ def test_chunk_under_another_name_is_refused(done, tmp_path):
     """Chunk 0 copied over chunk 1's file: the chunk records which one it is."""
     out = _copy(done, tmp_path)
     shutil.copy(out / "chunks" / "pid_000000.npz", out / "chunks" / "pid_000001.npz")
-    with pytest.raises(ehaarm.EhaarmError, match="holds pid chunk 0"):
+    with pytest.raises(ehaarm.EhaarmError, match="holds this sweep's pid chunk 0: it was renamed"):
         _sweep(sw.SweepConfig(**SMALL), out, resume=True)
 
 

@@ -75,10 +75,16 @@ def _read_chunk(path: Path, cfg: SweepConfig, k: int, name: str, digest: str) ->
         return None
     found = (meta.get("settings_digest"), meta.get("controller"), meta.get("chunk"))
     if found != (digest, name, k):
+        if found[0] == digest:  # this sweep's chunk under another chunk's name
+            what = f"this sweep's {found[1]} chunk {found[2]}: it was renamed or moved"
+        else:
+            what = (
+                f"{found[1]} chunk {found[2]} of another sweep (settings {str(found[0])[:12]}..., "
+                f"this sweep's {digest[:12]}...)"
+            )
         raise EhaarmError(
-            f"chunk file {str(path)!r} was not written by this sweep for {name} chunk {k} "
-            f"(it holds {found[1]} chunk {found[2]} of settings {str(found[0])[:12]}..., this "
-            f"sweep's are {digest[:12]}...); remove it, or use another --out"
+            f"chunk file {str(path)!r} should hold {name} chunk {k} and holds {what}; restore "
+            "the folder's chunks, or remove that file to have it recomputed"
         )
     if not np.array_equal(arrays.get("index"), cfg.chunk_indices(k)):
         raise EhaarmError(
@@ -527,8 +533,13 @@ def load_results(out, cfg: SweepConfig) -> dict:
         raise EhaarmError(f"{str(out)!r} holds no sweep.json: not a sweep folder")
     settings, digest = read_sweep_settings(out, digest=True)
     mine = json.loads(json.dumps(cfg.to_dict()))
+    if settings_digest(settings) != digest:
+        raise EhaarmError(
+            f"the settings in {str(out / 'sweep.json')!r} do not match their recorded digest: "
+            "the file was edited or damaged; restore it"
+        )
     theirs = comparable_settings({k: v for k, v in settings.items() if k != "compute"})
-    if theirs != mine or settings_digest(settings) != digest:
+    if theirs != mine:
         raise EhaarmError(f"the sweep in {str(out)!r} was run with other settings than these")
     return _load(out, cfg, digest)
 
