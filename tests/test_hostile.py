@@ -157,6 +157,7 @@ CASES = [
     ("R2 a falsification's replay drawn over its figure", _file("falsify.png", "a figure"), ["simulate", "--from-falsify", "falsify.json", "--out", "x.npz", "--plot", "falsify.png"], "is a file of the falsification"),
     ("R3 a replay of a sweep whose chunks were swapped", _copy(_swap_chunks), [*REPLAY], "holds this sweep's pid chunk 1: it was renamed or moved"),
     ("R3 a replay of a sweep whose settings were edited", _edited(t1_s=0.4), [*REPLAY], "do not match their recorded digest"),
+    ("R3 a replay of a sweep with a chunk missing", _copy(lambda r: (r / "chunks" / "pid_000001.npz").unlink()), [*REPLAY], "the sweep is unfinished; resume it"),
     ("R1 a sweep's replay with --leak-to", _reproduced_sweep, [*REPLAY, "--leak-to", "prior"], "--leak-to: a replay takes these"),
     ("R1 a falsification's replay with --save-dt", _nothing, ["simulate", "--from-falsify", "f.json", "--save-dt", "0.05", "--out", "x.npz"], "saves on the falsification's grid"),
     ("F1 reproduce into a sweep's folder", _reproduced_sweep, ["reproduce", "--quick", "--out", "r"], "outputs of ehaarm sweep"),

@@ -326,6 +326,11 @@ def test_pretrain_refuses_to_write_a_diverged_w0(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert "nothing was written" in err[-1] and "learning rate" in err[-1], err
     assert not out.exists()
+    # a rate whose training MSE is not finite: refused by the training, naming the flag
+    assert main([*argv, "--lr", "1e308", "--nodes", "6,5", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert "diverged" in err[-1] and "lower --lr" in err[-1], err
+    assert not out.exists()
 
 
 def test_another_kind_of_file_given_as_w0_is_named(tmp_path):

@@ -87,7 +87,12 @@ def add_parser(sub) -> None:
     add_end_stops_option(p)
     p.set_defaults(
         func=run,
-        field_flags={"t1": "--horizon", "rollouts": "--rollouts", "save_dt": "the sample spacing"},
+        field_flags={
+            "t1": "--horizon",
+            "rollouts": "--rollouts",
+            "save_dt": "the sample spacing",
+            "lr": "--lr",
+        },
     )
 
 

@@ -513,10 +513,11 @@ def pretrain(
             }
         )
         if not (math.isfinite(res.train_loss) and np.all(np.isfinite(res.weights))):
-            raise EhaarmError(
+            raise SpecError(
+                "lr",
                 f"training network {j + 1} diverged (training MSE {res.train_loss:g} after "
-                f"{steps} steps from the learning rate lr = {lr:g}): lower lr (the shipped "
-                "W(0) used 0.02)"
+                f"{steps} steps from the learning rate {{lr}} = {lr:g}): lower {{lr}} (the "
+                "shipped W(0) used 0.02)",
             )
         results.append(res)
         nets.append(res.net)

@@ -552,7 +552,9 @@ def _load(out: Path, cfg: SweepConfig, digest: str) -> dict:
             a = _read_chunk(_chunk_path(out, name, k), cfg, k, name, digest)
             if a is None:
                 raise EhaarmError(
-                    f"chunk {k} of {name} is missing or damaged in {str(out)!r}; rerun with --resume"
+                    f"chunk {k} of {name} is missing or damaged in {str(out)!r}: the sweep is "
+                    "unfinished; resume it (ehaarm sweep --resume, its settings and --out) to "
+                    "compute that chunk"
                 )
             parts.append(a)
         merged = {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
