@@ -42,6 +42,11 @@ class SpecError(EhaarmError):
         return self.template.format_map(_Names(names or {}))
 
 
+def is_real_number(x) -> bool:
+    """Whether ``x`` is one real number: a Python or NumPy integer or float, not a bool."""
+    return isinstance(x, (int, float, np.integer, np.floating)) and not isinstance(x, bool)
+
+
 def check_seed(seed, field: str) -> int:
     """``seed`` as an int, if it is an integer in [0, 2^32) (a PRNG key's seed); else a
     :class:`SpecError` of ``field``."""

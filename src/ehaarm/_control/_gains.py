@@ -11,7 +11,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._errors import EhaarmError, read_json
+from .._errors import EhaarmError, is_real_number, read_json
 from ._annc import annc
 from ._backstepping import tbc
 from ._pid import PID
@@ -151,12 +151,9 @@ def check_gain_values(gains, where: str = "") -> None:
     if not isinstance(gains, dict):
         raise EhaarmError(f"{where}must map gain names to values, got {gains!r}")
 
-    def number(x):
-        return isinstance(x, (int, float, np.integer, np.floating)) and not isinstance(x, bool)
-
     for k, v in gains.items():
         if isinstance(v, (list, tuple)) or not hasattr(v, "__array__"):
-            typed = all(map(number, v if isinstance(v, (list, tuple)) else [v]))
+            typed = all(map(is_real_number, v if isinstance(v, (list, tuple)) else [v]))
         else:  # an array: of real numbers
             typed = np.asarray(v).dtype.kind in "fiu"
         a = np.asarray(v, dtype=float) if typed else None

@@ -33,7 +33,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._control._ppc import envelope, envelope_margin
-from .._errors import EhaarmError
+from .._errors import EhaarmError, is_real_number
 from .._model import area_ratio, contact_torque, read_pressure
 from .._units import P_SCALE
 from ._link import (
@@ -116,9 +116,7 @@ class FastSolver:
     def __post_init__(self):
         for name in ("save_dt", "dt"):
             v = getattr(self, name)
-            if (v is not None or name == "save_dt") and (
-                isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating))
-            ):
+            if (v is not None or name == "save_dt") and not is_real_number(v):
                 raise EhaarmError(f"{name} must be a number of seconds, got {v!r}")
         if not (self.save_dt > 0 and math.isfinite(self.save_dt)):
             raise EhaarmError(f"save step must be a positive number of seconds, got {self.save_dt}")

@@ -25,7 +25,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..._errors import EhaarmError, SpecError, check_seed, parse_float
+from ..._errors import EhaarmError, SpecError, check_seed, is_real_number, parse_float
 from ..._errors import template_text as _text
 from ..._model import Plant, check_scale, scale_plant
 from ..._simulate import IV_C_FACTORS
@@ -130,10 +130,7 @@ class VarySpec:
         if isinstance(self.names, str) or not all(isinstance(n, str) for n in self.names):
             raise SpecError("vary", "{vary}: names must be a sequence of parameter names")
         for ends in (self.lo, self.hi):
-            if isinstance(ends, str) or not all(
-                isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool)
-                for v in ends
-            ):
+            if isinstance(ends, str) or not all(map(is_real_number, ends)):
                 raise SpecError("vary", f"{{vary}}: LO and HI must be numbers, got {_text(ends)}")
         if not self.names:
             raise SpecError("vary", "{vary}: vary at least one parameter")
